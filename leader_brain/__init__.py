@@ -1,0 +1,1 @@
+"""The leader's brain: observation, rewards, envs, learning, evaluation and the leader process."""
