@@ -178,3 +178,54 @@ class NodeProtocol:
             return target
         route = self.routes.get(target)
         return route[0] if route is not None else None
+
+
+PAIRS = tuple((i, j) for i in range(NUM_NODES) for j in range(i + 1, NUM_NODES))
+"""the 15 unordered node pairs; bit k of a graph code is pair k's link"""
+
+
+class GraphTables(NamedTuple):
+    """Every quantity above, precomputed for all ``2**15`` graphs on six nodes.
+
+    Indexing with a graph code (:func:`graph_codes`) replaces the per-step graph search in
+    the batched env by a table lookup with exactly the same results.
+    """
+
+    hops: np.ndarray
+    """``(2**15, 6)``"""
+    num_components: np.ndarray
+    """``(2**15,)``"""
+    delivered: np.ndarray
+    """``(2**15, 6)`` uplink/downlink reach of the variant the tables were built for"""
+    transmissions: np.ndarray
+    """``(2**15,)``"""
+
+
+def adjacency_from_codes(codes: np.ndarray) -> np.ndarray:
+    """Boolean adjacency ``(..., 6, 6)`` of graph codes ``(...)``."""
+    adj = np.zeros(codes.shape + (NUM_NODES, NUM_NODES), dtype=bool)
+    for k, (i, j) in enumerate(PAIRS):
+        bit = ((codes >> k) & 1).astype(bool)
+        adj[..., i, j] = bit
+        adj[..., j, i] = bit
+    return adj
+
+
+def build_tables(variant: str) -> GraphTables:
+    """Tabulate hop counts, components and delivery for every six-node graph."""
+    adj = adjacency_from_codes(np.arange(2 ** len(PAIRS)))
+    link = deliver(adj, variant)
+    return GraphTables(hop_counts(adj).astype(np.int8), num_components(adj).astype(np.int8),
+                       link.uplink, link.transmissions.astype(np.int32))
+
+
+def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Distances ``(N, 15)`` of the node pairs in :data:`PAIRS` from positions ``(N, 6)``."""
+    i, j = np.array(PAIRS).T
+    return np.hypot(x_m[:, i] - x_m[:, j], y_m[:, i] - y_m[:, j])
+
+
+def graph_codes(pair_dist_m: np.ndarray, d_com_m: float) -> np.ndarray:
+    """Graph codes ``(N,)`` from pair distances ``(N, 15)``: a link where distance < d_com."""
+    weights = np.left_shift(1, np.arange(len(PAIRS), dtype=np.int64))
+    return (pair_dist_m < d_com_m) @ weights

@@ -40,7 +40,7 @@ class ModelConfig:
 
     dt_s: float = 0.5
     """decision step in seconds (paper: 0.5)"""
-    substeps: int = 10
+    substeps: int = 5
     """semi-implicit Euler substeps per decision step"""
     g_mps2: float = 9.81
     v_min_mps: float = 10.0

@@ -66,23 +66,40 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
     dtype = state.dtype
     act = clip_action(np.asarray(action, dtype=dtype), p)
     h = dtype.type(p.dt_s / p.substeps)
-    x, y, psi, phi, v, w = (state[..., k].copy() for k in range(STATE_DIM))
-    a_v, alpha = act[..., 0], act[..., 1]
-    ex, ey, epsi, ephi = (np.asarray(eta[..., k], dtype=dtype) for k in range(NOISE_DIM))
-    g = dtype.type(p.g_mps2)
+    # Contiguous per-component arrays: strided views of the last axis are several times slower.
+    comp = np.ascontiguousarray(np.moveaxis(state, -1, 0), dtype=dtype)
+    x, y, psi, phi, v, w = comp
+    dv, dw = np.ascontiguousarray(np.moveaxis(act, -1, 0)) * h
+    ex, ey, epsi, ephi = np.ascontiguousarray(np.moveaxis(np.asarray(eta, dtype=dtype), -1, 0)) * h
+    gh = dtype.type(p.g_mps2) * h
+    tmp = np.empty_like(x)
     for _ in range(p.substeps):
-        v = np.clip(v + a_v * h, p.v_min_mps, p.v_max_mps)
-        w = np.clip(w + alpha * h, -p.w_max_radps, p.w_max_radps)
-        phi_new = phi + (w + ephi) * h
+        np.clip(v + dv, p.v_min_mps, p.v_max_mps, out=v)
+        np.clip(w + dw, -p.w_max_radps, p.w_max_radps, out=w)
+        np.multiply(w, h, out=tmp)
+        tmp += phi
+        tmp += ephi
         # Roll stops at its limit, and the rate that pushed it there stops too.
-        high, low = phi_new > p.phi_max_rad, phi_new < -p.phi_max_rad
-        w = np.where((high & (w > 0)) | (low & (w < 0)), 0.0, w).astype(dtype, copy=False)
-        phi = np.clip(phi_new, -p.phi_max_rad, p.phi_max_rad)
-        psi = psi + (-(g / v) * np.tan(phi) + epsi) * h
-        x = x + (v * np.cos(psi) + ex) * h
-        y = y + (v * np.sin(psi) + ey) * h
-    psi = np.mod(psi + np.pi, 2 * np.pi) - np.pi
-    return np.stack([x, y, psi, phi, v, w], axis=-1).astype(dtype, copy=False)
+        w[((tmp > p.phi_max_rad) & (w > 0)) | ((tmp < -p.phi_max_rad) & (w < 0))] = 0.0
+        np.clip(tmp, -p.phi_max_rad, p.phi_max_rad, out=phi)
+        np.tan(phi, out=tmp)
+        tmp *= gh
+        tmp /= v
+        psi -= tmp
+        psi += epsi
+        np.cos(psi, out=tmp)
+        tmp *= v
+        tmp *= h
+        x += tmp
+        x += ex
+        np.sin(psi, out=tmp)
+        tmp *= v
+        tmp *= h
+        y += tmp
+        y += ey
+    np.mod(psi + np.pi, 2 * np.pi, out=psi)
+    psi -= np.pi
+    return np.stack(comp, axis=-1)
 
 
 class NoiseParams(NamedTuple):

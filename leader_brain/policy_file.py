@@ -1,0 +1,59 @@
+"""Write a trained actor as a framework-neutral policy folder (see ``policy_runtime``)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from leader_brain.networks import ACT_DIM, GaussianActor, actor_arrays
+from leader_brain.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
+from leader_brain.policy_runtime import FORMAT_VERSION, META_FILE, WEIGHTS_FILE
+
+OBS_LAYOUT = (
+    f"leader({LEADER_FEATURES}) + 5 x follower({FOLLOWER_FEATURES}); "
+    "see leader_brain.observation"
+)
+ACTION_LAYOUT = "6 UAVs (leader, followers 1..5) x (a_v, alpha_phi), normalized to [-1, 1]"
+
+
+def config_hash(text: str) -> str:
+    """Short stable hash of a resolved configuration text."""
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def save_policy(
+    path: str | Path, actor: GaussianActor, action_scale: tuple[float, float],
+    info: dict[str, Any],
+) -> Path:
+    """Write ``weights.npz`` + ``policy.json`` into folder ``path`` (replaced atomically).
+
+    ``info`` carries algo, task, config_hash, command and seed; layout fields are added here.
+    """
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "format_version": FORMAT_VERSION, **info, "arch": actor.arch,
+        "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "leader_features": LEADER_FEATURES,
+        "follower_features": FOLLOWER_FEATURES, "obs_layout": OBS_LAYOUT,
+        "action_layout": ACTION_LAYOUT, "action_scale": [float(a) for a in action_scale],
+        "activation": "tanh", "deterministic_action": "clip(mean, -1, 1)",
+    }
+    tmp = Path(tempfile.mkdtemp(prefix=".policy-", dir=out.parent))
+    np.savez(tmp / WEIGHTS_FILE, **actor_arrays(actor))
+    (tmp / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+    if out.exists():
+        old = out.with_name(out.name + ".old")
+        os.replace(out, old)
+        os.replace(tmp, out)
+        for f in old.iterdir():
+            f.unlink()
+        old.rmdir()
+    else:
+        os.replace(tmp, out)
+    return out
