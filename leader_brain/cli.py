@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from leader_brain.commands import UserError
 
-COMMANDS = ("eval", "bench")
+COMMANDS = ("eval", "bench", "train", "export", "plot", "sitl", "monitor", "demo")
 """modules ``leader_brain.commands.<name>`` that register a subcommand"""
 
 

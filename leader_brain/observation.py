@@ -32,10 +32,10 @@ _VEL_SCALE_MPS = 5.0
 _OBS_SCALE_M = 100.0
 
 
-def _to_frame(dx: np.ndarray, dy: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotate world vectors into a heading frame: (forward, left)."""
-    c, s = np.cos(psi), np.sin(psi)
-    return c * dx + s * dy, -s * dx + c * dy
+def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
+              s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate world vectors into a heading frame (forward, left), given cos/sin of it."""
+    return c * dx + s * dy, c * dy - s * dx
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -46,9 +46,10 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     """Normalized observation ``(N, OBS_DIM)`` float32 from the leader's view."""
     own, fol = view.own, view.followers
     lx, ly, lpsi, lphi, lv, lw = (own[:, k] for k in range(6))
-    tf, tl = _to_frame(view.target[:, 0] - lx, view.target[:, 1] - ly, lpsi)
+    lc, ls = np.cos(lpsi), np.sin(lpsi)
+    tf, tl = _to_frame(view.target[:, 0] - lx, view.target[:, 1] - ly, lc, ls)
     tdist = np.hypot(tf, tl) - view.target[:, 2]
-    of, ol = _to_frame(view.obstacle[:, 0] - lx, view.obstacle[:, 1] - ly, lpsi)
+    of, ol = _to_frame(view.obstacle[:, 0] - lx, view.obstacle[:, 1] - ly, lc, ls)
     has_obs = view.obstacle[:, 2] > 0
     leader = np.stack([
         tf / _TARGET_SCALE_M, tl / _TARGET_SCALE_M, tdist / _TARGET_SCALE_M,
@@ -62,9 +63,9 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     length = np.asarray(mission.slot_length_m)
     slots = slot_positions(view, bearing, length)
     fx, fy, fpsi, fphi, fv, fw = (fol[..., k] for k in range(6))
-    ef, el = _to_frame(slots[..., 0] - fx, slots[..., 1] - fy, fpsi)
-    lvx, lvy = lv * np.cos(lpsi), lv * np.sin(lpsi)
-    rvf, rvl = _to_frame(lvx[:, None] - fv * np.cos(fpsi), lvy[:, None] - fv * np.sin(fpsi), fpsi)
+    fc, fs = np.cos(fpsi), np.sin(fpsi)
+    ef, el = _to_frame(slots[..., 0] - fx, slots[..., 1] - fy, fc, fs)
+    rvf, rvl = _to_frame((lv * lc)[:, None] - fv * fc, (lv * ls)[:, None] - fv * fs, fc, fs)
     dist_leader = np.hypot(fx - lx[:, None], fy - ly[:, None])
     follower = np.stack([
         ef / _SLOT_SCALE_M, el / _SLOT_SCALE_M, rvf / _VEL_SCALE_MPS, rvl / _VEL_SCALE_MPS,

@@ -31,21 +31,33 @@ def save_policy(
     path: str | Path, actor: GaussianActor, action_scale: tuple[float, float],
     info: dict[str, Any],
 ) -> Path:
-    """Write ``weights.npz`` + ``policy.json`` into folder ``path`` (replaced atomically).
+    """Write a PPO actor as ``weights.npz`` + ``policy.json`` into folder ``path``.
 
     ``info`` carries algo, task, config_hash, command and seed; layout fields are added here.
+    """
+    return save_policy_arrays(path, actor_arrays(actor), actor.arch, "clip", action_scale, info)
+
+
+def save_policy_arrays(
+    path: str | Path, arrays: dict[str, np.ndarray], arch: str, output: str,
+    action_scale: tuple[float, float], info: dict[str, Any],
+) -> Path:
+    """Write any tanh-MLP actor's arrays as a policy folder (replaced atomically).
+
+    ``output`` is how the last layer becomes an action: ``clip`` (Gaussian mean, PPO) or
+    ``tanh`` (deterministic actors of TD3/DDPG).
     """
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = {
-        "format_version": FORMAT_VERSION, **info, "arch": actor.arch,
+        "format_version": FORMAT_VERSION, **info, "arch": arch, "output": output,
         "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "leader_features": LEADER_FEATURES,
         "follower_features": FOLLOWER_FEATURES, "obs_layout": OBS_LAYOUT,
         "action_layout": ACTION_LAYOUT, "action_scale": [float(a) for a in action_scale],
-        "activation": "tanh", "deterministic_action": "clip(mean, -1, 1)",
+        "activation": "tanh",
     }
     tmp = Path(tempfile.mkdtemp(prefix=".policy-", dir=out.parent))
-    np.savez(tmp / WEIGHTS_FILE, **actor_arrays(actor))
+    np.savez(tmp / WEIGHTS_FILE, **arrays)
     (tmp / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
     if out.exists():
         old = out.with_name(out.name + ".old")

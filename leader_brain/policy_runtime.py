@@ -41,6 +41,7 @@ class NumpyPolicy:
     def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self.meta = meta
         self.arch: str = meta["arch"]
+        self.output: str = meta.get("output", "clip")
         self.obs_dim: int = int(meta["obs_dim"])
         self.act_dim: int = int(meta["act_dim"])
         self.leader_features: int = int(meta["leader_features"])
@@ -64,6 +65,8 @@ class NumpyPolicy:
             out = _mlp(self._arrays, "body", z)
         else:
             out = np.concatenate([_mlp(self._arrays, "leader", z), self._followers(z)], axis=-1)
+        if self.output == "tanh":
+            out = np.tanh(out)
         return np.clip(out, -1.0, 1.0).astype(np.float32)
 
     def act_physical(self, obs: np.ndarray) -> np.ndarray:

@@ -39,11 +39,11 @@ class PPOConfig:
 
     algo: str = "ppo-exp"
     """one of ppo-exp, ppo-clip, ppo-kl"""
-    num_envs: int = 32
+    num_envs: int = 64
     """parallel episodes in the native vector env"""
-    n_steps: int = 64
+    n_steps: int = 32
     """decision steps per env per rollout (rollout = num_envs * n_steps transitions)"""
-    epochs: int = 5
+    epochs: int = 10
     """passes over each rollout"""
     minibatch_size: int = 512
     """transitions per gradient step"""
@@ -51,7 +51,7 @@ class PPOConfig:
     """discount factor"""
     gae_lambda: float = 0.95
     """GAE lambda"""
-    lr_actor: float = 3e-4
+    lr_actor: float = 1e-3
     """Adam learning rate of the actor"""
     lr_critic: float = 1e-3
     """Adam learning rate of the critic(s)"""
@@ -59,12 +59,12 @@ class PPOConfig:
     """actor network: 'mlp' (flat) or 'structured' (leader head + shared follower head)"""
     hidden: tuple[int, ...] = (64, 64)
     """hidden layer sizes of the actor heads and the critics"""
-    log_std_init: float = -0.5
+    log_std_init: float = -1.0
     """initial log standard deviation of the Gaussian policy"""
     eps_init: float = 0.1
     """initial clip epsilon (paper: 0.1); the fixed epsilon of ppo-clip"""
-    eps_min: float = 0.02
-    """ppo-exp: lower clamp of epsilon"""
+    eps_min: float = 0.05
+    """ppo-exp: lower clamp of epsilon (the rule drifts down to it; paper: settled near 0.05)"""
     eps_max: float = 0.3
     """ppo-exp: upper clamp of epsilon"""
     eps_adapt: bool = True
@@ -219,6 +219,8 @@ class PPO:
         self.opt_critic = torch.optim.Adam(self._critic_params(), lr=cfg.lr_critic, eps=1e-5)
         self.gen = torch.Generator().manual_seed(seed)
         self.buf = Rollout(cfg)
+        self.adv = self.ret = self.adv_exp = self.ret_exp = torch.zeros(0)
+        """advantages and returns of the last rollout, ``(T, N)`` each"""
         self.eps = cfg.eps_init
         self.s_prev: float | None = None
         self.kl_beta = cfg.kl_beta_init
@@ -354,7 +356,11 @@ class PPO:
                     ve_loss = self._value_loss(self.critic_exp(z), mb.value_exp_old, mb.ret_exp)
                 self.opt_critic.zero_grad()
                 (v_loss + ve_loss).backward()
-                torch.nn.utils.clip_grad_norm_(self._critic_params(), cfg.max_grad_norm)
+                # Each critic is clipped on its own so V's update never depends on V_exp.
+                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+                if self.critic_exp is not None:
+                    torch.nn.utils.clip_grad_norm_(self.critic_exp.parameters(),
+                                                   cfg.max_grad_norm)
                 self.opt_critic.step()
                 clip_frac = ((ratio - 1).abs() > self.eps).float().mean()
                 sums += [pg_loss.item(), v_loss.item(), ve_loss.item(), entropy.item(),

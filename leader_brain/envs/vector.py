@@ -91,11 +91,15 @@ class FormationVectorEnv(gym.vector.VectorEnv):
             "formation_error_m": res.formation_error_m, "transmissions": res.transmissions,
         }
         done = res.terminated | res.truncated
-        obs = self._obs()
         if done.any():
+            final_obs = np.zeros((self.num_envs,) + self.single_observation_space.shape,
+                                 dtype=np.float32)
+            view = self.core.view()
+            final_obs[done] = build_observation(type(view)(*(x[done] for x in view)),
+                                                self.core.mission)
             length = self.core.steps.copy()
             info.update(
-                final_obs=obs.copy(), _final_obs=done, episode_return=self._ep_return.copy(),
+                final_obs=final_obs, _final_obs=done, episode_return=self._ep_return.copy(),
                 episode_length=length,
                 episode_formation_error_m=self._ep_form / np.maximum(length, 1),
                 episode_transmissions=self._ep_tx.copy(),
@@ -104,5 +108,5 @@ class FormationVectorEnv(gym.vector.VectorEnv):
             self._ep_return[done] = 0.0
             self._ep_form[done] = 0.0
             self._ep_tx[done] = 0.0
-            obs[done] = self._obs()[done]
+        obs = self._obs()
         return (obs, res.reward.astype(np.float64), res.terminated, res.truncated, info)

@@ -1,0 +1,167 @@
+"""``swarm bench sitl``: SITL speed and setpoint transit time, beside the in-process env.
+
+Three figures from one invocation:
+
+* lockstep realtime factor: simulation seconds per wall second of whole lockstep flights of
+  the six UAV processes + radio + leader (the radio times from the first tick to the end,
+  so process start-up is excluded; it is reported separately); target >= 50x;
+* realtime transit: with no configured radio latency, the time from the leader process
+  writing a SET_ATTITUDE_TARGET to the addressed follower's process receiving it from the
+  radio, split into one hop and relayed (two or more hops); the clock is
+  ``time.monotonic_ns`` (system-wide on Linux); targets median < 1 ms, p99 < 5 ms;
+* the peer: the in-process env core (``leader_brain.sim.FormationCore``, one episode, same
+  scenario, seed and controller) stepping the same flight, as a realtime factor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from leader_brain.controllers import CONTROLLERS, make_controller
+from leader_brain.sim import FormationCore
+from leader_brain.sitl_run import FlightSpec, fly
+from swarm_sitl.config import load_scenario
+
+LOCKSTEP_TARGET_X = 50.0
+MEDIAN_TARGET_MS = 1.0
+P99_TARGET_MS = 5.0
+
+
+def add_bench_sitl_args(parser: argparse.ArgumentParser) -> None:
+    """Options of ``swarm bench sitl``."""
+    parser.add_argument("--seeds", type=int, default=3,
+                        help="lockstep flights (seeds 0..N-1) to time (default: 3)")
+    parser.add_argument("--controller", default="slot", choices=CONTROLLERS,
+                        help="pilot for every flight (default: slot)")
+    parser.add_argument("--rt-duration", type=float, default=20.0, metavar="S",
+                        help="simulation seconds of the realtime transit flight (default: 20)")
+    parser.add_argument("--rt-speedup", type=float, default=2.0,
+                        help="speed-up of the realtime transit flight (default: 2)")
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if not args.rt_duration > 2.0:
+        raise ValueError(f"--rt-duration must exceed 2 s, got {args.rt_duration}")
+    if not 0 < args.rt_speedup <= 20:
+        raise ValueError(f"--rt-speedup must be in (0, 20], got {args.rt_speedup}")
+
+
+def env_realtime_factor(seed: int, controller: str) -> dict:
+    """The in-process env core flying the same episode: simulation s per wall s."""
+    sc = load_scenario("keep")
+    core = FormationCore(sc, 1)
+    core.reset(seed=seed)
+    ctl = make_controller(controller, core.mission)
+    steps = 0
+    start = time.perf_counter()
+    for _ in range(sc.max_steps):
+        res = core.step(ctl(core.view()))
+        steps += 1
+        if res.terminated[0] or res.truncated[0]:
+            break
+    wall = time.perf_counter() - start
+    return {"steps": steps, "wall_time_s": wall,
+            "realtime_factor": steps * sc.model.dt_s / wall}
+
+
+def transit_times(log_dir: Path) -> dict[str, list[float]]:
+    """Setpoint transit times in ms, by 'one_hop' / 'relayed', from a transit-logged run."""
+    sent = json.loads((log_dir / "transit_leader.json").read_text())
+    by_key = {}
+    for crc, length, t_ns, sysid in sent:
+        by_key[(crc, length, sysid)] = t_ns
+    out: dict[str, list[float]] = {"one_hop": [], "relayed": []}
+    for path in sorted(log_dir.glob("transit_vehicle*.json")):
+        sysid = int(path.stem.removeprefix("transit_vehicle"))
+        for crc, length, t_ns, hops in json.loads(path.read_text()):
+            t0 = by_key.get((crc, length, sysid))
+            if t0 is not None:
+                out["one_hop" if hops <= 1 else "relayed"].append((t_ns - t0) / 1e6)
+    return out
+
+
+def _stats(values_ms: list[float]) -> dict:
+    if not values_ms:
+        return {"count": 0, "median_ms": None, "p99_ms": None, "max_ms": None}
+    arr = np.asarray(values_ms)
+    return {"count": int(arr.size), "median_ms": float(np.median(arr)),
+            "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max())}
+
+
+def run_bench_sitl(args: argparse.Namespace) -> dict:
+    """Fly the benchmark flights and return every figure (see the module docstring)."""
+    _check(args)
+    sc = load_scenario("keep")
+    lockstep = []
+    with tempfile.TemporaryDirectory(prefix="bench-sitl-") as tmp:
+        for seed in range(args.seeds):
+            started = time.monotonic()
+            flight = fly(FlightSpec(scenario=sc, seed=seed, controller=args.controller,
+                                    gcs_url="udpout:127.0.0.1:9",
+                                    log_dir=Path(tmp) / f"lockstep{seed}"))
+            total = time.monotonic() - started
+            if not flight.result.ok or flight.summary is None:
+                raise RuntimeError(f"lockstep flight seed {seed} failed: "
+                                   f"{flight.result.message}")
+            s = flight.summary
+            lockstep.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
+                             "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
+                             "realtime_factor": s["realtime_factor"],
+                             "with_startup_s": total})
+        rt_dir = Path(tmp) / "realtime"
+        flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller,
+                                clock="realtime", speedup=args.rt_speedup,
+                                duration_s=args.rt_duration, gcs_url="udpout:127.0.0.1:9",
+                                log_dir=rt_dir, transit_log=True))
+        if not flight.result.ok:
+            raise RuntimeError(f"realtime flight failed: {flight.result.message}")
+        transit = transit_times(rt_dir)
+    env = [env_realtime_factor(r["seed"], args.controller) for r in lockstep]
+    factor = float(np.median([r["realtime_factor"] for r in lockstep]))
+    one, relayed = _stats(transit["one_hop"]), _stats(transit["relayed"])
+    return {
+        "scenario": "keep", "controller": args.controller, "uavs": 6,
+        "lockstep": {"flights": lockstep, "median_realtime_factor": factor,
+                     "target_x": LOCKSTEP_TARGET_X, "meets_target": factor >= LOCKSTEP_TARGET_X},
+        "env_in_process": {"flights": env, "median_realtime_factor": float(
+            np.median([e["realtime_factor"] for e in env]))},
+        "realtime_transit": {
+            "speedup": args.rt_speedup, "sim_duration_s": args.rt_duration, "latency_s": 0.0,
+            "one_hop": one, "relayed": relayed,
+            "target_median_ms": MEDIAN_TARGET_MS, "target_p99_ms": P99_TARGET_MS,
+            "meets_target": all(st["count"] > 0 and st["median_ms"] < MEDIAN_TARGET_MS
+                                and st["p99_ms"] < P99_TARGET_MS for st in (one, relayed)),
+        },
+    }
+
+
+def format_bench_sitl(result: dict) -> str:
+    """The figures as a short human-readable table."""
+    ls, env, rt = result["lockstep"], result["env_in_process"], result["realtime_transit"]
+    lines = [
+        f"SITL bench, keep scenario, {result['uavs']} UAVs, controller {result['controller']}",
+        f"  lockstep realtime factor (median of {len(ls['flights'])} flights): "
+        f"{ls['median_realtime_factor']:8.1f}x   target >= {ls['target_x']:g}x  "
+        f"{'OK' if ls['meets_target'] else 'MISSED'}",
+        f"  in-process env, same flights:                  "
+        f"{env['median_realtime_factor']:8.1f}x",
+        f"  realtime setpoint transit (speedup {rt['speedup']:g}, no radio latency):",
+    ]
+    for name in ("one_hop", "relayed"):
+        st = rt[name]
+        if st["count"]:
+            lines.append(f"    {name:8s} n={st['count']:5d}  median {st['median_ms']:.3f} ms  "
+                         f"p99 {st['p99_ms']:.3f} ms  max {st['max_ms']:.3f} ms")
+        else:
+            lines.append(f"    {name:8s} no samples")
+    lines.append(f"    targets: median < {rt['target_median_ms']:g} ms, p99 < "
+                 f"{rt['target_p99_ms']:g} ms  {'OK' if rt['meets_target'] else 'MISSED'}")
+    return "\n".join(lines)

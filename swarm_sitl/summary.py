@@ -1,0 +1,151 @@
+"""Ground truth of a SITL flight: outcome per decision step, statistics, the JSON summary.
+
+The radio process is the only one that sees every true position, so it judges the flight.
+The rules mirror the env (``leader_brain.sim``, which this layer may not import): a pair
+closer than ``d_cra`` is a collision, more than one connected component of the range graph
+is a communication failure, any UAV inside the obstacle is a hit, the leader inside the
+target circle without any of those is success; checked in that order after each step.
+Outcome codes are the env's ``info["outcome"]`` codes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from follower_firmware import protocol
+from follower_firmware.link import TlogLink, TlogWriter
+from swarm_sitl.config import Scenario
+from swarm_sitl.scenario import EpisodeSetup
+
+OUTCOMES = ("running", "success", "collision", "comm_failure", "obstacle", "timeout")
+RUNNING, SUCCESS, COLLISION, COMM_FAILURE, OBSTACLE, TIMEOUT = range(6)
+SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s",
+                "realtime_factor", "collisions", "comm_failures", "formation_error_mean_m",
+                "transmissions", "packets_dropped", "bad_packets", "failsafe_events")
+
+
+def formation_errors(pos_m: np.ndarray, ref_heading_rad: float, bearing_rad: np.ndarray,
+                     length_m: np.ndarray) -> np.ndarray:
+    """Per-follower error ``(5,)``: ``max(dis_a, |dis_b - l|)`` against the slot baselines."""
+    ang = ref_heading_rad + bearing_rad
+    ux, uy = np.cos(ang), np.sin(ang)
+    rel = pos_m[1:] - pos_m[:1]
+    dis_b = rel[:, 0] * ux + rel[:, 1] * uy
+    dis_a = np.abs(-rel[:, 0] * uy + rel[:, 1] * ux)
+    return np.maximum(dis_a, np.abs(dis_b - length_m))
+
+
+class FlightJudge:
+    """Accumulates one flight's truth, decision step by decision step."""
+
+    def __init__(self, scenario: Scenario, setup: EpisodeSetup) -> None:
+        self.scenario = scenario
+        self.target = setup.target[0]
+        self.obstacle = setup.obstacle[0]
+        self.ref_heading_rad = float(setup.ref_heading_rad[0])
+        bearing, length = scenario.formation.goal_slots
+        self._bearing = np.radians(np.asarray(bearing))
+        self._length = np.asarray(length)
+        self.steps = 0
+        self.collisions = 0
+        self.comm_failures = 0
+        self.outcome = RUNNING
+        self._form_err_sum = 0.0
+        self.tracks: list[np.ndarray] = [setup.state[0].copy()]
+
+    def _ref_heading(self, states: np.ndarray) -> float:
+        if self.scenario.formation.slot_frame == "leader":
+            return float(states[0, 2])
+        return self.ref_heading_rad
+
+    def observe(self, states: np.ndarray) -> int:
+        """Judge the true states ``(6, 6)`` after one more decision step; returns the outcome."""
+        sc = self.scenario
+        self.steps += 1
+        self.tracks.append(np.array(states, dtype=float))
+        pos = states[:, :2]
+        pair = protocol.pair_distances(states[None, :, 0], states[None, :, 1])
+        code = protocol.graph_codes(pair, sc.comm.d_com_m)
+        collision = bool(pair.min() < sc.comm.d_cra_m)
+        comps = int(protocol.num_components(protocol.adjacency_from_codes(code))[0])
+        comm_fail = comps > 1
+        d_obs = np.hypot(pos[:, 0] - self.obstacle[0], pos[:, 1] - self.obstacle[1])
+        hit = bool(self.obstacle[2] > 0 and np.any(d_obs <= self.obstacle[2]))
+        d_tar = math.hypot(pos[0, 0] - self.target[0], pos[0, 1] - self.target[1])
+        success = d_tar <= self.target[2] and not (collision or comm_fail or hit)
+        self.collisions += int(collision)
+        self.comm_failures += int(comm_fail)
+        err = formation_errors(pos, self._ref_heading(states), self._bearing, self._length)
+        self._form_err_sum += float(err.mean())
+        for flag, code_ in ((collision, COLLISION), (comm_fail, COMM_FAILURE), (hit, OBSTACLE),
+                            (success, SUCCESS)):
+            if flag:
+                self.outcome = code_
+                return code_
+        self.outcome = RUNNING
+        return RUNNING
+
+    def time_out(self) -> None:
+        """The run ended by its step or duration limit while still flying."""
+        if self.outcome == RUNNING:
+            self.outcome = TIMEOUT
+
+    def summary(self, dt_s: float, wall_time_s: float, radio: dict, counters: dict) -> dict:
+        """The JSON run summary: the required keys first, then details."""
+        sim_time_s = self.steps * dt_s
+        out = {
+            "reached_target": self.outcome == SUCCESS,
+            "outcome": OUTCOMES[self.outcome],
+            "steps": self.steps,
+            "sim_time_s": sim_time_s,
+            "wall_time_s": wall_time_s,
+            "realtime_factor": sim_time_s / wall_time_s if wall_time_s > 0 else 0.0,
+            "collisions": self.collisions,
+            "comm_failures": self.comm_failures,
+            "formation_error_mean_m": self._form_err_sum / self.steps if self.steps else 0.0,
+            "transmissions": radio["transmissions"],
+            "packets_dropped": radio["packets_dropped"],
+            "bad_packets": sum(int(c.get("bad_packets", 0)) for c in counters.values()),
+            "failsafe_events": sum(int(c.get("failsafe_events", 0)) for c in counters.values()),
+        }
+        out["radio"] = radio
+        out["vehicles"] = {str(k): counters[k] for k in sorted(counters)}
+        return out
+
+
+def write_summary(path: Path, summary: dict) -> None:
+    """Write the summary JSON (sorted keys, so equal flights give equal files)."""
+    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+
+
+def write_tracks(path: Path, tracks: list[np.ndarray]) -> None:
+    """Save true states ``(steps + 1, 6, 6)`` per decision step as ``.npy``."""
+    np.save(Path(path), np.stack(tracks))
+
+
+def _tlog_records(path: Path) -> Iterator[tuple[float, bytes]]:
+    link = TlogLink(path)
+    try:
+        while True:
+            try:
+                yield link.recv_record()
+            except EOFError:
+                return
+    finally:
+        link.close()
+
+
+def merge_tlogs(parts: list[Path], out: Path) -> int:
+    """Merge per-vehicle ``.tlog`` files into one, ordered by timestamp; returns records."""
+    records = [(time_s, index, frame) for index, part in enumerate(parts) if Path(part).exists()
+               for time_s, frame in _tlog_records(part)]
+    records.sort(key=lambda r: (r[0], r[1]))
+    with TlogWriter(out) as writer:
+        for time_s, _, frame in records:
+            writer.write(frame, time_s)
+    return len(records)

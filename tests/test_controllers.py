@@ -1,0 +1,52 @@
+"""Scripted flights: outcomes over 200 noisy episodes and the reward-mode ranking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leader_brain.commands.eval import DEFAULT_EVAL_SEED, controller_act_fn
+from leader_brain.evaluate import evaluate
+from leader_brain.sim import COLLISION, COMM_FAILURE, SUCCESS
+from swarm_sitl.config import load_scenario
+
+
+def _eval(name: str, overrides: list[str], episodes: int = 200):
+    sc = load_scenario("keep", overrides)
+    act, _ = controller_act_fn(name, sc)
+    return evaluate(act, sc, episodes, DEFAULT_EVAL_SEED)
+
+
+def test_no_control_breaks_up_in_most_episodes() -> None:
+    res = _eval("none", [])
+    failed = res.stats["collision_rate"] + res.stats["comm_failure_rate"]
+    assert failed > 0.9
+
+
+@pytest.mark.parametrize("overrides", [[], ["randomization.enabled=false"]])
+def test_slot_reaches_the_target_in_95_percent(overrides: list[str]) -> None:
+    res = _eval("slot", overrides)
+    assert res.stats["success_rate"] >= 0.95
+    assert res.stats["collision_rate"] + res.stats["comm_failure_rate"] <= 0.02
+
+
+def _returns_by_outcome(mode: str) -> tuple[np.ndarray, np.ndarray]:
+    ok, bad = [], []
+    for name in ("slot", "none", "greedy"):
+        res = _eval(name, [f"reward.mode={mode}"], episodes=60)
+        ok.append(res.returns[res.outcome == SUCCESS])
+        bad.append(res.returns[(res.outcome == COLLISION) | (res.outcome == COMM_FAILURE)])
+    return np.concatenate(ok), np.concatenate(bad)
+
+
+def test_default_mode_ranks_every_success_above_every_crash() -> None:
+    success, crash = _returns_by_outcome("default")
+    assert success.size > 0 and crash.size > 0
+    assert success.min() > crash.max()
+
+
+def test_paper_mode_pays_an_early_crash_better_than_success() -> None:
+    success, crash = _returns_by_outcome("paper")
+    assert success.size > 0 and crash.size > 0
+    assert crash.max() > success.min()
+    assert np.median(crash) > np.median(success)

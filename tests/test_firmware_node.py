@@ -1,0 +1,248 @@
+"""One firmware node: GCS answers, params, telemetry rates, setpoints and the failsafe timeline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from follower_firmware.failsafe import Mode
+from follower_firmware.link import LinkTimeout, MavCodec, mavlink, open_link
+from follower_firmware.messages import (
+    AirPacket,
+    decode_state,
+    encode_setpoint,
+    encode_state,
+    pack_air,
+    setpoint_message,
+    unpack_air,
+)
+from follower_firmware.node import FirmwareNode
+from follower_firmware.params import PARAM_IDS, PARAM_ORDER, FirmwareParams, Home
+
+STATE = np.array([200.0, -380.0, math.pi / 2, 0.1, 15.0, 0.02])
+
+
+@pytest.fixture
+def gcs() -> MavCodec:
+    return MavCodec(255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+
+
+def _ask(node: FirmwareNode, gcs: MavCodec, msg: mavlink.MAVLink_message,
+         now_s: float = 0.0) -> list[mavlink.MAVLink_message]:
+    node.receive_gcs(gcs.encode(msg), now_s)
+    return gcs.parse(b"".join(node.flush(now_s).gcs))
+
+
+def _types(msgs: list[mavlink.MAVLink_message]) -> list[str]:
+    return [m.get_type() for m in msgs]
+
+
+def test_param_ids_are_unique_mavlink_names() -> None:
+    assert len(set(PARAM_ORDER)) == len(PARAM_ORDER)
+    assert all(len(pid) <= 16 and pid.isupper() for pid in PARAM_ORDER)
+    assert set(PARAM_IDS) == set(FirmwareParams.__dataclass_fields__)
+
+
+def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
+    node = FirmwareNode(3, FirmwareParams(), Home())
+    listed = _ask(node, gcs, mavlink.MAVLink_param_request_list_message(3, 1))
+    assert [m.param_id for m in listed] == list(PARAM_ORDER)
+    assert {m.param_count for m in listed} == {len(PARAM_ORDER)}
+    assert [m.param_index for m in listed] == list(range(len(PARAM_ORDER)))
+    read = _ask(node, gcs, mavlink.MAVLink_param_request_read_message(3, 1, b"FS_SHORT_S", -1))
+    assert _types(read) == ["PARAM_VALUE"] and read[0].param_value == pytest.approx(1.5)
+    by_index = _ask(node, gcs, mavlink.MAVLink_param_request_read_message(
+        3, 1, b"", PARAM_ORDER.index("D_COM_M")))
+    assert by_index[0].param_id == "D_COM_M" and by_index[0].param_value == pytest.approx(30.0)
+    set_ok = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"FS_SHORT_S", 0.75, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert set_ok[-1].param_value == pytest.approx(0.75) and node.params.fs_short_s == 0.75
+    # An invalid value is refused, and the answer carries the value still in force.
+    refused = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32))
+    assert _types(refused) == ["STATUSTEXT", "PARAM_VALUE"]
+    assert refused[-1].param_value == pytest.approx(5.0) and node.params.fs_long_s == 5.0
+    # The new short timeout governs the failsafe.
+    node.update(0.0, STATE)
+    node.update(0.8, STATE)
+    assert node.mode == Mode.FAILSAFE_LEVEL
+
+
+def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    count = _ask(node, gcs, mavlink.MAVLink_mission_request_list_message(2, 1, 0))
+    assert _types(count) == ["MISSION_COUNT"] and count[0].count == 0
+    assert count[0].target_system == 255
+    ver = _ask(node, gcs, mavlink.MAVLink_command_long_message(
+        2, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+        mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
+    assert _types(ver) == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
+    assert ver[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert ver[1].capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    other = _ask(node, gcs, mavlink.MAVLink_command_long_message(
+        2, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert _types(other) == ["COMMAND_ACK"]
+    assert other[0].command == mavlink.MAV_CMD_NAV_TAKEOFF
+    assert other[0].result == mavlink.MAV_RESULT_UNSUPPORTED
+    # Requests for another vehicle are not answered.
+    assert _ask(node, gcs, mavlink.MAVLink_param_request_list_message(5, 1)) == []
+    assert node.counters.dropped_wrong_sysid == 1
+
+
+def test_heartbeat_and_telemetry_rates_on_simulation_time(gcs: MavCodec) -> None:
+    node = FirmwareNode(4, FirmwareParams(), Home())
+    counts: dict[str, int] = {}
+    heartbeats = []
+    setpoint = encode_setpoint(4, 0.0, 0.0, 0.0, node.params)
+    for k in range(101):  # 10 s at 10 Hz, with setpoints every 0.5 s
+        now_s = k * 0.1
+        if k % 5 == 0:
+            node.receive_companion(setpoint, now_s)
+        if k % 10 == 0:  # a ground station's own heartbeat is normal traffic, not an error
+            node.receive_gcs(gcs.encode(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)), now_s)
+        for msg in gcs.parse(b"".join(node.update(now_s, STATE).gcs)):
+            counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+            if msg.get_type() == "HEARTBEAT":
+                heartbeats.append(msg)
+    assert counts["HEARTBEAT"] == 11  # t = 0, 1, ..., 10
+    assert counts["GLOBAL_POSITION_INT"] == counts["ATTITUDE"] == counts["VFR_HUD"] == 41
+    assert counts["SYS_STATUS"] == counts["GPS_RAW_INT"] == 11
+    assert "STATUSTEXT" not in counts
+    assert node.counters.bad_packets == node.counters.packets_dropped == 0
+    hb = heartbeats[0]
+    assert hb.type == mavlink.MAV_TYPE_FIXED_WING
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.custom_mode == Mode.OFFBOARD and hb.get_srcSystem() == 4
+
+
+def test_global_position_uses_documented_home() -> None:
+    home = Home(lat_deg=47.0, lon_deg=8.0, alt_m=400.0)
+    gcs = MavCodec(255, 190)
+    node = FirmwareNode(2, FirmwareParams(), home)
+    msgs = gcs.parse(b"".join(node.update(0.0, STATE).gcs))
+    pos = next(m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT")
+    x_m, y_m = home.to_local(pos.lat / 1e7, pos.lon / 1e7)
+    assert x_m == pytest.approx(200.0, abs=0.02) and y_m == pytest.approx(-380.0, abs=0.02)
+    assert pos.alt == 500_000 and pos.relative_alt == 100_000
+    assert pos.hdg == 0 and pos.vx == 1500  # heading north at 15 m/s
+
+
+def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
+    p = FirmwareParams()
+    node = FirmwareNode(2, p, Home())
+    node.receive_companion(encode_setpoint(2, 1.0, 0.2, 0.0, p), 0.0)
+    assert node.update(0.0, STATE).command == pytest.approx((1.0, 0.2))
+    log: list[tuple[float, str]] = []
+    modes = {}
+    for k in range(1, 61):
+        now_s = k * 0.1
+        out = node.update(now_s, STATE)
+        modes[round(now_s, 3)] = (node.mode, out.command)
+        log += [(round(now_s, 3), m.text) for m in gcs.parse(b"".join(out.gcs))
+                if m.get_type() == "STATUSTEXT"]
+    assert modes[1.4][0] == Mode.OFFBOARD and modes[1.5][0] == Mode.FAILSAFE_LEVEL
+    assert modes[4.9][0] == Mode.FAILSAFE_LEVEL and modes[5.0][0] == Mode.FAILSAFE_LOITER
+    assert [t for t, _ in log] == [1.5, 5.0]
+    assert "FAILSAFE_LEVEL" in log[0][1] and "FAILSAFE_LOITER" in log[1][1]
+    # Wings level: roll back toward 0 (STATE has phi = +0.1); loiter: bank toward +20 deg.
+    assert modes[1.5][1][1] < 0
+    assert modes[5.0][1][1] > 0
+    node.receive_companion(encode_setpoint(2, -0.5, 0.1, 0.0, p), 6.05)
+    out = node.update(6.1, STATE)
+    assert node.mode == Mode.OFFBOARD and out.command == pytest.approx((-0.5, 0.1))
+    texts = [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
+    assert texts and "OFFBOARD" in texts[0]
+    assert node.counters.failsafe_events == 1  # one excursion out of OFFBOARD
+
+
+def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
+    p = FirmwareParams()
+    node = FirmwareNode(6, p, Home())
+    a_v, alpha = 0.8123456789, -0.3217654321
+    frame = encode_setpoint(6, a_v, alpha, 0.1, p)
+    msg = MavCodec(0, 0).parse(frame)[0]
+    assert msg.target_system == 6 and msg.get_srcSystem() == 1
+    assert msg.thrust == pytest.approx(0.5 + a_v / 3.0, rel=1e-6)
+    assert msg.body_roll_rate == pytest.approx(0.1 + alpha * 0.5, rel=1e-6)
+    node.receive_companion(frame, 0.0)
+    cmd = node.update(0.0, STATE).command
+    assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
+    # After one decision step without a new setpoint the inner loop tracks the roll rate.
+    cmd_late = node.update(0.6, STATE).command
+    assert cmd_late[0] == pytest.approx(a_v, rel=1e-6)
+    assert cmd_late[1] == pytest.approx(p.k_rate_hz * (msg.body_roll_rate - STATE[5]), rel=1e-5)
+
+
+def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:
+    p = FirmwareParams()
+    node = FirmwareNode(2, p, Home())
+    node.receive_companion(encode_setpoint(2, 3.0, -1.0, 0.0, p), 0.0)  # 2x the limits
+    assert node.update(0.0, STATE).command == (p.a_v_max_mps2, -p.alpha_phi_max_radps2)
+    for bad in (math.nan, math.inf, -math.inf, 1e6):
+        node.receive_companion(encode_setpoint(2, bad, 0.0, 0.0, p), 0.1)
+        node.receive_companion(encode_setpoint(2, 0.0, bad, 0.0, p), 0.1)
+    assert node.counters.rejected_setpoints == 8
+    assert node.update(0.1, STATE).command == (p.a_v_max_mps2, -p.alpha_phi_max_radps2)
+
+
+def test_uplink_state_round_trip_and_hop_in_envelope() -> None:
+    state = np.array([-123.456, 789.012, -2.9, -0.55, 22.5, -0.3])
+    sysid, back, time_s = decode_state(encode_state(5, state, 12.5))
+    assert sysid == 5 and time_s == 12.5
+    np.testing.assert_allclose(back, state, rtol=1e-6, atol=1e-5)
+    node = FirmwareNode(3, FirmwareParams(), Home())
+    node.receive_air(pack_air(AirPacket(0, None, 0, encode_setpoint(5, 0, 0, 0,
+                                                                    node.params))), 0, 0.0)
+    pkt = node.update(0.0, state).air[0]
+    assert unpack_air(pack_air(pkt)) == pkt
+    assert pkt.next_hop == 0 and pkt.hop == 1 and pkt.src_node == 2
+    sysid, back, _ = decode_state(pkt.payload)
+    assert sysid == 3
+    np.testing.assert_allclose(back, state, rtol=1e-6, atol=1e-5)
+
+
+def test_setpoint_from_plain_roll_rate_and_thrust() -> None:
+    p = FirmwareParams()
+    node = FirmwareNode(2, p, Home())
+    msg = setpoint_message(2, 0.0, 0.0, 0.0, p)
+    msg.q = [1.0, 0.0, 0.0, 0.0]  # no exact form: fly thrust and roll rate
+    msg.thrust, msg.body_roll_rate = 0.75, 0.2
+    node.receive_gcs(MavCodec(255, 190).encode(msg), 0.0)
+    a_v, alpha = node.update(0.0, STATE).command
+    assert a_v == pytest.approx((0.75 - 0.5) * 2 * p.a_v_max_mps2)
+    assert alpha == pytest.approx(min(p.k_rate_hz * (0.2 - STATE[5]), p.alpha_phi_max_radps2))
+
+
+def test_pymavlink_ground_station_over_udp_gets_params() -> None:
+    """A stock mavutil GCS: it hears MAVLink 2 heartbeats, switches to v2, lists params."""
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    port = gcs.port.getsockname()[1]
+    node = FirmwareNode(3, FirmwareParams(), Home())
+    with open_link(f"udpout:127.0.0.1:{port}") as link:
+        try:
+            for frame in node.update(0.0, STATE).gcs:
+                link.send(frame)
+            hb = gcs.wait_heartbeat(timeout=5)
+            assert hb is not None and hb.get_srcSystem() == 3
+            gcs.target_system, gcs.target_component = 3, 1
+            gcs.mav.param_request_list_send(3, 1)
+            node.receive_gcs(link.recv(5.0), 0.1)
+            for frame in node.flush(0.1).gcs:
+                link.send(frame)
+            names = set()
+            while len(names) < len(PARAM_ORDER):
+                msg = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+                assert msg is not None, f"only got {sorted(names)}"
+                names.add(msg.param_id)
+            assert names == set(PARAM_ORDER)
+            assert node.counters.parse.mavlink1 == 0  # the GCS switched to MAVLink 2
+            with pytest.raises(LinkTimeout):
+                link.recv(0.01)
+        finally:
+            gcs.close()

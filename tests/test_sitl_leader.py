@@ -1,0 +1,83 @@
+"""The leader process: torch-free deployable runtime, and its view of the swarm."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from leader_brain.controllers import make_controller
+from leader_brain.leader_process import UNHEARD_AGE_S, LeaderBrain, LeaderConfig, make_act
+from leader_brain.mission import Mission
+from leader_brain.observation import OBS_DIM, build_observation
+from leader_brain.policy_file import save_policy_arrays
+from leader_brain.policy_runtime import load_policy
+from swarm_sitl.config import load_scenario
+
+
+def test_leader_process_imports_neither_torch_nor_swarm_sitl() -> None:
+    code = ("import sys, leader_brain.leader_process as lp, leader_brain.policy_runtime, "
+            "leader_brain.controllers; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'swarm_sitl'));"
+            "print(bad); sys.exit(1 if bad else 0)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+def _brain() -> LeaderBrain:
+    mission = Mission.from_scenario(load_scenario("keep"))
+    return LeaderBrain(mission, (200.0, 400.0, 40.0), (0.0, 0.0, 0.0), np.pi / 2,
+                       make_controller("slot", mission))
+
+
+def test_leader_commands_only_heard_uavs_and_keeps_flying_a_lost_one() -> None:
+    brain = _brain()
+    state = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
+    assert brain.decide() == []  # no own state yet: nothing to decide on
+    brain.on_state(1, state, 10.0)
+    brain.on_state(2, state + [-17.0, 10.0, 0, 0, 0, 0], 10.0)
+    sent = {sysid for sysid, _ in brain.decide()}
+    assert sent == {1, 2}
+    view = brain.view()
+    assert view.age_s[0, 0] == 0.0 and np.all(view.age_s[0, 1:] == UNHEARD_AGE_S)
+    brain.on_state(1, state, 12.0)  # follower 2 not heard for 2 s: still commanded
+    assert {sysid for sysid, _ in brain.decide()} == {1, 2}
+    assert brain.view().age_s[0, 0] == 2.0
+
+
+def test_older_or_broken_states_are_ignored() -> None:
+    brain = _brain()
+    state = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
+    brain.on_state(1, state, 5.0)
+    brain.on_state(1, state + 1.0, 4.0)
+    brain.on_state(1, state * np.nan, 6.0)
+    brain.on_state(9, state, 6.0)
+    assert np.array_equal(brain.states[0], state) and brain.stamp_s[0] == 5.0
+
+
+def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    obs_dim, hidden = OBS_DIM, 8
+    arrays = {"body.0.w": rng.normal(size=(hidden, obs_dim)), "body.0.b": np.zeros(hidden),
+              "body.1.w": rng.normal(size=(12, hidden)) * 3, "body.1.b": np.zeros(12),
+              "norm.mean": np.zeros(obs_dim), "norm.var": np.ones(obs_dim)}
+    mission = Mission.from_scenario(load_scenario("keep"))
+    path = save_policy_arrays(tmp_path / "pol", arrays, "mlp", "clip",
+                              (mission.a_v_max_mps2, mission.alpha_phi_max_radps2),
+                              {"algo": "test", "task": "keep"})
+    cfg = LeaderConfig(mission={}, target=(200.0, 400.0, 40.0), obstacle=(0.0, 0.0, 0.0),
+                       ref_heading_rad=np.pi / 2, companion_url="udpout:127.0.0.1:9",
+                       policy=str(path))
+    act = make_act(cfg, mission)
+    brain = LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad, act)
+    state = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
+    for sysid in range(1, 7):
+        brain.on_state(sysid, state + [3.0 * sysid, 0, 0, 0, 0, 0], 1.0)
+    out = act(brain.view())
+    assert out.shape == (1, 6, 2)
+    assert np.all(np.abs(out[..., 0]) <= mission.a_v_max_mps2 + 1e-9)
+    assert np.all(np.abs(out[..., 1]) <= mission.alpha_phi_max_radps2 + 1e-9)
+    expected = load_policy(path).act_physical(build_observation(brain.view(), mission))
+    assert np.array_equal(out, expected)

@@ -1,0 +1,115 @@
+"""Lockstep SITL flights: determinism, parity with the env rollout, summary and tlog."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leader_brain.cli import main
+from leader_brain.controllers import make_controller
+from leader_brain.sim import OUTCOMES, FormationCore
+from leader_brain.sitl_run import FlightSpec, fly
+from swarm_sitl.config import load_scenario
+from swarm_sitl.summary import SUMMARY_KEYS
+
+SEED = 3
+WALL_KEYS = ("wall_time_s", "realtime_factor")
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory: pytest.TempPathFactory) -> list:
+    """The same seeded lockstep flight, twice, with the GCS pointed at a dead port."""
+    out = []
+    for run in ("a", "b"):
+        spec = FlightSpec(scenario=load_scenario("keep"), seed=SEED, controller="slot",
+                          gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path_factory.mktemp(run))
+        flight = fly(spec)
+        assert flight.result.ok, flight.result.message
+        out.append(flight)
+    return out
+
+
+def env_rollout(seed: int) -> tuple[np.ndarray, str]:
+    """The env core flying the same controller: tracks (steps + 1, 6, 6) and outcome."""
+    sc = load_scenario("keep")
+    core = FormationCore(sc, 1)
+    core.reset(seed=seed)
+    ctl = make_controller("slot", core.mission)
+    tracks = [core.state[0].copy()]
+    for _ in range(sc.max_steps):
+        res = core.step(ctl(core.view()))
+        tracks.append(core.state[0].copy())
+        if res.terminated[0] or res.truncated[0]:
+            break
+    return np.stack(tracks), OUTCOMES[int(res.outcome[0])]
+
+
+def test_same_seed_gives_the_same_flight(flights: list) -> None:
+    a, b = flights
+    assert np.array_equal(np.load(a.tracks_path), np.load(b.tracks_path))
+    strip = lambda s: {k: v for k, v in s.items() if k not in WALL_KEYS}  # noqa: E731
+    assert strip(a.summary) == strip(b.summary)
+
+
+def test_flight_matches_the_env_rollout(flights: list) -> None:
+    """Identical: start state, noise, step count, outcome. Positions within 1 mm (float32
+    on the MAVLink wire is the only difference), headings within 1e-4 rad."""
+    sitl = np.load(flights[0].tracks_path)
+    env, outcome = env_rollout(SEED)
+    assert sitl.shape == env.shape
+    assert flights[0].summary["outcome"] == outcome
+    assert np.array_equal(sitl[0], env[0])
+    assert np.abs(sitl[..., :2] - env[..., :2]).max() < 1e-3
+    dpsi = np.angle(np.exp(1j * (sitl[..., 2] - env[..., 2])))
+    assert np.abs(dpsi).max() < 1e-4
+
+
+def test_summary_has_the_required_fields(flights: list) -> None:
+    s = flights[0].summary
+    assert set(SUMMARY_KEYS) <= set(s)
+    assert s["reached_target"] is True and s["outcome"] == "success"
+    assert s["collisions"] == 0 and s["comm_failures"] == 0
+    assert s["transmissions"] > 0 and s["bad_packets"] == 0
+    assert s["sim_time_s"] == pytest.approx(s["steps"] * 0.5)
+    assert s["vehicles_reporting"] == 6
+
+
+def test_tlog_is_readable_by_mavlogdump(flights: list) -> None:
+    tool = Path(sys.executable).with_name("mavlogdump.py")
+    out = subprocess.run([sys.executable, str(tool), "--types", "GLOBAL_POSITION_INT",
+                          str(flights[0].tlog_path)], capture_output=True, text=True,
+                         check=True, timeout=60).stdout
+    lines = [line for line in out.splitlines() if "GLOBAL_POSITION_INT" in line]
+    assert len(lines) > 6 * flights[0].summary["steps"] // 2
+    # six distinct vehicles: mavlogdump prints no sysid, so count distinct start positions
+    firsts = {line.split("lat : ")[1].split(",")[0] for line in lines[:12]}
+    assert len(firsts) >= 6
+
+
+def test_monitor_replays_the_tlog_one_row_per_vehicle(flights: list, capsys) -> None:
+    assert main(["monitor", "--link", str(flights[0].tlog_path), "--once", "--speed", "0"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()
+            if line.strip()[:1].isdigit()]
+    assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
+    assert rows[0][1] == "leader" and all(r[1] == "follower" for r in rows[1:])
+    assert all(r[2] == "OFFBOARD" for r in rows)
+    hops = [int(r[7]) for r in rows]
+    assert hops[0] == 0 and all(1 <= h <= 2 for h in hops[1:])
+    # the leader ends inside the target circle, as the summary says
+    leader = json.loads((flights[0].log_dir / "leader.json").read_text())
+    x, y = float(rows[0][3]), float(rows[0][4])
+    assert np.hypot(x - leader["target"][0], y - leader["target"][1]) <= leader["target"][2] + 1
+
+
+def test_sitl_command_rejects_bad_input_in_one_line(capsys) -> None:
+    for argv in (["sitl", "--speedup", "0"], ["sitl", "--duration", "-3"],
+                 ["sitl", "--set", "comm.nope=1"], ["sitl", "--policy", "/no/such/policy"],
+                 ["sitl", "--gcs", "tcp:1.2.3.4:5"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("swarm sitl: error:")

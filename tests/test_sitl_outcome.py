@@ -1,0 +1,23 @@
+"""The pilot the demo flies reaches the target in SITL on at least 9 of 10 seeds."""
+
+from __future__ import annotations
+
+import pytest
+
+from leader_brain.sitl_run import FlightSpec, default_pilot, fly
+from swarm_sitl.config import load_scenario
+
+
+@pytest.mark.slow
+def test_default_pilot_reaches_target_without_collision_or_disconnection(tmp_path) -> None:
+    policy, controller = default_pilot(None, None)
+    good, outcomes = 0, []
+    for seed in range(10):
+        flight = fly(FlightSpec(scenario=load_scenario("keep"), seed=seed, policy=policy,
+                                controller=controller, gcs_url="udpout:127.0.0.1:9",
+                                log_dir=tmp_path / f"seed{seed}"))
+        assert flight.result.ok, flight.result.message
+        s = flight.summary
+        outcomes.append(s["outcome"])
+        good += s["reached_target"] and s["collisions"] == 0 and s["comm_failures"] == 0
+    assert good >= 9, outcomes
