@@ -9,14 +9,22 @@ Three figures from one invocation:
   writing a SET_ATTITUDE_TARGET to the addressed follower's process receiving it from the
   radio, split into one hop and relayed (two or more hops); the clock is
   ``time.monotonic_ns`` (system-wide on Linux); targets median < 1 ms, p99 < 5 ms;
-* the peer: the in-process env core (``leader_brain.sim.FormationCore``, one episode, same
-  scenario, seed and controller) stepping the same flight, as a realtime factor.
+* the peers: the in-process env core (``leader_brain.sim.FormationCore``, one episode, same
+  scenario, seed and controller) stepping the same flight, as a realtime factor; and the
+  machine's floor for the transit figure, the one-way time (half the round trip) of a bare
+  UDP ping between two Python processes on loopback, measured in the same run. A setpoint
+  crosses three such process hops to a one-hop follower (leader, leader's vehicle, radio,
+  follower) and five to a relayed one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import select
+import socket
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -72,6 +80,45 @@ def env_realtime_factor(seed: int, controller: str) -> dict:
             "realtime_factor": steps * sc.model.dt_s / wall}
 
 
+_ECHO = """
+import socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+sys.stdout.write(str(s.getsockname()[1]) + "\\n")
+sys.stdout.flush()
+while True:
+    data, addr = s.recvfrom(64)
+    if data == b"stop":
+        break
+    s.sendto(data, addr)
+"""
+
+
+def loopback_floor(pings: int = 300, gap_s: float = 0.003) -> dict:
+    """One-way UDP time between two Python processes: half the ping round trip, in ms."""
+    echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        port = int(echo.stdout.readline())  # type: ignore[union-attr]
+        one_way = []
+        for _ in range(pings):
+            t0 = time.monotonic_ns()
+            sock.sendto(b"ping", ("127.0.0.1", port))
+            if not select.select([sock], [], [], 1.0)[0]:
+                raise RuntimeError("loopback echo process did not answer within 1 s")
+            sock.recvfrom(64)
+            one_way.append((time.monotonic_ns() - t0) / 2e6)
+            time.sleep(gap_s)
+        sock.sendto(b"stop", ("127.0.0.1", port))
+        echo.wait(5)
+    finally:
+        sock.close()
+        if echo.poll() is None:
+            echo.kill()
+            echo.wait()
+    return _stats(one_way)
+
+
 def transit_times(log_dir: Path) -> dict[str, list[float]]:
     """Setpoint transit times in ms, by 'one_hop' / 'relayed', from a transit-logged run."""
     sent = json.loads((log_dir / "transit_leader.json").read_text())
@@ -125,6 +172,7 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
             raise RuntimeError(f"realtime flight failed: {flight.result.message}")
         transit = transit_times(rt_dir)
     env = [env_realtime_factor(r["seed"], args.controller) for r in lockstep]
+    floor = loopback_floor()
     factor = float(np.median([r["realtime_factor"] for r in lockstep]))
     one, relayed = _stats(transit["one_hop"]), _stats(transit["relayed"])
     return {
@@ -135,7 +183,7 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
             np.median([e["realtime_factor"] for e in env]))},
         "realtime_transit": {
             "speedup": args.rt_speedup, "sim_duration_s": args.rt_duration, "latency_s": 0.0,
-            "one_hop": one, "relayed": relayed,
+            "one_hop": one, "relayed": relayed, "loopback_one_way_floor": floor,
             "target_median_ms": MEDIAN_TARGET_MS, "target_p99_ms": P99_TARGET_MS,
             "meets_target": all(st["count"] > 0 and st["median_ms"] < MEDIAN_TARGET_MS
                                 and st["p99_ms"] < P99_TARGET_MS for st in (one, relayed)),
@@ -162,6 +210,9 @@ def format_bench_sitl(result: dict) -> str:
                          f"p99 {st['p99_ms']:.3f} ms  max {st['max_ms']:.3f} ms")
         else:
             lines.append(f"    {name:8s} no samples")
+    fl = rt["loopback_one_way_floor"]
+    lines.append(f"    floor: bare UDP one-way between two processes, median {fl['median_ms']:.3f}"
+                 f" ms, p99 {fl['p99_ms']:.3f} ms (one hop crosses 3 such, relayed 5)")
     lines.append(f"    targets: median < {rt['target_median_ms']:g} ms, p99 < "
                  f"{rt['target_p99_ms']:g} ms  {'OK' if rt['meets_target'] else 'MISSED'}")
     return "\n".join(lines)

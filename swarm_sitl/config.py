@@ -63,7 +63,8 @@ class ModelConfig:
         _require(0 < self.phi_max_deg < 90, "model.phi_max_deg", "must be in (0, 90)")
         for name in ("w_max_degps", "a_v_max_mps2", "alpha_phi_max_radps2", "g_mps2"):
             _require(getattr(self, name) > 0, f"model.{name}", "must be > 0")
-        _require(self.dtype in DTYPES, "model.dtype", f"must be one of {DTYPES}, got {self.dtype!r}")
+        _require(self.dtype in DTYPES, "model.dtype",
+                 f"must be one of {DTYPES}, got {self.dtype!r}")
 
     @property
     def phi_max_rad(self) -> float:

@@ -73,30 +73,32 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
     ex, ey, epsi, ephi = np.ascontiguousarray(np.moveaxis(np.asarray(eta, dtype=dtype), -1, 0)) * h
     gh = dtype.type(p.g_mps2) * h
     tmp = np.empty_like(x)
+    vh = np.empty_like(x)
     for _ in range(p.substeps):
         np.clip(v + dv, p.v_min_mps, p.v_max_mps, out=v)
         np.clip(w + dw, -p.w_max_radps, p.w_max_radps, out=w)
         np.multiply(w, h, out=tmp)
         tmp += phi
         tmp += ephi
-        # Roll stops at its limit, and the rate that pushed it there stops too.
-        w[((tmp > p.phi_max_rad) & (w > 0)) | ((tmp < -p.phi_max_rad) & (w < 0))] = 0.0
         np.clip(tmp, -p.phi_max_rad, p.phi_max_rad, out=phi)
+        # Roll stops at its limit, and the rate that pushed it there stops too.
+        if (tmp != phi).any():
+            w[(tmp != phi) & (w * tmp > 0)] = 0.0
         np.tan(phi, out=tmp)
         tmp *= gh
         tmp /= v
         psi -= tmp
         psi += epsi
+        np.multiply(v, h, out=vh)
         np.cos(psi, out=tmp)
-        tmp *= v
-        tmp *= h
+        tmp *= vh
         x += tmp
-        x += ex
         np.sin(psi, out=tmp)
-        tmp *= v
-        tmp *= h
+        tmp *= vh
         y += tmp
-        y += ey
+    # The drift rates are constant over the step, so they integrate exactly outside the loop.
+    x += ex * p.substeps
+    y += ey * p.substeps
     np.mod(psi + np.pi, 2 * np.pi, out=psi)
     psi -= np.pi
     return np.stack(comp, axis=-1)

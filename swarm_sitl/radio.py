@@ -13,8 +13,7 @@ Clocks (``swarm_sitl.clock``):
   same simulation time until no packet is in flight, then asks the leader's vehicle to
   consult the leader process (``decide``) and delivers the downlink the same way. Nothing
   advances until every addressed process has answered, so the flight depends only on the
-  seed. Messages take no simulation time; a configured latency delays a packet to the first
-  later step at or after its due time.
+  seed. Messages take no simulation time (as in the env); radio latency needs ``realtime``.
 * ``realtime``: packets are forwarded as they arrive (after ``latency_s`` of wall time
   scaled by the speed-up) and the flight is judged at each decision instant from the latest
   reported positions.
@@ -67,23 +66,26 @@ class Medium:
         self.packets_dropped = 0
         self.bad_packets = 0
 
-    def receivers(self, sender: int, packet: bytes, pos_m: np.ndarray) -> list[int]:
-        """Nodes that hear ``packet`` sent by ``sender`` with positions ``(6, 2)``."""
+    def in_range(self, sender: int, pos_m: np.ndarray) -> list[int]:
+        """Nodes closer than d_com to ``sender`` (positions ``(6, 2)``), in index order."""
+        # Plain floats: for six nodes this is several times faster than numpy, and every
+        # microsecond here is on the realtime transit path.
+        sx, sy = float(pos_m[sender, 0]), float(pos_m[sender, 1])
+        return [n for n in range(NUM_UAVS) if n != sender
+                and math.hypot(float(pos_m[n, 0]) - sx, float(pos_m[n, 1]) - sy) < self.d_com_m]
+
+    def receivers(self, sender: int, packet: bytes, reach: list[int]) -> list[int]:
+        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses."""
         self.transmissions += 1
         try:
             next_hop = unpack_air(packet).next_hop
         except ValueError:
             self.bad_packets += 1
             next_hop = None
-        d = np.hypot(pos_m[:, 0] - pos_m[sender, 0], pos_m[:, 1] - pos_m[sender, 1])
-        out = []
-        for node in range(NUM_UAVS):
-            if node == sender or not d[node] < self.d_com_m:
-                continue
-            if self.loss_prob > 0 and self.rng.random() < self.loss_prob:
-                self.losses += 1
-                continue
-            out.append(node)
+        out = reach
+        if self.loss_prob > 0:
+            out = [n for n in reach if self.rng.random() >= self.loss_prob]
+            self.losses += len(reach) - len(out)
         self.deliveries += len(out)
         if next_hop is not None and next_hop not in out:
             self.packets_dropped += 1
@@ -175,12 +177,8 @@ class Radio:
                 self.states[node] = msg.state
         self.pos_m = self.states[:, :2].copy()
 
-    def _exchange(self, pending: list[tuple[int, bytes]], tick: int, now_s: float,
-                  delayed: list[tuple[int, int, int, bytes]]) -> None:
-        """Deliver air traffic in rounds until nothing is in flight (latency: later steps)."""
-        due_ticks = 0
-        if self.cfg.latency_s > 0:
-            due_ticks = max(1, math.ceil(self.cfg.latency_s / self.cfg.dt_s - 1e-9))
+    def _exchange(self, pending: list[tuple[int, bytes]], tick: int, now_s: float) -> None:
+        """Deliver air traffic in rounds until nothing is in flight."""
         rounds = 0
         while pending:
             rounds += 1
@@ -189,22 +187,12 @@ class Radio:
                                  f"at step {tick}")
             inbox: dict[int, list[tuple[int, bytes]]] = {}
             for sender, packet in pending:
-                for node in self.medium.receivers(sender, packet, self.pos_m):
-                    if due_ticks:
-                        delayed.append((tick + due_ticks, len(delayed), node,
-                                        wire.air_msg(sender, [packet])))
-                    else:
-                        inbox.setdefault(node, []).append((sender, packet))
+                reach = self.medium.in_range(sender, self.pos_m)
+                for node in self.medium.receivers(sender, packet, reach):
+                    inbox.setdefault(node, []).append((sender, packet))
             requests = {n: wire.round_msg(tick, now_s, False, pk) for n, pk in inbox.items()}
             replies = self._rpc(requests, tick)
             pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
-
-    def _due(self, delayed: list[tuple[int, int, int, bytes]], tick: int
-             ) -> list[tuple[int, bytes]]:
-        """Latency: pop packets due by ``tick`` as (sender, packet) per receiver order."""
-        now = sorted(d for d in delayed if d[0] <= tick)
-        delayed[:] = [d for d in delayed if d[0] > tick]
-        return [(d[2], d[3]) for d in now]
 
     def run_lockstep(self) -> int:
         """Fly the whole run as the lockstep clock; returns the number of steps flown.
@@ -212,7 +200,6 @@ class Radio:
         Tick j runs at firmware time ``j * dt``; the flight's step k is ``j - warmup_ticks``.
         """
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
-        delayed: list[tuple[int, int, int, bytes]] = []
         for tick in range(warmup + self.cfg.max_ticks + 1):
             now_s, k = tick * dt, tick - warmup
             replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
@@ -222,18 +209,11 @@ class Radio:
             if k == self.cfg.max_ticks:
                 self.judge.time_out()
                 break
-            late: dict[int, list[tuple[int, bytes]]] = {}
-            for node, msg in self._due(delayed, tick):
-                late.setdefault(node, []).append(wire.decode(msg).packets[0])
-            if late:
-                rep = self._rpc({n: wire.round_msg(tick, now_s, False, p)
-                                 for n, p in late.items()}, tick)
-                replies.update(rep)
             pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
-            self._exchange(pending, tick, now_s, delayed)
+            self._exchange(pending, tick, now_s)
             if k >= 0:
                 replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
-                self._exchange([(0, p) for _, p in replies[0].packets], tick, now_s, delayed)
+                self._exchange([(0, p) for _, p in replies[0].packets], tick, now_s)
         return self.judge.steps
 
     # ---------------------------------------------------------------- realtime
@@ -276,8 +256,9 @@ class Radio:
                  seq: int) -> int:
         """Realtime: deliver one node's simultaneous packets, one datagram per receiver."""
         inbox: dict[int, list[tuple[int, bytes]]] = {}
+        reach = self.medium.in_range(msg.node, self.pos_m)
         for sender, packet in msg.packets:
-            for node in self.medium.receivers(sender, packet, self.pos_m):
+            for node in self.medium.receivers(sender, packet, reach):
                 inbox.setdefault(node, []).append((sender, packet))
         for node, packets in inbox.items():
             out = wire.air_msg(msg.node, [p for _, p in packets])

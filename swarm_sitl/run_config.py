@@ -44,7 +44,7 @@ class RunConfig:
     log_dir: str
     summary_path: str
     latency_s: float = 0.0
-    """radio latency per air packet (realtime: exact; lockstep: rounded up to whole ticks)"""
+    """radio latency per air packet, realtime only (lockstep delivers within the step)"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
     warmup_ticks: int = 2
@@ -69,6 +69,9 @@ class RunConfig:
                                  "setpoint failsafe does not trip before the first decision")
         if self.latency_s < 0:
             raise RunConfigError(f"radio latency must be >= 0, got {self.latency_s}")
+        if self.latency_s > 0 and self.clock != "realtime":
+            raise RunConfigError("radio latency needs --clock realtime (lockstep delivers every "
+                                 "packet within its decision step, as the env does)")
 
     def load_scenario(self) -> Scenario:
         """The run's scenario as a validated dataclass."""

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from swarm_sitl.config import NUM_UAVS, Scenario
-from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, V, W, X, Y, NoiseParams
+from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
 
 
 class EpisodeSetup(NamedTuple):

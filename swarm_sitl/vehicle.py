@@ -32,7 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-from follower_firmware.link import Link, LinkTimeout, MavCodec, TlogWriter, mavlink, open_link
+from follower_firmware.link import (
+    Link,
+    LinkTimeout,
+    MavCodec,
+    TlogWriter,
+    frame_length,
+    mavlink,
+    open_link,
+)
 from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, unpack_air
 from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import FirmwareParams, Home
@@ -47,6 +55,12 @@ NUM_UAVS = 6
 HELLO_PERIOD_S = 0.2
 IDLE_LIMIT_S = 60.0
 """wall seconds without any word from the radio before the vehicle gives up"""
+
+
+def _single_frame_of(data: bytes, msgid: int) -> bool:
+    """Whether a datagram is exactly one MAVLink 2 frame of ``msgid`` (header check only)."""
+    return (len(data) >= 10 and data[0] == 0xFD and frame_length(data) == len(data)
+            and int.from_bytes(data[7:10], "little") == msgid)
 
 
 class VehicleError(RuntimeError):
@@ -239,19 +253,19 @@ class Vehicle:
             except LinkTimeout as exc:
                 raise VehicleError(f"the leader process did not answer at t={now_s:.1f} s "
                                    f"within {self.cfg.reply_timeout_s:.0f} s") from exc
-            msgs = self.companion_codec.parse(data)
-            if any(m.get_type() == "SYSTEM_TIME" and m.time_boot_ms == marker.time_boot_ms
-                   for m in msgs):
+            if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME) and any(
+                    m.time_boot_ms == marker.time_boot_ms
+                    for m in self.companion_codec.parse(data)):
                 return  # the end marker is for the exchange, not for the firmware
-            self.companion_in(data, msgs, now_s)
+            self.companion_in(data, now_s)
 
-    def companion_in(self, data: bytes, msgs: list, now_s: float) -> None:
+    def companion_in(self, data: bytes, now_s: float) -> None:
         """Give the firmware a companion datagram, except the companion's own heartbeats.
 
         The host tracks the companion's liveness; leaving its heartbeats (whose number
         depends on start-up timing) out of the firmware keeps lockstep counters exact.
         """
-        if msgs and all(m.get_type() == "HEARTBEAT" for m in msgs):
+        if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_HEARTBEAT):
             self.companion_heartbeats += 1
             return
         self.fw.receive_companion(data, now_s)
@@ -317,8 +331,7 @@ class Vehicle:
                     if msg.kind == wire.AIR:
                         self.hear(msg.packets, now_s)
                 elif src is self.companion:
-                    data = self.companion.recv(0.0)
-                    self.companion_in(data, self.companion_codec.parse(data), now_s)
+                    self.companion_in(self.companion.recv(0.0), now_s)
                 else:
                     self.poll_gcs(now_s)
             if ready:

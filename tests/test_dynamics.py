@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm_sitl.config import ModelConfig
-from swarm_sitl.dynamics import PHI, PSI, V, W, X, Y, ModelParams, step
+from swarm_sitl.dynamics import PHI, PSI, ModelParams, V, W, X, Y, step
 
 P = ModelParams.from_config(ModelConfig())
 

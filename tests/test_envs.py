@@ -84,7 +84,7 @@ def test_nan_action_raises_and_out_of_range_is_clipped() -> None:
 def test_autoreset_same_step_reports_final_obs_and_episode_stats() -> None:
     env = FormationVectorEnv(num_envs=4, overrides=["max_steps=5"])
     env.reset(seed=0)
-    for k in range(5):
+    for _ in range(5):
         obs, _, term, trunc, info = env.step(np.zeros((4, 12), dtype=np.float32))
     assert trunc.all() and not term.any()
     assert info["_final_obs"].all()

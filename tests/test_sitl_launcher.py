@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -58,3 +60,33 @@ def test_ctrl_c_stops_every_child(tmp_path) -> None:
     with pytest.raises(KeyboardInterrupt):
         fly(spec, on_tick=interrupt)
     assert all(_gone(pid) for pid in pids.values()), pids
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_children_die_with_a_killed_launcher(tmp_path) -> None:
+    """Even SIGKILL of ``swarm sitl`` itself (no cleanup code runs) leaves no orphans."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "leader_brain.cli", "sitl", "--clock", "realtime",
+         "--duration", "60", "--controller", "slot", "--gcs", "udpout:127.0.0.1:9",
+         "--log-dir", str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children: list[int] = []
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and len(children) < 8:
+        time.sleep(0.2)
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as fh:
+            children = [int(p) for p in fh.read().split()]
+    assert len(children) == 8
+    time.sleep(1.0)
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_running(p) for p in children):
+        time.sleep(0.1)
+    assert not any(_running(p) for p in children)

@@ -31,6 +31,7 @@ class FormationEnv(gym.Env):
         self.core = FormationCore(self.scenario, 1)
         self.observation_space = observation_space()
         self.action_space = action_space()
+        self._started = False
 
     def _obs(self) -> np.ndarray:
         return build_observation(self.core.view(), self.core.mission)[0]
@@ -39,9 +40,10 @@ class FormationEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; randomness comes only from ``seed``."""
         super().reset(seed=seed)
-        if seed is None and not hasattr(self, "_seeded"):
-            seed = int(self.np_random.integers(2**31))
-        self._seeded = True
+        if seed is None and not self._started:
+            # Unseeded first reset: draw a seed from gymnasium's own entropy-seeded generator.
+            seed = int(self.np_random.integers(2**63))
+        self._started = True
         self.core.reset(seed=seed)
         return self._obs(), {}
 
