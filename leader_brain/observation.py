@@ -45,33 +45,40 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     """Normalized observation ``(N, OBS_DIM)`` float32 from the leader's view."""
     own, fol = view.own, view.followers
+    n = own.shape[0]
+    out = np.empty((n, OBS_DIM), dtype=np.float32)
+    lead = out[:, :LEADER_FEATURES]
+    per = out[:, LEADER_FEATURES:].reshape(n, NUM_FOLLOWERS, FOLLOWER_FEATURES)
+
     lx, ly, lpsi, lphi, lv, lw = (own[:, k] for k in range(6))
     lc, ls = np.cos(lpsi), np.sin(lpsi)
     tf, tl = _to_frame(view.target[:, 0] - lx, view.target[:, 1] - ly, lc, ls)
-    tdist = np.hypot(tf, tl) - view.target[:, 2]
     of, ol = _to_frame(view.obstacle[:, 0] - lx, view.obstacle[:, 1] - ly, lc, ls)
     has_obs = view.obstacle[:, 2] > 0
-    leader = np.stack([
-        tf / _TARGET_SCALE_M, tl / _TARGET_SCALE_M, tdist / _TARGET_SCALE_M,
-        lphi / mission.phi_max_rad, lw / mission.w_max_radps,
-        (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS,
-        np.where(has_obs, of / _OBS_SCALE_M, 0.0), np.where(has_obs, ol / _OBS_SCALE_M, 0.0),
-        view.obstacle[:, 2] / _OBS_SCALE_M,
-    ], axis=-1)
+    lead[:, 0] = tf / _TARGET_SCALE_M
+    lead[:, 1] = tl / _TARGET_SCALE_M
+    lead[:, 2] = (np.hypot(tf, tl) - view.target[:, 2]) / _TARGET_SCALE_M
+    lead[:, 3] = lphi / mission.phi_max_rad
+    lead[:, 4] = lw / mission.w_max_radps
+    lead[:, 5] = (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS
+    lead[:, 6] = np.where(has_obs, of / _OBS_SCALE_M, 0.0)
+    lead[:, 7] = np.where(has_obs, ol / _OBS_SCALE_M, 0.0)
+    lead[:, 8] = view.obstacle[:, 2] / _OBS_SCALE_M
 
-    bearing = np.asarray(mission.slot_bearing_rad)
-    length = np.asarray(mission.slot_length_m)
-    slots = slot_positions(view, bearing, length)
+    slots = slot_positions(view, np.asarray(mission.slot_bearing_rad),
+                           np.asarray(mission.slot_length_m))
     fx, fy, fpsi, fphi, fv, fw = (fol[..., k] for k in range(6))
     fc, fs = np.cos(fpsi), np.sin(fpsi)
     ef, el = _to_frame(slots[..., 0] - fx, slots[..., 1] - fy, fc, fs)
     rvf, rvl = _to_frame((lv * lc)[:, None] - fv * fc, (lv * ls)[:, None] - fv * fs, fc, fs)
-    dist_leader = np.hypot(fx - lx[:, None], fy - ly[:, None])
-    follower = np.stack([
-        ef / _SLOT_SCALE_M, el / _SLOT_SCALE_M, rvf / _VEL_SCALE_MPS, rvl / _VEL_SCALE_MPS,
-        fphi / mission.phi_max_rad, fw / mission.w_max_radps,
-        (fv - lv[:, None]) / _VEL_SCALE_MPS, _wrap(fpsi - lpsi[:, None]) / np.pi,
-        dist_leader / mission.d_com_m, view.age_s,
-    ], axis=-1)
-    obs = np.concatenate([leader, follower.reshape(own.shape[0], -1)], axis=-1)
-    return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
+    per[..., 0] = ef / _SLOT_SCALE_M
+    per[..., 1] = el / _SLOT_SCALE_M
+    per[..., 2] = rvf / _VEL_SCALE_MPS
+    per[..., 3] = rvl / _VEL_SCALE_MPS
+    per[..., 4] = fphi / mission.phi_max_rad
+    per[..., 5] = fw / mission.w_max_radps
+    per[..., 6] = (fv - lv[:, None]) / _VEL_SCALE_MPS
+    per[..., 7] = _wrap(fpsi - lpsi[:, None]) / np.pi
+    per[..., 8] = np.hypot(fx - lx[:, None], fy - ly[:, None]) / mission.d_com_m
+    per[..., 9] = view.age_s
+    return np.clip(out, -OBS_CLIP, OBS_CLIP, out=out)
