@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import signal
 import sys
@@ -280,6 +281,9 @@ def main(argv: Iterable[str] | None = None) -> int:
     cfg = LeaderConfig.read(args.config)
     signal.signal(signal.SIGTERM, _stop)
     proc = LeaderProcess(cfg, open_link(cfg.companion_url))
+    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
+    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
+    gc.freeze()
     try:
         proc.hello()
         if cfg.clock == "lockstep":

@@ -81,6 +81,8 @@ class PPOConfig:
     """global gradient-norm clip, per network"""
     reward_scale: float = 0.1
     """rewards (both streams) are multiplied by this for learning; logs stay unscaled"""
+    lr_anneal: bool = False
+    """decay both learning rates linearly to 0 over the run's --steps (steadies the end)"""
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
@@ -320,6 +322,12 @@ class PPO:
             clipped = old + (pred - old).clamp(-self.cfg.value_clip, self.cfg.value_clip)
             loss = torch.maximum(loss, (clipped - ret).square())
         return 0.5 * loss.mean()
+
+    def set_lr_fraction(self, frac: float) -> None:
+        """Scale both learning rates to ``frac`` of their configured values."""
+        for opt, lr in ((self.opt_actor, self.cfg.lr_actor), (self.opt_critic, self.cfg.lr_critic)):
+            for group in opt.param_groups:
+                group["lr"] = lr * frac
 
     def update(self) -> UpdateStats:
         """PPO epochs over the collected rollout; then adapt epsilon or the KL penalty."""

@@ -27,7 +27,7 @@ class Preset:
 
 PRESETS = {
     "default-policy": Preset(
-        algo="ppo-exp", task="keep", steps=4_000_000, overrides=TRAIN_RANDOMIZATION,
+        algo="ppo-exp", task="keep", steps=3_000_000, overrides=TRAIN_RANDOMIZATION,
         ppo=(),
     ),
 }

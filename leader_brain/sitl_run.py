@@ -9,7 +9,6 @@ merged into ``run.tlog``, ``tracks.npy`` (true states per decision step) and the
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -93,7 +92,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     log_dir = Path(spec.log_dir) if spec.log_dir is not None else new_log_dir()
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
-    for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog"]:
+    for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
+                  *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
     ports = free_udp_ports(8)
@@ -114,7 +114,6 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         ref_heading_rad=float(setup.ref_heading_rad[0]),
         companion_url=f"udpout:{HOST}:{cfg.companion_port}", clock=spec.clock,
         speedup=spec.speedup, policy=policy, controller=controller,
-        reply_timeout_s=max(60.0, math.ceil(cfg.reply_timeout_s)),
         transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
     )
     leader_json = log_dir / "leader.json"
@@ -124,6 +123,10 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
     merge_tlogs(parts, tlog)
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
     pilot = f"policy {policy}" if policy is not None else f"controller {controller}"
+    summary = None
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        summary["pilot"] = pilot
+        summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)

@@ -43,8 +43,11 @@ METRIC_FIELDS = (
     "update", "env_steps", "wall_s", "steps_per_s", "episodes", "return_mean", "success",
     "collision", "comm_failure", "obstacle", "timeout", "formation_error_m", "policy_loss",
     "value_loss", "value_exp_loss", "entropy", "approx_kl", "clip_frac", "eps", "kl_beta",
-    "adv_exp_mean",
+    "adv_exp_mean", "val_success", "val_return",
 )
+VAL_SEED = 90_000
+"""validation seeds for picking the best policy: apart from training seeds (small) and from
+``swarm eval``'s default test seeds (20000)"""
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,9 @@ class TrainSpec:
     sb3: Any = None
     """``leader_brain.sb3_adapter.SB3Config`` for td3/ddpg"""
     checkpoint_every: int = 10
+    val_every: int = 25
+    """updates between validations of the deterministic policy (0: keep the last policy)"""
+    val_episodes: int = 200
     overrides: tuple[str, ...] = ()
     command: str = ""
     progress: bool = True
@@ -72,6 +78,8 @@ class TrainSpec:
             raise UserError(f"--steps must be a positive number of env steps, got {self.steps}")
         if self.checkpoint_every < 1:
             raise UserError(f"--checkpoint-every must be >= 1, got {self.checkpoint_every}")
+        if self.val_every < 0 or self.val_episodes < 1:
+            raise UserError("--val-every must be >= 0 and --val-episodes >= 1")
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -113,7 +121,8 @@ def _toml_scalar(v: Any) -> str:
 def spec_to_toml(spec: TrainSpec) -> str:
     """``config.toml`` text: the scenario, then ``[train]`` and the algorithm table."""
     train = {"algo": spec.algo, "task": spec.task, "steps": spec.steps, "seed": spec.seed,
-             "checkpoint_every": spec.checkpoint_every, "overrides": list(spec.overrides),
+             "checkpoint_every": spec.checkpoint_every, "val_every": spec.val_every,
+             "val_episodes": spec.val_episodes, "overrides": list(spec.overrides),
              "command": spec.command}
     parts = [scenario_to_toml(spec.scenario), "[train]"]
     parts += [f"{k} = {_toml_scalar(v)}" for k, v in train.items()]
@@ -150,7 +159,8 @@ def load_spec(out: Path, steps: int | None, progress: bool) -> TrainSpec:
     return TrainSpec(
         algo=algo, task=train["task"], steps=steps if steps is not None else train["steps"],
         seed=train["seed"], out=out, scenario=scenario, ppo=ppo_cfg, sb3=sb3_cfg,
-        checkpoint_every=train["checkpoint_every"], overrides=tuple(train["overrides"]),
+        checkpoint_every=train["checkpoint_every"], val_every=train.get("val_every", 0),
+        val_episodes=train.get("val_episodes", 200), overrides=tuple(train["overrides"]),
         command=train["command"], progress=progress,
     )
 
@@ -261,10 +271,24 @@ def train(spec: TrainSpec, resume: bool, on_update: Any = None) -> int:
     return train_sb3(spec, resume)
 
 
+def validate(actor: Any, spec: TrainSpec) -> tuple[float, float]:
+    """(success rate, mean return) of the deterministic actor on the validation seeds."""
+    from leader_brain.evaluate import evaluate
+    from leader_brain.observation import build_observation
+
+    def act(view: Any, core: Any) -> Any:
+        obs = torch.from_numpy(build_observation(view, core.mission))
+        return actor.act_deterministic(obs).numpy().reshape(-1, 6, 2) * core.params.action_max
+
+    stats = evaluate(act, spec.scenario, spec.val_episodes, VAL_SEED).stats
+    return stats["success_rate"], stats["return_mean"]
+
+
 def _train_ppo(spec: TrainSpec, resume: bool, on_update: Any) -> int:
     ckpt_path = spec.out / CHECKPOINT
     agent = PPO(spec.ppo, make_vector_env(spec, spec.ppo.num_envs), spec.seed)
     wall_offset = 0.0
+    best: tuple[float, float] | None = None
     if resume:
         state = load_checkpoint(ckpt_path)
         try:
@@ -273,13 +297,25 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: Any) -> int:
             raise UserError(f"{ckpt_path}: checkpoint does not match this run's config "
                             f"({type(exc).__name__}: {exc})") from exc
         wall_offset = state["wall_s"]
+        best = state.get("best")
     log = MetricsLog(spec.out, agent.updates if resume else None)
     bar = _progress(spec, agent.env_steps)
     t_start = time.perf_counter() - wall_offset
 
     def checkpoint() -> None:
-        atomic_torch_save({"agent": agent.state_dict(),
+        atomic_torch_save({"agent": agent.state_dict(), "best": best,
                            "wall_s": time.perf_counter() - t_start}, ckpt_path)
+
+    def keep_if_best(row: dict[str, Any]) -> None:
+        # The deployed policy is the best on validation seeds, not merely the last.
+        nonlocal best
+        score = validate(agent.actor, spec)
+        row["val_success"], row["val_return"] = score
+        if best is None or score > best:
+            best = score
+            save_policy(spec.out / "policy", agent.actor, _action_scale(spec),
+                        {**policy_info(spec), "env_steps": agent.env_steps,
+                         "val_success": score[0], "val_return": score[1]})
 
     code = 0
     try:
@@ -287,6 +323,8 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: Any) -> int:
             while agent.env_steps < spec.steps:
                 t0 = time.perf_counter()
                 rs = agent.collect()
+                if spec.ppo.lr_anneal:
+                    agent.set_lr_fraction(max(1.0 - agent.env_steps / spec.steps, 0.0))
                 us = agent.update()
                 sps = spec.ppo.rollout_size / max(time.perf_counter() - t0, 1e-9)
                 row = {"update": agent.updates, "env_steps": agent.env_steps,
@@ -294,6 +332,9 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: Any) -> int:
                        "episodes": rs.episodes, "return_mean": rs.return_mean,
                        **rs.outcome_rates, "formation_error_m": rs.formation_error_m,
                        **us._asdict(), "adv_exp_mean": rs.adv_exp_mean}
+                last = agent.env_steps >= spec.steps
+                if spec.val_every and (agent.updates % spec.val_every == 0 or last):
+                    keep_if_best(row)
                 log.write(row)
                 if bar is not None:
                     bar.update(spec.ppo.rollout_size)
@@ -310,8 +351,12 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: Any) -> int:
                     print(f"\nstopped by signal {stop.signum} after {agent.env_steps} steps; "
                           f"checkpoint saved; continue with --resume --out {spec.out}")
                     return code
+            if spec.val_every and best is None:  # e.g. resumed past the end before a check
+                keep_if_best({})
             checkpoint()
-            save_policy(spec.out / "policy", agent.actor, _action_scale(spec), policy_info(spec))
+            info = {**policy_info(spec), "env_steps": agent.env_steps}
+            save_policy(spec.out / ("policy_last" if spec.val_every else "policy"), agent.actor,
+                        _action_scale(spec), info)
     finally:
         log.close()
         if bar is not None:

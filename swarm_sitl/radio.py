@@ -22,6 +22,7 @@ Clocks (``swarm_sitl.clock``):
 from __future__ import annotations
 
 import argparse
+import gc
 import heapq
 import math
 import select
@@ -115,6 +116,8 @@ class Radio:
         self.sock.bind((HOST, cfg.radio_port))
         self.counters: dict[int, dict] = {}
         self.bad_datagrams = 0
+        self.flight_start_wall = time.monotonic()
+        """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
 
     def wait_ready(self) -> None:
         """Wait for a HELLO from every vehicle (they repeat it until answered)."""
@@ -202,6 +205,8 @@ class Radio:
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
         for tick in range(warmup + self.cfg.max_ticks + 1):
             now_s, k = tick * dt, tick - warmup
+            if k == 0:
+                self.flight_start_wall = time.monotonic()
             replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
             self._note_states(replies)
             if k > 0 and self.judge.observe(self.states) != RUNNING:
@@ -221,6 +226,7 @@ class Radio:
         """Forward packets as they come and judge at each decision instant."""
         clock = RealtimeClock(epoch_s, self.cfg.speedup)
         dt, warmup_s = self.cfg.dt_s, self.cfg.warmup_s
+        self.flight_start_wall = epoch_s + warmup_s / self.cfg.speedup
         late: list[tuple[float, int, int, bytes]] = []
         seq = 0
         tick = 1
@@ -306,18 +312,19 @@ def main(argv: Iterable[str] | None = None) -> int:
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
     radio = Radio(cfg)
+    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
+    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
+    gc.freeze()
     try:
         radio.wait_ready()
-        start = time.monotonic()
         if cfg.clock == "lockstep":
             radio.run_lockstep()
         else:
-            start = radio.start_realtime()
-            radio.run_realtime(start)
+            radio.run_realtime(radio.start_realtime())
     except RadioError as exc:
         print(f"radio: {exc}", file=sys.stderr)
         return 1
-    wall = time.monotonic() - start
+    wall = time.monotonic() - radio.flight_start_wall
     radio.finish()
     summary = radio.write_outputs(wall)
     print(f"radio: {summary['outcome']} after {summary['steps']} steps", file=sys.stderr)

@@ -109,10 +109,14 @@ class FlightJudge:
             "comm_failures": self.comm_failures,
             "formation_error_mean_m": self._form_err_sum / self.steps if self.steps else 0.0,
             "transmissions": radio["transmissions"],
-            "packets_dropped": radio["packets_dropped"],
+            # the radio's (an addressed packet lost or out of range) plus the firmware's
+            # (valid frames without a route, looping, for another sysid, unexpected)
+            "packets_dropped": radio["packets_dropped"] + sum(
+                int(c.get("packets_dropped", 0)) for c in counters.values()),
             "bad_packets": sum(int(c.get("bad_packets", 0)) for c in counters.values()),
             "failsafe_events": sum(int(c.get("failsafe_events", 0)) for c in counters.values()),
         }
+        out["transmissions_per_step"] = radio["transmissions"] / max(1, self.steps)
         out["radio"] = radio
         out["vehicles"] = {str(k): counters[k] for k in sorted(counters)}
         return out

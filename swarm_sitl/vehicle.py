@@ -21,6 +21,7 @@ vehicle forwards frames as they arrive and the leader process decides on its own
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import select
 import socket
@@ -67,13 +68,25 @@ class VehicleError(RuntimeError):
     """This vehicle cannot go on (the radio or the leader process went silent)."""
 
 
+NBR_TIMEOUT_STEPS = 1.5
+"""neighbours not heard for this many decision steps are forgotten"""
+
+
 def firmware_params(sc: Scenario) -> FirmwareParams:
-    """The firmware parameters that a scenario implies (limits, range, decision step)."""
+    """The firmware parameters that a scenario implies (limits, range, decision step).
+
+    Every node transmits at least once per decision step (its uplink), so a neighbour
+    silent for one and a half steps has left range: forgetting it then, rather than after
+    the firmware's default 1.5 s, re-routes a follower that left its parent's range one
+    step later instead of three (which would trip its setpoint failsafe). The env's
+    protocol tables re-route in the same step; this lag is the one protocol difference.
+    """
     m = sc.model
     return FirmwareParams(
         d_com_m=sc.comm.d_com_m, uplink_period_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
         alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
         phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps,
+        nbr_timeout_s=NBR_TIMEOUT_STEPS * m.dt_s,
     )
 
 
@@ -136,8 +149,9 @@ class Vehicle:
             self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}")
 
     # ------------------------------------------------------------------ plumbing
-    def _recv_radio(self, timeout_s: float) -> wire.Message | None:
-        if not select.select([self.sock], [], [], timeout_s)[0]:
+    def _recv_radio(self, timeout_s: float | None) -> wire.Message | None:
+        """The radio's next message (None on timeout or if malformed); ``None`` = ready now."""
+        if timeout_s is not None and not select.select([self.sock], [], [], timeout_s)[0]:
             return None
         data, _ = self.sock.recvfrom(wire.MAX_DATAGRAM)
         try:
@@ -149,14 +163,11 @@ class Vehicle:
     def wait_for_companion(self) -> None:
         """The leader's vehicle: wait until the leader process has said hello."""
         assert self.companion is not None
-        deadline = time.monotonic() + IDLE_LIMIT_S
-        while True:
-            try:
-                self.companion.recv(max(0.0, deadline - time.monotonic()))
-                return
-            except LinkTimeout as exc:
-                raise VehicleError("the leader process never connected to the companion "
-                                   "link") from exc
+        try:
+            self.companion.recv(IDLE_LIMIT_S)
+        except LinkTimeout as exc:
+            raise VehicleError("the leader process never connected to the companion "
+                               "link") from exc
 
     def hello(self) -> wire.Message:
         """Announce ourselves until the radio speaks; return its first message."""
@@ -195,7 +206,8 @@ class Vehicle:
 
     def own_state_frame(self, now_s: float) -> bytes:
         """Our ODOMETRY for the companion."""
-        return self.codec.encode(state_message(self.model.truth, now_s, 100.0))
+        return self.codec.encode(state_message(self.model.truth, now_s,
+                                               self.fw.params.alt_rel_m))
 
     def hear(self, packets: Iterable[tuple[int, bytes]], now_s: float) -> None:
         """Hand the firmware what the radio delivered (recording setpoint arrivals)."""
@@ -321,7 +333,7 @@ class Vehicle:
             now_s = clock.now_s()
             for src in ready:
                 if src is self.sock:
-                    msg = self._recv_radio(0.0)
+                    msg = self._recv_radio(None)
                     last_word = time.monotonic()
                     if msg is None:
                         continue
@@ -376,6 +388,9 @@ def main(argv: Iterable[str] | None = None) -> int:
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
     vehicle = Vehicle(cfg, args.node)
+    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
+    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
+    gc.freeze()
     try:
         if vehicle.companion is not None:
             vehicle.wait_for_companion()

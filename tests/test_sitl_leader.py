@@ -81,3 +81,13 @@ def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
     assert np.all(np.abs(out[..., 1]) <= mission.alpha_phi_max_radps2 + 1e-9)
     expected = load_policy(path).act_physical(build_observation(brain.view(), mission))
     assert np.array_equal(out, expected)
+
+
+def test_simulator_processes_import_neither_torch_nor_leader_brain() -> None:
+    code = ("import sys, swarm_sitl.radio, swarm_sitl.vehicle, swarm_sitl.launcher; "
+            "bad = sorted(m for m in sys.modules "
+            "if m.split('.')[0] in ('torch', 'leader_brain', 'gymnasium')); "
+            "print(bad); sys.exit(1 if bad else 0)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr

@@ -20,7 +20,8 @@ from leader_brain.ppo import PPOConfig
 from leader_brain.training import TrainSpec, prepare_run_folder, train
 from swarm_sitl.config import load_scenario
 
-TINY_PPO = ["--num-envs", "8", "--n-steps", "32", "--minibatch-size", "128", "--epochs", "2"]
+TINY_PPO = ["--num-envs", "8", "--n-steps", "32", "--minibatch-size", "128", "--epochs", "2",
+            "--val-episodes", "16"]
 TINY_SB3 = ["--sb3-num-envs", "4", "--sb3-learning-starts", "64", "--sb3-log-every", "64",
             "--sb3-buffer-size", "2000", "--sb3-batch-size", "32", "--sb3-gradient-steps", "1"]
 
@@ -38,6 +39,9 @@ def test_train_smoke_every_algo(tmp_path: Path, algo: str) -> None:
     assert (out / "config.toml").exists() and any((out / "tb").iterdir())
     policy = load_policy(out)
     assert policy.meta["algo"] == algo and policy.meta["seed"] == 1
+    if algo.startswith("ppo"):  # the kept policy is the validated best; the last is beside it
+        assert 0.0 <= policy.meta["val_success"] <= 1.0
+        assert load_policy(out / "policy_last").meta["env_steps"] >= 512
     a = policy.act(np.zeros((3, policy.obs_dim), np.float32))
     assert a.shape == (3, 12) and np.all(np.abs(a) <= 1)
     assert main(["eval", "--policy", str(out), "--episodes", "4", "--json"]) == 0
@@ -129,6 +133,7 @@ def test_sigint_checkpoints_and_exits_cleanly(tmp_path: Path) -> None:
     assert "Traceback" not in stderr and "--resume" in stdout
     assert (out / "checkpoints" / "latest.pt").exists()
     assert main(["train", "--resume", "--out", str(out), "--steps", "256", "--no-progress"]) == 0
+    assert load_policy(out).meta["algo"] == "ppo-exp"
 
 
 def test_user_error_is_the_cli_error_type() -> None:

@@ -11,7 +11,8 @@ from leader_brain.commands import UserError
 BENCHES = {
     "env": ("leader_brain.bench_env", "add_bench_env_args", "run_bench_env", "format_bench_env"),
     "train": ("leader_brain.bench_train", "add_bench_train_args", "run_bench_train", None),
-    "sitl": ("leader_brain.bench_sitl", "add_bench_sitl_args", "run_bench_sitl", None),
+    "sitl": ("leader_brain.bench_sitl", "add_bench_sitl_args", "run_bench_sitl",
+             "format_bench_sitl"),
 }
 """bench name -> (module, add-args function, run function, optional formatter)"""
 

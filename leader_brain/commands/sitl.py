@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+from follower_firmware.link import open_link
 from leader_brain.commands import UserError, add_scenario_args, scenario_from_args
 from leader_brain.controllers import CONTROLLERS
 from leader_brain.policy_runtime import PolicyFileError, read_meta
@@ -60,8 +61,13 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
             read_meta(args.policy)
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
-    if not args.gcs.startswith(("udpout:", "udpin:", "udp:")):
-        raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (or udpin:/udp:)")
+    if not args.gcs.startswith("udpout:"):
+        raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (each of the six "
+                        "vehicles sends to it from its own port)")
+    try:
+        open_link(args.gcs).close()
+    except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
+        raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     return FlightSpec(
         scenario=scenario_from_args(args.task, args.overrides), seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,

@@ -41,7 +41,7 @@ def _add_config_flags(group: argparse._ArgumentGroup, cls: type) -> None:
                                nargs="+", metavar="N", help=help_text)
         else:
             group.add_argument(_flag(f.name), dest=f"cfg_{f.name}", default=None,
-                               type=type(default), help=help_text)
+                               type=type(default), metavar=f.name.upper(), help=help_text)
 
 
 def _parse_bool(text: str) -> bool:
@@ -68,6 +68,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="named recipe: algo, steps, scenario overrides and hyperparameters")
     p.add_argument("--checkpoint-every", type=int, default=None,
                    help="updates between checkpoints (default: 10)")
+    p.add_argument("--val-every", type=int, default=25,
+                   help="updates between validations; the best validated policy is kept as "
+                   "policy/ (the last one as policy_last/); 0 keeps the last (default: 25)")
+    p.add_argument("--val-episodes", type=int, default=200,
+                   help="validation episodes, seeds apart from training and eval (default: 200)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -82,6 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         kwargs = ({"type": int, "nargs": "+"} if isinstance(f.default, tuple)
                   else {"type": type(f.default)})
         g.add_argument("--sb3-" + f.name.replace("_", "-"), dest=f"sb3_{f.name}", default=None,
+                       metavar=f.name.upper(),
                        help=f"{docs.get(f.name, '')} (default: {f.default})", **kwargs)
     p.set_defaults(func=run)
 
@@ -133,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     spec = TrainSpec(
         algo=algo, task=task, steps=steps, seed=args.seed if args.seed is not None else 0,
         out=args.out, scenario=scenario, ppo=ppo, sb3=sb3,
-        checkpoint_every=args.checkpoint_every or 10, overrides=overrides, command=command,
+        checkpoint_every=args.checkpoint_every or 10, val_every=args.val_every,
+        val_episodes=args.val_episodes, overrides=overrides, command=command,
         progress=not args.no_progress,
     )
     prepare_run_folder(spec, force=args.force)

@@ -1,0 +1,48 @@
+"""``swarm monitor`` live: a row per vehicle from standard telemetry arriving over UDP."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+
+from follower_firmware.node import FirmwareNode
+from follower_firmware.params import FirmwareParams, Home
+from leader_brain.commands.monitor import live
+from swarm_sitl.launcher import free_udp_ports
+
+
+def _telemetry_sender(port: int, stop: threading.Event) -> None:
+    nodes = [FirmwareNode(i + 1, FirmwareParams(), Home()) for i in range(6)]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t = 0.0
+    while not stop.is_set():
+        for i, node in enumerate(nodes):
+            state = np.array([200.0 + 20 * i, -400.0 + 15 * t, np.pi / 2, 0.0, 15.0, 0.0])
+            for frame in node.update(t, state).gcs:
+                sock.sendto(frame, ("127.0.0.1", port))
+        t += 0.25
+        time.sleep(0.05)
+    sock.close()
+
+
+def test_live_monitor_shows_every_vehicle(capsys) -> None:
+    port = free_udp_ports(1)[0]
+    stop = threading.Event()
+    sender = threading.Thread(target=_telemetry_sender, args=(port, stop), daemon=True)
+    sender.start()
+    try:
+        live(f"udpin:127.0.0.1:{port}", once=True)
+    finally:
+        stop.set()
+        sender.join(5)
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()
+            if line.strip()[:1].isdigit()]
+    assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
+    # nobody sends these nodes setpoints: each shows its failsafe mode from HEARTBEAT
+    assert all(r[2] in ("FS_LEVEL", "FS_LOITER") for r in rows)
+    xs = [float(r[3]) for r in rows]
+    assert np.allclose(xs, [200.0 + 20 * i for i in range(6)], atol=0.5)
+    assert all(abs(float(r[6]) - 90.0) < 1.0 for r in rows)  # heading north, as psi
