@@ -185,7 +185,8 @@ class FirmwareNode:
             for msg in telemetry.fast_telemetry(now_s, state, self._command, p, self.home):
                 self._to_gcs(msg)
         if self._sched["slow"].due(now_s, 1.0 / p.status_hz if p.status_hz else 0.0):
-            for msg in telemetry.slow_telemetry(now_s, state, self.counters, p, self.home):
+            for msg in telemetry.slow_telemetry(now_s, state, self.counters, p, self.home,
+                                                 self.protocol.hop):
                 self._to_gcs(msg)
         if self._sched["uplink"].due(now_s, p.uplink_period_s):
             self._send_own_state(now_s, state)

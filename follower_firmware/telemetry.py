@@ -2,7 +2,8 @@
 
 Rates (simulation time), scheduled by the node: HEARTBEAT 1 Hz; GLOBAL_POSITION_INT,
 ATTITUDE and VFR_HUD at ``TELEM_HZ`` (default 4); SYS_STATUS and GPS_RAW_INT at
-``STATUS_HZ`` (default 1); STATUSTEXT on every mode change.
+``STATUS_HZ`` (default 1), with NAMED_VALUE_INT "HOP" (this node's protocol hop count to the
+leader, 99 when it has none); STATUSTEXT on every mode change.
 
 Field mapping (world x east, y north, math heading psi counter-clockwise from east):
 
@@ -153,8 +154,8 @@ def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float]
 
 
 def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
-                   params: FirmwareParams, home: Home) -> list[mavlink.MAVLink_message]:
-    """SYS_STATUS and GPS_RAW_INT."""
+                   params: FirmwareParams, home: Home, hop: int) -> list[mavlink.MAVLink_message]:
+    """SYS_STATUS, GPS_RAW_INT and the protocol hop count as NAMED_VALUE_INT "HOP"."""
     good, bad = counters.packets_ok, counters.bad_packets
     drop_cpct = round(10000 * bad / (good + bad)) if good + bad else 0
     x, y, psi, v = float(state[0]), float(state[1]), float(state[2]), float(state[4])
@@ -173,6 +174,8 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
             lat=round(lat * 1e7), lon=round(lon * 1e7),
             alt=round((home.alt_m + params.alt_rel_m) * 1000), eph=100, epv=100,
             vel=round(v * 100), cog=_heading_cdeg(psi), satellites_visible=12),
+        mavlink.MAVLink_named_value_int_message(time_boot_ms=_ms(now_s), name=b"HOP",
+                                                value=int(hop)),
     ]
 
 

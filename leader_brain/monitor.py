@@ -7,8 +7,9 @@ SYS_STATUS (``drop_rate_comm``). Columns: system id, role (sysid 1 is the leader
 position x/y in metres, speed, heading (degrees, counter-clockwise from east, like the
 model's psi), hop count, link age and formation error.
 
-The firmware does not broadcast its hop count, so the monitor shows the hop count of the
-range graph (``follower_firmware.protocol``) built from the positions it sees. Formation
+The hop count is the one each firmware advertises (NAMED_VALUE_INT "HOP", once a second);
+until a vehicle's first one arrives, the monitor shows the hop count of the range graph
+(``follower_firmware.protocol``) built from the positions it sees, marked with ``~``. Formation
 error is the env's baseline error (``leader_brain.rewards.baseline_errors``) against the
 mission's slots, measured from the run's reference heading when a ``leader.json`` lies next
 to the replayed .tlog, else from the leader's current heading.
@@ -44,6 +45,8 @@ class VehicleRow:
     speed_mps: float = math.nan
     heading_deg: float = math.nan
     drop_pct: float = 0.0
+    hop: int | None = None
+    """advertised by the firmware; None until heard"""
     last_s: float = -math.inf
 
 
@@ -81,6 +84,8 @@ class SwarmPicture:
                 row.speed_mps = float(msg.airspeed)
             elif kind == "SYS_STATUS":
                 row.drop_pct = msg.drop_rate_comm / 100.0
+            elif kind == "NAMED_VALUE_INT" and msg.name.rstrip("\x00") == "HOP":
+                row.hop = int(msg.value)
 
     def positions(self) -> np.ndarray:
         """``(6, 2)`` positions, NaN for vehicles not seen."""
@@ -123,8 +128,9 @@ class SwarmPicture:
                 lines.append(f"{sysid:5d} {'-':9s} (not heard)")
                 continue
             role = "leader" if sysid == 1 else "follower"
-            hop = hops[sysid - 1]
-            hop_s = f"{hop:3d}" if hop < protocol.UNREACHABLE else "  -"
+            hop = hops[sysid - 1] if row.hop is None else row.hop
+            mark = "~" if row.hop is None else " "
+            hop_s = f"{mark}{hop:2d}" if hop < protocol.UNREACHABLE else "  -"
             err = "" if sysid == 1 or math.isnan(errs[sysid - 2]) else f"{errs[sysid - 2]:10.1f}"
             lines.append(
                 f"{sysid:5d} {role:9s} {row.mode:9s} {row.x_m:8.1f} {row.y_m:8.1f} "

@@ -45,7 +45,6 @@ class FlightSpec:
     gcs_url: str = DEFAULT_GCS
     log_dir: Path | None = None
     summary_path: Path | None = None
-    latency_s: float = 0.0
     transit_log: bool = False
 
 
@@ -101,7 +100,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         sc, seed=spec.seed, clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        latency_s=spec.latency_s, transit_log=spec.transit_log,
+        latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

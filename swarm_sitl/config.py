@@ -176,7 +176,10 @@ class CommConfig:
     variant: str = "protocol"
     """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
     loss_prob: float = 0.0
-    """probability that one delivery of a follower's state to the leader is lost"""
+    """probability that one delivery is lost (env: uplink states; SITL radio: every packet)"""
+    latency_s: float = 0.0
+    """radio latency per air packet; SITL realtime clock only (the env and lockstep deliver
+    within the decision step)"""
 
     def __post_init__(self) -> None:
         _require(self.d_cra_m > 0, "comm.d_cra_m", "must be > 0")
@@ -187,6 +190,7 @@ class CommConfig:
             f"must be one of {COMM_VARIANTS}, got {self.variant!r}",
         )
         _require(0.0 <= self.loss_prob < 1.0, "comm.loss_prob", "must be in [0, 1)")
+        _require(0.0 <= self.latency_s < 1.0, "comm.latency_s", "must be in [0, 1) seconds")
 
 
 @dataclass(frozen=True)

@@ -46,3 +46,21 @@ def test_live_monitor_shows_every_vehicle(capsys) -> None:
     xs = [float(r[3]) for r in rows]
     assert np.allclose(xs, [200.0 + 20 * i for i in range(6)], atol=0.5)
     assert all(abs(float(r[6]) - 90.0) < 1.0 for r in rows)  # heading north, as psi
+
+
+def test_monitor_shows_the_hop_count_each_firmware_advertises() -> None:
+    from follower_firmware.protocol import UNREACHABLE
+    from leader_brain.mission import Mission
+    from leader_brain.monitor import SwarmPicture
+    from swarm_sitl.config import load_scenario
+
+    picture = SwarmPicture(Mission.from_scenario(load_scenario("keep")))
+    lone = FirmwareNode(3, FirmwareParams(), Home())  # has heard nobody: no path
+    heard = FirmwareNode(2, FirmwareParams(), Home())
+    heard.protocol.hear(0, 0, now_s=0.0)  # hears the leader (node 0): hop 1
+    state = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
+    for node in (lone, heard):
+        for frame in node.update(0.0, state).gcs:
+            picture.feed(frame, 0.0)
+    assert picture.rows[2].hop == 1
+    assert picture.rows[3].hop == UNREACHABLE

@@ -68,8 +68,12 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         open_link(args.gcs).close()
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
+    scenario = scenario_from_args(args.task, args.overrides)
+    if scenario.comm.latency_s > 0 and args.clock != "realtime":
+        raise UserError("comm.latency_s needs --clock realtime (lockstep delivers every packet "
+                        "within its decision step, as the env does)")
     return FlightSpec(
-        scenario=scenario_from_args(args.task, args.overrides), seed=args.seed,
+        scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         summary_path=args.summary,
