@@ -222,7 +222,8 @@ def build_tables(variant: str) -> GraphTables:
 def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Distances ``(N, 15)`` of the node pairs in :data:`PAIRS` from positions ``(N, 6)``."""
     i, j = np.array(PAIRS).T
-    return np.hypot(x_m[:, i] - x_m[:, j], y_m[:, i] - y_m[:, j])
+    dx, dy = x_m[:, i] - x_m[:, j], y_m[:, i] - y_m[:, j]
+    return np.sqrt(dx * dx + dy * dy)  # np.hypot is several times slower here
 
 
 def graph_codes(pair_dist_m: np.ndarray, d_com_m: float) -> np.ndarray:

@@ -14,8 +14,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from leader_brain.commands import add_scenario_args, scenario_from_args
 from leader_brain.envs import FormationEnv, FormationVectorEnv
-from swarm_sitl.config import NUM_UAVS, load_scenario
+from swarm_sitl.config import NUM_UAVS
 
 
 def add_bench_env_args(p: argparse.ArgumentParser) -> None:
@@ -24,7 +25,7 @@ def add_bench_env_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=300, help="native vector steps (default 300)")
     p.add_argument("--peer-steps", type=int, default=10,
                    help="SyncVectorEnv steps (default 10; it is much slower)")
-    p.add_argument("--task", default="keep")
+    add_scenario_args(p)
 
 
 def _time_steps(env: gym.vector.VectorEnv, steps: int, rng: np.random.Generator) -> float:
@@ -41,7 +42,7 @@ def run_bench_env(args: argparse.Namespace) -> dict[str, Any]:
     """Measure both envs and return the figures."""
     if args.num_envs < 1 or args.steps < 1 or args.peer_steps < 1:
         raise ValueError("--num-envs, --steps and --peer-steps must be >= 1")
-    scenario = load_scenario(args.task)
+    scenario = scenario_from_args(args.task, args.overrides)
     rng = np.random.default_rng(0)
     native = FormationVectorEnv(num_envs=args.num_envs, scenario=scenario)
     t_native = _time_steps(native, args.steps, rng)
@@ -52,6 +53,8 @@ def run_bench_env(args: argparse.Namespace) -> dict[str, Any]:
     peer_sps = args.num_envs * args.peer_steps / t_peer
     return {
         "num_envs": args.num_envs,
+        "task": args.task,
+        "dtype": scenario.model.dtype,
         "native_env_steps_per_s": native_sps,
         "sync_env_steps_per_s": peer_sps,
         "ratio": native_sps / peer_sps,
@@ -61,7 +64,8 @@ def run_bench_env(args: argparse.Namespace) -> dict[str, Any]:
 
 def format_bench_env(r: dict[str, Any]) -> str:
     """Human-readable result."""
-    return (f"env steps/s at {r['num_envs']} envs (keep task, rewards + graph + protocol)\n"
+    return (f"env steps/s at {r['num_envs']} envs ({r['task']} task, {r['dtype']}, rewards + graph"
+            " + protocol)\n"
             f"  native FormationVectorEnv : {r['native_env_steps_per_s']:>12,.0f}"
             f"   ({r['native_uav_steps_per_s']:,.0f} UAV-steps/s)\n"
             f"  gymnasium SyncVectorEnv   : {r['sync_env_steps_per_s']:>12,.0f}\n"

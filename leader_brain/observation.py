@@ -57,7 +57,7 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     has_obs = view.obstacle[:, 2] > 0
     lead[:, 0] = tf / _TARGET_SCALE_M
     lead[:, 1] = tl / _TARGET_SCALE_M
-    lead[:, 2] = (np.hypot(tf, tl) - view.target[:, 2]) / _TARGET_SCALE_M
+    lead[:, 2] = (np.sqrt(tf * tf + tl * tl) - view.target[:, 2]) / _TARGET_SCALE_M
     lead[:, 3] = lphi / mission.phi_max_rad
     lead[:, 4] = lw / mission.w_max_radps
     lead[:, 5] = (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS
@@ -79,6 +79,7 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     per[..., 5] = fw / mission.w_max_radps
     per[..., 6] = (fv - lv[:, None]) / _VEL_SCALE_MPS
     per[..., 7] = _wrap(fpsi - lpsi[:, None]) / np.pi
-    per[..., 8] = np.hypot(fx - lx[:, None], fy - ly[:, None]) / mission.d_com_m
+    dx, dy = fx - lx[:, None], fy - ly[:, None]
+    per[..., 8] = np.sqrt(dx * dx + dy * dy) / mission.d_com_m
     per[..., 9] = view.age_s
     return np.clip(out, -OBS_CLIP, OBS_CLIP, out=out)

@@ -60,7 +60,8 @@ def column_terms(pos_m: np.ndarray) -> np.ndarray:
 
 def inside_obstacle(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     """Whether any UAV is inside the obstacle circle ``(N,)``; radius 0 never hits."""
-    d = np.hypot(pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1])
+    dx, dy = pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1]
+    d = np.sqrt(dx * dx + dy * dy)
     return np.any(d <= obstacle[:, None, 2], axis=-1) & (obstacle[:, 2] > 0)
 
 

@@ -97,7 +97,8 @@ class FormationCore:
 
     @staticmethod
     def _target_distance(state: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return np.hypot(state[:, 0, 0] - target[:, 0], state[:, 0, 1] - target[:, 1])
+        dx, dy = state[:, 0, 0] - target[:, 0], state[:, 0, 1] - target[:, 1]
+        return np.sqrt(dx * dx + dy * dy)
 
     def formation_errors(self) -> np.ndarray:
         """Per-follower formation error ``(N, 5)`` in metres against the goal slots."""
