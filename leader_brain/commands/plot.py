@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     axes[2].set(title="PPO-Exp clip epsilon", xlabel="env steps", ylabel="eps")
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.tight_layout()

@@ -1,0 +1,26 @@
+"""The shipped default policy: present, small, torch-free, and it flies the keep task."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from leader_brain.commands.eval import policy_act_fn
+from leader_brain.evaluate import evaluate
+from leader_brain.policy_runtime import DEFAULT_POLICY_DIR, load_policy
+from swarm_sitl.config import load_scenario
+
+
+def test_default_policy_is_small_and_described() -> None:
+    size = sum(f.stat().st_size for f in DEFAULT_POLICY_DIR.iterdir())
+    assert size < 1_000_000
+    policy = load_policy("default")
+    assert policy.meta["algo"] == "ppo-exp" and policy.meta["task"] == "keep"
+    assert policy.act(np.zeros((2, policy.obs_dim), np.float32)).shape == (2, 12)
+
+
+def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
+    act, _ = policy_act_fn("default")
+    stats = evaluate(act, load_scenario("keep"), 200, seed=31_337).stats
+    # The shipped bar is 99 % on 1000 episodes; 200 episodes leave room for sampling noise.
+    assert stats["success_rate"] >= 0.97
+    assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.03
