@@ -28,7 +28,10 @@ class Preset:
 PRESETS = {
     "default-policy": Preset(
         algo="ppo-exp", task="keep", steps=3_000_000, overrides=TRAIN_RANDOMIZATION,
-        ppo=(),
+        # Larger rollouts and a slower actor learn later than PPOConfig's defaults but settle
+        # higher: 100% held-out success and 98.8% at sigma_xy 1.5, against 99.5% and 86.9%.
+        ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
+             ("lr_actor", 3e-4)),
     ),
 }
 """``default-policy`` is what ``make policy`` trains and ships as ``--policy default``"""
