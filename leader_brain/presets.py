@@ -29,7 +29,7 @@ PRESETS = {
     "default-policy": Preset(
         algo="ppo-exp", task="keep", steps=3_000_000, overrides=TRAIN_RANDOMIZATION,
         # Larger rollouts and a slower actor learn later than PPOConfig's defaults but settle
-        # higher: 100% held-out success and 98.8% at sigma_xy 1.5, against 99.5% and 86.9%.
+        # higher and hold up better off-distribution (README, "Results").
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
              ("lr_actor", 3e-4)),
     ),
