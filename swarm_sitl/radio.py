@@ -167,12 +167,9 @@ class Radio:
         return replies
 
     def _recv(self) -> wire.Message | None:
-        data, _ = self.sock.recvfrom(wire.MAX_DATAGRAM)
-        try:
-            return wire.decode(data)
-        except wire.WireError:
-            self.bad_datagrams += 1
-            return None
+        msg = wire.receive(self.sock)
+        self.bad_datagrams += msg is None
+        return msg
 
     def _note_states(self, replies: dict[int, wire.Message]) -> None:
         for node, msg in replies.items():

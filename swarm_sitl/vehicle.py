@@ -153,12 +153,9 @@ class Vehicle:
         """The radio's next message (None on timeout or if malformed); ``None`` = ready now."""
         if timeout_s is not None and not select.select([self.sock], [], [], timeout_s)[0]:
             return None
-        data, _ = self.sock.recvfrom(wire.MAX_DATAGRAM)
-        try:
-            return wire.decode(data)
-        except wire.WireError:
-            self.bad_datagrams += 1
-            return None
+        msg = wire.receive(self.sock)
+        self.bad_datagrams += msg is None
+        return msg
 
     def wait_for_companion(self) -> None:
         """The leader's vehicle: wait until the leader process has said hello."""

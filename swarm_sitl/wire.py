@@ -22,6 +22,7 @@ Malformed datagrams raise :class:`WireError`; the receiver counts and drops them
 from __future__ import annotations
 
 import json
+import socket
 import struct
 from typing import NamedTuple
 
@@ -172,3 +173,15 @@ def decode(buf: bytes) -> Message:
     except (struct.error, UnicodeDecodeError, json.JSONDecodeError, IndexError) as exc:
         raise WireError(f"malformed {kind!r} datagram ({exc})") from exc
     raise WireError(f"unknown datagram kind {kind!r}")
+
+
+def receive(sock: socket.socket) -> Message | None:
+    """Read one datagram from ``sock`` and decode it; None when it is malformed.
+
+    Socket errors propagate; callers count the None results as bad datagrams.
+    """
+    data, _ = sock.recvfrom(MAX_DATAGRAM)
+    try:
+        return decode(data)
+    except WireError:
+        return None
