@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from leader_brain.envs.vector import scale_actions
 from leader_brain.evaluate import evaluate
 from leader_brain.observation import build_observation
 from leader_brain.ppo import PPO, PPOConfig
@@ -59,8 +60,7 @@ def _check(args: argparse.Namespace) -> tuple[int, float]:
 def _success(act_obs: Callable[[np.ndarray], np.ndarray], episodes: int) -> float:
     """Deterministic success rate on the held-out seeds (default keep scenario)."""
     def act(view: Any, core: Any) -> np.ndarray:
-        a = np.clip(act_obs(build_observation(view, core.mission)), -1.0, 1.0)
-        return a.reshape(-1, 6, 2) * core.params.action_max
+        return scale_actions(act_obs(build_observation(view, core.mission)), core)
 
     return evaluate(act, load_scenario("keep"), episodes, EVAL_SEED).stats["success_rate"]
 

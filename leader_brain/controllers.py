@@ -14,14 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from leader_brain.mission import Mission
-from leader_brain.view import LeaderView, slot_positions
+from leader_brain.view import LeaderView, slot_positions, wrap_angle
 
 Controller = Callable[[LeaderView], np.ndarray]
 CONTROLLERS = ("none", "greedy", "slot")
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.mod(a + np.pi, 2 * np.pi) - np.pi
 
 
 def turn_to_roll_accel(state: np.ndarray, turn_rate_radps: np.ndarray, m: Mission,
@@ -63,7 +59,7 @@ class GreedyController:
         states = np.concatenate([view.own[:, None, :], view.followers], axis=1)
         slots = slot_positions(view, np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m))
         goals = np.concatenate([view.target[:, None, :2], slots], axis=1)
-        err = _wrap(_bearing(states[..., :2], goals) - states[..., 2])
+        err = wrap_angle(_bearing(states[..., :2], goals) - states[..., 2])
         dist = np.linalg.norm(goals - states[..., :2], axis=-1)
         speed = np.where(np.arange(6) == 0, m.cruise_speed_mps,
                          m.cruise_speed_mps + 0.5 * dist * np.cos(err))
@@ -103,13 +99,13 @@ class SlotController:
         corr *= np.minimum(1.0, self.max_correction_mps / np.maximum(norm, 1e-9))
         v_des = lead_vel + corr
         speed_des = np.clip(np.linalg.norm(v_des, axis=-1), m.v_min_mps + 0.5, m.v_max_mps - 0.5)
-        err_psi = _wrap(np.arctan2(v_des[..., 1], v_des[..., 0]) - fol[..., 2])
+        err_psi = wrap_angle(np.arctan2(v_des[..., 1], v_des[..., 0]) - fol[..., 2])
         fol_turn = self.heading_gain_per_s * err_psi
 
         slot_err = np.linalg.norm(slots - fol[..., :2], axis=-1).max(axis=-1)
         limit = self.leader_turn_limit_radps * np.clip(
             1.0 - slot_err / self.leader_slow_error_m, 0.15, 1.0)
-        lead_err = _wrap(_bearing(own[:, :2], view.target[:, :2]) - own[:, 2])
+        lead_err = wrap_angle(_bearing(own[:, :2], view.target[:, :2]) - own[:, 2])
         lead_turn = np.clip(self.leader_heading_gain_per_s * lead_err, -limit, limit)
 
         states = np.concatenate([own[:, None, :], fol], axis=1)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from leader_brain.mission import Mission
-from leader_brain.view import LeaderView, slot_positions
+from leader_brain.view import LeaderView, slot_positions, wrap_angle
 
 LEADER_FEATURES = 9
 FOLLOWER_FEATURES = 10
@@ -36,10 +36,6 @@ def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
               s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotate world vectors into a heading frame (forward, left), given cos/sin of it."""
     return c * dx + s * dy, c * dy - s * dx
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.mod(a + np.pi, 2 * np.pi) - np.pi
 
 
 def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
@@ -78,7 +74,7 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     per[..., 4] = fphi / mission.phi_max_rad
     per[..., 5] = fw / mission.w_max_radps
     per[..., 6] = (fv - lv[:, None]) / _VEL_SCALE_MPS
-    per[..., 7] = _wrap(fpsi - lpsi[:, None]) / np.pi
+    per[..., 7] = wrap_angle(fpsi - lpsi[:, None]) / np.pi
     dx, dy = fx - lx[:, None], fy - ly[:, None]
     per[..., 8] = np.sqrt(dx * dx + dy * dy) / mission.d_com_m
     per[..., 9] = view.age_s

@@ -273,12 +273,13 @@ def train(spec: TrainSpec, resume: bool, on_update: Any = None) -> int:
 
 def validate(actor: Any, spec: TrainSpec) -> tuple[float, float]:
     """(success rate, mean return) of the deterministic actor on the validation seeds."""
+    from leader_brain.envs.vector import scale_actions
     from leader_brain.evaluate import evaluate
     from leader_brain.observation import build_observation
 
     def act(view: Any, core: Any) -> Any:
         obs = torch.from_numpy(build_observation(view, core.mission))
-        return actor.act_deterministic(obs).numpy().reshape(-1, 6, 2) * core.params.action_max
+        return scale_actions(actor.act_deterministic(obs).numpy(), core)
 
     stats = evaluate(act, spec.scenario, spec.val_episodes, VAL_SEED).stats
     return stats["success_rate"], stats["return_mean"]

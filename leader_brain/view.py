@@ -32,6 +32,11 @@ class LeaderView(NamedTuple):
     """``(N, 3)`` obstacle circle ``(x_m, y_m, radius_m)``; radius 0 means none"""
 
 
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped into [-pi, pi)."""
+    return np.mod(a + np.pi, 2 * np.pi) - np.pi
+
+
 def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarray) -> np.ndarray:
     """World positions ``(N, 5, 2)`` of the slots around the leader."""
     ang = view.ref_heading_rad[:, None] + bearing_rad[None, :]

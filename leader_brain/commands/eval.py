@@ -6,10 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from leader_brain.commands import UserError, add_scenario_args, scenario_from_args
 from leader_brain.controllers import CONTROLLERS, make_controller
+from leader_brain.envs.vector import scale_actions
 from leader_brain.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.observation import build_observation
 from swarm_sitl.config import Scenario
@@ -44,8 +43,7 @@ def policy_act_fn(spec: str) -> tuple[ActFn, str]:
         raise UserError(f"cannot load policy {spec!r}: {exc}") from exc
 
     def act(view, core):
-        a = policy.act(build_observation(view, core.mission))
-        return np.clip(a, -1, 1).reshape(-1, 6, 2) * core.params.action_max
+        return scale_actions(policy.act(build_observation(view, core.mission)), core)
 
     return act, f"policy {spec}"
 
