@@ -24,18 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     for name, (module, add_args, _, _) in BENCHES.items():
         bp = benches.add_parser(name, help=f"the {name} benchmark")
         bp.add_argument("--json", action="store_true", help="print one JSON object")
-        try:
-            getattr(importlib.import_module(module), add_args)(bp)
-        except ModuleNotFoundError:
-            bp.set_defaults(func=_missing(name))
-            continue
+        getattr(importlib.import_module(module), add_args)(bp)
         bp.set_defaults(func=_runner(name))
-
-
-def _missing(name: str):
-    def run(args: argparse.Namespace) -> int:
-        raise UserError(f"the {name} benchmark is not installed in this build")
-    return run
 
 
 def _runner(name: str):
