@@ -25,7 +25,7 @@ frame x east, y north and the math heading ``psi`` (counter-clockwise from east)
     estimator_type = MAV_ESTIMATOR_TYPE_AUTOPILOT, quality = 100
 
 :func:`decode_state` inverts it; everything is float32 on the wire (positions to ~3e-5 m at
-400 m; angles to ~1e-7 rad; psi comes back wrapped to (-pi, pi]).
+400 m; angles to ~1e-7 rad; psi comes back wrapped to [-pi, pi)).
 
 Setpoint: ``SET_ATTITUDE_TARGET`` (#82) from the leader's companion (sysid 1, component
 ``MAV_COMP_ID_ONBOARD_COMPUTER``) to ``target_system`` = follower sysid, component 1::
@@ -53,12 +53,12 @@ import numpy as np
 
 from follower_firmware.link import MavCodec, mavlink
 from follower_firmware.params import FirmwareParams
+from follower_firmware.swarm import wrap_angle, yaw_rate_ned_radps
 
 AIR_MAGIC = b"SA"
 AIR_VERSION = 1
 BROADCAST = 255
 _AIR = struct.Struct("<2sBBBB")
-G_MPS2 = 9.81
 SETPOINT_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                       | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
                       | mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
@@ -114,23 +114,16 @@ def _roll_yaw_of(q: list[float]) -> tuple[float, float]:
     return roll, yaw
 
 
-def wrap_pi(angle_rad: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    wrapped = math.remainder(angle_rad, 2 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
-
-
 def state_message(state: np.ndarray, time_s: float, alt_rel_m: float
                   ) -> mavlink.MAVLink_odometry_message:
     """The ODOMETRY message carrying ``state`` (mapping in the module docstring)."""
     x, y, psi, phi, v, w = (float(s) for s in state)
     nan = float("nan")
-    yawspeed = G_MPS2 / v * math.tan(phi) if v > 0 else 0.0
     return mavlink.MAVLink_odometry_message(
         time_usec=round(time_s * 1e6), frame_id=mavlink.MAV_FRAME_LOCAL_NED,
         child_frame_id=mavlink.MAV_FRAME_BODY_FRD, x=y, y=x, z=-alt_rel_m,
         q=_quat_roll_yaw(phi, math.pi / 2 - psi), vx=v, vy=0.0, vz=0.0,
-        rollspeed=w, pitchspeed=0.0, yawspeed=yawspeed,
+        rollspeed=w, pitchspeed=0.0, yawspeed=yaw_rate_ned_radps(v, phi),
         pose_covariance=[nan] + [0.0] * 20, velocity_covariance=[nan] + [0.0] * 20,
         reset_counter=0, estimator_type=mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, quality=100)
 
@@ -147,7 +140,7 @@ def state_from_message(msg: mavlink.MAVLink_message) -> tuple[int, np.ndarray, f
     if msg.get_type() != "ODOMETRY":
         raise ValueError(f"not an uplink state: {msg.get_type()}")
     roll, yaw = _roll_yaw_of(msg.q)
-    state = np.array([msg.y, msg.x, wrap_pi(math.pi / 2 - yaw), roll, msg.vx, msg.rollspeed])
+    state = np.array([msg.y, msg.x, wrap_angle(math.pi / 2 - yaw), roll, msg.vx, msg.rollspeed])
     if not np.all(np.isfinite(state)):
         raise ValueError(f"uplink state from sysid {msg.get_srcSystem()} is not finite")
     return msg.get_srcSystem(), state, msg.time_usec / 1e6
@@ -162,18 +155,22 @@ def decode_state(frame: bytes) -> tuple[int, np.ndarray, float]:
     return state_from_message(msgs[0])
 
 
+def thrust_of(a_v_mps2: float, params: FirmwareParams) -> float:
+    """The documented thrust mapping 0.5 + a_v / (2 a_v_max), in [0, 1]."""
+    return min(max(0.5 + a_v_mps2 / (2 * params.a_v_max_mps2), 0.0), 1.0)
+
+
 def setpoint_message(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,
                      w_now_radps: float, params: FirmwareParams, time_boot_ms: int = 0
                      ) -> mavlink.MAVLink_set_attitude_target_message:
     """The SET_ATTITUDE_TARGET for one follower (mapping in the module docstring)."""
     w_end = w_now_radps + alpha_phi_radps2 * params.uplink_period_s
     roll_rate = min(max(w_end, -params.w_max_radps), params.w_max_radps)
-    thrust = min(max(0.5 + a_v_mps2 / (2 * params.a_v_max_mps2), 0.0), 1.0)
     return mavlink.MAVLink_set_attitude_target_message(
         time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF, target_system=target_sysid,
         target_component=VEHICLE_COMPID, type_mask=SETPOINT_TYPE_MASK,
         q=[0.0, float(a_v_mps2), float(alpha_phi_radps2), 0.0], body_roll_rate=roll_rate,
-        body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust)
+        body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust_of(a_v_mps2, params))
 
 
 def encode_setpoint(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,

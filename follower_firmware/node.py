@@ -52,8 +52,9 @@ from follower_firmware.messages import (
     unpack_air,
 )
 from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
-from follower_firmware.protocol import LEADER, NUM_NODES, UNREACHABLE, NodeProtocol
+from follower_firmware.protocol import UNREACHABLE, NodeProtocol
 from follower_firmware.setpoint import inner_loop
+from follower_firmware.swarm import LEADER, NUM_UAVS
 from follower_firmware.telemetry import NodeCounters
 
 HEARTBEAT_PERIOD_S = 1.0
@@ -93,8 +94,8 @@ class FirmwareNode:
     """One UAV's firmware; ``sysid`` = node index + 1, component 1."""
 
     def __init__(self, sysid: int, params: FirmwareParams, home: Home) -> None:
-        if not 1 <= sysid <= NUM_NODES:
-            raise ValueError(f"sysid must be 1..{NUM_NODES} (node index + 1), got {sysid}")
+        if not 1 <= sysid <= NUM_UAVS:
+            raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
         self.index = sysid - 1
         self.params = params
@@ -133,7 +134,7 @@ class FirmwareNode:
         except ValueError:
             self.counters.bad_envelopes += 1
             return
-        if sender_node == self.index or not 0 <= sender_node < NUM_NODES:
+        if sender_node == self.index or not 0 <= sender_node < NUM_UAVS:
             self.counters.bad_envelopes += 1
             return
         joined = self.protocol.hop >= UNREACHABLE
@@ -239,7 +240,7 @@ class FirmwareNode:
     def _uplink_in(self, msg: mavlink.MAVLink_message, via: int, broadcast: bool,
                    now_s: float) -> None:
         origin = msg.get_srcSystem() - 1
-        if origin == self.index or not 0 <= origin < NUM_NODES:
+        if origin == self.index or not 0 <= origin < NUM_UAVS:
             self.counters.dropped_unexpected += 1
             return
         if self.is_root:
@@ -271,7 +272,7 @@ class FirmwareNode:
             self._apply_setpoint(msg, now_s)
             return
         target = msg.target_system - 1
-        if not 0 <= target < NUM_NODES or target == LEADER:
+        if not 0 <= target < NUM_UAVS or target == LEADER:
             self.counters.dropped_wrong_sysid += 1
             return
         nxt = self.protocol.next_hop_down(target)

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+NBR_TIMEOUT_STEPS = 1.5
+"""decision steps after which a silent neighbour is forgotten (:meth:`FirmwareParams.for_swarm`)"""
 EARTH_RADIUS_M = 6378137.0
 """WGS-84 equatorial radius, used by the flat-earth mapping in :class:`Home`"""
 
@@ -109,6 +111,23 @@ class FirmwareParams:
                              f"{self.phi_max_rad:.3f}), got {self.loiter_bank_rad}")
         if self.sp_reject_factor < 1:
             raise ValueError(f"param sp_reject_factor must be >= 1, got {self.sp_reject_factor}")
+
+    @classmethod
+    def for_swarm(cls, *, d_com_m: float, dt_s: float, a_v_max_mps2: float,
+                  alpha_phi_max_radps2: float, w_max_radps: float, phi_max_rad: float,
+                  v_cruise_mps: float) -> FirmwareParams:
+        """The parameters a swarm's limits, range and decision step imply.
+
+        Every node transmits at least once per decision step (its uplink), so a neighbour
+        silent for :data:`NBR_TIMEOUT_STEPS` steps has left range: forgetting it then, rather
+        than after the default 1.5 s, re-routes a follower that left its parent's range one
+        step later instead of three (which would trip its setpoint failsafe). The env's
+        protocol tables re-route in the same step; this lag is the one protocol difference.
+        """
+        return cls(d_com_m=d_com_m, uplink_period_s=dt_s, a_v_max_mps2=a_v_max_mps2,
+                   alpha_phi_max_radps2=alpha_phi_max_radps2, w_max_radps=w_max_radps,
+                   phi_max_rad=phi_max_rad, v_cruise_mps=v_cruise_mps,
+                   nbr_timeout_s=NBR_TIMEOUT_STEPS * dt_s)
 
     def with_param(self, param_id: str, value: float) -> FirmwareParams:
         """A copy with the parameter named ``param_id`` set; ValueError if unknown or invalid."""

@@ -17,8 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-NUM_NODES = 6
-LEADER = 0
+from follower_firmware.swarm import LEADER, NUM_UAVS
+
 UNREACHABLE = 99
 """hop count of a node with no path to the leader"""
 RANK = (0, 1, 3, 5, 2, 4)
@@ -180,7 +180,7 @@ class NodeProtocol:
         return route[0] if route is not None else None
 
 
-PAIRS = tuple((i, j) for i in range(NUM_NODES) for j in range(i + 1, NUM_NODES))
+PAIRS = tuple((i, j) for i in range(NUM_UAVS) for j in range(i + 1, NUM_UAVS))
 """the 15 unordered node pairs; bit k of a graph code is pair k's link"""
 
 
@@ -203,7 +203,7 @@ class GraphTables(NamedTuple):
 
 def adjacency_from_codes(codes: np.ndarray) -> np.ndarray:
     """Boolean adjacency ``(..., 6, 6)`` of graph codes ``(...)``."""
-    adj = np.zeros(codes.shape + (NUM_NODES, NUM_NODES), dtype=bool)
+    adj = np.zeros(codes.shape + (NUM_UAVS, NUM_UAVS), dtype=bool)
     for k, (i, j) in enumerate(PAIRS):
         bit = ((codes >> k) & 1).astype(bool)
         adj[..., i, j] = bit

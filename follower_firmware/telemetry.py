@@ -32,8 +32,9 @@ import numpy as np
 
 from follower_firmware.failsafe import Mode
 from follower_firmware.link import ParseStats, mavlink
-from follower_firmware.messages import G_MPS2, wrap_pi
+from follower_firmware.messages import thrust_of
 from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.swarm import wrap_angle, yaw_rate_ned_radps
 
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 official
 _U16 = 65535
@@ -108,11 +109,6 @@ def _heading_cdeg(psi_rad: float) -> int:
     return int(round(math.degrees(math.pi / 2 - psi_rad) * 100)) % 36000
 
 
-def thrust_of(a_v_mps2: float, params: FirmwareParams) -> float:
-    """The documented thrust mapping 0.5 + a_v / (2 a_v_max), in [0, 1]."""
-    return min(max(0.5 + a_v_mps2 / (2 * params.a_v_max_mps2), 0.0), 1.0)
-
-
 def heartbeat(mode: Mode) -> mavlink.MAVLink_message:
     """HEARTBEAT with the mode in custom_mode."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -137,7 +133,6 @@ def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float]
     lat, lon = home.to_geodetic(x, y)
     alt_m = home.alt_m + params.alt_rel_m
     hdg = _heading_cdeg(psi)
-    yawspeed = G_MPS2 / v * math.tan(phi) if v > 0 else 0.0
     return [
         mavlink.MAVLink_global_position_int_message(
             time_boot_ms=_ms(now_s), lat=round(lat * 1e7), lon=round(lon * 1e7),
@@ -145,8 +140,8 @@ def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float]
             vx=round(v * math.sin(psi) * 100), vy=round(v * math.cos(psi) * 100), vz=0,
             hdg=hdg),
         mavlink.MAVLink_attitude_message(
-            time_boot_ms=_ms(now_s), roll=phi, pitch=0.0, yaw=wrap_pi(math.pi / 2 - psi),
-            rollspeed=w, pitchspeed=0.0, yawspeed=yawspeed),
+            time_boot_ms=_ms(now_s), roll=phi, pitch=0.0, yaw=wrap_angle(math.pi / 2 - psi),
+            rollspeed=w, pitchspeed=0.0, yawspeed=yaw_rate_ned_radps(v, phi)),
         mavlink.MAVLink_vfr_hud_message(
             airspeed=v, groundspeed=v, heading=hdg // 100,
             throttle=round(100 * thrust_of(command[0], params)), alt=alt_m, climb=0.0),

@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from leader_brain.commands import UserError
+from leader_brain.errors import UserError
 
 COMMANDS = ("eval", "bench", "train", "export", "plot", "sitl", "monitor", "demo")
 """modules ``leader_brain.commands.<name>`` that register a subcommand"""

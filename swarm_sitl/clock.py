@@ -31,7 +31,3 @@ class RealtimeClock:
         """Wall seconds until simulation time ``sim_s`` (0 when it has passed)."""
         return max(0.0, self.epoch_s + sim_s / self.speedup - time.monotonic())
 
-
-def lockstep_time_s(tick: int, dt_s: float) -> float:
-    """Simulation time of a lockstep tick."""
-    return tick * dt_s

@@ -15,12 +15,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from follower_firmware.swarm import NUM_UAVS
+
 TASKS = ("keep", "change", "obstacle")
 REWARD_MODES = ("default", "paper")
 COMM_VARIANTS = ("protocol", "flooding", "direct")
 SLOT_FRAMES = ("world", "leader")
 DTYPES = ("float64", "float32")
-NUM_UAVS = 6
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -429,19 +430,20 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 def scenario_to_toml(scenario: Scenario) -> str:
     """Serialize a Scenario as TOML (top-level scalars first, then one table per section)."""
     data = scenario_to_dict(scenario)
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for section, body in data.items():
         if isinstance(body, dict):
             lines.append(f"\n[{section}]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in body.items()]
+            lines += [f"{k} = {toml_value(v)}" for k, v in body.items()]
     return "\n".join(lines) + "\n"
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A TOML literal of a bool, string, number, or a list or tuple of them."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     return repr(v)

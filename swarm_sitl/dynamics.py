@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from follower_firmware.swarm import wrap_angle
 from swarm_sitl.config import ModelConfig, NoiseConfig
 
 X, Y, PSI, PHI, V, W = range(6)
@@ -99,8 +100,7 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
     # The drift rates are constant over the step, so they integrate exactly outside the loop.
     x += ex * p.substeps
     y += ey * p.substeps
-    np.mod(psi + np.pi, 2 * np.pi, out=psi)
-    psi -= np.pi
+    comp[PSI] = wrap_angle(psi)
     return np.stack(comp, axis=-1)
 
 

@@ -34,13 +34,13 @@ from collections.abc import Iterable
 import numpy as np
 
 from follower_firmware.messages import unpack_air
+from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
 from swarm_sitl.clock import RealtimeClock
+from swarm_sitl.outcome import Outcome
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import sample_episode
-from swarm_sitl.summary import RUNNING, FlightJudge, write_summary, write_tracks
+from swarm_sitl.summary import FlightJudge, write_summary, write_tracks
 
-NUM_UAVS = 6
 MAX_ROUNDS = 32
 """air-traffic rounds per step before the radio declares a relay loop"""
 FINISH_WAIT_S = 2.0
@@ -105,7 +105,7 @@ class Radio:
     def __init__(self, cfg: RunConfig) -> None:
         self.cfg = cfg
         self.scenario = cfg.load_scenario()
-        setup = sample_episode(np.random.default_rng(cfg.seed), self.scenario, 1)
+        setup = cfg.load_episode().setup
         self.pos_m = setup.state[0, :, :2].astype(float).copy()
         self.states = setup.state[0].astype(float).copy()
         self.judge = FlightJudge(self.scenario, setup)
@@ -206,7 +206,7 @@ class Radio:
                 self.flight_start_wall = time.monotonic()
             replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
             self._note_states(replies)
-            if k > 0 and self.judge.observe(self.states) != RUNNING:
+            if k > 0 and self.judge.observe(self.states) != Outcome.RUNNING:
                 break
             if k == self.cfg.max_ticks:
                 self.judge.time_out()
@@ -247,7 +247,7 @@ class Radio:
                 elif msg.kind == wire.COUNTERS:
                     self.counters[msg.node] = msg.counters or {}
             if clock.now_s() >= warmup_s + tick * dt:
-                if self.judge.observe(self.states) != RUNNING:
+                if self.judge.observe(self.states) != Outcome.RUNNING:
                     break
                 if tick >= self.cfg.max_ticks:
                     self.judge.time_out()

@@ -2,8 +2,8 @@
 
 The launcher writes ``run.json`` into the log directory and starts every simulator process
 with ``--config`` pointing at it, so all of them read the same scenario, seed, ports and
-clock. Each process derives its initial conditions from the seed itself
-(``swarm_sitl.scenario``), exactly as the env does.
+clock, and the same episode: derived once from (scenario, seed) by
+``swarm_sitl.scenario.sitl_episode``, exactly as the env's first episode for that seed.
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarm_sitl.config import NUM_UAVS, Scenario, scenario_from_dict, scenario_to_dict
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
+from swarm_sitl.scenario import SitlEpisode, episode_from_dict, episode_to_dict
 
 CLOCKS = ("lockstep", "realtime")
 HOST = "127.0.0.1"
@@ -24,6 +26,15 @@ class RunConfigError(ValueError):
     """A run setting is out of its allowed range."""
 
 
+def check_latency(latency_s: float, clock: str) -> None:
+    """Radio latency is for the realtime clock only; RunConfigError otherwise."""
+    if latency_s < 0:
+        raise RunConfigError(f"comm.latency_s must be >= 0, got {latency_s}")
+    if latency_s > 0 and clock != "realtime":
+        raise RunConfigError("comm.latency_s needs --clock realtime (lockstep delivers every "
+                             "packet within its decision step, as the env does)")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything the radio and vehicle processes of one run need."""
@@ -31,6 +42,8 @@ class RunConfig:
     scenario: dict
     """the scenario as a plain mapping (``scenario_to_dict``)"""
     seed: int
+    episode: dict
+    """the run's episode (``swarm_sitl.scenario.episode_to_dict``)"""
     clock: str
     speedup: float
     """realtime only: simulation seconds per wall second"""
@@ -67,15 +80,15 @@ class RunConfig:
         if self.warmup_ticks < 0 or self.warmup_ticks * self.dt_s >= 1.5:
             raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
                                  "setpoint failsafe does not trip before the first decision")
-        if self.latency_s < 0:
-            raise RunConfigError(f"radio latency must be >= 0, got {self.latency_s}")
-        if self.latency_s > 0 and self.clock != "realtime":
-            raise RunConfigError("radio latency needs --clock realtime (lockstep delivers every "
-                                 "packet within its decision step, as the env does)")
+        check_latency(self.latency_s, self.clock)
 
     def load_scenario(self) -> Scenario:
         """The run's scenario as a validated dataclass."""
         return scenario_from_dict(self.scenario)
+
+    def load_episode(self) -> SitlEpisode:
+        """The run's episode."""
+        return episode_from_dict(self.episode)
 
     @property
     def dt_s(self) -> float:
@@ -105,6 +118,8 @@ class RunConfig:
         return cls(**data)
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario, **kwargs: object) -> RunConfig:
-        """Build from a Scenario dataclass plus the other fields."""
-        return cls(scenario=scenario_to_dict(scenario), **kwargs)  # type: ignore[arg-type]
+    def for_scenario(cls, scenario: Scenario, episode: SitlEpisode,
+                     **kwargs: object) -> RunConfig:
+        """Build from a Scenario dataclass and its episode plus the other fields."""
+        return cls(scenario=scenario_to_dict(scenario),  # type: ignore[arg-type]
+                   episode=episode_to_dict(episode), **kwargs)

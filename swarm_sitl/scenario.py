@@ -3,16 +3,19 @@
 RNG order contract (the env and the SITL vehicles both rely on it for parity):
 ``rng = np.random.default_rng(seed)``; ``setup = sample_episode(rng, scenario, n)``; then,
 once per decision step before stepping, ``eta = draw_noise(rng, setup.noise, 6)``.
+A SITL flight's episode is derived once, by :func:`sitl_episode`, and every process receives
+it with the generator's state (:class:`SitlEpisode`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from swarm_sitl.config import NUM_UAVS, Scenario
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
 
 
@@ -74,3 +77,47 @@ def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> Epi
     )
     dtype = np.dtype(sc.model.dtype)
     return EpisodeSetup(state.astype(dtype), target, obstacle.astype(float), noise, heading)
+
+
+class SitlEpisode(NamedTuple):
+    """One SITL flight's episode, derived once by :func:`sitl_episode` and handed to every
+    process of the run (``RunConfig.episode``), so none re-derives it from the seed."""
+
+    setup: EpisodeSetup
+    """a batch of one"""
+    noise_rng_state: dict[str, Any]
+    """the generator's state after sampling: each vehicle draws the swarm's noise from here
+    (the env's RNG order contract, above) and keeps its own row"""
+
+
+def sitl_episode(sc: Scenario, seed: int) -> SitlEpisode:
+    """The episode a SITL flight with ``seed`` flies: the env's first episode for that seed."""
+    rng = np.random.default_rng(seed)
+    setup = sample_episode(rng, sc, 1)
+    return SitlEpisode(setup, rng.bit_generator.state)
+
+
+def episode_to_dict(ep: SitlEpisode) -> dict[str, Any]:
+    """A JSON-ready mapping of an episode (floats round-trip exactly through JSON)."""
+    s = ep.setup
+    return {"state": s.state.tolist(), "dtype": str(s.state.dtype), "target": s.target.tolist(),
+            "obstacle": s.obstacle.tolist(), "noise": {k: v.tolist()
+                                                         for k, v in s.noise._asdict().items()},
+            "ref_heading_rad": s.ref_heading_rad.tolist(), "noise_rng_state": ep.noise_rng_state}
+
+
+def episode_from_dict(data: dict[str, Any]) -> SitlEpisode:
+    """Inverse of :func:`episode_to_dict`."""
+    noise = NoiseParams(**{k: np.asarray(v, dtype=float) for k, v in data["noise"].items()})
+    setup = EpisodeSetup(np.asarray(data["state"], dtype=np.dtype(data["dtype"])),
+                         np.asarray(data["target"], dtype=float),
+                         np.asarray(data["obstacle"], dtype=float), noise,
+                         np.asarray(data["ref_heading_rad"], dtype=float))
+    return SitlEpisode(setup, data["noise_rng_state"])
+
+
+def noise_generator(ep: SitlEpisode) -> np.random.Generator:
+    """A generator positioned where the env's is after sampling ``ep``."""
+    rng = np.random.default_rng()
+    rng.bit_generator.state = ep.noise_rng_state
+    return rng

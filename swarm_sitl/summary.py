@@ -1,43 +1,25 @@
 """Ground truth of a SITL flight: outcome per decision step, statistics, the JSON summary.
 
-The radio process is the only one that sees every true position, so it judges the flight.
-The rules mirror the env (``leader_brain.sim``, which this layer may not import): a pair
-closer than ``d_cra`` is a collision, more than one connected component of the range graph
-is a communication failure, any UAV inside the obstacle is a hit, the leader inside the
-target circle without any of those is success; checked in that order after each step.
-Outcome codes are the env's ``info["outcome"]`` codes.
+The radio process is the only one that sees every true position, so it judges the flight,
+with the same rules as the env (``swarm_sitl.outcome``), after each decision step.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from follower_firmware import protocol
 from follower_firmware.link import TlogLink, TlogWriter
 from swarm_sitl.config import Scenario
+from swarm_sitl.outcome import Outcome, formation_errors, judge_states
 from swarm_sitl.scenario import EpisodeSetup
 
-OUTCOMES = ("running", "success", "collision", "comm_failure", "obstacle", "timeout")
-RUNNING, SUCCESS, COLLISION, COMM_FAILURE, OBSTACLE, TIMEOUT = range(6)
 SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s",
                 "realtime_factor", "collisions", "comm_failures", "formation_error_mean_m",
                 "transmissions", "packets_dropped", "bad_packets", "failsafe_events")
-
-
-def formation_errors(pos_m: np.ndarray, ref_heading_rad: float, bearing_rad: np.ndarray,
-                     length_m: np.ndarray) -> np.ndarray:
-    """Per-follower error ``(5,)``: ``max(dis_a, |dis_b - l|)`` against the slot baselines."""
-    ang = ref_heading_rad + bearing_rad
-    ux, uy = np.cos(ang), np.sin(ang)
-    rel = pos_m[1:] - pos_m[:1]
-    dis_b = rel[:, 0] * ux + rel[:, 1] * uy
-    dis_a = np.abs(-rel[:, 0] * uy + rel[:, 1] * ux)
-    return np.maximum(dis_a, np.abs(dis_b - length_m))
 
 
 class FlightJudge:
@@ -54,7 +36,7 @@ class FlightJudge:
         self.steps = 0
         self.collisions = 0
         self.comm_failures = 0
-        self.outcome = RUNNING
+        self.outcome = Outcome.RUNNING
         self._form_err_sum = 0.0
         self.tracks: list[np.ndarray] = [setup.state[0].copy()]
 
@@ -63,44 +45,32 @@ class FlightJudge:
             return float(states[0, 2])
         return self.ref_heading_rad
 
-    def observe(self, states: np.ndarray) -> int:
+    def observe(self, states: np.ndarray) -> Outcome:
         """Judge the true states ``(6, 6)`` after one more decision step; returns the outcome."""
         sc = self.scenario
         self.steps += 1
         self.tracks.append(np.array(states, dtype=float))
-        pos = states[:, :2]
-        pair = protocol.pair_distances(states[None, :, 0], states[None, :, 1])
-        code = protocol.graph_codes(pair, sc.comm.d_com_m)
-        collision = bool(pair.min() < sc.comm.d_cra_m)
-        comps = int(protocol.num_components(protocol.adjacency_from_codes(code))[0])
-        comm_fail = comps > 1
-        d_obs = np.hypot(pos[:, 0] - self.obstacle[0], pos[:, 1] - self.obstacle[1])
-        hit = bool(self.obstacle[2] > 0 and np.any(d_obs <= self.obstacle[2]))
-        d_tar = math.hypot(pos[0, 0] - self.target[0], pos[0, 1] - self.target[1])
-        success = d_tar <= self.target[2] and not (collision or comm_fail or hit)
-        self.collisions += int(collision)
-        self.comm_failures += int(comm_fail)
-        err = formation_errors(pos, self._ref_heading(states), self._bearing, self._length)
+        verdict = judge_states(states[None], self.target[None], self.obstacle[None],
+                               sc.comm.d_com_m, sc.comm.d_cra_m)
+        self.collisions += int(verdict.collision[0])
+        self.comm_failures += int(verdict.comm_failure[0])
+        err = formation_errors(states[None, :, :2], np.array([self._ref_heading(states)]),
+                               self._bearing, self._length)
         self._form_err_sum += float(err.mean())
-        for flag, code_ in ((collision, COLLISION), (comm_fail, COMM_FAILURE), (hit, OBSTACLE),
-                            (success, SUCCESS)):
-            if flag:
-                self.outcome = code_
-                return code_
-        self.outcome = RUNNING
-        return RUNNING
+        self.outcome = Outcome(int(verdict.outcome[0]))
+        return self.outcome
 
     def time_out(self) -> None:
         """The run ended by its step or duration limit while still flying."""
-        if self.outcome == RUNNING:
-            self.outcome = TIMEOUT
+        if self.outcome == Outcome.RUNNING:
+            self.outcome = Outcome.TIMEOUT
 
     def summary(self, dt_s: float, wall_time_s: float, radio: dict, counters: dict) -> dict:
         """The JSON run summary: the required keys first, then details."""
         sim_time_s = self.steps * dt_s
         out = {
-            "reached_target": self.outcome == SUCCESS,
-            "outcome": OUTCOMES[self.outcome],
+            "reached_target": self.outcome == Outcome.SUCCESS,
+            "outcome": self.outcome.label,
             "steps": self.steps,
             "sim_time_s": sim_time_s,
             "wall_time_s": wall_time_s,

@@ -1,9 +1,10 @@
 """One UAV process: the kinematic model of one vehicle behind its follower firmware.
 
 The model is ``swarm_sitl.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
-steps; the initial state and the noise come from the run's seed through the env's RNG
-order contract (``swarm_sitl.scenario``): every vehicle replays the whole swarm's draws and
-keeps its own row, so vehicle i flies exactly the noise the env gives UAV i.
+steps; the initial state and the noise generator's state come with the run's episode
+(``RunConfig.episode``), and by the env's RNG order contract (``swarm_sitl.scenario``) every
+vehicle draws the whole swarm's noise and keeps its own row, so vehicle i flies exactly the
+noise the env gives UAV i.
 
 Sockets, all on 127.0.0.1 UDP: one to the radio medium (air link and, in lockstep, the
 clock; ``swarm_sitl.wire``), one ground-station link (``--gcs``, MAVLink), and on the
@@ -45,14 +46,14 @@ from follower_firmware.link import (
 from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, unpack_air
 from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams, draw_noise, step
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import sample_episode
+from swarm_sitl.scenario import SitlEpisode, noise_generator
 
-NUM_UAVS = 6
 HELLO_PERIOD_S = 0.2
 IDLE_LIMIT_S = 60.0
 """wall seconds without any word from the radio before the vehicle gives up"""
@@ -68,35 +69,22 @@ class VehicleError(RuntimeError):
     """This vehicle cannot go on (the radio or the leader process went silent)."""
 
 
-NBR_TIMEOUT_STEPS = 1.5
-"""neighbours not heard for this many decision steps are forgotten"""
-
-
 def firmware_params(sc: Scenario) -> FirmwareParams:
-    """The firmware parameters that a scenario implies (limits, range, decision step).
-
-    Every node transmits at least once per decision step (its uplink), so a neighbour
-    silent for one and a half steps has left range: forgetting it then, rather than after
-    the firmware's default 1.5 s, re-routes a follower that left its parent's range one
-    step later instead of three (which would trip its setpoint failsafe). The env's
-    protocol tables re-route in the same step; this lag is the one protocol difference.
-    """
+    """The firmware parameters that a scenario implies (limits, range, decision step)."""
     m = sc.model
-    return FirmwareParams(
-        d_com_m=sc.comm.d_com_m, uplink_period_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
+    return FirmwareParams.for_swarm(
+        d_com_m=sc.comm.d_com_m, dt_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
         alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
-        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps,
-        nbr_timeout_s=NBR_TIMEOUT_STEPS * m.dt_s,
-    )
+        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps)
 
 
 class VehicleModel:
     """One UAV's true state, stepped by the env's dynamics with the env's noise draws."""
 
-    def __init__(self, sc: Scenario, seed: int, node: int) -> None:
+    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int) -> None:
         self.node = node
-        self.rng = np.random.default_rng(seed)
-        setup = sample_episode(self.rng, sc, 1)
+        self.rng = noise_generator(episode)
+        setup = episode.setup
         self.noise = setup.noise
         self.dtype = np.dtype(sc.model.dtype)
         self.params = ModelParams.from_config(sc.model)
@@ -127,7 +115,7 @@ class Vehicle:
         self.node_index = node
         self.sysid = node + 1
         sc = cfg.load_scenario()
-        self.model = VehicleModel(sc, cfg.seed, node)
+        self.model = VehicleModel(sc, cfg.load_episode(), node)
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home())
         self.command: tuple[float, float] = (0.0, 0.0)
         self.radio_addr = (HOST, cfg.radio_port)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from leader_brain.commands.eval import DEFAULT_EVAL_SEED, controller_act_fn
-from leader_brain.evaluate import evaluate
-from leader_brain.sim import COLLISION, COMM_FAILURE, SUCCESS
+from leader_brain.learning.evaluate import evaluate
 from swarm_sitl.config import load_scenario
+from swarm_sitl.outcome import Outcome
 
 
 def _eval(name: str, overrides: list[str], episodes: int = 200):
@@ -34,8 +34,9 @@ def _returns_by_outcome(mode: str) -> tuple[np.ndarray, np.ndarray]:
     ok, bad = [], []
     for name in ("slot", "none", "greedy"):
         res = _eval(name, [f"reward.mode={mode}"], episodes=60)
-        ok.append(res.returns[res.outcome == SUCCESS])
-        bad.append(res.returns[(res.outcome == COLLISION) | (res.outcome == COMM_FAILURE)])
+        ok.append(res.returns[res.outcome == Outcome.SUCCESS])
+        crashed = (res.outcome == Outcome.COLLISION) | (res.outcome == Outcome.COMM_FAILURE)
+        bad.append(res.returns[crashed])
     return np.concatenate(ok), np.concatenate(bad)
 
 

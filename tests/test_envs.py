@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from leader_brain.envs import ENV_IDS, FormationEnv, FormationVectorEnv
-from leader_brain.observation import OBS_DIM
+from leader_brain.learning.envs import ENV_IDS, FormationEnv, FormationVectorEnv
+from leader_brain.runtime.observation import OBS_DIM
 
 
 @pytest.mark.parametrize("env_id", sorted(ENV_IDS.values()))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from leader_brain.commands.eval import policy_act_fn
-from leader_brain.evaluate import evaluate
-from leader_brain.policy_runtime import DEFAULT_POLICY_DIR, load_policy
+from leader_brain.learning.evaluate import evaluate
+from leader_brain.runtime.policy import DEFAULT_POLICY_DIR, load_policy
 from swarm_sitl.config import load_scenario
 
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from leader_brain.networks import GaussianActor
-from leader_brain.observation import OBS_DIM
-from leader_brain.policy_file import save_policy, save_policy_arrays
-from leader_brain.policy_runtime import PolicyFileError, load_policy
+from leader_brain.learning.networks import GaussianActor
+from leader_brain.learning.policy_file import save_policy, save_policy_arrays
+from leader_brain.runtime.observation import OBS_DIM
+from leader_brain.runtime.policy import PolicyFileError, load_policy
 
 INFO = {"algo": "ppo-exp", "task": "keep", "seed": 7, "config_hash": "abc", "command": "x"}
 
@@ -98,7 +98,7 @@ def test_runtime_does_not_import_torch(tmp_path: Path) -> None:
     save_policy(tmp_path / "pol", _trained_looking_actor("structured"), (1.5, 0.5), INFO)
     code = (
         "import sys, numpy as np\n"
-        "from leader_brain.policy_runtime import load_policy\n"
+        "from leader_brain.runtime.policy import load_policy\n"
         f"p = load_policy({str(tmp_path / 'pol')!r})\n"
         f"print(p.act(np.zeros((2, {OBS_DIM}), np.float32)).shape)\n"
         "assert 'torch' not in sys.modules and 'swarm_sitl' not in sys.modules\n"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from leader_brain.envs import FormationVectorEnv
-from leader_brain.ppo import PPO, PPOConfig, adapt_eps, compute_gae
+from leader_brain.learning.envs import FormationVectorEnv
+from leader_brain.learning.ppo import PPO, PPOConfig, adapt_eps, compute_gae
 
 SMALL = {"num_envs": 8, "n_steps": 32, "epochs": 2, "minibatch_size": 128}
 

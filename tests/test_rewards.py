@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from leader_brain import rewards
+from leader_brain.learning import rewards
+from swarm_sitl import outcome
 
 
 def _pos(*xy: tuple[float, float]) -> np.ndarray:
@@ -22,7 +23,7 @@ def test_formation_error_is_point_to_line_distance() -> None:
     # Heading north, bearing +60 deg: the baseline points at 150 deg in the world frame.
     bearing = np.radians([60.0, 60.0, -60.0, -60.0, 180.0])
     length = np.array([20.0, 40.0, 20.0, 40.0, 18.0])
-    err = rewards.baseline_errors(SIX, np.array([math.pi / 2]), bearing, length)
+    err = outcome.formation_errors(SIX, np.array([math.pi / 2]), bearing, length)
     # Follower 1 at (-10, 10): along u=(cos150, sin150): 8.660+5 = 13.660; across: |(-10)(0.5)
     # - 10(-0.866)| = |-5 + 8.660| = 3.660. max(3.660, |13.660 - 20|) = 6.340.
     assert err[0, 0] == pytest.approx(6.3397, abs=1e-4)
@@ -37,7 +38,7 @@ def test_eq10_uses_sqrt_one_plus_tan_squared() -> None:
     p = np.array([[[0.0, 0.0], [10 * math.cos(ang + math.pi / 2) + 5 * math.cos(ang),
                                 10 * math.sin(ang + math.pi / 2) + 5 * math.sin(ang)]]
                   + [[0.0, -50.0 * k] for k in range(1, 5)]])
-    err = rewards.baseline_errors(p, np.array([0.0]), np.radians([60.0, 0, 0, 0, 0]),
+    err = outcome.formation_errors(p, np.array([0.0]), np.radians([60.0, 0, 0, 0, 0]),
                                   np.array([5.0, 1, 1, 1, 1]))
     assert err[0, 0] == pytest.approx(10.0)
 
@@ -58,9 +59,9 @@ def test_obstacle_exploration_term() -> None:
 
 def test_obstacle_hit_only_inside_the_circle() -> None:
     # DESIGN.md section 8, Eq. 45: -10000 inside the obstacle, not outside.
-    inside = rewards.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.5]]))
-    outside = rewards.inside_obstacle(SIX, np.array([[200.0, 9.0, 5.0]]))
-    none = rewards.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.0]]))
+    inside = outcome.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.5]]))
+    outside = outcome.inside_obstacle(SIX, np.array([[200.0, 9.0, 5.0]]))
+    none = outcome.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.0]]))
     assert inside.tolist() == [True] and outside.tolist() == [False] and none.tolist() == [False]
     err = np.zeros((1, 5))
     r = rewards.paper_reward("obstacle", SIX, err, TARGET, np.array([[12.0, 9.0, 0.5]]),

@@ -13,7 +13,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 
 from follower_firmware.link import MavCodec, mavlink
 from follower_firmware.params import PARAM_ORDER
-from leader_brain.sitl_run import Flight, FlightSpec, fly
+from leader_brain.sitl.flight import Flight, FlightSpec, fly
 from swarm_sitl.config import load_scenario
 from swarm_sitl.launcher import free_udp_ports
 

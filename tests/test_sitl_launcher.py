@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from leader_brain.sitl_run import FlightSpec, fly
+from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import load_scenario
 from swarm_sitl.launcher import Launcher
 

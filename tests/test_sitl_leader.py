@@ -7,18 +7,18 @@ import sys
 
 import numpy as np
 
-from leader_brain.controllers import make_controller
-from leader_brain.leader_process import UNHEARD_AGE_S, LeaderBrain, LeaderConfig, make_act
-from leader_brain.mission import Mission
-from leader_brain.observation import OBS_DIM, build_observation
-from leader_brain.policy_file import save_policy_arrays
-from leader_brain.policy_runtime import load_policy
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.learning.policy_file import save_policy_arrays
+from leader_brain.runtime.controllers import make_controller
+from leader_brain.runtime.leader_process import UNHEARD_AGE_S, LeaderBrain, LeaderConfig, make_act
+from leader_brain.runtime.observation import OBS_DIM, build_observation
+from leader_brain.runtime.policy import load_policy
 from swarm_sitl.config import load_scenario
 
 
 def test_leader_process_imports_neither_torch_nor_swarm_sitl() -> None:
-    code = ("import sys, leader_brain.leader_process as lp, leader_brain.policy_runtime, "
-            "leader_brain.controllers; "
+    code = ("import sys, leader_brain.runtime.leader_process as lp, leader_brain.runtime.policy, "
+            "leader_brain.runtime.controllers; "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'swarm_sitl'));"
             "print(bad); sys.exit(1 if bad else 0)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -27,7 +27,7 @@ def test_leader_process_imports_neither_torch_nor_swarm_sitl() -> None:
 
 
 def _brain() -> LeaderBrain:
-    mission = Mission.from_scenario(load_scenario("keep"))
+    mission = mission_from_scenario(load_scenario("keep"))
     return LeaderBrain(mission, (200.0, 400.0, 40.0), (0.0, 0.0, 0.0), np.pi / 2,
                        make_controller("slot", mission))
 
@@ -63,7 +63,7 @@ def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
     arrays = {"body.0.w": rng.normal(size=(hidden, obs_dim)), "body.0.b": np.zeros(hidden),
               "body.1.w": rng.normal(size=(12, hidden)) * 3, "body.1.b": np.zeros(12),
               "norm.mean": np.zeros(obs_dim), "norm.var": np.ones(obs_dim)}
-    mission = Mission.from_scenario(load_scenario("keep"))
+    mission = mission_from_scenario(load_scenario("keep"))
     path = save_policy_arrays(tmp_path / "pol", arrays, "mlp", "clip",
                               (mission.a_v_max_mps2, mission.alpha_phi_max_radps2),
                               {"algo": "test", "task": "keep"})

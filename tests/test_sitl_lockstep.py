@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from leader_brain.cli import main
-from leader_brain.controllers import make_controller
-from leader_brain.sim import OUTCOMES, FormationCore
-from leader_brain.sitl_run import FlightSpec, fly
+from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.controllers import make_controller
+from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import load_scenario
+from swarm_sitl.outcome import OUTCOME_NAMES
 from swarm_sitl.summary import SUMMARY_KEYS
 
 SEED = 3
@@ -46,7 +47,7 @@ def env_rollout(seed: int) -> tuple[np.ndarray, str]:
         tracks.append(core.state[0].copy())
         if res.terminated[0] or res.truncated[0]:
             break
-    return np.stack(tracks), OUTCOMES[int(res.outcome[0])]
+    return np.stack(tracks), OUTCOME_NAMES[int(res.outcome[0])]
 
 
 def test_same_seed_gives_the_same_flight(flights: list) -> None:

@@ -10,6 +10,7 @@ import numpy as np
 
 from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands.monitor import live
 from swarm_sitl.launcher import free_udp_ports
 
@@ -50,11 +51,10 @@ def test_live_monitor_shows_every_vehicle(capsys) -> None:
 
 def test_monitor_shows_the_hop_count_each_firmware_advertises() -> None:
     from follower_firmware.protocol import UNREACHABLE
-    from leader_brain.mission import Mission
-    from leader_brain.monitor import SwarmPicture
+    from leader_brain.sitl.monitor import SwarmPicture
     from swarm_sitl.config import load_scenario
 
-    picture = SwarmPicture(Mission.from_scenario(load_scenario("keep")))
+    picture = SwarmPicture(mission_from_scenario(load_scenario("keep")))
     lone = FirmwareNode(3, FirmwareParams(), Home())  # has heard nobody: no path
     heard = FirmwareNode(2, FirmwareParams(), Home())
     heard.protocol.hear(0, 0, now_s=0.0)  # hears the leader (node 0): hop 1

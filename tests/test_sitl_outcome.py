@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from leader_brain.sitl_run import FlightSpec, default_pilot, fly
+from leader_brain.sitl.flight import FlightSpec, default_pilot, fly
 from swarm_sitl.config import load_scenario
 
 

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from leader_brain.cli import main
-from leader_brain.commands import UserError
-from leader_brain.policy_runtime import load_policy
-from leader_brain.ppo import PPOConfig
-from leader_brain.training import TrainSpec, prepare_run_folder, train
+from leader_brain.errors import UserError
+from leader_brain.learning.ppo import PPOConfig
+from leader_brain.learning.run_folder import TrainSpec, prepare_run_folder
+from leader_brain.learning.training import train
+from leader_brain.runtime.policy import load_policy
 from swarm_sitl.config import load_scenario
 
 TINY_PPO = ["--num-envs", "8", "--n-steps", "32", "--minibatch-size", "128", "--epochs", "2",

@@ -5,11 +5,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+from leader_brain.errors import UserError
 from swarm_sitl.config import TASKS, ConfigError, Scenario, load_scenario
-
-
-class UserError(Exception):
-    """A mistake in the user's input: printed as one line, exit code 2, no traceback."""
 
 
 def add_scenario_args(parser: argparse.ArgumentParser) -> None:

@@ -11,14 +11,15 @@ import time
 
 import numpy as np
 
-from leader_brain.commands import UserError
-from leader_brain.mission import Mission
-from leader_brain.monitor import SwarmPicture
-from leader_brain.plots import plot_tracks
-from leader_brain.sitl_run import FlightSpec, fly, new_log_dir
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.errors import UserError
+from leader_brain.learning.plots import plot_tracks
+from leader_brain.runtime.mission import Mission
+from leader_brain.sitl.flight import FlightSpec, fly, new_log_dir
+from leader_brain.sitl.monitor import SwarmPicture
 from swarm_sitl.config import load_scenario
 from swarm_sitl.launcher import Launcher, free_udp_ports
-from swarm_sitl.scenario import sample_episode
+from swarm_sitl.scenario import sitl_episode
 
 DEMO_SPEEDUP = 5.0
 REFRESH_S = 0.5
@@ -78,11 +79,12 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.speedup) and 0 < args.speedup <= 50):
         raise UserError(f"--speedup must be in (0, 50], got {args.speedup}")
     sc = load_scenario("keep")
-    setup = sample_episode(np.random.default_rng(args.seed), sc, 1)
-    view = LiveView(Mission.from_scenario(sc), float(setup.ref_heading_rad[0]))
+    episode = sitl_episode(sc, args.seed)
+    view = LiveView(mission_from_scenario(sc), float(episode.setup.ref_heading_rad[0]))
     log_dir = new_log_dir()
     spec = FlightSpec(scenario=sc, seed=args.seed, clock="realtime", speedup=args.speedup,
-                      gcs_url=f"udpout:127.0.0.1:{view.port}", log_dir=log_dir)
+                      gcs_url=f"udpout:127.0.0.1:{view.port}", log_dir=log_dir,
+                      episode=episode)
     try:
         flight = fly(spec, on_tick=view)
     finally:

@@ -6,11 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
-from leader_brain.commands import UserError, add_scenario_args, scenario_from_args
-from leader_brain.controllers import CONTROLLERS, make_controller
-from leader_brain.envs.vector import scale_actions
-from leader_brain.evaluate import ActFn, EvalResult, evaluate, outcome_names
-from leader_brain.observation import build_observation
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.errors import UserError
+from leader_brain.learning.core import scale_actions
+from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
+from leader_brain.runtime.controllers import CONTROLLERS, make_controller
+from leader_brain.runtime.observation import build_observation
 from swarm_sitl.config import Scenario
 
 DEFAULT_EVAL_SEED = 20_000
@@ -35,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def policy_act_fn(spec: str) -> tuple[ActFn, str]:
     """An ActFn running a policy file through the numpy runtime."""
-    from leader_brain.policy_runtime import load_policy
+    from leader_brain.runtime.policy import load_policy
 
     try:
         policy = load_policy(spec)
@@ -50,9 +52,8 @@ def policy_act_fn(spec: str) -> tuple[ActFn, str]:
 
 def controller_act_fn(name: str, scenario: Scenario) -> tuple[ActFn, str]:
     """An ActFn running a scripted controller."""
-    from leader_brain.mission import Mission
 
-    ctl = make_controller(name, Mission.from_scenario(scenario))
+    ctl = make_controller(name, mission_from_scenario(scenario))
     return (lambda view, core: ctl(view)), f"controller {name}"
 
 
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
                                record_tracks=args.plot is not None)
     if args.plot is not None:
-        from leader_brain.plots import plot_tracks
+        from leader_brain.learning.plots import plot_tracks
 
         plot_tracks(res.tracks, res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")

@@ -9,8 +9,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from leader_brain.commands import UserError
-from leader_brain.policy_runtime import PolicyFileError, load_policy, resolve_policy_dir
+from leader_brain.errors import UserError
+from leader_brain.runtime.policy import PolicyFileError, load_policy, resolve_policy_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 from follower_firmware.link import LinkError, LinkTimeout, TlogLink, open_link
-from leader_brain.commands import UserError
-from leader_brain.mission import Mission
-from leader_brain.monitor import SwarmPicture, mission_near
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.errors import UserError
+from leader_brain.sitl.monitor import SwarmPicture, mission_near
 from swarm_sitl.config import load_scenario
 
 DEFAULT_LINK = "udpin:127.0.0.1:14550"
@@ -46,7 +46,7 @@ def _show(picture: SwarmPicture, redraw: bool) -> None:
 def replay(path: Path, speed: float, once: bool) -> SwarmPicture:
     """Replay a .tlog through the view, paced by its timestamps."""
     mission, ref = mission_near(path)
-    picture = SwarmPicture(mission or Mission.from_scenario(load_scenario("keep")), ref)
+    picture = SwarmPicture(mission or mission_from_scenario(load_scenario("keep")), ref)
     redraw = sys.stdout.isatty() and not once
     link = TlogLink(path)
     start_wall, start_log, next_draw = time.monotonic(), None, -math.inf
@@ -71,7 +71,7 @@ def replay(path: Path, speed: float, once: bool) -> SwarmPicture:
 
 def live(url: str, once: bool) -> None:
     """Listen on ``url`` and redraw every half second until Ctrl-C."""
-    picture = SwarmPicture(Mission.from_scenario(load_scenario("keep")))
+    picture = SwarmPicture(mission_from_scenario(load_scenario("keep")))
     redraw = sys.stdout.isatty() and not once
     with open_link(url) as link:
         start = time.monotonic()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from leader_brain.commands import UserError
+from leader_brain.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -8,13 +8,12 @@ import math
 from pathlib import Path
 
 from follower_firmware.link import open_link
-from leader_brain.commands import UserError, add_scenario_args, scenario_from_args
-from leader_brain.controllers import CONTROLLERS
-from leader_brain.policy_runtime import PolicyFileError, read_meta
-from leader_brain.sitl_run import DEFAULT_GCS, FlightSpec, fly
-from swarm_sitl.run_config import CLOCKS
-
-BACKENDS = ("kinematic",)
+from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.errors import UserError
+from leader_brain.runtime.controllers import CONTROLLERS
+from leader_brain.runtime.policy import PolicyFileError, read_meta
+from leader_brain.sitl.flight import DEFAULT_GCS, FlightSpec, fly
+from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,8 +24,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "firmware; a radio process delivers air packets by true range; the leader process "
         "flies the policy (default: the shipped one, else the slot controller). Writes a "
         ".tlog and a JSON summary into the log directory.")
-    p.add_argument("--backend", default="kinematic", choices=BACKENDS,
-                   help="vehicle model (default: kinematic)")
     p.add_argument("--clock", default="lockstep", choices=CLOCKS,
                    help="lockstep: deterministic, as fast as possible; realtime: wall clock "
                    "times --speedup (default: lockstep)")
@@ -36,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="simulation seconds to fly at most (default: max_steps * dt)")
     pilot = p.add_mutually_exclusive_group()
     pilot.add_argument("--policy", default=None, metavar="PATH",
-                       help="exported policy folder (default: leader_brain/policies/default)")
+                       help="exported policy folder "
+                       "(default: leader_brain/runtime/policies/default)")
     pilot.add_argument("--controller", default=None, choices=CONTROLLERS,
                        help="scripted controller instead of a policy")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
@@ -69,9 +67,10 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     scenario = scenario_from_args(args.task, args.overrides)
-    if scenario.comm.latency_s > 0 and args.clock != "realtime":
-        raise UserError("comm.latency_s needs --clock realtime (lockstep delivers every packet "
-                        "within its decision step, as the env does)")
+    try:
+        check_latency(scenario.comm.latency_s, args.clock)
+    except RunConfigError as exc:
+        raise UserError(str(exc)) from exc
     return FlightSpec(
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,

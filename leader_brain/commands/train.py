@@ -15,10 +15,17 @@ import shlex
 import sys
 from pathlib import Path
 
-from leader_brain.commands import UserError, scenario_from_args
-from leader_brain.ppo import PPOConfig
-from leader_brain.presets import PRESETS
-from leader_brain.training import ALGOS, TrainSpec, field_docs, load_spec, prepare_run_folder, train
+from leader_brain.commands import scenario_from_args
+from leader_brain.errors import UserError
+from leader_brain.learning.config import (
+    ALGOS,
+    PPO_ALGOS,
+    SB3_ALGOS,
+    PPOConfig,
+    SB3Config,
+    field_docs,
+)
+from leader_brain.learning.presets import PRESETS
 from swarm_sitl.config import TASKS
 
 
@@ -79,8 +86,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="override a scenario field, e.g. --set noise.sigma_xy_mps=1.5 (repeatable)")
     _add_config_flags(p.add_argument_group("PPO hyperparameters (ppo-exp, ppo-clip, ppo-kl)"),
                       PPOConfig)
-    from leader_brain.sb3_adapter import SB3Config
-
     g = p.add_argument_group("TD3/DDPG options (Stable-Baselines3); prefixed --sb3-")
     docs = field_docs(SB3Config)
     for f in dataclasses.fields(SB3Config):
@@ -106,6 +111,9 @@ def _config_from_args(args: argparse.Namespace, cls: type, prefix: str, base: di
 
 def run(args: argparse.Namespace) -> int:
     """Build the run spec from flags (or the run folder on --resume) and train."""
+    from leader_brain.learning.run_folder import TrainSpec, load_spec, prepare_run_folder
+    from leader_brain.learning.training import train
+
     command = "swarm " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "swarm train"
     if args.resume:
         if args.force:
@@ -127,14 +135,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--steps is required (or a --preset that sets it)")
     overrides = tuple(preset.overrides if preset else ()) + tuple(args.overrides)
     scenario = scenario_from_args(task, overrides)
-    ppo_base = {"algo": algo} if algo.startswith("ppo") else {}
+    ppo_base = {"algo": algo} if algo in PPO_ALGOS else {}
     ppo_base.update(dict(preset.ppo) if preset else {})
-    ppo = (_config_from_args(args, PPOConfig, "cfg_", ppo_base) if algo.startswith("ppo")
+    ppo = (_config_from_args(args, PPOConfig, "cfg_", ppo_base) if algo in PPO_ALGOS
            else PPOConfig())
     sb3 = None
-    if algo in ("td3", "ddpg"):
-        from leader_brain.sb3_adapter import SB3Config
-
+    if algo in SB3_ALGOS:
         sb3 = _config_from_args(args, SB3Config, "sb3_", {})
     spec = TrainSpec(
         algo=algo, task=task, steps=steps, seed=args.seed if args.seed is not None else 0,

@@ -23,28 +23,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from leader_brain.envs.vector import scale_actions
-from leader_brain.evaluate import evaluate
-from leader_brain.observation import build_observation
-from leader_brain.ppo import PPO, PPOConfig
+from leader_brain.learning.core import scale_actions
+from leader_brain.learning.evaluate import evaluate
+from leader_brain.learning.ppo import PPO, PPOConfig
+from leader_brain.runtime.observation import build_observation
 from swarm_sitl.config import load_scenario
 
 EVAL_SEED = 50_000
 """held-out evaluation seeds: training seeds are small integers"""
 TARGET_SUCCESS = 0.95
-
-
-def add_bench_train_args(parser: argparse.ArgumentParser) -> None:
-    """Flags of ``swarm bench train``."""
-    parser.add_argument("--full", action="store_true",
-                        help="the full comparison (larger budgets; ~35 min) instead of ~5 min")
-    parser.add_argument("--steps", type=int, default=None,
-                        help="like-for-like step budget per side (default 16384, full 131072)")
-    parser.add_argument("--cap-s", type=float, default=None,
-                        help="time-to-quality wall cap per side in s (default 120, full 900)")
-    parser.add_argument("--eval-episodes", type=int, default=200,
-                        help="held-out episodes per quality check (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="training seed of both sides")
 
 
 def _check(args: argparse.Namespace) -> tuple[int, float]:
@@ -73,7 +60,7 @@ def _sb3_ppo(num_envs: int, like: PPOConfig | None, seed: int) -> Any:
     from stable_baselines3 import PPO as SB3PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from leader_brain.envs import FormationEnv
+    from leader_brain.learning.envs import FormationEnv
 
     venv = DummyVecEnv([lambda: FormationEnv(task="keep") for _ in range(num_envs)])
     policy_kwargs = {"net_arch": {"pi": [64, 64], "vf": [64, 64]},
@@ -123,7 +110,7 @@ class _Timer:
 
 def like_for_like(steps: int, seed: int) -> dict[str, Any]:
     """Our PPO-Clip vs SB3 PPO with identical sizes: steps/s and the time split."""
-    from leader_brain.envs import FormationVectorEnv
+    from leader_brain.learning.envs import FormationVectorEnv
 
     cfg = PPOConfig(algo="ppo-clip", arch="mlp", hidden=(64, 64), num_envs=16, n_steps=128,
                     epochs=10, minibatch_size=512, lr_actor=3e-4)
@@ -158,7 +145,7 @@ def like_for_like(steps: int, seed: int) -> dict[str, Any]:
 
 def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
     """Wall time (eval excluded) to 95 % held-out success: our PPO-Exp vs SB3 PPO defaults."""
-    from leader_brain.envs import FormationVectorEnv
+    from leader_brain.learning.envs import FormationVectorEnv
 
     cfg = PPOConfig()
     agent = PPO(cfg, FormationVectorEnv(num_envs=cfg.num_envs, task="keep"), seed)

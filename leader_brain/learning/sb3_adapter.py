@@ -1,6 +1,6 @@
 """TD3 and DDPG from Stable-Baselines3 on our native vector env (paper Figure 7 baselines).
 
-:class:`SB3VecEnv` presents :class:`leader_brain.envs.FormationVectorEnv` as an SB3
+:class:`SB3VecEnv` presents :class:`leader_brain.learning.envs.FormationVectorEnv` as an SB3
 ``VecEnv``: SB3 expects a list of per-env info dicts with ``terminal_observation`` and
 ``TimeLimit.truncated`` where an episode ended, which this adapter builds from the native
 env's SAME_STEP autoreset (``info["final_obs"]``). The algorithms themselves are SB3's.
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,56 +22,27 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
-from leader_brain.commands import UserError
-from leader_brain.policy_file import save_policy_arrays
-from leader_brain.ppo import OUTCOME_NAMES
+from leader_brain.errors import UserError
+from leader_brain.learning.config import SB3Config
+from leader_brain.learning.envs import FormationVectorEnv
+from leader_brain.learning.policy_file import save_policy_arrays
+from leader_brain.learning.run_folder import (
+    MetricsLog,
+    StopFlag,
+    TrainSpec,
+    make_vector_env,
+    policy_info,
+    stop_on_signals,
+)
+from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
 
-SB3_ALGOS = {"td3": TD3, "ddpg": DDPG}
-
-
-@dataclass(frozen=True)
-class SB3Config:
-    """Hyperparameters passed to Stable-Baselines3 TD3/DDPG."""
-
-    num_envs: int = 8
-    """parallel episodes in the native vector env"""
-    learning_rate: float = 1e-3
-    """Adam learning rate of actor and critic"""
-    buffer_size: int = 300_000
-    """replay buffer transitions"""
-    batch_size: int = 256
-    """transitions per gradient step"""
-    learning_starts: int = 5_000
-    """env steps of random actions before learning"""
-    gamma: float = 0.99
-    """discount factor"""
-    tau: float = 0.005
-    """target-network soft update rate"""
-    gradient_steps: int = 2
-    """gradient steps per vector step (one step of every env)"""
-    action_noise_std: float = 0.1
-    """Gaussian exploration noise, in normalized action units"""
-    hidden: tuple[int, ...] = (64, 64)
-    """hidden layer sizes of actor and critic (tanh)"""
-    reward_scale: float = 0.1
-    """rewards are multiplied by this for learning; logs stay unscaled"""
-    log_every: int = 2048
-    """env steps between metrics rows (one 'update' in metrics.csv)"""
-
-    def __post_init__(self) -> None:
-        for name in ("num_envs", "buffer_size", "batch_size", "gradient_steps", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"sb3.{name}: must be >= 1, got {getattr(self, name)}")
-        if not (self.learning_rate > 0 and 0 < self.gamma <= 1 and 0 < self.tau <= 1):
-            raise ValueError("sb3: learning_rate > 0, 0 < gamma <= 1 and 0 < tau <= 1 needed")
-        if self.action_noise_std < 0 or self.reward_scale <= 0 or self.learning_starts < 0:
-            raise ValueError("sb3: action_noise_std >= 0, reward_scale > 0, learning_starts >= 0")
+SB3_CLASSES: dict[str, type[TD3] | type[DDPG]] = {"td3": TD3, "ddpg": DDPG}
 
 
 class SB3VecEnv(VecEnv):
     """Our batched env behind SB3's VecEnv interface (no Python loop over sub-envs)."""
 
-    def __init__(self, env: Any, reward_scale: float = 1.0) -> None:
+    def __init__(self, env: FormationVectorEnv, reward_scale: float = 1.0) -> None:
         self.env = env
         self.reward_scale = reward_scale
         self.render_mode = None
@@ -153,11 +124,11 @@ class SB3VecEnv(VecEnv):
         return out
 
 
-def make_model(algo: str, cfg: SB3Config, venv: VecEnv, seed: int) -> Any:
+def make_model(algo: str, cfg: SB3Config, venv: VecEnv, seed: int) -> TD3 | DDPG:
     """A fresh SB3 TD3/DDPG model on ``venv``."""
     act_dim = venv.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(act_dim), cfg.action_noise_std * np.ones(act_dim))
-    return SB3_ALGOS[algo](
+    return SB3_CLASSES[algo](
         "MlpPolicy", venv, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
         batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, gamma=cfg.gamma,
         tau=cfg.tau, train_freq=1, gradient_steps=cfg.gradient_steps, action_noise=noise,
@@ -166,7 +137,7 @@ def make_model(algo: str, cfg: SB3Config, venv: VecEnv, seed: int) -> Any:
     )
 
 
-def sb3_actor_arrays(model: Any) -> dict[str, np.ndarray]:
+def sb3_actor_arrays(model: TD3 | DDPG) -> dict[str, np.ndarray]:
     """The deterministic actor of a TD3/DDPG model as policy-file arrays (identity norm)."""
     linears = [m for m in model.policy.actor.mu if isinstance(m, torch.nn.Linear)]
     obs_dim = linears[0].in_features
@@ -180,7 +151,8 @@ def sb3_actor_arrays(model: Any) -> dict[str, np.ndarray]:
 class _Logger(BaseCallback):
     """Writes a metrics row every ``log_every`` steps, checkpoints, and stops on signals."""
 
-    def __init__(self, spec: Any, venv: SB3VecEnv, log: Any, stop: Any, save: Any,
+    def __init__(self, spec: TrainSpec, venv: SB3VecEnv, log: MetricsLog, stop: StopFlag,
+                 save: Callable[[int], None],
                  updates: int, t_start: float) -> None:
         super().__init__()
         self.spec, self.venv, self.log, self.stop, self.save = spec, venv, log, stop, save
@@ -215,7 +187,7 @@ class _Logger(BaseCallback):
             "episodes": n, "return_mean": float(np.mean([r for r, _ in eps])) if n else math.nan,
         }
         for i, name in enumerate(OUTCOME_NAMES):
-            if i > 0:
+            if i != Outcome.RUNNING:
                 row[name] = float(np.mean(codes == i)) if n else math.nan
         self.t_last = now
         self.log.write(row)
@@ -223,11 +195,9 @@ class _Logger(BaseCallback):
             self.save(self.updates)
 
 
-def train_sb3(spec: Any, resume: bool) -> int:
+def train_sb3(spec: TrainSpec, resume: bool) -> int:
     """Train TD3/DDPG for ``spec.steps`` env steps into the run folder; exit code."""
-    from leader_brain.training import MetricsLog, make_vector_env, policy_info, stop_on_signals
-
-    cfg: SB3Config = spec.sb3
+    cfg = spec.sb3 or SB3Config()
     venv = SB3VecEnv(make_vector_env(spec, cfg.num_envs), cfg.reward_scale)
     ckpt = spec.out / "checkpoints"
     model_path, buffer_path = ckpt / "sb3_model.zip", ckpt / "sb3_replay.pkl"
@@ -236,7 +206,7 @@ def train_sb3(spec: Any, resume: bool) -> int:
         if not model_path.exists():
             raise UserError(f"{model_path}: no checkpoint to resume from")
         try:
-            model = SB3_ALGOS[spec.algo].load(model_path, env=venv, device="cpu")
+            model = SB3_CLASSES[spec.algo].load(model_path, env=venv, device="cpu")
             if buffer_path.exists():
                 model.load_replay_buffer(buffer_path)
             updates = int((ckpt / "sb3_updates.txt").read_text())

@@ -11,13 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from leader_brain.networks import ACT_DIM, GaussianActor, actor_arrays
-from leader_brain.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
-from leader_brain.policy_runtime import FORMAT_VERSION, META_FILE, WEIGHTS_FILE
+from leader_brain.learning.networks import ACT_DIM, GaussianActor, actor_arrays
+from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
+from leader_brain.runtime.policy import FORMAT_VERSION, META_FILE, WEIGHTS_FILE
 
 OBS_LAYOUT = (
     f"leader({LEADER_FEATURES}) + 5 x follower({FOLLOWER_FEATURES}); "
-    "see leader_brain.observation"
+    "see leader_brain.runtime.observation"
 )
 ACTION_LAYOUT = "6 UAVs (leader, followers 1..5) x (a_v, alpha_phi), normalized to [-1, 1]"
 

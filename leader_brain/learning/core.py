@@ -1,7 +1,7 @@
 """The batched formation simulation core, separate from the gymnasium adapters.
 
 It composes the pure pieces (``swarm_sitl.dynamics``, ``follower_firmware.protocol``,
-``leader_brain.rewards``) over ``num_envs`` episodes and holds only state. Commands reach a
+``leader_brain.learning.rewards``) over ``num_envs`` episodes and holds only state. Commands reach a
 follower only if the downlink reaches it at the decision instant; an unreached follower
 executes zero acceleration. The leader sees each follower as last delivered by the uplink.
 RNG order follows ``swarm_sitl.scenario`` so the SITL can replay the same flight.
@@ -14,15 +14,18 @@ from typing import NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
-from leader_brain import rewards
-from leader_brain.mission import Mission
-from leader_brain.view import LeaderView
-from swarm_sitl.config import NUM_UAVS, Scenario
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.learning import rewards
+from leader_brain.runtime.view import LeaderView
+from swarm_sitl import outcome as rules
+from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
+from swarm_sitl.outcome import Outcome
 from swarm_sitl.scenario import sample_episode
 
-RUNNING, SUCCESS, COLLISION, COMM_FAILURE, OBSTACLE, TIMEOUT = range(6)
-OUTCOMES = ("running", "success", "collision", "comm_failure", "obstacle", "timeout")
+ACTION_DIM = NUM_UAVS * 2
+"""normalized action per env: ``(a_v, alpha_phi)`` of each UAV as a fraction of its limit"""
 
 
 class StepResult(NamedTuple):
@@ -46,7 +49,7 @@ class FormationCore:
         self.scenario = scenario
         self.num_envs = num_envs
         self.params = ModelParams.from_config(scenario.model)
-        self.mission = Mission.from_scenario(scenario)
+        self.mission = mission_from_scenario(scenario)
         self.dtype = np.dtype(scenario.model.dtype)
         self._bearing = np.asarray(self.mission.slot_bearing_rad)
         self._length = np.asarray(self.mission.slot_length_m)
@@ -87,7 +90,7 @@ class FormationCore:
         pair_dist = protocol.pair_distances(setup.state[..., 0], setup.state[..., 1])
         code = protocol.graph_codes(pair_dist, self.scenario.comm.d_com_m)
         self.downlink[idx] = self._tables.delivered[code]
-        self._dist[idx] = self._target_distance(setup.state, setup.target)
+        self._dist[idx] = rules.target_distance(setup.state[..., :2], setup.target)
 
     def view(self) -> LeaderView:
         """What the leader knows now."""
@@ -95,15 +98,11 @@ class FormationCore:
         return LeaderView(self.state[:, 0], self.delivered, self.age_s, heading, self.target,
                           self.obstacle)
 
-    @staticmethod
-    def _target_distance(state: np.ndarray, target: np.ndarray) -> np.ndarray:
-        dx, dy = state[:, 0, 0] - target[:, 0], state[:, 0, 1] - target[:, 1]
-        return np.sqrt(dx * dx + dy * dy)
-
     def formation_errors(self) -> np.ndarray:
         """Per-follower formation error ``(N, 5)`` in metres against the goal slots."""
         heading = self.view().ref_heading_rad
-        return rewards.baseline_errors(self.state[..., :2], heading, self._bearing, self._length)
+        return rules.formation_errors(self.state[..., :2], heading, self._bearing,
+                                      self._length)
 
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every env by one decision step under physical actions ``(N, 6, 2)``."""
@@ -124,27 +123,35 @@ class FormationCore:
         self.age_s = np.where(up, 0.0, self.age_s + self.params.dt_s)
         self.downlink = reach
 
-        collision = pair_dist.min(axis=-1) < sc.comm.d_cra_m
-        comm_fail = self._tables.num_components[code] > 1
-        hit = rewards.inside_obstacle(pos, self.obstacle)
-        failed = collision | comm_fail | hit
-        d_now = self._target_distance(self.state, self.target)
-        success = (d_now <= self.target[:, 2]) & ~failed
+        verdict = rules.judge(pos, pair_dist, self._tables.num_components[code], self.target,
+                              self.obstacle, sc.comm.d_cra_m)
+        failed = verdict.collision | verdict.comm_failure | verdict.obstacle_hit
+        d_now = verdict.target_distance_m
         form_err = self.formation_errors()
         rw = sc.reward
         if rw.mode == "paper":
-            r = rewards.paper_reward(sc.task, pos, form_err, self.target, self.obstacle, success,
-                                     collision | comm_fail, hit, rw.paper_bonus, rw.paper_penalty)
+            r = rewards.paper_reward(sc.task, pos, form_err, self.target, self.obstacle,
+                                     verdict.success, verdict.collision | verdict.comm_failure,
+                                     verdict.obstacle_hit, rw.paper_bonus, rw.paper_penalty)
         else:
-            r = rewards.default_reward(self._dist, d_now, form_err, success, failed,
+            r = rewards.default_reward(self._dist, d_now, form_err, verdict.success, failed,
                                        rw.progress_per_m, rw.formation_weight,
                                        rw.formation_scale_m, rw.success_bonus, rw.crash_penalty)
         self._dist = d_now
 
-        outcome = np.select([collision, comm_fail, hit, success],
-                            [COLLISION, COMM_FAILURE, OBSTACLE, SUCCESS], RUNNING)
-        terminated = outcome != RUNNING
+        terminated = verdict.outcome != Outcome.RUNNING
         truncated = ~terminated & (self.steps >= sc.max_steps)
-        outcome = np.where(truncated, TIMEOUT, outcome)
+        outcome = np.where(truncated, Outcome.TIMEOUT, verdict.outcome)
         return StepResult(r.total, r.exploration, terminated, truncated, outcome,
                           form_err.mean(axis=-1), self._tables.transmissions[code])
+
+
+def scale_actions(action: np.ndarray, core: FormationCore) -> np.ndarray:
+    """Normalized ``(N, 12)`` actions to physical ``(N, 6, 2)``, after checking finiteness."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (core.num_envs, ACTION_DIM):
+        raise ValueError(f"action must have shape ({core.num_envs}, {ACTION_DIM}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("action contains NaN or infinite values; the env only clips finite "
+                         "out-of-range actions to [-1, 1]")
+    return np.clip(a, -1.0, 1.0).reshape(-1, NUM_UAVS, 2) * core.params.action_max

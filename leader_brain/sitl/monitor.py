@@ -10,7 +10,7 @@ model's psi), hop count, link age and formation error.
 The hop count is the one each firmware advertises (NAMED_VALUE_INT "HOP", once a second);
 until a vehicle's first one arrives, the monitor shows the hop count of the range graph
 (``follower_firmware.protocol``) built from the positions it sees, marked with ``~``. Formation
-error is the env's baseline error (``leader_brain.rewards.baseline_errors``) against the
+error is the env's baseline error (``swarm_sitl.outcome.formation_errors``) against the
 mission's slots, measured from the run's reference heading when a ``leader.json`` lies next
 to the replayed .tlog, else from the leader's current heading.
 """
@@ -27,10 +27,10 @@ import numpy as np
 from follower_firmware import protocol
 from follower_firmware.link import MavCodec
 from follower_firmware.params import Home
-from leader_brain.mission import Mission
-from leader_brain.rewards import baseline_errors
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.runtime.mission import Mission
+from swarm_sitl.outcome import formation_errors
 
-NUM_UAVS = 6
 MODES = {1: "OFFBOARD", 2: "FS_LEVEL", 3: "FS_LOITER"}
 
 
@@ -112,7 +112,7 @@ class SwarmPicture:
             ref = self.ref_heading_rad
         else:
             ref = math.radians(lead.heading_deg) if not math.isnan(lead.heading_deg) else 0.0
-        return baseline_errors(pos[None], np.array([ref]),
+        return formation_errors(pos[None], np.array([ref]),
                                np.asarray(self.mission.slot_bearing_rad),
                                np.asarray(self.mission.slot_length_m))[0]
 

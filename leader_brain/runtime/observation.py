@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from leader_brain.mission import Mission
-from leader_brain.view import LeaderView, slot_positions, wrap_angle
+from follower_firmware.swarm import NUM_FOLLOWERS, wrap_angle
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.view import LeaderView, slot_positions
 
 LEADER_FEATURES = 9
 FOLLOWER_FEATURES = 10
-NUM_FOLLOWERS = 5
 OBS_DIM = LEADER_FEATURES + NUM_FOLLOWERS * FOLLOWER_FEATURES
 OBS_CLIP = 10.0
 

@@ -19,100 +19,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import pickle
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
-from leader_brain.networks import ACT_DIM, ARCHS, Critic, GaussianActor
-from leader_brain.observation import OBS_DIM
+from leader_brain.learning.config import PPOConfig
+from leader_brain.learning.networks import ACT_DIM, Critic, GaussianActor
+from leader_brain.runtime.observation import OBS_DIM
+from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
 
-PPO_ALGOS = ("ppo-exp", "ppo-clip", "ppo-kl")
-OUTCOME_NAMES = ("running", "success", "collision", "comm_failure", "obstacle", "timeout")
 EPS_TINY = 1e-8
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """Hyperparameters of the PPO family (defaults: the shipped PPO-Exp recipe)."""
-
-    algo: str = "ppo-exp"
-    """one of ppo-exp, ppo-clip, ppo-kl"""
-    num_envs: int = 64
-    """parallel episodes in the native vector env"""
-    n_steps: int = 32
-    """decision steps per env per rollout (rollout = num_envs * n_steps transitions)"""
-    epochs: int = 10
-    """passes over each rollout"""
-    minibatch_size: int = 512
-    """transitions per gradient step"""
-    gamma: float = 0.99
-    """discount factor"""
-    gae_lambda: float = 0.95
-    """GAE lambda"""
-    lr_actor: float = 1e-3
-    """Adam learning rate of the actor"""
-    lr_critic: float = 1e-3
-    """Adam learning rate of the critic(s)"""
-    arch: str = "structured"
-    """actor network: 'mlp' (flat) or 'structured' (leader head + shared follower head)"""
-    hidden: tuple[int, ...] = (64, 64)
-    """hidden layer sizes of the actor heads and the critics"""
-    log_std_init: float = -1.0
-    """initial log standard deviation of the Gaussian policy"""
-    eps_init: float = 0.1
-    """initial clip epsilon (paper: 0.1); the fixed epsilon of ppo-clip"""
-    eps_min: float = 0.05
-    """ppo-exp: lower clamp of epsilon (the rule drifts down to it; paper: settled near 0.05)"""
-    eps_max: float = 0.3
-    """ppo-exp: upper clamp of epsilon"""
-    eps_adapt: bool = True
-    """ppo-exp: adapt epsilon after each rollout (false makes it ppo-clip plus a critic)"""
-    target_kl: float = 0.01
-    """ppo-kl: target KL divergence per update"""
-    kl_beta_init: float = 1.0
-    """ppo-kl: initial KL penalty coefficient"""
-    value_clip: float = 0.0
-    """clip range of the value update (0 = no value clipping); separate from epsilon"""
-    entropy_coef: float = 0.0
-    """entropy bonus weight"""
-    max_grad_norm: float = 0.5
-    """global gradient-norm clip, per network"""
-    reward_scale: float = 0.1
-    """rewards (both streams) are multiplied by this for learning; logs stay unscaled"""
-    lr_anneal: bool = False
-    """decay both learning rates linearly to 0 over the run's --steps (steadies the end)"""
-
-    def __post_init__(self) -> None:
-        def need(cond: bool, name: str, msg: str) -> None:
-            if not cond:
-                raise ValueError(f"{name}: {msg}")
-
-        need(self.algo in PPO_ALGOS, "algo", f"must be one of {PPO_ALGOS}, got {self.algo!r}")
-        need(self.arch in ARCHS, "arch", f"must be one of {ARCHS}, got {self.arch!r}")
-        for name in ("num_envs", "n_steps", "epochs", "minibatch_size"):
-            need(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
-        need(self.minibatch_size <= self.num_envs * self.n_steps, "minibatch_size",
-             f"must be <= num_envs * n_steps = {self.num_envs * self.n_steps}")
-        need(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
-        need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
-        need(self.lr_actor > 0 and self.lr_critic > 0, "lr_actor", "learning rates must be > 0")
-        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden",
-             "needs at least one layer, each >= 1")
-        need(0 < self.eps_min <= self.eps_init <= self.eps_max < 1, "eps_init",
-             "needs 0 < eps_min <= eps_init <= eps_max < 1")
-        need(self.target_kl > 0 and self.kl_beta_init > 0, "target_kl",
-             "target_kl and kl_beta_init must be > 0")
-        need(self.value_clip >= 0, "value_clip", "must be >= 0 (0 disables)")
-        need(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
-        need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
-        need(self.reward_scale > 0, "reward_scale", "must be > 0")
-
-    @property
-    def rollout_size(self) -> int:
-        """Transitions per rollout."""
-        return self.num_envs * self.n_steps
 
 
 def compute_gae(
@@ -295,7 +212,7 @@ class PPO:
         n_ep = len(returns)
         counts = np.bincount(np.asarray(outcomes, dtype=int), minlength=len(OUTCOME_NAMES))
         rates = {name: (counts[i] / n_ep if n_ep else math.nan)
-                 for i, name in enumerate(OUTCOME_NAMES) if i > 0}
+                 for i, name in enumerate(OUTCOME_NAMES) if i != Outcome.RUNNING}
         return RolloutStats(
             episodes=n_ep, return_mean=float(np.mean(returns)) if n_ep else math.nan,
             outcome_rates=rates,

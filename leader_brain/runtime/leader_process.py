@@ -2,7 +2,7 @@
 
 It hears follower states as ODOMETRY frames that the leader's vehicle relays from the
 uplink, keeps each follower's last delivered state and its age, builds the env's
-observation with :func:`leader_brain.observation.build_observation` (unchanged), runs the
+observation with :func:`leader_brain.runtime.observation.build_observation` (unchanged), runs the
 numpy policy (or a scripted controller), and sends one SET_ATTITUDE_TARGET per UAV through
 the leader's vehicle into the downlink. A follower that is no longer heard keeps getting
 setpoints from its last known state (as the env does); a follower never heard gets none.
@@ -33,11 +33,11 @@ import numpy as np
 from follower_firmware.link import Link, LinkTimeout, MavCodec, mavlink, open_link
 from follower_firmware.messages import LEADER_COMPID, setpoint_message, state_from_message
 from follower_firmware.params import FirmwareParams
-from leader_brain.mission import Mission
-from leader_brain.observation import build_observation
-from leader_brain.view import LeaderView
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.view import LeaderView
 
-NUM_UAVS = 6
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
 HELLO_PERIOD_S = 0.2
@@ -82,10 +82,10 @@ class LeaderConfig:
 def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
     """The decision function: view -> physical actions ``(N, 6, 2)``."""
     if cfg.controller is not None:
-        from leader_brain.controllers import make_controller
+        from leader_brain.runtime.controllers import make_controller
 
         return make_controller(cfg.controller, mission)
-    from leader_brain.policy_runtime import load_policy
+    from leader_brain.runtime.policy import load_policy
 
     policy = load_policy(cfg.policy)
 
@@ -97,12 +97,10 @@ def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
 
 def firmware_params_of(mission: Mission) -> FirmwareParams:
     """The setpoint mapping's parameters, as the followers' firmware has them."""
-    return FirmwareParams(
-        d_com_m=mission.d_com_m, uplink_period_s=mission.dt_s,
-        a_v_max_mps2=mission.a_v_max_mps2, alpha_phi_max_radps2=mission.alpha_phi_max_radps2,
-        w_max_radps=mission.w_max_radps, phi_max_rad=mission.phi_max_rad,
-        v_cruise_mps=mission.cruise_speed_mps,
-    )
+    return FirmwareParams.for_swarm(
+        d_com_m=mission.d_com_m, dt_s=mission.dt_s, a_v_max_mps2=mission.a_v_max_mps2,
+        alpha_phi_max_radps2=mission.alpha_phi_max_radps2, w_max_radps=mission.w_max_radps,
+        phi_max_rad=mission.phi_max_rad, v_cruise_mps=mission.cruise_speed_mps)
 
 
 class LeaderBrain:
@@ -274,7 +272,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
-    """Entry point: ``python -m leader_brain.leader_process --config leader.json``."""
+    """Entry point: ``python -m leader_brain.runtime.leader_process --config leader.json``."""
     parser = argparse.ArgumentParser(description="the swarm's leader process")
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from leader_brain.envs.single import FormationEnv
-from leader_brain.envs.vector import FormationVectorEnv
+from leader_brain.learning.envs.single import FormationEnv
+from leader_brain.learning.envs.vector import FormationVectorEnv
 
 ENV_IDS = {
     "keep": "swarm/FormationKeeping-v0",
@@ -23,8 +23,8 @@ for _task, _env_id in ENV_IDS.items():
     if _env_id not in registry:
         register(
             id=_env_id,
-            entry_point="leader_brain.envs.single:FormationEnv",
-            vector_entry_point="leader_brain.envs.vector:FormationVectorEnv",
+            entry_point="leader_brain.learning.envs.single:FormationEnv",
+            vector_entry_point="leader_brain.learning.envs.vector:FormationVectorEnv",
             max_episode_steps=None,
             kwargs={"task": _task},
         )

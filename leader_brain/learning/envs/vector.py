@@ -5,7 +5,7 @@ its limit. Out-of-range values are clipped; NaN or infinite values raise ``Value
 Autoreset is SAME_STEP: when an episode ends, the returned observation is already the first
 one of the next episode and ``info["final_obs"]`` holds the terminal one (rows where
 ``info["_final_obs"]`` is True). Every step's ``info`` has arrays ``(num_envs,)``:
-``reward_exp``, ``outcome`` (codes in ``leader_brain.sim.OUTCOMES``), ``formation_error_m``
+``reward_exp``, ``outcome`` (codes in ``swarm_sitl.outcome.Outcome``), ``formation_error_m``
 and ``transmissions``; at episode ends also ``episode_return``, ``episode_length``,
 ``episode_formation_error_m`` (mean over the episode) and ``episode_transmissions``.
 """
@@ -19,11 +19,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from leader_brain.observation import OBS_CLIP, OBS_DIM, build_observation
-from leader_brain.sim import FormationCore
-from swarm_sitl.config import NUM_UAVS, Scenario, load_scenario
-
-ACTION_DIM = NUM_UAVS * 2
+from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
+from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
+from swarm_sitl.config import Scenario, load_scenario
 
 
 def observation_space() -> gym.spaces.Box:
@@ -34,17 +32,6 @@ def observation_space() -> gym.spaces.Box:
 def action_space() -> gym.spaces.Box:
     """The single-env action space (normalized, clipped)."""
     return gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-
-
-def scale_actions(action: np.ndarray, core: FormationCore) -> np.ndarray:
-    """Normalized ``(N, 12)`` actions to physical ``(N, 6, 2)``, after checking finiteness."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (core.num_envs, ACTION_DIM):
-        raise ValueError(f"action must have shape ({core.num_envs}, {ACTION_DIM}), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("action contains NaN or infinite values; the env only clips finite "
-                         "out-of-range actions to [-1, 1]")
-    return np.clip(a, -1.0, 1.0).reshape(-1, NUM_UAVS, 2) * core.params.action_max
 
 
 class FormationVectorEnv(gym.vector.VectorEnv):

@@ -14,18 +14,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from leader_brain.commands import add_scenario_args, scenario_from_args
-from leader_brain.envs import FormationEnv, FormationVectorEnv
-from swarm_sitl.config import NUM_UAVS
-
-
-def add_bench_env_args(p: argparse.ArgumentParser) -> None:
-    """Flags of ``swarm bench env``."""
-    p.add_argument("--num-envs", type=int, default=1024, help="sub-envs in both (default 1024)")
-    p.add_argument("--steps", type=int, default=300, help="native vector steps (default 300)")
-    p.add_argument("--peer-steps", type=int, default=10,
-                   help="SyncVectorEnv steps (default 10; it is much slower)")
-    add_scenario_args(p)
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.learning.envs import FormationEnv, FormationVectorEnv
+from swarm_sitl.config import Scenario
 
 
 def _time_steps(env: gym.vector.VectorEnv, steps: int, rng: np.random.Generator) -> float:
@@ -38,11 +29,10 @@ def _time_steps(env: gym.vector.VectorEnv, steps: int, rng: np.random.Generator)
     return time.perf_counter() - t0
 
 
-def run_bench_env(args: argparse.Namespace) -> dict[str, Any]:
-    """Measure both envs and return the figures."""
+def run_bench_env(args: argparse.Namespace, scenario: Scenario) -> dict[str, Any]:
+    """Measure both envs on ``scenario`` and return the figures."""
     if args.num_envs < 1 or args.steps < 1 or args.peer_steps < 1:
         raise ValueError("--num-envs, --steps and --peer-steps must be >= 1")
-    scenario = scenario_from_args(args.task, args.overrides)
     rng = np.random.default_rng(0)
     native = FormationVectorEnv(num_envs=args.num_envs, scenario=scenario)
     t_native = _time_steps(native, args.steps, rng)

@@ -15,15 +15,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from leader_brain.leader_process import LeaderConfig
-from leader_brain.mission import Mission
-from leader_brain.policy_runtime import DEFAULT_POLICY_DIR
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.runtime.leader_process import LeaderConfig
+from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
 from swarm_sitl.config import Scenario, scenario_to_toml
 from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import sample_episode
+from swarm_sitl.scenario import SitlEpisode, sitl_episode
 from swarm_sitl.summary import merge_tlogs
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
@@ -46,6 +44,8 @@ class FlightSpec:
     log_dir: Path | None = None
     summary_path: Path | None = None
     transit_log: bool = False
+    episode: SitlEpisode | None = None
+    """the episode of ``seed`` (``swarm_sitl.scenario.sitl_episode``), if already derived"""
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,10 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
                   *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
+    episode = spec.episode if spec.episode is not None else sitl_episode(sc, spec.seed)
     ports = free_udp_ports(8)
     cfg = RunConfig.for_scenario(
-        sc, seed=spec.seed, clock=spec.clock, speedup=spec.speedup, duration_s=duration,
+        sc, episode, seed=spec.seed, clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
@@ -105,9 +106,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     run_json = log_dir / "run.json"
     cfg.write(run_json)
     (log_dir / "scenario.toml").write_text(scenario_to_toml(sc))
-    setup = sample_episode(np.random.default_rng(spec.seed), sc, 1)
+    setup = episode.setup
     leader = LeaderConfig(
-        mission=json.loads(Mission.from_scenario(sc).to_json()),
+        mission=json.loads(mission_from_scenario(sc).to_json()),
         target=tuple(float(v) for v in setup.target[0]),
         obstacle=tuple(float(v) for v in setup.obstacle[0]),
         ref_heading_rad=float(setup.ref_heading_rad[0]),
@@ -117,7 +118,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     )
     leader_json = log_dir / "leader.json"
     leader.write(leader_json)
-    argv = [sys.executable, "-m", "leader_brain.leader_process", "--config", str(leader_json)]
+    argv = [sys.executable, "-m", "leader_brain.runtime.leader_process",
+            "--config", str(leader_json)]
     result = Launcher(cfg, run_json, argv).run(on_tick)
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"

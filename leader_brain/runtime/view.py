@@ -1,7 +1,7 @@
 """The leader's view of the swarm: everything an observation or a controller may use.
 
 The env builds it from the protocol's deliveries; the leader process builds it from MAVLink
-telemetry. Both feed the same :func:`leader_brain.observation.build_observation`.
+telemetry. Both feed the same :func:`leader_brain.runtime.observation.build_observation`.
 """
 
 from __future__ import annotations
@@ -30,11 +30,6 @@ class LeaderView(NamedTuple):
     """``(N, 3)`` target circle ``(x_m, y_m, radius_m)``"""
     obstacle: np.ndarray
     """``(N, 3)`` obstacle circle ``(x_m, y_m, radius_m)``; radius 0 means none"""
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped into [-pi, pi)."""
-    return np.mod(a + np.pi, 2 * np.pi) - np.pi
 
 
 def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarray) -> np.ndarray:

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from leader_brain.mission import Mission
-from leader_brain.view import LeaderView, slot_positions, wrap_angle
+from follower_firmware.swarm import NUM_UAVS, wrap_angle
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.view import LeaderView, slot_positions
 
 Controller = Callable[[LeaderView], np.ndarray]
 CONTROLLERS = ("none", "greedy", "slot")
@@ -44,7 +45,7 @@ def _bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
 
 def none_controller(view: LeaderView) -> np.ndarray:
     """No control at all: the formation drifts apart under noise."""
-    return np.zeros((view.own.shape[0], 6, 2))
+    return np.zeros((view.own.shape[0], NUM_UAVS, 2))
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class GreedyController:
         goals = np.concatenate([view.target[:, None, :2], slots], axis=1)
         err = wrap_angle(_bearing(states[..., :2], goals) - states[..., 2])
         dist = np.linalg.norm(goals - states[..., :2], axis=-1)
-        speed = np.where(np.arange(6) == 0, m.cruise_speed_mps,
+        speed = np.where(np.arange(NUM_UAVS) == 0, m.cruise_speed_mps,
                          m.cruise_speed_mps + 0.5 * dist * np.cos(err))
         out = np.zeros(states.shape[:-1] + (2,))
         out[..., 1] = turn_to_roll_accel(states, err, m, 2.0, m.phi_max_rad)

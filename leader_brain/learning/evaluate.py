@@ -14,9 +14,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from leader_brain.sim import OUTCOMES, FormationCore
-from leader_brain.view import LeaderView
+from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.view import LeaderView
 from swarm_sitl.config import Scenario
+from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
 
 ActFn = Callable[[LeaderView, FormationCore], np.ndarray]
 """view, core -> physical actions ``(N, 6, 2)``"""
@@ -73,11 +74,11 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
     rate = lambda k: float(np.mean(outcome == k))  # noqa: E731
     stats = {
         "episodes": n,
-        "success_rate": rate(1),
-        "collision_rate": rate(2),
-        "comm_failure_rate": rate(3),
-        "obstacle_hit_rate": rate(4),
-        "timeout_rate": rate(5),
+        "success_rate": rate(Outcome.SUCCESS),
+        "collision_rate": rate(Outcome.COLLISION),
+        "comm_failure_rate": rate(Outcome.COMM_FAILURE),
+        "obstacle_hit_rate": rate(Outcome.OBSTACLE),
+        "timeout_rate": rate(Outcome.TIMEOUT),
         "return_mean": float(ret.mean()),
         "return_std": float(ret.std()),
         "reward_mode": scenario.reward.mode,
@@ -93,4 +94,4 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
 
 def outcome_names(outcome: np.ndarray) -> list[str]:
     """Outcome codes as names."""
-    return [OUTCOMES[int(k)] for k in outcome]
+    return [OUTCOME_NAMES[int(k)] for k in outcome]

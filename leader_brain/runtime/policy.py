@@ -3,7 +3,8 @@
 A policy folder holds ``weights.npz`` (actor layers, observation normalizer, log std) and
 ``policy.json`` (algo, task, architecture, observation/action layout, action scale, training
 command, seed, config hash). This module imports only numpy and the standard library so the
-leader process can fly a policy without torch; ``leader_brain.policy_file`` writes the folder.
+leader process can fly a policy without torch; ``leader_brain.learning.policy_file`` writes
+the folder.
 """
 
 from __future__ import annotations
@@ -14,13 +15,15 @@ from typing import Any
 
 import numpy as np
 
+from follower_firmware.swarm import NUM_FOLLOWERS
+
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "weights.npz"
 META_FILE = "policy.json"
 DEFAULT_POLICY_DIR = Path(__file__).resolve().parent / "policies" / "default"
 NORM_CLIP = 10.0
+"""normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
 NORM_EPS = 1e-8
-NUM_FOLLOWERS = 5
 
 
 class PolicyFileError(ValueError):

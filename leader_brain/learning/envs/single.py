@@ -3,7 +3,7 @@
 It shares the batched core with :class:`FormationVectorEnv`, so for the same seed and
 actions both give identical trajectories. Actions outside [-1, 1] are clipped; NaN or
 infinite actions raise ``ValueError``. ``info`` carries ``outcome`` (a name from
-``leader_brain.sim.OUTCOMES``), ``formation_error_m``, ``transmissions`` and ``reward_exp``.
+``swarm_sitl.outcome.OUTCOME_NAMES``), ``formation_error_m``, ``transmissions`` and ``reward_exp``.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from leader_brain.envs.vector import action_space, observation_space, scale_actions
-from leader_brain.observation import build_observation
-from leader_brain.sim import OUTCOMES, FormationCore
+from leader_brain.learning.core import FormationCore, scale_actions
+from leader_brain.learning.envs.vector import action_space, observation_space
+from leader_brain.runtime.observation import build_observation
 from swarm_sitl.config import Scenario, load_scenario
+from swarm_sitl.outcome import OUTCOME_NAMES
 
 
 class FormationEnv(gym.Env):
@@ -51,7 +52,7 @@ class FormationEnv(gym.Env):
         """Apply one normalized action ``(12,)``."""
         res = self.core.step(scale_actions(np.asarray(action)[None, :], self.core))
         info = {
-            "outcome": OUTCOMES[int(res.outcome[0])],
+            "outcome": OUTCOME_NAMES[int(res.outcome[0])],
             "formation_error_m": float(res.formation_error_m[0]),
             "transmissions": int(res.transmissions[0]),
             "reward_exp": float(res.reward_exp[0]),

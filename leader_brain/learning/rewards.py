@@ -1,6 +1,7 @@
 """Rewards and termination tests (DESIGN.md section 4) as pure functions over arrays.
 
-Positions are ``(N, 6, 2)`` with index 0 the leader. Two modes:
+Positions are ``(N, 6, 2)`` with index 0 the leader. The formation error, the termination
+tests and the outcome come from the world's rules (``swarm_sitl.outcome``). Two modes:
 
 * ``paper``: Eq. 9-16 (and 41-48 for the other tasks) with the corrections of DESIGN.md
   section 8. Its scale lets an early crash pay better than a long flight to the target.
@@ -25,22 +26,6 @@ class Rewards(NamedTuple):
     """PPO-Exp's exploration reward ``r_exp`` (Eq. 34/43/48 in paper mode)"""
 
 
-def baseline_errors(pos_m: np.ndarray, ref_heading_rad: np.ndarray, bearing_rad: np.ndarray,
-                    length_m: np.ndarray) -> np.ndarray:
-    """Formation error per follower ``(N, 5)``: ``max(dis_a, |dis_b - l|)`` (Eq. 9-12).
-
-    ``dis_a`` is the point-to-line distance from the follower to its baseline (the line
-    through the leader in the slot's direction; Eq. 10 corrected), ``dis_b`` the signed
-    distance along it.
-    """
-    ang = ref_heading_rad[:, None] + bearing_rad[None, :]
-    ux, uy = np.cos(ang), np.sin(ang)
-    rel = pos_m[:, 1:, :] - pos_m[:, :1, :]
-    dis_b = rel[..., 0] * ux + rel[..., 1] * uy
-    dis_a = np.abs(-rel[..., 0] * uy + rel[..., 1] * ux)
-    return np.maximum(dis_a, np.abs(dis_b - length_m[None, :]))
-
-
 def exploration_terms(pos_m: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``R_e,i = -max(|x_i - x_tar|, |y_i - y_tar|)`` for all six ``(N, 6)``."""
     d = np.abs(pos_m - target[:, None, :2])
@@ -56,13 +41,6 @@ def obstacle_exploration_terms(pos_m: np.ndarray, obstacle: np.ndarray) -> np.nd
 def column_terms(pos_m: np.ndarray) -> np.ndarray:
     """Change task ``R_f,i = -|x_0 - x_i|`` per follower ``(N, 5)`` (Eq. 41, corrected)."""
     return -np.abs(pos_m[:, :1, 0] - pos_m[:, 1:, 0])
-
-
-def inside_obstacle(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
-    """Whether any UAV is inside the obstacle circle ``(N,)``; radius 0 never hits."""
-    dx, dy = pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1]
-    d = np.sqrt(dx * dx + dy * dy)
-    return np.any(d <= obstacle[:, None, 2], axis=-1) & (obstacle[:, 2] > 0)
 
 
 def paper_reward(task: str, pos_m: np.ndarray, form_err: np.ndarray, target: np.ndarray,

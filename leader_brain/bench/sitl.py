@@ -9,12 +9,12 @@ Three figures from one invocation:
   writing a SET_ATTITUDE_TARGET to the addressed follower's process receiving it from the
   radio, split into one hop and relayed (two or more hops); the clock is
   ``time.monotonic_ns`` (system-wide on Linux); targets median < 1 ms, p99 < 5 ms;
-* the peers: the in-process env core (``leader_brain.sim.FormationCore``, one episode, same
-  scenario, seed and controller) stepping the same flight, as a realtime factor; and the
-  machine's floor for the transit figure, the one-way time (half the round trip) of a bare
-  UDP ping between two Python processes on loopback, measured in the same run. A setpoint
-  crosses three such process hops to a one-hop follower (leader, leader's vehicle, radio,
-  follower) and five to a relayed one.
+* the peers: the in-process env core (``leader_brain.learning.core.FormationCore``, one
+  episode, same scenario, seed and controller) stepping the same flight, as a realtime
+  factor; and the machine's floor for the transit figure, the one-way time (half the round
+  trip) of a bare UDP ping between two Python processes on loopback, measured in the same
+  run. A setpoint crosses three such process hops to a one-hop follower (leader, leader's
+  vehicle, radio, follower) and five to a relayed one.
 """
 
 from __future__ import annotations
@@ -31,26 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
-from leader_brain.controllers import CONTROLLERS, make_controller
-from leader_brain.sim import FormationCore
-from leader_brain.sitl_run import FlightSpec, fly
+from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.controllers import make_controller
+from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import load_scenario
 
 LOCKSTEP_TARGET_X = 50.0
 MEDIAN_TARGET_MS = 1.0
 P99_TARGET_MS = 5.0
-
-
-def add_bench_sitl_args(parser: argparse.ArgumentParser) -> None:
-    """Options of ``swarm bench sitl``."""
-    parser.add_argument("--seeds", type=int, default=3,
-                        help="lockstep flights (seeds 0..N-1) to time (default: 3)")
-    parser.add_argument("--controller", default="slot", choices=CONTROLLERS,
-                        help="pilot for every flight (default: slot)")
-    parser.add_argument("--rt-duration", type=float, default=20.0, metavar="S",
-                        help="simulation seconds of the realtime transit flight (default: 20)")
-    parser.add_argument("--rt-speedup", type=float, default=2.0,
-                        help="speed-up of the realtime transit flight (default: 2)")
 
 
 def _check(args: argparse.Namespace) -> None:

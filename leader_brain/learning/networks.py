@@ -10,7 +10,7 @@ to physical units). Two architectures (DESIGN.md section 6):
   Weight sharing lets every follower's experience train the same head.
 
 Every tensor a deployed policy needs is exported by :func:`actor_arrays`, and
-``leader_brain.policy_runtime`` replays the same forward pass in numpy.
+``leader_brain.runtime.policy`` replays the same forward pass in numpy.
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from leader_brain.observation import FOLLOWER_FEATURES, LEADER_FEATURES, NUM_FOLLOWERS, OBS_DIM
+from follower_firmware.swarm import NUM_FOLLOWERS
+from leader_brain.learning.config import ARCHS
+from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
+from leader_brain.runtime.policy import NORM_CLIP, NORM_EPS
 
-ARCHS = ("mlp", "structured")
 ACT_DIM = 2 * (NUM_FOLLOWERS + 1)
-NORM_CLIP = 10.0
-NORM_EPS = 1e-8
 
 
 class RunningNorm(nn.Module):

@@ -1,18 +1,16 @@
 """What the leader knows of its task: slots, target, obstacle and vehicle limits.
 
-This is the deployable side of a scenario: plain numbers, built from a ``Scenario`` by the
-simulation code or loaded from JSON by the leader process, which must not import
-``swarm_sitl``. Frames: x east, y north, headings counter-clockwise from east.
+This is the deployable side of a scenario: plain numbers, built from a ``Scenario`` by
+``leader_brain.bridge.mission_from_scenario`` or loaded from JSON by the leader process,
+which must not import ``swarm_sitl``. Frames: x east, y north, headings counter-clockwise from east.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 
 @dataclass(frozen=True)
@@ -42,27 +40,6 @@ class Mission:
     d_cra_m: float
     dt_s: float
     g_mps2: float = 9.81
-
-    @classmethod
-    def from_scenario(cls, sc: Any) -> Mission:
-        """Build from a ``swarm_sitl.config.Scenario`` (duck-typed to keep layers apart)."""
-        bearing, length = sc.formation.goal_slots
-        m = sc.model
-        return cls(
-            task=sc.task,
-            slot_bearing_rad=tuple(math.radians(b) for b in bearing),
-            slot_length_m=tuple(length),
-            slot_frame=sc.formation.slot_frame,
-            target_x_m=sc.target.x_m, target_y_m=sc.target.y_m,
-            target_radius_m=sc.target.radius_m,
-            obstacle_x_m=sc.obstacle.x_m, obstacle_y_m=sc.obstacle.y_m,
-            obstacle_radius_m=sc.obstacle.radius_m,
-            cruise_speed_mps=sc.formation.speed_mps,
-            v_min_mps=m.v_min_mps, v_max_mps=m.v_max_mps, phi_max_rad=m.phi_max_rad,
-            w_max_radps=m.w_max_radps, a_v_max_mps2=m.a_v_max_mps2,
-            alpha_phi_max_radps2=m.alpha_phi_max_radps2,
-            d_com_m=sc.comm.d_com_m, d_cra_m=sc.comm.d_cra_m, dt_s=m.dt_s, g_mps2=m.g_mps2,
-        )
 
     def to_json(self) -> str:
         """Serialize as JSON."""
