@@ -34,7 +34,6 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -197,7 +196,7 @@ class Link(ABC):
         self.close()
 
 
-def _wait_readable(fd: Any, timeout_s: float) -> None:
+def _wait_readable(fd: int | socket.socket, timeout_s: float) -> None:
     if timeout_s < 0:
         raise ValueError(f"timeout_s must be >= 0, got {timeout_s}")
     ready, _, _ = select.select([fd], [], [], timeout_s)

@@ -31,7 +31,8 @@ _RANK_OF = np.argsort(np.array(RANK))  # position of each node in the preference
 def distances(pos_m: np.ndarray) -> np.ndarray:
     """Pairwise distances ``(..., n, n)`` of positions ``(..., n, 2)``."""
     d = pos_m[..., :, None, :] - pos_m[..., None, :, :]
-    return np.sqrt(np.sum(d * d, axis=-1))
+    dist: np.ndarray = np.sqrt(np.sum(d * d, axis=-1))
+    return dist
 
 
 def adjacency(pos_m: np.ndarray, d_com_m: float) -> np.ndarray:
@@ -76,7 +77,8 @@ def component_labels(adj: np.ndarray) -> np.ndarray:
 def num_components(adj: np.ndarray) -> np.ndarray:
     """Number of connected components ``(...,)``; more than one is a communication failure."""
     labels = component_labels(adj)
-    return np.sum(labels == np.arange(adj.shape[-1]), axis=-1)
+    count: np.ndarray = np.sum(labels == np.arange(adj.shape[-1]), axis=-1)
+    return count
 
 
 class Delivery(NamedTuple):
@@ -223,7 +225,8 @@ def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Distances ``(N, 15)`` of the node pairs in :data:`PAIRS` from positions ``(N, 6)``."""
     i, j = np.array(PAIRS).T
     dx, dy = x_m[:, i] - x_m[:, j], y_m[:, i] - y_m[:, j]
-    return np.sqrt(dx * dx + dy * dy)  # np.hypot is several times slower here
+    dist: np.ndarray = np.sqrt(dx * dx + dy * dy)  # np.hypot is several times slower here
+    return dist
 
 
 def graph_codes(pair_dist_m: np.ndarray, d_com_m: float) -> np.ndarray:

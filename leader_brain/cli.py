@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from leader_brain.errors import UserError
+from leader_brain.errors import UserError, missing_extra
 
 COMMANDS = ("eval", "bench", "train", "export", "plot", "sitl", "monitor", "demo")
 """modules ``leader_brain.commands.<name>`` that register a subcommand"""
@@ -37,6 +37,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        hint = missing_extra(exc)
+        if hint is None:
+            raise
+        print(f"swarm {args.command}: error: {hint}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"swarm {args.command}: interrupted", file=sys.stderr)

@@ -2,6 +2,22 @@
 
 from __future__ import annotations
 
+PACKAGE = "swarm-sitl"
+"""the distribution name, for install hints"""
+EXTRA_OF = {"torch": "train", "gymnasium": "train", "stable_baselines3": "train",
+            "tensorboard": "train", "matplotlib": "train", "tqdm": "train"}
+"""optional modules -> the extra that installs them (pyproject.toml)"""
+
 
 class UserError(Exception):
     """A mistake in the user's input: printed as one line, exit code 2, no traceback."""
+
+
+def missing_extra(exc: ModuleNotFoundError) -> str | None:
+    """The one-line hint for a module that an extra provides, or None for any other module."""
+    top = (exc.name or "").split(".")[0]
+    extra = EXTRA_OF.get(top)
+    if extra is None:
+        return None
+    return (f"this command needs the [{extra}] extra ({top} is not installed): "
+            f"pip install '{PACKAGE}[{extra}]'")

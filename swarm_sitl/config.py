@@ -9,13 +9,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from follower_firmware.swarm import NUM_UAVS
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+_D = TypeVar("_D", bound="DataclassInstance")
 
 TASKS = ("keep", "change", "obstacle")
 REWARD_MODES = ("default", "paper")
@@ -23,7 +29,16 @@ COMM_VARIANTS = ("protocol", "flooding", "direct")
 SLOT_FRAMES = ("world", "leader")
 DTYPES = ("float64", "float32")
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+def _config_dir() -> Path:
+    """``configs/`` of the source tree (checkouts, editable installs), else the copy a
+    regular install puts under ``<prefix>/share/swarm-sitl/configs`` (pyproject data-files)."""
+    source = Path(__file__).resolve().parent.parent / "configs"
+    if source.is_dir():
+        return source
+    return Path(sys.prefix) / "share" / "swarm-sitl" / "configs"
+
+
+CONFIG_DIR = _config_dir()
 
 
 class ConfigError(ValueError):
@@ -121,13 +136,17 @@ class FormationConfig:
         _require(len(self.slot_bearing_deg) == n, "formation.slot_bearing_deg", f"needs {n} values")
         _require(len(self.slot_length_m) == n, "formation.slot_length_m", f"needs {n} values")
         _require(all(v > 0 for v in self.slot_length_m), "formation.slot_length_m", "must be > 0")
-        _require(
-            len(self.goal_bearing_deg) == len(self.goal_length_m) and len(self.goal_length_m)
-            in (0, n),
-            "formation.goal_length_m",
-            f"goal_bearing_deg and goal_length_m need {n} values each, or both empty",
-        )
+        _require(len(self.goal_bearing_deg) in (0, n), "formation.goal_bearing_deg",
+                 f"needs {n} values, or none (then the initial slots are the goal)")
+        _require(len(self.goal_length_m) == len(self.goal_bearing_deg), "formation.goal_length_m",
+                 "needs as many values as formation.goal_bearing_deg")
         _require(all(v > 0 for v in self.goal_length_m), "formation.goal_length_m", "must be > 0")
+        _require(
+            self.slot_frame in SLOT_FRAMES,
+            "formation.slot_frame",
+            f"must be one of {SLOT_FRAMES}, got {self.slot_frame!r}",
+        )
+        _require(self.speed_mps > 0, "formation.speed_mps", "must be > 0")
 
     @property
     def goal_slots(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -135,12 +154,6 @@ class FormationConfig:
         if self.goal_length_m:
             return self.goal_bearing_deg, self.goal_length_m
         return self.slot_bearing_deg, self.slot_length_m
-        _require(
-            self.slot_frame in SLOT_FRAMES,
-            "formation.slot_frame",
-            f"must be one of {SLOT_FRAMES}, got {self.slot_frame!r}",
-        )
-        _require(self.speed_mps > 0, "formation.speed_mps", "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -221,7 +234,9 @@ class RandomizationConfig:
             _require(
                 0 <= self.sigma_xy_min_mps <= self.sigma_xy_max_mps,
                 "randomization.sigma_xy_min_mps",
-                "needs 0 <= sigma_xy_min_mps <= sigma_xy_max_mps (or both negative to disable)",
+                "needs 0 <= randomization.sigma_xy_min_mps <= randomization.sigma_xy_max_mps "
+                f"(or both negative to disable), got {self.sigma_xy_min_mps} and "
+                f"{self.sigma_xy_max_mps}",
             )
 
 
@@ -270,6 +285,10 @@ class Scenario:
     def __post_init__(self) -> None:
         _require(self.task in TASKS, "task", f"must be one of {TASKS}, got {self.task!r}")
         _require(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
+        m = self.model
+        _require(m.v_min_mps <= self.formation.speed_mps <= m.v_max_mps, "formation.speed_mps",
+                 f"must be within [model.v_min_mps, model.v_max_mps] = [{m.v_min_mps}, "
+                 f"{m.v_max_mps}], got {self.formation.speed_mps}")
         if self.reward.mode == "default":
             self._check_reward_order()
 
@@ -300,7 +319,7 @@ class Scenario:
         )
 
 
-def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+def _build(cls: type[_D], data: Mapping[str, Any], prefix: str) -> _D:
     """Build a (nested) frozen dataclass from a mapping, rejecting unknown keys."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
@@ -318,12 +337,16 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
     return cls(**kwargs)
 
 
-def _dataclass_type(f: dataclasses.Field) -> type | None:
+def _dataclass_type(f: dataclasses.Field[Any]) -> type[DataclassInstance] | None:
     default = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
-    return type(default) if dataclasses.is_dataclass(default) else None
+    # A section's default is a dataclass instance; is_dataclass is also true of the class.
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return type(default)
+    return None
 
 
-def _coerce(value: Any, f: dataclasses.Field, name: str) -> Any:
+def _coerce(value: object, f: dataclasses.Field[Any],
+            name: str) -> bool | int | float | str | tuple[float, ...]:
     default = f.default
     if isinstance(default, bool):
         if not isinstance(value, bool):
@@ -348,6 +371,8 @@ def _coerce(value: Any, f: dataclasses.Field, name: str) -> Any:
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
             raise ConfigError(f"{name}: must be a list of numbers, got {value!r}")
+        if not all(math.isfinite(v) for v in value):
+            raise ConfigError(f"{name}: every value must be finite, got {value!r}")
         return tuple(float(v) for v in value)
     raise ConfigError(f"{name}: unsupported field type")
 
@@ -424,7 +449,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
             return list(v)
         return v
 
-    return conv(dataclasses.asdict(scenario))
+    plain: dict[str, Any] = conv(dataclasses.asdict(scenario))
+    return plain
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
@@ -438,7 +464,7 @@ def scenario_to_toml(scenario: Scenario) -> str:
     return "\n".join(lines) + "\n"
 
 
-def toml_value(v: Any) -> str:
+def toml_value(v: object) -> str:
     """A TOML literal of a bool, string, number, or a list or tuple of them."""
     if isinstance(v, bool):
         return "true" if v else "false"

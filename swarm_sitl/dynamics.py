@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 from follower_firmware.swarm import wrap_angle
 from swarm_sitl.config import ModelConfig, NoiseConfig
@@ -56,7 +57,8 @@ class ModelParams(NamedTuple):
 def clip_action(action: np.ndarray, p: ModelParams) -> np.ndarray:
     """Clip an action array to ``+-max`` per component."""
     amax = np.asarray(p.action_max, dtype=action.dtype)
-    return np.clip(action, -amax, amax)
+    clipped: np.ndarray = np.clip(action, -amax, amax)
+    return clipped
 
 
 def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams) -> np.ndarray:
@@ -101,7 +103,8 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
     x += ex * p.substeps
     y += ey * p.substeps
     comp[PSI] = wrap_angle(psi)
-    return np.stack(comp, axis=-1)
+    # The rows as a sequence, as np.stack iterates them anyway (its stubs take no ndarray).
+    return np.stack(tuple(comp), axis=-1)
 
 
 class NoiseParams(NamedTuple):
@@ -116,13 +119,15 @@ class NoiseParams(NamedTuple):
     @classmethod
     def constant(cls, cfg: NoiseConfig, num_envs: int) -> NoiseParams:
         """The same noise distribution in every environment."""
-        full = lambda v: np.full(num_envs, float(v))  # noqa: E731
+        def full(v: float) -> np.ndarray:
+            return np.full(num_envs, float(v))
+
         return cls(full(cfg.wind_x_mps), full(cfg.wind_y_mps), full(cfg.sigma_xy_mps),
                    full(cfg.sigma_psi_radps), full(cfg.sigma_phi_radps))
 
 
 def draw_noise(
-    rng: np.random.Generator, noise: NoiseParams, num_uavs: int, dtype: np.dtype = np.float64
+    rng: np.random.Generator, noise: NoiseParams, num_uavs: int, dtype: DTypeLike = np.float64
 ) -> np.ndarray:
     """Draw one decision step of noise rates, shaped ``(num_envs, num_uavs, 4)``."""
     n = noise.sigma_xy_mps.shape[0]

@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 from swarm_sitl.run_config import HOST, RunConfig
 
@@ -82,8 +83,8 @@ class Child:
     name: str
     argv: list[str]
     log_path: Path
-    proc: subprocess.Popen | None = None
-    log_file: object = None
+    proc: subprocess.Popen[bytes] | None = None
+    log_file: BinaryIO | None = None
 
     def start(self, env: dict[str, str]) -> None:
         """Start it with stdout and stderr going to its log file."""
@@ -113,7 +114,7 @@ class Child:
     def close(self) -> None:
         """Close the log file."""
         if self.log_file is not None:
-            self.log_file.close()  # type: ignore[attr-defined]
+            self.log_file.close()
             self.log_file = None
 
 
@@ -201,15 +202,15 @@ class Launcher:
 
     def stop_all(self) -> None:
         """SIGTERM every child still running, SIGKILL the stubborn, reap all."""
-        running = [c for c in self.children if c.proc is not None and c.poll() is None]
-        for child in running:
-            child.proc.terminate()  # type: ignore[union-attr]
+        running = [c.proc for c in self.children if c.proc is not None and c.poll() is None]
+        for proc in running:
+            proc.terminate()
         deadline = time.monotonic() + GRACE_S
-        for child in running:
+        for proc in running:
             try:
-                child.proc.wait(max(0.0, deadline - time.monotonic()))  # type: ignore[union-attr]
+                proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                child.proc.kill()  # type: ignore[union-attr]
-                child.proc.wait()  # type: ignore[union-attr]
+                proc.kill()
+                proc.wait()
         for child in self.children:
             child.close()

@@ -66,20 +66,23 @@ def formation_errors(pos_m: np.ndarray, ref_heading_rad: np.ndarray, bearing_rad
     rel = pos_m[:, 1:, :] - pos_m[:, :1, :]
     dis_b = rel[..., 0] * ux + rel[..., 1] * uy
     dis_a = np.abs(-rel[..., 0] * uy + rel[..., 1] * ux)
-    return np.maximum(dis_a, np.abs(dis_b - length_m[None, :]))
+    err: np.ndarray = np.maximum(dis_a, np.abs(dis_b - length_m[None, :]))
+    return err
 
 
 def inside_obstacle(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     """Whether any UAV of ``(N, 6, 2)`` is inside the obstacle ``(N, 3)``; radius 0 never hits."""
     dx, dy = pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1]
     d = np.sqrt(dx * dx + dy * dy)
-    return np.any(d <= obstacle[:, None, 2], axis=-1) & (obstacle[:, 2] > 0)
+    hit: np.ndarray = np.any(d <= obstacle[:, None, 2], axis=-1) & (obstacle[:, 2] > 0)
+    return hit
 
 
 def target_distance(pos_m: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The leader's distance ``(N,)`` to the target centre ``(N, 3)``."""
     dx, dy = pos_m[:, 0, 0] - target[:, 0], pos_m[:, 0, 1] - target[:, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    dist: np.ndarray = np.sqrt(dx * dx + dy * dy)
+    return dist
 
 
 def judge(pos_m: np.ndarray, pair_dist_m: np.ndarray, num_components: np.ndarray,

@@ -39,7 +39,14 @@ from swarm_sitl import wire
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.outcome import Outcome
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.summary import FlightJudge, write_summary, write_tracks
+from swarm_sitl.summary import (
+    FlightJudge,
+    FlightSummary,
+    MediumStats,
+    RadioStats,
+    write_summary,
+    write_tracks,
+)
 
 MAX_ROUNDS = 32
 """air-traffic rounds per step before the radio declares a relay loop"""
@@ -92,7 +99,7 @@ class Medium:
             self.packets_dropped += 1
         return out
 
-    def stats(self) -> dict:
+    def stats(self) -> MediumStats:
         """Counters for the summary."""
         return {"transmissions": self.transmissions, "deliveries": self.deliveries,
                 "losses": self.losses, "packets_dropped": self.packets_dropped,
@@ -114,7 +121,7 @@ class Radio:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind((HOST, cfg.radio_port))
-        self.counters: dict[int, dict] = {}
+        self.counters: dict[int, wire.Counters] = {}
         self.bad_datagrams = 0
         self.flight_start_wall = time.monotonic()
         """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
@@ -233,8 +240,8 @@ class Radio:
                 wake = min(wake, max(0.0, late[0][0] - time.monotonic()))
             ready, _, _ = select.select([self.sock], [], [], wake)
             while late and late[0][0] <= time.monotonic():
-                _, _, node, msg = heapq.heappop(late)
-                self.sock.sendto(msg, self.addr[node])
+                _, _, node, datagram = heapq.heappop(late)
+                self.sock.sendto(datagram, self.addr[node])
             if ready:
                 msg = self._recv()
                 if msg is None:
@@ -286,12 +293,11 @@ class Radio:
                 if msg is not None and msg.kind == wire.COUNTERS:
                     self.counters[msg.node] = msg.counters or {}
 
-    def write_outputs(self, wall_time_s: float) -> dict:
+    def write_outputs(self, wall_time_s: float) -> FlightSummary:
         """Write the summary and tracks; return the summary."""
-        radio = self.medium.stats()
-        radio["bad_datagrams"] = self.bad_datagrams
-        radio["latency_s"] = self.cfg.latency_s
-        radio["loss_prob"] = self.medium.loss_prob
+        radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.bad_datagrams,
+                             "latency_s": self.cfg.latency_s,
+                             "loss_prob": self.medium.loss_prob}
         summary = self.judge.summary(self.cfg.dt_s, wall_time_s, radio, self.counters)
         summary["clock"] = self.cfg.clock
         summary["speedup"] = self.cfg.speedup if self.cfg.clock == "realtime" else None

@@ -13,6 +13,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NotRequired, TypedDict, Unpack
 
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
@@ -35,14 +36,36 @@ def check_latency(latency_s: float, clock: str) -> None:
                              "packet within its decision step, as the env does)")
 
 
+class RunSettings(TypedDict):
+    """The fields of :class:`RunConfig` besides the scenario and the episode.
+
+    mypy checks them against RunConfig's own where :meth:`RunConfig.for_scenario` unpacks them.
+    """
+
+    seed: int
+    clock: str
+    speedup: float
+    duration_s: float
+    radio_port: int
+    vehicle_ports: tuple[int, ...]
+    companion_port: int
+    gcs_url: str
+    log_dir: str
+    summary_path: str
+    latency_s: NotRequired[float]
+    reply_timeout_s: NotRequired[float]
+    warmup_ticks: NotRequired[int]
+    transit_log: NotRequired[bool]
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything the radio and vehicle processes of one run need."""
 
-    scenario: dict
+    scenario: dict[str, Any]
     """the scenario as a plain mapping (``scenario_to_dict``)"""
     seed: int
-    episode: dict
+    episode: dict[str, Any]
     """the run's episode (``swarm_sitl.scenario.episode_to_dict``)"""
     clock: str
     speedup: float
@@ -111,7 +134,7 @@ class RunConfig:
         Path(path).write_text(json.dumps(dataclasses.asdict(self), indent=2))
 
     @classmethod
-    def read(cls, path: Path) -> RunConfig:
+    def read(cls, path: str | Path) -> RunConfig:
         """Read a file written by :meth:`write`."""
         data = json.loads(Path(path).read_text())
         data["vehicle_ports"] = tuple(data["vehicle_ports"])
@@ -119,7 +142,8 @@ class RunConfig:
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, episode: SitlEpisode,
-                     **kwargs: object) -> RunConfig:
+                     **kwargs: Unpack[RunSettings]) -> RunConfig:
         """Build from a Scenario dataclass and its episode plus the other fields."""
-        return cls(scenario=scenario_to_dict(scenario),  # type: ignore[arg-type]
-                   episode=episode_to_dict(episode), **kwargs)
+        return cls(scenario=scenario_to_dict(scenario), episode=episode_to_dict(episode),
+                   **kwargs)
+

@@ -10,6 +10,7 @@ it with the generator's state (:class:`SitlEpisode`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -37,7 +38,9 @@ def slot_offsets(heading_rad: np.ndarray, bearing_deg: tuple[float, ...],
                  length_m: tuple[float, ...]) -> np.ndarray:
     """World offsets ``(N, 5, 2)`` of slots from the leader for headings ``(N,)``."""
     ang = heading_rad[:, None] + np.radians(np.asarray(bearing_deg))[None, :]
-    return np.stack([np.cos(ang), np.sin(ang)], axis=-1) * np.asarray(length_m)[None, :, None]
+    offs: np.ndarray = (np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+                        * np.asarray(length_m)[None, :, None])
+    return offs
 
 
 def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> EpisodeSetup:
@@ -85,7 +88,7 @@ class SitlEpisode(NamedTuple):
 
     setup: EpisodeSetup
     """a batch of one"""
-    noise_rng_state: dict[str, Any]
+    noise_rng_state: Mapping[str, Any]
     """the generator's state after sampling: each vehicle draws the swarm's noise from here
     (the env's RNG order contract, above) and keeps its own row"""
 

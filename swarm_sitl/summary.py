@@ -7,8 +7,9 @@ with the same rules as the env (``swarm_sitl.outcome``), after each decision ste
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import NotRequired, TypedDict
 
 import numpy as np
 
@@ -16,10 +17,56 @@ from follower_firmware.link import TlogLink, TlogWriter
 from swarm_sitl.config import Scenario
 from swarm_sitl.outcome import Outcome, formation_errors, judge_states
 from swarm_sitl.scenario import EpisodeSetup
+from swarm_sitl.wire import Counters
 
 SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s",
                 "realtime_factor", "collisions", "comm_failures", "formation_error_mean_m",
                 "transmissions", "packets_dropped", "bad_packets", "failsafe_events")
+
+
+class MediumStats(TypedDict):
+    """The radio medium's counters (``swarm_sitl.radio.Medium.stats``)."""
+
+    transmissions: int
+    deliveries: int
+    losses: int
+    packets_dropped: int
+    bad_packets: int
+
+
+class RadioStats(MediumStats):
+    """The summary's ``radio`` section: the medium's counters and the radio's settings."""
+
+    bad_datagrams: int
+    latency_s: float
+    loss_prob: float
+
+
+class FlightSummary(TypedDict):
+    """The JSON run summary: :data:`SUMMARY_KEYS` first, then details."""
+
+    reached_target: bool
+    outcome: str
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    realtime_factor: float
+    collisions: int
+    comm_failures: int
+    formation_error_mean_m: float
+    transmissions: int
+    packets_dropped: int
+    bad_packets: int
+    failsafe_events: int
+    transmissions_per_step: float
+    radio: RadioStats
+    vehicles: dict[str, Counters]
+    """each reporting vehicle's counters by node index"""
+    # The radio process adds these, which the judge does not know.
+    clock: NotRequired[str]
+    speedup: NotRequired[float | None]
+    seed: NotRequired[int]
+    vehicles_reporting: NotRequired[int]
 
 
 class FlightJudge:
@@ -65,10 +112,11 @@ class FlightJudge:
         if self.outcome == Outcome.RUNNING:
             self.outcome = Outcome.TIMEOUT
 
-    def summary(self, dt_s: float, wall_time_s: float, radio: dict, counters: dict) -> dict:
+    def summary(self, dt_s: float, wall_time_s: float, radio: RadioStats,
+                counters: Mapping[int, Counters]) -> FlightSummary:
         """The JSON run summary: the required keys first, then details."""
         sim_time_s = self.steps * dt_s
-        out = {
+        return {
             "reached_target": self.outcome == Outcome.SUCCESS,
             "outcome": self.outcome.label,
             "steps": self.steps,
@@ -85,19 +133,18 @@ class FlightJudge:
                 int(c.get("packets_dropped", 0)) for c in counters.values()),
             "bad_packets": sum(int(c.get("bad_packets", 0)) for c in counters.values()),
             "failsafe_events": sum(int(c.get("failsafe_events", 0)) for c in counters.values()),
+            "transmissions_per_step": radio["transmissions"] / max(1, self.steps),
+            "radio": radio,
+            "vehicles": {str(k): counters[k] for k in sorted(counters)},
         }
-        out["transmissions_per_step"] = radio["transmissions"] / max(1, self.steps)
-        out["radio"] = radio
-        out["vehicles"] = {str(k): counters[k] for k in sorted(counters)}
-        return out
 
 
-def write_summary(path: Path, summary: dict) -> None:
+def write_summary(path: str | Path, summary: FlightSummary) -> None:
     """Write the summary JSON (sorted keys, so equal flights give equal files)."""
     Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
 
 
-def write_tracks(path: Path, tracks: list[np.ndarray]) -> None:
+def write_tracks(path: str | Path, tracks: list[np.ndarray]) -> None:
     """Save true states ``(steps + 1, 6, 6)`` per decision step as ``.npy``."""
     np.save(Path(path), np.stack(tracks))
 

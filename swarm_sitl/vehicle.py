@@ -94,7 +94,8 @@ class VehicleModel:
     @property
     def truth(self) -> np.ndarray:
         """The state ``(6,)``."""
-        return self.state[0, 0]
+        state: np.ndarray = self.state[0, 0]
+        return state
 
     def draw(self) -> None:
         """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
@@ -210,13 +211,10 @@ class Vehicle:
             self.arrivals.append((zlib.crc32(pkt.payload), len(pkt.payload),
                                   time.monotonic_ns(), pkt.hop + 1))
 
-    def counters(self) -> dict:
-        """Firmware counters as plain numbers."""
-        out: dict = self.fw.counters.summary()
-        out["mode"] = self.fw.mode.name
-        out["gcs_errors"] = self.gcs_errors
-        out["sim_bad_datagrams"] = self.bad_datagrams
-        return out
+    def counters(self) -> wire.Counters:
+        """Firmware counters as plain numbers, and the firmware's mode."""
+        return {**self.fw.counters.summary(), "mode": self.fw.mode.name,
+                "gcs_errors": self.gcs_errors, "sim_bad_datagrams": self.bad_datagrams}
 
     def close(self) -> None:
         """Flush logs and close sockets."""
@@ -308,13 +306,16 @@ class Vehicle:
         fine = p._replace(dt_s=p.dt_s / p.substeps, substeps=1)
         warm_ticks = self.cfg.warmup_ticks * p.substeps
         tick = 0
-        sources: list = [self.sock, self.gcs]
+        sources: list[socket.socket | Link] = [self.sock, self.gcs]
         if self.companion is not None:
             sources.append(self.companion)
         last_word = time.monotonic()
         while True:
             next_s = (tick + 1) * fine.dt_s
-            ready = select.select(sources, [], [], clock.wall_until(next_s))[0]
+            # The Link base declares no fileno() (a .tlog replay has none); the vehicle's links
+            # are UDP (or serial) links, which do.
+            ready = select.select(sources, [], [],  # type: ignore[type-var]
+                                  clock.wall_until(next_s))[0]
             now_s = clock.now_s()
             for src in ready:
                 if src is self.sock:

@@ -24,7 +24,8 @@ from __future__ import annotations
 import json
 import socket
 import struct
-from typing import NamedTuple
+from collections.abc import Mapping
+from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
@@ -39,6 +40,10 @@ _TRUTH = struct.Struct("<Bd6d")
 _COUNT = struct.Struct("<H")
 _EPOCH = struct.Struct("<d")
 _PKT = struct.Struct("<BH")
+
+
+Counters: TypeAlias = dict[str, int | str]
+"""a vehicle's COUNTERS: firmware and host counts by name, and the firmware's ``mode``"""
 
 
 class WireError(ValueError):
@@ -56,7 +61,7 @@ class Message(NamedTuple):
     state: tuple[float, ...] = ()
     packets: tuple[tuple[int, bytes], ...] = ()
     """(sender node, air packet bytes)"""
-    counters: dict | None = None
+    counters: Counters | None = None
 
 
 def _pack_packets(packets: list[tuple[int, bytes]]) -> bytes:
@@ -118,7 +123,7 @@ def truth_msg(node: int, now_s: float, state: np.ndarray) -> bytes:
     return TRUTH + _TRUTH.pack(node, now_s, *(float(v) for v in state))
 
 
-def counters_msg(node: int, counters: dict) -> bytes:
+def counters_msg(node: int, counters: Mapping[str, int | str]) -> bytes:
     """A vehicle's firmware counters (JSON numbers)."""
     return COUNTERS + bytes([node]) + json.dumps(counters, sort_keys=True).encode()
 

@@ -44,10 +44,36 @@ def test_bad_input_is_one_line_and_exit_2(argv) -> None:
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_bench_env_json_prints_both_figures_and_ratio(capsys) -> None:
+def test_bench_env_json_prints_both_figures(capsys) -> None:
     assert main(["bench", "env", "--num-envs", "16", "--steps", "5", "--peer-steps", "2",
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["native_env_steps_per_s"] > 0 and out["sync_env_steps_per_s"] > 0
-    assert out["ratio"] == pytest.approx(out["native_env_steps_per_s"]
-                                         / out["sync_env_steps_per_s"])
+    assert out["ratio"] > 0 and out["num_envs"] == 16
+
+
+def test_bench_env_figures_from_known_timings(monkeypatch, capsys) -> None:
+    import leader_brain.bench.env as bench_env
+
+    # native: 16 envs x 5 steps in 0.5 s = 160/s; SyncVectorEnv: 16 x 2 in 2.0 s = 16/s
+    timings = iter([0.5, 2.0])
+    monkeypatch.setattr(bench_env, "_time_steps", lambda env, steps, rng: next(timings))
+    assert main(["bench", "env", "--num-envs", "16", "--steps", "5", "--peer-steps", "2",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["native_env_steps_per_s"] == pytest.approx(160.0)
+    assert out["sync_env_steps_per_s"] == pytest.approx(16.0)
+    assert out["ratio"] == pytest.approx(10.0)
+    assert out["native_uav_steps_per_s"] == pytest.approx(960.0)
+
+
+def test_a_command_whose_extra_is_missing_says_which_to_install(tmp_path) -> None:
+    # torch absent, as in the core install: None in sys.modules makes its import fail.
+    code = ("import sys\nsys.modules['torch'] = None\nfrom leader_brain.cli import main\n"
+            f"sys.exit(main(['train', '--steps', '64', '--out', {str(tmp_path / 'r')!r}]))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "swarm train: error: this command needs the [train] extra (torch is not installed): "
+        "pip install 'swarm-sitl[train]'"]

@@ -176,7 +176,8 @@ def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
     # After one decision step without a new setpoint the inner loop tracks the roll rate.
     cmd_late = node.update(0.6, STATE).command
     assert cmd_late[0] == pytest.approx(a_v, rel=1e-6)
-    assert cmd_late[1] == pytest.approx(p.k_rate_hz * (msg.body_roll_rate - STATE[5]), rel=1e-5)
+    # k_rate 4/s * (roll rate 0.1 - 0.3218 * 0.5 = -0.06088, minus the 0.02 flown now)
+    assert cmd_late[1] == pytest.approx(-0.32353, abs=1e-4)
 
 
 def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:
@@ -215,8 +216,8 @@ def test_setpoint_from_plain_roll_rate_and_thrust() -> None:
     msg.thrust, msg.body_roll_rate = 0.75, 0.2
     node.receive_gcs(MavCodec(255, 190).encode(msg), 0.0)
     a_v, alpha = node.update(0.0, STATE).command
-    assert a_v == pytest.approx((0.75 - 0.5) * 2 * p.a_v_max_mps2)
-    assert alpha == pytest.approx(min(p.k_rate_hz * (0.2 - STATE[5]), p.alpha_phi_max_radps2))
+    assert a_v == pytest.approx(0.75)  # (0.75 - 0.5) * 2 * 1.5 m/s^2
+    assert alpha == pytest.approx(0.5)  # 4/s * (0.2 - 0.02) = 0.72, clipped to 0.5 rad/s^2
 
 
 def test_pymavlink_ground_station_over_udp_gets_params() -> None:

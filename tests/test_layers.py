@@ -1,43 +1,111 @@
-"""The import rules of DESIGN.md section 2: imports point down only."""
+"""The import rules of DESIGN.md section 2: imports point down only, the runtime stays
+deployable, and the CLI loads heavy modules only in the subcommands that need them."""
 
 from __future__ import annotations
 
-import ast
+import importlib.util
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / "import_graph.py")
+assert _spec is not None and _spec.loader is not None
+graph_tool = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(graph_tool)
+
 FORBIDDEN = {
     "follower_firmware": {"torch", "gymnasium", "swarm_sitl", "leader_brain",
-                          "stable_baselines3"},
-    "swarm_sitl": {"torch", "leader_brain", "stable_baselines3"},
+                          "stable_baselines3", "matplotlib"},
+    "swarm_sitl": {"torch", "gymnasium", "leader_brain", "stable_baselines3", "matplotlib"},
+    "leader_brain/runtime": {"torch", "gymnasium", "swarm_sitl", "stable_baselines3",
+                             "matplotlib", "tensorboard", "tqdm"},
 }
+HEAVY = ("torch", "stable_baselines3", "gymnasium", "tensorboard", "matplotlib")
 
 
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
-    names: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module.split(".")[0])
-    return names
+def _modules() -> dict[str, Path]:
+    return {graph_tool.module_name(ROOT, p): p for pkg in graph_tool.PACKAGES
+            for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def _top_imports(path: Path) -> set[str]:
+    return {name.split(".")[0] for name in graph_tool.imports_of(path)}
 
 
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))
 def test_lower_layers_do_not_import_upper_ones(package: str) -> None:
     bad = {}
     for path in sorted((ROOT / package).rglob("*.py")):
-        hit = _imports(path) & FORBIDDEN[package]
+        hit = _top_imports(path) & FORBIDDEN[package]
         if hit:
             bad[str(path.relative_to(ROOT))] = sorted(hit)
     assert bad == {}
 
 
+def test_runtime_imports_only_numpy_the_firmware_and_itself() -> None:
+    std = set(sys.stdlib_module_names)
+    seen: dict[str, set[str]] = {}
+    for mod, path in _modules().items():
+        if mod.startswith("leader_brain.runtime"):
+            names = graph_tool.imports_of(path)
+            foreign = {n for n in names if n.split(".")[0] not in std | {"numpy", "__future__",
+                                                                         "follower_firmware"}
+                       and not n.startswith("leader_brain.runtime")}
+            if foreign:
+                seen[mod] = foreign
+    assert seen == {}
+
+
+def test_no_import_circle_and_no_upward_import() -> None:
+    mods = _modules()
+    deps: dict[str, set[str]] = {}
+    for mod, path in mods.items():
+        found = set()
+        for name in graph_tool.imports_of(path):
+            while name and name not in mods:
+                name = name.rpartition(".")[0]
+            if name and name != mod:
+                found.add(name)
+        deps[mod] = found
+    assert graph_tool.sccs(deps) == []
+    upward = [(m, d) for m, ds in deps.items() for d in ds
+              if graph_tool.layer_of(d) > graph_tool.layer_of(m)]
+    assert upward == []
+
+
 def test_only_the_link_module_touches_pymavlink() -> None:
-    users = [str(p.relative_to(ROOT)) for pkg in ("follower_firmware", "swarm_sitl",
-                                                   "leader_brain")
-             for p in sorted((ROOT / pkg).rglob("*.py")) if "pymavlink" in _imports(p)]
+    users = [str(p.relative_to(ROOT)) for p in _modules().values()
+             if "pymavlink" in _top_imports(p)]
     assert users == ["follower_firmware/link.py"]
+
+
+def _loaded_after(code: str) -> set[str]:
+    out = subprocess.run(
+        [sys.executable, "-c", code + "\nimport sys\nprint(' '.join(sorted(sys.modules)))"],
+        capture_output=True, text=True, timeout=120, check=True, cwd=ROOT).stdout
+    return {m.split(".")[0] for m in out.split()}
+
+
+def test_building_the_cli_parser_imports_nothing_heavy() -> None:
+    loaded = _loaded_after("from leader_brain.cli import build_parser\nbuild_parser()")
+    assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+
+
+def test_monitor_help_imports_no_torch() -> None:
+    code = ("import contextlib, io\nfrom leader_brain.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    try:\n        main(['monitor', '--help'])\n    except SystemExit:\n        pass\n"
+            "assert 'usage: swarm monitor' in out.getvalue()")
+    loaded = _loaded_after(code)
+    assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
+
+
+@pytest.mark.parametrize("module", ["leader_brain.runtime.leader_process",
+                                    "leader_brain.sitl.flight", "swarm_sitl.vehicle",
+                                    "swarm_sitl.radio"])
+def test_what_flies_and_the_sitl_import_no_torch(module: str) -> None:
+    loaded = _loaded_after(f"import {module}")
+    assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))

@@ -82,9 +82,9 @@ def test_paper_reward_sums_and_destination_bonus_on_entering() -> None:
     err = np.array([[1.0, 2.0, 3.0, 4.0, 5.0]])
     no = np.array([False])
     base = rewards.paper_reward("keep", SIX, err, TARGET, np.zeros((1, 3)), no, no, no, 1e4, 1e4)
-    expected = -15.0 + rewards.exploration_terms(SIX, TARGET).sum()
-    assert base.total[0] == pytest.approx(expected)
-    assert base.exploration[0] == pytest.approx(rewards.exploration_terms(SIX, TARGET).sum())
+    # Chebyshev distances to (100, 400): 400 + 390 + 375 + 391 + 380 + 418 = 2354.
+    assert base.total[0] == pytest.approx(-15.0 - 2354.0)
+    assert base.exploration[0] == pytest.approx(-2354.0)
     yes = np.array([True])
     win = rewards.paper_reward("keep", SIX, err, TARGET, np.zeros((1, 3)), yes, no, no, 1e4, 1e4)
     crash = rewards.paper_reward("keep", SIX, err, TARGET, np.zeros((1, 3)), no, yes, no, 1e4,

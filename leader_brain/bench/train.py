@@ -23,10 +23,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from leader_brain.learning.core import scale_actions
+from leader_brain.learning.config import PPOConfig
+from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import evaluate
-from leader_brain.learning.ppo import PPO, PPOConfig
+from leader_brain.learning.ppo import PPO
 from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.view import LeaderView
 from swarm_sitl.config import load_scenario
 
 EVAL_SEED = 50_000
@@ -46,7 +48,7 @@ def _check(args: argparse.Namespace) -> tuple[int, float]:
 
 def _success(act_obs: Callable[[np.ndarray], np.ndarray], episodes: int) -> float:
     """Deterministic success rate on the held-out seeds (default keep scenario)."""
-    def act(view: Any, core: Any) -> np.ndarray:
+    def act(view: LeaderView, core: FormationCore) -> np.ndarray:
         return scale_actions(act_obs(build_observation(view, core.mission)), core)
 
     return evaluate(act, load_scenario("keep"), episodes, EVAL_SEED).stats["success_rate"]

@@ -12,8 +12,7 @@ import time
 import numpy as np
 
 from leader_brain.bridge import mission_from_scenario
-from leader_brain.errors import UserError
-from leader_brain.learning.plots import plot_tracks
+from leader_brain.errors import PACKAGE, UserError
 from leader_brain.runtime.mission import Mission
 from leader_brain.sitl.flight import FlightSpec, fly, new_log_dir
 from leader_brain.sitl.monitor import SwarmPicture
@@ -95,10 +94,15 @@ def run(args: argparse.Namespace) -> int:
     s = flight.summary
     leader = json.loads((flight.log_dir / "leader.json").read_text())
     tracks = np.load(flight.tracks_path)
-    plot = plot_tracks(tracks[:, None, :, :2], np.array([s["steps"]]),
-                       np.array([leader["target"]]), np.array([leader["obstacle"]]),
-                       [s["outcome"]], flight.log_dir / "tracks.png",
-                       f"SITL demo, seed {args.seed}, {flight.pilot}", max_episodes=1)
+    try:
+        from leader_brain.learning.plots import plot_tracks
+    except ModuleNotFoundError as exc:
+        plot = f"skipped ({exc.name} is not installed: pip install '{PACKAGE}[train]')"
+    else:
+        plot = str(plot_tracks(tracks[:, None, :, :2], np.array([s["steps"]]),
+                               np.array([leader["target"]]), np.array([leader["obstacle"]]),
+                               [s["outcome"]], flight.log_dir / "tracks.png",
+                               f"SITL demo, seed {args.seed}, {flight.pilot}", max_episodes=1))
     print(f"pilot: {flight.pilot}")
     print(json.dumps({k: s[k] for k in SUMMARY_FIELDS}, indent=2))
     print(f"summary:    {flight.summary_path}")

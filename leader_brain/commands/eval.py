@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise UserError(f"--episodes must be >= 1, got {args.episodes}")
     scenario = scenario_from_args(args.task, args.overrides)
+    if args.plot is not None:  # before the episodes, so a missing matplotlib fails at once
+        from leader_brain.learning.plots import plot_tracks
     if args.policy:
         act, label = policy_act_fn(args.policy)
     else:
@@ -90,8 +92,6 @@ def run(args: argparse.Namespace) -> int:
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
                                record_tracks=args.plot is not None)
     if args.plot is not None:
-        from leader_brain.learning.plots import plot_tracks
-
         plot_tracks(res.tracks, res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")
     if args.json:

@@ -28,19 +28,23 @@ def turn_to_roll_accel(state: np.ndarray, turn_rate_radps: np.ndarray, m: Missio
     phi_des = np.clip(np.arctan(-turn_rate_radps * psi_rate_to_phi), -phi_limit_rad,
                       phi_limit_rad)
     w_des = np.clip(roll_gain * (phi_des - state[..., 3]), -m.w_max_radps, m.w_max_radps)
-    return np.clip((w_des - state[..., 5]) / m.dt_s, -m.alpha_phi_max_radps2,
-                   m.alpha_phi_max_radps2)
+    accel: np.ndarray = np.clip((w_des - state[..., 5]) / m.dt_s, -m.alpha_phi_max_radps2,
+                                m.alpha_phi_max_radps2)
+    return accel
 
 
 def speed_to_accel(state: np.ndarray, speed_mps: np.ndarray, m: Mission,
                    gain: float) -> np.ndarray:
     """Acceleration that tracks a desired speed."""
-    return np.clip(gain * (speed_mps - state[..., 4]), -m.a_v_max_mps2, m.a_v_max_mps2)
+    accel: np.ndarray = np.clip(gain * (speed_mps - state[..., 4]), -m.a_v_max_mps2,
+                                m.a_v_max_mps2)
+    return accel
 
 
 def _bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
     d = to_xy - from_xy
-    return np.arctan2(d[..., 1], d[..., 0])
+    bearing: np.ndarray = np.arctan2(d[..., 1], d[..., 0])
+    return bearing
 
 
 def none_controller(view: LeaderView) -> np.ndarray:

@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,8 @@ Act = Callable[[LeaderView], np.ndarray]
 class LeaderConfig:
     """What the leader process is told at start (written as JSON by ``swarm sitl``)."""
 
-    mission: dict
+    mission: dict[str, Any]
+    """the mission as plain JSON values (``Mission.to_json``)"""
     target: tuple[float, float, float]
     obstacle: tuple[float, float, float]
     ref_heading_rad: float
@@ -71,7 +73,7 @@ class LeaderConfig:
         Path(path).write_text(json.dumps(dataclasses.asdict(self), indent=2))
 
     @classmethod
-    def read(cls, path: Path) -> LeaderConfig:
+    def read(cls, path: str | Path) -> LeaderConfig:
         """Read a file written by :meth:`write`."""
         data = json.loads(Path(path).read_text())
         data["target"] = tuple(data["target"])
@@ -87,6 +89,7 @@ def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
         return make_controller(cfg.controller, mission)
     from leader_brain.runtime.policy import load_policy
 
+    assert cfg.policy is not None  # __post_init__: exactly one of policy and controller
     policy = load_policy(cfg.policy)
 
     def act(view: LeaderView) -> np.ndarray:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from follower_firmware.swarm import NUM_FOLLOWERS
 
@@ -35,7 +36,8 @@ def _mlp(arrays: dict[str, np.ndarray], head: str, x: np.ndarray) -> np.ndarray:
     while f"{head}.{i + 1}.w" in arrays:
         x = np.tanh(x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"])
         i += 1
-    return x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"]
+    y: np.ndarray = x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"]
+    return y
 
 
 class NumpyPolicy:
@@ -54,11 +56,11 @@ class NumpyPolicy:
         self._std = np.sqrt(self._arrays["norm.var"] + np.float32(NORM_EPS))
 
     @property
-    def action_scale(self) -> np.ndarray:
+    def action_scale(self) -> NDArray[np.float64]:
         """Physical bound per UAV component ``(a_v_max_mps2, alpha_phi_max_radps2)``."""
         return np.asarray(self.meta["action_scale"], dtype=np.float64)
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray) -> NDArray[np.float32]:
         """Normalized actions ``(N, act_dim)`` in [-1, 1] for observations ``(N, obs_dim)``."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
@@ -70,9 +72,10 @@ class NumpyPolicy:
             out = np.concatenate([_mlp(self._arrays, "leader", z), self._followers(z)], axis=-1)
         if self.output == "tanh":
             out = np.tanh(out)
-        return np.clip(out, -1.0, 1.0).astype(np.float32)
+        actions: NDArray[np.float32] = np.clip(out, -1.0, 1.0).astype(np.float32)
+        return actions
 
-    def act_physical(self, obs: np.ndarray) -> np.ndarray:
+    def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
         a = self.act(obs).reshape(obs.shape[0], -1, 2).astype(np.float64)
         return a * self.action_scale
@@ -101,7 +104,7 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     """The metadata of a policy folder (``policy.json``)."""
     d = resolve_policy_dir(path)
     try:
-        meta = json.loads((d / META_FILE).read_text())
+        meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
     except FileNotFoundError as exc:
         raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
     except json.JSONDecodeError as exc:

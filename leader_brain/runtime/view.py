@@ -36,4 +36,5 @@ def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarr
     """World positions ``(N, 5, 2)`` of the slots around the leader."""
     ang = view.ref_heading_rad[:, None] + bearing_rad[None, :]
     offs = np.stack([np.cos(ang), np.sin(ang)], axis=-1) * length_m[None, :, None]
-    return view.own[:, None, :2] + offs
+    pos: np.ndarray = view.own[:, None, :2] + offs
+    return pos

@@ -1,0 +1,1 @@
+"""Follower firmware: the MAVLink link, the communication protocol, setpoints and failsafe."""

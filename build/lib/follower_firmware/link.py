@@ -1,0 +1,396 @@
+"""The one place that touches pymavlink: MAVLink 2 codec, transports chosen by URL, tlog files.
+
+* :class:`MavCodec` encodes messages for one (system, component) with its own sequence
+  counter, and :meth:`MavCodec.parse` splits a datagram into frames without ever raising on
+  bad input: garbage runs, truncated frames, bad CRC, MAVLink 1 frames and unknown message
+  ids are dropped and counted in :class:`ParseStats`. Each call is one datagram (UDP, one
+  radio packet): bytes left over at its end are a truncated frame, never carried over.
+* :func:`open_link` picks a transport from a URL, like pymavlink's ``mavutil`` but with no
+  module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
+
+  ==========================  ========================================================
+  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard
+  ``udp:HOST:PORT``           same as ``udpin`` (mavutil's meaning)
+  ``udpout:HOST:PORT``        send to HOST:PORT from an ephemeral port; receive replies
+  ``serial:DEV:BAUD``         raw tty through termios (thin; no flow control)
+  ``PATH.tlog``               read-only replay of a telemetry log
+  ==========================  ========================================================
+
+* ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py``): each record is an 8-byte
+  big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame.
+  :class:`TlogWriter` writes it; the timestamp is whatever clock the caller passes (the SITL
+  passes simulation seconds).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import struct
+import termios
+import tty
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, fields
+from pathlib import Path
+from types import TracebackType
+
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = [
+    "Link", "LinkError", "LinkTimeout", "MavCodec", "ParseStats", "TlogLink", "TlogWriter",
+    "mavlink", "open_link", "frame_length",
+]
+
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+_V2_MIN = 12  # header 10 + CRC 2
+_V1_MIN = 8  # header 6 + CRC 2
+_SIGNATURE_LEN = 13
+_MAX_DATAGRAM = 65535
+_TLOG_STAMP = struct.Struct(">Q")
+
+
+class LinkError(OSError):
+    """A link cannot do what was asked (bad URL, read-only link, no peer yet, corrupt log)."""
+
+
+class LinkTimeout(TimeoutError):
+    """Nothing arrived within the requested timeout."""
+
+
+@dataclass
+class ParseStats:
+    """What :meth:`MavCodec.parse` dropped, by kind, and how many frames were good."""
+
+    frames_ok: int = 0
+    garbage_runs: int = 0
+    """runs of bytes that start no frame (counted once per run, not per byte)"""
+    truncated: int = 0
+    bad_crc: int = 0
+    bad_header: int = 0
+    """unknown incompat flags or an undecodable payload"""
+    mavlink1: int = 0
+    unknown_msgid: int = 0
+
+    @property
+    def bad_packets(self) -> int:
+        """Everything dropped, of any kind."""
+        return sum(getattr(self, f.name) for f in fields(self) if f.name != "frames_ok")
+
+
+def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
+    """Total length of the frame whose magic byte is at ``start``; None if no header fits."""
+    avail = len(data) - start
+    magic = data[start]
+    if magic == MAGIC_V2 and avail >= 3:
+        sig = _SIGNATURE_LEN if data[start + 2] & mavlink.MAVLINK_IFLAG_SIGNED else 0
+        return _V2_MIN + data[start + 1] + sig
+    if magic == MAGIC_V1 and avail >= 2:
+        return _V1_MIN + data[start + 1]
+    return None
+
+
+class MavCodec:
+    """MAVLink 2 encoder/decoder for one (system id, component id)."""
+
+    def __init__(self, sysid: int, compid: int, seq: int = 0) -> None:
+        if not (0 <= sysid <= 255 and 0 <= compid <= 255):
+            raise ValueError(f"sysid and compid must be in 0..255, got {sysid}, {compid}")
+        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._mav.seq = seq % 256
+        self.stats = ParseStats()
+
+    @property
+    def sysid(self) -> int:
+        """System id stamped on encoded frames."""
+        return int(self._mav.srcSystem)
+
+    def encode(self, msg: mavlink.MAVLink_message) -> bytes:
+        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number."""
+        buf = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return bytes(buf)
+
+    def parse(self, data: bytes | bytearray) -> list[mavlink.MAVLink_message]:
+        """Every good MAVLink 2 message in one datagram, in order; the rest is counted.
+
+        ``msg.get_msgbuf()`` of each result is the exact frame as received (for relays).
+        """
+        out: list[mavlink.MAVLink_message] = []
+        st = self.stats
+        i, n = 0, len(data)
+        in_garbage = False
+        while i < n:
+            magic = data[i]
+            if magic not in (MAGIC_V1, MAGIC_V2):
+                if not in_garbage:
+                    st.garbage_runs += 1
+                    in_garbage = True
+                i += 1
+                continue
+            total = frame_length(data, i)
+            if total is None or i + total > n:
+                # A header that does not fit: count it once, then rescan from the next byte.
+                st.truncated += 1
+                in_garbage = True
+                i += 1
+                continue
+            frame = bytearray(data[i:i + total])
+            msg = self._decode(frame)
+            if msg is None:
+                in_garbage = True
+                i += 1
+                continue
+            in_garbage = False
+            i += total
+            if magic == MAGIC_V1:
+                st.mavlink1 += 1
+            elif isinstance(msg, mavlink.MAVLink_unknown):
+                st.unknown_msgid += 1
+            else:
+                st.frames_ok += 1
+                out.append(msg)
+        return out
+
+    def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | None:
+        """Decode one candidate frame; None (and counted) if it is not a valid frame."""
+        if frame[0] == MAGIC_V2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+            self.stats.bad_header += 1
+            return None
+        try:
+            return self._mav.decode(frame)
+        except mavlink.MAVError as err:
+            if "CRC" in err.message:
+                self.stats.bad_crc += 1
+            else:
+                self.stats.bad_header += 1
+        except (struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError):
+            # pymavlink raises these for some malformed payloads it does not wrap
+            self.stats.bad_header += 1
+        return None
+
+
+class Link(ABC):
+    """A bidirectional byte-datagram transport. Socket errors propagate unchanged."""
+
+    url: str
+
+    @abstractmethod
+    def send(self, data: bytes) -> None:
+        """Transmit ``data`` as one datagram (or write it to the stream)."""
+
+    @abstractmethod
+    def recv(self, timeout_s: float) -> bytes:
+        """The next datagram; raises :class:`LinkTimeout` if none arrives in ``timeout_s``."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the transport; safe to call twice."""
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def _wait_readable(fd: int | socket.socket, timeout_s: float) -> None:
+    if timeout_s < 0:
+        raise ValueError(f"timeout_s must be >= 0, got {timeout_s}")
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    if not ready:
+        raise LinkTimeout(f"nothing received within {timeout_s} s")
+
+
+class UdpLink(Link):
+    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout)."""
+
+    def __init__(self, url: str, host: str, port: int, listen: bool) -> None:
+        self.url = url
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._peer: tuple[str, int] | None = None
+        try:
+            if listen:
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self._sock.bind((host, port))
+            else:
+                self._peer = (socket.gethostbyname(host), port)
+                self._sock.bind(("0.0.0.0", 0))
+        except OSError:
+            self._sock.close()
+            raise
+        self._listen = listen
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """(host, port) this link's socket is bound to."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        """Where :meth:`send` goes: the fixed target (udpout) or the last sender (udpin)."""
+        return self._peer
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for selectors."""
+        return self._sock.fileno()
+
+    def send(self, data: bytes) -> None:
+        """Send one datagram to :attr:`peer`."""
+        if self._peer is None:
+            raise LinkError(f"{self.url}: nothing received yet, so there is no peer to reply to")
+        self._sock.sendto(data, self._peer)
+
+    def recv(self, timeout_s: float) -> bytes:
+        """Next datagram; a udpin link remembers its sender as the reply peer."""
+        _wait_readable(self._sock, timeout_s)
+        data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+        if self._listen:
+            self._peer = (str(addr[0]), int(addr[1]))
+        return data
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sock.close()
+
+
+_BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400,
+                                                   460800, 921600) if hasattr(termios, f"B{b}")}
+
+
+class SerialLink(Link):
+    """A raw tty (8N1, no flow control) through termios; recv returns what is available."""
+
+    def __init__(self, url: str, device: str, baud: int) -> None:
+        if baud not in _BAUDS:
+            raise LinkError(f"{url}: unsupported baud {baud}; use one of {sorted(_BAUDS)}")
+        self.url = url
+        self._fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
+        try:
+            tty.setraw(self._fd)
+            attrs = termios.tcgetattr(self._fd)
+            attrs[4] = attrs[5] = _BAUDS[baud]
+            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
+        except termios.error:
+            os.close(self._fd)
+            raise
+        self._closed = False
+
+    def fileno(self) -> int:
+        """The tty's descriptor, for selectors."""
+        return self._fd
+
+    def send(self, data: bytes) -> None:
+        """Write all of ``data``."""
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view):]
+
+    def recv(self, timeout_s: float) -> bytes:
+        """Whatever bytes are available (a stream: frames may span calls)."""
+        _wait_readable(self._fd, timeout_s)
+        return os.read(self._fd, 4096)
+
+    def close(self) -> None:
+        """Close the tty."""
+        if not self._closed:
+            self._closed = True
+            os.close(self._fd)
+
+
+class TlogLink(Link):
+    """Read-only replay of a ``.tlog``: :meth:`recv` returns one frame per call."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.url = str(path)
+        self._file = open(path, "rb")  # noqa: SIM115 - closed by close()
+        self.last_time_s = 0.0
+        """timestamp of the last record returned, in the log's seconds"""
+
+    def send(self, data: bytes) -> None:
+        """Always fails: a log cannot be written through a replay link."""
+        raise LinkError(f"{self.url}: a .tlog replay link is read-only")
+
+    def recv_record(self) -> tuple[float, bytes]:
+        """(timestamp_s, frame) of the next record; EOFError at the end of the log."""
+        stamp = self._file.read(_TLOG_STAMP.size)
+        if not stamp:
+            raise EOFError(f"{self.url}: end of log")
+        head = self._file.read(3)
+        if len(stamp) < _TLOG_STAMP.size or len(head) < 2:
+            raise LinkError(f"{self.url}: truncated record at the end of the log")
+        total = frame_length(head)
+        if total is None:
+            raise LinkError(f"{self.url}: corrupt record near byte {self._file.tell() - 3}")
+        rest = self._file.read(total - len(head))
+        if len(rest) < total - len(head):
+            raise LinkError(f"{self.url}: truncated record at the end of the log")
+        self.last_time_s = _TLOG_STAMP.unpack(stamp)[0] / 1e6
+        return self.last_time_s, head + rest
+
+    def recv(self, timeout_s: float) -> bytes:
+        """The next frame (replay never waits; ``timeout_s`` is accepted for the interface)."""
+        return self.recv_record()[1]
+
+    def close(self) -> None:
+        """Close the file."""
+        self._file.close()
+
+
+class TlogWriter:
+    """Append (timestamp, frame) records to a ``.tlog``; context manager."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
+
+    def write(self, frame: bytes, time_s: float) -> None:
+        """Record one MAVLink frame stamped ``time_s`` seconds (>= 0)."""
+        if not time_s >= 0:
+            raise ValueError(f"tlog timestamps must be >= 0 s, got {time_s}")
+        self._file.write(_TLOG_STAMP.pack(round(time_s * 1e6)) + frame)
+
+    def flush(self) -> None:
+        """Push buffered records to the file."""
+        self._file.flush()
+
+    def close(self) -> None:
+        """Flush and close."""
+        self._file.close()
+
+    def __enter__(self) -> TlogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def _host_port(url: str, rest: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise LinkError(f"bad link URL {url!r}: expected SCHEME:HOST:PORT, "
+                        "e.g. udpin:127.0.0.1:14550")
+    return host, int(port)
+
+
+def open_link(url: str) -> Link:
+    """Open the transport ``url`` names (see the module docstring for the forms)."""
+    scheme, sep, rest = url.partition(":")
+    if url.endswith(".tlog"):
+        return TlogLink(url)
+    if sep and scheme in ("udpin", "udp"):
+        return UdpLink(url, *_host_port(url, rest), listen=True)
+    if sep and scheme == "udpout":
+        return UdpLink(url, *_host_port(url, rest), listen=False)
+    if sep and scheme == "serial":
+        dev, sep2, baud = rest.rpartition(":")
+        if not sep2 or not dev or not baud.isdigit():
+            raise LinkError(f"bad link URL {url!r}: expected serial:DEVICE:BAUD, "
+                            "e.g. serial:/dev/ttyUSB0:57600")
+        return SerialLink(url, dev, int(baud))
+    raise LinkError(f"bad link URL {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
+                    "serial:DEVICE:BAUD or a path ending in .tlog")

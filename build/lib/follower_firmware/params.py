@@ -1,0 +1,166 @@
+"""The firmware's parameter set, its home position, and the PARAM protocol's name table.
+
+:class:`FirmwareParams` is frozen and checked at construction; ``PARAM_SET`` from a ground
+station builds a new one with :meth:`FirmwareParams.with_param` (checked the same way), so a
+rejected value never takes effect. Each field has a MAVLink parameter id (at most 16
+characters) in :data:`PARAM_IDS`; all are sent as ``MAV_PARAM_TYPE_REAL32``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+NBR_TIMEOUT_STEPS = 1.5
+"""decision steps after which a silent neighbour is forgotten (:meth:`FirmwareParams.for_swarm`)"""
+EARTH_RADIUS_M = 6378137.0
+"""WGS-84 equatorial radius, used by the flat-earth mapping in :class:`Home`"""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Geodetic origin of the local frame (x east, y north, metres).
+
+    Flat-earth mapping: ``lat = lat0 + degrees(y / R)``,
+    ``lon = lon0 + degrees(x / (R cos(lat0)))`` with R = :data:`EARTH_RADIUS_M`; altitude is
+    ``alt_m`` (AMSL of the local frame's ground) plus the flight altitude ``ALT_REL_M``.
+    The default is ArduPilot's SITL site (CMAC, Canberra).
+    """
+
+    lat_deg: float = -35.363261
+    lon_deg: float = 149.165230
+    alt_m: float = 584.0
+
+    def __post_init__(self) -> None:
+        if not -85.0 <= self.lat_deg <= 85.0:
+            raise ValueError(f"home lat_deg must be within ±85 (flat-earth), got {self.lat_deg}")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise ValueError(f"home lon_deg must be within ±180, got {self.lon_deg}")
+        if not math.isfinite(self.alt_m):
+            raise ValueError(f"home alt_m must be finite, got {self.alt_m}")
+
+    def to_geodetic(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """(lat_deg, lon_deg) of local (x east, y north)."""
+        lat = self.lat_deg + math.degrees(y_m / EARTH_RADIUS_M)
+        lon = self.lon_deg + math.degrees(x_m / (EARTH_RADIUS_M * math.cos(
+            math.radians(self.lat_deg))))
+        return lat, lon
+
+    def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(x_m east, y_m north) of a geodetic position; inverse of :meth:`to_geodetic`."""
+        y = math.radians(lat_deg - self.lat_deg) * EARTH_RADIUS_M
+        x = math.radians(lon_deg - self.lon_deg) * EARTH_RADIUS_M * math.cos(
+            math.radians(self.lat_deg))
+        return x, y
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    """Every tunable of the firmware; times are simulation seconds."""
+
+    fs_short_s: float = 1.5
+    """no valid setpoint this long: FAILSAFE_LEVEL (wings level, cruise speed)"""
+    fs_long_s: float = 5.0
+    """no valid setpoint this long: FAILSAFE_LOITER (constant bank)"""
+    d_com_m: float = 30.0
+    """radio range the swarm is configured for (reported; the radio medium enforces it)"""
+    telem_hz: float = 4.0
+    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD rate; 0 disables them"""
+    status_hz: float = 1.0
+    """SYS_STATUS and GPS_RAW_INT rate; 0 disables them (HEARTBEAT stays at 1 Hz)"""
+    uplink_period_s: float = 0.5
+    """own-state uplink period: the decision step"""
+    nbr_timeout_s: float = 1.5
+    """neighbours and routes not heard for this long are forgotten"""
+    a_v_max_mps2: float = 1.5
+    alpha_phi_max_radps2: float = 0.5
+    w_max_radps: float = math.radians(20.0)
+    phi_max_rad: float = math.radians(35.0)
+    v_cruise_mps: float = 15.0
+    loiter_bank_rad: float = math.radians(20.0)
+    k_rate_hz: float = 4.0
+    """inner loop: roll-rate error to roll acceleration gain (1/s)"""
+    k_bank_hz: float = 1.0
+    """failsafe: bank error to roll-rate target gain (1/s)"""
+    k_speed_hz: float = 0.5
+    """failsafe: speed error to acceleration gain (1/s)"""
+    sp_reject_factor: float = 10.0
+    """setpoint values beyond this many times their limit are rejected, not clipped"""
+    alt_rel_m: float = 100.0
+    """flight altitude above home (the model is planar)"""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not math.isfinite(value):
+                raise ValueError(f"param {f.name} must be finite, got {value}")
+        positive = ("fs_short_s", "uplink_period_s", "nbr_timeout_s", "a_v_max_mps2",
+                    "alpha_phi_max_radps2", "w_max_radps", "phi_max_rad", "v_cruise_mps",
+                    "k_rate_hz", "k_bank_hz", "k_speed_hz", "d_com_m")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"param {name} must be > 0, got {getattr(self, name)}")
+        if self.fs_long_s <= self.fs_short_s:
+            raise ValueError(f"param fs_long_s ({self.fs_long_s}) must exceed fs_short_s "
+                             f"({self.fs_short_s}): loiter follows wings-level")
+        if self.telem_hz < 0 or self.status_hz < 0:
+            raise ValueError("params telem_hz and status_hz must be >= 0 (0 disables)")
+        if not 0 <= self.loiter_bank_rad < self.phi_max_rad:
+            raise ValueError(f"param loiter_bank_rad must be in [0, phi_max_rad="
+                             f"{self.phi_max_rad:.3f}), got {self.loiter_bank_rad}")
+        if self.sp_reject_factor < 1:
+            raise ValueError(f"param sp_reject_factor must be >= 1, got {self.sp_reject_factor}")
+
+    @classmethod
+    def for_swarm(cls, *, d_com_m: float, dt_s: float, a_v_max_mps2: float,
+                  alpha_phi_max_radps2: float, w_max_radps: float, phi_max_rad: float,
+                  v_cruise_mps: float) -> FirmwareParams:
+        """The parameters a swarm's limits, range and decision step imply.
+
+        Every node transmits at least once per decision step (its uplink), so a neighbour
+        silent for :data:`NBR_TIMEOUT_STEPS` steps has left range: forgetting it then, rather
+        than after the default 1.5 s, re-routes a follower that left its parent's range one
+        step later instead of three (which would trip its setpoint failsafe). The env's
+        protocol tables re-route in the same step; this lag is the one protocol difference.
+        """
+        return cls(d_com_m=d_com_m, uplink_period_s=dt_s, a_v_max_mps2=a_v_max_mps2,
+                   alpha_phi_max_radps2=alpha_phi_max_radps2, w_max_radps=w_max_radps,
+                   phi_max_rad=phi_max_rad, v_cruise_mps=v_cruise_mps,
+                   nbr_timeout_s=NBR_TIMEOUT_STEPS * dt_s)
+
+    def with_param(self, param_id: str, value: float) -> FirmwareParams:
+        """A copy with the parameter named ``param_id`` set; ValueError if unknown or invalid."""
+        name = FIELD_OF.get(param_id)
+        if name is None:
+            raise ValueError(f"unknown parameter {param_id!r}")
+        return dataclasses.replace(self, **{name: float(value)})
+
+    def value_of(self, param_id: str) -> float:
+        """Current value of the parameter ``param_id``; KeyError if unknown."""
+        return float(getattr(self, FIELD_OF[param_id]))
+
+
+PARAM_IDS: dict[str, str] = {
+    "fs_short_s": "FS_SHORT_S",
+    "fs_long_s": "FS_LONG_S",
+    "d_com_m": "D_COM_M",
+    "telem_hz": "TELEM_HZ",
+    "status_hz": "STATUS_HZ",
+    "uplink_period_s": "UPLINK_PERIOD_S",
+    "nbr_timeout_s": "NBR_TIMEOUT_S",
+    "a_v_max_mps2": "AV_MAX_MPS2",
+    "alpha_phi_max_radps2": "ALPHA_MAX_RADS2",
+    "w_max_radps": "W_MAX_RADPS",
+    "phi_max_rad": "PHI_MAX_RAD",
+    "v_cruise_mps": "V_CRUISE_MPS",
+    "loiter_bank_rad": "LOIT_BANK_RAD",
+    "k_rate_hz": "K_RATE_HZ",
+    "k_bank_hz": "K_BANK_HZ",
+    "k_speed_hz": "K_SPEED_HZ",
+    "sp_reject_factor": "SP_REJECT_K",
+    "alt_rel_m": "ALT_REL_M",
+}
+"""dataclass field -> MAVLink param id, in PARAM_VALUE index order"""
+FIELD_OF: dict[str, str] = {pid: name for name, pid in PARAM_IDS.items()}
+PARAM_ORDER: tuple[str, ...] = tuple(PARAM_IDS.values())

@@ -1,0 +1,191 @@
+"""Ground-station messages built from the vehicle's state, mode, counters and params.
+
+Rates (simulation time), scheduled by the node: HEARTBEAT 1 Hz; GLOBAL_POSITION_INT,
+ATTITUDE and VFR_HUD at ``TELEM_HZ`` (default 4); SYS_STATUS and GPS_RAW_INT at
+``STATUS_HZ`` (default 1), with NAMED_VALUE_INT "HOP" (this node's protocol hop count to the
+leader, 99 when it has none); STATUSTEXT on every mode change.
+
+Field mapping (world x east, y north, math heading psi counter-clockwise from east):
+
+* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_GENERIC, base_mode =
+  CUSTOM_MODE_ENABLED | SAFETY_ARMED (| GUIDED_ENABLED in OFFBOARD), custom_mode = the
+  :class:`~follower_firmware.failsafe.Mode` value, system_status ACTIVE (CRITICAL in failsafe).
+* GLOBAL_POSITION_INT: lat/lon from :meth:`Home.to_geodetic`, alt = home alt + ALT_REL_M,
+  vx north = v sin(psi), vy east = v cos(psi) (cm/s), hdg = NED heading (cdeg).
+* ATTITUDE: roll = phi, pitch 0, yaw = wrap(pi/2 - psi), rollspeed = w.
+* VFR_HUD: air/ground speed = v, heading in degrees, throttle = the thrust mapping of the
+  commanded a_v in percent.
+* SYS_STATUS: drop_rate_comm = bad / (good + bad) frames received, in c%; errors_comm = bad
+  packets (all kinds, see :class:`NodeCounters`); errors_count1 = packets dropped (valid but
+  not deliverable: no route, wrong system id, loop, unexpected type); errors_count2 =
+  rejected setpoints (NaN/inf/huge); errors_count3 = MAVLink 1 frames; errors_count4 =
+  failsafe events. Battery fields are "not sent".
+* GPS_RAW_INT: 3D fix, 12 satellites, eph/epv 100 (1.0), vel and cog from v and heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from follower_firmware.failsafe import Mode
+from follower_firmware.link import ParseStats, mavlink
+from follower_firmware.messages import thrust_of
+from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.swarm import wrap_angle, yaw_rate_ned_radps
+
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 official
+_U16 = 65535
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+
+
+@dataclass
+class NodeCounters:
+    """What a node received, relayed, dropped and rejected."""
+
+    parse: ParseStats = field(default_factory=ParseStats)
+    """frames: good and malformed (garbage, truncated, bad CRC, MAVLink 1, unknown id)"""
+    bad_envelopes: int = 0
+    """air packets whose envelope did not parse"""
+    rejected_setpoints: int = 0
+    """setpoints for this vehicle with NaN, infinite or huge values"""
+    rejected_states: int = 0
+    """uplink states reaching the root with NaN or infinite values"""
+    setpoints_applied: int = 0
+    overheard: int = 0
+    """air packets addressed to another node (used only to learn the neighbour)"""
+    relayed_up: int = 0
+    relayed_down: int = 0
+    uplink_delivered: int = 0
+    """uplink states handed to the leader process (root node only)"""
+    dropped_no_route: int = 0
+    dropped_wrong_sysid: int = 0
+    dropped_loop: int = 0
+    dropped_unexpected: int = 0
+    """valid air frames of a type the radio path does not carry"""
+    failsafe_events: int = 0
+    ignored: int = 0
+    """valid GCS/companion frames this firmware does not act on (HEARTBEAT, SYSTEM_TIME,
+    REQUEST_DATA_STREAM, unknown parameters, other components...): not errors"""
+
+    @property
+    def packets_ok(self) -> int:
+        """Valid MAVLink 2 frames received."""
+        return self.parse.frames_ok
+
+    @property
+    def bad_packets(self) -> int:
+        """Malformed input of any kind, including rejected setpoint and state values."""
+        return (self.parse.bad_packets + self.bad_envelopes + self.rejected_setpoints
+                + self.rejected_states)
+
+    @property
+    def packets_dropped(self) -> int:
+        """Valid frames that could not be delivered or used."""
+        return (self.dropped_no_route + self.dropped_wrong_sysid + self.dropped_loop
+                + self.dropped_unexpected)
+
+    def summary(self) -> dict[str, int]:
+        """Flat dict for JSON run summaries."""
+        out = {k: int(v) for k, v in vars(self).items() if isinstance(v, int)}
+        out.update(packets_ok=self.packets_ok, bad_packets=self.bad_packets,
+                   packets_dropped=self.packets_dropped, mavlink1=self.parse.mavlink1,
+                   bad_crc=self.parse.bad_crc, truncated=self.parse.truncated,
+                   garbage_runs=self.parse.garbage_runs)
+        return out
+
+
+def _ms(now_s: float) -> int:
+    return int(now_s * 1000) & 0xFFFFFFFF
+
+
+def _heading_cdeg(psi_rad: float) -> int:
+    return int(round(math.degrees(math.pi / 2 - psi_rad) * 100)) % 36000
+
+
+def heartbeat(mode: Mode) -> mavlink.MAVLink_message:
+    """HEARTBEAT with the mode in custom_mode."""
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    if mode == Mode.OFFBOARD:
+        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    status = mavlink.MAV_STATE_ACTIVE if mode == Mode.OFFBOARD else mavlink.MAV_STATE_CRITICAL
+    return mavlink.MAVLink_heartbeat_message(
+        type=mavlink.MAV_TYPE_FIXED_WING, autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
+        base_mode=base, custom_mode=int(mode), system_status=status, mavlink_version=3)
+
+
+def statustext(text: str, severity: int) -> mavlink.MAVLink_message:
+    """STATUSTEXT (truncated to the 50-character field)."""
+    return mavlink.MAVLink_statustext_message(severity=severity,
+                                              text=text.encode("ascii", "replace")[:50])
+
+
+def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float],
+                   params: FirmwareParams, home: Home) -> list[mavlink.MAVLink_message]:
+    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD."""
+    x, y, psi, phi, v, w = (float(s) for s in state)
+    lat, lon = home.to_geodetic(x, y)
+    alt_m = home.alt_m + params.alt_rel_m
+    hdg = _heading_cdeg(psi)
+    return [
+        mavlink.MAVLink_global_position_int_message(
+            time_boot_ms=_ms(now_s), lat=round(lat * 1e7), lon=round(lon * 1e7),
+            alt=round(alt_m * 1000), relative_alt=round(params.alt_rel_m * 1000),
+            vx=round(v * math.sin(psi) * 100), vy=round(v * math.cos(psi) * 100), vz=0,
+            hdg=hdg),
+        mavlink.MAVLink_attitude_message(
+            time_boot_ms=_ms(now_s), roll=phi, pitch=0.0, yaw=wrap_angle(math.pi / 2 - psi),
+            rollspeed=w, pitchspeed=0.0, yawspeed=yaw_rate_ned_radps(v, phi)),
+        mavlink.MAVLink_vfr_hud_message(
+            airspeed=v, groundspeed=v, heading=hdg // 100,
+            throttle=round(100 * thrust_of(command[0], params)), alt=alt_m, climb=0.0),
+    ]
+
+
+def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
+                   params: FirmwareParams, home: Home, hop: int) -> list[mavlink.MAVLink_message]:
+    """SYS_STATUS, GPS_RAW_INT and the protocol hop count as NAMED_VALUE_INT "HOP"."""
+    good, bad = counters.packets_ok, counters.bad_packets
+    drop_cpct = round(10000 * bad / (good + bad)) if good + bad else 0
+    x, y, psi, v = float(state[0]), float(state[1]), float(state[2]), float(state[4])
+    lat, lon = home.to_geodetic(x, y)
+    return [
+        mavlink.MAVLink_sys_status_message(
+            onboard_control_sensors_present=_SENSORS, onboard_control_sensors_enabled=_SENSORS,
+            onboard_control_sensors_health=_SENSORS, load=0, voltage_battery=_U16,
+            current_battery=-1, battery_remaining=-1, drop_rate_comm=min(drop_cpct, 10000),
+            errors_comm=min(bad, _U16), errors_count1=min(counters.packets_dropped, _U16),
+            errors_count2=min(counters.rejected_setpoints, _U16),
+            errors_count3=min(counters.parse.mavlink1, _U16),
+            errors_count4=min(counters.failsafe_events, _U16)),
+        mavlink.MAVLink_gps_raw_int_message(
+            time_usec=round(now_s * 1e6), fix_type=mavlink.GPS_FIX_TYPE_3D_FIX,
+            lat=round(lat * 1e7), lon=round(lon * 1e7),
+            alt=round((home.alt_m + params.alt_rel_m) * 1000), eph=100, epv=100,
+            vel=round(v * 100), cog=_heading_cdeg(psi), satellites_visible=12),
+        mavlink.MAVLink_named_value_int_message(time_boot_ms=_ms(now_s), name=b"HOP",
+                                                value=int(hop)),
+    ]
+
+
+def param_value(params: FirmwareParams, param_id: str) -> mavlink.MAVLink_message:
+    """PARAM_VALUE for one parameter, with its index in :data:`PARAM_ORDER`."""
+    return mavlink.MAVLink_param_value_message(
+        param_id=param_id.encode("ascii"), param_value=params.value_of(param_id),
+        param_type=mavlink.MAV_PARAM_TYPE_REAL32, param_count=len(PARAM_ORDER),
+        param_index=PARAM_ORDER.index(param_id))
+
+
+def autopilot_version(sysid: int) -> mavlink.MAVLink_message:
+    """AUTOPILOT_VERSION: MAVLink 2, float params, SET_ATTITUDE_TARGET; uid = sysid."""
+    return mavlink.MAVLink_autopilot_version_message(
+        capabilities=_CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION,
+        middleware_sw_version=0, os_sw_version=0, board_version=0,
+        flight_custom_version=[0] * 8, middleware_custom_version=[0] * 8,
+        os_custom_version=[0] * 8, vendor_id=0, product_id=0, uid=sysid)

@@ -1,0 +1,1 @@
+"""Benchmarks behind ``swarm bench``: each prints our figure beside its peer's, same run."""

@@ -1,0 +1,98 @@
+"""``swarm sitl``: fly the six UAV processes, the radio and the leader process once."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from follower_firmware.link import open_link
+from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.errors import UserError
+from leader_brain.runtime.controllers import CONTROLLERS
+from leader_brain.runtime.policy import PolicyFileError, read_meta
+from leader_brain.sitl.flight import DEFAULT_GCS, FlightSpec, fly
+from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``sitl`` subcommand."""
+    p = subparsers.add_parser(
+        "sitl", help="software-in-the-loop flight: 6 MAVLink UAV processes + radio + leader",
+        description="Fly the swarm in SITL. Each UAV is its own process behind the follower "
+        "firmware; a radio process delivers air packets by true range; the leader process "
+        "flies the policy (default: the shipped one, else the slot controller). Writes a "
+        ".tlog and a JSON summary into the log directory.")
+    p.add_argument("--clock", default="lockstep", choices=CLOCKS,
+                   help="lockstep: deterministic, as fast as possible; realtime: wall clock "
+                   "times --speedup (default: lockstep)")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="realtime clock: simulation seconds per wall second (default: 1)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulation seconds to fly at most (default: max_steps * dt)")
+    pilot = p.add_mutually_exclusive_group()
+    pilot.add_argument("--policy", default=None, metavar="PATH",
+                       help="exported policy folder "
+                       "(default: leader_brain/runtime/policies/default)")
+    pilot.add_argument("--controller", default=None, choices=CONTROLLERS,
+                       help="scripted controller instead of a policy")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
+    p.add_argument("--gcs", default=DEFAULT_GCS, metavar="URL",
+                   help=f"where every vehicle's telemetry goes (default: {DEFAULT_GCS})")
+    p.add_argument("--summary", type=Path, default=None, metavar="FILE",
+                   help="summary JSON path (default: LOG_DIR/summary.json)")
+    p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
+                   help="run directory (default: runs/sitl-DATE-TIME)")
+    add_scenario_args(p)
+    p.set_defaults(func=run)
+
+
+def spec_from_args(args: argparse.Namespace) -> FlightSpec:
+    """Validate the arguments into a FlightSpec (UserError on bad input)."""
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise UserError(f"--speedup must be a positive number, got {args.speedup}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.policy is not None:
+        try:
+            read_meta(args.policy)
+        except PolicyFileError as exc:
+            raise UserError(f"--policy {args.policy}: {exc}") from exc
+    if not args.gcs.startswith("udpout:"):
+        raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (each of the six "
+                        "vehicles sends to it from its own port)")
+    try:
+        open_link(args.gcs).close()
+    except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
+        raise UserError(f"--gcs {args.gcs}: {exc}") from exc
+    scenario = scenario_from_args(args.task, args.overrides)
+    try:
+        check_latency(scenario.comm.latency_s, args.clock)
+    except RunConfigError as exc:
+        raise UserError(str(exc)) from exc
+    return FlightSpec(
+        scenario=scenario, seed=args.seed,
+        clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,
+        controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
+        summary_path=args.summary,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly once; print the summary and where the outputs are. Non-zero if a process died."""
+    flight = fly(spec_from_args(args))
+    if not flight.result.ok:
+        print(f"swarm sitl: {flight.result.message}")
+        print(f"logs: {flight.log_dir}")
+        return 1
+    if flight.summary is None:
+        print(f"swarm sitl: the radio wrote no summary; see {flight.log_dir}/radio.log")
+        return 1
+    print(json.dumps({k: flight.summary[k] for k in flight.summary
+                      if k not in ("vehicles", "radio")}, indent=2))
+    print(f"pilot:   {flight.pilot}")
+    print(f"summary: {flight.summary_path}")
+    print(f"tlog:    {flight.tlog_path}")
+    print(f"logs:    {flight.log_dir}")
+    return 0

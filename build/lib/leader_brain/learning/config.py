@@ -1,0 +1,151 @@
+"""The learning algorithms' hyperparameters as frozen dataclasses, without torch.
+
+The CLI builds ``swarm train --help`` from these (their field docs become the help text), so
+this module imports only the standard library.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+from dataclasses import dataclass
+
+PPO_ALGOS = ("ppo-exp", "ppo-clip", "ppo-kl")
+SB3_ALGOS = ("td3", "ddpg")
+ALGOS = (*PPO_ALGOS, *SB3_ALGOS)
+ARCHS = ("mlp", "structured")
+"""actor networks: flat MLP, or a leader head plus one head shared by the followers"""
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal after each field)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for prev, node in zip(body, body[1:], strict=False):
+        if (isinstance(prev, ast.AnnAssign) and isinstance(prev.target, ast.Name)
+                and isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str)):
+            docs[prev.target.id] = node.value.value.strip()
+    return docs
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Hyperparameters of the PPO family (defaults: the shipped PPO-Exp recipe)."""
+
+    algo: str = "ppo-exp"
+    """one of ppo-exp, ppo-clip, ppo-kl"""
+    num_envs: int = 64
+    """parallel episodes in the native vector env"""
+    n_steps: int = 32
+    """decision steps per env per rollout (rollout = num_envs * n_steps transitions)"""
+    epochs: int = 10
+    """passes over each rollout"""
+    minibatch_size: int = 512
+    """transitions per gradient step"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the actor"""
+    lr_critic: float = 1e-3
+    """Adam learning rate of the critic(s)"""
+    arch: str = "structured"
+    """actor network: 'mlp' (flat) or 'structured' (leader head + shared follower head)"""
+    hidden: tuple[int, ...] = (64, 64)
+    """hidden layer sizes of the actor heads and the critics"""
+    log_std_init: float = -1.0
+    """initial log standard deviation of the Gaussian policy"""
+    eps_init: float = 0.1
+    """initial clip epsilon (paper: 0.1); the fixed epsilon of ppo-clip"""
+    eps_min: float = 0.05
+    """ppo-exp: lower clamp of epsilon (the rule drifts down to it; paper: settled near 0.05)"""
+    eps_max: float = 0.3
+    """ppo-exp: upper clamp of epsilon"""
+    eps_adapt: bool = True
+    """ppo-exp: adapt epsilon after each rollout (false makes it ppo-clip plus a critic)"""
+    target_kl: float = 0.01
+    """ppo-kl: target KL divergence per update"""
+    kl_beta_init: float = 1.0
+    """ppo-kl: initial KL penalty coefficient"""
+    value_clip: float = 0.0
+    """clip range of the value update (0 = no value clipping); separate from epsilon"""
+    entropy_coef: float = 0.0
+    """entropy bonus weight"""
+    max_grad_norm: float = 0.5
+    """global gradient-norm clip, per network"""
+    reward_scale: float = 0.1
+    """rewards (both streams) are multiplied by this for learning; logs stay unscaled"""
+    lr_anneal: bool = False
+    """decay both learning rates linearly to 0 over the run's --steps (steadies the end)"""
+
+    def __post_init__(self) -> None:
+        def need(cond: bool, name: str, msg: str) -> None:
+            if not cond:
+                raise ValueError(f"{name}: {msg}")
+
+        need(self.algo in PPO_ALGOS, "algo", f"must be one of {PPO_ALGOS}, got {self.algo!r}")
+        need(self.arch in ARCHS, "arch", f"must be one of {ARCHS}, got {self.arch!r}")
+        for name in ("num_envs", "n_steps", "epochs", "minibatch_size"):
+            need(getattr(self, name) >= 1, name, f"must be >= 1, got {getattr(self, name)}")
+        need(self.minibatch_size <= self.num_envs * self.n_steps, "minibatch_size",
+             f"must be <= num_envs * n_steps = {self.num_envs * self.n_steps}")
+        need(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
+        need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
+        need(self.lr_actor > 0 and self.lr_critic > 0, "lr_actor", "learning rates must be > 0")
+        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "hidden",
+             "needs at least one layer, each >= 1")
+        need(0 < self.eps_min <= self.eps_init <= self.eps_max < 1, "eps_init",
+             "needs 0 < eps_min <= eps_init <= eps_max < 1")
+        need(self.target_kl > 0 and self.kl_beta_init > 0, "target_kl",
+             "target_kl and kl_beta_init must be > 0")
+        need(self.value_clip >= 0, "value_clip", "must be >= 0 (0 disables)")
+        need(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
+        need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
+        need(self.reward_scale > 0, "reward_scale", "must be > 0")
+
+    @property
+    def rollout_size(self) -> int:
+        """Transitions per rollout."""
+        return self.num_envs * self.n_steps
+
+
+@dataclass(frozen=True)
+class SB3Config:
+    """Hyperparameters passed to Stable-Baselines3 TD3/DDPG."""
+
+    num_envs: int = 8
+    """parallel episodes in the native vector env"""
+    learning_rate: float = 1e-3
+    """Adam learning rate of actor and critic"""
+    buffer_size: int = 300_000
+    """replay buffer transitions"""
+    batch_size: int = 256
+    """transitions per gradient step"""
+    learning_starts: int = 5_000
+    """env steps of random actions before learning"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.005
+    """target-network soft update rate"""
+    gradient_steps: int = 2
+    """gradient steps per vector step (one step of every env)"""
+    action_noise_std: float = 0.1
+    """Gaussian exploration noise, in normalized action units"""
+    hidden: tuple[int, ...] = (64, 64)
+    """hidden layer sizes of actor and critic (tanh)"""
+    reward_scale: float = 0.1
+    """rewards are multiplied by this for learning; logs stay unscaled"""
+    log_every: int = 2048
+    """env steps between metrics rows (one 'update' in metrics.csv)"""
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "buffer_size", "batch_size", "gradient_steps", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"sb3.{name}: must be >= 1, got {getattr(self, name)}")
+        if not (self.learning_rate > 0 and 0 < self.gamma <= 1 and 0 < self.tau <= 1):
+            raise ValueError("sb3: learning_rate > 0, 0 < gamma <= 1 and 0 < tau <= 1 needed")
+        if self.action_noise_std < 0 or self.reward_scale <= 0 or self.learning_starts < 0:
+            raise ValueError("sb3: action_noise_std >= 0, reward_scale > 0, learning_starts >= 0")

@@ -1,0 +1,37 @@
+"""Named training recipes for ``swarm train --preset NAME``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+TRAIN_RANDOMIZATION = (
+    "randomization.sigma_xy_min_mps=0.5",
+    "randomization.sigma_xy_max_mps=1.6",
+    "randomization.wind_max_mps=2.5",
+)
+"""noise level and wind drawn per episode, so the policy holds up off the nominal level"""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A full recipe: the CLI's own flags still override any of it."""
+
+    algo: str
+    task: str
+    steps: int
+    overrides: tuple[str, ...]
+    ppo: tuple[tuple[str, Any], ...]
+    """PPOConfig fields as (name, value) pairs"""
+
+
+PRESETS = {
+    "default-policy": Preset(
+        algo="ppo-exp", task="keep", steps=3_000_000, overrides=TRAIN_RANDOMIZATION,
+        # Larger rollouts and a slower actor learn later than PPOConfig's defaults but settle
+        # higher and hold up better off-distribution (README, "Results").
+        ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
+             ("lr_actor", 3e-4)),
+    ),
+}
+"""``default-policy`` is what ``make policy`` trains and ships as ``--policy default``"""

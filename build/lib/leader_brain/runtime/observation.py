@@ -1,0 +1,81 @@
+"""The observation builder: one function, used unchanged by the env and the leader process.
+
+Features follow DESIGN.md section 6: raw world coordinates learn poorly, so everything is
+relative and in a body frame, then scaled to order one and clipped to +-OBS_CLIP.
+
+Layout (``OBS_DIM`` = 9 + 5 * 10):
+
+* leader (9): target forward/left in the leader frame, distance to the target edge,
+  roll, roll rate, speed offset from cruise, obstacle forward/left and radius.
+* per follower (10 each, in index order 1..5): slot error forward/left in the follower's
+  heading frame, velocity relative to the leader in that frame, roll, roll rate, speed
+  offset from the leader, heading offset from the leader, distance to the leader, and the
+  age of the delivered state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from follower_firmware.swarm import NUM_FOLLOWERS, wrap_angle
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.view import LeaderView, slot_positions
+
+LEADER_FEATURES = 9
+FOLLOWER_FEATURES = 10
+OBS_DIM = LEADER_FEATURES + NUM_FOLLOWERS * FOLLOWER_FEATURES
+OBS_CLIP = 10.0
+
+_TARGET_SCALE_M = 400.0
+_SLOT_SCALE_M = 20.0
+_VEL_SCALE_MPS = 5.0
+_OBS_SCALE_M = 100.0
+
+
+def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
+              s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate world vectors into a heading frame (forward, left), given cos/sin of it."""
+    return c * dx + s * dy, c * dy - s * dx
+
+
+def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
+    """Normalized observation ``(N, OBS_DIM)`` float32 from the leader's view."""
+    own, fol = view.own, view.followers
+    n = own.shape[0]
+    out = np.empty((n, OBS_DIM), dtype=np.float32)
+    lead = out[:, :LEADER_FEATURES]
+    per = out[:, LEADER_FEATURES:].reshape(n, NUM_FOLLOWERS, FOLLOWER_FEATURES)
+
+    lx, ly, lpsi, lphi, lv, lw = (own[:, k] for k in range(6))
+    lc, ls = np.cos(lpsi), np.sin(lpsi)
+    tf, tl = _to_frame(view.target[:, 0] - lx, view.target[:, 1] - ly, lc, ls)
+    of, ol = _to_frame(view.obstacle[:, 0] - lx, view.obstacle[:, 1] - ly, lc, ls)
+    has_obs = view.obstacle[:, 2] > 0
+    lead[:, 0] = tf / _TARGET_SCALE_M
+    lead[:, 1] = tl / _TARGET_SCALE_M
+    lead[:, 2] = (np.sqrt(tf * tf + tl * tl) - view.target[:, 2]) / _TARGET_SCALE_M
+    lead[:, 3] = lphi / mission.phi_max_rad
+    lead[:, 4] = lw / mission.w_max_radps
+    lead[:, 5] = (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS
+    lead[:, 6] = np.where(has_obs, of / _OBS_SCALE_M, 0.0)
+    lead[:, 7] = np.where(has_obs, ol / _OBS_SCALE_M, 0.0)
+    lead[:, 8] = view.obstacle[:, 2] / _OBS_SCALE_M
+
+    slots = slot_positions(view, np.asarray(mission.slot_bearing_rad),
+                           np.asarray(mission.slot_length_m))
+    fx, fy, fpsi, fphi, fv, fw = (fol[..., k] for k in range(6))
+    fc, fs = np.cos(fpsi), np.sin(fpsi)
+    ef, el = _to_frame(slots[..., 0] - fx, slots[..., 1] - fy, fc, fs)
+    rvf, rvl = _to_frame((lv * lc)[:, None] - fv * fc, (lv * ls)[:, None] - fv * fs, fc, fs)
+    per[..., 0] = ef / _SLOT_SCALE_M
+    per[..., 1] = el / _SLOT_SCALE_M
+    per[..., 2] = rvf / _VEL_SCALE_MPS
+    per[..., 3] = rvl / _VEL_SCALE_MPS
+    per[..., 4] = fphi / mission.phi_max_rad
+    per[..., 5] = fw / mission.w_max_radps
+    per[..., 6] = (fv - lv[:, None]) / _VEL_SCALE_MPS
+    per[..., 7] = wrap_angle(fpsi - lpsi[:, None]) / np.pi
+    dx, dy = fx - lx[:, None], fy - ly[:, None]
+    per[..., 8] = np.sqrt(dx * dx + dy * dy) / mission.d_com_m
+    per[..., 9] = view.age_s
+    return np.clip(out, -OBS_CLIP, OBS_CLIP, out=out)

@@ -1,0 +1,132 @@
+"""The torch-free policy runtime: load a policy folder and run its actor in numpy.
+
+A policy folder holds ``weights.npz`` (actor layers, observation normalizer, log std) and
+``policy.json`` (algo, task, architecture, observation/action layout, action scale, training
+command, seed, config hash). This module imports only numpy and the standard library so the
+leader process can fly a policy without torch; ``leader_brain.learning.policy_file`` writes
+the folder.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from follower_firmware.swarm import NUM_FOLLOWERS
+
+FORMAT_VERSION = 1
+WEIGHTS_FILE = "weights.npz"
+META_FILE = "policy.json"
+DEFAULT_POLICY_DIR = Path(__file__).resolve().parent / "policies" / "default"
+NORM_CLIP = 10.0
+"""normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
+NORM_EPS = 1e-8
+
+
+class PolicyFileError(ValueError):
+    """A policy folder is missing, incomplete, or was written by an incompatible version."""
+
+
+def _mlp(arrays: dict[str, np.ndarray], head: str, x: np.ndarray) -> np.ndarray:
+    i = 0
+    while f"{head}.{i + 1}.w" in arrays:
+        x = np.tanh(x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"])
+        i += 1
+    y: np.ndarray = x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"]
+    return y
+
+
+class NumpyPolicy:
+    """A deterministic actor: ``act(obs (N, obs_dim) float32) -> (N, 12)`` in [-1, 1]."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.meta = meta
+        self.arch: str = meta["arch"]
+        self.output: str = meta.get("output", "clip")
+        self.obs_dim: int = int(meta["obs_dim"])
+        self.act_dim: int = int(meta["act_dim"])
+        self.leader_features: int = int(meta["leader_features"])
+        self.follower_features: int = int(meta["follower_features"])
+        self._arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+        self._mean = self._arrays["norm.mean"]
+        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(NORM_EPS))
+
+    @property
+    def action_scale(self) -> NDArray[np.float64]:
+        """Physical bound per UAV component ``(a_v_max_mps2, alpha_phi_max_radps2)``."""
+        return np.asarray(self.meta["action_scale"], dtype=np.float64)
+
+    def act(self, obs: np.ndarray) -> NDArray[np.float32]:
+        """Normalized actions ``(N, act_dim)`` in [-1, 1] for observations ``(N, obs_dim)``."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
+        z = np.clip((obs - self._mean) / self._std, -NORM_CLIP, NORM_CLIP)
+        if self.arch == "mlp":
+            out = _mlp(self._arrays, "body", z)
+        else:
+            out = np.concatenate([_mlp(self._arrays, "leader", z), self._followers(z)], axis=-1)
+        if self.output == "tanh":
+            out = np.tanh(out)
+        actions: NDArray[np.float32] = np.clip(out, -1.0, 1.0).astype(np.float32)
+        return actions
+
+    def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
+        """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
+        a = self.act(obs).reshape(obs.shape[0], -1, 2).astype(np.float64)
+        return a * self.action_scale
+
+    def _followers(self, z: np.ndarray) -> np.ndarray:
+        n, lf, ff = z.shape[0], self.leader_features, self.follower_features
+        leader = np.broadcast_to(z[:, None, :lf], (n, NUM_FOLLOWERS, lf))
+        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, ff)
+        onehot = np.broadcast_to(np.eye(NUM_FOLLOWERS, dtype=np.float32), (n, NUM_FOLLOWERS,
+                                                                            NUM_FOLLOWERS))
+        x = np.concatenate([leader, own, onehot], axis=-1)
+        return _mlp(self._arrays, "follower", x).reshape(n, 2 * NUM_FOLLOWERS)
+
+
+def resolve_policy_dir(path: str | Path) -> Path:
+    """``default`` names the shipped policy; a run folder resolves to its ``policy/``."""
+    if str(path) == "default":
+        return DEFAULT_POLICY_DIR
+    p = Path(path)
+    if (p / "policy" / META_FILE).exists():
+        return p / "policy"
+    return p
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The metadata of a policy folder (``policy.json``)."""
+    d = resolve_policy_dir(path)
+    try:
+        meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
+    except FileNotFoundError as exc:
+        raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
+    except json.JSONDecodeError as exc:
+        raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise PolicyFileError(
+            f"{d}: policy format {meta.get('format_version')!r}, this build reads "
+            f"{FORMAT_VERSION}; re-export it with this version"
+        )
+    return meta
+
+
+def load_policy(path: str | Path) -> NumpyPolicy:
+    """Load a policy folder, a run folder, or ``default`` as a :class:`NumpyPolicy`."""
+    d = resolve_policy_dir(path)
+    meta = read_meta(d)
+    try:
+        with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (FileNotFoundError, OSError, ValueError) as exc:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: cannot read weights ({exc})") from exc
+    missing = {"norm.mean", "norm.var"} - set(arrays)
+    if missing:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
+    return NumpyPolicy(arrays, meta)

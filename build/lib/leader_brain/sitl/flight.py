@@ -1,0 +1,133 @@
+"""One SITL flight from Python: prepare the run directory, launch, collect the outputs.
+
+Used by ``swarm sitl``, ``swarm demo`` and ``swarm bench sitl``. The run directory holds
+``run.json`` (what every simulator process reads), ``leader.json`` (the leader process's
+mission and episode), ``scenario.toml``, one log per process, per-vehicle ``.tlog`` files
+merged into ``run.tlog``, ``tracks.npy`` (true states per decision step) and the summary.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.runtime.leader_process import LeaderConfig
+from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
+from swarm_sitl.config import Scenario, scenario_to_toml
+from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
+from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.scenario import SitlEpisode, sitl_episode
+from swarm_sitl.summary import merge_tlogs
+
+DEFAULT_GCS = "udpout:127.0.0.1:14550"
+DEFAULT_CONTROLLER = "slot"
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """What to fly."""
+
+    scenario: Scenario
+    seed: int = 0
+    clock: str = "lockstep"
+    speedup: float = 1.0
+    duration_s: float | None = None
+    """None: the scenario's max_steps"""
+    policy: str | None = None
+    controller: str | None = None
+    gcs_url: str = DEFAULT_GCS
+    log_dir: Path | None = None
+    summary_path: Path | None = None
+    transit_log: bool = False
+    episode: SitlEpisode | None = None
+    """the episode of ``seed`` (``swarm_sitl.scenario.sitl_episode``), if already derived"""
+
+
+@dataclass(frozen=True)
+class Flight:
+    """What a flight left behind."""
+
+    result: LaunchResult
+    log_dir: Path
+    summary: dict | None
+    summary_path: Path
+    tlog_path: Path
+    tracks_path: Path
+    pilot: str
+
+
+def default_pilot(policy: str | None, controller: str | None) -> tuple[str | None, str | None]:
+    """The shipped policy if it exists and nothing was chosen, else the ``slot`` controller."""
+    if policy is None and controller is None:
+        if (DEFAULT_POLICY_DIR / "policy.json").exists():
+            return str(DEFAULT_POLICY_DIR), None
+        return None, DEFAULT_CONTROLLER
+    return policy, controller
+
+
+def new_log_dir(root: Path = Path("runs")) -> Path:
+    """A fresh ``runs/sitl-YYYYmmdd-HHMMSS[-n]`` directory."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    for n in range(1000):
+        path = root / (f"sitl-{stamp}" + (f"-{n}" if n else ""))
+        if not path.exists():
+            path.mkdir(parents=True)
+            return path
+    raise FileExistsError(f"could not create a fresh run directory under {root}")
+
+
+def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> Flight:
+    """Prepare, launch and supervise one flight; returns its outputs.
+
+    ``on_tick(launcher)`` runs every supervision interval (live views, tests).
+    """
+    sc = spec.scenario
+    policy, controller = default_pilot(spec.policy, spec.controller)
+    log_dir = Path(spec.log_dir) if spec.log_dir is not None else new_log_dir()
+    log_dir.mkdir(parents=True, exist_ok=True)
+    summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
+    for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
+                  *log_dir.glob("transit_*.json")]:
+        stale.unlink(missing_ok=True)
+    duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
+    episode = spec.episode if spec.episode is not None else sitl_episode(sc, spec.seed)
+    ports = free_udp_ports(8)
+    cfg = RunConfig.for_scenario(
+        sc, episode, seed=spec.seed, clock=spec.clock, speedup=spec.speedup, duration_s=duration,
+        radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
+        gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
+        latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
+    )
+    run_json = log_dir / "run.json"
+    cfg.write(run_json)
+    (log_dir / "scenario.toml").write_text(scenario_to_toml(sc))
+    setup = episode.setup
+    leader = LeaderConfig(
+        mission=json.loads(mission_from_scenario(sc).to_json()),
+        target=tuple(float(v) for v in setup.target[0]),
+        obstacle=tuple(float(v) for v in setup.obstacle[0]),
+        ref_heading_rad=float(setup.ref_heading_rad[0]),
+        companion_url=f"udpout:{HOST}:{cfg.companion_port}", clock=spec.clock,
+        speedup=spec.speedup, policy=policy, controller=controller,
+        transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
+    )
+    leader_json = log_dir / "leader.json"
+    leader.write(leader_json)
+    argv = [sys.executable, "-m", "leader_brain.runtime.leader_process",
+            "--config", str(leader_json)]
+    result = Launcher(cfg, run_json, argv).run(on_tick)
+    parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
+    tlog = log_dir / "run.tlog"
+    merge_tlogs(parts, tlog)
+    pilot = f"policy {policy}" if policy is not None else f"controller {controller}"
+    summary = None
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        summary["pilot"] = pilot
+        summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)

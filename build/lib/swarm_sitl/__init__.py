@@ -1,0 +1,1 @@
+"""Simulation side: vehicle dynamics, scenarios, radio medium, clocks and the SITL launcher."""

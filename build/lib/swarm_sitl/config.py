@@ -1,0 +1,475 @@
+"""Frozen scenario configuration loaded from ``configs/scenarios/*.toml``.
+
+Every field can be overridden with ``section.field=value`` strings (the CLI's ``--set``).
+Values are parsed as TOML literals, never evaluated as code. Each constraint is checked when
+the dataclass is built, and a failure names the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from follower_firmware.swarm import NUM_UAVS
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+_D = TypeVar("_D", bound="DataclassInstance")
+
+TASKS = ("keep", "change", "obstacle")
+REWARD_MODES = ("default", "paper")
+COMM_VARIANTS = ("protocol", "flooding", "direct")
+SLOT_FRAMES = ("world", "leader")
+DTYPES = ("float64", "float32")
+
+def _config_dir() -> Path:
+    """``configs/`` of the source tree (checkouts, editable installs), else the copy a
+    regular install puts under ``<prefix>/share/swarm-sitl/configs`` (pyproject data-files)."""
+    source = Path(__file__).resolve().parent.parent / "configs"
+    if source.is_dir():
+        return source
+    return Path(sys.prefix) / "share" / "swarm-sitl" / "configs"
+
+
+CONFIG_DIR = _config_dir()
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of its allowed range."""
+
+
+def _require(cond: bool, name: str, message: str) -> None:
+    if not cond:
+        raise ConfigError(f"{name}: {message}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Kinematic model limits and integration (DESIGN.md section 3)."""
+
+    dt_s: float = 0.5
+    """decision step in seconds (paper: 0.5)"""
+    substeps: int = 5
+    """semi-implicit Euler substeps per decision step"""
+    g_mps2: float = 9.81
+    v_min_mps: float = 10.0
+    v_max_mps: float = 25.0
+    phi_max_deg: float = 35.0
+    w_max_degps: float = 20.0
+    a_v_max_mps2: float = 1.5
+    alpha_phi_max_radps2: float = 0.5
+    dtype: str = "float64"
+
+    def __post_init__(self) -> None:
+        _require(self.dt_s > 0, "model.dt_s", f"must be > 0, got {self.dt_s}")
+        _require(self.substeps >= 1, "model.substeps", f"must be >= 1, got {self.substeps}")
+        _require(self.v_min_mps > 0, "model.v_min_mps", f"must be > 0, got {self.v_min_mps}")
+        _require(
+            self.v_min_mps <= self.v_max_mps,
+            "model.v_min_mps",
+            f"must be <= model.v_max_mps ({self.v_min_mps} > {self.v_max_mps})",
+        )
+        _require(0 < self.phi_max_deg < 90, "model.phi_max_deg", "must be in (0, 90)")
+        for name in ("w_max_degps", "a_v_max_mps2", "alpha_phi_max_radps2", "g_mps2"):
+            _require(getattr(self, name) > 0, f"model.{name}", "must be > 0")
+        _require(self.dtype in DTYPES, "model.dtype",
+                 f"must be one of {DTYPES}, got {self.dtype!r}")
+
+    @property
+    def phi_max_rad(self) -> float:
+        """Roll limit in radians."""
+        return math.radians(self.phi_max_deg)
+
+    @property
+    def w_max_radps(self) -> float:
+        """Roll-rate limit in rad/s."""
+        return math.radians(self.w_max_degps)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Process noise eta ~ N(mu, sigma^2) per UAV, drawn once per decision step."""
+
+    sigma_xy_mps: float = 1.0
+    sigma_psi_radps: float = 0.02
+    sigma_phi_radps: float = 0.02
+    wind_x_mps: float = 0.0
+    """steady wind: the mean of eta_x"""
+    wind_y_mps: float = 0.0
+    """steady wind: the mean of eta_y"""
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_xy_mps", "sigma_psi_radps", "sigma_phi_radps"):
+            _require(getattr(self, name) >= 0, f"noise.{name}", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """Initial leader pose and the follower slots.
+
+    A slot is a baseline through the leader: ``bearing_deg`` counter-clockwise from the
+    flight direction, and a length along it.
+    """
+
+    leader_x_m: float = 200.0
+    leader_y_m: float = -400.0
+    heading_deg: float = 90.0
+    """initial heading psi, counter-clockwise from east (90 = north)"""
+    speed_mps: float = 15.0
+    slot_bearing_deg: tuple[float, ...] = (60.0, 60.0, -60.0, -60.0, 180.0)
+    slot_length_m: tuple[float, ...] = (20.0, 40.0, 20.0, 40.0, 18.0)
+    goal_bearing_deg: tuple[float, ...] = ()
+    """slots to fly to (the change task's column); empty means the initial slots"""
+    goal_length_m: tuple[float, ...] = ()
+    slot_frame: str = "world"
+    """'world': slots fixed at the initial heading (paper); 'leader': rotate with the leader"""
+
+    def __post_init__(self) -> None:
+        n = NUM_UAVS - 1
+        _require(len(self.slot_bearing_deg) == n, "formation.slot_bearing_deg", f"needs {n} values")
+        _require(len(self.slot_length_m) == n, "formation.slot_length_m", f"needs {n} values")
+        _require(all(v > 0 for v in self.slot_length_m), "formation.slot_length_m", "must be > 0")
+        _require(len(self.goal_bearing_deg) in (0, n), "formation.goal_bearing_deg",
+                 f"needs {n} values, or none (then the initial slots are the goal)")
+        _require(len(self.goal_length_m) == len(self.goal_bearing_deg), "formation.goal_length_m",
+                 "needs as many values as formation.goal_bearing_deg")
+        _require(all(v > 0 for v in self.goal_length_m), "formation.goal_length_m", "must be > 0")
+        _require(
+            self.slot_frame in SLOT_FRAMES,
+            "formation.slot_frame",
+            f"must be one of {SLOT_FRAMES}, got {self.slot_frame!r}",
+        )
+        _require(self.speed_mps > 0, "formation.speed_mps", "must be > 0")
+
+    @property
+    def goal_slots(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(bearing_deg, length_m) of the slots the followers should hold."""
+        if self.goal_length_m:
+            return self.goal_bearing_deg, self.goal_length_m
+        return self.slot_bearing_deg, self.slot_length_m
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """The target circle; the leader entering it is success."""
+
+    x_m: float = 200.0
+    y_m: float = 400.0
+    radius_m: float = 40.0
+
+    def __post_init__(self) -> None:
+        _require(self.radius_m > 0, "target.radius_m", "must be > 0")
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """A circular obstacle (only used by the obstacle task)."""
+
+    x_m: float = 200.0
+    y_m: float = 0.0
+    radius_m: float = 0.0
+    """0 disables the obstacle"""
+
+    def __post_init__(self) -> None:
+        _require(self.radius_m >= 0, "obstacle.radius_m", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class CommConfig:
+    """Radio range, crash distance and which relay scheme the env models."""
+
+    d_com_m: float = 30.0
+    d_cra_m: float = 3.0
+    variant: str = "protocol"
+    """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
+    loss_prob: float = 0.0
+    """probability that one delivery is lost (env: uplink states; SITL radio: every packet)"""
+    latency_s: float = 0.0
+    """radio latency per air packet; SITL realtime clock only (the env and lockstep deliver
+    within the decision step)"""
+
+    def __post_init__(self) -> None:
+        _require(self.d_cra_m > 0, "comm.d_cra_m", "must be > 0")
+        _require(self.d_com_m > self.d_cra_m, "comm.d_com_m", "must be > comm.d_cra_m")
+        _require(
+            self.variant in COMM_VARIANTS,
+            "comm.variant",
+            f"must be one of {COMM_VARIANTS}, got {self.variant!r}",
+        )
+        _require(0.0 <= self.loss_prob < 1.0, "comm.loss_prob", "must be in [0, 1)")
+        _require(0.0 <= self.latency_s < 1.0, "comm.latency_s", "must be in [0, 1) seconds")
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Per-episode randomization; ``swarm eval`` and training both use it unless disabled."""
+
+    enabled: bool = True
+    start_xy_m: float = 50.0
+    """leader start offset, uniform in +-start_xy_m per axis"""
+    start_heading_deg: float = 20.0
+    """initial heading offset, uniform in +-start_heading_deg"""
+    follower_jitter_m: float = 1.0
+    """each follower's start offset from its slot, uniform in +-jitter per axis"""
+    target_xy_m: float = 100.0
+    """target offset, uniform in +-target_xy_m per axis"""
+    sigma_xy_min_mps: float = -1.0
+    """noise level range; negative means 'noise.sigma_xy_mps' (no noise randomization)"""
+    sigma_xy_max_mps: float = -1.0
+    wind_max_mps: float = 0.0
+    """a steady wind of uniform random direction and speed in [0, wind_max_mps] is added"""
+
+    def __post_init__(self) -> None:
+        for name in ("start_xy_m", "start_heading_deg", "follower_jitter_m", "target_xy_m",
+                     "wind_max_mps"):
+            _require(getattr(self, name) >= 0, f"randomization.{name}", "must be >= 0 (a range)")
+        if self.sigma_xy_min_mps >= 0 or self.sigma_xy_max_mps >= 0:
+            _require(
+                0 <= self.sigma_xy_min_mps <= self.sigma_xy_max_mps,
+                "randomization.sigma_xy_min_mps",
+                "needs 0 <= randomization.sigma_xy_min_mps <= randomization.sigma_xy_max_mps "
+                f"(or both negative to disable), got {self.sigma_xy_min_mps} and "
+                f"{self.sigma_xy_max_mps}",
+            )
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward mode and the weights of the default (sound) mode, DESIGN.md section 4."""
+
+    mode: str = "default"
+    """'default' (success best, crashes worst) or 'paper' (Eq. 9-16 as printed, corrected)"""
+    progress_per_m: float = 0.01
+    """default mode: reward per metre the leader closes on the target centre"""
+    formation_weight: float = 0.02
+    """default mode: per-step cost at the formation-error cap"""
+    formation_scale_m: float = 10.0
+    """default mode: formation error at which the per-step cost saturates"""
+    success_bonus: float = 10.0
+    crash_penalty: float = 50.0
+    """default mode: collision, disconnection or obstacle hit"""
+    paper_bonus: float = 10000.0
+    paper_penalty: float = 10000.0
+
+    def __post_init__(self) -> None:
+        _require(self.mode in REWARD_MODES, "reward.mode",
+                 f"must be one of {REWARD_MODES}, got {self.mode!r}")
+        for name in ("progress_per_m", "formation_weight", "formation_scale_m", "success_bonus",
+                     "crash_penalty", "paper_bonus", "paper_penalty"):
+            _require(getattr(self, name) >= 0, f"reward.{name}", "must be >= 0")
+        _require(self.formation_scale_m > 0, "reward.formation_scale_m", "must be > 0")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One complete task configuration."""
+
+    task: str = "keep"
+    max_steps: int = 200
+    model: ModelConfig = field(default_factory=ModelConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    obstacle: ObstacleConfig = field(default_factory=ObstacleConfig)
+    comm: CommConfig = field(default_factory=CommConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        _require(self.task in TASKS, "task", f"must be one of {TASKS}, got {self.task!r}")
+        _require(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
+        m = self.model
+        _require(m.v_min_mps <= self.formation.speed_mps <= m.v_max_mps, "formation.speed_mps",
+                 f"must be within [model.v_min_mps, model.v_max_mps] = [{m.v_min_mps}, "
+                 f"{m.v_max_mps}], got {self.formation.speed_mps}")
+        if self.reward.mode == "default":
+            self._check_reward_order()
+
+    def max_start_distance_m(self) -> float:
+        """Largest leader-to-target distance the randomization can produce."""
+        f, t, r = self.formation, self.target, self.randomization
+        spread = (r.start_xy_m + r.target_xy_m) * math.sqrt(2) if r.enabled else 0.0
+        return math.hypot(t.x_m - f.leader_x_m, t.y_m - f.leader_y_m) + spread
+
+    def _check_reward_order(self) -> None:
+        # Worst flight without a crash versus the best flight that ends in one: the crash
+        # penalty must outweigh all progress and formation reward an episode can collect.
+        rw, m = self.reward, self.model
+        max_travel = self.max_steps * m.dt_s * m.v_max_mps
+        bound = rw.progress_per_m * (self.max_start_distance_m() + max_travel)
+        bound += rw.formation_weight * self.max_steps
+        _require(
+            rw.crash_penalty > bound,
+            "reward.crash_penalty",
+            f"must exceed {bound:.2f} so that any crash is worse than any flight without one "
+            "(raise it, or lower reward.progress_per_m / reward.formation_weight)",
+        )
+        _require(
+            rw.success_bonus > rw.formation_weight * self.max_steps,
+            "reward.success_bonus",
+            f"must exceed formation_weight*max_steps = {rw.formation_weight * self.max_steps:.2f}"
+            " so that success is the best outcome",
+        )
+
+
+def _build(cls: type[_D], data: Mapping[str, Any], prefix: str) -> _D:
+    """Build a (nested) frozen dataclass from a mapping, rejecting unknown keys."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if key not in fields:
+            raise ConfigError(f"{name}: unknown key; allowed: {', '.join(sorted(fields))}")
+        sub = _dataclass_type(fields[key])
+        if sub is not None:
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{name}: must be a table of fields")
+            kwargs[key] = _build(sub, value, f"{name}.")
+        else:
+            kwargs[key] = _coerce(value, fields[key], name)
+    return cls(**kwargs)
+
+
+def _dataclass_type(f: dataclasses.Field[Any]) -> type[DataclassInstance] | None:
+    default = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
+    # A section's default is a dataclass instance; is_dataclass is also true of the class.
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return type(default)
+    return None
+
+
+def _coerce(value: object, f: dataclasses.Field[Any],
+            name: str) -> bool | int | float | str | tuple[float, ...]:
+    default = f.default
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: must be finite, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise ConfigError(f"{name}: must be a list of numbers, got {value!r}")
+        if not all(math.isfinite(v) for v in value):
+            raise ConfigError(f"{name}: every value must be finite, got {value!r}")
+        return tuple(float(v) for v in value)
+    raise ConfigError(f"{name}: unsupported field type")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``a.b=value`` into its key path and a TOML-parsed value (bare words are strings)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.field=value")
+    key, raw = text.split("=", 1)
+    path = [p.strip() for p in key.strip().split(".")]
+    if not all(path):
+        raise ConfigError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Return a copy of a raw config mapping with ``--set`` overrides applied."""
+    out = _deep_copy(data)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {text!r}: {part} is not a section")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+
+
+def scenario_path(task: str) -> Path:
+    """Path of the shipped scenario file of a task."""
+    if task not in TASKS:
+        raise ConfigError(f"task: must be one of {TASKS}, got {task!r}")
+    return CONFIG_DIR / "scenarios" / f"{task}.toml"
+
+
+def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
+    """Build and validate a Scenario from a raw mapping."""
+    return _build(Scenario, data, "")
+
+
+def load_scenario(
+    task: str = "keep", overrides: Sequence[str] = (), path: Path | None = None
+) -> Scenario:
+    """Load ``configs/scenarios/<task>.toml`` (or ``path``) and apply ``--set`` overrides."""
+    src = path if path is not None else scenario_path(task)
+    try:
+        with open(src, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"scenario file not found: {src}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{src}: not valid TOML ({exc})") from exc
+    data.setdefault("task", task)
+    return scenario_from_dict(apply_overrides(data, overrides))
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """A plain mapping of a Scenario (tuples as lists), suitable for TOML or JSON."""
+
+    def conv(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, tuple):
+            return list(v)
+        return v
+
+    plain: dict[str, Any] = conv(dataclasses.asdict(scenario))
+    return plain
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """Serialize a Scenario as TOML (top-level scalars first, then one table per section)."""
+    data = scenario_to_dict(scenario)
+    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for section, body in data.items():
+        if isinstance(body, dict):
+            lines.append(f"\n[{section}]")
+            lines += [f"{k} = {toml_value(v)}" for k, v in body.items()]
+    return "\n".join(lines) + "\n"
+
+
+def toml_value(v: object) -> str:
+    """A TOML literal of a bool, string, number, or a list or tuple of them."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    return repr(v)

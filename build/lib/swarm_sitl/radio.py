@@ -1,0 +1,338 @@
+"""The radio medium process: range-limited, lossy air link between the six vehicles.
+
+Every air packet a vehicle transmits comes here (one transmission). It is delivered to
+each other UAV closer than ``d_com`` to the sender *at that moment*, by true positions the
+vehicles report over the simulator's side channel, minus configured random loss. A unicast
+packet whose next hop is out of range or lost counts as dropped. The radio also judges the
+flight (``swarm_sitl.summary``) and writes the summary and the tracks.
+
+Clocks (``swarm_sitl.clock``):
+
+* ``lockstep``: the radio is the clock. Per decision step k it sends every vehicle ``STEP``
+  (physics to t_k, then telemetry and uplink), then delivers air traffic in rounds at the
+  same simulation time until no packet is in flight, then asks the leader's vehicle to
+  consult the leader process (``decide``) and delivers the downlink the same way. Nothing
+  advances until every addressed process has answered, so the flight depends only on the
+  seed. Messages take no simulation time (as in the env); radio latency needs ``realtime``.
+* ``realtime``: packets are forwarded as they arrive (after ``latency_s`` of wall time
+  scaled by the speed-up) and the flight is judged at each decision instant from the latest
+  reported positions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import heapq
+import math
+import select
+import socket
+import sys
+import time
+from collections.abc import Iterable
+
+import numpy as np
+
+from follower_firmware.messages import unpack_air
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl import wire
+from swarm_sitl.clock import RealtimeClock
+from swarm_sitl.outcome import Outcome
+from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.summary import (
+    FlightJudge,
+    FlightSummary,
+    MediumStats,
+    RadioStats,
+    write_summary,
+    write_tracks,
+)
+
+MAX_ROUNDS = 32
+"""air-traffic rounds per step before the radio declares a relay loop"""
+FINISH_WAIT_S = 2.0
+READY_TIMEOUT_S = 60.0
+"""wall seconds the vehicles (and through vehicle 1, the leader process) may take to start"""
+START_DELAY_S = 0.1
+
+
+class RadioError(RuntimeError):
+    """The run cannot continue (a vehicle stopped answering, traffic never settles)."""
+
+
+class Medium:
+    """Who hears a transmission: range at the sender's instant, then random loss."""
+
+    def __init__(self, d_com_m: float, loss_prob: float, seed: int) -> None:
+        self.d_com_m = d_com_m
+        self.loss_prob = loss_prob
+        # A stream of its own, so loss never shifts the vehicles' noise draws.
+        self.rng = np.random.default_rng([seed, 0x5AD10])
+        self.transmissions = 0
+        self.deliveries = 0
+        self.losses = 0
+        self.packets_dropped = 0
+        self.bad_packets = 0
+
+    def in_range(self, sender: int, pos_m: np.ndarray) -> list[int]:
+        """Nodes closer than d_com to ``sender`` (positions ``(6, 2)``), in index order."""
+        # Plain floats: for six nodes this is several times faster than numpy, and every
+        # microsecond here is on the realtime transit path.
+        sx, sy = float(pos_m[sender, 0]), float(pos_m[sender, 1])
+        return [n for n in range(NUM_UAVS) if n != sender
+                and math.hypot(float(pos_m[n, 0]) - sx, float(pos_m[n, 1]) - sy) < self.d_com_m]
+
+    def receivers(self, sender: int, packet: bytes, reach: list[int]) -> list[int]:
+        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses."""
+        self.transmissions += 1
+        try:
+            next_hop = unpack_air(packet).next_hop
+        except ValueError:
+            self.bad_packets += 1
+            next_hop = None
+        out = reach
+        if self.loss_prob > 0:
+            out = [n for n in reach if self.rng.random() >= self.loss_prob]
+            self.losses += len(reach) - len(out)
+        self.deliveries += len(out)
+        if next_hop is not None and next_hop not in out:
+            self.packets_dropped += 1
+        return out
+
+    def stats(self) -> MediumStats:
+        """Counters for the summary."""
+        return {"transmissions": self.transmissions, "deliveries": self.deliveries,
+                "losses": self.losses, "packets_dropped": self.packets_dropped,
+                "bad_packets": self.bad_packets}
+
+
+class Radio:
+    """The radio process: one UDP socket to every vehicle on HOST."""
+
+    def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
+        self.scenario = cfg.load_scenario()
+        setup = cfg.load_episode().setup
+        self.pos_m = setup.state[0, :, :2].astype(float).copy()
+        self.states = setup.state[0].astype(float).copy()
+        self.judge = FlightJudge(self.scenario, setup)
+        self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.loss_prob, cfg.seed)
+        self.addr = [(HOST, p) for p in cfg.vehicle_ports]
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.bind((HOST, cfg.radio_port))
+        self.counters: dict[int, wire.Counters] = {}
+        self.bad_datagrams = 0
+        self.flight_start_wall = time.monotonic()
+        """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
+
+    def wait_ready(self) -> None:
+        """Wait for a HELLO from every vehicle (they repeat it until answered)."""
+        ready: set[int] = set()
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while len(ready) < NUM_UAVS:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing = sorted(set(range(NUM_UAVS)) - ready)
+                raise RadioError(f"vehicle(s) {missing} never came up within "
+                                 f"{READY_TIMEOUT_S:.0f} s")
+            if select.select([self.sock], [], [], left)[0]:
+                msg = self._recv()
+                if msg is not None and msg.kind == wire.HELLO and 0 <= msg.node < NUM_UAVS:
+                    ready.add(msg.node)
+
+    def start_realtime(self) -> float:
+        """Fix simulation time 0 shortly ahead and tell every vehicle; returns the epoch."""
+        epoch = time.monotonic() + START_DELAY_S
+        for addr in self.addr:
+            self.sock.sendto(wire.start_msg(epoch), addr)
+        return epoch
+
+    # ---------------------------------------------------------------- lockstep
+    def _rpc(self, requests: dict[int, bytes], tick: int) -> dict[int, wire.Message]:
+        """Send each vehicle its request and wait until all of them have answered."""
+        for node in sorted(requests):
+            self.sock.sendto(requests[node], self.addr[node])
+        replies: dict[int, wire.Message] = {}
+        deadline = time.monotonic() + self.cfg.reply_timeout_s
+        while len(replies) < len(requests):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing = sorted(set(requests) - set(replies))
+                raise RadioError(f"vehicle(s) {missing} did not answer step {tick} within "
+                                 f"{self.cfg.reply_timeout_s:.0f} s")
+            ready, _, _ = select.select([self.sock], [], [], left)
+            if not ready:
+                continue
+            msg = self._recv()
+            if msg is None:
+                continue
+            if msg.kind == wire.REPLY and msg.tick == tick and msg.node in requests:
+                replies[msg.node] = msg
+            elif msg.kind == wire.COUNTERS:
+                self.counters[msg.node] = msg.counters or {}
+        return replies
+
+    def _recv(self) -> wire.Message | None:
+        msg = wire.receive(self.sock)
+        self.bad_datagrams += msg is None
+        return msg
+
+    def _note_states(self, replies: dict[int, wire.Message]) -> None:
+        for node, msg in replies.items():
+            if msg.state:
+                self.states[node] = msg.state
+        self.pos_m = self.states[:, :2].copy()
+
+    def _exchange(self, pending: list[tuple[int, bytes]], tick: int, now_s: float) -> None:
+        """Deliver air traffic in rounds until nothing is in flight."""
+        rounds = 0
+        while pending:
+            rounds += 1
+            if rounds > MAX_ROUNDS:
+                raise RadioError(f"air traffic did not settle within {MAX_ROUNDS} rounds "
+                                 f"at step {tick}")
+            inbox: dict[int, list[tuple[int, bytes]]] = {}
+            for sender, packet in pending:
+                reach = self.medium.in_range(sender, self.pos_m)
+                for node in self.medium.receivers(sender, packet, reach):
+                    inbox.setdefault(node, []).append((sender, packet))
+            requests = {n: wire.round_msg(tick, now_s, False, pk) for n, pk in inbox.items()}
+            replies = self._rpc(requests, tick)
+            pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
+
+    def run_lockstep(self) -> int:
+        """Fly the whole run as the lockstep clock; returns the number of steps flown.
+
+        Tick j runs at firmware time ``j * dt``; the flight's step k is ``j - warmup_ticks``.
+        """
+        dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
+        for tick in range(warmup + self.cfg.max_ticks + 1):
+            now_s, k = tick * dt, tick - warmup
+            if k == 0:
+                self.flight_start_wall = time.monotonic()
+            replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
+            self._note_states(replies)
+            if k > 0 and self.judge.observe(self.states) != Outcome.RUNNING:
+                break
+            if k == self.cfg.max_ticks:
+                self.judge.time_out()
+                break
+            pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
+            self._exchange(pending, tick, now_s)
+            if k >= 0:
+                replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
+                self._exchange([(0, p) for _, p in replies[0].packets], tick, now_s)
+        return self.judge.steps
+
+    # ---------------------------------------------------------------- realtime
+    def run_realtime(self, epoch_s: float) -> int:
+        """Forward packets as they come and judge at each decision instant."""
+        clock = RealtimeClock(epoch_s, self.cfg.speedup)
+        dt, warmup_s = self.cfg.dt_s, self.cfg.warmup_s
+        self.flight_start_wall = epoch_s + warmup_s / self.cfg.speedup
+        late: list[tuple[float, int, int, bytes]] = []
+        seq = 0
+        tick = 1
+        while True:
+            wake = clock.wall_until(warmup_s + tick * dt)
+            if late:
+                wake = min(wake, max(0.0, late[0][0] - time.monotonic()))
+            ready, _, _ = select.select([self.sock], [], [], wake)
+            while late and late[0][0] <= time.monotonic():
+                _, _, node, datagram = heapq.heappop(late)
+                self.sock.sendto(datagram, self.addr[node])
+            if ready:
+                msg = self._recv()
+                if msg is None:
+                    continue
+                if msg.kind == wire.AIR:
+                    seq = self._forward(msg, late, seq)
+                elif msg.kind == wire.TRUTH and 0 <= msg.node < NUM_UAVS:
+                    self.states[msg.node] = msg.state
+                    self.pos_m[msg.node] = msg.state[:2]
+                elif msg.kind == wire.COUNTERS:
+                    self.counters[msg.node] = msg.counters or {}
+            if clock.now_s() >= warmup_s + tick * dt:
+                if self.judge.observe(self.states) != Outcome.RUNNING:
+                    break
+                if tick >= self.cfg.max_ticks:
+                    self.judge.time_out()
+                    break
+                tick += 1
+        return self.judge.steps
+
+    def _forward(self, msg: wire.Message, late: list[tuple[float, int, int, bytes]],
+                 seq: int) -> int:
+        """Realtime: deliver one node's simultaneous packets, one datagram per receiver."""
+        inbox: dict[int, list[tuple[int, bytes]]] = {}
+        reach = self.medium.in_range(msg.node, self.pos_m)
+        for sender, packet in msg.packets:
+            for node in self.medium.receivers(sender, packet, reach):
+                inbox.setdefault(node, []).append((sender, packet))
+        for node, packets in inbox.items():
+            out = wire.air_msg(msg.node, [p for _, p in packets])
+            if self.cfg.latency_s > 0:
+                due = time.monotonic() + self.cfg.latency_s / self.cfg.speedup
+                heapq.heappush(late, (due, seq, node, out))
+                seq += 1
+            else:
+                self.sock.sendto(out, self.addr[node])
+        return seq
+
+    # ---------------------------------------------------------------- end of run
+    def finish(self) -> None:
+        """Ask every vehicle for its counters (they exit after answering)."""
+        for node in range(NUM_UAVS):
+            self.sock.sendto(wire.finish_msg(), self.addr[node])
+        deadline = time.monotonic() + FINISH_WAIT_S
+        while len(self.counters) < NUM_UAVS and time.monotonic() < deadline:
+            ready, _, _ = select.select([self.sock], [], [], deadline - time.monotonic())
+            if ready:
+                msg = self._recv()
+                if msg is not None and msg.kind == wire.COUNTERS:
+                    self.counters[msg.node] = msg.counters or {}
+
+    def write_outputs(self, wall_time_s: float) -> FlightSummary:
+        """Write the summary and tracks; return the summary."""
+        radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.bad_datagrams,
+                             "latency_s": self.cfg.latency_s,
+                             "loss_prob": self.medium.loss_prob}
+        summary = self.judge.summary(self.cfg.dt_s, wall_time_s, radio, self.counters)
+        summary["clock"] = self.cfg.clock
+        summary["speedup"] = self.cfg.speedup if self.cfg.clock == "realtime" else None
+        summary["seed"] = self.cfg.seed
+        summary["vehicles_reporting"] = len(self.counters)
+        write_summary(self.cfg.summary_path, summary)
+        write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
+        return summary
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    """Entry point: ``python -m swarm_sitl.radio --config run.json``."""
+    parser = argparse.ArgumentParser(description="SITL radio medium and lockstep clock")
+    parser.add_argument("--config", required=True)
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    cfg = RunConfig.read(args.config)
+    radio = Radio(cfg)
+    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
+    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
+    gc.freeze()
+    try:
+        radio.wait_ready()
+        if cfg.clock == "lockstep":
+            radio.run_lockstep()
+        else:
+            radio.run_realtime(radio.start_realtime())
+    except RadioError as exc:
+        print(f"radio: {exc}", file=sys.stderr)
+        return 1
+    wall = time.monotonic() - radio.flight_start_wall
+    radio.finish()
+    summary = radio.write_outputs(wall)
+    print(f"radio: {summary['outcome']} after {summary['steps']} steps", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

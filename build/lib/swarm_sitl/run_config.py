@@ -1,0 +1,149 @@
+"""The settings one SITL run shares between its processes, written once as JSON.
+
+The launcher writes ``run.json`` into the log directory and starts every simulator process
+with ``--config`` pointing at it, so all of them read the same scenario, seed, ports and
+clock, and the same episode: derived once from (scenario, seed) by
+``swarm_sitl.scenario.sitl_episode``, exactly as the env's first episode for that seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NotRequired, TypedDict, Unpack
+
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
+from swarm_sitl.scenario import SitlEpisode, episode_from_dict, episode_to_dict
+
+CLOCKS = ("lockstep", "realtime")
+HOST = "127.0.0.1"
+
+
+class RunConfigError(ValueError):
+    """A run setting is out of its allowed range."""
+
+
+def check_latency(latency_s: float, clock: str) -> None:
+    """Radio latency is for the realtime clock only; RunConfigError otherwise."""
+    if latency_s < 0:
+        raise RunConfigError(f"comm.latency_s must be >= 0, got {latency_s}")
+    if latency_s > 0 and clock != "realtime":
+        raise RunConfigError("comm.latency_s needs --clock realtime (lockstep delivers every "
+                             "packet within its decision step, as the env does)")
+
+
+class RunSettings(TypedDict):
+    """The fields of :class:`RunConfig` besides the scenario and the episode.
+
+    mypy checks them against RunConfig's own where :meth:`RunConfig.for_scenario` unpacks them.
+    """
+
+    seed: int
+    clock: str
+    speedup: float
+    duration_s: float
+    radio_port: int
+    vehicle_ports: tuple[int, ...]
+    companion_port: int
+    gcs_url: str
+    log_dir: str
+    summary_path: str
+    latency_s: NotRequired[float]
+    reply_timeout_s: NotRequired[float]
+    warmup_ticks: NotRequired[int]
+    transit_log: NotRequired[bool]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything the radio and vehicle processes of one run need."""
+
+    scenario: dict[str, Any]
+    """the scenario as a plain mapping (``scenario_to_dict``)"""
+    seed: int
+    episode: dict[str, Any]
+    """the run's episode (``swarm_sitl.scenario.episode_to_dict``)"""
+    clock: str
+    speedup: float
+    """realtime only: simulation seconds per wall second"""
+    duration_s: float
+    """simulation time limit; the scenario's max_steps also ends the run"""
+    radio_port: int
+    vehicle_ports: tuple[int, ...]
+    companion_port: int
+    """the leader vehicle's companion (leader process) link, udpin on HOST"""
+    gcs_url: str
+    log_dir: str
+    summary_path: str
+    latency_s: float = 0.0
+    """radio latency per air packet, realtime only (lockstep delivers within the step)"""
+    reply_timeout_s: float = 10.0
+    """lockstep: wall seconds a process may take to answer before it counts as hung"""
+    warmup_ticks: int = 2
+    """decision steps of firmware time before the flight, physics held at the initial state,
+    so every node has learned its neighbours and routes when the first decision is made (the
+    env's leader knows the whole initial formation); the firmware clock runs
+    ``warmup_ticks * dt_s`` ahead of the flight clock"""
+    transit_log: bool = False
+    """realtime: record per-packet send/arrival times for ``swarm bench sitl``"""
+
+    def __post_init__(self) -> None:
+        if self.clock not in CLOCKS:
+            raise RunConfigError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
+        if not (math.isfinite(self.speedup) and self.speedup > 0):
+            raise RunConfigError(f"--speedup must be a positive number, got {self.speedup}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise RunConfigError(f"--duration must be a positive number, got {self.duration_s}")
+        if len(self.vehicle_ports) != NUM_UAVS:
+            raise RunConfigError(f"need {NUM_UAVS} vehicle ports, got {len(self.vehicle_ports)}")
+        if self.warmup_ticks < 0 or self.warmup_ticks * self.dt_s >= 1.5:
+            raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
+                                 "setpoint failsafe does not trip before the first decision")
+        check_latency(self.latency_s, self.clock)
+
+    def load_scenario(self) -> Scenario:
+        """The run's scenario as a validated dataclass."""
+        return scenario_from_dict(self.scenario)
+
+    def load_episode(self) -> SitlEpisode:
+        """The run's episode."""
+        return episode_from_dict(self.episode)
+
+    @property
+    def dt_s(self) -> float:
+        """The decision step (one lockstep tick)."""
+        return float(self.scenario["model"]["dt_s"])
+
+    @property
+    def warmup_s(self) -> float:
+        """Firmware time at flight time 0."""
+        return self.warmup_ticks * self.dt_s
+
+    @property
+    def max_ticks(self) -> int:
+        """Decision steps the run may last: the scenario's limit or the duration, if shorter."""
+        by_duration = int(math.floor(self.duration_s / self.dt_s + 1e-9))
+        return max(1, min(int(self.scenario["max_steps"]), by_duration))
+
+    def write(self, path: Path) -> None:
+        """Write as JSON."""
+        Path(path).write_text(json.dumps(dataclasses.asdict(self), indent=2))
+
+    @classmethod
+    def read(cls, path: str | Path) -> RunConfig:
+        """Read a file written by :meth:`write`."""
+        data = json.loads(Path(path).read_text())
+        data["vehicle_ports"] = tuple(data["vehicle_ports"])
+        return cls(**data)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, episode: SitlEpisode,
+                     **kwargs: Unpack[RunSettings]) -> RunConfig:
+        """Build from a Scenario dataclass and its episode plus the other fields."""
+        return cls(scenario=scenario_to_dict(scenario), episode=episode_to_dict(episode),
+                   **kwargs)
+

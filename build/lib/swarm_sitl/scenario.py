@@ -1,0 +1,126 @@
+"""Episode set-up drawn from a Scenario: start poses, target, obstacle and noise.
+
+RNG order contract (the env and the SITL vehicles both rely on it for parity):
+``rng = np.random.default_rng(seed)``; ``setup = sample_episode(rng, scenario, n)``; then,
+once per decision step before stepping, ``eta = draw_noise(rng, setup.noise, 6)``.
+A SITL flight's episode is derived once, by :func:`sitl_episode`, and every process receives
+it with the generator's state (:class:`SitlEpisode`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.config import Scenario
+from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
+
+
+class EpisodeSetup(NamedTuple):
+    """Everything that is fixed for one episode, batched over ``num_envs``."""
+
+    state: np.ndarray
+    """``(N, 6, 6)`` initial UAV states"""
+    target: np.ndarray
+    """``(N, 3)`` target ``(x_m, y_m, radius_m)``"""
+    obstacle: np.ndarray
+    """``(N, 3)`` obstacle ``(x_m, y_m, radius_m)``; radius 0 means none"""
+    noise: NoiseParams
+    ref_heading_rad: np.ndarray
+    """``(N,)`` the initial heading: slot bearings in the world frame are measured from it"""
+
+
+def slot_offsets(heading_rad: np.ndarray, bearing_deg: tuple[float, ...],
+                 length_m: tuple[float, ...]) -> np.ndarray:
+    """World offsets ``(N, 5, 2)`` of slots from the leader for headings ``(N,)``."""
+    ang = heading_rad[:, None] + np.radians(np.asarray(bearing_deg))[None, :]
+    offs: np.ndarray = (np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+                        * np.asarray(length_m)[None, :, None])
+    return offs
+
+
+def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> EpisodeSetup:
+    """Draw ``num_envs`` episode set-ups (no draws at all when randomization is disabled)."""
+    n, f, r = num_envs, sc.formation, sc.randomization
+    leader = np.tile([f.leader_x_m, f.leader_y_m], (n, 1)).astype(float)
+    heading = np.full(n, math.radians(f.heading_deg))
+    jitter = np.zeros((n, NUM_UAVS - 1, 2))
+    target = np.tile([sc.target.x_m, sc.target.y_m, sc.target.radius_m], (n, 1)).astype(float)
+    sigma = np.full(n, sc.noise.sigma_xy_mps)
+    wind = np.tile([sc.noise.wind_x_mps, sc.noise.wind_y_mps], (n, 1)).astype(float)
+    if r.enabled:
+        leader += rng.uniform(-1, 1, (n, 2)) * r.start_xy_m
+        heading += rng.uniform(-1, 1, n) * math.radians(r.start_heading_deg)
+        jitter = rng.uniform(-1, 1, (n, NUM_UAVS - 1, 2)) * r.follower_jitter_m
+        target[:, :2] += rng.uniform(-1, 1, (n, 2)) * r.target_xy_m
+        level = rng.uniform(0, 1, n)
+        wind_speed = rng.uniform(0, 1, n) * r.wind_max_mps
+        wind_dir = rng.uniform(-np.pi, np.pi, n)
+        if r.sigma_xy_min_mps >= 0:
+            sigma = r.sigma_xy_min_mps + level * (r.sigma_xy_max_mps - r.sigma_xy_min_mps)
+        wind += wind_speed[:, None] * np.stack([np.cos(wind_dir), np.sin(wind_dir)], axis=-1)
+
+    state = np.zeros((n, NUM_UAVS, STATE_DIM))
+    state[:, 0, X:Y + 1] = leader
+    state[:, 1:, X:Y + 1] = (leader[:, None, :]
+                             + slot_offsets(heading, f.slot_bearing_deg, f.slot_length_m) + jitter)
+    state[:, :, PSI] = heading[:, None]
+    state[:, :, PHI] = 0.0
+    state[:, :, V] = f.speed_mps
+    state[:, :, W] = 0.0
+    obstacle = np.tile([sc.obstacle.x_m, sc.obstacle.y_m, sc.obstacle.radius_m], (n, 1))
+    noise = NoiseParams(
+        mean_x_mps=wind[:, 0].copy(), mean_y_mps=wind[:, 1].copy(), sigma_xy_mps=sigma,
+        sigma_psi_radps=np.full(n, sc.noise.sigma_psi_radps),
+        sigma_phi_radps=np.full(n, sc.noise.sigma_phi_radps),
+    )
+    dtype = np.dtype(sc.model.dtype)
+    return EpisodeSetup(state.astype(dtype), target, obstacle.astype(float), noise, heading)
+
+
+class SitlEpisode(NamedTuple):
+    """One SITL flight's episode, derived once by :func:`sitl_episode` and handed to every
+    process of the run (``RunConfig.episode``), so none re-derives it from the seed."""
+
+    setup: EpisodeSetup
+    """a batch of one"""
+    noise_rng_state: Mapping[str, Any]
+    """the generator's state after sampling: each vehicle draws the swarm's noise from here
+    (the env's RNG order contract, above) and keeps its own row"""
+
+
+def sitl_episode(sc: Scenario, seed: int) -> SitlEpisode:
+    """The episode a SITL flight with ``seed`` flies: the env's first episode for that seed."""
+    rng = np.random.default_rng(seed)
+    setup = sample_episode(rng, sc, 1)
+    return SitlEpisode(setup, rng.bit_generator.state)
+
+
+def episode_to_dict(ep: SitlEpisode) -> dict[str, Any]:
+    """A JSON-ready mapping of an episode (floats round-trip exactly through JSON)."""
+    s = ep.setup
+    return {"state": s.state.tolist(), "dtype": str(s.state.dtype), "target": s.target.tolist(),
+            "obstacle": s.obstacle.tolist(), "noise": {k: v.tolist()
+                                                         for k, v in s.noise._asdict().items()},
+            "ref_heading_rad": s.ref_heading_rad.tolist(), "noise_rng_state": ep.noise_rng_state}
+
+
+def episode_from_dict(data: dict[str, Any]) -> SitlEpisode:
+    """Inverse of :func:`episode_to_dict`."""
+    noise = NoiseParams(**{k: np.asarray(v, dtype=float) for k, v in data["noise"].items()})
+    setup = EpisodeSetup(np.asarray(data["state"], dtype=np.dtype(data["dtype"])),
+                         np.asarray(data["target"], dtype=float),
+                         np.asarray(data["obstacle"], dtype=float), noise,
+                         np.asarray(data["ref_heading_rad"], dtype=float))
+    return SitlEpisode(setup, data["noise_rng_state"])
+
+
+def noise_generator(ep: SitlEpisode) -> np.random.Generator:
+    """A generator positioned where the env's is after sampling ``ep``."""
+    rng = np.random.default_rng()
+    rng.bit_generator.state = ep.noise_rng_state
+    return rng

@@ -1,0 +1,172 @@
+"""Ground truth of a SITL flight: outcome per decision step, statistics, the JSON summary.
+
+The radio process is the only one that sees every true position, so it judges the flight,
+with the same rules as the env (``swarm_sitl.outcome``), after each decision step.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import NotRequired, TypedDict
+
+import numpy as np
+
+from follower_firmware.link import TlogLink, TlogWriter
+from swarm_sitl.config import Scenario
+from swarm_sitl.outcome import Outcome, formation_errors, judge_states
+from swarm_sitl.scenario import EpisodeSetup
+from swarm_sitl.wire import Counters
+
+SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s",
+                "realtime_factor", "collisions", "comm_failures", "formation_error_mean_m",
+                "transmissions", "packets_dropped", "bad_packets", "failsafe_events")
+
+
+class MediumStats(TypedDict):
+    """The radio medium's counters (``swarm_sitl.radio.Medium.stats``)."""
+
+    transmissions: int
+    deliveries: int
+    losses: int
+    packets_dropped: int
+    bad_packets: int
+
+
+class RadioStats(MediumStats):
+    """The summary's ``radio`` section: the medium's counters and the radio's settings."""
+
+    bad_datagrams: int
+    latency_s: float
+    loss_prob: float
+
+
+class FlightSummary(TypedDict):
+    """The JSON run summary: :data:`SUMMARY_KEYS` first, then details."""
+
+    reached_target: bool
+    outcome: str
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    realtime_factor: float
+    collisions: int
+    comm_failures: int
+    formation_error_mean_m: float
+    transmissions: int
+    packets_dropped: int
+    bad_packets: int
+    failsafe_events: int
+    transmissions_per_step: float
+    radio: RadioStats
+    vehicles: dict[str, Counters]
+    """each reporting vehicle's counters by node index"""
+    # The radio process adds these, which the judge does not know.
+    clock: NotRequired[str]
+    speedup: NotRequired[float | None]
+    seed: NotRequired[int]
+    vehicles_reporting: NotRequired[int]
+
+
+class FlightJudge:
+    """Accumulates one flight's truth, decision step by decision step."""
+
+    def __init__(self, scenario: Scenario, setup: EpisodeSetup) -> None:
+        self.scenario = scenario
+        self.target = setup.target[0]
+        self.obstacle = setup.obstacle[0]
+        self.ref_heading_rad = float(setup.ref_heading_rad[0])
+        bearing, length = scenario.formation.goal_slots
+        self._bearing = np.radians(np.asarray(bearing))
+        self._length = np.asarray(length)
+        self.steps = 0
+        self.collisions = 0
+        self.comm_failures = 0
+        self.outcome = Outcome.RUNNING
+        self._form_err_sum = 0.0
+        self.tracks: list[np.ndarray] = [setup.state[0].copy()]
+
+    def _ref_heading(self, states: np.ndarray) -> float:
+        if self.scenario.formation.slot_frame == "leader":
+            return float(states[0, 2])
+        return self.ref_heading_rad
+
+    def observe(self, states: np.ndarray) -> Outcome:
+        """Judge the true states ``(6, 6)`` after one more decision step; returns the outcome."""
+        sc = self.scenario
+        self.steps += 1
+        self.tracks.append(np.array(states, dtype=float))
+        verdict = judge_states(states[None], self.target[None], self.obstacle[None],
+                               sc.comm.d_com_m, sc.comm.d_cra_m)
+        self.collisions += int(verdict.collision[0])
+        self.comm_failures += int(verdict.comm_failure[0])
+        err = formation_errors(states[None, :, :2], np.array([self._ref_heading(states)]),
+                               self._bearing, self._length)
+        self._form_err_sum += float(err.mean())
+        self.outcome = Outcome(int(verdict.outcome[0]))
+        return self.outcome
+
+    def time_out(self) -> None:
+        """The run ended by its step or duration limit while still flying."""
+        if self.outcome == Outcome.RUNNING:
+            self.outcome = Outcome.TIMEOUT
+
+    def summary(self, dt_s: float, wall_time_s: float, radio: RadioStats,
+                counters: Mapping[int, Counters]) -> FlightSummary:
+        """The JSON run summary: the required keys first, then details."""
+        sim_time_s = self.steps * dt_s
+        return {
+            "reached_target": self.outcome == Outcome.SUCCESS,
+            "outcome": self.outcome.label,
+            "steps": self.steps,
+            "sim_time_s": sim_time_s,
+            "wall_time_s": wall_time_s,
+            "realtime_factor": sim_time_s / wall_time_s if wall_time_s > 0 else 0.0,
+            "collisions": self.collisions,
+            "comm_failures": self.comm_failures,
+            "formation_error_mean_m": self._form_err_sum / self.steps if self.steps else 0.0,
+            "transmissions": radio["transmissions"],
+            # the radio's (an addressed packet lost or out of range) plus the firmware's
+            # (valid frames without a route, looping, for another sysid, unexpected)
+            "packets_dropped": radio["packets_dropped"] + sum(
+                int(c.get("packets_dropped", 0)) for c in counters.values()),
+            "bad_packets": sum(int(c.get("bad_packets", 0)) for c in counters.values()),
+            "failsafe_events": sum(int(c.get("failsafe_events", 0)) for c in counters.values()),
+            "transmissions_per_step": radio["transmissions"] / max(1, self.steps),
+            "radio": radio,
+            "vehicles": {str(k): counters[k] for k in sorted(counters)},
+        }
+
+
+def write_summary(path: str | Path, summary: FlightSummary) -> None:
+    """Write the summary JSON (sorted keys, so equal flights give equal files)."""
+    Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+
+
+def write_tracks(path: str | Path, tracks: list[np.ndarray]) -> None:
+    """Save true states ``(steps + 1, 6, 6)`` per decision step as ``.npy``."""
+    np.save(Path(path), np.stack(tracks))
+
+
+def _tlog_records(path: Path) -> Iterator[tuple[float, bytes]]:
+    link = TlogLink(path)
+    try:
+        while True:
+            try:
+                yield link.recv_record()
+            except EOFError:
+                return
+    finally:
+        link.close()
+
+
+def merge_tlogs(parts: list[Path], out: Path) -> int:
+    """Merge per-vehicle ``.tlog`` files into one, ordered by timestamp; returns records."""
+    records = [(time_s, index, frame) for index, part in enumerate(parts) if Path(part).exists()
+               for time_s, frame in _tlog_records(part)]
+    records.sort(key=lambda r: (r[0], r[1]))
+    with TlogWriter(out) as writer:
+        for time_s, _, frame in records:
+            writer.write(frame, time_s)
+    return len(records)

@@ -1,0 +1,399 @@
+"""One UAV process: the kinematic model of one vehicle behind its follower firmware.
+
+The model is ``swarm_sitl.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
+steps; the initial state and the noise generator's state come with the run's episode
+(``RunConfig.episode``), and by the env's RNG order contract (``swarm_sitl.scenario``) every
+vehicle draws the whole swarm's noise and keeps its own row, so vehicle i flies exactly the
+noise the env gives UAV i.
+
+Sockets, all on 127.0.0.1 UDP: one to the radio medium (air link and, in lockstep, the
+clock; ``swarm_sitl.wire``), one ground-station link (``--gcs``, MAVLink), and on the
+leader's vehicle (node 0, sysid 1) the companion link to the leader process (MAVLink,
+udpin). The vehicle hands the companion its own ODOMETRY and every uplink state delivered
+to it; the companion answers with SET_ATTITUDE_TARGET frames that the firmware applies or
+sends down the tree.
+
+Lockstep companion exchange (``decide`` rounds): the vehicle sends the pending frames and
+then SYSTEM_TIME (``time_boot_ms`` = simulation ms) as the end marker; the leader process
+answers with its setpoints and ends with the same SYSTEM_TIME, echoed. In realtime the
+vehicle forwards frames as they arrive and the leader process decides on its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import select
+import socket
+import sys
+import time
+import zlib
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from follower_firmware.link import (
+    Link,
+    LinkTimeout,
+    MavCodec,
+    TlogWriter,
+    frame_length,
+    mavlink,
+    open_link,
+)
+from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, unpack_air
+from follower_firmware.node import FirmwareNode, NodeOutput
+from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl import wire
+from swarm_sitl.clock import RealtimeClock
+from swarm_sitl.config import Scenario
+from swarm_sitl.dynamics import ModelParams, draw_noise, step
+from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.scenario import SitlEpisode, noise_generator
+
+HELLO_PERIOD_S = 0.2
+IDLE_LIMIT_S = 60.0
+"""wall seconds without any word from the radio before the vehicle gives up"""
+
+
+def _single_frame_of(data: bytes, msgid: int) -> bool:
+    """Whether a datagram is exactly one MAVLink 2 frame of ``msgid`` (header check only)."""
+    return (len(data) >= 10 and data[0] == 0xFD and frame_length(data) == len(data)
+            and int.from_bytes(data[7:10], "little") == msgid)
+
+
+class VehicleError(RuntimeError):
+    """This vehicle cannot go on (the radio or the leader process went silent)."""
+
+
+def firmware_params(sc: Scenario) -> FirmwareParams:
+    """The firmware parameters that a scenario implies (limits, range, decision step)."""
+    m = sc.model
+    return FirmwareParams.for_swarm(
+        d_com_m=sc.comm.d_com_m, dt_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
+        alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
+        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps)
+
+
+class VehicleModel:
+    """One UAV's true state, stepped by the env's dynamics with the env's noise draws."""
+
+    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int) -> None:
+        self.node = node
+        self.rng = noise_generator(episode)
+        setup = episode.setup
+        self.noise = setup.noise
+        self.dtype = np.dtype(sc.model.dtype)
+        self.params = ModelParams.from_config(sc.model)
+        self.state = setup.state[:, node:node + 1].copy()  # (1, 1, 6)
+        self._eta = np.zeros((1, 1, 4), dtype=self.dtype)
+
+    @property
+    def truth(self) -> np.ndarray:
+        """The state ``(6,)``."""
+        state: np.ndarray = self.state[0, 0]
+        return state
+
+    def draw(self) -> None:
+        """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
+        self._eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)[:, self.node:
+                                                                           self.node + 1]
+
+    def advance(self, command: tuple[float, float], params: ModelParams) -> None:
+        """Step the model under ``command`` (a_v, alpha_phi) with the current noise."""
+        act = np.asarray(command, dtype=self.dtype).reshape(1, 1, 2)
+        self.state = step(self.state, act, self._eta, params)
+
+
+class Vehicle:
+    """The process: model + firmware + sockets."""
+
+    def __init__(self, cfg: RunConfig, node: int) -> None:
+        self.cfg = cfg
+        self.node_index = node
+        self.sysid = node + 1
+        sc = cfg.load_scenario()
+        self.model = VehicleModel(sc, cfg.load_episode(), node)
+        self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home())
+        self.command: tuple[float, float] = (0.0, 0.0)
+        self.radio_addr = (HOST, cfg.radio_port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        self.sock.bind((HOST, cfg.vehicle_ports[node]))
+        self.gcs: Link = open_link(cfg.gcs_url)
+        self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog")
+        self.companion: Link | None = None
+        self.codec = MavCodec(self.sysid, VEHICLE_COMPID)
+        self.companion_codec = MavCodec(0, 0)
+        self.to_companion: list[bytes] = []
+        self.arrivals: list[tuple[int, int, int, int]] = []
+        self.gcs_errors = 0
+        self.companion_heartbeats = 0
+        self.bad_datagrams = 0
+        """malformed datagrams on the simulator's side channel (not MAVLink)"""
+        if node == 0:
+            self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}")
+
+    # ------------------------------------------------------------------ plumbing
+    def _recv_radio(self, timeout_s: float | None) -> wire.Message | None:
+        """The radio's next message (None on timeout or if malformed); ``None`` = ready now."""
+        if timeout_s is not None and not select.select([self.sock], [], [], timeout_s)[0]:
+            return None
+        msg = wire.receive(self.sock)
+        self.bad_datagrams += msg is None
+        return msg
+
+    def wait_for_companion(self) -> None:
+        """The leader's vehicle: wait until the leader process has said hello."""
+        assert self.companion is not None
+        try:
+            self.companion.recv(IDLE_LIMIT_S)
+        except LinkTimeout as exc:
+            raise VehicleError("the leader process never connected to the companion "
+                               "link") from exc
+
+    def hello(self) -> wire.Message:
+        """Announce ourselves until the radio speaks; return its first message."""
+        deadline = time.monotonic() + IDLE_LIMIT_S
+        while time.monotonic() < deadline:
+            self.sock.sendto(wire.hello_msg(self.node_index), self.radio_addr)
+            msg = self._recv_radio(HELLO_PERIOD_S)
+            if msg is not None:
+                return msg
+        raise VehicleError(f"no word from the radio within {IDLE_LIMIT_S:.0f} s")
+
+    def poll_gcs(self, now_s: float) -> None:
+        """Feed everything the ground station sent since the last poll to the firmware."""
+        while True:
+            try:
+                data = self.gcs.recv(0.0)
+            except LinkTimeout:
+                return
+            except ConnectionRefusedError:
+                self.gcs_errors += 1  # no ground station listening: not our problem
+                continue
+            self.fw.receive_gcs(data, now_s)
+
+    def handle(self, out: NodeOutput, now_s: float) -> list[bytes]:
+        """Route the firmware's output; returns the air packets (packed) to transmit."""
+        for frame in out.gcs:
+            self.tlog.write(frame, now_s)
+            try:
+                self.gcs.send(frame)
+            except ConnectionRefusedError:
+                self.gcs_errors += 1  # a ground station that is not listening: fly on
+        self.command = out.command
+        if self.companion is not None:
+            self.to_companion.extend(self.fw.take_uplink())
+        return [pack_air(p) for p in out.air]
+
+    def own_state_frame(self, now_s: float) -> bytes:
+        """Our ODOMETRY for the companion."""
+        return self.codec.encode(state_message(self.model.truth, now_s,
+                                               self.fw.params.alt_rel_m))
+
+    def hear(self, packets: Iterable[tuple[int, bytes]], now_s: float) -> None:
+        """Hand the firmware what the radio delivered (recording setpoint arrivals)."""
+        for sender, data in packets:
+            if self.cfg.transit_log:
+                self._note_arrival(data)
+            self.fw.receive_air(data, sender, now_s)
+
+    def _note_arrival(self, data: bytes) -> None:
+        try:
+            pkt = unpack_air(data)
+        except ValueError:
+            return
+        if pkt.next_hop == self.node_index:
+            self.arrivals.append((zlib.crc32(pkt.payload), len(pkt.payload),
+                                  time.monotonic_ns(), pkt.hop + 1))
+
+    def counters(self) -> wire.Counters:
+        """Firmware counters as plain numbers, and the firmware's mode."""
+        return {**self.fw.counters.summary(), "mode": self.fw.mode.name,
+                "gcs_errors": self.gcs_errors, "sim_bad_datagrams": self.bad_datagrams}
+
+    def close(self) -> None:
+        """Flush logs and close sockets."""
+        self.tlog.close()
+        if self.arrivals:
+            path = Path(self.cfg.log_dir) / f"transit_vehicle{self.sysid}.json"
+            path.write_text(json.dumps(self.arrivals))
+        self.gcs.close()
+        if self.companion is not None:
+            self.companion.close()
+        self.sock.close()
+
+    def finish(self) -> None:
+        """Tell the radio our counters."""
+        self.sock.sendto(wire.counters_msg(self.node_index, self.counters()), self.radio_addr)
+
+    # ------------------------------------------------------------------ lockstep
+    def companion_exchange(self, now_s: float) -> None:
+        """Decide round: states to the leader process, its setpoints back to the firmware."""
+        assert self.companion is not None
+        frames, self.to_companion = self.to_companion, []
+        for frame in frames:
+            self.companion.send(frame)
+        marker = mavlink.MAVLink_system_time_message(0, int(round(now_s * 1000)))
+        self.companion.send(self.codec.encode(marker))
+        deadline = time.monotonic() + self.cfg.reply_timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                data = self.companion.recv(max(0.0, left))
+            except LinkTimeout as exc:
+                raise VehicleError(f"the leader process did not answer at t={now_s:.1f} s "
+                                   f"within {self.cfg.reply_timeout_s:.0f} s") from exc
+            if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME) and any(
+                    m.time_boot_ms == marker.time_boot_ms
+                    for m in self.companion_codec.parse(data)):
+                return  # the end marker is for the exchange, not for the firmware
+            self.companion_in(data, now_s)
+
+    def companion_in(self, data: bytes, now_s: float) -> None:
+        """Give the firmware a companion datagram, except the companion's own heartbeats.
+
+        The host tracks the companion's liveness; leaving its heartbeats (whose number
+        depends on start-up timing) out of the firmware keeps lockstep counters exact.
+        """
+        if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_HEARTBEAT):
+            self.companion_heartbeats += 1
+            return
+        self.fw.receive_companion(data, now_s)
+
+    def run_lockstep(self, first: wire.Message) -> None:
+        """Serve the radio's STEP / ROUND / FINISH requests until FINISH."""
+        msg: wire.Message | None = first
+        while True:
+            if msg is None:
+                msg = self._recv_radio(IDLE_LIMIT_S)
+                if msg is None:
+                    raise VehicleError(f"no word from the radio for {IDLE_LIMIT_S:.0f} s")
+            if msg.kind == wire.FINISH:
+                self.finish()
+                return
+            if msg.kind == wire.STEP:
+                if msg.tick > self.cfg.warmup_ticks:
+                    self.model.draw()
+                    self.model.advance(self.command, self.model.params)
+                self.poll_gcs(msg.now_s)
+            elif msg.kind == wire.ROUND:
+                self.hear(msg.packets, msg.now_s)
+                if msg.decide and self.companion is not None:
+                    self.companion_exchange(msg.now_s)
+            else:
+                msg = None
+                continue
+            air = self.handle(self.fw.update(msg.now_s, self.model.truth), msg.now_s)
+            self.sock.sendto(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air),
+                             self.radio_addr)
+            msg = None
+
+    # ------------------------------------------------------------------ realtime
+    def run_realtime(self, start: wire.Message) -> None:
+        """Fly on the wall clock from the radio's epoch until FINISH.
+
+        Physics and the firmware's periodic work run every model substep of simulation
+        time; physics holds the initial state through the warm-up. Anything that arrives is
+        handled at once, and what it makes the firmware send goes out at once.
+        """
+        clock = RealtimeClock(start.now_s, self.cfg.speedup)
+        p = self.model.params
+        fine = p._replace(dt_s=p.dt_s / p.substeps, substeps=1)
+        warm_ticks = self.cfg.warmup_ticks * p.substeps
+        tick = 0
+        sources: list[socket.socket | Link] = [self.sock, self.gcs]
+        if self.companion is not None:
+            sources.append(self.companion)
+        last_word = time.monotonic()
+        while True:
+            next_s = (tick + 1) * fine.dt_s
+            # The Link base declares no fileno() (a .tlog replay has none); the vehicle's links
+            # are UDP (or serial) links, which do.
+            ready = select.select(sources, [], [],  # type: ignore[type-var]
+                                  clock.wall_until(next_s))[0]
+            now_s = clock.now_s()
+            for src in ready:
+                if src is self.sock:
+                    msg = self._recv_radio(None)
+                    last_word = time.monotonic()
+                    if msg is None:
+                        continue
+                    if msg.kind == wire.FINISH:
+                        self.finish()
+                        return
+                    if msg.kind == wire.AIR:
+                        self.hear(msg.packets, now_s)
+                elif src is self.companion:
+                    self.companion_in(self.companion.recv(0.0), now_s)
+                else:
+                    self.poll_gcs(now_s)
+            if ready:
+                self._transmit(self.handle(self.fw.flush(now_s), now_s))
+                self._flush_companion()
+            if time.monotonic() - last_word > IDLE_LIMIT_S:
+                raise VehicleError(f"no word from the radio for {IDLE_LIMIT_S:.0f} s")
+            if clock.now_s() < next_s:
+                continue
+            tick += 1
+            flight_tick = tick - warm_ticks
+            if flight_tick > 0:
+                if (flight_tick - 1) % p.substeps == 0:
+                    self.model.draw()
+                self.model.advance(self.command, fine)
+            now_s = tick * fine.dt_s
+            self._transmit(self.handle(self.fw.update(now_s, self.model.truth), now_s))
+            self.sock.sendto(wire.truth_msg(self.node_index, now_s, self.model.truth),
+                             self.radio_addr)
+            if self.companion is not None:
+                self.to_companion.append(self.own_state_frame(now_s))
+                self._flush_companion()
+
+    def _transmit(self, air: list[bytes]) -> None:
+        """Realtime: what the firmware sends at one instant goes to the radio in one datagram."""
+        if air:
+            self.sock.sendto(wire.air_msg(self.node_index, air), self.radio_addr)
+
+    def _flush_companion(self) -> None:
+        if self.companion is None:
+            return
+        for frame in self.to_companion:
+            self.companion.send(frame)
+        self.to_companion = []
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    """Entry point: ``python -m swarm_sitl.vehicle --config run.json --node I``."""
+    parser = argparse.ArgumentParser(description="one SITL UAV: kinematic model + firmware")
+    parser.add_argument("--config", required=True)
+    parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    cfg = RunConfig.read(args.config)
+    vehicle = Vehicle(cfg, args.node)
+    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
+    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
+    gc.freeze()
+    try:
+        if vehicle.companion is not None:
+            vehicle.wait_for_companion()
+        first = vehicle.hello()
+        if cfg.clock == "lockstep":
+            vehicle.run_lockstep(first)
+        else:
+            if first.kind != wire.START:
+                raise VehicleError(f"expected the radio's START, got {first.kind!r}")
+            vehicle.run_realtime(first)
+    except VehicleError as exc:
+        print(f"vehicle {vehicle.sysid}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        vehicle.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

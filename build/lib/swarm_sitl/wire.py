@@ -1,0 +1,192 @@
+"""The simulator's own datagrams between the radio medium and the vehicle processes.
+
+These never reach a ground station: they carry the air link (each air packet is the
+firmware's ``pack_air`` envelope, unchanged) and, in lockstep, the clock. All integers are
+little-endian. Layout, after a one-byte kind:
+
+* ``STEP``   radio -> vehicle: tick u32, now_s f64. Advance physics to ``now_s`` (lockstep).
+* ``ROUND``  radio -> vehicle: tick u32, now_s f64, decide u8, then packets. Hear packets.
+* ``FINISH`` radio -> vehicle: no body. Reply with counters, then exit.
+* ``AIR``    either way (realtime): node u8, then packets: what ``node`` transmitted at one
+  instant (to the radio), or what a vehicle hears of one such transmission burst.
+* ``REPLY``  vehicle -> radio: tick u32, node u8, state 6 x f64, then packets it transmits.
+* ``TRUTH``  vehicle -> radio (realtime): node u8, now_s f64, state 6 x f64.
+* ``COUNTERS`` vehicle -> radio: node u8, then a JSON object of firmware counters.
+* ``HELLO``  vehicle -> radio: node u8. Sent until the radio's first message arrives.
+* ``START``  radio -> vehicle (realtime): epoch f64, the ``time.monotonic()`` of sim time 0.
+
+"Packets" are a u16 count then, per packet, sender u8, length u16 and the bytes.
+Malformed datagrams raise :class:`WireError`; the receiver counts and drops them.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+from collections.abc import Mapping
+from typing import NamedTuple, TypeAlias
+
+import numpy as np
+
+STEP, ROUND, FINISH, AIR, START = b"S", b"R", b"F", b"A", b"G"
+REPLY, TRUTH, COUNTERS, HELLO = b"r", b"t", b"c", b"h"
+MAX_DATAGRAM = 65507
+
+_TICK = struct.Struct("<Id")
+_ROUND = struct.Struct("<IdB")
+_REPLY = struct.Struct("<IB6d")
+_TRUTH = struct.Struct("<Bd6d")
+_COUNT = struct.Struct("<H")
+_EPOCH = struct.Struct("<d")
+_PKT = struct.Struct("<BH")
+
+
+Counters: TypeAlias = dict[str, int | str]
+"""a vehicle's COUNTERS: firmware and host counts by name, and the firmware's ``mode``"""
+
+
+class WireError(ValueError):
+    """A datagram that does not follow the layout above."""
+
+
+class Message(NamedTuple):
+    """A decoded datagram; fields unused by a kind are left at their defaults."""
+
+    kind: bytes
+    tick: int = 0
+    now_s: float = 0.0
+    node: int = 0
+    decide: bool = False
+    state: tuple[float, ...] = ()
+    packets: tuple[tuple[int, bytes], ...] = ()
+    """(sender node, air packet bytes)"""
+    counters: Counters | None = None
+
+
+def _pack_packets(packets: list[tuple[int, bytes]]) -> bytes:
+    parts = [_COUNT.pack(len(packets))]
+    for sender, data in packets:
+        parts.append(_PKT.pack(sender, len(data)))
+        parts.append(data)
+    return b"".join(parts)
+
+
+def _unpack_packets(buf: bytes, offset: int) -> tuple[tuple[int, bytes], ...]:
+    try:
+        (count,) = _COUNT.unpack_from(buf, offset)
+        offset += _COUNT.size
+        out = []
+        for _ in range(count):
+            sender, length = _PKT.unpack_from(buf, offset)
+            offset += _PKT.size
+            data = buf[offset:offset + length]
+            if len(data) != length:
+                raise WireError("truncated packet list")
+            offset += length
+            out.append((sender, bytes(data)))
+    except struct.error as exc:
+        raise WireError(f"truncated packet list ({exc})") from exc
+    if offset != len(buf):
+        raise WireError("trailing bytes after packet list")
+    return tuple(out)
+
+
+def step_msg(tick: int, now_s: float) -> bytes:
+    """Lockstep: advance the vehicle to ``now_s``."""
+    return STEP + _TICK.pack(tick, now_s)
+
+
+def round_msg(tick: int, now_s: float, decide: bool, packets: list[tuple[int, bytes]]) -> bytes:
+    """Lockstep: the air packets heard this round (``decide``: consult the leader process)."""
+    return ROUND + _ROUND.pack(tick, now_s, int(decide)) + _pack_packets(packets)
+
+
+def finish_msg() -> bytes:
+    """Lockstep: end of the run."""
+    return FINISH
+
+
+def air_msg(node: int, packets: list[bytes]) -> bytes:
+    """Realtime: air packets sent by (to the radio) or heard from (to a vehicle) ``node``."""
+    return AIR + bytes([node]) + _pack_packets([(node, p) for p in packets])
+
+
+def reply_msg(tick: int, node: int, state: np.ndarray, packets: list[bytes]) -> bytes:
+    """Lockstep: a vehicle's answer to STEP or ROUND with what it transmits."""
+    return (REPLY + _REPLY.pack(tick, node, *(float(v) for v in state))
+            + _pack_packets([(node, p) for p in packets]))
+
+
+def truth_msg(node: int, now_s: float, state: np.ndarray) -> bytes:
+    """Realtime: a vehicle's true state for the radio's range computation."""
+    return TRUTH + _TRUTH.pack(node, now_s, *(float(v) for v in state))
+
+
+def counters_msg(node: int, counters: Mapping[str, int | str]) -> bytes:
+    """A vehicle's firmware counters (JSON numbers)."""
+    return COUNTERS + bytes([node]) + json.dumps(counters, sort_keys=True).encode()
+
+
+def hello_msg(node: int) -> bytes:
+    """A vehicle is up and listening."""
+    return HELLO + bytes([node])
+
+
+def start_msg(epoch_s: float) -> bytes:
+    """Realtime: simulation time 0 is ``time.monotonic() == epoch_s``."""
+    return START + _EPOCH.pack(epoch_s)
+
+
+def decode(buf: bytes) -> Message:
+    """Decode one datagram; raises WireError when it is malformed."""
+    if not buf:
+        raise WireError("empty datagram")
+    kind, body = buf[:1], buf[1:]
+    try:
+        if kind == STEP:
+            tick, now_s = _TICK.unpack(body)
+            return Message(kind, tick, now_s)
+        if kind == ROUND:
+            tick, now_s, decide = _ROUND.unpack_from(body)
+            return Message(kind, tick, now_s, decide=bool(decide),
+                           packets=_unpack_packets(body, _ROUND.size))
+        if kind == FINISH:
+            return Message(kind)
+        if kind == HELLO:
+            return Message(kind, node=body[0])
+        if kind == START:
+            (epoch_s,) = _EPOCH.unpack(body)
+            return Message(kind, now_s=epoch_s)
+        if kind == AIR:
+            packets = _unpack_packets(body, 1)
+            if not packets or any(sender != body[0] for sender, _ in packets):
+                raise WireError("air message without packets, or with mixed senders")
+            return Message(kind, node=body[0], packets=packets)
+        if kind == REPLY:
+            tick, node, *state = _REPLY.unpack_from(body)
+            return Message(kind, tick, node=node, state=tuple(state),
+                           packets=_unpack_packets(body, _REPLY.size))
+        if kind == TRUTH:
+            node, now_s, *state = _TRUTH.unpack(body)
+            return Message(kind, now_s=now_s, node=node, state=tuple(state))
+        if kind == COUNTERS:
+            counters = json.loads(body[1:].decode())
+            if not isinstance(counters, dict):
+                raise WireError("counters must be a JSON object")
+            return Message(kind, node=body[0], counters=counters)
+    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, IndexError) as exc:
+        raise WireError(f"malformed {kind!r} datagram ({exc})") from exc
+    raise WireError(f"unknown datagram kind {kind!r}")
+
+
+def receive(sock: socket.socket) -> Message | None:
+    """Read one datagram from ``sock`` and decode it; None when it is malformed.
+
+    Socket errors propagate; callers count the None results as bad datagrams.
+    """
+    data, _ = sock.recvfrom(MAX_DATAGRAM)
+    try:
+        return decode(data)
+    except WireError:
+        return None
