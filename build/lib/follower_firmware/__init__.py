@@ -1,1 +1,0 @@
-"""Follower firmware: the MAVLink link, the communication protocol, setpoints and failsafe."""

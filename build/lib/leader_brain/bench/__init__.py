@@ -1,1 +1,0 @@
-"""Benchmarks behind ``swarm bench``: each prints our figure beside its peer's, same run."""

@@ -1,1 +1,0 @@
-"""Simulation side: vehicle dynamics, scenarios, radio medium, clocks and the SITL launcher."""
