@@ -13,11 +13,11 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NotRequired, TypedDict, Unpack
+from typing import Any
 
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
-from swarm_sitl.scenario import SitlEpisode, episode_from_dict, episode_to_dict
+from swarm_sitl.config import Scenario, scenario_from_dict
+from swarm_sitl.scenario import SitlEpisode, episode_from_dict
 
 CLOCKS = ("lockstep", "realtime")
 HOST = "127.0.0.1"
@@ -34,28 +34,6 @@ def check_latency(latency_s: float, clock: str) -> None:
     if latency_s > 0 and clock != "realtime":
         raise RunConfigError("comm.latency_s needs --clock realtime (lockstep delivers every "
                              "packet within its decision step, as the env does)")
-
-
-class RunSettings(TypedDict):
-    """The fields of :class:`RunConfig` besides the scenario and the episode.
-
-    mypy checks them against RunConfig's own where :meth:`RunConfig.for_scenario` unpacks them.
-    """
-
-    seed: int
-    clock: str
-    speedup: float
-    duration_s: float
-    radio_port: int
-    vehicle_ports: tuple[int, ...]
-    companion_port: int
-    gcs_url: str
-    log_dir: str
-    summary_path: str
-    latency_s: NotRequired[float]
-    reply_timeout_s: NotRequired[float]
-    warmup_ticks: NotRequired[int]
-    transit_log: NotRequired[bool]
 
 
 @dataclass(frozen=True)
@@ -139,11 +117,4 @@ class RunConfig:
         data = json.loads(Path(path).read_text())
         data["vehicle_ports"] = tuple(data["vehicle_ports"])
         return cls(**data)
-
-    @classmethod
-    def for_scenario(cls, scenario: Scenario, episode: SitlEpisode,
-                     **kwargs: Unpack[RunSettings]) -> RunConfig:
-        """Build from a Scenario dataclass and its episode plus the other fields."""
-        return cls(scenario=scenario_to_dict(scenario), episode=episode_to_dict(episode),
-                   **kwargs)
 

@@ -18,10 +18,10 @@ from pathlib import Path
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
-from swarm_sitl.config import Scenario, scenario_to_toml
+from swarm_sitl.config import Scenario, scenario_to_dict, scenario_to_toml
 from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import SitlEpisode, sitl_episode
+from swarm_sitl.scenario import SitlEpisode, episode_to_dict, sitl_episode
 from swarm_sitl.summary import merge_tlogs
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
@@ -97,8 +97,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
     episode = spec.episode if spec.episode is not None else sitl_episode(sc, spec.seed)
     ports = free_udp_ports(8)
-    cfg = RunConfig.for_scenario(
-        sc, episode, seed=spec.seed, clock=spec.clock, speedup=spec.speedup, duration_s=duration,
+    cfg = RunConfig(
+        scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
+        clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
