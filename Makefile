@@ -25,7 +25,7 @@ lint: $(STAMP)
 
 policy: $(STAMP)
 	$(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force
-	$(BIN)/swarm export runs/default-policy --to leader_brain/runtime/policies/default
+	$(BIN)/swarm export runs/default-policy --to leader_brain/runtime/policies/keep
 
 clean-venv:
 	rm -rf $(VENV)

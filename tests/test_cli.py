@@ -77,3 +77,36 @@ def test_a_command_whose_extra_is_missing_says_which_to_install(tmp_path) -> Non
     assert proc.stderr.strip().splitlines() == [
         "swarm train: error: this command needs the [train] extra (torch is not installed): "
         "pip install 'swarm-sitl[train]'"]
+
+
+def _run_cli(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "leader_brain.cli", *argv],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize(("extra", "named"), [
+    (["--task", "change"], ["'keep'", "'change'"]),
+    (["--set", "comm.variant=flooding"], ["'protocol'", "'flooding'"]),
+])
+def test_a_policy_of_another_task_or_variant_is_refused_naming_both(extra, named) -> None:
+    from leader_brain.runtime.policy import shipped_policy_dir
+
+    keep_policy = str(shipped_policy_dir("keep"))
+    for command in (["eval", "--episodes", "2"], ["sitl", "--gcs", "udpout:127.0.0.1:9"]):
+        proc = _run_cli(*command, "--policy", keep_policy, *extra)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--force" in lines[0]
+        assert all(n in lines[0] for n in named), lines[0]
+
+
+def test_force_flies_a_policy_of_another_variant(capsys) -> None:
+    assert main(["eval", "--policy", "default", "--episodes", "2", "--json", "--force",
+                 "--set", "comm.variant=flooding"]) == 0
+    assert json.loads(capsys.readouterr().out)["comm_variant"] == "flooding"
+
+
+def test_default_policy_of_a_task_without_one_says_what_to_do() -> None:
+    proc = _run_cli("eval", "--policy", "default", "--task", "obstacle", "--episodes", "2")
+    assert proc.returncode == 2
+    assert "no policy is shipped for task 'obstacle'" in proc.stderr

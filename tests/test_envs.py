@@ -100,3 +100,4 @@ def test_info_carries_outcome_formation_error_and_transmissions() -> None:
     assert info["outcome"] == "running"
     assert 0 <= info["formation_error_m"] < 5
     assert info["transmissions"] == 14
+

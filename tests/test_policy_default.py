@@ -6,12 +6,12 @@ import numpy as np
 
 from leader_brain.commands.eval import policy_act_fn
 from leader_brain.learning.evaluate import evaluate
-from leader_brain.runtime.policy import DEFAULT_POLICY_DIR, load_policy
+from leader_brain.runtime.policy import load_policy, shipped_policy_dir
 from swarm_sitl.config import load_scenario
 
 
 def test_default_policy_is_small_and_described() -> None:
-    size = sum(f.stat().st_size for f in DEFAULT_POLICY_DIR.iterdir())
+    size = sum(f.stat().st_size for f in shipped_policy_dir("keep").iterdir())
     assert size < 1_000_000
     policy = load_policy("default")
     assert policy.meta["algo"] == "ppo-exp" and policy.meta["task"] == "keep"
@@ -19,8 +19,9 @@ def test_default_policy_is_small_and_described() -> None:
 
 
 def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
-    act, _ = policy_act_fn("default")
-    stats = evaluate(act, load_scenario("keep"), 200, seed=31_337).stats
+    keep = load_scenario("keep")
+    act, _ = policy_act_fn("default", keep)
+    stats = evaluate(act, keep, 200, seed=31_337).stats
     # The shipped bar is 99 % on 1000 episodes; 200 episodes leave room for sampling noise.
     assert stats["success_rate"] >= 0.97
     assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.03

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 from leader_brain.errors import UserError
+from leader_brain.runtime.policy import PolicyFileError, check_fits, read_meta, resolve_policy_dir
 from swarm_sitl.config import TASKS, ConfigError, Scenario, load_scenario
 
 
@@ -24,3 +26,22 @@ def scenario_from_args(task: str, overrides: Sequence[str]) -> Scenario:
         return load_scenario(task, overrides)
     except ConfigError as exc:
         raise UserError(str(exc)) from exc
+
+
+def add_force_arg(parser: argparse.ArgumentParser) -> None:
+    """Add ``--force``: fly a policy trained for another task or comm variant."""
+    parser.add_argument("--force", action="store_true",
+                        help="use a policy trained for another task or comm variant")
+
+
+def policy_for_scenario(spec: str, scenario: Scenario, force: bool) -> Path:
+    """The policy folder ``spec`` names (``default``: the scenario task's shipped one),
+    checked to be readable and, unless ``force``, trained for this task and comm variant."""
+    try:
+        path = resolve_policy_dir(spec, scenario.task)
+        meta = read_meta(path)
+        if not force:
+            check_fits(meta, scenario.task, scenario.comm.variant)
+    except PolicyFileError as exc:
+        raise UserError(f"--policy {spec}: {exc}") from exc
+    return path

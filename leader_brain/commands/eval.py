@@ -7,12 +7,18 @@ import json
 from pathlib import Path
 
 from leader_brain.bridge import mission_from_scenario
-from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.commands import (
+    add_force_arg,
+    add_scenario_args,
+    policy_for_scenario,
+    scenario_from_args,
+)
 from leader_brain.errors import UserError
 from leader_brain.learning.core import scale_actions
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.policy import load_policy
 from swarm_sitl.config import Scenario
 
 DEFAULT_EVAL_SEED = 20_000
@@ -27,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     who.add_argument("--controller", choices=CONTROLLERS, help="scripted controller")
     who.add_argument("--policy", help="policy file, or 'default' for the shipped one")
     add_scenario_args(p)
+    add_force_arg(p)
     p.add_argument("--episodes", type=int, default=200, help="number of episodes (default 200)")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
                    help=f"evaluation seed (default {DEFAULT_EVAL_SEED})")
@@ -35,12 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def policy_act_fn(spec: str) -> tuple[ActFn, str]:
-    """An ActFn running a policy file through the numpy runtime."""
-    from leader_brain.runtime.policy import load_policy
-
+def policy_act_fn(spec: str, scenario: Scenario, force: bool = False) -> tuple[ActFn, str]:
+    """An ActFn running a policy file through the numpy runtime (checked against the
+    scenario's task and comm variant unless ``force``)."""
+    path = policy_for_scenario(spec, scenario, force)
     try:
-        policy = load_policy(spec)
+        policy = load_policy(path)
     except (FileNotFoundError, ValueError, KeyError, OSError) as exc:
         raise UserError(f"cannot load policy {spec!r}: {exc}") from exc
 
@@ -73,7 +80,10 @@ def format_table(stats: dict, label: str) -> str:
          f"{stats['transmissions_per_step']:.2f}"),
         ("episode time", f"{stats['episode_time_s_mean']:.1f} s"),
         ("decision time", f"{stats['decision_time_us_mean']:.1f} us"),
+        ("delta_x (last 10 steps)", f"{stats['delta_x_m']:.2f} m"),
     ]
+    if stats["obstacle_clearance_min_m"] is not None:
+        rows.append(("obstacle clearance (min)", f"{stats['obstacle_clearance_min_m']:.2f} m"))
     width = max(len(k) for k, _ in rows)
     return "\n".join([label] + [f"  {k:<{width}}  {v}" for k, v in rows])
 
@@ -86,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:  # before the episodes, so a missing matplotlib fails at once
         from leader_brain.learning.plots import plot_tracks
     if args.policy:
-        act, label = policy_act_fn(args.policy)
+        act, label = policy_act_fn(args.policy, scenario, args.force)
     else:
         act, label = controller_act_fn(args.controller or "slot", scenario)
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,

@@ -8,10 +8,14 @@ import math
 from pathlib import Path
 
 from follower_firmware.link import open_link
-from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.commands import (
+    add_force_arg,
+    add_scenario_args,
+    policy_for_scenario,
+    scenario_from_args,
+)
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
-from leader_brain.runtime.policy import PolicyFileError, read_meta
 from leader_brain.sitl.flight import DEFAULT_GCS, FlightSpec, fly
 from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
 
@@ -34,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pilot = p.add_mutually_exclusive_group()
     pilot.add_argument("--policy", default=None, metavar="PATH",
                        help="exported policy folder "
-                       "(default: leader_brain/runtime/policies/default)")
+                       "(default: the task's shipped policy, else the slot controller)")
     pilot.add_argument("--controller", default=None, choices=CONTROLLERS,
                        help="scripted controller instead of a policy")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
@@ -45,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                    help="run directory (default: runs/sitl-DATE-TIME)")
     add_scenario_args(p)
+    add_force_arg(p)
     p.set_defaults(func=run)
 
 
@@ -54,11 +59,6 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         raise UserError(f"--speedup must be a positive number, got {args.speedup}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
-    if args.policy is not None:
-        try:
-            read_meta(args.policy)
-        except PolicyFileError as exc:
-            raise UserError(f"--policy {args.policy}: {exc}") from exc
     if not args.gcs.startswith("udpout:"):
         raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (each of the six "
                         "vehicles sends to it from its own port)")
@@ -67,13 +67,15 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     scenario = scenario_from_args(args.task, args.overrides)
+    policy = (None if args.policy is None
+              else str(policy_for_scenario(args.policy, scenario, args.force)))
     try:
         check_latency(scenario.comm.latency_s, args.clock)
     except RunConfigError as exc:
         raise UserError(str(exc)) from exc
     return FlightSpec(
         scenario=scenario, seed=args.seed,
-        clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,
+        clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         summary_path=args.summary,
     )

@@ -21,6 +21,19 @@ from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
 
 ActFn = Callable[[LeaderView, FormationCore], np.ndarray]
 """view, core -> physical actions ``(N, 6, 2)``"""
+DELTA_X_STEPS = 10
+"""the paper's delta_x (Eq. 44) looks at the last ten steps of an episode"""
+
+
+def column_offset_m(pos_m: np.ndarray) -> np.ndarray:
+    """Mean over the followers of ``|x_0 - x_i|`` ``(N,)`` (the change task's column error)."""
+    return np.abs(pos_m[:, 1:, 0] - pos_m[:, :1, 0]).mean(axis=-1)
+
+
+def obstacle_clearance_m(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
+    """Smallest distance ``(N,)`` of any UAV to the obstacle's edge (negative inside)."""
+    dx, dy = pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1]
+    return (np.sqrt(dx * dx + dy * dy) - obstacle[:, None, 2]).min(axis=-1)
 
 
 class EvalResult(NamedTuple):
@@ -50,6 +63,9 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
     tx = np.zeros(n)
     length = np.zeros(n, dtype=np.int64)
     tracks = [core.state[..., :2].copy()] if record_tracks else None
+    # The last DELTA_X_STEPS column offsets of each episode, as a ring buffer.
+    offsets = np.zeros((n, DELTA_X_STEPS))
+    clearance = np.full(n, np.inf)
     decide_s = 0.0
     decisions = 0
     for _ in range(scenario.max_steps):
@@ -62,6 +78,10 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
         ret += np.where(live, res.reward, 0.0)
         form += np.where(live, res.formation_error_m, 0.0)
         tx += np.where(live, res.transmissions, 0)
+        pos = core.state[..., :2]
+        offsets[live, length[live] % DELTA_X_STEPS] = column_offset_m(pos[live])
+        clearance = np.where(live, np.minimum(clearance, obstacle_clearance_m(pos, core.obstacle)),
+                             clearance)
         length += live
         ended = (res.terminated | res.truncated) & live
         outcome[ended] = res.outcome[ended]
@@ -72,6 +92,9 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
         if done.all():
             break
     rate = lambda k: float(np.mean(outcome == k))  # noqa: E731
+    kept = np.minimum(length, DELTA_X_STEPS)
+    delta_x = offsets.sum(axis=1) / np.maximum(kept, 1)
+    has_obstacle = bool(np.any(core.obstacle[:, 2] > 0))
     stats = {
         "episodes": n,
         "success_rate": rate(Outcome.SUCCESS),
@@ -87,6 +110,9 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
         "episode_time_s_mean": float(length.mean() * scenario.model.dt_s),
         "decision_time_us_mean": 1e6 * decide_s / max(decisions, 1) / n,
         "comm_variant": scenario.comm.variant,
+        "delta_x_m": float(delta_x.mean()),
+        "delta_x_eq44_m": float((delta_x * kept).mean()),
+        "obstacle_clearance_min_m": float(clearance.min()) if has_obstacle else None,
     }
     return EvalResult(stats, outcome, ret, np.stack(tracks) if tracks is not None else None,
                       length, core.target.copy(), core.obstacle.copy())

@@ -208,7 +208,8 @@ class MetricsLog:
 
 def policy_info(spec: TrainSpec) -> dict[str, Any]:
     """Metadata recorded in the policy file."""
-    return {"algo": spec.algo, "task": spec.task, "seed": spec.seed,
+    return {"algo": spec.algo, "task": spec.task, "comm_variant": spec.scenario.comm.variant,
+            "seed": spec.seed,
             "config_hash": config_hash(spec_to_toml(spec)), "command": spec.command}
 
 

@@ -21,7 +21,10 @@ from follower_firmware.swarm import NUM_FOLLOWERS
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "weights.npz"
 META_FILE = "policy.json"
-DEFAULT_POLICY_DIR = Path(__file__).resolve().parent / "policies" / "default"
+SHIPPED_DIR = Path(__file__).resolve().parent / "policies"
+"""the shipped policies, one folder per task: ``--policy default`` is the scenario task's"""
+DEFAULT_COMM_VARIANT = "protocol"
+"""the comm variant of policy files that do not record one (written before it was recorded)"""
 NORM_CLIP = 10.0
 """normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
 NORM_EPS = 1e-8
@@ -90,19 +93,29 @@ class NumpyPolicy:
         return _mlp(self._arrays, "follower", x).reshape(n, 2 * NUM_FOLLOWERS)
 
 
-def resolve_policy_dir(path: str | Path) -> Path:
-    """``default`` names the shipped policy; a run folder resolves to its ``policy/``."""
+def shipped_policy_dir(task: str) -> Path:
+    """Where the shipped policy of ``task`` lives (it may not exist)."""
+    return SHIPPED_DIR / task
+
+
+def resolve_policy_dir(path: str | Path, task: str = "keep") -> Path:
+    """``default`` names the shipped policy of ``task``; a run folder resolves to its
+    ``policy/``."""
     if str(path) == "default":
-        return DEFAULT_POLICY_DIR
+        d = shipped_policy_dir(task)
+        if not (d / META_FILE).exists():
+            raise PolicyFileError(f"no policy is shipped for task {task!r}; train one "
+                                  f"(swarm train --task {task}) or fly --controller slot")
+        return d
     p = Path(path)
     if (p / "policy" / META_FILE).exists():
         return p / "policy"
     return p
 
 
-def read_meta(path: str | Path) -> dict[str, Any]:
-    """The metadata of a policy folder (``policy.json``)."""
-    d = resolve_policy_dir(path)
+def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
+    """The metadata of a policy folder (``policy.json``); ``default`` is ``task``'s."""
+    d = resolve_policy_dir(path, task)
     try:
         meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
     except FileNotFoundError as exc:
@@ -117,9 +130,23 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
-def load_policy(path: str | Path) -> NumpyPolicy:
-    """Load a policy folder, a run folder, or ``default`` as a :class:`NumpyPolicy`."""
-    d = resolve_policy_dir(path)
+def check_fits(meta: dict[str, Any], task: str, comm_variant: str) -> None:
+    """PolicyFileError unless the policy was trained for this task and comm variant.
+
+    A policy sees the world through its task's observation and its variant's deliveries;
+    flown elsewhere it fails silently (a keep policy on the change task: 0 % success).
+    """
+    trained = (meta.get("task"), meta.get("comm_variant", DEFAULT_COMM_VARIANT))
+    if trained != (task, comm_variant):
+        raise PolicyFileError(
+            f"the policy was trained for task {trained[0]!r} with comm variant "
+            f"{trained[1]!r}, but the scenario is task {task!r} with comm variant "
+            f"{comm_variant!r} (--force flies it anyway)")
+
+
+def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
+    """Load a policy folder, a run folder, or ``default`` (``task``'s shipped policy)."""
+    d = resolve_policy_dir(path, task)
     meta = read_meta(d)
     try:
         with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:

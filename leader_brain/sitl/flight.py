@@ -17,7 +17,7 @@ from pathlib import Path
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
-from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
+from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
 from swarm_sitl.config import Scenario, scenario_to_dict, scenario_to_toml
 from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
 from swarm_sitl.run_config import HOST, RunConfig
@@ -61,11 +61,13 @@ class Flight:
     pilot: str
 
 
-def default_pilot(policy: str | None, controller: str | None) -> tuple[str | None, str | None]:
-    """The shipped policy if it exists and nothing was chosen, else the ``slot`` controller."""
+def default_pilot(policy: str | None, controller: str | None,
+                  task: str = "keep") -> tuple[str | None, str | None]:
+    """The task's shipped policy if it exists and nothing was chosen, else ``slot``."""
     if policy is None and controller is None:
-        if (DEFAULT_POLICY_DIR / "policy.json").exists():
-            return str(DEFAULT_POLICY_DIR), None
+        shipped = shipped_policy_dir(task)
+        if (shipped / META_FILE).exists():
+            return str(shipped), None
         return None, DEFAULT_CONTROLLER
     return policy, controller
 
@@ -87,7 +89,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     ``on_tick(launcher)`` runs every supervision interval (live views, tests).
     """
     sc = spec.scenario
-    policy, controller = default_pilot(spec.policy, spec.controller)
+    policy, controller = default_pilot(spec.policy, spec.controller, sc.task)
     log_dir = Path(spec.log_dir) if spec.log_dir is not None else new_log_dir()
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
