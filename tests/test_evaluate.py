@@ -9,7 +9,6 @@ from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.controllers import none_controller
 from swarm_sitl.config import load_scenario
 
-
 STRAIGHT = ["randomization.enabled=false", "noise.sigma_xy_mps=0", "noise.sigma_psi_radps=0",
             "noise.sigma_phi_radps=0"]
 """the fixed default start with no noise: with no control every UAV flies due north"""
