@@ -94,23 +94,30 @@ class SlotController:
     speed_gain_per_s: float = 1.0
 
     def __call__(self, view: LeaderView) -> np.ndarray:
-        """Actions for the leader and the five followers."""
+        """Actions for the leader and the five followers: hold the slots, fly at the target."""
+        m = self.mission
+        slots = slot_positions(view, np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m))
+        return self.fly(view, slots, np.zeros_like(slots), view.target[:, :2])
+
+    def fly(self, view: LeaderView, slots_m: np.ndarray, slot_vel_mps: np.ndarray,
+            aim_m: np.ndarray) -> np.ndarray:
+        """Followers track ``slots_m`` ``(N, 5, 2)`` moving at ``slot_vel_mps`` relative to the
+        leader; the leader heads for the point ``aim_m`` ``(N, 2)``."""
         m = self.mission
         own, fol = view.own, view.followers
-        slots = slot_positions(view, np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m))
         lead_vel = own[:, None, 4:5] * np.stack([np.cos(own[:, 2]), np.sin(own[:, 2])], -1)[:, None]
-        corr = self.slot_gain_per_s * (slots - fol[..., :2])
+        corr = self.slot_gain_per_s * (slots_m - fol[..., :2])
         norm = np.linalg.norm(corr, axis=-1, keepdims=True)
         corr *= np.minimum(1.0, self.max_correction_mps / np.maximum(norm, 1e-9))
-        v_des = lead_vel + corr
+        v_des = lead_vel + slot_vel_mps + corr
         speed_des = np.clip(np.linalg.norm(v_des, axis=-1), m.v_min_mps + 0.5, m.v_max_mps - 0.5)
         err_psi = wrap_angle(np.arctan2(v_des[..., 1], v_des[..., 0]) - fol[..., 2])
         fol_turn = self.heading_gain_per_s * err_psi
 
-        slot_err = np.linalg.norm(slots - fol[..., :2], axis=-1).max(axis=-1)
+        slot_err = np.linalg.norm(slots_m - fol[..., :2], axis=-1).max(axis=-1)
         limit = self.leader_turn_limit_radps * np.clip(
             1.0 - slot_err / self.leader_slow_error_m, 0.15, 1.0)
-        lead_err = wrap_angle(_bearing(own[:, :2], view.target[:, :2]) - own[:, 2])
+        lead_err = wrap_angle(_bearing(own[:, :2], aim_m) - own[:, 2])
         lead_turn = np.clip(self.leader_heading_gain_per_s * lead_err, -limit, limit)
 
         states = np.concatenate([own[:, None, :], fol], axis=1)
@@ -122,12 +129,138 @@ class SlotController:
         return out
 
 
+def _frame(heading_rad: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(N, 2, 2)`` from a heading frame (forward, left) to the world."""
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+@dataclass(eq=False)
+class ColumnMergeController:
+    """The change task's classical baseline: slot tracking along a planned transition.
+
+    At its first decision it records where each follower is relative to the leader, in the
+    slot frame; over ``merge_s`` seconds every follower's slot then moves from there to its
+    goal slot in the column. The along-track part moves in proportion to time, the lateral
+    part as time to the power ``lateral_exponent``: followers fall back before they close in
+    on the centre line, so the inner wings pass the follower behind the leader with room, no
+    two paths cross, and every link of the chain stays well inside radio range (checked in
+    the tests). The slots' own velocity is fed forward. It counts decisions, so one instance
+    flies one flight (or one batch of episodes started together).
+    """
+
+    mission: Mission
+    merge_s: float = 40.0
+    lateral_exponent: float = 1.5
+    _start: np.ndarray | None = None
+    _steps: int = 0
+
+    def plan(self, view: LeaderView) -> tuple[np.ndarray, np.ndarray]:
+        """Slot offsets ``(N, 5, 2)`` in the slot frame now, and their rate of change."""
+        m = self.mission
+        if self._start is None:
+            rel = view.followers[..., :2] - view.own[:, None, :2]
+            self._start = np.einsum("nji,nkj->nki", _frame(view.ref_heading_rad), rel)
+        bearing, length = np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m)
+        goal = np.stack([np.cos(bearing), np.sin(bearing)], -1) * length[:, None]
+        dt, total = m.dt_s, max(self.merge_s, m.dt_s)
+        s = min(self._steps * dt / total, 1.0)
+        ds = dt / total if s < 1.0 else 0.0
+        k = self.lateral_exponent
+        weight = np.array([s, s ** k])
+        rate = np.array([ds, k * s ** (k - 1) * ds if s > 0 else 0.0]) / dt
+        delta = goal[None] - self._start
+        return self._start + delta * weight, delta * rate
+
+    def __call__(self, view: LeaderView) -> np.ndarray:
+        """Follow the plan one decision step further."""
+        slot = SlotController(self.mission)
+        offsets, rates = self.plan(view)
+        self._steps += 1
+        rot = _frame(view.ref_heading_rad)
+        slots = view.own[:, None, :2] + np.einsum("nij,nkj->nki", rot, offsets)
+        return slot.fly(view, slots, np.einsum("nij,nkj->nki", rot, rates), view.target[:, :2])
+
+
+@dataclass(eq=False)
+class ObstacleAvoidController:
+    """The obstacle task's classical baseline: the leader flies round the obstacle by two
+    waypoints while the followers hold their slots.
+
+    At its first decision, if the straight line from the leader to the target passes closer
+    than ``radius + reach_m`` to the obstacle's centre, it plans two waypoints beside the
+    obstacle, ``radius + reach_m`` off that line's through-centre normal on the side away from
+    the obstacle, one ``reach_m`` before and one ``reach_m`` past it along the line (far
+    enough past that the last leg to the target does not cut back in while the target lies
+    300 m or more beyond). The leader takes each waypoint in turn, counted as passed when it
+    is level with it along the line, then flies to the target. One instance flies one flight
+    (or one batch of episodes started together).
+    """
+
+    mission: Mission
+    reach_m: float = 50.0
+    """the formation's reach from the leader (its longest slot, 40 m) plus a margin"""
+    leader_turn_limit_radps: float = 0.12
+    """twice the keep task's: the detour needs the turns, and the wings keep up"""
+    leader_slow_error_m: float = 15.0
+    _waypoints: np.ndarray | None = None
+    """``(N, 2, 2)``; NaN where no detour is needed"""
+    _axis: np.ndarray | None = None
+    _next: np.ndarray | None = None
+
+    def plan(self, view: LeaderView) -> None:
+        """Plan the waypoints from the first view."""
+        lead, tgt, obs = view.own[:, :2], view.target[:, :2], view.obstacle
+        r_eff = obs[:, 2] + self.reach_m
+        to_tgt = tgt - lead
+        u = to_tgt / np.maximum(np.linalg.norm(to_tgt, axis=-1), 1e-9)[:, None]
+        n = np.stack([-u[:, 1], u[:, 0]], -1)
+        rel = obs[:, :2] - lead
+        along = np.einsum("ni,ni->n", rel, u)
+        cross = np.einsum("ni,ni->n", rel, n)
+        blocked = (obs[:, 2] > 0) & (along > 0) & (np.abs(cross) < r_eff)
+        side = np.where(cross >= 0, -1.0, 1.0)[:, None]  # obstacle on the left: pass right
+        beside = obs[:, :2] - cross[:, None] * n + side * r_eff[:, None] * n
+        wps = np.stack([beside - self.reach_m * u, beside + self.reach_m * u], axis=1)
+        self._waypoints = np.where(blocked[:, None, None], wps, np.nan)
+        self._axis = u
+        self._next = np.where(blocked, 0, 2)
+
+    def aim(self, view: LeaderView) -> np.ndarray:
+        """The point ``(N, 2)`` the leader heads for now."""
+        if self._waypoints is None:
+            self.plan(view)
+        assert self._waypoints is not None and self._axis is not None and self._next is not None
+        lead = view.own[:, :2]
+        for k in range(2):
+            wp = self._waypoints[:, k]
+            passed = np.einsum("ni,ni->n", lead - wp, self._axis) >= 0
+            self._next = np.where((self._next == k) & passed, k + 1, self._next)
+        rows = np.arange(lead.shape[0])
+        ahead = self._waypoints[rows, np.minimum(self._next, 1)]
+        return np.where((self._next < 2)[:, None], ahead, view.target[:, :2])
+
+    def __call__(self, view: LeaderView) -> np.ndarray:
+        """Hold the slots; the leader goes round the obstacle."""
+        slot = SlotController(self.mission, leader_turn_limit_radps=self.leader_turn_limit_radps,
+                              leader_slow_error_m=self.leader_slow_error_m)
+        m = self.mission
+        slots = slot_positions(view, np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m))
+        return slot.fly(view, slots, np.zeros_like(slots), self.aim(view))
+
+
 def make_controller(name: str, mission: Mission) -> Controller:
-    """A scripted controller by name; one of :data:`CONTROLLERS`."""
+    """A scripted controller by name; one of :data:`CONTROLLERS`. ``slot`` is the task's
+    classical baseline: plain slot tracking on keep, with the column-merge plan on change,
+    with tangent-path avoidance on obstacle."""
     if name == "none":
         return none_controller
     if name == "greedy":
         return GreedyController(mission)
     if name == "slot":
+        if mission.task == "change":
+            return ColumnMergeController(mission)
+        if mission.task == "obstacle":
+            return ObstacleAvoidController(mission)
         return SlotController(mission)
     raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

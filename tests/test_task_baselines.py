@@ -1,0 +1,76 @@
+"""The classical baselines of the change and obstacle tasks: the column-merge plan keeps
+every path apart and the chain in range, and both baselines fly their task."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from follower_firmware import protocol
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.commands.eval import controller_act_fn
+from leader_brain.learning.core import FormationCore
+from leader_brain.learning.evaluate import evaluate
+from leader_brain.runtime.controllers import ColumnMergeController
+from swarm_sitl.config import load_scenario
+
+HELD_OUT = 31_337
+
+
+def _planned_offsets(steps: int) -> np.ndarray:
+    """The merge plan's slot offsets ``(steps, 5, 2)`` from the nominal start."""
+    sc = load_scenario("change", ["randomization.enabled=false"])
+    core = FormationCore(sc, 1)
+    core.reset(seed=0)
+    ctl = ColumnMergeController(mission_from_scenario(sc))
+    out = []
+    for _ in range(steps):
+        offsets, _ = ctl.plan(core.view())
+        out.append(offsets[0])
+        ctl._steps += 1
+    return np.stack(out)
+
+
+def _segments_cross(p: np.ndarray, q: np.ndarray) -> bool:
+    """Whether polylines ``p`` and ``q`` ``(T, 2)`` intersect anywhere."""
+    def orient(a, b, c):
+        return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1])
+                       - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+    a, b = p[:-1, None], p[1:, None]
+    c, d = q[None, :-1], q[None, 1:]
+    hit = (orient(a, b, c) * orient(a, b, d) < 0) & (orient(c, d, a) * orient(c, d, b) < 0)
+    return bool(hit.any())
+
+
+def test_merge_plan_never_crosses_two_followers_paths() -> None:
+    plan = _planned_offsets(100)  # 50 s: past the 40 s merge
+    for i in range(5):
+        for j in range(i + 1, 5):
+            assert not _segments_cross(plan[:, i], plan[:, j]), (i + 1, j + 1)
+
+
+def test_merge_plan_keeps_uavs_apart_and_the_chain_inside_radio_range() -> None:
+    plan = _planned_offsets(100)
+    pos = np.concatenate([np.zeros((len(plan), 1, 2)), plan], axis=1)  # leader at the origin
+    pair = protocol.pair_distances(pos[..., 0], pos[..., 1])
+    assert pair.min() > 8.0  # the crash distance is 3 m; noise needs the rest
+    # Even with the radio range cut to 27 m the planned formation stays one component.
+    codes = protocol.graph_codes(pair, 27.0)
+    assert np.all(protocol.num_components(protocol.adjacency_from_codes(codes)) == 1)
+    # It ends in the column: every follower on the centre line at its goal distance.
+    np.testing.assert_allclose(plan[-1], [[-36, 0], [-72, 0], [-54, 0], [-90, 0], [-18, 0]],
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize(("task", "checks"), [
+    ("change", {"success_rate": (0.95, 1.0), "collision_rate": (0.0, 0.0),
+                "delta_x_m": (0.0, 10.0)}),
+    ("obstacle", {"success_rate": (0.95, 1.0), "obstacle_hit_rate": (0.0, 0.0),
+                  "collision_rate": (0.0, 0.01), "comm_failure_rate": (0.0, 0.01)}),
+])
+def test_the_task_baseline_flies_its_task(task: str, checks: dict) -> None:
+    sc = load_scenario(task)
+    act, _ = controller_act_fn("slot", sc)
+    stats = evaluate(act, sc, 200, HELD_OUT).stats
+    for key, (low, high) in checks.items():
+        assert low <= stats[key] <= high, (key, stats[key])
