@@ -190,7 +190,8 @@ class CommConfig:
     variant: str = "protocol"
     """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
     loss_prob: float = 0.0
-    """probability that one delivery is lost (env: uplink states; SITL radio: every packet)"""
+    """probability that one packet is lost on one hop (env: uplink states and downlink
+    setpoints, compounded over their hops; SITL radio: every packet)"""
     latency_s: float = 0.0
     """radio latency per air packet; SITL realtime clock only (the env and lockstep deliver
     within the decision step)"""

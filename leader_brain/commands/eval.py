@@ -1,9 +1,18 @@
-"""``swarm eval``: outcome statistics of a scripted controller or a trained policy."""
+"""``swarm eval``: outcome statistics of a scripted controller or a trained policy.
+
+``--robustness [GRID]`` evaluates one or more ``--pilot``s over a grid of scenario
+variations (``configs/robustness/<task>.toml`` by default; see
+``leader_brain.learning.robustness``) and prints them side by side; ``--plot`` then draws
+the success heat map.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from leader_brain.bridge import mission_from_scenario
@@ -19,7 +28,7 @@ from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.policy import load_policy
-from swarm_sitl.config import Scenario
+from swarm_sitl.config import ConfigError, Scenario
 
 DEFAULT_EVAL_SEED = 20_000
 """evaluation seeds live far from the small training seeds"""
@@ -34,11 +43,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     who.add_argument("--policy", help="policy file, or 'default' for the shipped one")
     add_scenario_args(p)
     add_force_arg(p)
-    p.add_argument("--episodes", type=int, default=200, help="number of episodes (default 200)")
-    p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED,
-                   help=f"evaluation seed (default {DEFAULT_EVAL_SEED})")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="number of episodes (default 200, or the grid's per point)")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"evaluation seed (default {DEFAULT_EVAL_SEED}, or the grid's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", type=Path, metavar="PNG", help="draw formation tracks to this file")
+    p.add_argument("--plot", type=Path, metavar="PNG",
+                   help="draw formation tracks (with --robustness: the heat map) to this file")
+    p.add_argument("--robustness", nargs="?", const="", default=None, metavar="GRID",
+                   help="evaluate over a robustness grid file (default: "
+                   "configs/robustness/TASK.toml)")
+    p.add_argument("--pilot", action="append", default=[], metavar="PILOT",
+                   help="with --robustness: a controller name, 'default' or a policy folder "
+                   "(repeatable; default: --policy or --controller)")
     p.set_defaults(func=run)
 
 
@@ -88,10 +105,62 @@ def format_table(stats: dict, label: str) -> str:
     return "\n".join([label] + [f"  {k:<{width}}  {v}" for k, v in rows])
 
 
+def pilot_factory(spec: str, force: bool) -> Callable[[Scenario], ActFn]:
+    """A robustness pilot: a controller name, or a policy (``default`` or a folder)."""
+    if spec in CONTROLLERS:
+        return lambda sc: controller_act_fn(spec, sc)[0]
+    return lambda sc: policy_act_fn(spec, sc, force)[0]
+
+
+def run_robustness(args: argparse.Namespace) -> int:
+    """Evaluate the pilots over the grid and print the table (or JSON)."""
+    from leader_brain.learning import robustness
+
+    path = Path(args.robustness) if args.robustness else robustness.default_grid_path(args.task)
+    try:
+        grid = robustness.load_grid(path, args.overrides)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from exc
+    grid = dataclasses.replace(grid, episodes=args.episodes or grid.episodes,
+                               seed=grid.seed if args.seed is None else args.seed)
+    specs = args.pilot or [args.policy or args.controller or "slot"]
+    if len(set(specs)) != len(specs):
+        raise UserError(f"--pilot: each pilot once, got {specs}")
+    pilots = {spec: pilot_factory(spec, args.force) for spec in specs}
+    for make in pilots.values():  # refuse a pilot that cannot fly before any episode
+        make(grid.scenario(grid.points[0], args.overrides))
+    if args.plot is not None:
+        from leader_brain.learning.plots import plot_robustness
+    done = []
+
+    def progress(label: str) -> None:
+        done.append(label)
+        print(f"[{len(done)}/{len(grid.points)}] {label}", file=sys.stderr, flush=True)
+
+    rows = robustness.run_grid(grid, pilots, args.overrides, progress)
+    if args.plot is not None:
+        plot_robustness(rows, specs, args.plot, f"success over {path.name}\n"
+                        f"{grid.episodes} episodes per point, seed {grid.seed}")
+    if args.json:
+        print(json.dumps({"grid": str(path), "task": grid.task, "episodes": grid.episodes,
+                          "seed": grid.seed, "pilots": specs, "points": rows}))
+    else:
+        print(robustness.format_grid(rows, specs, grid.episodes))
+        if args.plot is not None:
+            print(f"heat map: {args.plot}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the statistics."""
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.robustness is not None:
+        return run_robustness(args)
+    if args.pilot:
+        raise UserError("--pilot goes with --robustness; use --policy or --controller")
+    args.episodes = args.episodes or 200
+    args.seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
     scenario = scenario_from_args(args.task, args.overrides)
     if args.plot is not None:  # before the episodes, so a missing matplotlib fails at once
         from leader_brain.learning.plots import plot_tracks

@@ -1,10 +1,12 @@
 """The batched formation simulation core, separate from the gymnasium adapters.
 
 It composes the pure pieces (``swarm_sitl.dynamics``, ``follower_firmware.protocol``,
-``leader_brain.learning.rewards``) over ``num_envs`` episodes and holds only state. Commands reach a
-follower only if the downlink reaches it at the decision instant; an unreached follower
-executes zero acceleration. The leader sees each follower as last delivered by the uplink.
-RNG order follows ``swarm_sitl.scenario`` so the SITL can replay the same flight.
+``swarm_sitl.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
+holds only state. Commands reach a follower only if the downlink reaches it at the decision
+instant (and, with ``comm.loss_prob``, survive the loss on each hop, as the states up the
+uplink do); an unreached follower executes zero acceleration. The leader sees each follower
+as last delivered by the uplink. RNG order follows ``swarm_sitl.scenario`` so the SITL can
+replay the same flight.
 """
 
 from __future__ import annotations
@@ -117,11 +119,17 @@ class FormationCore:
         code = protocol.graph_codes(pair_dist, sc.comm.d_com_m)
         reach = self._tables.delivered[code]
         up = reach[:, 1:]
+        down = reach.copy()
         if sc.comm.loss_prob > 0:
-            up = up & (self.rng.random(up.shape) >= sc.comm.loss_prob)
+            # The radio loses each packet on each hop, as the SITL radio does: a state or a
+            # setpoint relayed over h hops survives with probability (1 - p)^h.
+            hops = self._tables.hops[code][:, 1:].astype(float)
+            survive = (1.0 - sc.comm.loss_prob) ** hops
+            up = up & (self.rng.random(up.shape) < survive)
+            down[:, 1:] &= self.rng.random(up.shape) < survive
         self.delivered = np.where(up[..., None], self.state[:, 1:], self.delivered)
         self.age_s = np.where(up, 0.0, self.age_s + self.params.dt_s)
-        self.downlink = reach
+        self.downlink = down
 
         verdict = rules.judge(pos, pair_dist, self._tables.num_components[code], self.target,
                               self.obstacle, sc.comm.d_cra_m)

@@ -1,8 +1,10 @@
-"""Figures: formation tracks in the style of the paper's Figure 8."""
+"""Figures: formation tracks in the style of the paper's Figure 8, robustness heat maps."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -41,3 +43,24 @@ def plot_tracks(tracks_m: np.ndarray, lengths: np.ndarray, target: np.ndarray,
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_robustness(rows: list[dict[str, Any]], pilots: Sequence[str], path: Path,
+                    title: str) -> Path:
+    """A heat map of success rate: one row per grid point, one column per pilot."""
+    rate = np.array([[r[p]["success_rate"] for p in pilots] for r in rows])
+    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(pilots), 0.9 + 0.32 * len(rows)))
+    im = ax.imshow(rate, cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), v in np.ndenumerate(rate):
+        ax.text(j, i, f"{100 * v:.0f}", ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(pilots)), [p[:24] for p in pilots], fontsize=8)
+    ax.set_yticks(range(len(rows)), [r["point"][:60] for r in rows], fontsize=7)
+    fig.colorbar(im, ax=ax, label="success rate")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+

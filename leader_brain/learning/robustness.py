@@ -1,0 +1,209 @@
+"""Robustness over an envelope: a grid of scenario variations, pilots side by side.
+
+A grid file (``configs/robustness/<task>.toml``, the user's to edit) names the task, the
+episodes and the held-out seed of every point, and the points:
+
+* ``[axes]``: ``"section.field" = [values]``; each value alone is a point, the rest nominal;
+* ``[corners] fields = [...]``: every combination of those axes' smallest and largest value;
+* ``[[combination]]`` tables: ``name`` and ``set = ["section.field=value", ...]``.
+
+The nominal scenario is always the first point. Every point's scenario is built when the
+grid loads, so a bad field or value fails at once, naming it. Each point reports success,
+each failure rate and formation error; success and failures carry Wilson 95 % intervals.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from leader_brain.learning.evaluate import ActFn, evaluate
+from swarm_sitl.config import (
+    CONFIG_DIR,
+    TASKS,
+    ConfigError,
+    Scenario,
+    load_scenario,
+    toml_value,
+)
+
+NOT_MODELED = {"comm.latency_s": "the env does not model radio latency yet (SITL realtime only)"}
+"""scenario fields the env ignores: a grid over them would measure nothing"""
+Z_95 = 1.959964
+RATES = ("success_rate", "collision_rate", "comm_failure_rate", "obstacle_hit_rate",
+         "timeout_rate")
+
+
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default)."""
+    if n <= 0:
+        raise ValueError(f"need at least one trial, got {n}")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    # At 0 or n successes the bound is exactly 0 or 1; rounding would put it just inside.
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    """One scenario variation: a label and its ``--set`` overrides."""
+
+    label: str
+    overrides: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RobustnessGrid:
+    """A validated grid: every point's scenario loads."""
+
+    task: str
+    episodes: int
+    seed: int
+    points: tuple[GridPoint, ...]
+
+    def scenario(self, point: GridPoint, base: Sequence[str] = ()) -> Scenario:
+        """The scenario of one point, on top of ``base`` overrides."""
+        return load_scenario(self.task, (*base, *point.overrides))
+
+
+def default_grid_path(task: str) -> Path:
+    """The shipped grid of a task."""
+    return CONFIG_DIR / "robustness" / f"{task}.toml"
+
+
+def _fail(path: Path, message: str) -> ConfigError:
+    return ConfigError(f"{path}: {message}")
+
+
+def _axis_points(path: Path, axes: Any) -> tuple[list[GridPoint], dict[str, list[float]]]:
+    if not isinstance(axes, dict):
+        raise _fail(path, "[axes] must be a table of \"section.field\" = [values]")
+    points, values = [], {}
+    for name, vals in axes.items():
+        if name in NOT_MODELED:
+            raise _fail(path, f"axes.{name}: {NOT_MODELED[name]}")
+        if not isinstance(vals, list) or not vals:
+            raise _fail(path, f"axes.{name}: needs a non-empty list of values")
+        values[name] = vals
+        points += [GridPoint(f"{name}={toml_value(v)}", (f"{name}={toml_value(v)}",))
+                   for v in vals]
+    return points, values
+
+
+def _corner_points(path: Path, corners: Any, values: dict[str, list[float]]) -> list[GridPoint]:
+    fields = corners.get("fields", []) if isinstance(corners, dict) else None
+    if not isinstance(fields, list) or set(corners) - {"fields"}:
+        raise _fail(path, "[corners] takes one key, fields = [axis names]")
+    unknown = [f for f in fields if f not in values]
+    if unknown:
+        raise _fail(path, f"corners.fields: {unknown} are not axes")
+    extremes = [(f, (min(values[f]), max(values[f]))) for f in fields]
+    out = []
+    for combo in itertools.product(*(ends for _, ends in extremes)):
+        sets = tuple(f"{f}={toml_value(v)}" for (f, _), v in zip(extremes, combo, strict=True))
+        short = " ".join(s.split(".", 1)[1] for s in sets)  # the section is clear from the axes
+        out.append(GridPoint(f"corner {short}", sets))
+    return out
+
+
+def _combination_points(path: Path, combos: Any) -> list[GridPoint]:
+    if not isinstance(combos, list):
+        raise _fail(path, "[[combination]] entries must be tables")
+    out = []
+    for k, c in enumerate(combos):
+        if not (isinstance(c, dict) and set(c) == {"name", "set"} and isinstance(c["set"], list)
+                and c["set"] and all(isinstance(x, str) for x in c["set"])):
+            raise _fail(path, f"combination {k + 1}: needs name = \"...\" and a non-empty "
+                        "set = [\"section.field=value\", ...]")
+        for text in c["set"]:
+            field = text.split("=", 1)[0].strip()
+            if field in NOT_MODELED:
+                raise _fail(path, f"combination {c['name']!r}: {field}: {NOT_MODELED[field]}")
+        out.append(GridPoint(str(c["name"]), tuple(c["set"])))
+    return out
+
+
+def load_grid(path: Path, base: Sequence[str] = ()) -> RobustnessGrid:
+    """Read and validate a grid file; ConfigError (one line) on any mistake."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path}: no such grid file") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(path, f"not valid TOML ({exc})") from exc
+    allowed = {"task", "episodes", "seed", "axes", "corners", "combination"}
+    if set(data) - allowed:
+        raise _fail(path, f"unknown keys {sorted(set(data) - allowed)}; allowed: {sorted(allowed)}")
+    task, episodes, seed = data.get("task", "keep"), data.get("episodes", 300), data.get("seed")
+    if task not in TASKS:
+        raise _fail(path, f"task: must be one of {TASKS}, got {task!r}")
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise _fail(path, f"episodes: must be an integer >= 1, got {episodes!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise _fail(path, f"seed: must be a non-negative integer (held-out seeds), got {seed!r}")
+    axes, values = _axis_points(path, data.get("axes", {}))
+    points = [GridPoint("nominal", ()), *axes,
+              *_corner_points(path, data.get("corners", {}), values),
+              *_combination_points(path, data.get("combination", []))]
+    grid = RobustnessGrid(task, episodes, seed, tuple(points))
+    for point in points:
+        try:
+            grid.scenario(point, base)
+        except ConfigError as exc:
+            raise _fail(path, f"point {point.label!r}: {exc}") from exc
+    return grid
+
+
+Pilot = Callable[[Scenario], ActFn]
+"""builds a pilot's act function for one point's scenario"""
+
+
+def run_grid(grid: RobustnessGrid, pilots: dict[str, Pilot], base: Sequence[str] = (),
+             progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """Evaluate every pilot at every point; one row per point with each pilot's figures."""
+    rows = []
+    for point in grid.points:
+        sc = grid.scenario(point, base)
+        row: dict[str, Any] = {"point": point.label, "overrides": list(point.overrides)}
+        for name, make_act in pilots.items():
+            stats = evaluate(make_act(sc), sc, grid.episodes, grid.seed).stats
+            cell = {k: stats[k] for k in (*RATES, "formation_error_mean_m")}
+            for k in RATES:
+                lo, hi = wilson_interval(round(stats[k] * grid.episodes), grid.episodes)
+                cell[k.replace("_rate", "_ci95")] = [lo, hi]
+            row[name] = cell
+        rows.append(row)
+        if progress is not None:
+            progress(point.label)
+    return rows
+
+
+def format_grid(rows: list[dict[str, Any]], pilots: Sequence[str], episodes: int) -> str:
+    """A table: one line per point, per pilot success [95 % CI], failures, formation error."""
+    width = max(len(r["point"]) for r in rows)
+    head = f"{'point':<{width}}" + "".join(
+        f" | {p[:30]:^44}" for p in pilots)
+    sub = " " * width + "".join(f" | {'success [95% CI]':<20} {'coll':>5} {'comm':>5} "
+                                f"{'obst':>5} {'t/o':>5} {'form':>5}" for _ in pilots)
+    lines = [f"{episodes} episodes per point; rates in %, formation error in m", head, sub]
+    for r in rows:
+        line = f"{r['point']:<{width}}"
+        for p in pilots:
+            c = r[p]
+            lo, hi = c["success_ci95"]
+            line += (f" | {100 * c['success_rate']:5.1f} [{100 * lo:5.1f},{100 * hi:5.1f}]  "
+                     f"{100 * c['collision_rate']:5.1f} {100 * c['comm_failure_rate']:5.1f} "
+                     f"{100 * c['obstacle_hit_rate']:5.1f} {100 * c['timeout_rate']:5.1f} "
+                     f"{c['formation_error_mean_m']:5.1f}")
+        lines.append(line)
+    return "\n".join(lines)
