@@ -31,6 +31,13 @@ def test_eval_table_and_plot(tmp_path, capsys) -> None:
     assert png.stat().st_size > 10_000
 
 
+def test_eval_plots_states_against_time(tmp_path) -> None:
+    png = tmp_path / "states.png"
+    assert main(["eval", "--controller", "slot", "--task", "change", "--episodes", "2",
+                 "--plot-states", str(png)]) == 0
+    assert png.stat().st_size > 10_000
+
+
 @pytest.mark.parametrize("argv", [
     ["eval", "--controller", "slot", "--set", "model.v_min_mps=40"],
     ["eval", "--controller", "slot", "--set", "nosuch.key=1"],

@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, metavar="PNG",
                    help="draw formation tracks (with --robustness: the heat map) to this file")
+    p.add_argument("--plot-states", type=Path, metavar="PNG",
+                   help="draw heading, speed and x against time of the first episode "
+                   "(the paper's Figures 9 and 10c/d)")
     p.add_argument("--robustness", nargs="?", const="", default=None, metavar="GRID",
                    help="evaluate over a robustness grid file (default: "
                    "configs/robustness/TASK.toml)")
@@ -162,21 +165,28 @@ def run(args: argparse.Namespace) -> int:
     args.episodes = args.episodes or 200
     args.seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
     scenario = scenario_from_args(args.task, args.overrides)
-    if args.plot is not None:  # before the episodes, so a missing matplotlib fails at once
-        from leader_brain.learning.plots import plot_tracks
+    if args.plot is not None or args.plot_states is not None:
+        # before the episodes, so a missing matplotlib fails at once
+        from leader_brain.learning.plots import plot_states, plot_tracks
     if args.policy:
         act, label = policy_act_fn(args.policy, scenario, args.force)
     else:
         act, label = controller_act_fn(args.controller or "slot", scenario)
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
-                               record_tracks=args.plot is not None)
+                               record_tracks=args.plot is not None
+                               or args.plot_states is not None)
     if args.plot is not None:
-        plot_tracks(res.tracks, res.lengths, res.target, res.obstacle,
+        plot_tracks(res.tracks[..., :2], res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")
+    if args.plot_states is not None:
+        assert res.tracks is not None
+        plot_states(res.tracks, int(res.lengths[0]), scenario.model.dt_s, args.plot_states,
+                    f"{label}, task {args.task}, episode 0: {outcome_names(res.outcome)[0]}")
     if args.json:
         print(json.dumps(res.stats))
     else:
         print(format_table(res.stats, f"{label} on task {args.task}, seed {args.seed}"))
-        if args.plot is not None:
-            print(f"  tracks plotted to {args.plot}")
+        for what, png in (("tracks", args.plot), ("states", args.plot_states)):
+            if png is not None:
+                print(f"  {what} plotted to {png}")
     return 0

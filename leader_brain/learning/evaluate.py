@@ -37,7 +37,8 @@ def obstacle_clearance_m(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
 
 
 class EvalResult(NamedTuple):
-    """Per-episode outcomes plus optional tracks ``(steps + 1, N, 6, 2)``."""
+    """Per-episode outcomes plus optional tracks: true states ``(steps + 1, N, 6, 6)``
+    (``swarm_sitl.dynamics`` layout), frozen at each episode's end."""
 
     stats: dict[str, Any]
     outcome: np.ndarray
@@ -62,7 +63,7 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
     form = np.zeros(n)
     tx = np.zeros(n)
     length = np.zeros(n, dtype=np.int64)
-    tracks = [core.state[..., :2].copy()] if record_tracks else None
+    tracks = [core.state.copy()] if record_tracks else None
     # The last DELTA_X_STEPS column offsets of each episode, as a ring buffer.
     offsets = np.zeros((n, DELTA_X_STEPS))
     clearance = np.full(n, np.inf)
@@ -88,7 +89,7 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
         done |= ended
         if tracks is not None:
             tracks.append(np.where(done[:, None, None] & ~ended[:, None, None], tracks[-1],
-                                   core.state[..., :2]))
+                                   core.state))
         if done.all():
             break
     rate = lambda k: float(np.mean(outcome == k))  # noqa: E731

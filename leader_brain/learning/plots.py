@@ -1,4 +1,5 @@
-"""Figures: formation tracks in the style of the paper's Figure 8, robustness heat maps."""
+"""Figures: formation tracks (the paper's Figures 8 and 11), states against time (Figures
+9 and 10c/d), robustness heat maps."""
 
 from __future__ import annotations
 
@@ -57,6 +58,29 @@ def plot_robustness(rows: list[dict[str, Any]], pilots: Sequence[str], path: Pat
     ax.set_yticks(range(len(rows)), [r["point"][:60] for r in rows], fontsize=7)
     fig.colorbar(im, ax=ax, label="success rate")
     ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_states(tracks: np.ndarray, length: int, dt_s: float, path: Path, title: str) -> Path:
+    """Heading, speed and x of every UAV against time for episode 0 of ``tracks``
+    ``(T+1, N, 6, 6)``: the paper's Figure 9 (heading, speed) and 10c/d (x, change task)."""
+    states = tracks[:length + 1, 0]
+    t = np.arange(states.shape[0]) * dt_s
+    panels = (("heading / deg (ccw from east)", np.degrees(np.unwrap(states[..., 2], axis=0))),
+              ("speed / (m/s)", states[..., 4]), ("x / m (east)", states[..., 0]))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, (label, y) in zip(axes, panels, strict=True):
+        for i, name in enumerate(UAV_LABELS):
+            ax.plot(t, y[:, i], lw=1.6 if i == 0 else 1.0, label=name)
+        ax.set(xlabel="time / s", ylabel=label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
