@@ -253,6 +253,10 @@ class RewardConfig:
     """default mode: per-step cost at the formation-error cap"""
     formation_scale_m: float = 10.0
     """default mode: formation error at which the per-step cost saturates"""
+    formation_progress_per_m: float = 0.0
+    """default mode: reward per metre the mean formation error shrinks (potential-based, so
+    it telescopes; it gives a signal at any distance, which the capped cost does not: the
+    change task's followers start 46-110 m from their column slots)"""
     success_bonus: float = 10.0
     crash_penalty: float = 50.0
     """default mode: collision, disconnection or obstacle hit"""
@@ -262,8 +266,9 @@ class RewardConfig:
     def __post_init__(self) -> None:
         _require(self.mode in REWARD_MODES, "reward.mode",
                  f"must be one of {REWARD_MODES}, got {self.mode!r}")
-        for name in ("progress_per_m", "formation_weight", "formation_scale_m", "success_bonus",
-                     "crash_penalty", "paper_bonus", "paper_penalty"):
+        for name in ("progress_per_m", "formation_weight", "formation_scale_m",
+                     "formation_progress_per_m", "success_bonus", "crash_penalty",
+                     "paper_bonus", "paper_penalty"):
             _require(getattr(self, name) >= 0, f"reward.{name}", "must be >= 0")
         _require(self.formation_scale_m > 0, "reward.formation_scale_m", "must be > 0")
 
@@ -299,25 +304,48 @@ class Scenario:
         spread = (r.start_xy_m + r.target_xy_m) * math.sqrt(2) if r.enabled else 0.0
         return math.hypot(t.x_m - f.leader_x_m, t.y_m - f.leader_y_m) + spread
 
+    def max_formation_error_m(self) -> tuple[float, float]:
+        """Bounds on the mean formation error (at the start, and of any connected flight)."""
+        f, r = self.formation, self.randomization
+        bearing, length = f.goal_slots
+        jitter = r.follower_jitter_m * math.sqrt(2) if r.enabled else 0.0
+        start = sum(math.dist(_slot_xy(b0, l0), _slot_xy(b1, l1)) for b0, l0, b1, l1
+                    in zip(f.slot_bearing_deg, f.slot_length_m, bearing, length, strict=True))
+        # A connected swarm is a chain at most five links of d_com long.
+        anywhere = (NUM_UAVS - 1) * self.comm.d_com_m + max(length)
+        return start / len(length) + jitter, anywhere
+
     def _check_reward_order(self) -> None:
         # Worst flight without a crash versus the best flight that ends in one: the crash
         # penalty must outweigh all progress and formation reward an episode can collect.
         rw, m = self.reward, self.model
         max_travel = self.max_steps * m.dt_s * m.v_max_mps
+        start_err, any_err = self.max_formation_error_m()
         bound = rw.progress_per_m * (self.max_start_distance_m() + max_travel)
         bound += rw.formation_weight * self.max_steps
+        bound += rw.formation_progress_per_m * (start_err + any_err)
         _require(
             rw.crash_penalty > bound,
             "reward.crash_penalty",
             f"must exceed {bound:.2f} so that any crash is worse than any flight without one "
-            "(raise it, or lower reward.progress_per_m / reward.formation_weight)",
+            "(raise it, or lower reward.progress_per_m / reward.formation_weight / "
+            "reward.formation_progress_per_m)",
         )
+        # A flight that times out may end with its formation tighter than a successful one.
+        need = rw.formation_weight * self.max_steps + rw.formation_progress_per_m * any_err
         _require(
-            rw.success_bonus > rw.formation_weight * self.max_steps,
+            rw.success_bonus > need,
             "reward.success_bonus",
-            f"must exceed formation_weight*max_steps = {rw.formation_weight * self.max_steps:.2f}"
-            " so that success is the best outcome",
+            f"must exceed {need:.2f} (formation_weight * max_steps + "
+            "formation_progress_per_m * the largest connected formation error) so that "
+            "success is the best outcome",
         )
+
+
+def _slot_xy(bearing_deg: float, length_m: float) -> tuple[float, float]:
+    """A slot's offset from the leader, flight direction along x."""
+    a = math.radians(bearing_deg)
+    return length_m * math.cos(a), length_m * math.sin(a)
 
 
 def _build(cls: type[_D], data: Mapping[str, Any], prefix: str) -> _D:

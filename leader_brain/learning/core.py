@@ -67,6 +67,7 @@ class FormationCore:
         self.steps = np.zeros(n, dtype=np.int64)
         self.downlink = np.ones((n, NUM_UAVS), dtype=bool)
         self._dist = np.zeros(n)
+        self._form_err = np.zeros(n)
         self._tables = protocol.build_tables(scenario.comm.variant)
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -93,6 +94,7 @@ class FormationCore:
         code = protocol.graph_codes(pair_dist, self.scenario.comm.d_com_m)
         self.downlink[idx] = self._tables.delivered[code]
         self._dist[idx] = rules.target_distance(setup.state[..., :2], setup.target)
+        self._form_err[idx] = self.formation_errors()[idx].mean(axis=-1)
 
     def view(self) -> LeaderView:
         """What the leader knows now."""
@@ -144,8 +146,10 @@ class FormationCore:
         else:
             r = rewards.default_reward(self._dist, d_now, form_err, verdict.success, failed,
                                        rw.progress_per_m, rw.formation_weight,
-                                       rw.formation_scale_m, rw.success_bonus, rw.crash_penalty)
+                                       rw.formation_scale_m, rw.success_bonus, rw.crash_penalty,
+                                       self._form_err, rw.formation_progress_per_m)
         self._dist = d_now
+        self._form_err = form_err.mean(axis=-1)
 
         terminated = verdict.outcome != Outcome.RUNNING
         truncated = ~terminated & (self.steps >= sc.max_steps)

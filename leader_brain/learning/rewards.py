@@ -67,9 +67,17 @@ def paper_reward(task: str, pos_m: np.ndarray, form_err: np.ndarray, target: np.
 def default_reward(dist_prev_m: np.ndarray, dist_now_m: np.ndarray, form_err: np.ndarray,
                    success: np.ndarray, failed: np.ndarray, progress_per_m: float,
                    formation_weight: float, formation_scale_m: float, success_bonus: float,
-                   crash_penalty: float) -> Rewards:
-    """The sound default reward; ``failed`` is collision, disconnection or obstacle hit."""
+                   crash_penalty: float, form_err_prev_m: np.ndarray | None = None,
+                   formation_progress_per_m: float = 0.0) -> Rewards:
+    """The sound default reward; ``failed`` is collision, disconnection or obstacle hit.
+
+    ``form_err_prev_m`` ``(N,)`` is the previous step's mean formation error: with
+    ``formation_progress_per_m`` its decrease is rewarded (potential-based, so it telescopes).
+    """
     progress = progress_per_m * (dist_prev_m - dist_now_m)
+    if form_err_prev_m is not None and formation_progress_per_m > 0:
+        progress = progress + formation_progress_per_m * (form_err_prev_m
+                                                          - form_err.mean(axis=-1))
     cost = formation_weight * np.minimum(form_err / formation_scale_m, 1.0).mean(axis=-1)
     bonus = np.where(success, success_bonus, 0.0)
     total = progress - cost + bonus - np.where(failed, crash_penalty, 0.0)
