@@ -11,8 +11,8 @@ from swarm_sitl.config import load_scenario
 from swarm_sitl.outcome import Outcome
 
 
-def _eval(name: str, overrides: list[str], episodes: int = 200):
-    sc = load_scenario("keep", overrides)
+def _eval(name: str, overrides: list[str], episodes: int = 200, task: str = "keep"):
+    sc = load_scenario(task, overrides)
     act, _ = controller_act_fn(name, sc)
     return evaluate(act, sc, episodes, DEFAULT_EVAL_SEED)
 
@@ -30,24 +30,32 @@ def test_slot_reaches_the_target_in_95_percent(overrides: list[str]) -> None:
     assert res.stats["collision_rate"] + res.stats["comm_failure_rate"] <= 0.02
 
 
-def _returns_by_outcome(mode: str) -> tuple[np.ndarray, np.ndarray]:
-    ok, bad = [], []
+CRASHES = (Outcome.COLLISION, Outcome.COMM_FAILURE, Outcome.OBSTACLE)
+
+
+def _returns_by_outcome(mode: str, task: str = "keep") -> tuple[np.ndarray, ...]:
+    """Returns of successes, of crashes and of the other flights (timeouts)."""
+    ok, bad, other = [], [], []
     for name in ("slot", "none", "greedy"):
-        res = _eval(name, [f"reward.mode={mode}"], episodes=60)
+        res = _eval(name, [f"reward.mode={mode}"], episodes=60, task=task)
+        crashed = np.isin(res.outcome, CRASHES)
         ok.append(res.returns[res.outcome == Outcome.SUCCESS])
-        crashed = (res.outcome == Outcome.COLLISION) | (res.outcome == Outcome.COMM_FAILURE)
         bad.append(res.returns[crashed])
-    return np.concatenate(ok), np.concatenate(bad)
+        other.append(res.returns[~crashed & (res.outcome != Outcome.SUCCESS)])
+    return np.concatenate(ok), np.concatenate(bad), np.concatenate(other)
 
 
-def test_default_mode_ranks_every_success_above_every_crash() -> None:
-    success, crash = _returns_by_outcome("default")
+@pytest.mark.parametrize("task", ["keep", "change", "obstacle"])
+def test_default_mode_ranks_every_success_above_every_crash(task: str) -> None:
+    success, crash, other = _returns_by_outcome("default", task)
     assert success.size > 0 and crash.size > 0
     assert success.min() > crash.max()
+    if other.size:
+        assert other.min() > crash.max()
 
 
 def test_paper_mode_pays_an_early_crash_better_than_success() -> None:
-    success, crash = _returns_by_outcome("paper")
+    success, crash, _ = _returns_by_outcome("paper")
     assert success.size > 0 and crash.size > 0
     assert crash.max() > success.min()
     assert np.median(crash) > np.median(success)
