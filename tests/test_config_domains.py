@@ -105,6 +105,7 @@ DOMAINS: dict[str, st.SearchStrategy[object]] = {
     "reward.progress_per_m": below(0.0),
     "reward.formation_weight": below(0.0),
     "reward.formation_scale_m": below(0.0, inclusive=True),
+    "reward.formation_progress_per_m": below(0.0),
     "reward.success_bonus": below(0.0),
     "reward.crash_penalty": below(0.0),
     "reward.paper_bonus": below(0.0),

@@ -27,6 +27,7 @@ def _planned_offsets(steps: int) -> np.ndarray:
     for _ in range(steps):
         offsets, _ = ctl.plan(core.view())
         out.append(offsets[0])
+        assert ctl._steps is not None
         ctl._steps += 1
     return np.stack(out)
 
@@ -74,3 +75,24 @@ def test_the_task_baseline_flies_its_task(task: str, checks: dict) -> None:
     stats = evaluate(act, sc, 200, HELD_OUT).stats
     for key, (low, high) in checks.items():
         assert low <= stats[key] <= high, (key, stats[key])
+
+
+def test_a_zero_residual_flies_exactly_the_baseline_and_autoreset_restarts_its_plan() -> None:
+    from leader_brain.learning.envs import FormationVectorEnv
+
+    sc = load_scenario("change")
+    env = FormationVectorEnv(num_envs=8, scenario=sc, residual="slot", residual_scale=0.3)
+    env.reset(seed=5)
+    core = FormationCore(sc, 8)
+    core.reset(seed=5)
+    ctl = ColumnMergeController(mission_from_scenario(sc))
+    for _ in range(30):  # well before any episode ends
+        _, _, term, trunc, _ = env.step(np.zeros((8, 12), np.float32))
+        core.step(ctl(core.view()))
+        assert not (term.any() or trunc.any())
+        np.testing.assert_array_equal(env.core.state, core.state)
+    assert isinstance(env.baseline, ColumnMergeController)
+    assert env.baseline._steps is not None
+    env.baseline.reset(np.arange(8) == 3)
+    env.step(np.zeros((8, 12), np.float32))
+    assert env.baseline._steps[3] == 1 and env.baseline._steps[0] == 31

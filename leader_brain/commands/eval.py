@@ -23,10 +23,9 @@ from leader_brain.commands import (
     scenario_from_args,
 )
 from leader_brain.errors import UserError
-from leader_brain.learning.core import scale_actions
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
-from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy
 from swarm_sitl.config import ConfigError, Scenario
 
@@ -67,14 +66,10 @@ def policy_act_fn(spec: str, scenario: Scenario, force: bool = False) -> tuple[A
     scenario's task and comm variant unless ``force``)."""
     path = policy_for_scenario(spec, scenario, force)
     try:
-        policy = load_policy(path)
+        pilot = make_policy_pilot(load_policy(path), mission_from_scenario(scenario))
     except (FileNotFoundError, ValueError, KeyError, OSError) as exc:
         raise UserError(f"cannot load policy {spec!r}: {exc}") from exc
-
-    def act(view, core):
-        return scale_actions(policy.act(build_observation(view, core.mission)), core)
-
-    return act, f"policy {spec}"
+    return (lambda view, core: pilot(view)), f"policy {spec}"
 
 
 def controller_act_fn(name: str, scenario: Scenario) -> tuple[ActFn, str]:

@@ -1,7 +1,7 @@
 """The learning algorithms' hyperparameters as frozen dataclasses, without torch.
 
 The CLI builds ``swarm train --help`` from these (their field docs become the help text), so
-this module imports only the standard library.
+this module imports only the standard library and the runtime's controller names.
 """
 
 from __future__ import annotations
@@ -9,6 +9,8 @@ from __future__ import annotations
 import ast
 import inspect
 from dataclasses import dataclass
+
+from leader_brain.runtime.controllers import CONTROLLERS
 
 PPO_ALGOS = ("ppo-exp", "ppo-clip", "ppo-kl")
 SB3_ALGOS = ("td3", "ddpg")
@@ -80,6 +82,11 @@ class PPOConfig:
     """rewards (both streams) are multiplied by this for learning; logs stay unscaled"""
     lr_anneal: bool = False
     """decay both learning rates linearly to 0 over the run's --steps (steadies the end)"""
+    residual: str = ""
+    """'' (the policy flies alone) or a controller name: the policy's action is added to that
+    controller's, scaled by residual_scale (leader_brain.runtime.pilot)"""
+    residual_scale: float = 0.3
+    """with residual: the policy's share of the action limits"""
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
@@ -105,6 +112,9 @@ class PPOConfig:
         need(self.entropy_coef >= 0, "entropy_coef", "must be >= 0")
         need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
         need(self.reward_scale > 0, "reward_scale", "must be > 0")
+        need(self.residual in ("", *CONTROLLERS), "residual",
+             f"must be '' or one of {CONTROLLERS}, got {self.residual!r}")
+        need(0 < self.residual_scale <= 1, "residual_scale", "must be in (0, 1]")
 
     @property
     def rollout_size(self) -> int:

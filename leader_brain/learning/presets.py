@@ -33,5 +33,19 @@ PRESETS = {
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
              ("lr_actor", 3e-4)),
     ),
+    # The change and obstacle tasks: PPO-Exp learns corrections on top of the task's classical
+    # baseline (--controller slot), which flies the task; alone it did not learn either task
+    # within the budget (README, "Results").
+    "change-policy": Preset(
+        algo="ppo-exp", task="change", steps=1_000_000, overrides=(),
+        ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
+             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.3)),
+    ),
+    "obstacle-policy": Preset(
+        algo="ppo-exp", task="obstacle", steps=1_000_000, overrides=(),
+        ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
+             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.3)),
+    ),
 }
-"""``default-policy`` is what ``make policy`` trains and ships as ``--policy default``"""
+"""``default-policy`` is what ``make policy`` trains and ships as ``--policy default`` on the
+keep task; ``change-policy`` and ``obstacle-policy`` ship for their tasks"""

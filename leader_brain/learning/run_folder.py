@@ -208,11 +208,15 @@ class MetricsLog:
 
 def policy_info(spec: TrainSpec) -> dict[str, Any]:
     """Metadata recorded in the policy file."""
+    residual = {"residual": spec.ppo.residual, "residual_scale": spec.ppo.residual_scale} if (
+        spec.algo in PPO_ALGOS and spec.ppo.residual) else {}
     return {"algo": spec.algo, "task": spec.task, "comm_variant": spec.scenario.comm.variant,
-            "seed": spec.seed,
+            **residual, "seed": spec.seed,
             "config_hash": config_hash(spec_to_toml(spec)), "command": spec.command}
 
 
 def make_vector_env(spec: TrainSpec, num_envs: int) -> FormationVectorEnv:
     """The native vector env for this run's scenario."""
-    return FormationVectorEnv(num_envs=num_envs, task=spec.task, scenario=spec.scenario)
+    residual = spec.ppo.residual if spec.algo in PPO_ALGOS else ""
+    return FormationVectorEnv(num_envs=num_envs, task=spec.task, scenario=spec.scenario,
+                              residual=residual, residual_scale=spec.ppo.residual_scale)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
 from leader_brain.learning.config import PPO_ALGOS
 from leader_brain.learning.core import FormationCore, scale_actions
@@ -33,7 +34,9 @@ from leader_brain.learning.run_folder import (
     stop_on_signals,
 )
 from leader_brain.learning.sb3_adapter import train_sb3
+from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.pilot import combine_residual
 from leader_brain.runtime.view import LeaderView
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
@@ -74,9 +77,17 @@ def train(spec: TrainSpec, resume: bool, on_update: OnUpdate | None = None) -> i
 def validate(actor: GaussianActor, spec: TrainSpec) -> tuple[float, float]:
     """(success rate, mean return) of the deterministic actor on the validation seeds."""
 
+    cfg = spec.ppo
+    baseline = make_controller(cfg.residual, mission_from_scenario(spec.scenario)) if (
+        cfg.residual) else None
+
     def act(view: LeaderView, core: FormationCore) -> np.ndarray:
         obs = torch.from_numpy(build_observation(view, core.mission))
-        return scale_actions(actor.act_deterministic(obs).numpy(), core)
+        action = scale_actions(actor.act_deterministic(obs).numpy(), core)
+        if baseline is None:
+            return action
+        return combine_residual(baseline(view), action, cfg.residual_scale,
+                                core.params.action_max)
 
     stats = evaluate(act, spec.scenario, spec.val_episodes, VAL_SEED).stats
     return stats["success_rate"], stats["return_mean"]

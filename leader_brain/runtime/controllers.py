@@ -8,8 +8,8 @@ roll acceleration, deadbeat on the roll rate over one decision step) and a speed
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -17,8 +17,24 @@ from follower_firmware.swarm import NUM_UAVS, wrap_angle
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.view import LeaderView, slot_positions
 
-Controller = Callable[[LeaderView], np.ndarray]
 CONTROLLERS = ("none", "greedy", "slot")
+
+
+class Controller(Protocol):
+    """A scripted controller: the leader's view to physical actions ``(N, 6, 2)``."""
+
+    def __call__(self, view: LeaderView) -> np.ndarray:
+        """Decide for every episode of the view."""
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the selected episodes' state (controllers with a plan keep some)."""
+
+
+class _Stateless:
+    """Controllers that decide from the view alone have nothing to reset."""
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Nothing to forget."""
 
 
 def turn_to_roll_accel(state: np.ndarray, turn_rate_radps: np.ndarray, m: Mission,
@@ -47,13 +63,19 @@ def _bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
     return bearing
 
 
-def none_controller(view: LeaderView) -> np.ndarray:
+class NoneController(_Stateless):
     """No control at all: the formation drifts apart under noise."""
-    return np.zeros((view.own.shape[0], NUM_UAVS, 2))
+
+    def __call__(self, view: LeaderView) -> np.ndarray:
+        """Zero action for every UAV."""
+        return np.zeros((view.own.shape[0], NUM_UAVS, 2))
+
+
+none_controller = NoneController()
 
 
 @dataclass(frozen=True)
-class GreedyController:
+class GreedyController(_Stateless):
     """The paper's Greedy row: each UAV turns hard toward its own goal, ignoring the rest."""
 
     mission: Mission
@@ -75,7 +97,7 @@ class GreedyController:
 
 
 @dataclass(frozen=True)
-class SlotController:
+class SlotController(_Stateless):
     """Classical leader-follower slot tracking, tuned to keep the formation while turning.
 
     Followers fly the leader's velocity plus a proportional correction toward their slot.
@@ -139,47 +161,63 @@ def _frame(heading_rad: np.ndarray) -> np.ndarray:
 class ColumnMergeController:
     """The change task's classical baseline: slot tracking along a planned transition.
 
-    At its first decision it records where each follower is relative to the leader, in the
-    slot frame; over ``merge_s`` seconds every follower's slot then moves from there to its
-    goal slot in the column. The along-track part moves in proportion to time, the lateral
-    part as time to the power ``lateral_exponent``: followers fall back before they close in
-    on the centre line, so the inner wings pass the follower behind the leader with room, no
-    two paths cross, and every link of the chain stays well inside radio range (checked in
-    the tests). The slots' own velocity is fed forward. It counts decisions, so one instance
-    flies one flight (or one batch of episodes started together).
+    At an episode's first decision it records where each follower is relative to the leader,
+    in the slot frame; over ``merge_s`` seconds every follower's slot then moves from there to
+    its goal slot in the column. The along-track part moves in proportion to time, the
+    lateral part as time to the power ``lateral_exponent``: followers fall back before they
+    close in on the centre line, so the inner wings pass the follower behind the leader with
+    room, no two paths cross, and every link of the chain stays well inside radio range
+    (checked in the tests). The slots' own velocity is fed forward. It counts each episode's
+    decisions; :meth:`reset` starts episodes afresh (a vector env's autoreset).
     """
 
     mission: Mission
     merge_s: float = 40.0
     lateral_exponent: float = 1.5
     _start: np.ndarray | None = None
-    _steps: int = 0
+    """``(N, 5, 2)`` each episode's start offsets in the slot frame"""
+    _steps: np.ndarray | None = None
+    """``(N,)`` decisions so far; -1 = not started"""
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start the episodes selected by ``mask`` (all by default) afresh."""
+        if self._steps is not None:
+            self._steps[slice(None) if mask is None else mask] = -1
 
     def plan(self, view: LeaderView) -> tuple[np.ndarray, np.ndarray]:
         """Slot offsets ``(N, 5, 2)`` in the slot frame now, and their rate of change."""
         m = self.mission
-        if self._start is None:
-            rel = view.followers[..., :2] - view.own[:, None, :2]
-            self._start = np.einsum("nji,nkj->nki", _frame(view.ref_heading_rad), rel)
+        n = view.own.shape[0]
+        if self._steps is None or self._start is None or self._steps.shape[0] != n:
+            self._start, self._steps = np.zeros((n, NUM_UAVS - 1, 2)), np.full(n, -1)
+        fresh = self._steps < 0
+        if fresh.any():
+            rel = view.followers[fresh, :, :2] - view.own[fresh, None, :2]
+            self._start[fresh] = np.einsum("nji,nkj->nki", _frame(view.ref_heading_rad[fresh]),
+                                           rel)
+            self._steps[fresh] = 0
         bearing, length = np.asarray(m.slot_bearing_rad), np.asarray(m.slot_length_m)
         goal = np.stack([np.cos(bearing), np.sin(bearing)], -1) * length[:, None]
         dt, total = m.dt_s, max(self.merge_s, m.dt_s)
-        s = min(self._steps * dt / total, 1.0)
-        ds = dt / total if s < 1.0 else 0.0
+        s = np.minimum(self._steps * dt / total, 1.0)[:, None, None]
+        ds = np.where(s < 1.0, dt / total, 0.0)
         k = self.lateral_exponent
-        weight = np.array([s, s ** k])
-        rate = np.array([ds, k * s ** (k - 1) * ds if s > 0 else 0.0]) / dt
+        weight = np.concatenate([s, s ** k], axis=-1)
+        lateral_rate = np.where(s > 0, k * np.maximum(s, 1e-12) ** (k - 1), 0.0) * ds
+        rate = np.concatenate([ds, lateral_rate], axis=-1) / dt
         delta = goal[None] - self._start
         return self._start + delta * weight, delta * rate
 
     def __call__(self, view: LeaderView) -> np.ndarray:
-        """Follow the plan one decision step further."""
-        slot = SlotController(self.mission)
+        """Follow each episode's plan one decision step further."""
         offsets, rates = self.plan(view)
+        assert self._steps is not None
         self._steps += 1
         rot = _frame(view.ref_heading_rad)
         slots = view.own[:, None, :2] + np.einsum("nij,nkj->nki", rot, offsets)
-        return slot.fly(view, slots, np.einsum("nij,nkj->nki", rot, rates), view.target[:, :2])
+        return SlotController(self.mission).fly(view, slots,
+                                                np.einsum("nij,nkj->nki", rot, rates),
+                                                view.target[:, :2])
 
 
 @dataclass(eq=False)
@@ -193,8 +231,8 @@ class ObstacleAvoidController:
     the obstacle, one ``reach_m`` before and one ``reach_m`` past it along the line (far
     enough past that the last leg to the target does not cut back in while the target lies
     300 m or more beyond). The leader takes each waypoint in turn, counted as passed when it
-    is level with it along the line, then flies to the target. One instance flies one flight
-    (or one batch of episodes started together).
+    is level with it along the line, then flies to the target. :meth:`reset` plans episodes
+    afresh (a vector env's autoreset).
     """
 
     mission: Mission
@@ -207,9 +245,15 @@ class ObstacleAvoidController:
     """``(N, 2, 2)``; NaN where no detour is needed"""
     _axis: np.ndarray | None = None
     _next: np.ndarray | None = None
+    """``(N,)`` the next waypoint, 2 = the target, -1 = not planned yet"""
 
-    def plan(self, view: LeaderView) -> None:
-        """Plan the waypoints from the first view."""
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Plan the episodes selected by ``mask`` (all by default) afresh at their next view."""
+        if self._next is not None:
+            self._next[slice(None) if mask is None else mask] = -1
+
+    def _plan(self, view: LeaderView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Waypoints ``(N, 2, 2)``, line direction ``(N, 2)`` and first leg ``(N,)``."""
         lead, tgt, obs = view.own[:, :2], view.target[:, :2], view.obstacle
         r_eff = obs[:, 2] + self.reach_m
         to_tgt = tgt - lead
@@ -222,15 +266,20 @@ class ObstacleAvoidController:
         side = np.where(cross >= 0, -1.0, 1.0)[:, None]  # obstacle on the left: pass right
         beside = obs[:, :2] - cross[:, None] * n + side * r_eff[:, None] * n
         wps = np.stack([beside - self.reach_m * u, beside + self.reach_m * u], axis=1)
-        self._waypoints = np.where(blocked[:, None, None], wps, np.nan)
-        self._axis = u
-        self._next = np.where(blocked, 0, 2)
+        return np.where(blocked[:, None, None], wps, np.nan), u, np.where(blocked, 0, 2)
 
     def aim(self, view: LeaderView) -> np.ndarray:
         """The point ``(N, 2)`` the leader heads for now."""
-        if self._waypoints is None:
-            self.plan(view)
-        assert self._waypoints is not None and self._axis is not None and self._next is not None
+        n = view.own.shape[0]
+        if self._next is None or self._next.shape[0] != n:
+            self._waypoints, self._axis = np.zeros((n, 2, 2)), np.zeros((n, 2))
+            self._next = np.full(n, -1)
+        assert self._waypoints is not None and self._axis is not None
+        fresh = self._next < 0
+        if fresh.any():
+            wps, axis, first = self._plan(view)
+            self._waypoints[fresh], self._axis[fresh] = wps[fresh], axis[fresh]
+            self._next[fresh] = first[fresh]
         lead = view.own[:, :2]
         for k in range(2):
             wp = self._waypoints[:, k]

@@ -35,8 +35,10 @@ from follower_firmware.link import Link, LinkTimeout, MavCodec, mavlink, open_li
 from follower_firmware.messages import LEADER_COMPID, setpoint_message, state_from_message
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
+from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.mission import Mission
-from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.pilot import make_policy_pilot
+from leader_brain.runtime.policy import load_policy
 from leader_brain.runtime.view import LeaderView
 
 UNHEARD_AGE_S = 1e3
@@ -84,18 +86,9 @@ class LeaderConfig:
 def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
     """The decision function: view -> physical actions ``(N, 6, 2)``."""
     if cfg.controller is not None:
-        from leader_brain.runtime.controllers import make_controller
-
         return make_controller(cfg.controller, mission)
-    from leader_brain.runtime.policy import load_policy
-
     assert cfg.policy is not None  # __post_init__: exactly one of policy and controller
-    policy = load_policy(cfg.policy)
-
-    def act(view: LeaderView) -> np.ndarray:
-        return policy.act_physical(build_observation(view, mission))
-
-    return act
+    return make_policy_pilot(load_policy(cfg.policy), mission)
 
 
 def firmware_params_of(mission: Mission) -> FirmwareParams:

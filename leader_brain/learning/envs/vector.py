@@ -8,6 +8,9 @@ one of the next episode and ``info["final_obs"]`` holds the terminal one (rows w
 ``reward_exp``, ``outcome`` (codes in ``swarm_sitl.outcome.Outcome``), ``formation_error_m``
 and ``transmissions``; at episode ends also ``episode_return``, ``episode_length``,
 ``episode_formation_error_m`` (mean over the episode) and ``episode_transmissions``.
+
+With ``residual`` (a controller name) the actions are corrections on top of that controller,
+within ``residual_scale`` of the limits (``leader_brain.runtime.pilot``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
+from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
+from leader_brain.runtime.pilot import combine_residual
 from swarm_sitl.config import Scenario, load_scenario
 
 
@@ -40,9 +45,13 @@ class FormationVectorEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 1, task: str = "keep", overrides: Sequence[str] = (),
-                 scenario: Scenario | None = None, **_ignored: Any) -> None:
+                 scenario: Scenario | None = None, residual: str = "",
+                 residual_scale: float = 0.3, **_ignored: Any) -> None:
         self.scenario = scenario if scenario is not None else load_scenario(task, overrides)
         self.core = FormationCore(self.scenario, num_envs)
+        self.baseline = make_controller(residual, self.core.mission) if residual else None
+        """with ``residual``: the controller the actions are added to (runtime.pilot)"""
+        self.residual_scale = residual_scale
         self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()
@@ -61,6 +70,8 @@ class FormationVectorEnv(gym.vector.VectorEnv):
         """Reset every sub-env; ``seed`` seeds the one generator all sub-envs draw from."""
         super().reset(seed=seed)
         self.core.reset(seed=seed)
+        if self.baseline is not None:
+            self.baseline.reset()
         self._ep_return[:] = 0.0
         self._ep_form[:] = 0.0
         self._ep_tx[:] = 0.0
@@ -69,7 +80,11 @@ class FormationVectorEnv(gym.vector.VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
         """Step every sub-env; finished ones are reset in the same step."""
-        res = self.core.step(scale_actions(actions, self.core))
+        action = scale_actions(actions, self.core)
+        if self.baseline is not None:
+            action = combine_residual(self.baseline(self.core.view()), action,
+                                      self.residual_scale, self.core.params.action_max)
+        res = self.core.step(action)
         self._ep_return += res.reward
         self._ep_form += res.formation_error_m
         self._ep_tx += res.transmissions
@@ -92,6 +107,8 @@ class FormationVectorEnv(gym.vector.VectorEnv):
                 episode_transmissions=self._ep_tx.copy(),
             )
             self.core.reset(mask=done)
+            if self.baseline is not None:
+                self.baseline.reset(done)
             self._ep_return[done] = 0.0
             self._ep_form[done] = 0.0
             self._ep_tx[done] = 0.0

@@ -1,0 +1,62 @@
+"""Pilots: a policy, on its own or as a residual on top of a scripted controller.
+
+A residual policy's physical action is ``clip(base + residual_scale * policy, +-max)``, where
+``base`` is the controller's action and ``policy`` the policy's own physical action: the
+controller flies the task and the policy learns corrections within ``residual_scale`` of
+the limits. ``policy.json`` records ``residual`` (the controller's name, or none) and
+``residual_scale``; training (``leader_brain.learning``), evaluation and the leader process all
+build the same pilot from it here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from leader_brain.runtime.controllers import CONTROLLERS, Controller, make_controller
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.policy import NumpyPolicy, PolicyFileError
+from leader_brain.runtime.view import LeaderView
+
+
+def combine_residual(base: np.ndarray, residual: np.ndarray, scale: float,
+                     action_max: np.ndarray) -> np.ndarray:
+    """``clip(base + scale * residual, +-action_max)`` over ``(N, 6, 2)`` physical actions."""
+    out: np.ndarray = np.clip(base + scale * residual, -action_max, action_max)
+    return out
+
+
+@dataclass(eq=False)
+class PolicyPilot:
+    """A policy flying the mission, residually on ``baseline`` when there is one."""
+
+    policy: NumpyPolicy
+    mission: Mission
+    baseline: Controller | None = None
+    residual_scale: float = 1.0
+
+    def __call__(self, view: LeaderView) -> np.ndarray:
+        """Physical actions ``(N, 6, 2)``."""
+        action = self.policy.act_physical(build_observation(view, self.mission))
+        if self.baseline is None:
+            return action
+        limits = np.array([self.mission.a_v_max_mps2, self.mission.alpha_phi_max_radps2])
+        return combine_residual(self.baseline(view), action, self.residual_scale, limits)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start the baseline's plan afresh for the selected episodes."""
+        if self.baseline is not None:
+            self.baseline.reset(mask)
+
+
+def make_policy_pilot(policy: NumpyPolicy, mission: Mission) -> PolicyPilot:
+    """The pilot a policy file describes (PolicyFileError for an unknown baseline)."""
+    residual = str(policy.meta.get("residual") or "")
+    if not residual:
+        return PolicyPilot(policy, mission)
+    if residual not in CONTROLLERS:
+        raise PolicyFileError(f"policy.json: residual {residual!r} is not one of {CONTROLLERS}")
+    return PolicyPilot(policy, mission, make_controller(residual, mission),
+                       float(policy.meta.get("residual_scale", 1.0)))
