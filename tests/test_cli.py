@@ -117,3 +117,33 @@ def test_default_policy_of_a_task_without_one_says_what_to_do() -> None:
     proc = _run_cli("eval", "--policy", "default", "--task", "obstacle", "--episodes", "2")
     assert proc.returncode == 2
     assert "no policy is shipped for task 'obstacle'" in proc.stderr
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["sitl", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["demo", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["eval", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["sitl", "--log-dir", "README.md"], "exists and is not a directory"),
+    (["sitl", "--summary", "no/such/dir/s.json"], "no such directory"),
+    (["sitl", "--clock", "realtime", "--speedup", "1e9"], "--speedup must be in (0, 50]"),
+])
+def test_sitl_bad_input_fails_at_once_in_one_line(argv, says) -> None:
+    proc = _run_cli(*argv)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], lines
+
+
+def test_a_damaged_policy_file_is_refused_before_any_process_starts(tmp_path) -> None:
+    import shutil
+
+    from leader_brain.runtime.policy import shipped_policy_dir
+
+    bad = tmp_path / "pol"
+    shutil.copytree(shipped_policy_dir("keep"), bad)
+    (bad / "weights.npz").write_bytes(b"\x80not an archive" * 10)
+    for command in (["sitl", "--log-dir", str(tmp_path / "run")], ["eval", "--episodes", "2"]):
+        proc = _run_cli(*command, "--policy", str(bad))
+        assert proc.returncode == 2 and "not a readable .npz archive" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()

@@ -83,7 +83,7 @@ def test_bad_policy_folders_raise_clear_errors(tmp_path: Path) -> None:
     actor = _trained_looking_actor("mlp")
     save_policy(tmp_path / "pol", actor, (1.5, 0.5), INFO)
     (tmp_path / "pol" / "weights.npz").write_bytes(b"garbage")
-    with pytest.raises(PolicyFileError, match="cannot read weights"):
+    with pytest.raises(PolicyFileError, match="not a readable .npz archive"):
         load_policy(tmp_path / "pol")
     meta = tmp_path / "pol" / "policy.json"
     meta.write_text(json.dumps({**json.loads(meta.read_text()), "format_version": 99}))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -45,3 +46,21 @@ def policy_for_scenario(spec: str, scenario: Scenario, force: bool) -> Path:
     except PolicyFileError as exc:
         raise UserError(f"--policy {spec}: {exc}") from exc
     return path
+
+
+MAX_SPEEDUP = 50.0
+"""realtime flights faster than this are beyond what two cores keep up with: the clocks drift
+and the flight no longer means anything"""
+
+
+def check_seed(seed: int | None) -> None:
+    """UserError unless ``seed`` is a non-negative integer (numpy's generators need one)."""
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be a non-negative integer, got {seed}")
+
+
+def check_speedup(speedup: float) -> None:
+    """UserError unless the realtime speed-up is in (0, MAX_SPEEDUP]."""
+    if not (math.isfinite(speedup) and 0 < speedup <= MAX_SPEEDUP):
+        raise UserError(f"--speedup must be in (0, {MAX_SPEEDUP:g}], got {speedup}")
+

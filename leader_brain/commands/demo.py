@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import socket
 import sys
 import time
@@ -12,7 +11,8 @@ import time
 import numpy as np
 
 from leader_brain.bridge import mission_from_scenario
-from leader_brain.errors import PACKAGE, UserError
+from leader_brain.commands import check_seed, check_speedup
+from leader_brain.errors import PACKAGE
 from leader_brain.runtime.mission import Mission
 from leader_brain.sitl.flight import FlightSpec, fly, new_log_dir
 from leader_brain.sitl.monitor import SwarmPicture
@@ -75,8 +75,8 @@ class LiveView:
 
 def run(args: argparse.Namespace) -> int:
     """Fly, watch, then report."""
-    if not (math.isfinite(args.speedup) and 0 < args.speedup <= 50):
-        raise UserError(f"--speedup must be in (0, 50], got {args.speedup}")
+    check_seed(args.seed)
+    check_speedup(args.speedup)
     sc = load_scenario("keep")
     episode = sitl_episode(sc, args.seed)
     view = LiveView(mission_from_scenario(sc), float(episode.setup.ref_heading_rad[0]))

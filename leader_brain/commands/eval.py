@@ -19,6 +19,7 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands import (
     add_force_arg,
     add_scenario_args,
+    check_seed,
     policy_for_scenario,
     scenario_from_args,
 )
@@ -151,6 +152,7 @@ def run_robustness(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the statistics."""
+    check_seed(args.seed)
     if args.episodes is not None and args.episodes < 1:
         raise UserError(f"--episodes must be >= 1, got {args.episodes}")
     if args.robustness is not None:

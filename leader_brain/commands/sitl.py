@@ -11,11 +11,14 @@ from follower_firmware.link import open_link
 from leader_brain.commands import (
     add_force_arg,
     add_scenario_args,
+    check_seed,
+    check_speedup,
     policy_for_scenario,
     scenario_from_args,
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
+from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, FlightSpec, fly
 from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
 
@@ -55,8 +58,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
-    if not (math.isfinite(args.speedup) and args.speedup > 0):
-        raise UserError(f"--speedup must be a positive number, got {args.speedup}")
+    check_seed(args.seed)
+    check_speedup(args.speedup)
+    if args.log_dir is not None and args.log_dir.exists() and not args.log_dir.is_dir():
+        raise UserError(f"--log-dir {args.log_dir}: exists and is not a directory")
+    if args.summary is not None and not args.summary.parent.is_dir():
+        raise UserError(f"--summary {args.summary}: no such directory {args.summary.parent}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
@@ -67,8 +74,13 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     scenario = scenario_from_args(args.task, args.overrides)
-    policy = (None if args.policy is None
-              else str(policy_for_scenario(args.policy, scenario, args.force)))
+    policy = None
+    if args.policy is not None:
+        policy = str(policy_for_scenario(args.policy, scenario, args.force))
+        try:  # the leader process loads it again; a damaged file should fail here, not there
+            load_policy(policy)
+        except PolicyFileError as exc:
+            raise UserError(f"--policy {args.policy}: {exc}") from exc
     try:
         check_latency(scenario.comm.latency_s, args.clock)
     except RunConfigError as exc:

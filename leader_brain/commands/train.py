@@ -15,7 +15,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from leader_brain.commands import scenario_from_args
+from leader_brain.commands import check_seed, scenario_from_args
 from leader_brain.errors import UserError
 from leader_brain.learning.config import (
     ALGOS,
@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from leader_brain.learning.run_folder import TrainSpec, load_spec, prepare_run_folder
     from leader_brain.learning.training import train
 
+    check_seed(args.seed)
     command = "swarm " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "swarm train"
     if args.resume:
         if args.force:

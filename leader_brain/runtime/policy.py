@@ -10,6 +10,7 @@ the folder.
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -151,8 +152,12 @@ def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
     try:
         with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (FileNotFoundError, OSError, ValueError) as exc:
-        raise PolicyFileError(f"{d / WEIGHTS_FILE}: cannot read weights ({exc})") from exc
+    except FileNotFoundError as exc:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: no weights file") from exc
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        # numpy reads a non-archive as a pickle it refuses: say what it means for the user
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: not a readable .npz archive (damaged? "
+                              f"export the policy again; {type(exc).__name__})") from exc
     missing = {"norm.mean", "norm.var"} - set(arrays)
     if missing:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
