@@ -114,9 +114,9 @@ def test_force_flies_a_policy_of_another_variant(capsys) -> None:
 
 
 def test_default_policy_of_a_task_without_one_says_what_to_do() -> None:
-    proc = _run_cli("eval", "--policy", "default", "--task", "obstacle", "--episodes", "2")
+    proc = _run_cli("eval", "--policy", "default", "--task", "change", "--episodes", "2")
     assert proc.returncode == 2
-    assert "no policy is shipped for task 'obstacle'" in proc.stderr
+    assert "no policy is shipped for task 'change'" in proc.stderr
 
 
 @pytest.mark.parametrize(("argv", "says"), [

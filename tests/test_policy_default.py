@@ -25,3 +25,13 @@ def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
     # The shipped bar is 99 % on 1000 episodes; 200 episodes leave room for sampling noise.
     assert stats["success_rate"] >= 0.97
     assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.03
+
+
+def test_shipped_obstacle_policy_is_a_residual_on_the_baseline_and_flies_its_task() -> None:
+    obstacle = load_scenario("obstacle")
+    policy = load_policy("default", "obstacle")
+    assert policy.meta["task"] == "obstacle" and policy.meta["residual"] == "slot"
+    act, _ = policy_act_fn("default", obstacle)
+    stats = evaluate(act, obstacle, 200, seed=31_337).stats
+    assert stats["success_rate"] >= 0.95 and stats["obstacle_hit_rate"] == 0.0
+    assert max(stats["collision_rate"], stats["comm_failure_rate"], stats["timeout_rate"]) <= 0.01
