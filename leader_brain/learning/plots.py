@@ -13,6 +13,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    """Lay out, write as PNG (creating the folder) and release a figure."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 UAV_LABELS = ("Leader", "Follower 1", "Follower 2", "Follower 3", "Follower 4", "Follower 5")
 
 
@@ -38,12 +49,7 @@ def plot_tracks(tracks_m: np.ndarray, lengths: np.ndarray, target: np.ndarray,
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower right")
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_robustness(rows: list[dict[str, Any]], pilots: Sequence[str], path: Path,
@@ -58,12 +64,7 @@ def plot_robustness(rows: list[dict[str, Any]], pilots: Sequence[str], path: Pat
     ax.set_yticks(range(len(rows)), [r["point"][:60] for r in rows], fontsize=7)
     fig.colorbar(im, ax=ax, label="success rate")
     ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_states(tracks: np.ndarray, length: int, dt_s: float, path: Path, title: str) -> Path:
@@ -81,10 +82,5 @@ def plot_states(tracks: np.ndarray, length: int, dt_s: float, path: Path, title:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
