@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.backends import BACKENDS
 from swarm_sitl.config import Scenario, scenario_from_dict
 from swarm_sitl.scenario import SitlEpisode, episode_from_dict
 
@@ -68,6 +69,8 @@ class RunConfig:
     ``warmup_ticks * dt_s`` ahead of the flight clock"""
     transit_log: bool = False
     """realtime: record per-packet send/arrival times for ``swarm bench sitl``"""
+    backend: str = "kinematic"
+    """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -82,6 +85,8 @@ class RunConfig:
             raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
                                  "setpoint failsafe does not trip before the first decision")
         check_latency(self.latency_s, self.clock)
+        if self.backend not in BACKENDS:
+            raise RunConfigError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
 
     def load_scenario(self) -> Scenario:
         """The run's scenario as a validated dataclass."""

@@ -1,10 +1,8 @@
-"""One UAV process: the kinematic model of one vehicle behind its follower firmware.
+"""One UAV process: one vehicle's physics behind its follower firmware.
 
-The model is ``swarm_sitl.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
-steps; the initial state and the noise generator's state come with the run's episode
-(``RunConfig.episode``), and by the env's RNG order contract (``swarm_sitl.scenario``) every
-vehicle draws the whole swarm's noise and keeps its own row, so vehicle i flies exactly the
-noise the env gives UAV i.
+The physics is the run's backend (``RunConfig.backend``, ``swarm_sitl.backends``): the env's
+kinematic model, or one JSBSim FDM. Its initial state comes with the run's episode
+(``RunConfig.episode``).
 
 Sockets, all on 127.0.0.1 UDP: one to the radio medium (air link and, in lockstep, the
 clock; ``swarm_sitl.wire``), one ground-station link (``--gcs``, MAVLink), and on the
@@ -32,8 +30,6 @@ import zlib
 from collections.abc import Iterable
 from pathlib import Path
 
-import numpy as np
-
 from follower_firmware.link import (
     Link,
     LinkTimeout,
@@ -48,11 +44,10 @@ from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import FirmwareParams, Home
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
+from swarm_sitl.backends import BackendError, make_backend
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams, draw_noise, step
 from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import SitlEpisode, noise_generator
 
 HELLO_PERIOD_S = 0.2
 IDLE_LIMIT_S = 60.0
@@ -78,36 +73,6 @@ def firmware_params(sc: Scenario) -> FirmwareParams:
         phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps)
 
 
-class VehicleModel:
-    """One UAV's true state, stepped by the env's dynamics with the env's noise draws."""
-
-    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int) -> None:
-        self.node = node
-        self.rng = noise_generator(episode)
-        setup = episode.setup
-        self.noise = setup.noise
-        self.dtype = np.dtype(sc.model.dtype)
-        self.params = ModelParams.from_config(sc.model)
-        self.state = setup.state[:, node:node + 1].copy()  # (1, 1, 6)
-        self._eta = np.zeros((1, 1, 4), dtype=self.dtype)
-
-    @property
-    def truth(self) -> np.ndarray:
-        """The state ``(6,)``."""
-        state: np.ndarray = self.state[0, 0]
-        return state
-
-    def draw(self) -> None:
-        """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
-        self._eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)[:, self.node:
-                                                                           self.node + 1]
-
-    def advance(self, command: tuple[float, float], params: ModelParams) -> None:
-        """Step the model under ``command`` (a_v, alpha_phi) with the current noise."""
-        act = np.asarray(command, dtype=self.dtype).reshape(1, 1, 2)
-        self.state = step(self.state, act, self._eta, params)
-
-
 class Vehicle:
     """The process: model + firmware + sockets."""
 
@@ -116,7 +81,7 @@ class Vehicle:
         self.node_index = node
         self.sysid = node + 1
         sc = cfg.load_scenario()
-        self.model = VehicleModel(sc, cfg.load_episode(), node)
+        self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home())
         self.command: tuple[float, float] = (0.0, 0.0)
         self.radio_addr = (HOST, cfg.radio_port)
@@ -368,7 +333,7 @@ class Vehicle:
 
 def main(argv: Iterable[str] | None = None) -> int:
     """Entry point: ``python -m swarm_sitl.vehicle --config run.json --node I``."""
-    parser = argparse.ArgumentParser(description="one SITL UAV: kinematic model + firmware")
+    parser = argparse.ArgumentParser(description="one SITL UAV: vehicle backend + firmware")
     parser.add_argument("--config", required=True)
     parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))
     args = parser.parse_args(list(argv) if argv is not None else None)
@@ -387,7 +352,7 @@ def main(argv: Iterable[str] | None = None) -> int:
             if first.kind != wire.START:
                 raise VehicleError(f"expected the radio's START, got {first.kind!r}")
             vehicle.run_realtime(first)
-    except VehicleError as exc:
+    except (VehicleError, BackendError) as exc:
         print(f"vehicle {vehicle.sysid}: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -6,7 +6,20 @@ import argparse
 from collections.abc import Sequence
 
 from leader_brain.errors import UserError
+from swarm_sitl.backends import BACKENDS, backend_module
 from swarm_sitl.config import TASKS, ConfigError, Scenario, load_scenario
+
+
+def add_backend_arg(parser: argparse.ArgumentParser) -> None:
+    """Add ``--backend {kinematic,jsbsim}``."""
+    parser.add_argument("--backend", default="kinematic", choices=BACKENDS,
+                        help="each vehicle's physics: the env's kinematic model or one JSBSim "
+                        "FDM per vehicle (needs the [jsbsim] extra; default: kinematic)")
+
+
+def check_backend(name: str) -> None:
+    """Import the backend now, so a missing extra is named before anything is launched."""
+    backend_module(name)
 
 
 def add_scenario_args(parser: argparse.ArgumentParser) -> None:

@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from leader_brain.bridge import mission_from_scenario
+from leader_brain.commands import add_backend_arg, check_backend
 from leader_brain.errors import PACKAGE, UserError
 from leader_brain.runtime.mission import Mission
 from leader_brain.sitl.flight import FlightSpec, fly, new_log_dir
@@ -37,6 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
     p.add_argument("--speedup", type=float, default=DEMO_SPEEDUP,
                    help=f"simulation seconds per wall second (default: {DEMO_SPEEDUP:g})")
+    add_backend_arg(p)
     p.set_defaults(func=run)
 
 
@@ -77,13 +79,14 @@ def run(args: argparse.Namespace) -> int:
     """Fly, watch, then report."""
     if not (math.isfinite(args.speedup) and 0 < args.speedup <= 50):
         raise UserError(f"--speedup must be in (0, 50], got {args.speedup}")
+    check_backend(args.backend)
     sc = load_scenario("keep")
     episode = sitl_episode(sc, args.seed)
     view = LiveView(mission_from_scenario(sc), float(episode.setup.ref_heading_rad[0]))
     log_dir = new_log_dir()
     spec = FlightSpec(scenario=sc, seed=args.seed, clock="realtime", speedup=args.speedup,
                       gcs_url=f"udpout:127.0.0.1:{view.port}", log_dir=log_dir,
-                      episode=episode)
+                      episode=episode, backend=args.backend)
     try:
         flight = fly(spec, on_tick=view)
     finally:

@@ -8,7 +8,12 @@ import math
 from pathlib import Path
 
 from follower_firmware.link import open_link
-from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.commands import (
+    add_backend_arg,
+    add_scenario_args,
+    check_backend,
+    scenario_from_args,
+)
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, read_meta
@@ -44,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="summary JSON path (default: LOG_DIR/summary.json)")
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                    help="run directory (default: runs/sitl-DATE-TIME)")
+    add_backend_arg(p)
     add_scenario_args(p)
     p.set_defaults(func=run)
 
@@ -66,6 +72,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         open_link(args.gcs).close()
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
+    check_backend(args.backend)
     scenario = scenario_from_args(args.task, args.overrides)
     try:
         check_latency(scenario.comm.latency_s, args.clock)
@@ -75,7 +82,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
-        summary_path=args.summary,
+        summary_path=args.summary, backend=args.backend,
     )
 
 

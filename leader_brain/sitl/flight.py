@@ -46,6 +46,8 @@ class FlightSpec:
     transit_log: bool = False
     episode: SitlEpisode | None = None
     """the episode of ``seed`` (``swarm_sitl.scenario.sitl_episode``), if already derived"""
+    backend: str = "kinematic"
+    """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
+        latency_s=sc.comm.latency_s, transit_log=spec.transit_log, backend=spec.backend,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

@@ -1,0 +1,51 @@
+"""The ``kinematic`` backend: the env's dynamics on one UAV, with the env's noise draws.
+
+The model is ``swarm_sitl.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
+steps; the initial state and the noise generator's state come with the run's episode, and by
+the env's RNG order contract (``swarm_sitl.scenario``) every vehicle draws the whole swarm's
+noise and keeps its own row, so vehicle i flies exactly the noise the env gives UAV i.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.config import Scenario
+from swarm_sitl.dynamics import ModelParams, draw_noise, step
+from swarm_sitl.scenario import SitlEpisode, noise_generator
+
+
+class KinematicBackend:
+    """One UAV's true state, stepped by the env's dynamics with the env's noise draws."""
+
+    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int) -> None:
+        self.node = node
+        self.rng = noise_generator(episode)
+        setup = episode.setup
+        self.noise = setup.noise
+        self.dtype = np.dtype(sc.model.dtype)
+        self.params = ModelParams.from_config(sc.model)
+        self.state = setup.state[:, node:node + 1].copy()  # (1, 1, 6)
+        self._eta = np.zeros((1, 1, 4), dtype=self.dtype)
+
+    @property
+    def truth(self) -> np.ndarray:
+        """The state ``(6,)``."""
+        state: np.ndarray = self.state[0, 0]
+        return state
+
+    def draw(self) -> None:
+        """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
+        self._eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)[:, self.node:
+                                                                           self.node + 1]
+
+    def advance(self, command: tuple[float, float], params: ModelParams) -> None:
+        """Step the model under ``command`` (a_v, alpha_phi) with the current noise."""
+        act = np.asarray(command, dtype=self.dtype).reshape(1, 1, 2)
+        self.state = step(self.state, act, self._eta, params)
+
+
+def create(sc: Scenario, episode: SitlEpisode, node: int) -> KinematicBackend:
+    """The kinematic backend of UAV ``node``."""
+    return KinematicBackend(sc, episode, node)
