@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from swarm_sitl.backends import BACKENDS, make_backend
+from follower_firmware.swarm import wrap_angle
+from leader_brain.sitl.flight import FlightSpec, fly
+from swarm_sitl.backends import BACKENDS, BackendError, make_backend
 from swarm_sitl.config import load_scenario
 from swarm_sitl.dynamics import draw_noise, step
 from swarm_sitl.scenario import noise_generator, sitl_episode
@@ -32,3 +37,58 @@ def test_unknown_backend_is_refused() -> None:
     with pytest.raises(ValueError, match="backend must be one of"):
         make_backend("xplane", sc, sitl_episode(sc, 0), 0)
     assert BACKENDS == ("kinematic", "jsbsim")
+
+
+def test_jsbsim_starts_airborne_where_the_episode_starts_and_holds_level_flight() -> None:
+    pytest.importorskip("jsbsim")
+    sc = load_scenario("keep")
+    episode = sitl_episode(sc, 1)
+    backend = make_backend("jsbsim", sc, episode, 3)
+    start = episode.setup.state[0, 3]
+    assert np.allclose(backend.truth[:5], start[:5], atol=1e-6)
+    for _ in range(20):  # 10 s, no trimmer: the loops fly the untrimmed start
+        backend.draw()
+        backend.advance((0.0, 0.0), backend.params)
+    alt_m = backend.fdm["position/h-sl-ft"] * 0.3048
+    assert abs(alt_m - backend.alt_ref_m) < 3.0
+    assert abs(backend.truth[4] - 15.0) < 0.5
+    assert abs(backend.truth[3]) < 0.02
+    assert abs(wrap_angle(backend.truth[2] - start[2])) < 0.02
+
+
+def test_jsbsim_divergence_ends_with_a_reason(monkeypatch) -> None:
+    pytest.importorskip("jsbsim")
+    from follower_firmware.surfaces import AirState, Surfaces
+    from swarm_sitl.backends.jsbsim_fdm import FdmConfig, divergence
+
+    sc = load_scenario("keep")
+    backend = make_backend("jsbsim", sc, sitl_episode(sc, 0), 0)
+    monkeypatch.setattr(backend.loops, "step", lambda *a: Surfaces(1.0, 0.0, 0.0, 0.5))
+    with pytest.raises(BackendError, match=r"JSBSim FDM diverged at t=.*: bank"):
+        for _ in range(20):
+            backend.advance((0.0, 0.0), backend.params)
+    air = AirState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float("nan"), 684.0, 0.0)
+    assert divergence(air, np.zeros(6), 684.0, FdmConfig()) == "NaN in the FDM state"
+
+
+def test_sitl_backend_jsbsim_without_jsbsim_names_the_extra(tmp_path) -> None:
+    code = ("import sys\nsys.modules['jsbsim'] = None\nfrom leader_brain.cli import main\n"
+            f"sys.exit(main(['sitl', '--backend', 'jsbsim', '--log-dir', "
+            f"{str(tmp_path / 'r')!r}]))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "swarm sitl: error: this command needs the [jsbsim] extra (jsbsim is not installed): "
+        "pip install 'swarm-sitl[jsbsim]'"]
+
+
+def test_lockstep_jsbsim_flight_of_the_slot_controller(tmp_path) -> None:
+    pytest.importorskip("jsbsim")
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=0, controller="slot",
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path, backend="jsbsim")
+    flight = fly(spec)
+    assert flight.result.ok, flight.result.message
+    assert flight.summary is not None
+    assert flight.summary["outcome"] == "success"
+    assert flight.summary["collisions"] == 0

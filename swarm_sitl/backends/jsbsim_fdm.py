@@ -1,0 +1,181 @@
+"""The ``jsbsim`` backend: one JSBSim ``FGFDMExec`` flying the ``x8`` airframe.
+
+Airborne start, no trimmer: the FDM is initialised at the episode's position, heading, bank
+and airspeed, ``alt_rel_m`` above home, with the x8's cruise angle of attack as pitch
+(level flight), and the firmware's surface loops (``follower_firmware.surfaces``) fly it from
+the first step; the throttle is ramped from 0 to full authority over ``spinup_s`` so an
+untrimmed start does not kick. The scenario's mean wind enters the JSBSim atmosphere; its
+noise (sigma) does not, as a real airframe has its own disturbances.
+
+The planar state handed to the firmware and the judge is read from JSBSim: x, y from the
+FDM's geodetic position through the same flat-earth ``Home`` mapping the telemetry uses,
+heading (counter-clockwise from east), bank, true airspeed and roll-angle rate. After each
+step the state is checked; NaN, an attitude, airspeed or altitude out of
+:class:`FdmLimits`, raises :class:`~swarm_sitl.backends.BackendError` with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+
+from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.surfaces import AirState, Limits, Reference, SurfaceGains, SurfaceLoops
+from follower_firmware.swarm import wrap_angle
+from swarm_sitl.backends import BackendError
+from swarm_sitl.config import Scenario
+from swarm_sitl.dynamics import ModelParams
+from swarm_sitl.scenario import SitlEpisode
+
+AIRCRAFT_ROOT = Path(__file__).resolve().parent
+"""JSBSim root: holds ``aircraft/<name>/<name>.xml``"""
+FT_M = 0.3048
+
+
+@dataclass(frozen=True)
+class FdmConfig:
+    """How the backend runs JSBSim, and when it gives up."""
+
+    aircraft: str = "x8"
+    rate_hz: float = 120.0
+    cruise_alpha_rad: float = 0.058
+    """the x8's angle of attack in level flight at 15 m/s (tools/x8_envelope.py)"""
+    spinup_s: float = 2.0
+    alt_rel_m: float = FirmwareParams().alt_rel_m
+    max_bank_rad: float = math.radians(80.0)
+    max_pitch_rad: float = math.radians(60.0)
+    min_airspeed_mps: float = 6.0
+    max_airspeed_mps: float = 40.0
+    max_alt_error_m: float = 60.0
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "spinup_s", "alt_rel_m", "max_bank_rad", "max_pitch_rad",
+                     "min_airspeed_mps", "max_alt_error_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"fdm {name} must be finite and > 0, got {value}")
+        if self.max_airspeed_mps <= self.min_airspeed_mps:
+            raise ValueError("fdm max_airspeed_mps must exceed min_airspeed_mps")
+
+
+def new_fdm(aircraft: str, rate_hz: float) -> jsbsim.FGFDMExec:
+    """A quiet FGFDMExec with ``aircraft`` loaded from the project's aircraft folder."""
+    fdm = jsbsim.FGFDMExec(str(AIRCRAFT_ROOT), None)
+    fdm.set_debug_level(0)
+    if not fdm.load_model(aircraft):
+        raise BackendError(f"JSBSim could not load aircraft {aircraft!r} from {AIRCRAFT_ROOT}")
+    fdm.set_dt(1.0 / rate_hz)
+    return fdm
+
+
+def place(fdm: jsbsim.FGFDMExec, home: Home, state: np.ndarray, alt_m: float,
+          alpha_rad: float, wind_xy_mps: tuple[float, float]) -> None:
+    """Initial conditions from a planar state ``(x, y, psi, phi, v, w)``, then ``run_ic``."""
+    lat, lon = home.to_geodetic(float(state[0]), float(state[1]))
+    fdm["ic/lat-geod-deg"] = lat
+    fdm["ic/long-gc-deg"] = lon
+    fdm["ic/h-sl-ft"] = alt_m / FT_M
+    fdm["ic/psi-true-rad"] = (math.pi / 2 - float(state[2])) % (2 * math.pi)
+    fdm["ic/phi-rad"] = float(state[3])
+    fdm["ic/alpha-rad"] = alpha_rad
+    fdm["ic/gamma-rad"] = 0.0
+    fdm["ic/vt-fps"] = float(state[4]) / FT_M
+    fdm["atmosphere/wind-east-fps"] = wind_xy_mps[0] / FT_M
+    fdm["atmosphere/wind-north-fps"] = wind_xy_mps[1] / FT_M
+    fdm.run_ic()
+
+
+def air_state(fdm: jsbsim.FGFDMExec) -> AirState:
+    """What the surface loops measure, read from the FDM."""
+    return AirState(
+        phi_rad=fdm["attitude/phi-rad"], theta_rad=fdm["attitude/theta-rad"],
+        phidot_radps=fdm["velocities/phidot-rad_sec"], q_radps=fdm["velocities/q-rad_sec"],
+        r_radps=fdm["velocities/r-rad_sec"], beta_rad=fdm["aero/beta-rad"],
+        airspeed_mps=fdm["velocities/vt-fps"] * FT_M, alt_m=fdm["position/h-sl-ft"] * FT_M,
+        climb_mps=fdm["velocities/h-dot-fps"] * FT_M)
+
+
+def planar_state(fdm: jsbsim.FGFDMExec, home: Home) -> np.ndarray:
+    """The FDM as the swarm's planar state ``(x, y, psi, phi, v, w)``."""
+    x, y = home.to_local(fdm["position/lat-geod-deg"], fdm["position/long-gc-deg"])
+    return np.array([x, y, wrap_angle(math.pi / 2 - fdm["attitude/psi-rad"]),
+                     fdm["attitude/phi-rad"], fdm["velocities/vt-fps"] * FT_M,
+                     fdm["velocities/phidot-rad_sec"]])
+
+
+def divergence(air: AirState, state: np.ndarray, alt_ref_m: float,
+               cfg: FdmConfig) -> str | None:
+    """Why the FDM can no longer be trusted, or None."""
+    if not (np.isfinite(state).all() and all(math.isfinite(v) for v in air)):
+        return "NaN in the FDM state"
+    if abs(air.phi_rad) > cfg.max_bank_rad:
+        return (f"bank {math.degrees(air.phi_rad):.0f} deg beyond "
+                f"±{math.degrees(cfg.max_bank_rad):.0f}")
+    if abs(air.theta_rad) > cfg.max_pitch_rad:
+        return (f"pitch {math.degrees(air.theta_rad):.0f} deg beyond "
+                f"±{math.degrees(cfg.max_pitch_rad):.0f}")
+    if not cfg.min_airspeed_mps <= air.airspeed_mps <= cfg.max_airspeed_mps:
+        return (f"airspeed {air.airspeed_mps:.1f} m/s outside [{cfg.min_airspeed_mps:g}, "
+                f"{cfg.max_airspeed_mps:g}]")
+    if abs(air.alt_m - alt_ref_m) > cfg.max_alt_error_m:
+        return f"altitude {air.alt_m - alt_ref_m:+.0f} m off the hold altitude"
+    return None
+
+
+class JsbsimBackend:
+    """One UAV as a JSBSim FDM behind the firmware's surface loops."""
+
+    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int,
+                 cfg: FdmConfig | None = None, gains: SurfaceGains | None = None,
+                 home: Home | None = None) -> None:
+        self.cfg = cfg = cfg if cfg is not None else FdmConfig()
+        self.home = home = home if home is not None else Home()
+        gains = gains if gains is not None else SurfaceGains()
+        self.params = ModelParams.from_config(sc.model)
+        p = self.params
+        self.fdm = new_fdm(cfg.aircraft, cfg.rate_hz)
+        self.dt_s = 1.0 / cfg.rate_hz
+        self.alt_ref_m = home.alt_m + cfg.alt_rel_m
+        start = episode.setup.state[0, node]
+        noise = episode.setup.noise
+        wind = (float(noise.mean_x_mps[0]), float(noise.mean_y_mps[0]))
+        place(self.fdm, home, start, self.alt_ref_m, cfg.cruise_alpha_rad, wind)
+        limits = Limits(p.v_min_mps, p.v_max_mps, p.phi_max_rad, p.w_max_radps)
+        self.loops = SurfaceLoops(gains, limits, Reference(float(start[4]), float(start[5])),
+                                  self.alt_ref_m)
+        self.time_s = 0.0
+        self._truth = planar_state(self.fdm, home)
+
+    @property
+    def truth(self) -> np.ndarray:
+        """The planar state ``(6,)`` read from the FDM after the last step."""
+        return self._truth
+
+    def draw(self) -> None:
+        """Nothing to draw: the FDM has no injected noise (see the module doc)."""
+
+    def advance(self, command: tuple[float, float], params: ModelParams) -> None:
+        """Fly ``params.dt_s`` of FDM time under ``command``; BackendError on divergence."""
+        for _ in range(max(1, round(params.dt_s * self.cfg.rate_hz))):
+            air = air_state(self.fdm)
+            s = self.loops.step(command, air, self.dt_s)
+            authority = min(1.0, self.time_s / self.cfg.spinup_s)
+            self.fdm["fcs/aileron-cmd-norm"] = s.aileron
+            self.fdm["fcs/elevator-cmd-norm"] = s.elevator
+            self.fdm["fcs/rudder-cmd-norm"] = s.rudder
+            self.fdm["fcs/motor-cmd-norm"] = min(s.throttle, authority)
+            self.fdm.run()
+            self.time_s += self.dt_s
+        self._truth = planar_state(self.fdm, self.home)
+        why = divergence(air_state(self.fdm), self._truth, self.alt_ref_m, self.cfg)
+        if why is not None:
+            raise BackendError(f"JSBSim FDM diverged at t={self.time_s:.2f} s: {why}")
+
+
+def create(sc: Scenario, episode: SitlEpisode, node: int) -> JsbsimBackend:
+    """The jsbsim backend of UAV ``node``."""
+    return JsbsimBackend(sc, episode, node)
