@@ -12,7 +12,7 @@ its integrator:
 * commanded acceleration and airspeed -> throttle: trim plus feed-forward of the commanded
   acceleration plus PI on the airspeed error;
 * altitude hold -> elevator: altitude error and climb rate to a pitch target (PI-D), pitch
-  error and pitch rate to elevator;
+  error (PI) and pitch rate to elevator;
 * turn coordination -> rudder: sideslip and the yaw rate a coordinated turn does not need.
 
 Surface commands are normalised to [-1, 1] (throttle [0, 1]); positive aileron rolls right,
@@ -42,17 +42,19 @@ class SurfaceGains:
     throttle_trim: float = 0.2
     """throttle of level flight at ``ff_speed_mps``"""
     throttle_ff_per_mps2: float = 0.22
-    throttle_kp_per_mps: float = 0.15
-    throttle_ki_per_m: float = 0.08
-    pitch_kp_per_m: float = 0.04
+    throttle_kp_per_mps: float = 0.2
+    throttle_ki_per_m: float = 0.04
+    pitch_kp_per_m: float = 0.08
     """pitch target (rad) per metre of altitude error"""
     pitch_kd_per_mps: float = 0.06
     """pitch target (rad) per m/s of climb rate (damping)"""
-    pitch_ki_per_m_s: float = 0.01
+    pitch_ki_per_m_s: float = 0.004
     pitch_max_rad: float = 0.3
-    elevator_kp_per_rad: float = 2.5
+    elevator_kp_per_rad: float = 3.0
+    elevator_ki_per_rad_s: float = 2.0
+    """integral of pitch error: the elevator trim changes with airspeed and bank"""
     elevator_kd_per_radps: float = 0.4
-    rudder_k_per_rad: float = 2.0
+    rudder_k_per_rad: float = 6.0
     """rudder per rad of sideslip"""
     rudder_kr_per_radps: float = 0.5
     """rudder per rad/s of yaw rate beyond the coordinated turn's"""
@@ -117,6 +119,7 @@ class Integrators(NamedTuple):
     roll: float = 0.0
     speed: float = 0.0
     alt: float = 0.0
+    pitch: float = 0.0
 
 
 def _clip(value: float, lo: float, hi: float) -> float:
@@ -171,25 +174,30 @@ def throttle(speed_ref_mps: float, a_v_mps2: float, air: AirState, integ: float,
     return out, integ
 
 
-def elevator(alt_ref_m: float, air: AirState, integ: float, dt_s: float,
-             g: SurfaceGains) -> tuple[float, float]:
-    """Altitude hold -> elevator: (command, new integrator)."""
+def elevator(alt_ref_m: float, air: AirState, integ_alt: float, integ_pitch: float,
+             dt_s: float, g: SurfaceGains) -> tuple[float, float, float]:
+    """Altitude hold -> elevator: (command, new altitude and pitch integrators)."""
     err = alt_ref_m - air.alt_m
-    raw_pitch = g.pitch_kp_per_m * err - g.pitch_kd_per_mps * air.climb_mps + integ
+    raw_pitch = g.pitch_kp_per_m * err - g.pitch_kd_per_mps * air.climb_mps + integ_alt
     pitch = _clip(raw_pitch, -g.pitch_max_rad, g.pitch_max_rad)
     if pitch == raw_pitch:
-        integ += g.pitch_ki_per_m_s * err * dt_s
+        integ_alt += g.pitch_ki_per_m_s * err * dt_s
+    pitch_err = pitch - air.theta_rad
     # Nose-down elevator is positive: a pitch deficit needs negative elevator.
-    out = -(g.elevator_kp_per_rad * (pitch - air.theta_rad) - g.elevator_kd_per_radps
-            * air.q_radps)
-    return _clip(out, -1.0, 1.0), integ
+    raw = -(g.elevator_kp_per_rad * pitch_err + integ_pitch) + g.elevator_kd_per_radps \
+        * air.q_radps
+    out = _clip(raw, -1.0, 1.0)
+    if out == raw or pitch_err * (raw - out) > 0:
+        integ_pitch += g.elevator_ki_per_rad_s * pitch_err * dt_s
+    return out, integ_alt, integ_pitch
 
 
-def rudder(air: AirState, g: SurfaceGains) -> float:
-    """Turn coordination -> rudder: drive sideslip and the uncoordinated yaw rate to zero."""
+def rudder(beta_ref_rad: float, air: AirState, g: SurfaceGains) -> float:
+    """Turn coordination -> rudder: sideslip to ``beta_ref_rad`` (0: coordinated), and the
+    yaw rate a coordinated turn does not need to zero."""
     coordinated_r = G_MPS2 / max(air.airspeed_mps, 1.0) * math.sin(air.phi_rad)
-    out = g.rudder_k_per_rad * air.beta_rad - g.rudder_kr_per_radps * (air.r_radps
-                                                                       - coordinated_r)
+    out = g.rudder_k_per_rad * (air.beta_rad - beta_ref_rad) - g.rudder_kr_per_radps * (
+        air.r_radps - coordinated_r)
     return _clip(out, -1.0, 1.0)
 
 
@@ -202,6 +210,8 @@ class SurfaceLoops:
         self.limits = limits
         self.ref = ref
         self.alt_ref_m = alt_ref_m
+        self.beta_ref_rad = 0.0
+        """sideslip target: 0 in flight; a step of it tests the coordination loop"""
         self.integ = Integrators()
 
     def step(self, command: tuple[float, float], air: AirState, dt_s: float) -> Surfaces:
@@ -211,6 +221,7 @@ class SurfaceLoops:
         rate = roll_rate_target(self.ref, air.phi_rad, self.limits, g)
         ail, i_roll = aileron(rate, air, self.integ.roll, dt_s, g)
         thr, i_speed = throttle(self.ref.speed_mps, command[0], air, self.integ.speed, dt_s, g)
-        elev, i_alt = elevator(self.alt_ref_m, air, self.integ.alt, dt_s, g)
-        self.integ = Integrators(i_roll, i_speed, i_alt)
-        return Surfaces(ail, elev, rudder(air, g), thr)
+        elev, i_alt, i_pitch = elevator(self.alt_ref_m, air, self.integ.alt, self.integ.pitch,
+                                        dt_s, g)
+        self.integ = Integrators(i_roll, i_speed, i_alt, i_pitch)
+        return Surfaces(ail, elev, rudder(self.beta_ref_rad, air, g), thr)
