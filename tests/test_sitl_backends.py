@@ -92,3 +92,26 @@ def test_lockstep_jsbsim_flight_of_the_slot_controller(tmp_path) -> None:
     assert flight.summary is not None
     assert flight.summary["outcome"] == "success"
     assert flight.summary["collisions"] == 0
+
+
+def test_in_process_jsbsim_eval_flies_the_kinematic_cores_episodes(capsys) -> None:
+    pytest.importorskip("jsbsim")
+    import json
+
+    from leader_brain.cli import main
+    from leader_brain.learning.core import FormationCore
+    from leader_brain.learning.jsbsim_core import JsbsimCore
+
+    sc = load_scenario("keep")
+    kin, fdm = FormationCore(sc, 3), JsbsimCore(sc, 3, workers=2)
+    try:
+        kin.reset(seed=7)
+        fdm.reset(seed=7)
+        assert np.allclose(fdm.state[..., :5], kin.state[..., :5], atol=1e-6)
+    finally:
+        fdm.close()
+    assert main(["eval", "--controller", "slot", "--episodes", "2", "--backend", "jsbsim",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["backend"] == "jsbsim" and out["fdm_diverged"] == 0
+    assert out["success_rate"] == 1.0

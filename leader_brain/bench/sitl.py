@@ -34,9 +34,11 @@ import numpy as np
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.config import load_scenario
+from swarm_sitl.config import Scenario, load_scenario
 
 LOCKSTEP_TARGET_X = 50.0
+JSBSIM_TARGET_X = 30.0
+"""lockstep target with one JSBSim FDM per vehicle (issue 12)"""
 MEDIAN_TARGET_MS = 1.0
 P99_TARGET_MS = 5.0
 
@@ -131,26 +133,34 @@ def _stats(values_ms: list[float]) -> dict:
             "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max())}
 
 
+def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str,
+                     tmp: Path) -> list[dict]:
+    """Lockstep flights of seeds 0..seeds-1 on ``backend``: outcome, steps, speed."""
+    out = []
+    for seed in range(seeds):
+        started = time.monotonic()
+        flight = fly(FlightSpec(scenario=sc, seed=seed, controller=controller,
+                                gcs_url="udpout:127.0.0.1:9", backend=backend,
+                                log_dir=tmp / f"lockstep-{backend}{seed}"))
+        total = time.monotonic() - started
+        if not flight.result.ok or flight.summary is None:
+            raise RuntimeError(f"lockstep {backend} flight seed {seed} failed: "
+                               f"{flight.result.message}")
+        s = flight.summary
+        out.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
+                    "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
+                    "realtime_factor": s["realtime_factor"], "with_startup_s": total})
+    return out
+
+
 def run_bench_sitl(args: argparse.Namespace) -> dict:
     """Fly the benchmark flights and return every figure (see the module docstring)."""
     _check(args)
     sc = load_scenario("keep")
-    lockstep = []
     with tempfile.TemporaryDirectory(prefix="bench-sitl-") as tmp:
-        for seed in range(args.seeds):
-            started = time.monotonic()
-            flight = fly(FlightSpec(scenario=sc, seed=seed, controller=args.controller,
-                                    gcs_url="udpout:127.0.0.1:9",
-                                    log_dir=Path(tmp) / f"lockstep{seed}"))
-            total = time.monotonic() - started
-            if not flight.result.ok or flight.summary is None:
-                raise RuntimeError(f"lockstep flight seed {seed} failed: "
-                                   f"{flight.result.message}")
-            s = flight.summary
-            lockstep.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
-                             "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
-                             "realtime_factor": s["realtime_factor"],
-                             "with_startup_s": total})
+        lockstep = lockstep_flights(sc, args.seeds, args.controller, "kinematic", Path(tmp))
+        jsbsim = (lockstep_flights(sc, args.seeds, args.controller, "jsbsim", Path(tmp))
+                  if args.backend == "jsbsim" else None)
         rt_dir = Path(tmp) / "realtime"
         flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller,
                                 clock="realtime", speedup=args.rt_speedup,
@@ -163,7 +173,7 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
     floor = loopback_floor()
     factor = float(np.median([r["realtime_factor"] for r in lockstep]))
     one, relayed = _stats(transit["one_hop"]), _stats(transit["relayed"])
-    return {
+    result = {
         "scenario": "keep", "controller": args.controller, "uavs": 6,
         "lockstep": {"flights": lockstep, "median_realtime_factor": factor,
                      "target_x": LOCKSTEP_TARGET_X, "meets_target": factor >= LOCKSTEP_TARGET_X},
@@ -177,6 +187,12 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
                                 and st["p99_ms"] < P99_TARGET_MS for st in (one, relayed)),
         },
     }
+    if jsbsim is not None:
+        jfactor = float(np.median([r["realtime_factor"] for r in jsbsim]))
+        result["lockstep_jsbsim"] = {"flights": jsbsim, "median_realtime_factor": jfactor,
+                                     "target_x": JSBSIM_TARGET_X,
+                                     "meets_target": jfactor >= JSBSIM_TARGET_X}
+    return result
 
 
 def format_bench_sitl(result: dict) -> str:
@@ -187,6 +203,11 @@ def format_bench_sitl(result: dict) -> str:
         f"  lockstep realtime factor (median of {len(ls['flights'])} flights): "
         f"{ls['median_realtime_factor']:8.1f}x   target >= {ls['target_x']:g}x  "
         f"{'OK' if ls['meets_target'] else 'MISSED'}",
+        *([f"  lockstep, jsbsim backend (same flights):        "
+           f"{result['lockstep_jsbsim']['median_realtime_factor']:8.1f}x   target >= "
+           f"{result['lockstep_jsbsim']['target_x']:g}x  "
+           f"{'OK' if result['lockstep_jsbsim']['meets_target'] else 'MISSED'}"]
+          if "lockstep_jsbsim" in result else []),
         f"  in-process env, same flights:                  "
         f"{env['median_realtime_factor']:8.1f}x",
         f"  realtime setpoint transit (speedup {rt['speedup']:g}, no radio latency):",

@@ -12,7 +12,12 @@ import json
 from collections.abc import Callable
 from typing import Any
 
-from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.commands import (
+    add_backend_arg,
+    add_scenario_args,
+    check_backend,
+    scenario_from_args,
+)
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 
@@ -46,6 +51,7 @@ def _sitl_args(p: argparse.ArgumentParser) -> None:
                    help="simulation seconds of the realtime transit flight (default: 20)")
     p.add_argument("--rt-speedup", type=float, default=2.0,
                    help="speed-up of the realtime transit flight (default: 2)")
+    add_backend_arg(p)
 
 
 BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str, str, str | None]] = {
@@ -71,6 +77,8 @@ def _runner(name: str) -> Callable[[argparse.Namespace], int]:
     _, module, run_name, fmt_name = BENCHES[name]
 
     def run(args: argparse.Namespace) -> int:
+        if hasattr(args, "backend"):
+            check_backend(args.backend)
         mod = importlib.import_module(module)
         extra: tuple[Any, ...] = ()
         if hasattr(args, "overrides"):

@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from leader_brain.bridge import mission_from_scenario
-from leader_brain.commands import add_scenario_args, scenario_from_args
+from leader_brain.commands import (
+    add_backend_arg,
+    add_scenario_args,
+    check_backend,
+    scenario_from_args,
+)
 from leader_brain.errors import UserError
-from leader_brain.learning.core import scale_actions
+from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.observation import build_observation
@@ -32,6 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"evaluation seed (default {DEFAULT_EVAL_SEED})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, metavar="PNG", help="draw formation tracks to this file")
+    add_backend_arg(p)
     p.set_defaults(func=run)
 
 
@@ -73,6 +80,8 @@ def format_table(stats: dict, label: str) -> str:
          f"{stats['transmissions_per_step']:.2f}"),
         ("episode time", f"{stats['episode_time_s_mean']:.1f} s"),
         ("decision time", f"{stats['decision_time_us_mean']:.1f} us"),
+        ("backend", stats["backend"] + (f" ({stats['fdm_diverged']} FDMs diverged)"
+                                        if "fdm_diverged" in stats else "")),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join([label] + [f"  {k:<{width}}  {v}" for k, v in rows])
@@ -82,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate and print the statistics."""
     if args.episodes < 1:
         raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    check_backend(args.backend)
     scenario = scenario_from_args(args.task, args.overrides)
     if args.plot is not None:  # before the episodes, so a missing matplotlib fails at once
         from leader_brain.learning.plots import plot_tracks
@@ -89,8 +99,13 @@ def run(args: argparse.Namespace) -> int:
         act, label = policy_act_fn(args.policy)
     else:
         act, label = controller_act_fn(args.controller or "slot", scenario)
+    make_core: Callable[[Scenario, int], FormationCore] = FormationCore
+    if args.backend == "jsbsim":
+        from leader_brain.learning.jsbsim_core import JsbsimCore
+
+        make_core = JsbsimCore
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
-                               record_tracks=args.plot is not None)
+                               record_tracks=args.plot is not None, make_core=make_core)
     if args.plot is not None:
         plot_tracks(res.tracks, res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")

@@ -9,7 +9,7 @@ RNG order follows ``swarm_sitl.scenario`` so the SITL can replay the same flight
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -92,6 +92,17 @@ class FormationCore:
         self.downlink[idx] = self._tables.delivered[code]
         self._dist[idx] = rules.target_distance(setup.state[..., :2], setup.target)
 
+    def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        """The physics of one decision step: the kinematic model (subclasses fly others)."""
+        return step(self.state, action, eta, self.params)
+
+    def backend_stats(self) -> dict[str, Any]:
+        """What the physics reports beside the episode statistics."""
+        return {"backend": "kinematic"}
+
+    def close(self) -> None:
+        """Release what the physics holds (nothing here)."""
+
     def view(self) -> LeaderView:
         """What the leader knows now."""
         heading = self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
@@ -109,7 +120,7 @@ class FormationCore:
         sc = self.scenario
         eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)
         act = np.where(self.downlink[..., None], action, 0.0)
-        self.state = step(self.state, act, eta, self.params)
+        self.state = self.advance(act, eta)
         self.steps += 1
 
         pos = self.state[..., :2]

@@ -36,11 +36,25 @@ class EvalResult(NamedTuple):
 
 
 def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
-             record_tracks: bool = False) -> EvalResult:
-    """Run ``episodes`` episodes and summarize them (keys documented in the README)."""
+             record_tracks: bool = False,
+             make_core: Callable[[Scenario, int], FormationCore] = FormationCore) -> EvalResult:
+    """Run ``episodes`` episodes and summarize them (keys documented in the README).
+
+    ``make_core`` builds the batched core: the kinematic one, or another physics over the
+    same episodes (``leader_brain.learning.jsbsim_core``).
+    """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    core = FormationCore(scenario, episodes)
+    core = make_core(scenario, episodes)
+    try:
+        return _run(act, core, scenario, seed, record_tracks)
+    finally:
+        core.close()
+
+
+def _run(act: ActFn, core: FormationCore, scenario: Scenario, seed: int,
+         record_tracks: bool) -> EvalResult:
+    episodes = core.num_envs
     core.reset(seed=seed)
     n = episodes
     done = np.zeros(n, dtype=bool)
@@ -87,6 +101,7 @@ def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
         "episode_time_s_mean": float(length.mean() * scenario.model.dt_s),
         "decision_time_us_mean": 1e6 * decide_s / max(decisions, 1) / n,
         "comm_variant": scenario.comm.variant,
+        **core.backend_stats(),
     }
     return EvalResult(stats, outcome, ret, np.stack(tracks) if tracks is not None else None,
                       length, core.target.copy(), core.obstacle.copy())

@@ -36,11 +36,9 @@ class StepMetrics(NamedTuple):
 def solo(speed_mps: float = 15.0, gains: SurfaceGains | None = None) -> JsbsimBackend:
     """One x8 at the keep scenario's leader start (seed 0), wings level at ``speed_mps``."""
     sc = load_scenario("keep")
-    episode = sitl_episode(sc, 0)
-    state = episode.setup.state.copy()
-    state[0, 0, 4] = speed_mps
-    episode = episode._replace(setup=episode.setup._replace(state=state))
-    return JsbsimBackend(sc, episode, 0, gains=gains)
+    start = sitl_episode(sc, 0).setup.state[0, 0].copy()
+    start[4] = speed_mps
+    return JsbsimBackend(sc, start, (0.0, 0.0), gains=gains)
 
 
 def record(backend: JsbsimBackend, seconds: float, command: tuple[float, float] = (0.0, 0.0),

@@ -127,9 +127,10 @@ def divergence(air: AirState, state: np.ndarray, alt_ref_m: float,
 
 
 class JsbsimBackend:
-    """One UAV as a JSBSim FDM behind the firmware's surface loops."""
+    """One UAV as a JSBSim FDM behind the firmware's surface loops, from ``start``
+    ``(x, y, psi, phi, v, w)`` in a steady wind."""
 
-    def __init__(self, sc: Scenario, episode: SitlEpisode, node: int,
+    def __init__(self, sc: Scenario, start: np.ndarray, wind_xy_mps: tuple[float, float],
                  cfg: FdmConfig | None = None, gains: SurfaceGains | None = None,
                  home: Home | None = None) -> None:
         self.cfg = cfg = cfg if cfg is not None else FdmConfig()
@@ -140,10 +141,7 @@ class JsbsimBackend:
         self.fdm = new_fdm(cfg.aircraft, cfg.rate_hz)
         self.dt_s = 1.0 / cfg.rate_hz
         self.alt_ref_m = home.alt_m + cfg.alt_rel_m
-        start = episode.setup.state[0, node]
-        noise = episode.setup.noise
-        wind = (float(noise.mean_x_mps[0]), float(noise.mean_y_mps[0]))
-        place(self.fdm, home, start, self.alt_ref_m, cfg.cruise_alpha_rad, wind)
+        place(self.fdm, home, start, self.alt_ref_m, cfg.cruise_alpha_rad, wind_xy_mps)
         limits = Limits(p.v_min_mps, p.v_max_mps, p.phi_max_rad, p.w_max_radps)
         self.loops = SurfaceLoops(gains, limits, Reference(float(start[4]), float(start[5])),
                                   self.alt_ref_m)
@@ -177,5 +175,7 @@ class JsbsimBackend:
 
 
 def create(sc: Scenario, episode: SitlEpisode, node: int) -> JsbsimBackend:
-    """The jsbsim backend of UAV ``node``."""
-    return JsbsimBackend(sc, episode, node)
+    """The jsbsim backend of UAV ``node``: its start state and the episode's mean wind."""
+    noise = episode.setup.noise
+    wind = (float(noise.mean_x_mps[0]), float(noise.mean_y_mps[0]))
+    return JsbsimBackend(sc, episode.setup.state[0, node], wind)

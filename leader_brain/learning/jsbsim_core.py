@@ -1,0 +1,128 @@
+"""The formation core over JSBSim: the same episodes, observation and rules, six FDMs each.
+
+:class:`JsbsimCore` is :class:`~leader_brain.learning.core.FormationCore` with its physics
+replaced: every UAV of every episode is a ``swarm_sitl.backends.jsbsim_fdm.JsbsimBackend``
+(the x8 behind the firmware's surface loops), started airborne at the episode's state in its
+mean wind. The noise the core draws keeps the RNG order but is not applied (as in SITL). The
+FDMs live in worker processes, episodes dealt round-robin, so evaluation uses every core;
+an FDM that diverges freezes its UAV where it was and is counted in ``fdm_diverged``, and
+the FDMs of an episode that has ended wait for its reset (nobody reads them).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from leader_brain.learning.core import FormationCore, StepResult
+from swarm_sitl.backends import BackendError
+from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
+
+REPLY_TIMEOUT_S = 600.0
+"""wall seconds a worker may take for one decision step of its episodes"""
+
+
+def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
+    """Serve ``start`` and ``step`` requests for a set of episodes until ``stop``."""
+    from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend
+
+    sc = scenario_from_dict(scenario)
+    fdms: dict[int, list[JsbsimBackend]] = {}
+    truth: dict[int, np.ndarray] = {}
+    diverged: set[int] = set()
+    while True:
+        kind, payload = conn.recv()
+        if kind == "stop":
+            return
+        if kind == "start":
+            for env, state, wind in payload:
+                fdms[env] = [JsbsimBackend(sc, row, wind) for row in state]
+                truth[env] = np.stack([b.truth for b in fdms[env]])
+                diverged.discard(env)
+        elif kind == "step":
+            params = next(iter(fdms.values()))[0].params
+            for env, action in payload:
+                if env in diverged:
+                    continue
+                try:
+                    for b, command in zip(fdms[env], action, strict=True):
+                        b.advance((float(command[0]), float(command[1])), params)
+                except BackendError:
+                    diverged.add(env)
+                    continue
+                truth[env] = np.stack([b.truth for b in fdms[env]])
+        conn.send((truth, sorted(diverged)))
+
+
+class JsbsimCore(FormationCore):
+    """``num_envs`` formation episodes, each UAV a JSBSim FDM."""
+
+    def __init__(self, scenario: Scenario, num_envs: int, workers: int | None = None) -> None:
+        super().__init__(scenario, num_envs)
+        n_workers = max(1, min(workers or mp.cpu_count(), num_envs))
+        self._conns: list[Connection] = []
+        self._procs: list[mp.process.BaseProcess] = []
+        ctx = mp.get_context("fork")
+        for _ in range(n_workers):
+            mine, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(theirs, scenario_to_dict(scenario)),
+                               daemon=True)
+            proc.start()
+            self._conns.append(mine)
+            self._procs.append(proc)
+        self.diverged = np.zeros(num_envs, dtype=bool)
+        self.ended = np.zeros(num_envs, dtype=bool)
+        """episodes over (terminated or truncated) until their reset: their FDMs wait"""
+
+    def _ask(self, kind: str, per_env: list[tuple[Any, ...]]) -> None:
+        """Deal per-env requests to the workers and take their states back."""
+        w = len(self._conns)
+        for i, conn in enumerate(self._conns):
+            conn.send((kind, [item for item in per_env if item[0] % w == i]))
+        for conn in self._conns:
+            if not conn.poll(REPLY_TIMEOUT_S):
+                raise RuntimeError(f"a JSBSim worker did not answer within {REPLY_TIMEOUT_S} s")
+            truth, diverged = conn.recv()
+            for env, state in truth.items():
+                self.state[env] = state
+            self.diverged[diverged] = True
+
+    def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
+        """New episodes as the kinematic core draws them, then their FDMs started there."""
+        super().reset(seed, mask)
+        idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        self.diverged[idx] = False
+        self.ended[idx] = False
+        self._ask("start", [(int(e), self.state[e].copy(),
+                             (float(self.noise.mean_x_mps[e]), float(self.noise.mean_y_mps[e])))
+                            for e in idx])
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """One decision step; an episode that ends here stops flying until its reset."""
+        res = super().step(action)
+        self.ended |= res.terminated | res.truncated
+        return res
+
+    def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        """Fly the FDMs of running episodes one decision step (``eta`` unused, see the
+        module doc)."""
+        self._ask("step", [(e, action[e]) for e in np.flatnonzero(~self.ended)])
+        return self.state.copy()
+
+    def backend_stats(self) -> dict[str, Any]:
+        """The backend and how many episodes had an FDM diverge."""
+        return {"backend": "jsbsim", "fdm_diverged": int(self.diverged.sum())}
+
+    def close(self) -> None:
+        """Stop the workers."""
+        for conn in self._conns:
+            conn.send(("stop", None))
+        for proc in self._procs:
+            proc.join(10.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(10.0)
+        self._conns, self._procs = [], []
