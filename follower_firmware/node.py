@@ -169,8 +169,10 @@ class FirmwareNode:
                 self._gcs_in(msg, now_s)
 
     # ---------------------------------------------------------------- outputs
-    def update(self, now_s: float, state: np.ndarray) -> NodeOutput:
-        """Advance to ``now_s`` with the vehicle's true ``state`` (6,); see the module doc."""
+    def update(self, now_s: float, state: np.ndarray,
+               air: telemetry.AirData | None = None) -> NodeOutput:
+        """Advance to ``now_s`` with the vehicle's true ``state`` (6,) and, from an airframe
+        simulation, its ``air`` data for telemetry; see the module doc."""
         if not now_s >= 0:
             raise ValueError(f"simulation time must be >= 0, got {now_s}")
         p = self.params
@@ -183,11 +185,12 @@ class FirmwareNode:
         if self._sched["hb"].due(now_s, HEARTBEAT_PERIOD_S):
             self._to_gcs(telemetry.heartbeat(self.mode))
         if self._sched["fast"].due(now_s, 1.0 / p.telem_hz if p.telem_hz else 0.0):
-            for msg in telemetry.fast_telemetry(now_s, state, self._command, p, self.home):
+            for msg in telemetry.fast_telemetry(now_s, state, self._command, p, self.home,
+                                                air):
                 self._to_gcs(msg)
         if self._sched["slow"].due(now_s, 1.0 / p.status_hz if p.status_hz else 0.0):
             for msg in telemetry.slow_telemetry(now_s, state, self.counters, p, self.home,
-                                                 self.protocol.hop):
+                                                 self.protocol.hop, air):
                 self._to_gcs(msg)
         if self._sched["uplink"].due(now_s, p.uplink_period_s):
             self._send_own_state(now_s, state)

@@ -15,6 +15,9 @@ Field mapping (world x east, y north, math heading psi counter-clockwise from ea
 * ATTITUDE: roll = phi, pitch 0, yaw = wrap(pi/2 - psi), rollspeed = w.
 * VFR_HUD: air/ground speed = v, heading in degrees, throttle = the thrust mapping of the
   commanded a_v in percent.
+* An airframe simulation (the jsbsim backend) hands :class:`AirData` instead: altitude,
+  vertical speed and climb, pitch and its rate, yaw rate, ground speed and velocity, and
+  throttle are then the airframe's (roll, heading, airspeed, position come from its state).
 * SYS_STATUS: drop_rate_comm = bad / (good + bad) frames received, in c%; errors_comm = bad
   packets (all kinds, see :class:`NodeCounters`); errors_count1 = packets dropped (valid but
   not deliverable: no route, wrong system id, loop, unexpected type); errors_count2 =
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -126,30 +130,58 @@ def statustext(text: str, severity: int) -> mavlink.MAVLink_message:
                                               text=text.encode("ascii", "replace")[:50])
 
 
+class AirData(NamedTuple):
+    """What an airframe simulation (JSBSim) computes beyond the planar state, for telemetry."""
+
+    alt_msl_m: float
+    pitch_rad: float
+    pitchspeed_radps: float
+    yawspeed_radps: float
+    """NED yaw (heading) rate"""
+    climb_mps: float
+    groundspeed_mps: float
+    v_north_mps: float
+    v_east_mps: float
+    throttle: float
+    """motor command in [0, 1]"""
+
+
+def planar_air_data(state: np.ndarray, command: tuple[float, float], params: FirmwareParams,
+                    home: Home) -> AirData:
+    """The AirData the planar model implies: level at ``ALT_REL_M``, no wind, the thrust
+    mapping of the commanded a_v."""
+    psi, phi, v = float(state[2]), float(state[3]), float(state[4])
+    return AirData(home.alt_m + params.alt_rel_m, 0.0, 0.0, yaw_rate_ned_radps(v, phi), 0.0, v,
+                   v * math.sin(psi), v * math.cos(psi), thrust_of(command[0], params))
+
+
 def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float],
-                   params: FirmwareParams, home: Home) -> list[mavlink.MAVLink_message]:
-    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD."""
+                   params: FirmwareParams, home: Home,
+                   air: AirData | None = None) -> list[mavlink.MAVLink_message]:
+    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD; ``air`` from the airframe if it has one."""
     x, y, psi, phi, v, w = (float(s) for s in state)
+    a = air if air is not None else planar_air_data(state, command, params, home)
     lat, lon = home.to_geodetic(x, y)
-    alt_m = home.alt_m + params.alt_rel_m
     hdg = _heading_cdeg(psi)
     return [
         mavlink.MAVLink_global_position_int_message(
             time_boot_ms=_ms(now_s), lat=round(lat * 1e7), lon=round(lon * 1e7),
-            alt=round(alt_m * 1000), relative_alt=round(params.alt_rel_m * 1000),
-            vx=round(v * math.sin(psi) * 100), vy=round(v * math.cos(psi) * 100), vz=0,
-            hdg=hdg),
+            alt=round(a.alt_msl_m * 1000), relative_alt=round((a.alt_msl_m - home.alt_m) * 1000),
+            vx=round(a.v_north_mps * 100), vy=round(a.v_east_mps * 100),
+            vz=round(-a.climb_mps * 100), hdg=hdg),
         mavlink.MAVLink_attitude_message(
-            time_boot_ms=_ms(now_s), roll=phi, pitch=0.0, yaw=wrap_angle(math.pi / 2 - psi),
-            rollspeed=w, pitchspeed=0.0, yawspeed=yaw_rate_ned_radps(v, phi)),
+            time_boot_ms=_ms(now_s), roll=phi, pitch=a.pitch_rad,
+            yaw=wrap_angle(math.pi / 2 - psi), rollspeed=w, pitchspeed=a.pitchspeed_radps,
+            yawspeed=a.yawspeed_radps),
         mavlink.MAVLink_vfr_hud_message(
-            airspeed=v, groundspeed=v, heading=hdg // 100,
-            throttle=round(100 * thrust_of(command[0], params)), alt=alt_m, climb=0.0),
+            airspeed=v, groundspeed=a.groundspeed_mps, heading=hdg // 100,
+            throttle=round(100 * a.throttle), alt=a.alt_msl_m, climb=a.climb_mps),
     ]
 
 
 def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
-                   params: FirmwareParams, home: Home, hop: int) -> list[mavlink.MAVLink_message]:
+                   params: FirmwareParams, home: Home, hop: int,
+                   air: AirData | None = None) -> list[mavlink.MAVLink_message]:
     """SYS_STATUS, GPS_RAW_INT and the protocol hop count as NAMED_VALUE_INT "HOP"."""
     good, bad = counters.packets_ok, counters.bad_packets
     drop_cpct = round(10000 * bad / (good + bad)) if good + bad else 0
@@ -167,7 +199,8 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
         mavlink.MAVLink_gps_raw_int_message(
             time_usec=round(now_s * 1e6), fix_type=mavlink.GPS_FIX_TYPE_3D_FIX,
             lat=round(lat * 1e7), lon=round(lon * 1e7),
-            alt=round((home.alt_m + params.alt_rel_m) * 1000), eph=100, epv=100,
+            alt=round((air.alt_msl_m if air is not None else home.alt_m + params.alt_rel_m)
+                      * 1000), eph=100, epv=100,
             vel=round(v * 100), cog=_heading_cdeg(psi), satellites_visible=12),
         mavlink.MAVLink_named_value_int_message(time_boot_ms=_ms(now_s), name=b"HOP",
                                                 value=int(hop)),

@@ -155,6 +155,10 @@ class Vehicle:
             self.to_companion.extend(self.fw.take_uplink())
         return [pack_air(p) for p in out.air]
 
+    def update(self, now_s: float) -> list[bytes]:
+        """The firmware's periodic work on the vehicle's state now; the air packets to send."""
+        return self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
+
     def own_state_frame(self, now_s: float) -> bytes:
         """Our ODOMETRY for the companion."""
         return self.codec.encode(state_message(self.model.truth, now_s,
@@ -253,7 +257,7 @@ class Vehicle:
             else:
                 msg = None
                 continue
-            air = self.handle(self.fw.update(msg.now_s, self.model.truth), msg.now_s)
+            air = self.update(msg.now_s)
             self.sock.sendto(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air),
                              self.radio_addr)
             msg = None
@@ -311,7 +315,7 @@ class Vehicle:
                     self.model.draw()
                 self.model.advance(self.command, fine)
             now_s = tick * fine.dt_s
-            self._transmit(self.handle(self.fw.update(now_s, self.model.truth), now_s))
+            self._transmit(self.update(now_s))
             self.sock.sendto(wire.truth_msg(self.node_index, now_s, self.model.truth),
                              self.radio_addr)
             if self.companion is not None:

@@ -115,3 +115,24 @@ def test_in_process_jsbsim_eval_flies_the_kinematic_cores_episodes(capsys) -> No
     out = json.loads(capsys.readouterr().out)
     assert out["backend"] == "jsbsim" and out["fdm_diverged"] == 0
     assert out["success_rate"] == 1.0
+
+
+def test_telemetry_carries_the_airframes_altitude_pitch_and_climb() -> None:
+    from follower_firmware.params import FirmwareParams, Home
+    from follower_firmware.telemetry import AirData, fast_telemetry
+
+    state = np.array([10.0, 20.0, 0.5, 0.1, 15.0, 0.0])
+    air = AirData(690.5, 0.06, 0.01, 0.2, 1.5, 14.0, 7.0, 12.0, 0.3)
+    pos, att, hud = fast_telemetry(1.0, state, (0.0, 0.0), FirmwareParams(), Home(), air)
+    assert pos.alt == 690500 and pos.relative_alt == 106500 and pos.vz == -150
+    assert (pos.vx, pos.vy) == (700, 1200)
+    assert att.pitch == pytest.approx(0.06) and att.yawspeed == pytest.approx(0.2)
+    assert hud.climb == pytest.approx(1.5) and hud.groundspeed == pytest.approx(14.0)
+    assert hud.throttle == 30 and hud.airspeed == pytest.approx(15.0)
+    pytest.importorskip("jsbsim")
+    sc = load_scenario("keep")
+    backend = make_backend("jsbsim", sc, sitl_episode(sc, 0), 0)
+    backend.advance((0.0, 0.0), backend.params)
+    data = backend.air_data
+    assert data is not None and abs(data.alt_msl_m - backend.alt_ref_m) < 2.0
+    assert 0.0 < data.pitch_rad < 0.15

@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from follower_firmware.telemetry import AirData
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams
 from swarm_sitl.scenario import SitlEpisode
@@ -36,6 +37,11 @@ class VehicleBackend(Protocol):
     @property
     def truth(self) -> np.ndarray:
         """The planar state ``(x_m, y_m, psi_rad, phi_rad, speed_mps, w_radps)``."""
+        ...
+
+    @property
+    def air_data(self) -> AirData | None:
+        """Altitude, pitch, climb... as the airframe computes them; None for a planar model."""
         ...
 
     def draw(self) -> None:

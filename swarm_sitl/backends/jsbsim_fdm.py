@@ -26,6 +26,7 @@ import numpy as np
 from follower_firmware.params import FirmwareParams, Home
 from follower_firmware.surfaces import AirState, Limits, Reference, SurfaceGains, SurfaceLoops
 from follower_firmware.swarm import wrap_angle
+from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams
@@ -152,6 +153,19 @@ class JsbsimBackend:
     def truth(self) -> np.ndarray:
         """The planar state ``(6,)`` read from the FDM after the last step."""
         return self._truth
+
+    @property
+    def air_data(self) -> AirData:
+        """Altitude, pitch, climb, ground velocity and throttle as JSBSim computes them."""
+        f = self.fdm
+        return AirData(
+            alt_msl_m=f["position/h-sl-ft"] * FT_M, pitch_rad=f["attitude/theta-rad"],
+            pitchspeed_radps=f["velocities/thetadot-rad_sec"],
+            yawspeed_radps=f["velocities/psidot-rad_sec"],
+            climb_mps=f["velocities/h-dot-fps"] * FT_M,
+            groundspeed_mps=f["velocities/vg-fps"] * FT_M,
+            v_north_mps=f["velocities/v-north-fps"] * FT_M,
+            v_east_mps=f["velocities/v-east-fps"] * FT_M, throttle=f["fcs/motor-cmd-norm"])
 
     def draw(self) -> None:
         """Nothing to draw: the FDM has no injected noise (see the module doc)."""

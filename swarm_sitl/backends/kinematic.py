@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS
+from follower_firmware.telemetry import AirData
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams, draw_noise, step
 from swarm_sitl.scenario import SitlEpisode, noise_generator
@@ -34,6 +35,11 @@ class KinematicBackend:
         """The state ``(6,)``."""
         state: np.ndarray = self.state[0, 0]
         return state
+
+    @property
+    def air_data(self) -> AirData | None:
+        """None: the planar model has no air data (telemetry derives it from the state)."""
+        return None
 
     def draw(self) -> None:
         """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
