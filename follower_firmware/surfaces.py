@@ -13,7 +13,8 @@ its integrator:
   acceleration plus PI on the airspeed error;
 * altitude hold -> elevator: altitude error and climb rate to a pitch target (PI-D), pitch
   error (PI) and pitch rate to elevator;
-* turn coordination -> rudder: sideslip and the yaw rate a coordinated turn does not need.
+* turn coordination -> rudder: the body yaw rate held at the coordinated turn's (the
+  kinematic model's heading rate), with optional sideslip feedback (off by default).
 
 Surface commands are normalised to [-1, 1] (throttle [0, 1]); positive aileron rolls right,
 positive elevator pitches nose down, positive rudder yaws nose right.
@@ -54,10 +55,12 @@ class SurfaceGains:
     elevator_ki_per_rad_s: float = 2.0
     """integral of pitch error: the elevator trim changes with airspeed and bank"""
     elevator_kd_per_radps: float = 0.4
-    rudder_k_per_rad: float = 6.0
-    """rudder per rad of sideslip"""
-    rudder_kr_per_radps: float = 0.5
-    """rudder per rad/s of yaw rate beyond the coordinated turn's"""
+    rudder_k_per_rad: float = 0.0
+    """rudder per rad of sideslip; 0: a sideslip loop turns the nose into every gust, a
+    heading change the kinematic model (which only drifts) does not make, and the
+    formation's links broke under the env's drift noise flown as gusts (issue 12 notes)"""
+    rudder_kr_per_radps: float = 2.0
+    """rudder per rad/s of yaw rate off the coordinated turn's"""
     bank_protect_hz: float = 2.0
     """beyond the bank limit: roll-rate target per rad of excess bank, back toward it"""
 
@@ -192,12 +195,12 @@ def elevator(alt_ref_m: float, air: AirState, integ_alt: float, integ_pitch: flo
     return out, integ_alt, integ_pitch
 
 
-def rudder(beta_ref_rad: float, air: AirState, g: SurfaceGains) -> float:
-    """Turn coordination -> rudder: sideslip to ``beta_ref_rad`` (0: coordinated), and the
-    yaw rate a coordinated turn does not need to zero."""
+def rudder(r_offset_radps: float, air: AirState, g: SurfaceGains) -> float:
+    """Turn coordination -> rudder: body yaw rate to the coordinated turn's, g sin(phi) / V
+    (plus ``r_offset_radps``, 0 in flight), and sideslip toward zero."""
     coordinated_r = G_MPS2 / max(air.airspeed_mps, 1.0) * math.sin(air.phi_rad)
-    out = g.rudder_k_per_rad * (air.beta_rad - beta_ref_rad) - g.rudder_kr_per_radps * (
-        air.r_radps - coordinated_r)
+    out = g.rudder_k_per_rad * air.beta_rad - g.rudder_kr_per_radps * (
+        air.r_radps - coordinated_r - r_offset_radps)
     return _clip(out, -1.0, 1.0)
 
 
@@ -210,8 +213,8 @@ class SurfaceLoops:
         self.limits = limits
         self.ref = ref
         self.alt_ref_m = alt_ref_m
-        self.beta_ref_rad = 0.0
-        """sideslip target: 0 in flight; a step of it tests the coordination loop"""
+        self.r_offset_radps = 0.0
+        """yaw rate beyond the coordinated turn's: 0 in flight; a step tests the loop"""
         self.integ = Integrators()
 
     def step(self, command: tuple[float, float], air: AirState, dt_s: float) -> Surfaces:
@@ -224,4 +227,4 @@ class SurfaceLoops:
         elev, i_alt, i_pitch = elevator(self.alt_ref_m, air, self.integ.alt, self.integ.pitch,
                                         dt_s, g)
         self.integ = Integrators(i_roll, i_speed, i_alt, i_pitch)
-        return Surfaces(ail, elev, rudder(self.beta_ref_rad, air, g), thr)
+        return Surfaces(ail, elev, rudder(self.r_offset_radps, air, g), thr)

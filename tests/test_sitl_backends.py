@@ -41,7 +41,7 @@ def test_unknown_backend_is_refused() -> None:
 
 def test_jsbsim_starts_airborne_where_the_episode_starts_and_holds_level_flight() -> None:
     pytest.importorskip("jsbsim")
-    sc = load_scenario("keep")
+    sc = load_scenario("keep", ["noise.sigma_xy_mps=0"])  # no gusts: level flight, held
     episode = sitl_episode(sc, 1)
     backend = make_backend("jsbsim", sc, episode, 3)
     start = episode.setup.state[0, 3]

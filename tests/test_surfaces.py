@@ -4,7 +4,8 @@ Figures at the defaults (``SurfaceGains()``, x8 at 15 m/s, 120 Hz), rise 10-90 %
 roll rate 0 -> 20 deg/s: rise 0.09 s, overshoot 11 %, error 0.8 deg/s (mean of the last s);
 airspeed 15 -> 17 m/s: rise 2.3 s, overshoot 6 %, error 0.02 m/s after 15 s;
 altitude +5 m: rise 3.7 s, overshoot 0 %, error 0.07 m after 15 s;
-sideslip 0 -> 3 deg: rise 0.26 s, overshoot 0 %, error 0.9 deg (proportional loop).
+turn entry (20 deg/s roll into 35 deg), body yaw rate to the coordinated 21.7 deg/s: rise
+1.47 s (the roll takes 1.75 s), overshoot 5 %, error 1.2 deg/s, steady sideslip 2.6 deg.
 The bounds below leave margin over these.
 """
 
@@ -12,9 +13,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from follower_firmware.surfaces import (
+    G_MPS2,
     AirState,
     Limits,
     Reference,
@@ -108,10 +111,24 @@ def test_altitude_step_to_elevator() -> None:
     assert m.steady_error < 0.3
 
 
-def test_sideslip_step_to_rudder() -> None:
+def test_turn_entry_yaw_rate_to_rudder() -> None:
+    """The coordination loop's job: a 20 deg/s roll into the 35 deg bank (1.75 s) must
+    bring the body yaw rate to the coordinated turn's, g sin(phi) / V."""
+    pytest.importorskip("jsbsim")
+    from swarm_sitl.backends.flight_test import record, step_metrics
+
     b = _settled()
-    beta = math.radians(3.0)
-    m = _step(b, 6.0, "beta_rad", lambda b: setattr(b.loops, "beta_ref_rad", beta), 0.0, beta)
-    assert m.rise_s < 0.5
+
+    def hook(b, t_s: float) -> None:
+        if abs(t_s - 1.0) < 1e-9:
+            b.loops.ref = Reference(15.0, math.radians(20.0))
+
+    tr = record(b, 8.0, hook=hook)
+    last = tr["t_s"] >= 7.0
+    coordinated = float(np.mean(G_MPS2 / tr["airspeed_mps"][last]
+                                * np.sin(tr["phi_rad"][last])))
+    m = step_metrics(tr["t_s"], tr["r_radps"], 1.0, 0.0, coordinated)
+    assert m.rise_s < 2.0  # the roll itself takes 1.75 s
     assert m.overshoot < 0.1
-    assert m.steady_error < math.radians(1.2)
+    assert m.steady_error < 0.08 * coordinated
+    assert np.abs(tr["beta_rad"][last]).max() < math.radians(3.0)

@@ -3,7 +3,8 @@
 :class:`JsbsimCore` is :class:`~leader_brain.learning.core.FormationCore` with its physics
 replaced: every UAV of every episode is a ``swarm_sitl.backends.jsbsim_fdm.JsbsimBackend``
 (the x8 behind the firmware's surface loops), started airborne at the episode's state in its
-mean wind. The noise the core draws keeps the RNG order but is not applied (as in SITL). The
+mean wind; the drift noise the core draws, ``(eta_x, eta_y)``, blows as that step's wind,
+as in SITL (heading and roll noise are not applied). The
 FDMs live in worker processes, episodes dealt round-robin, so evaluation uses every core;
 an FDM that diverges freezes its UAV where it was and is counted in ``fdm_diverged``, and
 the FDMs of an episode that has ended wait for its reset (nobody reads them).
@@ -27,7 +28,7 @@ REPLY_TIMEOUT_S = 600.0
 
 def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
     """Serve ``start`` and ``step`` requests for a set of episodes until ``stop``."""
-    from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend
+    from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend, set_wind
 
     sc = scenario_from_dict(scenario)
     fdms: dict[int, list[JsbsimBackend]] = {}
@@ -44,11 +45,12 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
                 diverged.discard(env)
         elif kind == "step":
             params = next(iter(fdms.values()))[0].params
-            for env, action in payload:
+            for env, action, wind in payload:
                 if env in diverged:
                     continue
                 try:
-                    for b, command in zip(fdms[env], action, strict=True):
+                    for b, command, gust in zip(fdms[env], action, wind, strict=True):
+                        set_wind(b.fdm, (float(gust[0]), float(gust[1])))
                         b.advance((float(command[0]), float(command[1])), params)
                 except BackendError:
                     diverged.add(env)
@@ -107,9 +109,8 @@ class JsbsimCore(FormationCore):
         return res
 
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
-        """Fly the FDMs of running episodes one decision step (``eta`` unused, see the
-        module doc)."""
-        self._ask("step", [(e, action[e]) for e in np.flatnonzero(~self.ended)])
+        """Fly the FDMs of running episodes one decision step, the drift noise as gusts."""
+        self._ask("step", [(e, action[e], eta[e, :, :2]) for e in np.flatnonzero(~self.ended)])
         return self.state.copy()
 
     def backend_stats(self) -> dict[str, Any]:

@@ -4,8 +4,11 @@ Airborne start, no trimmer: the FDM is initialised at the episode's position, he
 and airspeed, ``alt_rel_m`` above home, with the x8's cruise angle of attack as pitch
 (level flight), and the firmware's surface loops (``follower_firmware.surfaces``) fly it from
 the first step; the throttle is ramped from 0 to full authority over ``spinup_s`` so an
-untrimmed start does not kick. The scenario's mean wind enters the JSBSim atmosphere; its
-noise (sigma) does not, as a real airframe has its own disturbances.
+untrimmed start does not kick. The scenario's mean wind enters the JSBSim atmosphere at the
+start; from then on, each decision step's wind is the env's drift noise ``(eta_x, eta_y)``
+(mean + sigma, drawn from the env's stream as the kinematic backend draws it): gusts, held
+for the step. The heading and roll noise ``(eta_psi, eta_phi)`` are not applied; the
+airframe's heading and bank follow from its aerodynamics.
 
 The planar state handed to the firmware and the judge is read from JSBSim: x, y from the
 FDM's geodetic position through the same flat-earth ``Home`` mapping the telemetry uses,
@@ -19,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import jsbsim
 import numpy as np
@@ -28,9 +32,10 @@ from follower_firmware.surfaces import AirState, Limits, Reference, SurfaceGains
 from follower_firmware.swarm import wrap_angle
 from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
+from swarm_sitl.backends.kinematic import own_noise
 from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams
-from swarm_sitl.scenario import SitlEpisode
+from swarm_sitl.dynamics import ModelParams, NoiseParams
+from swarm_sitl.scenario import SitlEpisode, noise_generator
 
 AIRCRAFT_ROOT = Path(__file__).resolve().parent
 """JSBSim root: holds ``aircraft/<name>/<name>.xml``"""
@@ -75,19 +80,32 @@ def new_fdm(aircraft: str, rate_hz: float) -> jsbsim.FGFDMExec:
 
 def place(fdm: jsbsim.FGFDMExec, home: Home, state: np.ndarray, alt_m: float,
           alpha_rad: float, wind_xy_mps: tuple[float, float]) -> None:
-    """Initial conditions from a planar state ``(x, y, psi, phi, v, w)``, then ``run_ic``."""
+    """Initial conditions from a planar state ``(x, y, psi, phi, v, w)``, then ``run_ic``.
+
+    ``v`` is the airspeed along the heading in level flight, so the ground velocity is set
+    as that plus the wind (``run_ic`` resets the atmosphere's wind to the IC's).
+    """
+    psi, v = float(state[2]), float(state[4])
+    wind_e, wind_n = wind_xy_mps
     lat, lon = home.to_geodetic(float(state[0]), float(state[1]))
     fdm["ic/lat-geod-deg"] = lat
     fdm["ic/long-gc-deg"] = lon
     fdm["ic/h-sl-ft"] = alt_m / FT_M
-    fdm["ic/psi-true-rad"] = (math.pi / 2 - float(state[2])) % (2 * math.pi)
+    fdm["ic/psi-true-rad"] = (math.pi / 2 - psi) % (2 * math.pi)
     fdm["ic/phi-rad"] = float(state[3])
-    fdm["ic/alpha-rad"] = alpha_rad
-    fdm["ic/gamma-rad"] = 0.0
-    fdm["ic/vt-fps"] = float(state[4]) / FT_M
+    fdm["ic/theta-rad"] = alpha_rad
+    fdm["ic/vw-mag-fps"] = math.hypot(wind_e, wind_n) / FT_M
+    fdm["ic/vw-dir-deg"] = math.degrees(math.atan2(wind_e, wind_n))  # where it blows to
+    fdm["ic/vn-fps"] = (v * math.sin(psi) + wind_n) / FT_M
+    fdm["ic/ve-fps"] = (v * math.cos(psi) + wind_e) / FT_M
+    fdm["ic/vd-fps"] = 0.0
+    fdm.run_ic()
+
+
+def set_wind(fdm: jsbsim.FGFDMExec, wind_xy_mps: tuple[float, float]) -> None:
+    """The atmosphere's wind (x east, y north), from now on."""
     fdm["atmosphere/wind-east-fps"] = wind_xy_mps[0] / FT_M
     fdm["atmosphere/wind-north-fps"] = wind_xy_mps[1] / FT_M
-    fdm.run_ic()
 
 
 def air_state(fdm: jsbsim.FGFDMExec) -> AirState:
@@ -127,13 +145,21 @@ def divergence(air: AirState, state: np.ndarray, alt_ref_m: float,
     return None
 
 
+class Gusts(NamedTuple):
+    """Where a SITL vehicle draws its gusts: the env's noise stream, its own row."""
+
+    rng: np.random.Generator
+    noise: NoiseParams
+    node: int
+
+
 class JsbsimBackend:
     """One UAV as a JSBSim FDM behind the firmware's surface loops, from ``start``
     ``(x, y, psi, phi, v, w)`` in a steady wind."""
 
     def __init__(self, sc: Scenario, start: np.ndarray, wind_xy_mps: tuple[float, float],
                  cfg: FdmConfig | None = None, gains: SurfaceGains | None = None,
-                 home: Home | None = None) -> None:
+                 home: Home | None = None, gusts: Gusts | None = None) -> None:
         self.cfg = cfg = cfg if cfg is not None else FdmConfig()
         self.home = home = home if home is not None else Home()
         gains = gains if gains is not None else SurfaceGains()
@@ -147,6 +173,7 @@ class JsbsimBackend:
         self.loops = SurfaceLoops(gains, limits, Reference(float(start[4]), float(start[5])),
                                   self.alt_ref_m)
         self.time_s = 0.0
+        self.gusts = gusts
         self._truth = planar_state(self.fdm, home)
 
     @property
@@ -168,7 +195,11 @@ class JsbsimBackend:
             v_east_mps=f["velocities/v-east-fps"] * FT_M, throttle=f["fcs/motor-cmd-norm"])
 
     def draw(self) -> None:
-        """Nothing to draw: the FDM has no injected noise (see the module doc)."""
+        """This decision step's gust: the env's drift noise ``(eta_x, eta_y)`` as wind."""
+        if self.gusts is not None:
+            eta = own_noise(self.gusts.rng, self.gusts.noise, self.gusts.node,
+                            np.dtype(np.float64))
+            set_wind(self.fdm, (float(eta[0, 0, 0]), float(eta[0, 0, 1])))
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
         """Fly ``params.dt_s`` of FDM time under ``command``; BackendError on divergence."""
@@ -189,7 +220,9 @@ class JsbsimBackend:
 
 
 def create(sc: Scenario, episode: SitlEpisode, node: int) -> JsbsimBackend:
-    """The jsbsim backend of UAV ``node``: its start state and the episode's mean wind."""
+    """The jsbsim backend of UAV ``node``: its start state in the episode's mean wind, and
+    gusts drawn as the env draws its noise."""
     noise = episode.setup.noise
     wind = (float(noise.mean_x_mps[0]), float(noise.mean_y_mps[0]))
-    return JsbsimBackend(sc, episode.setup.state[0, node], wind)
+    return JsbsimBackend(sc, episode.setup.state[0, node], wind,
+                         gusts=Gusts(noise_generator(episode), noise, node))

@@ -8,13 +8,23 @@ noise and keeps its own row, so vehicle i flies exactly the noise the env gives 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS
 from follower_firmware.telemetry import AirData
 from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams, draw_noise, step
+from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.scenario import SitlEpisode, noise_generator
+
+
+def own_noise(rng: np.random.Generator, noise: NoiseParams, node: int,
+              dtype: np.dtype[Any]) -> np.ndarray:
+    """One decision step of the swarm's noise drawn as the env draws it; UAV ``node``'s
+    row ``(1, 1, 4)``."""
+    eta: np.ndarray = draw_noise(rng, noise, NUM_UAVS, dtype)[:, node:node + 1]
+    return eta
 
 
 class KinematicBackend:
@@ -43,8 +53,7 @@ class KinematicBackend:
 
     def draw(self) -> None:
         """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
-        self._eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)[:, self.node:
-                                                                           self.node + 1]
+        self._eta = own_noise(self.rng, self.noise, self.node, self.dtype)
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
         """Step the model under ``command`` (a_v, alpha_phi) with the current noise."""
