@@ -1,7 +1,7 @@
 """The firmware's surface loops: pure parts, and step responses flown on the x8 in JSBSim.
 
 Figures at the defaults (``SurfaceGains()``, x8 at 15 m/s, 120 Hz), rise 10-90 %:
-roll rate 0 -> 20 deg/s: rise 0.09 s, overshoot 11 %, error 0.8 deg/s (mean of the last s);
+roll rate 0 -> 20 deg/s: rise 0.09 s, overshoot 12 %, error 0.4 deg/s (mean of the last s);
 airspeed 15 -> 17 m/s: rise 2.3 s, overshoot 6 %, error 0.02 m/s after 15 s;
 altitude +5 m: rise 3.7 s, overshoot 0 %, error 0.07 m after 15 s;
 turn entry (20 deg/s roll into 35 deg), body yaw rate to the coordinated 21.7 deg/s: rise

@@ -8,8 +8,9 @@
     T. I. Fossen, "Aerodynamic modeling of the Skywalker X8 Fixed-Wing Unmanned Aerial
     Vehicle", ICUAS 2018, Dallas, with the corrections its authors publish beside the model
     (github.com/krisgry/x8, README: C_m_0 = 0.0227, C_m_alpha = -0.4629, C_m_delta_e = -0.2292,
-    C_n_r multiplied by 6, C_l_0 = C_n_0 = C_Y_0 = 0). Values transcribed by hand from the
-    published parameter set.
+    C_n_r multiplied by 6, C_l_0 = C_n_0 = C_Y_0 = 0). The other values were written down
+    by hand from the published parameter set and have NOT been checked here against the
+    paper's tables or x8_param.mat: verify them before relying on this model.
   * Mass and inertia: 3.364 kg; Ixx 0.340, Iyy 0.165, Izz 0.400, Ixz 0.031 kg m^2, the
     measured X8 values used with the same aerodynamic model in the fcat package (NTNU).
   Authored here, not from the sources (the X8 has neither):
