@@ -17,13 +17,16 @@ from pathlib import Path
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands import (
+    add_backend_arg,
     add_force_arg,
     add_scenario_args,
+    check_backend,
     check_seed,
     policy_for_scenario,
     scenario_from_args,
 )
 from leader_brain.errors import UserError
+from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.pilot import make_policy_pilot
@@ -59,6 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pilot", action="append", default=[], metavar="PILOT",
                    help="with --robustness: a controller name, 'default' or a policy folder "
                    "(repeatable; default: --policy or --controller)")
+    add_backend_arg(p)
     p.set_defaults(func=run)
 
 
@@ -97,6 +101,8 @@ def format_table(stats: dict, label: str) -> str:
         ("episode time", f"{stats['episode_time_s_mean']:.1f} s"),
         ("decision time", f"{stats['decision_time_us_mean']:.1f} us"),
         ("delta_x (last 10 steps)", f"{stats['delta_x_m']:.2f} m"),
+        ("backend", stats["backend"] + (f" ({stats['fdm_diverged']} FDMs diverged)"
+                                        if "fdm_diverged" in stats else "")),
     ]
     if stats["obstacle_clearance_min_m"] is not None:
         rows.append(("obstacle clearance (min)", f"{stats['obstacle_clearance_min_m']:.2f} m"))
@@ -161,6 +167,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--pilot goes with --robustness; use --policy or --controller")
     args.episodes = args.episodes or 200
     args.seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
+    check_backend(args.backend)
     scenario = scenario_from_args(args.task, args.overrides)
     if args.plot is not None or args.plot_states is not None:
         # before the episodes, so a missing matplotlib fails at once
@@ -169,9 +176,14 @@ def run(args: argparse.Namespace) -> int:
         act, label = policy_act_fn(args.policy, scenario, args.force)
     else:
         act, label = controller_act_fn(args.controller or "slot", scenario)
+    make_core: Callable[[Scenario, int], FormationCore] = FormationCore
+    if args.backend == "jsbsim":
+        from leader_brain.learning.jsbsim_core import JsbsimCore
+
+        make_core = JsbsimCore
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
                                record_tracks=args.plot is not None
-                               or args.plot_states is not None)
+                               or args.plot_states is not None, make_core=make_core)
     if args.plot is not None:
         plot_tracks(res.tracks[..., :2], res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")
