@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -136,3 +137,12 @@ def test_telemetry_carries_the_airframes_altitude_pitch_and_climb() -> None:
     data = backend.air_data
     assert data is not None and abs(data.alt_msl_m - backend.alt_ref_m) < 2.0
     assert 0.0 < data.pitch_rad < 0.15
+
+
+def test_jsbsim_eval_json_is_clean_json_on_stdout() -> None:
+    # JSBSim's C++ banner goes to the process's stdout unless silenced.
+    proc = subprocess.run([sys.executable, "-m", "leader_brain.cli", "eval", "--controller",
+                           "slot", "--episodes", "2", "--backend", "jsbsim", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["backend"] == "jsbsim"

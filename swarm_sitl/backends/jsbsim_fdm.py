@@ -20,6 +20,7 @@ step the state is checked; NaN, an attitude, airspeed or altitude out of
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -70,6 +71,9 @@ class FdmConfig:
 
 def new_fdm(aircraft: str, rate_hz: float) -> jsbsim.FGFDMExec:
     """A quiet FGFDMExec with ``aircraft`` loaded from the project's aircraft folder."""
+    # JSBSim prints its banner to stdout unless this is 0 when the first FDM is built, which
+    # would break `swarm eval --json` and any other machine-read output.
+    os.environ["JSBSIM_DEBUG"] = "0"
     fdm = jsbsim.FGFDMExec(str(AIRCRAFT_ROOT), None)
     fdm.set_debug_level(0)
     if not fdm.load_model(aircraft):
