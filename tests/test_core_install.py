@@ -27,7 +27,7 @@ def test_core_install_flies_sitl_without_torch(tmp_path: Path) -> None:
     listed = subprocess.run([py, "-m", "pip", "list", "--format=json"], check=True,
                             capture_output=True, text=True).stdout
     installed = {p["name"].lower() for p in json.loads(listed)}
-    assert {"numpy", "pymavlink", "swarm-sitl"} <= installed
+    assert {"numpy", "pymavlink", "jsbsim", "swarm-sitl"} <= installed
     assert installed.isdisjoint({"torch", "gymnasium", "stable-baselines3", "tensorboard",
                                  "matplotlib"}), sorted(installed)
     run = tmp_path / "run"

@@ -72,7 +72,7 @@ def test_jsbsim_divergence_ends_with_a_reason(monkeypatch) -> None:
     assert divergence(air, np.zeros(6), 684.0, FdmConfig()) == "NaN in the FDM state"
 
 
-def test_sitl_backend_jsbsim_without_jsbsim_names_the_extra(tmp_path) -> None:
+def test_sitl_backend_jsbsim_without_jsbsim_says_how_to_repair(tmp_path) -> None:
     code = ("import sys\nsys.modules['jsbsim'] = None\nfrom leader_brain.cli import main\n"
             f"sys.exit(main(['sitl', '--backend', 'jsbsim', '--log-dir', "
             f"{str(tmp_path / 'r')!r}]))")
@@ -80,8 +80,8 @@ def test_sitl_backend_jsbsim_without_jsbsim_names_the_extra(tmp_path) -> None:
                           timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "swarm sitl: error: this command needs the [jsbsim] extra (jsbsim is not installed): "
-        "pip install 'swarm-sitl[jsbsim]'"]
+        "swarm sitl: error: jsbsim is not installed, but the core install brings it: "
+        "reinstall with pip install 'swarm-sitl'"]
 
 
 def test_lockstep_jsbsim_flight_of_the_slot_controller(tmp_path) -> None:

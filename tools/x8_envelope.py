@@ -1,4 +1,4 @@
-"""Measure the x8 airframe's envelope behind the surface loops (needs the [jsbsim] extra).
+"""Measure the x8 airframe's envelope behind the surface loops .
 
     python tools/x8_envelope.py
 

@@ -17,7 +17,7 @@ def add_backend_arg(parser: argparse.ArgumentParser) -> None:
     """Add ``--backend {kinematic,jsbsim}``."""
     parser.add_argument("--backend", default="kinematic", choices=BACKENDS,
                         help="each vehicle's physics: the env's kinematic model or one JSBSim "
-                        "FDM per vehicle (needs the [jsbsim] extra; default: kinematic)")
+                        "FDM per vehicle (default: kinematic)")
 
 
 def check_backend(name: str) -> None:

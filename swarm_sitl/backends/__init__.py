@@ -3,7 +3,7 @@
 A backend owns one UAV's true state and advances it under the firmware's command
 ``(a_v_mps2, alpha_phi_radps2)``; the vehicle process knows only :class:`VehicleBackend`.
 ``kinematic`` is the env's model (``swarm_sitl.dynamics``); ``jsbsim`` hosts one JSBSim
-``FGFDMExec`` (the optional ``[jsbsim]`` extra, imported only when chosen).
+``FGFDMExec`` (imported only when chosen, so the kinematic flights never load it).
 """
 
 from __future__ import annotations
