@@ -16,6 +16,17 @@
   ``PATH.tlog``               read-only replay of a telemetry log
   ==========================  ========================================================
 
+* Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
+  signs every frame it encodes and accepts only frames signed with the same key, with a
+  timestamp newer than the last one it accepted from that (link id, system id, component
+  id) stream. Unsigned frames pass only where the caller allows them (``parse(...,
+  allow_unsigned=True)``, the ground-station link's read-only requests); the caller tells
+  signed from unsigned messages with :func:`is_signed`. Refused frames are counted by kind:
+  ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (a timestamp not
+  newer than the stream's, or a new stream more than a minute old). pymavlink records a
+  stream's timestamp before it checks the signature, so one forged frame with a far-future
+  timestamp would lock the real sender out; :class:`MavCodec` puts the stream's previous
+  timestamp back when the signature fails.
 * ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py``): each record is an 8-byte
   big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame.
   :class:`TlogWriter` writes it; the timestamp is whatever clock the caller passes (the SITL
@@ -29,6 +40,7 @@ import select
 import socket
 import struct
 import termios
+import time
 import tty
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
@@ -38,8 +50,9 @@ from types import TracebackType
 from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = [
-    "Link", "LinkError", "LinkTimeout", "MavCodec", "ParseStats", "TlogLink", "TlogWriter",
-    "mavlink", "open_link", "frame_length",
+    "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "Link", "LinkError",
+    "LinkTimeout", "MavCodec", "ParseStats", "Signing", "TlogLink", "TlogWriter", "frame_length",
+    "is_signed", "mavlink", "open_link",
 ]
 
 MAGIC_V2 = 0xFD
@@ -47,6 +60,11 @@ MAGIC_V1 = 0xFE
 _V2_MIN = 12  # header 10 + CRC 2
 _V1_MIN = 8  # header 6 + CRC 2
 _SIGNATURE_LEN = 13
+_SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
+_NEW_STREAM_WINDOW = 6_000_000  # pymavlink's: a new stream may be one minute old
+AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
+"""signing link ids this stack sends with (the firmware on the air, the leader process, a
+ground station, a vehicle host's own frames to its companion)"""
 _MAX_DATAGRAM = 65535
 _TLOG_STAMP = struct.Struct(">Q")
 
@@ -72,6 +90,12 @@ class ParseStats:
     """unknown incompat flags or an undecodable payload"""
     mavlink1: int = 0
     unknown_msgid: int = 0
+    unsigned: int = 0
+    """unsigned MAVLink 2 frames where only signed ones are accepted"""
+    bad_signature: int = 0
+    """signed with another key, or altered after signing"""
+    replayed: int = 0
+    """a signing timestamp not newer than its stream's (a replay), or a stale new stream"""
 
     @property
     def bad_packets(self) -> int:
@@ -91,15 +115,67 @@ def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
     return None
 
 
-class MavCodec:
-    """MAVLink 2 encoder/decoder for one (system id, component id)."""
+@dataclass(frozen=True)
+class Signing:
+    """MAVLink 2 signing for one codec: the swarm key and the link id it sends with."""
 
-    def __init__(self, sysid: int, compid: int, seq: int = 0) -> None:
+    key: bytes
+    link_id: int = AIR_LINK
+    sent_stamp: int = 0
+    """the last signing timestamp this sender used before a restart (0: none)"""
+    streams: dict[tuple[int, int, int], int] | None = None
+    """accepted timestamps per (link id, sysid, compid) before a restart"""
+
+    def __post_init__(self) -> None:
+        if len(self.key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(self.key)}")
+        if not 0 <= self.link_id <= 255:
+            raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
+
+
+def is_signed(msg: mavlink.MAVLink_message) -> bool:
+    """Whether ``msg`` arrived with a signature that checked out."""
+    return bool(msg.get_signed())
+
+
+def signing_stamp_now() -> int:
+    """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
+    return int((time.time() - _SIGN_EPOCH_S) * 100_000)
+
+
+class MavCodec:
+    """MAVLink 2 encoder/decoder for one (system id, component id), optionally signing."""
+
+    def __init__(self, sysid: int, compid: int, seq: int = 0, *, signing: Signing | None = None,
+                 stats: ParseStats | None = None) -> None:
         if not (0 <= sysid <= 255 and 0 <= compid <= 255):
             raise ValueError(f"sysid and compid must be in 0..255, got {sysid}, {compid}")
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.seq = seq % 256
-        self.stats = ParseStats()
+        self.stats = stats if stats is not None else ParseStats()
+        self._allow_unsigned = False
+        if signing is not None:
+            sg = self._mav.signing
+            sg.secret_key = signing.key
+            sg.link_id = signing.link_id
+            sg.sign_outgoing = True
+            # Never reuse a timestamp, even when the wall clock went back since the restart.
+            sg.timestamp = max(signing_stamp_now(), signing.sent_stamp + 1)
+            sg.stream_timestamps = dict(signing.streams or {})
+            sg.allow_unsigned_callback = self._unsigned_ok
+
+    @property
+    def signing(self) -> bool:
+        """Whether this codec signs and checks signatures."""
+        return self._mav.signing.secret_key is not None
+
+    def replay_state(self) -> tuple[int, dict[tuple[int, int, int], int]]:
+        """(last timestamp sent, accepted timestamps per stream), to persist across restarts."""
+        sg = self._mav.signing
+        return int(sg.timestamp), dict(sg.stream_timestamps)
+
+    def _unsigned_ok(self, mav: object, msgid: int) -> bool:
+        return self._allow_unsigned
 
     @property
     def sysid(self) -> int:
@@ -112,11 +188,15 @@ class MavCodec:
         self._mav.seq = (self._mav.seq + 1) % 256
         return bytes(buf)
 
-    def parse(self, data: bytes | bytearray) -> list[mavlink.MAVLink_message]:
+    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False
+              ) -> list[mavlink.MAVLink_message]:
         """Every good MAVLink 2 message in one datagram, in order; the rest is counted.
 
         ``msg.get_msgbuf()`` of each result is the exact frame as received (for relays).
+        With signing, ``allow_unsigned`` lets unsigned MAVLink 2 frames through (the caller
+        must then check :func:`is_signed` before acting on one); badly signed ones never pass.
         """
+        self._allow_unsigned = allow_unsigned
         out: list[mavlink.MAVLink_message] = []
         st = self.stats
         i, n = 0, len(data)
@@ -138,9 +218,10 @@ class MavCodec:
                 continue
             frame = bytearray(data[i:i + total])
             msg = self._decode(frame)
-            if msg is None:
-                in_garbage = True
-                i += 1
+            if msg is None or msg is _REFUSED:
+                # A refused frame was a whole, intact frame: skip it, not byte by byte.
+                in_garbage = msg is None
+                i += total if msg is _REFUSED else 1
                 continue
             in_garbage = False
             i += total
@@ -154,13 +235,23 @@ class MavCodec:
         return out
 
     def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | None:
-        """Decode one candidate frame; None (and counted) if it is not a valid frame."""
-        if frame[0] == MAGIC_V2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+        """Decode one candidate frame; None (counted) if it is not a frame, or _REFUSED
+        (counted) if it is an intact frame that signing refuses."""
+        v2 = frame[0] == MAGIC_V2
+        if v2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
             self.stats.bad_header += 1
             return None
+        signed = v2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+        stream, before = None, None
+        if signed and self.signing:
+            stream = (frame[-13], frame[5], frame[6])
+            before = self._mav.signing.stream_timestamps.get(stream)
         try:
             return self._mav.decode(frame)
         except mavlink.MAVError as err:
+            if err.message == "Invalid signature":
+                self._refused(frame, v2, stream, before)
+                return _REFUSED
             if "CRC" in err.message:
                 self.stats.bad_crc += 1
             else:
@@ -169,6 +260,34 @@ class MavCodec:
             # pymavlink raises these for some malformed payloads it does not wrap
             self.stats.bad_header += 1
         return None
+
+
+    def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
+                 before: int | None) -> None:
+        """Count a frame signing refused, and undo pymavlink's early stream update."""
+        st = self.stats
+        if not v2:
+            st.mavlink1 += 1
+            return
+        if stream is None:
+            st.unsigned += 1
+            return
+        streams = self._mav.signing.stream_timestamps
+        if before is None:
+            streams.pop(stream, None)
+        else:
+            streams[stream] = before
+        stamp = int.from_bytes(frame[-12:-6], "little")
+        stale = (stamp <= before if before is not None
+                 else stamp + _NEW_STREAM_WINDOW < self._mav.signing.timestamp)
+        if stale:
+            st.replayed += 1
+        else:
+            st.bad_signature += 1
+
+
+_REFUSED = mavlink.MAVLink_message(0, "REFUSED")
+"""marker returned by MavCodec._decode for an intact frame that signing refused"""
 
 
 class Link(ABC):

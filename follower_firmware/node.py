@@ -30,6 +30,15 @@ root: uplink frames that reach it, and its own ODOMETRY, are appended to
 The root broadcasts its own ODOMETRY as a beacon only when it sent nothing for 1.5 periods
 (at boot, or when the leader process is silent), so followers can find it before any
 setpoint flows.
+
+Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
+is signed; the air and companion links take signed frames only; the ground-station link also
+takes unsigned frames, but answers them only when they read (parameter reads and lists,
+mission count, heartbeat and autopilot-version requests). An unsigned write (PARAM_SET, a
+setpoint, a command or mode change) is refused with a STATUSTEXT that says why and counted in
+``refused_unsigned``. Setpoints are flown or relayed only from the leader process's ids
+(sysid 1, ``LEADER_COMPID``); others count in ``refused_source``. One codec checks all three
+links, so a frame recorded on one link is a replay on every other.
 """
 
 from __future__ import annotations
@@ -41,8 +50,9 @@ import numpy as np
 
 from follower_firmware import telemetry
 from follower_firmware.failsafe import Failsafe, Mode
-from follower_firmware.link import MavCodec, mavlink
+from follower_firmware.link import MavCodec, Signing, is_signed, mavlink
 from follower_firmware.messages import (
+    LEADER_COMPID,
     VEHICLE_COMPID,
     AirPacket,
     Setpoint,
@@ -58,6 +68,12 @@ from follower_firmware.swarm import LEADER, NUM_UAVS
 from follower_firmware.telemetry import NodeCounters
 
 HEARTBEAT_PERIOD_S = 1.0
+_READ_ONLY = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
+                        "HEARTBEAT", "SYSTEM_TIME", "REQUEST_DATA_STREAM"})
+"""ground-station messages that change nothing on the vehicle (COMMAND_* is checked by
+command: only requests for a message are read-only)"""
+_READ_COMMANDS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE,
+                            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES})
 _SLACK_S = 1e-6  # a host's float clock may land just short of a due time
 
 
@@ -93,7 +109,8 @@ class _Schedule:
 class FirmwareNode:
     """One UAV's firmware; ``sysid`` = node index + 1, component 1."""
 
-    def __init__(self, sysid: int, params: FirmwareParams, home: Home) -> None:
+    def __init__(self, sysid: int, params: FirmwareParams, home: Home,
+                 signing: Signing | None = None) -> None:
         if not 1 <= sysid <= NUM_UAVS:
             raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
@@ -101,7 +118,7 @@ class FirmwareNode:
         self.params = params
         self.home = home
         self.counters = NodeCounters()
-        self._codec = MavCodec(sysid, VEHICLE_COMPID)
+        self._codec = MavCodec(sysid, VEHICLE_COMPID, signing=signing)
         self.counters.parse = self._codec.stats
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s)
         self.failsafe = Failsafe()
@@ -125,6 +142,10 @@ class FirmwareNode:
     def mode(self) -> Mode:
         """Current flight mode."""
         return self.failsafe.mode
+
+    def replay_state(self) -> tuple[int, dict[tuple[int, int, int], int]]:
+        """The signing replay state to persist across restarts (see ``MavCodec``)."""
+        return self._codec.replay_state()
 
     # ----------------------------------------------------------------- inputs
     def receive_air(self, data: bytes, sender_node: int, now_s: float) -> None:
@@ -157,7 +178,7 @@ class FirmwareNode:
 
     def receive_gcs(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from a ground station; answers are queued for the GCS."""
-        for msg in self._codec.parse(data):
+        for msg in self._codec.parse(data, allow_unsigned=True):
             self._gcs_in(msg, now_s)
 
     def receive_companion(self, data: bytes, now_s: float) -> None:
@@ -267,7 +288,26 @@ class FirmwareNode:
             self._send_air(parent, bytes(msg.get_msgbuf()))
             self.counters.relayed_up += 1
 
+    def _may_change(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether a GCS message may be acted on; refuses (and says so) unsigned writes."""
+        kind = msg.get_type()
+        if not self._codec.signing or is_signed(msg) or kind in _READ_ONLY or (
+                kind in ("COMMAND_LONG", "COMMAND_INT") and msg.command in _READ_COMMANDS):
+            return True
+        self.counters.refused_unsigned += 1
+        self._to_gcs(telemetry.statustext(f"refused {kind}: unsigned",
+                                          mavlink.MAV_SEVERITY_WARNING))
+        return False
+
+    def _from_leader(self, msg: mavlink.MAVLink_message) -> bool:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == (LEADER + 1, LEADER_COMPID):
+            return True
+        self.counters.refused_source += 1
+        return False
+
     def _downlink_in(self, msg: mavlink.MAVLink_message, via: int | None, now_s: float) -> None:
+        if not self._from_leader(msg):
+            return
         if msg.target_system == self.sysid:
             self._apply_setpoint(msg, now_s)
             return
@@ -303,6 +343,8 @@ class FirmwareNode:
         if getattr(msg, "target_component", 0) not in (0, VEHICLE_COMPID):
             self.counters.ignored += 1  # for another component of this system
             return
+        if not self._may_change(msg):
+            return
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "PARAM_REQUEST_LIST":
@@ -319,8 +361,11 @@ class FirmwareNode:
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command_in(msg, src)
         elif kind == "SET_ATTITUDE_TARGET":
-            if target == self.sysid:
+            if target == self.sysid and self._from_leader(msg):
                 self._apply_setpoint(msg, now_s)
+            elif target == self.sysid:
+                self._to_gcs(telemetry.statustext("refused setpoint: not from the leader",
+                                                  mavlink.MAV_SEVERITY_WARNING))
             else:
                 self.counters.dropped_wrong_sysid += 1
         else:

@@ -57,6 +57,10 @@ class NodeCounters:
     """setpoints for this vehicle with NaN, infinite or huge values"""
     rejected_states: int = 0
     """uplink states reaching the root with NaN or infinite values"""
+    refused_unsigned: int = 0
+    """unsigned ground-station writes (PARAM_SET, setpoints, commands) refused"""
+    refused_source: int = 0
+    """setpoints from anyone but the leader process's system and component id"""
     setpoints_applied: int = 0
     overheard: int = 0
     """air packets addressed to another node (used only to learn the neighbour)"""
@@ -83,7 +87,7 @@ class NodeCounters:
     def bad_packets(self) -> int:
         """Malformed input of any kind, including rejected setpoint and state values."""
         return (self.parse.bad_packets + self.bad_envelopes + self.rejected_setpoints
-                + self.rejected_states)
+                + self.rejected_states + self.refused_unsigned + self.refused_source)
 
     @property
     def packets_dropped(self) -> int:
@@ -97,7 +101,8 @@ class NodeCounters:
         out.update(packets_ok=self.packets_ok, bad_packets=self.bad_packets,
                    packets_dropped=self.packets_dropped, mavlink1=self.parse.mavlink1,
                    bad_crc=self.parse.bad_crc, truncated=self.parse.truncated,
-                   garbage_runs=self.parse.garbage_runs)
+                   garbage_runs=self.parse.garbage_runs, unsigned=self.parse.unsigned,
+                   bad_signature=self.parse.bad_signature, replayed=self.parse.replayed)
         return out
 
 

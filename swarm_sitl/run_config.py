@@ -68,6 +68,8 @@ class RunConfig:
     ``warmup_ticks * dt_s`` ahead of the flight clock"""
     transit_log: bool = False
     """realtime: record per-packet send/arrival times for ``swarm bench sitl``"""
+    key_file: str | None = None
+    """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:

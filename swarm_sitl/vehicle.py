@@ -34,10 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
+from follower_firmware.keys import persist_replay, signing_for
 from follower_firmware.link import (
+    AIR_LINK,
+    HOST_LINK,
     Link,
     LinkTimeout,
     MavCodec,
+    Signing,
     TlogWriter,
     frame_length,
     mavlink,
@@ -117,7 +121,9 @@ class Vehicle:
         self.sysid = node + 1
         sc = cfg.load_scenario()
         self.model = VehicleModel(sc, cfg.load_episode(), node)
-        self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home())
+        self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
+        self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
+                               self._signing(self.role, AIR_LINK))
         self.command: tuple[float, float] = (0.0, 0.0)
         self.radio_addr = (HOST, cfg.radio_port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -126,8 +132,10 @@ class Vehicle:
         self.gcs: Link = open_link(cfg.gcs_url)
         self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog")
         self.companion: Link | None = None
-        self.codec = MavCodec(self.sysid, VEHICLE_COMPID)
-        self.companion_codec = MavCodec(0, 0)
+        # The host's own frames to the companion get a link id of their own: the firmware's
+        # frames carry the same (sysid, compid), and one signing stream must only go up.
+        self.codec = MavCodec(self.sysid, VEHICLE_COMPID,
+                              signing=self._signing(self.role + "-host", HOST_LINK))
         self.to_companion: list[bytes] = []
         self.arrivals: list[tuple[int, int, int, int]] = []
         self.gcs_errors = 0
@@ -136,6 +144,14 @@ class Vehicle:
         """malformed datagrams on the simulator's side channel (not MAVLink)"""
         if node == 0:
             self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}")
+
+    @property
+    def role(self) -> str:
+        """This process's name for its saved signing state."""
+        return f"vehicle{self.sysid}"
+
+    def _signing(self, role: str, link_id: int) -> Signing | None:
+        return None if self.key_path is None else signing_for(self.key_path, role, link_id)
 
     # ------------------------------------------------------------------ plumbing
     def _recv_radio(self, timeout_s: float | None) -> wire.Message | None:
@@ -217,8 +233,11 @@ class Vehicle:
                 "gcs_errors": self.gcs_errors, "sim_bad_datagrams": self.bad_datagrams}
 
     def close(self) -> None:
-        """Flush logs and close sockets."""
+        """Flush logs, save the signing replay state and close sockets."""
         self.tlog.close()
+        if self.key_path is not None:
+            persist_replay(self.key_path, self.role, self.fw.replay_state())
+            persist_replay(self.key_path, self.role + "-host", self.codec.replay_state())
         if self.arrivals:
             path = Path(self.cfg.log_dir) / f"transit_vehicle{self.sysid}.json"
             path.write_text(json.dumps(self.arrivals))
@@ -250,7 +269,7 @@ class Vehicle:
                                    f"within {self.cfg.reply_timeout_s:.0f} s") from exc
             if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME) and any(
                     m.time_boot_ms == marker.time_boot_ms
-                    for m in self.companion_codec.parse(data)):
+                    for m in self.codec.parse(data)):
                 return  # the end marker is for the exchange, not for the firmware
             self.companion_in(data, now_s)
 

@@ -11,6 +11,7 @@ from pymavlink import mavutil
 from follower_firmware.failsafe import Mode
 from follower_firmware.link import LinkTimeout, MavCodec, mavlink, open_link
 from follower_firmware.messages import (
+    LEADER_COMPID,
     AirPacket,
     decode_state,
     encode_setpoint,
@@ -214,7 +215,7 @@ def test_setpoint_from_plain_roll_rate_and_thrust() -> None:
     msg = setpoint_message(2, 0.0, 0.0, 0.0, p)
     msg.q = [1.0, 0.0, 0.0, 0.0]  # no exact form: fly thrust and roll rate
     msg.thrust, msg.body_roll_rate = 0.75, 0.2
-    node.receive_gcs(MavCodec(255, 190).encode(msg), 0.0)
+    node.receive_gcs(MavCodec(1, LEADER_COMPID).encode(msg), 0.0)
     a_v, alpha = node.update(0.0, STATE).command
     assert a_v == pytest.approx(0.75)  # (0.75 - 0.5) * 2 * 1.5 m/s^2
     assert alpha == pytest.approx(0.5)  # 4/s * (0.2 - 0.02) = 0.72, clipped to 0.5 rad/s^2

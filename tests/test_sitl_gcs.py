@@ -135,7 +135,8 @@ def test_flooded_node_keeps_flying_and_counts_everything(tmp_path) -> None:
     assert counters["mavlink1"] >= len(garbage["mavlink1"])
     assert counters["bad_crc"] >= len(garbage["bad_crc"])
     assert counters["truncated"] >= 1 and counters["garbage_runs"] >= len(garbage["random"]) // 2
-    assert counters["rejected_setpoints"] >= len(garbage["bad_setpoint"])
+    # unsigned, so refused before their values are looked at
+    assert counters["refused_unsigned"] >= len(garbage["bad_setpoint"])
     assert counters["dropped_wrong_sysid"] >= len(garbage["wrong_sysid"])
     assert summary["bad_packets"] >= counters["bad_packets"] > 200
     assert summary["collisions"] == 0 and summary["comm_failures"] == 0

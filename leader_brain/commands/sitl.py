@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
 from leader_brain.commands import add_scenario_args, scenario_from_args
 from leader_brain.errors import UserError
@@ -40,6 +41,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
     p.add_argument("--gcs", default=DEFAULT_GCS, metavar="URL",
                    help=f"where every vehicle's telemetry goes (default: {DEFAULT_GCS})")
+    p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
+                   help="the swarm's signing key, created on first use (default: "
+                   "$SWARM_KEY_FILE or ~/.config/swarm-sitl/swarm.key)")
+    p.add_argument("--unsigned", action="store_true",
+                   help="fly without MAVLink 2 signing (to measure its cost; anyone on the "
+                   "machine can then steer the swarm)")
     p.add_argument("--summary", type=Path, default=None, metavar="FILE",
                    help="summary JSON path (default: LOG_DIR/summary.json)")
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
@@ -75,13 +82,16 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=args.policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
-        summary_path=args.summary,
+        summary_path=args.summary, signed=not args.unsigned, key_file=args.key_file,
     )
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly once; print the summary and where the outputs are. Non-zero if a process died."""
-    flight = fly(spec_from_args(args))
+    try:
+        flight = fly(spec_from_args(args))
+    except KeyFileError as exc:
+        raise UserError(str(exc)) from exc
     if not flight.result.ok:
         print(f"swarm sitl: {flight.result.message}")
         print(f"logs: {flight.log_dir}")

@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from follower_firmware.link import Link, LinkTimeout, MavCodec, mavlink, open_link
+from follower_firmware.keys import persist_replay, signing_for
+from follower_firmware.link import COMPANION_LINK, Link, LinkTimeout, MavCodec, mavlink, open_link
 from follower_firmware.messages import LEADER_COMPID, setpoint_message, state_from_message
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
@@ -42,6 +43,8 @@ from leader_brain.runtime.view import LeaderView
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
 HELLO_PERIOD_S = 0.2
+ROLE = "leader"
+"""this process's name for its saved signing state"""
 Act = Callable[[LeaderView], np.ndarray]
 
 
@@ -61,6 +64,8 @@ class LeaderConfig:
     controller: str | None = None
     reply_timeout_s: float = 60.0
     transit_log: str | None = None
+    key_file: str | None = None
+    """the swarm's signing key file; None talks unsigned"""
 
     def __post_init__(self) -> None:
         if (self.policy is None) == (self.controller is None):
@@ -176,8 +181,11 @@ class LeaderProcess:
         self.brain = LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
                                  make_act(cfg, mission))
         self.link = link
-        self.codec = MavCodec(1, LEADER_COMPID)
-        self.parser = MavCodec(0, 0)
+        self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
+        signing = (None if self.key_path is None
+                   else signing_for(self.key_path, ROLE, COMPANION_LINK))
+        # One codec signs what goes out and checks what comes in (parsing ignores its ids).
+        self.codec = MavCodec(1, LEADER_COMPID, signing=signing)
         self.sent: list[tuple[int, int, int, int]] = []
         self.pending: list[mavlink.MAVLink_message] = []
         """messages that arrived with the vehicle's first answer"""
@@ -204,7 +212,7 @@ class LeaderProcess:
     def take(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Parse one datagram from the vehicle, keep the states; return the other messages."""
         rest = []
-        for msg in self.parser.parse(data):
+        for msg in self.codec.parse(data):
             if msg.get_type() == "ODOMETRY":
                 sysid, state, time_s = state_from_message(msg)
                 self.brain.on_state(sysid, state, time_s)
@@ -264,7 +272,9 @@ class LeaderProcess:
                 continue
 
     def close(self) -> None:
-        """Write the transit log and close the link."""
+        """Write the transit log, save the signing replay state and close the link."""
+        if self.key_path is not None:
+            persist_replay(self.key_path, ROLE, self.codec.replay_state())
         if self.cfg.transit_log is not None:
             Path(self.cfg.transit_log).write_text(json.dumps(self.sent))
         self.link.close()

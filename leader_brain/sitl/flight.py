@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from follower_firmware.keys import default_key_path, load_or_create_key
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
@@ -46,6 +47,10 @@ class FlightSpec:
     transit_log: bool = False
     episode: SitlEpisode | None = None
     """the episode of ``seed`` (``swarm_sitl.scenario.sitl_episode``), if already derived"""
+    signed: bool = True
+    """MAVLink 2 signing on every link (off only to measure what it costs)"""
+    key_file: Path | None = None
+    """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
 
 
 @dataclass(frozen=True)
@@ -96,13 +101,18 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
     episode = spec.episode if spec.episode is not None else sitl_episode(sc, spec.seed)
+    key_file = None
+    if spec.signed:
+        key_path = spec.key_file if spec.key_file is not None else default_key_path()
+        load_or_create_key(key_path)
+        key_file = str(key_path)
     ports = free_udp_ports(8)
     cfg = RunConfig(
         scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
         clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        latency_s=sc.comm.latency_s, transit_log=spec.transit_log,
+        latency_s=sc.comm.latency_s, transit_log=spec.transit_log, key_file=key_file,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)
@@ -116,6 +126,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         companion_url=f"udpout:{HOST}:{cfg.companion_port}", clock=spec.clock,
         speedup=spec.speedup, policy=policy, controller=controller,
         transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
+        key_file=key_file,
     )
     leader_json = log_dir / "leader.json"
     leader.write(leader_json)
