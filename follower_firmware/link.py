@@ -9,12 +9,17 @@
   module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
 
   ==========================  ========================================================
-  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard
+  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard, or,
+                              with ``peer=``, the socket talks to that peer only
   ``udp:HOST:PORT``           same as ``udpin`` (mavutil's meaning)
-  ``udpout:HOST:PORT``        send to HOST:PORT from an ephemeral port; receive replies
+  ``udpout:HOST:PORT``        send to HOST:PORT from ``bind_port`` (default ephemeral) and
+                              hear only HOST:PORT (a connected socket)
   ``serial:DEV:BAUD``         raw tty through termios (thin; no flow control)
   ``PATH.tlog``               read-only replay of a telemetry log
   ==========================  ========================================================
+
+  No socket sets SO_REUSEADDR, so no second process can bind a port a peer depends on. A
+  udpout link binds the loopback when its peer is on the loopback, any address otherwise.
 
 * Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
   signs every frame it encodes and accepts only frames signed with the same key, with a
@@ -65,7 +70,10 @@ _NEW_STREAM_WINDOW = 6_000_000  # pymavlink's: a new stream may be one minute ol
 AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
 """signing link ids this stack sends with (the firmware on the air, the leader process, a
 ground station, a vehicle host's own frames to its companion)"""
-_MAX_DATAGRAM = 65535
+MAX_FRAME_BYTES = 280
+"""the longest MAVLink 2 frame: 10 header + 255 payload + 2 CRC + 13 signature"""
+MAX_DATAGRAM_BYTES = 8 * MAX_FRAME_BYTES
+"""the longest datagram a link takes (the leader sends six setpoints in one)"""
 _TLOG_STAMP = struct.Struct(">Q")
 
 
@@ -83,13 +91,16 @@ class ParseStats:
 
     frames_ok: int = 0
     garbage_runs: int = 0
-    """runs of bytes that start no frame (counted once per run, not per byte)"""
+    """runs of bytes that start no frame (each run of bad bytes counts once, by the kind of
+    its first failure: garbage, truncated, bad CRC or bad header)"""
     truncated: int = 0
     bad_crc: int = 0
     bad_header: int = 0
     """unknown incompat flags or an undecodable payload"""
     mavlink1: int = 0
     unknown_msgid: int = 0
+    oversize: int = 0
+    """datagrams longer than MAX_DATAGRAM_BYTES, dropped unread"""
     unsigned: int = 0
     """unsigned MAVLink 2 frames where only signed ones are accepted"""
     bad_signature: int = 0
@@ -199,68 +210,63 @@ class MavCodec:
         self._allow_unsigned = allow_unsigned
         out: list[mavlink.MAVLink_message] = []
         st = self.stats
+        if len(data) > MAX_DATAGRAM_BYTES:
+            st.oversize += 1  # at O(1): a flood of big datagrams costs nothing to drop
+            return out
         i, n = 0, len(data)
-        in_garbage = False
+        run: str | None = None
+        """the kind of the current run of bytes that start no frame, counted once per run"""
         while i < n:
-            magic = data[i]
-            if magic not in (MAGIC_V1, MAGIC_V2):
-                if not in_garbage:
-                    st.garbage_runs += 1
-                    in_garbage = True
-                i += 1
-                continue
-            total = frame_length(data, i)
-            if total is None or i + total > n:
-                # A header that does not fit: count it once, then rescan from the next byte.
-                st.truncated += 1
-                in_garbage = True
-                i += 1
-                continue
-            frame = bytearray(data[i:i + total])
-            msg = self._decode(frame)
-            if msg is None or msg is _REFUSED:
-                # A refused frame was a whole, intact frame: skip it, not byte by byte.
-                in_garbage = msg is None
-                i += total if msg is _REFUSED else 1
-                continue
-            in_garbage = False
-            i += total
-            if magic == MAGIC_V1:
-                st.mavlink1 += 1
-            elif isinstance(msg, mavlink.MAVLink_unknown):
-                st.unknown_msgid += 1
+            kind = None
+            total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
+            if data[i] not in (MAGIC_V1, MAGIC_V2):
+                kind = "garbage_runs"
+            elif total is None or i + total > n:
+                kind = "truncated"
             else:
-                st.frames_ok += 1
-                out.append(msg)
+                got = self._decode(bytearray(data[i:i + total]))
+                if isinstance(got, str):
+                    kind = got
+                elif got is _REFUSED:  # an intact, signed frame: skip all of it
+                    i, run = i + total, None
+                    continue
+                elif data[i] == MAGIC_V1:
+                    kind = "mavlink1"
+                elif isinstance(got, mavlink.MAVLink_unknown):
+                    kind = "unknown_msgid"  # pymavlink checks no CRC for these
+                else:
+                    i, run = i + total, None
+                    st.frames_ok += 1
+                    out.append(got)
+                    continue
+            if run is None:
+                setattr(st, kind, getattr(st, kind) + 1)
+                run = kind
+            i += 1  # rescan: a real frame may start inside what looked like one
         return out
 
-    def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | None:
-        """Decode one candidate frame; None (counted) if it is not a frame, or _REFUSED
-        (counted) if it is an intact frame that signing refuses."""
+    def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | str:
+        """Decode one candidate frame: the message, _REFUSED (counted) for an intact frame
+        that signing refuses, or the ParseStats field naming why it is not a frame."""
         v2 = frame[0] == MAGIC_V2
         if v2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
-            self.stats.bad_header += 1
-            return None
+            return "bad_header"
         signed = v2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
         stream, before = None, None
         if signed and self.signing:
             stream = (frame[-13], frame[5], frame[6])
             before = self._mav.signing.stream_timestamps.get(stream)
         try:
-            return self._mav.decode(frame)
+            msg: mavlink.MAVLink_message = self._mav.decode(frame)
         except mavlink.MAVError as err:
             if err.message == "Invalid signature":
                 self._refused(frame, v2, stream, before)
                 return _REFUSED
-            if "CRC" in err.message:
-                self.stats.bad_crc += 1
-            else:
-                self.stats.bad_header += 1
+            return "bad_crc" if "CRC" in err.message else "bad_header"
         except (struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError):
             # pymavlink raises these for some malformed payloads it does not wrap
-            self.stats.bad_header += 1
-        return None
-
+            return "bad_header"
+        return msg
 
     def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
                  before: int | None) -> None:
@@ -294,6 +300,8 @@ class Link(ABC):
     """A bidirectional byte-datagram transport. Socket errors propagate unchanged."""
 
     url: str
+    oversize: int = 0
+    """datagrams dropped unread for being longer than MAX_DATAGRAM_BYTES"""
 
     @abstractmethod
     def send(self, data: bytes) -> None:
@@ -324,23 +332,33 @@ def _wait_readable(fd: int | socket.socket, timeout_s: float) -> None:
 
 
 class UdpLink(Link):
-    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout)."""
+    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout).
 
-    def __init__(self, url: str, host: str, port: int, listen: bool) -> None:
+    A link with a fixed peer (udpout, or udpin given ``peer``) is a connected socket: the
+    kernel delivers it nothing from anyone else, and a reply never goes to a stranger.
+    """
+
+    def __init__(self, url: str, host: str, port: int, listen: bool,
+                 peer: tuple[str, int] | None = None, bind_port: int = 0) -> None:
         self.url = url
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer: tuple[str, int] | None = None
         try:
             if listen:
-                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 self._sock.bind((host, port))
+                if peer is not None:
+                    self._peer = (socket.gethostbyname(peer[0]), peer[1])
             else:
                 self._peer = (socket.gethostbyname(host), port)
-                self._sock.bind(("0.0.0.0", 0))
+                local = "127.0.0.1" if self._peer[0].startswith("127.") else "0.0.0.0"
+                self._sock.bind((local, bind_port))
+            if self._peer is not None:
+                self._sock.connect(self._peer)
         except OSError:
             self._sock.close()
             raise
-        self._listen = listen
+        self._listen = listen and peer is None
+        self._buf = bytearray(MAX_DATAGRAM_BYTES)
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -350,7 +368,7 @@ class UdpLink(Link):
 
     @property
     def peer(self) -> tuple[str, int] | None:
-        """Where :meth:`send` goes: the fixed target (udpout) or the last sender (udpin)."""
+        """Where :meth:`send` goes: the fixed peer, or a plain udpin's last sender."""
         return self._peer
 
     def fileno(self) -> int:
@@ -364,12 +382,21 @@ class UdpLink(Link):
         self._sock.sendto(data, self._peer)
 
     def recv(self, timeout_s: float) -> bytes:
-        """Next datagram; a udpin link remembers its sender as the reply peer."""
-        _wait_readable(self._sock, timeout_s)
-        data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+        """Next datagram; a plain udpin link remembers its sender as the reply peer.
+
+        A datagram longer than MAX_DATAGRAM_BYTES is dropped unread (counted in
+        :attr:`oversize`): the kernel copies at most the buffer and reports the true length.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            _wait_readable(self._sock, max(0.0, deadline - time.monotonic()))
+            size, addr = self._sock.recvfrom_into(self._buf, len(self._buf), socket.MSG_TRUNC)
+            if size <= len(self._buf):
+                break
+            self.oversize += 1
         if self._listen:
             self._peer = (str(addr[0]), int(addr[1]))
-        return data
+        return bytes(self._buf[:size])
 
     def close(self) -> None:
         """Close the socket."""
@@ -496,15 +523,18 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def open_link(url: str) -> Link:
-    """Open the transport ``url`` names (see the module docstring for the forms)."""
+def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0) -> Link:
+    """Open the transport ``url`` names (see the module docstring for the forms).
+
+    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port.
+    """
     scheme, sep, rest = url.partition(":")
     if url.endswith(".tlog"):
         return TlogLink(url)
     if sep and scheme in ("udpin", "udp"):
-        return UdpLink(url, *_host_port(url, rest), listen=True)
+        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer)
     if sep and scheme == "udpout":
-        return UdpLink(url, *_host_port(url, rest), listen=False)
+        return UdpLink(url, *_host_port(url, rest), listen=False, bind_port=bind_port)
     if sep and scheme == "serial":
         dev, sep2, baud = rest.rpartition(":")
         if not sep2 or not dev or not baud.isdigit():

@@ -43,6 +43,7 @@ links, so a frame recorded on one link is a replay on every other.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -50,7 +51,7 @@ import numpy as np
 
 from follower_firmware import telemetry
 from follower_firmware.failsafe import Failsafe, Mode
-from follower_firmware.link import MavCodec, Signing, is_signed, mavlink
+from follower_firmware.link import GCS_LINK, MavCodec, Signing, is_signed, mavlink
 from follower_firmware.messages import (
     LEADER_COMPID,
     VEHICLE_COMPID,
@@ -119,6 +120,10 @@ class FirmwareNode:
         self.home = home
         self.counters = NodeCounters()
         self._codec = MavCodec(sysid, VEHICLE_COMPID, signing=signing)
+        # Telemetry is signed on a link id of its own, so a ground station's copy of it,
+        # replayed, can never overtake the air frames of the same stream.
+        self._gcs_codec = MavCodec(sysid, VEHICLE_COMPID, signing=None if signing is None
+                                   else dataclasses.replace(signing, link_id=GCS_LINK))
         self.counters.parse = self._codec.stats
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s)
         self.failsafe = Failsafe()
@@ -145,7 +150,8 @@ class FirmwareNode:
 
     def replay_state(self) -> tuple[int, dict[tuple[int, int, int], int]]:
         """The signing replay state to persist across restarts (see ``MavCodec``)."""
-        return self._codec.replay_state()
+        sent, streams = self._codec.replay_state()
+        return max(sent, self._gcs_codec.replay_state()[0]), streams
 
     # ----------------------------------------------------------------- inputs
     def receive_air(self, data: bytes, sender_node: int, now_s: float) -> None:
@@ -232,7 +238,7 @@ class FirmwareNode:
         self._air_out.append(AirPacket(self.index, next_hop, self.protocol.hop, frame))
 
     def _to_gcs(self, msg: mavlink.MAVLink_message) -> None:
-        self._gcs_out.append(self._codec.encode(msg))
+        self._gcs_out.append(self._gcs_codec.encode(msg))
 
     def _announce(self, mode: Mode) -> None:
         if mode == Mode.OFFBOARD:

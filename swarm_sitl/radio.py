@@ -26,7 +26,6 @@ import gc
 import heapq
 import math
 import select
-import socket
 import sys
 import time
 from collections.abc import Iterable
@@ -118,11 +117,9 @@ class Radio:
         self.judge = FlightJudge(self.scenario, setup)
         self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.loss_prob, cfg.seed)
         self.addr = [(HOST, p) for p in cfg.vehicle_ports]
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        self.sock.bind((HOST, cfg.radio_port))
+        self.node_of = {addr: node for node, addr in enumerate(self.addr)}
+        self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.radio_port), 1 << 22)
         self.counters: dict[int, wire.Counters] = {}
-        self.bad_datagrams = 0
         self.flight_start_wall = time.monotonic()
         """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
 
@@ -136,23 +133,23 @@ class Radio:
                 missing = sorted(set(range(NUM_UAVS)) - ready)
                 raise RadioError(f"vehicle(s) {missing} never came up within "
                                  f"{READY_TIMEOUT_S:.0f} s")
-            if select.select([self.sock], [], [], left)[0]:
+            if select.select([self.chan], [], [], left)[0]:
                 msg = self._recv()
-                if msg is not None and msg.kind == wire.HELLO and 0 <= msg.node < NUM_UAVS:
+                if msg is not None and msg.kind == wire.HELLO:
                     ready.add(msg.node)
 
     def start_realtime(self) -> float:
         """Fix simulation time 0 shortly ahead and tell every vehicle; returns the epoch."""
         epoch = time.monotonic() + START_DELAY_S
         for addr in self.addr:
-            self.sock.sendto(wire.start_msg(epoch), addr)
+            self.chan.send(wire.start_msg(epoch), addr)
         return epoch
 
     # ---------------------------------------------------------------- lockstep
     def _rpc(self, requests: dict[int, bytes], tick: int) -> dict[int, wire.Message]:
         """Send each vehicle its request and wait until all of them have answered."""
         for node in sorted(requests):
-            self.sock.sendto(requests[node], self.addr[node])
+            self.chan.send(requests[node], self.addr[node])
         replies: dict[int, wire.Message] = {}
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while len(replies) < len(requests):
@@ -161,7 +158,7 @@ class Radio:
                 missing = sorted(set(requests) - set(replies))
                 raise RadioError(f"vehicle(s) {missing} did not answer step {tick} within "
                                  f"{self.cfg.reply_timeout_s:.0f} s")
-            ready, _, _ = select.select([self.sock], [], [], left)
+            ready, _, _ = select.select([self.chan], [], [], left)
             if not ready:
                 continue
             msg = self._recv()
@@ -174,8 +171,14 @@ class Radio:
         return replies
 
     def _recv(self) -> wire.Message | None:
-        msg = wire.receive(self.sock)
-        self.bad_datagrams += msg is None
+        """The next datagram from a vehicle of this run, about itself; None (counted) else."""
+        got = self.chan.receive()
+        if got is None:
+            return None
+        msg, addr = got
+        if self.node_of.get(addr) != msg.node:
+            self.chan.stats.foreign += 1  # right token, wrong port: not who it claims to be
+            return None
         return msg
 
     def _note_states(self, replies: dict[int, wire.Message]) -> None:
@@ -238,17 +241,17 @@ class Radio:
             wake = clock.wall_until(warmup_s + tick * dt)
             if late:
                 wake = min(wake, max(0.0, late[0][0] - time.monotonic()))
-            ready, _, _ = select.select([self.sock], [], [], wake)
+            ready, _, _ = select.select([self.chan], [], [], wake)
             while late and late[0][0] <= time.monotonic():
                 _, _, node, datagram = heapq.heappop(late)
-                self.sock.sendto(datagram, self.addr[node])
+                self.chan.send(datagram, self.addr[node])
             if ready:
                 msg = self._recv()
                 if msg is None:
                     continue
                 if msg.kind == wire.AIR:
                     seq = self._forward(msg, late, seq)
-                elif msg.kind == wire.TRUTH and 0 <= msg.node < NUM_UAVS:
+                elif msg.kind == wire.TRUTH:
                     self.states[msg.node] = msg.state
                     self.pos_m[msg.node] = msg.state[:2]
                 elif msg.kind == wire.COUNTERS:
@@ -277,17 +280,17 @@ class Radio:
                 heapq.heappush(late, (due, seq, node, out))
                 seq += 1
             else:
-                self.sock.sendto(out, self.addr[node])
+                self.chan.send(out, self.addr[node])
         return seq
 
     # ---------------------------------------------------------------- end of run
     def finish(self) -> None:
         """Ask every vehicle for its counters (they exit after answering)."""
         for node in range(NUM_UAVS):
-            self.sock.sendto(wire.finish_msg(), self.addr[node])
+            self.chan.send(wire.finish_msg(), self.addr[node])
         deadline = time.monotonic() + FINISH_WAIT_S
         while len(self.counters) < NUM_UAVS and time.monotonic() < deadline:
-            ready, _, _ = select.select([self.sock], [], [], deadline - time.monotonic())
+            ready, _, _ = select.select([self.chan], [], [], deadline - time.monotonic())
             if ready:
                 msg = self._recv()
                 if msg is not None and msg.kind == wire.COUNTERS:
@@ -295,7 +298,8 @@ class Radio:
 
     def write_outputs(self, wall_time_s: float) -> FlightSummary:
         """Write the summary and tracks; return the summary."""
-        radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.bad_datagrams,
+        radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.chan.stats.total,
+                             "foreign_datagrams": self.chan.stats.foreign,
                              "latency_s": self.cfg.latency_s,
                              "loss_prob": self.medium.loss_prob}
         summary = self.judge.summary(self.cfg.dt_s, wall_time_s, radio, self.counters)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ from typing import Any
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.config import Scenario, scenario_from_dict
 from swarm_sitl.scenario import SitlEpisode, episode_from_dict
+from swarm_sitl.wire import TOKEN_BYTES
 
 CLOCKS = ("lockstep", "realtime")
 HOST = "127.0.0.1"
@@ -25,6 +28,11 @@ HOST = "127.0.0.1"
 
 class RunConfigError(ValueError):
     """A run setting is out of its allowed range."""
+
+
+def new_token() -> str:
+    """A fresh run token for :attr:`RunConfig.token`."""
+    return secrets.token_hex(TOKEN_BYTES)
 
 
 def check_latency(latency_s: float, clock: str) -> None:
@@ -54,6 +62,8 @@ class RunConfig:
     vehicle_ports: tuple[int, ...]
     companion_port: int
     """the leader vehicle's companion (leader process) link, udpin on HOST"""
+    leader_port: int
+    """the leader process's own port on HOST: the only peer the companion link talks to"""
     gcs_url: str
     log_dir: str
     summary_path: str
@@ -70,6 +80,9 @@ class RunConfig:
     """realtime: record per-packet send/arrival times for ``swarm bench sitl``"""
     key_file: str | None = None
     """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
+    token: str = ""
+    """the run's secret (hex, ``swarm_sitl.wire.TOKEN_BYTES``) that every internal datagram
+    carries; :meth:`write` keeps the file private"""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -84,6 +97,17 @@ class RunConfig:
             raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
                                  "setpoint failsafe does not trip before the first decision")
         check_latency(self.latency_s, self.clock)
+        try:
+            ok = len(bytes.fromhex(self.token)) == TOKEN_BYTES
+        except ValueError:
+            ok = False
+        if not ok:
+            raise RunConfigError(f"token must be {TOKEN_BYTES} bytes in hex (new_token())")
+
+    @property
+    def token_bytes(self) -> bytes:
+        """The run's secret token."""
+        return bytes.fromhex(self.token)
 
     def load_scenario(self) -> Scenario:
         """The run's scenario as a validated dataclass."""
@@ -110,8 +134,11 @@ class RunConfig:
         return max(1, min(int(self.scenario["max_steps"]), by_duration))
 
     def write(self, path: Path) -> None:
-        """Write as JSON."""
-        Path(path).write_text(json.dumps(dataclasses.asdict(self), indent=2))
+        """Write as JSON, readable by the owner only (it holds the run's token)."""
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            os.fchmod(fd, 0o600)  # an existing file keeps its mode through O_CREAT
+            f.write(json.dumps(dataclasses.asdict(self), indent=2))
 
     @classmethod
     def read(cls, path: str | Path) -> RunConfig:

@@ -38,6 +38,7 @@ class RadioStats(MediumStats):
     """The summary's ``radio`` section: the medium's counters and the radio's settings."""
 
     bad_datagrams: int
+    foreign_datagrams: int
     latency_s: float
     loss_prob: float
 
@@ -131,7 +132,10 @@ class FlightJudge:
             # (valid frames without a route, looping, for another sysid, unexpected)
             "packets_dropped": radio["packets_dropped"] + sum(
                 int(c.get("packets_dropped", 0)) for c in counters.values()),
-            "bad_packets": sum(int(c.get("bad_packets", 0)) for c in counters.values()),
+            # every process's: the firmware's and the vehicle hosts' (in their counters) and
+            # the radio's (malformed air envelopes, internal datagrams dropped)
+            "bad_packets": radio["bad_packets"] + radio["bad_datagrams"] + sum(
+                int(c.get("bad_packets", 0)) for c in counters.values()),
             "failsafe_events": sum(int(c.get("failsafe_events", 0)) for c in counters.values()),
             "transmissions_per_step": radio["transmissions"] / max(1, self.steps),
             "radio": radio,

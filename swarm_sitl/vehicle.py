@@ -25,7 +25,6 @@ import argparse
 import gc
 import json
 import select
-import socket
 import sys
 import time
 import zlib
@@ -125,10 +124,8 @@ class Vehicle:
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
                                self._signing(self.role, AIR_LINK))
         self.command: tuple[float, float] = (0.0, 0.0)
-        self.radio_addr = (HOST, cfg.radio_port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-        self.sock.bind((HOST, cfg.vehicle_ports[node]))
+        self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.vehicle_ports[node]), 1 << 21,
+                                 peer=(HOST, cfg.radio_port))
         self.gcs: Link = open_link(cfg.gcs_url)
         self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog")
         self.companion: Link | None = None
@@ -139,11 +136,12 @@ class Vehicle:
         self.to_companion: list[bytes] = []
         self.arrivals: list[tuple[int, int, int, int]] = []
         self.gcs_errors = 0
+        self.companion_errors = 0
+        """socket errors on the companion link (the leader process not listening)"""
         self.companion_heartbeats = 0
-        self.bad_datagrams = 0
-        """malformed datagrams on the simulator's side channel (not MAVLink)"""
         if node == 0:
-            self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}")
+            self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}",
+                                       peer=(HOST, cfg.leader_port))
 
     @property
     def role(self) -> str:
@@ -156,11 +154,10 @@ class Vehicle:
     # ------------------------------------------------------------------ plumbing
     def _recv_radio(self, timeout_s: float | None) -> wire.Message | None:
         """The radio's next message (None on timeout or if malformed); ``None`` = ready now."""
-        if timeout_s is not None and not select.select([self.sock], [], [], timeout_s)[0]:
+        if timeout_s is not None and not select.select([self.chan], [], [], timeout_s)[0]:
             return None
-        msg = wire.receive(self.sock)
-        self.bad_datagrams += msg is None
-        return msg
+        got = self.chan.receive()
+        return None if got is None else got[0]
 
     def wait_for_companion(self) -> None:
         """The leader's vehicle: wait until the leader process has said hello."""
@@ -175,7 +172,7 @@ class Vehicle:
         """Announce ourselves until the radio speaks; return its first message."""
         deadline = time.monotonic() + IDLE_LIMIT_S
         while time.monotonic() < deadline:
-            self.sock.sendto(wire.hello_msg(self.node_index), self.radio_addr)
+            self.chan.send(wire.hello_msg(self.node_index))
             msg = self._recv_radio(HELLO_PERIOD_S)
             if msg is not None:
                 return msg
@@ -229,8 +226,14 @@ class Vehicle:
 
     def counters(self) -> wire.Counters:
         """Firmware counters as plain numbers, and the firmware's mode."""
-        return {**self.fw.counters.summary(), "mode": self.fw.mode.name,
-                "gcs_errors": self.gcs_errors, "sim_bad_datagrams": self.bad_datagrams}
+        fw = self.fw.counters.summary()
+        oversize = self.gcs.oversize + (self.companion.oversize if self.companion else 0)
+        host_bad = self.chan.stats.total + oversize + self.codec.stats.bad_packets
+        return {**fw, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
+                "companion_errors": self.companion_errors,
+                "sim_bad_datagrams": self.chan.stats.total,
+                "sim_foreign_datagrams": self.chan.stats.foreign,
+                "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 
     def close(self) -> None:
         """Flush logs, save the signing replay state and close sockets."""
@@ -244,11 +247,11 @@ class Vehicle:
         self.gcs.close()
         if self.companion is not None:
             self.companion.close()
-        self.sock.close()
+        self.chan.close()
 
     def finish(self) -> None:
         """Tell the radio our counters."""
-        self.sock.sendto(wire.counters_msg(self.node_index, self.counters()), self.radio_addr)
+        self.chan.send(wire.counters_msg(self.node_index, self.counters()))
 
     # ------------------------------------------------------------------ lockstep
     def companion_exchange(self, now_s: float) -> None:
@@ -256,14 +259,17 @@ class Vehicle:
         assert self.companion is not None
         frames, self.to_companion = self.to_companion, []
         for frame in frames:
-            self.companion.send(frame)
+            self._companion_send(frame)
         marker = mavlink.MAVLink_system_time_message(0, int(round(now_s * 1000)))
-        self.companion.send(self.codec.encode(marker))
+        self._companion_send(self.codec.encode(marker))
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while True:
             left = deadline - time.monotonic()
             try:
                 data = self.companion.recv(max(0.0, left))
+            except ConnectionRefusedError:
+                self.companion_errors += 1  # the leader process is gone: wait out the deadline
+                continue
             except LinkTimeout as exc:
                 raise VehicleError(f"the leader process did not answer at t={now_s:.1f} s "
                                    f"within {self.cfg.reply_timeout_s:.0f} s") from exc
@@ -308,8 +314,7 @@ class Vehicle:
                 msg = None
                 continue
             air = self.handle(self.fw.update(msg.now_s, self.model.truth), msg.now_s)
-            self.sock.sendto(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air),
-                             self.radio_addr)
+            self.chan.send(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air))
             msg = None
 
     # ------------------------------------------------------------------ realtime
@@ -325,7 +330,7 @@ class Vehicle:
         fine = p._replace(dt_s=p.dt_s / p.substeps, substeps=1)
         warm_ticks = self.cfg.warmup_ticks * p.substeps
         tick = 0
-        sources: list[socket.socket | Link] = [self.sock, self.gcs]
+        sources: list[wire.Channel | Link] = [self.chan, self.gcs]
         if self.companion is not None:
             sources.append(self.companion)
         last_word = time.monotonic()
@@ -337,7 +342,7 @@ class Vehicle:
                                   clock.wall_until(next_s))[0]
             now_s = clock.now_s()
             for src in ready:
-                if src is self.sock:
+                if src is self.chan:
                     msg = self._recv_radio(None)
                     last_word = time.monotonic()
                     if msg is None:
@@ -348,7 +353,10 @@ class Vehicle:
                     if msg.kind == wire.AIR:
                         self.hear(msg.packets, now_s)
                 elif src is self.companion:
-                    self.companion_in(self.companion.recv(0.0), now_s)
+                    try:
+                        self.companion_in(self.companion.recv(0.0), now_s)
+                    except (ConnectionRefusedError, LinkTimeout):
+                        self.companion_errors += 1  # gone, or only an oversize datagram
                 else:
                     self.poll_gcs(now_s)
             if ready:
@@ -366,8 +374,7 @@ class Vehicle:
                 self.model.advance(self.command, fine)
             now_s = tick * fine.dt_s
             self._transmit(self.handle(self.fw.update(now_s, self.model.truth), now_s))
-            self.sock.sendto(wire.truth_msg(self.node_index, now_s, self.model.truth),
-                             self.radio_addr)
+            self.chan.send(wire.truth_msg(self.node_index, now_s, self.model.truth))
             if self.companion is not None:
                 self.to_companion.append(self.own_state_frame(now_s))
                 self._flush_companion()
@@ -375,14 +382,21 @@ class Vehicle:
     def _transmit(self, air: list[bytes]) -> None:
         """Realtime: what the firmware sends at one instant goes to the radio in one datagram."""
         if air:
-            self.sock.sendto(wire.air_msg(self.node_index, air), self.radio_addr)
+            self.chan.send(wire.air_msg(self.node_index, air))
 
     def _flush_companion(self) -> None:
         if self.companion is None:
             return
         for frame in self.to_companion:
-            self.companion.send(frame)
+            self._companion_send(frame)
         self.to_companion = []
+
+    def _companion_send(self, frame: bytes) -> None:
+        assert self.companion is not None
+        try:
+            self.companion.send(frame)
+        except ConnectionRefusedError:
+            self.companion_errors += 1  # the leader process is not (yet, or any more) there
 
 
 def main(argv: Iterable[str] | None = None) -> int:

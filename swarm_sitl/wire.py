@@ -17,14 +17,23 @@ little-endian. Layout, after a one-byte kind:
 
 "Packets" are a u16 count then, per packet, sender u8, length u16 and the bytes.
 Malformed datagrams raise :class:`WireError`; the receiver counts and drops them.
+
+On the socket (:class:`Channel`) every datagram starts with the run's 16-byte secret token
+(``RunConfig.token``, in ``run.json``, mode 0600): a datagram without it comes from outside
+the run and is dropped and counted as ``foreign``, before any decoding. A vehicle's socket is
+also connected to the radio, so the kernel drops what anyone else sends it; the radio, which
+serves six vehicles on one socket, checks that a datagram naming node i comes from vehicle
+i's port.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
 import socket
 import struct
 from collections.abc import Mapping
+from dataclasses import dataclass, fields
 from typing import NamedTuple, TypeAlias
 
 import numpy as np
@@ -32,6 +41,7 @@ import numpy as np
 STEP, ROUND, FINISH, AIR, START = b"S", b"R", b"F", b"A", b"G"
 REPLY, TRUTH, COUNTERS, HELLO = b"r", b"t", b"c", b"h"
 MAX_DATAGRAM = 65507
+TOKEN_BYTES = 16
 
 _TICK = struct.Struct("<Id")
 _ROUND = struct.Struct("<IdB")
@@ -172,21 +182,83 @@ def decode(buf: bytes) -> Message:
             return Message(kind, now_s=now_s, node=node, state=tuple(state))
         if kind == COUNTERS:
             counters = json.loads(body[1:].decode())
-            if not isinstance(counters, dict):
-                raise WireError("counters must be a JSON object")
+            if not isinstance(counters, dict) or not all(
+                    isinstance(v, str) or (type(v) is int and v >= 0)
+                    for v in counters.values()):
+                raise WireError("counters must be a JSON object of counts >= 0 and names")
             return Message(kind, node=body[0], counters=counters)
-    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, IndexError) as exc:
+    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, IndexError,
+            RecursionError) as exc:
         raise WireError(f"malformed {kind!r} datagram ({exc})") from exc
     raise WireError(f"unknown datagram kind {kind!r}")
 
 
-def receive(sock: socket.socket) -> Message | None:
-    """Read one datagram from ``sock`` and decode it; None when it is malformed.
+@dataclass
+class WireStats:
+    """Internal datagrams a :class:`Channel` dropped, by kind."""
 
-    Socket errors propagate; callers count the None results as bad datagrams.
+    foreign: int = 0
+    """without the run's token, or from an address that is not the node it names"""
+    malformed: int = 0
+    socket_errors: int = 0
+    """receive errors (e.g. ICMP port unreachable after a peer exited)"""
+
+    @property
+    def total(self) -> int:
+        """Every datagram dropped."""
+        return sum(getattr(self, f.name) for f in fields(self))
+
+
+class Channel:
+    """One process's internal UDP socket on ``bind``; only the run's datagrams get through.
+
+    ``peer``: connect to it (a vehicle to the radio), so nothing else is even delivered.
     """
-    data, _ = sock.recvfrom(MAX_DATAGRAM)
-    try:
-        return decode(data)
-    except WireError:
-        return None
+
+    def __init__(self, token: bytes, bind: tuple[str, int], rcvbuf_bytes: int,
+                 peer: tuple[str, int] | None = None) -> None:
+        if len(token) != TOKEN_BYTES:
+            raise ValueError(f"the run token is {TOKEN_BYTES} bytes, got {len(token)}")
+        self._token = token
+        self.stats = WireStats()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+            self.sock.bind(bind)
+            if peer is not None:
+                self.sock.connect(peer)
+        except OSError:
+            self.sock.close()
+            raise
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for selectors."""
+        return self.sock.fileno()
+
+    def send(self, payload: bytes, addr: tuple[str, int] | None = None) -> None:
+        """Send one datagram to ``addr`` (or the connected peer)."""
+        if addr is None:
+            self.sock.send(self._token + payload)
+        else:
+            self.sock.sendto(self._token + payload, addr)
+
+    def receive(self) -> tuple[Message, tuple[str, int]] | None:
+        """One datagram, checked and decoded with its sender; None (counted) if dropped."""
+        try:
+            data, addr = self.sock.recvfrom(TOKEN_BYTES + MAX_DATAGRAM)
+        except ConnectionRefusedError:
+            self.stats.socket_errors += 1
+            return None
+        if not hmac.compare_digest(data[:TOKEN_BYTES], self._token):
+            self.stats.foreign += 1
+            return None
+        try:
+            msg = decode(data[TOKEN_BYTES:])
+        except WireError:
+            self.stats.malformed += 1
+            return None
+        return msg, (str(addr[0]), int(addr[1]))
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()

@@ -12,6 +12,7 @@ import pytest
 from pymavlink import mavutil
 
 from follower_firmware.link import (
+    MAX_DATAGRAM_BYTES,
     LinkError,
     LinkTimeout,
     MavCodec,
@@ -45,12 +46,22 @@ def test_parser_drops_and_counts_bad_input_and_keeps_good_frames() -> None:
     bad_crc[-1] ^= 0xFF
     v1 = mavlink.MAVLink_heartbeat_message(1, 0, 0, 0, 0, 3).pack(
         mavlink.MAVLink(None, 5, 1), force_mavlink1=True)
-    data = b"\x01\x02garbage" + bytes(bad_crc) + good + v1 + good + _heartbeat(tx)[:9]
+    data = (b"\x01\x02garbage" + good + bytes(bad_crc) + good + v1 + good
+            + _heartbeat(tx)[:9])
     msgs = rx.parse(data)
-    assert len(msgs) == 2 and all(bytes(m.get_msgbuf()) == good for m in msgs)
+    assert len(msgs) == 3 and all(bytes(m.get_msgbuf()) == good for m in msgs)
     st = rx.stats
-    assert st.garbage_runs >= 1 and st.bad_crc == 1 and st.mavlink1 == 1
-    assert st.truncated >= 1
+    # each run of bad bytes counts once, by the kind of its first failure
+    assert (st.garbage_runs, st.bad_crc, st.mavlink1, st.truncated) == (1, 1, 1, 1)
+    assert st.bad_packets == 4
+
+
+def test_a_datagram_counts_at_most_once_per_run_of_bad_bytes() -> None:
+    rx = MavCodec(0, 0)
+    rx.parse(bytes(range(256)) * 8)  # 2048 bytes, magic bytes among them: one bad run
+    assert rx.stats.bad_packets == 1
+    rx.parse(b"\xfd" * (MAX_DATAGRAM_BYTES + 1))
+    assert rx.stats.oversize == 1 and rx.stats.bad_packets == 2
 
 
 def test_parser_never_raises_on_random_bytes() -> None:

@@ -19,6 +19,7 @@ import argparse
 import dataclasses
 import gc
 import json
+import math
 import signal
 import sys
 import time
@@ -40,6 +41,12 @@ from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.view import LeaderView
 
+POSITION_LIMIT_M = 1e5
+ENVELOPE_MARGIN = 1.5
+"""states beyond the limits times this (or below v_min divided by it) are not flights"""
+FUTURE_SLACK_STEPS = 2
+"""a follower's state may be stamped at most this many decision steps after the leader's"""
+REJECT_KINDS = ("unknown_sysid", "non_finite", "out_of_envelope", "future")
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
 HELLO_PERIOD_S = 0.2
@@ -66,6 +73,10 @@ class LeaderConfig:
     transit_log: str | None = None
     key_file: str | None = None
     """the swarm's signing key file; None talks unsigned"""
+    companion_bind_port: int = 0
+    """local UDP port of a udpout companion link (the vehicle accepts only this one)"""
+    counters_path: str | None = None
+    """where to write :meth:`LeaderProcess.counters` at exit"""
 
     def __post_init__(self) -> None:
         if (self.policy is None) == (self.controller is None):
@@ -126,15 +137,46 @@ class LeaderBrain:
         """sample time of each UAV's last delivered state; NaN = never heard"""
         self.params = firmware_params_of(mission)
         self.decisions = 0
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
+        """state samples refused, by kind (see :meth:`on_state`)"""
+
+    def _rejects(self, sysid: int, state: np.ndarray, time_s: float) -> str | None:
+        """Why a state sample must not be used (a ``rejected`` key), or None."""
+        m = self.mission
+        if not 1 <= sysid <= NUM_UAVS:
+            return "unknown_sysid"
+        if not (np.all(np.isfinite(state)) and math.isfinite(time_s)):
+            return "non_finite"
+        x, y, _, phi, v, w = (float(s) for s in state)
+        if (max(abs(x), abs(y)) > POSITION_LIMIT_M
+                or not ENVELOPE_MARGIN ** -1 * m.v_min_mps <= v <= ENVELOPE_MARGIN * m.v_max_mps
+                or abs(phi) > ENVELOPE_MARGIN * m.phi_max_rad
+                or abs(w) > ENVELOPE_MARGIN * m.w_max_radps):
+            return "out_of_envelope"
+        if sysid != 1 and time_s > self.stamp_s[0] + FUTURE_SLACK_STEPS * m.dt_s:
+            return "future"  # also when no own state yet: NaN compares false, so it is kept
+        return None
 
     def on_state(self, sysid: int, state: np.ndarray, time_s: float) -> None:
-        """A state sample of UAV ``sysid`` arrived (older samples than held are ignored)."""
-        i = sysid - 1
-        if not 0 <= i < NUM_UAVS or not np.all(np.isfinite(state)):
+        """A state sample of UAV ``sysid`` arrived (older samples than held are ignored).
+
+        Samples that are not finite, outside the flight envelope, or stamped more than two
+        steps after the leader's own latest state are rejected and counted in
+        :attr:`rejected`; a follower state held from before the leader's first own state
+        that turns out to be stamped in its future is dropped the same way.
+        """
+        why = self._rejects(sysid, state, time_s)
+        if why is not None:
+            self.rejected[why] += 1
             return
+        i = sysid - 1
         if np.isnan(self.stamp_s[i]) or time_s >= self.stamp_s[i]:
             self.states[i] = state
             self.stamp_s[i] = time_s
+        if i == 0:
+            future = self.stamp_s[1:] > time_s + FUTURE_SLACK_STEPS * self.mission.dt_s
+            self.rejected["future"] += int(future.sum())
+            self.stamp_s[1:][future] = np.nan
 
     def fresh_since(self, time_s: float) -> bool:
         """Whether every follower heard within two steps has a state newer than ``time_s``."""
@@ -189,6 +231,8 @@ class LeaderProcess:
         self.sent: list[tuple[int, int, int, int]] = []
         self.pending: list[mavlink.MAVLink_message] = []
         """messages that arrived with the vehicle's first answer"""
+        self.extra_markers = 0
+        self.link_errors = 0
 
     def _heartbeat(self) -> bytes:
         return self.codec.encode(mavlink.MAVLink_heartbeat_message(
@@ -204,6 +248,10 @@ class LeaderProcess:
                 data = self.link.recv(HELLO_PERIOD_S)
             except LinkTimeout:
                 continue
+            except ConnectionRefusedError:
+                self.link_errors += 1  # the vehicle's port is not open yet: say hello again
+                time.sleep(HELLO_PERIOD_S)
+                continue
             self.pending = self.take(data)
             return
         raise LinkTimeout(f"the leader's vehicle never answered within "
@@ -214,7 +262,11 @@ class LeaderProcess:
         rest = []
         for msg in self.codec.parse(data):
             if msg.get_type() == "ODOMETRY":
-                sysid, state, time_s = state_from_message(msg)
+                try:
+                    sysid, state, time_s = state_from_message(msg)
+                except ValueError:
+                    self.brain.rejected["non_finite"] += 1
+                    continue
                 self.brain.on_state(sysid, state, time_s)
             else:
                 rest.append(msg)
@@ -234,13 +286,23 @@ class LeaderProcess:
             self.sent += [(zlib.crc32(f), len(f), sent_ns, sysid) for sysid, f in frames]
 
     def run_lockstep(self) -> None:
-        """Decide on each SYSTEM_TIME marker and echo it after the setpoints."""
+        """Decide on each SYSTEM_TIME marker and echo it after the setpoints.
+
+        A marker less than half a step after the last decided one is echoed without a
+        decision (counted in ``extra_markers``): at most one decision per step.
+        """
+        half_step_ms = 500 * self.brain.mission.dt_s
+        decided_ms = -math.inf
         while True:
             msgs, self.pending = self.pending, []
             msgs += self.take(self.link.recv(self.cfg.reply_timeout_s))
             for msg in msgs:
                 if msg.get_type() == "SYSTEM_TIME":
-                    self.send_setpoints()
+                    if msg.time_boot_ms >= decided_ms + half_step_ms:
+                        self.send_setpoints()
+                        decided_ms = msg.time_boot_ms
+                    else:
+                        self.extra_markers += 1
                     echo = mavlink.MAVLink_system_time_message(0, msg.time_boot_ms)
                     self.link.send(self.codec.encode(echo))
 
@@ -261,7 +323,11 @@ class LeaderProcess:
             if now >= next_heartbeat:
                 self.link.send(self._heartbeat())
                 next_heartbeat += 1.0
-            if now >= deadline or self.brain.fresh_since(decided_at_s):
+            # A fresh round counts only once the leader's own clock moved most of a step:
+            # no flood of states, however fresh they look, buys a second decision.
+            fresh = (self.brain.stamp_s[0] >= decided_at_s + 0.75 * self.brain.mission.dt_s
+                     and self.brain.fresh_since(decided_at_s))
+            if now >= deadline or fresh:
                 self.send_setpoints()
                 decided_at_s = self.brain.stamp_s[0]
                 deadline = now + 1.25 * period
@@ -271,8 +337,20 @@ class LeaderProcess:
             except LinkTimeout:
                 continue
 
+    def counters(self) -> dict[str, int]:
+        """What the leader refused, by kind, its decisions, and ``bad_packets`` in all."""
+        parse = {k: v for k, v in vars(self.codec.stats).items() if k != "frames_ok"}
+        oversize = self.link.oversize
+        bad = self.codec.stats.bad_packets + sum(self.brain.rejected.values()) + oversize
+        return {**parse, **{f"rejected_{k}": v for k, v in self.brain.rejected.items()},
+                "link_oversize": oversize, "extra_markers": self.extra_markers,
+                "link_errors": self.link_errors,
+                "decisions": self.brain.decisions, "bad_packets": bad}
+
     def close(self) -> None:
-        """Write the transit log, save the signing replay state and close the link."""
+        """Write the counters and the transit log, save the replay state, close the link."""
+        if self.cfg.counters_path is not None:
+            Path(self.cfg.counters_path).write_text(json.dumps(self.counters(), indent=2))
         if self.key_path is not None:
             persist_replay(self.key_path, ROLE, self.codec.replay_state())
         if self.cfg.transit_log is not None:
@@ -291,7 +369,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = LeaderConfig.read(args.config)
     signal.signal(signal.SIGTERM, _stop)
-    proc = LeaderProcess(cfg, open_link(cfg.companion_url))
+    proc = LeaderProcess(cfg, open_link(cfg.companion_url, bind_port=cfg.companion_bind_port))
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
     gc.freeze()
@@ -301,7 +379,7 @@ def main(argv: Iterable[str] | None = None) -> int:
             proc.run_lockstep()
         else:
             proc.run_realtime()
-    except LinkTimeout as exc:
+    except (LinkTimeout, ConnectionRefusedError) as exc:
         print(f"leader: {exc}", file=sys.stderr)
         return 1
     finally:

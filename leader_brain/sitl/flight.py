@@ -21,7 +21,7 @@ from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import DEFAULT_POLICY_DIR
 from swarm_sitl.config import Scenario, scenario_to_dict, scenario_to_toml
 from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
-from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.run_config import HOST, RunConfig, new_token
 from swarm_sitl.scenario import SitlEpisode, episode_to_dict, sitl_episode
 from swarm_sitl.summary import merge_tlogs
 
@@ -97,6 +97,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
     for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
+                  log_dir / "leader_counters.json",
                   *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
@@ -106,13 +107,15 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
         load_or_create_key(key_path)
         key_file = str(key_path)
-    ports = free_udp_ports(8)
+    ports = free_udp_ports(9)
     cfg = RunConfig(
         scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
         clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
+        leader_port=ports[8],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         latency_s=sc.comm.latency_s, transit_log=spec.transit_log, key_file=key_file,
+        token=new_token(),
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)
@@ -123,10 +126,11 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         target=tuple(float(v) for v in setup.target[0]),
         obstacle=tuple(float(v) for v in setup.obstacle[0]),
         ref_heading_rad=float(setup.ref_heading_rad[0]),
-        companion_url=f"udpout:{HOST}:{cfg.companion_port}", clock=spec.clock,
+        companion_url=f"udpout:{HOST}:{cfg.companion_port}", companion_bind_port=cfg.leader_port,
+        clock=spec.clock,
         speedup=spec.speedup, policy=policy, controller=controller,
         transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
-        key_file=key_file,
+        key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
     )
     leader_json = log_dir / "leader.json"
     leader.write(leader_json)
@@ -141,5 +145,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
         summary["pilot"] = pilot
+        leader_counts = log_dir / "leader_counters.json"
+        if leader_counts.exists():
+            summary["leader"] = json.loads(leader_counts.read_text())
+            summary["bad_packets"] += summary["leader"]["bad_packets"]
         summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)
