@@ -27,11 +27,11 @@
   id) stream. Unsigned frames pass only where the caller allows them (``parse(...,
   allow_unsigned=True)``, the ground-station link's read-only requests); the caller tells
   signed from unsigned messages with :func:`is_signed`. Refused frames are counted by kind:
-  ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (a timestamp not
-  newer than the stream's, or a new stream more than a minute old). pymavlink records a
-  stream's timestamp before it checks the signature, so one forged frame with a far-future
-  timestamp would lock the real sender out; :class:`MavCodec` puts the stream's previous
-  timestamp back when the signature fails.
+  ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (correctly signed,
+  but with a timestamp not newer than the stream's, or a new stream over a minute old).
+  pymavlink records a stream's timestamp before it checks the signature, so one forged frame
+  with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
+  stream's previous timestamp back when the signature fails.
 * ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py``): each record is an 8-byte
   big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame.
   :class:`TlogWriter` writes it; the timestamp is whatever clock the caller passes (the SITL
@@ -66,7 +66,6 @@ _V2_MIN = 12  # header 10 + CRC 2
 _V1_MIN = 8  # header 6 + CRC 2
 _SIGNATURE_LEN = 13
 _SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
-_NEW_STREAM_WINDOW = 6_000_000  # pymavlink's: a new stream may be one minute old
 AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
 """signing link ids this stack sends with (the firmware on the air, the leader process, a
 ground station, a vehicle host's own frames to its companion)"""
@@ -106,7 +105,7 @@ class ParseStats:
     bad_signature: int = 0
     """signed with another key, or altered after signing"""
     replayed: int = 0
-    """a signing timestamp not newer than its stream's (a replay), or a stale new stream"""
+    """correctly signed, but not newer than its stream (a replay) or a stale new stream"""
 
     @property
     def bad_packets(self) -> int:
@@ -165,6 +164,7 @@ class MavCodec:
         self._mav.seq = seq % 256
         self.stats = stats if stats is not None else ParseStats()
         self._allow_unsigned = False
+        self._frame_signed = False
         if signing is not None:
             sg = self._mav.signing
             sg.secret_key = signing.key
@@ -186,7 +186,8 @@ class MavCodec:
         return int(sg.timestamp), dict(sg.stream_timestamps)
 
     def _unsigned_ok(self, mav: object, msgid: int) -> bool:
-        return self._allow_unsigned
+        # pymavlink asks this for badly signed frames too: those never pass
+        return self._allow_unsigned and not self._frame_signed
 
     @property
     def sysid(self) -> int:
@@ -252,6 +253,7 @@ class MavCodec:
         if v2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
             return "bad_header"
         signed = v2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+        self._frame_signed = signed
         stream, before = None, None
         if signed and self.signing:
             stream = (frame[-13], frame[5], frame[6])
@@ -278,15 +280,18 @@ class MavCodec:
         if stream is None:
             st.unsigned += 1
             return
-        streams = self._mav.signing.stream_timestamps
+        sg = self._mav.signing
+        # Was it genuinely signed, only too old? Ask pymavlink's own check with the stream's
+        # history and the new-stream age limit out of the way, then put both back.
+        sg.stream_timestamps.pop(stream, None)
+        now_stamp, sg.timestamp = sg.timestamp, 0
+        genuine = self._mav.check_signature(frame, frame[5], frame[6])
+        sg.timestamp = now_stamp
         if before is None:
-            streams.pop(stream, None)
+            sg.stream_timestamps.pop(stream, None)
         else:
-            streams[stream] = before
-        stamp = int.from_bytes(frame[-12:-6], "little")
-        stale = (stamp <= before if before is not None
-                 else stamp + _NEW_STREAM_WINDOW < self._mav.signing.timestamp)
-        if stale:
+            sg.stream_timestamps[stream] = before
+        if genuine:
             st.replayed += 1
         else:
             st.bad_signature += 1

@@ -154,6 +154,13 @@ def test_unsigned_param_set_is_refused_with_a_reason_and_reads_back_unchanged() 
     assert node.counters.refused_unsigned == 4
 
 
+def test_badly_signed_frames_are_refused_even_where_unsigned_ones_may_read() -> None:
+    node = _node()
+    wrong = MavCodec(255, 190, signing=Signing(secrets.token_bytes(32), GCS_LINK))
+    node.receive_gcs(wrong.encode(mavlink.MAVLink_param_request_list_message(3, 1)), 0.0)
+    assert node.counters.parse.bad_signature == 1 and node.flush(0.0).gcs == []
+
+
 def test_signed_param_set_takes_effect() -> None:
     node = _node()
     gcs = MavCodec(255, 190, signing=Signing(KEY, GCS_LINK))
