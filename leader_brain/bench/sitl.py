@@ -15,6 +15,9 @@ Three figures from one invocation:
   trip) of a bare UDP ping between two Python processes on loopback, measured in the same
   run. A setpoint crosses three such process hops to a one-hop follower (leader, leader's
   vehicle, radio, follower) and five to a relayed one.
+
+The lockstep and realtime flights are flown signed (the SITL default) and again unsigned,
+and both sets of figures are printed side by side: what MAVLink 2 signing costs.
 """
 
 from __future__ import annotations
@@ -131,38 +134,49 @@ def _stats(values_ms: list[float]) -> dict:
             "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max())}
 
 
-def run_bench_sitl(args: argparse.Namespace) -> dict:
-    """Fly the benchmark flights and return every figure (see the module docstring)."""
-    _check(args)
+def _flights(args: argparse.Namespace, tmp: Path, signed: bool) -> tuple[list[dict], dict]:
+    """The lockstep flights and the realtime transit, with or without MAVLink signing."""
     sc = load_scenario("keep")
+    tag = "signed" if signed else "unsigned"
     lockstep = []
+    for seed in range(args.seeds):
+        started = time.monotonic()
+        flight = fly(FlightSpec(scenario=sc, seed=seed, controller=args.controller,
+                                gcs_url="udpout:127.0.0.1:9", signed=signed,
+                                log_dir=tmp / f"lockstep-{tag}{seed}"))
+        total = time.monotonic() - started
+        if not flight.result.ok or flight.summary is None:
+            raise RuntimeError(f"lockstep flight seed {seed} ({tag}) failed: "
+                               f"{flight.result.message}")
+        s = flight.summary
+        lockstep.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
+                         "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
+                         "realtime_factor": s["realtime_factor"], "with_startup_s": total})
+    rt_dir = tmp / f"realtime-{tag}"
+    flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller, clock="realtime",
+                            speedup=args.rt_speedup, duration_s=args.rt_duration,
+                            gcs_url="udpout:127.0.0.1:9", log_dir=rt_dir, transit_log=True,
+                            signed=signed))
+    if not flight.result.ok:
+        raise RuntimeError(f"realtime flight ({tag}) failed: {flight.result.message}")
+    transit = transit_times(rt_dir)
+    return lockstep, {"one_hop": _stats(transit["one_hop"]),
+                      "relayed": _stats(transit["relayed"])}
+
+
+def run_bench_sitl(args: argparse.Namespace) -> dict:
+    """Fly the benchmark flights and return every figure (see the module docstring).
+
+    Everything is flown twice, signed (the default) and unsigned, to show signing's cost.
+    """
+    _check(args)
     with tempfile.TemporaryDirectory(prefix="bench-sitl-") as tmp:
-        for seed in range(args.seeds):
-            started = time.monotonic()
-            flight = fly(FlightSpec(scenario=sc, seed=seed, controller=args.controller,
-                                    gcs_url="udpout:127.0.0.1:9",
-                                    log_dir=Path(tmp) / f"lockstep{seed}"))
-            total = time.monotonic() - started
-            if not flight.result.ok or flight.summary is None:
-                raise RuntimeError(f"lockstep flight seed {seed} failed: "
-                                   f"{flight.result.message}")
-            s = flight.summary
-            lockstep.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
-                             "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
-                             "realtime_factor": s["realtime_factor"],
-                             "with_startup_s": total})
-        rt_dir = Path(tmp) / "realtime"
-        flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller,
-                                clock="realtime", speedup=args.rt_speedup,
-                                duration_s=args.rt_duration, gcs_url="udpout:127.0.0.1:9",
-                                log_dir=rt_dir, transit_log=True))
-        if not flight.result.ok:
-            raise RuntimeError(f"realtime flight failed: {flight.result.message}")
-        transit = transit_times(rt_dir)
+        lockstep, transit = _flights(args, Path(tmp), signed=True)
+        plain_lockstep, plain_transit = _flights(args, Path(tmp), signed=False)
     env = [env_realtime_factor(r["seed"], args.controller) for r in lockstep]
     floor = loopback_floor()
     factor = float(np.median([r["realtime_factor"] for r in lockstep]))
-    one, relayed = _stats(transit["one_hop"]), _stats(transit["relayed"])
+    one, relayed = transit["one_hop"], transit["relayed"]
     return {
         "scenario": "keep", "controller": args.controller, "uavs": 6,
         "lockstep": {"flights": lockstep, "median_realtime_factor": factor,
@@ -176,28 +190,39 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
             "meets_target": all(st["count"] > 0 and st["median_ms"] < MEDIAN_TARGET_MS
                                 and st["p99_ms"] < P99_TARGET_MS for st in (one, relayed)),
         },
+        "unsigned": {
+            "lockstep": {"flights": plain_lockstep, "median_realtime_factor": float(
+                np.median([r["realtime_factor"] for r in plain_lockstep]))},
+            "realtime_transit": plain_transit,
+        },
     }
 
 
 def format_bench_sitl(result: dict) -> str:
     """The figures as a short human-readable table."""
     ls, env, rt = result["lockstep"], result["env_in_process"], result["realtime_transit"]
+    plain = result["unsigned"]
     lines = [
-        f"SITL bench, keep scenario, {result['uavs']} UAVs, controller {result['controller']}",
+        f"SITL bench, keep scenario, {result['uavs']} UAVs, controller {result['controller']}, "
+        "MAVLink 2 signing on (unsigned figures from the same run beside)",
         f"  lockstep realtime factor (median of {len(ls['flights'])} flights): "
         f"{ls['median_realtime_factor']:8.1f}x   target >= {ls['target_x']:g}x  "
         f"{'OK' if ls['meets_target'] else 'MISSED'}",
+        f"  the same flights unsigned:                     "
+        f"{plain['lockstep']['median_realtime_factor']:8.1f}x",
         f"  in-process env, same flights:                  "
         f"{env['median_realtime_factor']:8.1f}x",
         f"  realtime setpoint transit (speedup {rt['speedup']:g}, no radio latency):",
     ]
     for name in ("one_hop", "relayed"):
         st = rt[name]
-        if st["count"]:
-            lines.append(f"    {name:8s} n={st['count']:5d}  median {st['median_ms']:.3f} ms  "
-                         f"p99 {st['p99_ms']:.3f} ms  max {st['max_ms']:.3f} ms")
-        else:
-            lines.append(f"    {name:8s} no samples")
+        for tag, st in (("signed", rt[name]), ("unsigned", plain["realtime_transit"][name])):
+            if st["count"]:
+                lines.append(f"    {name:8s} {tag:8s} n={st['count']:5d}  median "
+                             f"{st['median_ms']:.3f} ms  p99 {st['p99_ms']:.3f} ms  "
+                             f"max {st['max_ms']:.3f} ms")
+            else:
+                lines.append(f"    {name:8s} {tag:8s} no samples")
     fl = rt["loopback_one_way_floor"]
     lines.append(f"    floor: bare UDP one-way between two processes, median {fl['median_ms']:.3f}"
                  f" ms, p99 {fl['p99_ms']:.3f} ms (one hop crosses 3 such, relayed 5)")
