@@ -52,8 +52,9 @@ def default_key_path() -> Path:
     return Path(base) / "swarm-sitl" / "swarm.key"
 
 
-def _write_private(path: Path, data: bytes) -> None:
+def write_private(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically; the file is 0600 from its first byte."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     tmp = path.with_name(path.name + ".tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -92,7 +93,7 @@ def read_key(path: Path) -> bytes:
 def new_key(path: Path) -> bytes:
     """Write a fresh random key file to ``path`` (replacing any) and return the key."""
     passphrase = secrets.token_urlsafe(KEY_BYTES).encode()
-    _write_private(path, passphrase + b"\n")
+    write_private(path, passphrase + b"\n")
     return _key_of(passphrase)
 
 
@@ -106,7 +107,7 @@ def load_or_create_key(path: Path) -> bytes:
 def rotate_key(path: Path) -> tuple[str, str]:
     """Replace the key by a fresh one, keeping the old as ``<path>.prev``; (old id, new id)."""
     old = _read_passphrase(path)
-    _write_private(path.with_name(path.name + ".prev"), old + b"\n")
+    write_private(path.with_name(path.name + ".prev"), old + b"\n")
     return key_id(_key_of(old)), key_id(new_key(path))
 
 
@@ -139,7 +140,7 @@ def load_replay(path: Path) -> tuple[int, StreamStamps]:
 def save_replay(path: Path, sent: int, streams: StreamStamps) -> None:
     """Store the replay state (0600, atomic)."""
     body = {"sent": sent, "streams": [[list(k), v] for k, v in sorted(streams.items())]}
-    _write_private(path, json.dumps(body).encode())
+    write_private(path, json.dumps(body).encode())
 
 
 def signing_for(key_path: Path, role: str, link_id: int) -> Signing:

@@ -11,12 +11,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from follower_firmware.keys import write_private
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.config import Scenario, scenario_from_dict
 from swarm_sitl.scenario import SitlEpisode, episode_from_dict
@@ -135,10 +135,7 @@ class RunConfig:
 
     def write(self, path: Path) -> None:
         """Write as JSON, readable by the owner only (it holds the run's token)."""
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            os.fchmod(fd, 0o600)  # an existing file keeps its mode through O_CREAT
-            f.write(json.dumps(dataclasses.asdict(self), indent=2))
+        write_private(path, json.dumps(dataclasses.asdict(self), indent=2).encode())
 
     @classmethod
     def read(cls, path: str | Path) -> RunConfig:

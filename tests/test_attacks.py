@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 
+from follower_firmware.keys import read_key
 from follower_firmware.link import COMPANION_LINK, MavCodec, Signing, mavlink
 from follower_firmware.messages import LEADER_COMPID, encode_state, setpoint_message
 from follower_firmware.params import FirmwareParams
@@ -193,6 +194,17 @@ def test_every_attack_was_refused_and_counted(flights: tuple[Flight, Flight, Out
         assert all(v >= 0 for v in counters.values() if isinstance(v, int))
     assert s["bad_packets"] > 0
     assert sum(v for k, v in s["leader"].items() if k.startswith("rejected_")) == 0
+
+
+def test_run_json_is_private_and_no_output_holds_the_key(
+        flights: tuple[Flight, Flight, Outsider], swarm_key_file: Path) -> None:
+    _, attacked, _ = flights
+    assert (attacked.log_dir / "run.json").stat().st_mode & 0o777 == 0o600
+    passphrase = swarm_key_file.read_bytes().strip()
+    key = read_key(swarm_key_file)
+    for path in attacked.log_dir.iterdir():
+        data = path.read_bytes()
+        assert passphrase not in data and key not in data and key.hex().encode() not in data
 
 
 def test_param_value_read_back_is_unchanged(flights: tuple[Flight, Flight, Outsider]) -> None:

@@ -1,24 +1,18 @@
-"""Internal channels nobody outside the run can use, sockets nobody can steal, and the
-leader's refusal of impossible states (DESIGN.md section 9)."""
+"""Internal channels nobody outside the run can use and sockets nobody can steal
+(DESIGN.md section 9; the leader's refusals are in test_sitl_leader.py)."""
 
 from __future__ import annotations
 
 import socket
 import time
 
-import numpy as np
 import pytest
 
 from follower_firmware.link import MAX_DATAGRAM_BYTES, LinkTimeout, open_link
-from leader_brain.bridge import mission_from_scenario
-from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.leader_process import LeaderBrain
 from swarm_sitl import wire
-from swarm_sitl.config import load_scenario
 from swarm_sitl.launcher import free_udp_ports
 
 TOKEN = bytes(range(16))
-STATE = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
 
 
 def _raw() -> socket.socket:
@@ -106,33 +100,3 @@ def test_oversize_datagrams_are_dropped_unread_at_constant_cost() -> None:
         assert link.oversize == 3
         assert per_datagram_s < 1e-3  # was 39 ms to parse one 60 kB datagram
         assert MAX_DATAGRAM_BYTES < 60000
-
-
-# ------------------------------------------------------------------ the leader
-def _brain() -> LeaderBrain:
-    mission = mission_from_scenario(load_scenario("keep"))
-    return LeaderBrain(mission, (200.0, 400.0, 40.0), (0.0, 0.0, 0.0), np.pi / 2,
-                       make_controller("slot", mission))
-
-
-def test_leader_rejects_non_finite_out_of_envelope_and_future_states() -> None:
-    brain = _brain()
-    brain.on_state(1, STATE, 10.0)
-    brain.on_state(4, STATE + [0, 20.0, 0, 0, 0, 0], 1e6)  # stamped far in the future
-    brain.on_state(4, np.where(np.arange(6) == 0, np.nan, STATE), 10.0)
-    brain.on_state(4, STATE * [1, 1, 1, 1, 100.0, 1], 10.0)  # 1500 m/s
-    brain.on_state(4, STATE * [1, 1, 1, 1, 1, 1] + [0, 0, 0, 3.0, 0, 0], 10.0)  # 170 deg
-    brain.on_state(4, STATE + [1e7, 0, 0, 0, 0, 0], 10.0)
-    brain.on_state(9, STATE, 10.0)
-    assert brain.rejected == {"unknown_sysid": 1, "non_finite": 1, "out_of_envelope": 3,
-                              "future": 1}
-    assert np.isnan(brain.stamp_s[3])
-    brain.on_state(4, STATE + [0, 20.0, 0, 0, 0, 0], 10.0)  # the real one still gets in
-    assert brain.stamp_s[3] == 10.0
-
-
-def test_a_future_state_held_before_the_leaders_own_is_dropped_when_it_comes() -> None:
-    brain = _brain()
-    brain.on_state(4, STATE, 1e6)
-    brain.on_state(1, STATE, 10.0)
-    assert np.isnan(brain.stamp_s[3]) and brain.rejected["future"] == 1

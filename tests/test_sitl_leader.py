@@ -91,3 +91,29 @@ def test_simulator_processes_import_neither_torch_nor_leader_brain() -> None:
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+STATE_L = np.array([200.0, -400.0, np.pi / 2, 0.0, 15.0, 0.0])
+
+
+def test_leader_rejects_non_finite_out_of_envelope_and_future_states() -> None:
+    brain = _brain()
+    brain.on_state(1, STATE_L, 10.0)
+    brain.on_state(4, STATE_L + [0, 20.0, 0, 0, 0, 0], 1e6)  # stamped far in the future
+    brain.on_state(4, np.where(np.arange(6) == 0, np.nan, STATE_L), 10.0)
+    brain.on_state(4, STATE_L * [1, 1, 1, 1, 100.0, 1], 10.0)  # 1500 m/s
+    brain.on_state(4, STATE_L * [1, 1, 1, 1, 1, 1] + [0, 0, 0, 3.0, 0, 0], 10.0)  # 170 deg
+    brain.on_state(4, STATE_L + [1e7, 0, 0, 0, 0, 0], 10.0)
+    brain.on_state(9, STATE_L, 10.0)
+    assert brain.rejected == {"unknown_sysid": 1, "non_finite": 1, "out_of_envelope": 3,
+                              "future": 1}
+    assert np.isnan(brain.stamp_s[3])
+    brain.on_state(4, STATE_L + [0, 20.0, 0, 0, 0, 0], 10.0)  # the real one still gets in
+    assert brain.stamp_s[3] == 10.0
+
+
+def test_a_future_state_held_before_the_leaders_own_is_dropped_when_it_comes() -> None:
+    brain = _brain()
+    brain.on_state(4, STATE_L, 1e6)
+    brain.on_state(1, STATE_L, 10.0)
+    assert np.isnan(brain.stamp_s[3]) and brain.rejected["future"] == 1
