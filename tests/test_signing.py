@@ -222,3 +222,31 @@ def test_replay_state_survives_a_restart(tmp_path: Path) -> None:
     assert again.counters.parse.replayed == 3 and again.counters.setpoints_applied == 0
     again.receive_air(_air(leader.encode(_setpoint(3))), 0, 0.0)
     assert again.counters.setpoints_applied == 1
+
+
+def test_a_stock_pymavlink_ground_station_with_the_passphrase_can_write(tmp_path: Path) -> None:
+    """What MAVProxy's ``signing key PASSPHRASE`` does: mavutil signing with SHA-256 of it."""
+    import hashlib
+
+    from pymavlink import mavutil
+
+    from follower_firmware.link import open_link
+
+    key_path = tmp_path / "swarm.key"
+    key = load_or_create_key(key_path)
+    gcs = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255)
+    port = gcs.port.getsockname()[1]
+    node = FirmwareNode(3, FirmwareParams(), Home(), Signing(key, AIR_LINK))
+    with open_link(f"udpout:127.0.0.1:{port}") as link:
+        try:
+            for frame in node.update(0.0, STATE).gcs:
+                link.send(frame)
+            assert gcs.wait_heartbeat(timeout=5) is not None
+            # after the first heartbeat, as in MAVProxy (mavutil has switched to MAVLink 2)
+            gcs.setup_signing(hashlib.sha256(key_path.read_bytes().strip()).digest(),
+                              sign_outgoing=True)
+            gcs.mav.param_set_send(3, 1, b"FS_SHORT_S", 2.5, mavlink.MAV_PARAM_TYPE_REAL32)
+            node.receive_gcs(link.recv(5.0), 0.1)
+        finally:
+            gcs.close()
+    assert node.params.fs_short_s == 2.5, node.counters.summary()

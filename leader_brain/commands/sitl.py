@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"swarm sitl: the radio wrote no summary; see {flight.log_dir}/radio.log")
         return 1
     print(json.dumps({k: flight.summary[k] for k in flight.summary
-                      if k not in ("vehicles", "radio")}, indent=2))
+                      if k not in ("vehicles", "radio", "leader")}, indent=2))
     print(f"pilot:   {flight.pilot}")
     print(f"summary: {flight.summary_path}")
     print(f"tlog:    {flight.tlog_path}")
