@@ -148,7 +148,7 @@ def is_signed(msg: mavlink.MAVLink_message) -> bool:
     return bool(msg.get_signed())
 
 
-def signing_stamp_now() -> int:
+def _signing_stamp_now() -> int:
     """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
     return int((time.time() - _SIGN_EPOCH_S) * 100_000)
 
@@ -156,13 +156,13 @@ def signing_stamp_now() -> int:
 class MavCodec:
     """MAVLink 2 encoder/decoder for one (system id, component id), optionally signing."""
 
-    def __init__(self, sysid: int, compid: int, seq: int = 0, *, signing: Signing | None = None,
-                 stats: ParseStats | None = None) -> None:
+    def __init__(self, sysid: int, compid: int, seq: int = 0, *,
+                 signing: Signing | None = None) -> None:
         if not (0 <= sysid <= 255 and 0 <= compid <= 255):
             raise ValueError(f"sysid and compid must be in 0..255, got {sysid}, {compid}")
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.seq = seq % 256
-        self.stats = stats if stats is not None else ParseStats()
+        self.stats = ParseStats()
         self._allow_unsigned = False
         self._frame_signed = False
         if signing is not None:
@@ -171,7 +171,7 @@ class MavCodec:
             sg.link_id = signing.link_id
             sg.sign_outgoing = True
             # Never reuse a timestamp, even when the wall clock went back since the restart.
-            sg.timestamp = max(signing_stamp_now(), signing.sent_stamp + 1)
+            sg.timestamp = max(_signing_stamp_now(), signing.sent_stamp + 1)
             sg.stream_timestamps = dict(signing.streams or {})
             sg.allow_unsigned_callback = self._unsigned_ok
 
