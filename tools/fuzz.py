@@ -11,7 +11,7 @@ Paths (each takes arbitrary bytes; any exception is a bug):
 Usage:
 
   python tools/fuzz.py mutate PATH --runs N      # N mutations of valid frames, in-process
-  python tools/fuzz.py atheris PATH --runs N [CORPUS_DIR]   # libFuzzer-driven (atheris)
+  python tools/fuzz.py atheris PATH --runs N [CORPUS_DIR...] [-libfuzzer_flag=V...]
   python tools/fuzz.py corpus DIR                # write the seed corpus (valid inputs)
 
 The long run of the issue is ``--runs 1000000`` for each path in both modes (see README).
@@ -232,7 +232,10 @@ def main() -> int:
     ap.add_argument("path", help="a decode path, 'all' (mutate), or the corpus folder")
     ap.add_argument("--runs", type=int, default=100_000)
     ap.add_argument("libfuzzer_args", nargs="*", help="atheris: corpus dirs, -flags")
-    args = ap.parse_intermixed_args()
+    # libFuzzer's own flags (-max_total_time=S, -jobs=N, ...) pass through untouched
+    args, flags = ap.parse_known_intermixed_args()
+    if flags and args.mode != "atheris":
+        ap.error(f"unrecognized arguments: {' '.join(flags)}")
     if args.mode == "corpus":
         write_corpus(Path(args.path))
         return 0
@@ -243,7 +246,7 @@ def main() -> int:
         return 0
     if args.path not in PATHS:
         ap.error(f"path must be one of {PATHS}")
-    run_atheris(args.path, [f"-runs={args.runs}", *args.libfuzzer_args])
+    run_atheris(args.path, [f"-runs={args.runs}", *flags, *args.libfuzzer_args])
     return 0
 
 
