@@ -9,13 +9,29 @@
   module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
 
   ==========================  ========================================================
-  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard
+  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard, or,
+                              with ``peer=``, the socket talks to that peer only
   ``udp:HOST:PORT``           same as ``udpin`` (mavutil's meaning)
-  ``udpout:HOST:PORT``        send to HOST:PORT from an ephemeral port; receive replies
+  ``udpout:HOST:PORT``        send to HOST:PORT from ``bind_port`` (default ephemeral) and
+                              hear only HOST:PORT (a connected socket)
   ``serial:DEV:BAUD``         raw tty through termios (thin; no flow control)
   ``PATH.tlog``               read-only replay of a telemetry log
   ==========================  ========================================================
 
+  No socket sets SO_REUSEADDR, so no second process can bind a port a peer depends on. A
+  udpout link binds the loopback when its peer is on the loopback, any address otherwise.
+
+* Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
+  signs every frame it encodes and accepts only frames signed with the same key, with a
+  timestamp newer than the last one it accepted from that (link id, system id, component
+  id) stream. Unsigned frames pass only where the caller allows them (``parse(...,
+  allow_unsigned=True)``, the ground-station link's read-only requests); the caller tells
+  signed from unsigned messages with :func:`is_signed`. Refused frames are counted by kind:
+  ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (correctly signed,
+  but with a timestamp not newer than the stream's, or a new stream over a minute old).
+  pymavlink records a stream's timestamp before it checks the signature, so one forged frame
+  with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
+  stream's previous timestamp back when the signature fails.
 * ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py``): each record is an 8-byte
   big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame.
   :class:`TlogWriter` writes it; the timestamp is whatever clock the caller passes (the SITL
@@ -29,6 +45,7 @@ import select
 import socket
 import struct
 import termios
+import time
 import tty
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
@@ -38,8 +55,9 @@ from types import TracebackType
 from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = [
-    "Link", "LinkError", "LinkTimeout", "MavCodec", "ParseStats", "TlogLink", "TlogWriter",
-    "mavlink", "open_link", "frame_length",
+    "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "Link", "LinkError",
+    "LinkTimeout", "MavCodec", "ParseStats", "Signing", "TlogLink", "TlogWriter", "frame_length",
+    "is_signed", "mavlink", "open_link",
 ]
 
 MAGIC_V2 = 0xFD
@@ -47,7 +65,14 @@ MAGIC_V1 = 0xFE
 _V2_MIN = 12  # header 10 + CRC 2
 _V1_MIN = 8  # header 6 + CRC 2
 _SIGNATURE_LEN = 13
-_MAX_DATAGRAM = 65535
+_SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
+AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
+"""signing link ids this stack sends with (the firmware on the air, the leader process, a
+ground station, a vehicle host's own frames to its companion)"""
+MAX_FRAME_BYTES = 280
+"""the longest MAVLink 2 frame: 10 header + 255 payload + 2 CRC + 13 signature"""
+MAX_DATAGRAM_BYTES = 8 * MAX_FRAME_BYTES
+"""the longest datagram a link takes (the leader sends six setpoints in one)"""
 _TLOG_STAMP = struct.Struct(">Q")
 
 
@@ -65,13 +90,22 @@ class ParseStats:
 
     frames_ok: int = 0
     garbage_runs: int = 0
-    """runs of bytes that start no frame (counted once per run, not per byte)"""
+    """runs of bytes that start no frame (each run of bad bytes counts once, by the kind of
+    its first failure: garbage, truncated, bad CRC or bad header)"""
     truncated: int = 0
     bad_crc: int = 0
     bad_header: int = 0
     """unknown incompat flags or an undecodable payload"""
     mavlink1: int = 0
     unknown_msgid: int = 0
+    oversize: int = 0
+    """datagrams longer than MAX_DATAGRAM_BYTES, dropped unread"""
+    unsigned: int = 0
+    """unsigned MAVLink 2 frames where only signed ones are accepted"""
+    bad_signature: int = 0
+    """signed with another key, or altered after signing"""
+    replayed: int = 0
+    """correctly signed, but not newer than its stream (a replay) or a stale new stream"""
 
     @property
     def bad_packets(self) -> int:
@@ -91,15 +125,69 @@ def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
     return None
 
 
-class MavCodec:
-    """MAVLink 2 encoder/decoder for one (system id, component id)."""
+@dataclass(frozen=True)
+class Signing:
+    """MAVLink 2 signing for one codec: the swarm key and the link id it sends with."""
 
-    def __init__(self, sysid: int, compid: int, seq: int = 0) -> None:
+    key: bytes
+    link_id: int = AIR_LINK
+    sent_stamp: int = 0
+    """the last signing timestamp this sender used before a restart (0: none)"""
+    streams: dict[tuple[int, int, int], int] | None = None
+    """accepted timestamps per (link id, sysid, compid) before a restart"""
+
+    def __post_init__(self) -> None:
+        if len(self.key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(self.key)}")
+        if not 0 <= self.link_id <= 255:
+            raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
+
+
+def is_signed(msg: mavlink.MAVLink_message) -> bool:
+    """Whether ``msg`` arrived with a signature that checked out."""
+    return bool(msg.get_signed())
+
+
+def _signing_stamp_now() -> int:
+    """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
+    return int((time.time() - _SIGN_EPOCH_S) * 100_000)
+
+
+class MavCodec:
+    """MAVLink 2 encoder/decoder for one (system id, component id), optionally signing."""
+
+    def __init__(self, sysid: int, compid: int, seq: int = 0, *,
+                 signing: Signing | None = None) -> None:
         if not (0 <= sysid <= 255 and 0 <= compid <= 255):
             raise ValueError(f"sysid and compid must be in 0..255, got {sysid}, {compid}")
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.seq = seq % 256
         self.stats = ParseStats()
+        self._allow_unsigned = False
+        self._frame_signed = False
+        if signing is not None:
+            sg = self._mav.signing
+            sg.secret_key = signing.key
+            sg.link_id = signing.link_id
+            sg.sign_outgoing = True
+            # Never reuse a timestamp, even when the wall clock went back since the restart.
+            sg.timestamp = max(_signing_stamp_now(), signing.sent_stamp + 1)
+            sg.stream_timestamps = dict(signing.streams or {})
+            sg.allow_unsigned_callback = self._unsigned_ok
+
+    @property
+    def signing(self) -> bool:
+        """Whether this codec signs and checks signatures."""
+        return self._mav.signing.secret_key is not None
+
+    def replay_state(self) -> tuple[int, dict[tuple[int, int, int], int]]:
+        """(last timestamp sent, accepted timestamps per stream), to persist across restarts."""
+        sg = self._mav.signing
+        return int(sg.timestamp), dict(sg.stream_timestamps)
+
+    def _unsigned_ok(self, mav: object, msgid: int) -> bool:
+        # pymavlink asks this for badly signed frames too: those never pass
+        return self._allow_unsigned and not self._frame_signed
 
     @property
     def sysid(self) -> int:
@@ -112,69 +200,113 @@ class MavCodec:
         self._mav.seq = (self._mav.seq + 1) % 256
         return bytes(buf)
 
-    def parse(self, data: bytes | bytearray) -> list[mavlink.MAVLink_message]:
+    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False
+              ) -> list[mavlink.MAVLink_message]:
         """Every good MAVLink 2 message in one datagram, in order; the rest is counted.
 
         ``msg.get_msgbuf()`` of each result is the exact frame as received (for relays).
+        With signing, ``allow_unsigned`` lets unsigned MAVLink 2 frames through (the caller
+        must then check :func:`is_signed` before acting on one); badly signed ones never pass.
         """
+        self._allow_unsigned = allow_unsigned
         out: list[mavlink.MAVLink_message] = []
         st = self.stats
+        if len(data) > MAX_DATAGRAM_BYTES:
+            st.oversize += 1  # at O(1): a flood of big datagrams costs nothing to drop
+            return out
         i, n = 0, len(data)
-        in_garbage = False
+        run: str | None = None
+        """the kind of the current run of bytes that start no frame, counted once per run"""
         while i < n:
-            magic = data[i]
-            if magic not in (MAGIC_V1, MAGIC_V2):
-                if not in_garbage:
-                    st.garbage_runs += 1
-                    in_garbage = True
-                i += 1
-                continue
-            total = frame_length(data, i)
-            if total is None or i + total > n:
-                # A header that does not fit: count it once, then rescan from the next byte.
-                st.truncated += 1
-                in_garbage = True
-                i += 1
-                continue
-            frame = bytearray(data[i:i + total])
-            msg = self._decode(frame)
-            if msg is None:
-                in_garbage = True
-                i += 1
-                continue
-            in_garbage = False
-            i += total
-            if magic == MAGIC_V1:
-                st.mavlink1 += 1
-            elif isinstance(msg, mavlink.MAVLink_unknown):
-                st.unknown_msgid += 1
+            kind = None
+            total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
+            if data[i] not in (MAGIC_V1, MAGIC_V2):
+                kind = "garbage_runs"
+            elif total is None or i + total > n:
+                kind = "truncated"
             else:
-                st.frames_ok += 1
-                out.append(msg)
+                got = self._decode(bytearray(data[i:i + total]))
+                if isinstance(got, str):
+                    kind = got
+                elif got is _REFUSED:  # an intact, signed frame: skip all of it
+                    i, run = i + total, None
+                    continue
+                elif data[i] == MAGIC_V1:
+                    kind = "mavlink1"
+                elif isinstance(got, mavlink.MAVLink_unknown):
+                    kind = "unknown_msgid"  # pymavlink checks no CRC for these
+                else:
+                    i, run = i + total, None
+                    st.frames_ok += 1
+                    out.append(got)
+                    continue
+            if run is None:
+                setattr(st, kind, getattr(st, kind) + 1)
+                run = kind
+            i += 1  # rescan: a real frame may start inside what looked like one
         return out
 
-    def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | None:
-        """Decode one candidate frame; None (and counted) if it is not a valid frame."""
-        if frame[0] == MAGIC_V2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
-            self.stats.bad_header += 1
-            return None
+    def _decode(self, frame: bytearray) -> mavlink.MAVLink_message | str:
+        """Decode one candidate frame: the message, _REFUSED (counted) for an intact frame
+        that signing refuses, or the ParseStats field naming why it is not a frame."""
+        v2 = frame[0] == MAGIC_V2
+        if v2 and frame[2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+            return "bad_header"
+        signed = v2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+        self._frame_signed = signed
+        stream, before = None, None
+        if signed and self.signing:
+            stream = (frame[-13], frame[5], frame[6])
+            before = self._mav.signing.stream_timestamps.get(stream)
         try:
-            return self._mav.decode(frame)
+            msg: mavlink.MAVLink_message = self._mav.decode(frame)
         except mavlink.MAVError as err:
-            if "CRC" in err.message:
-                self.stats.bad_crc += 1
-            else:
-                self.stats.bad_header += 1
+            if err.message == "Invalid signature":
+                self._refused(frame, v2, stream, before)
+                return _REFUSED
+            return "bad_crc" if "CRC" in err.message else "bad_header"
         except (struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError):
             # pymavlink raises these for some malformed payloads it does not wrap
-            self.stats.bad_header += 1
-        return None
+            return "bad_header"
+        return msg
+
+    def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
+                 before: int | None) -> None:
+        """Count a frame signing refused, and undo pymavlink's early stream update."""
+        st = self.stats
+        if not v2:
+            st.mavlink1 += 1
+            return
+        if stream is None:
+            st.unsigned += 1
+            return
+        sg = self._mav.signing
+        # Was it genuinely signed, only too old? Ask pymavlink's own check with the stream's
+        # history and the new-stream age limit out of the way, then put both back.
+        sg.stream_timestamps.pop(stream, None)
+        now_stamp, sg.timestamp = sg.timestamp, 0
+        genuine = self._mav.check_signature(frame, frame[5], frame[6])
+        sg.timestamp = now_stamp
+        if before is None:
+            sg.stream_timestamps.pop(stream, None)
+        else:
+            sg.stream_timestamps[stream] = before
+        if genuine:
+            st.replayed += 1
+        else:
+            st.bad_signature += 1
+
+
+_REFUSED = mavlink.MAVLink_message(0, "REFUSED")
+"""marker returned by MavCodec._decode for an intact frame that signing refused"""
 
 
 class Link(ABC):
     """A bidirectional byte-datagram transport. Socket errors propagate unchanged."""
 
     url: str
+    oversize: int = 0
+    """datagrams dropped unread for being longer than MAX_DATAGRAM_BYTES"""
 
     @abstractmethod
     def send(self, data: bytes) -> None:
@@ -205,23 +337,33 @@ def _wait_readable(fd: int | socket.socket, timeout_s: float) -> None:
 
 
 class UdpLink(Link):
-    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout)."""
+    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout).
 
-    def __init__(self, url: str, host: str, port: int, listen: bool) -> None:
+    A link with a fixed peer (udpout, or udpin given ``peer``) is a connected socket: the
+    kernel delivers it nothing from anyone else, and a reply never goes to a stranger.
+    """
+
+    def __init__(self, url: str, host: str, port: int, listen: bool,
+                 peer: tuple[str, int] | None = None, bind_port: int = 0) -> None:
         self.url = url
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer: tuple[str, int] | None = None
         try:
             if listen:
-                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 self._sock.bind((host, port))
+                if peer is not None:
+                    self._peer = (socket.gethostbyname(peer[0]), peer[1])
             else:
                 self._peer = (socket.gethostbyname(host), port)
-                self._sock.bind(("0.0.0.0", 0))
+                local = "127.0.0.1" if self._peer[0].startswith("127.") else "0.0.0.0"
+                self._sock.bind((local, bind_port))
+            if self._peer is not None:
+                self._sock.connect(self._peer)
         except OSError:
             self._sock.close()
             raise
-        self._listen = listen
+        self._listen = listen and peer is None
+        self._buf = bytearray(MAX_DATAGRAM_BYTES)
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -231,7 +373,7 @@ class UdpLink(Link):
 
     @property
     def peer(self) -> tuple[str, int] | None:
-        """Where :meth:`send` goes: the fixed target (udpout) or the last sender (udpin)."""
+        """Where :meth:`send` goes: the fixed peer, or a plain udpin's last sender."""
         return self._peer
 
     def fileno(self) -> int:
@@ -245,12 +387,21 @@ class UdpLink(Link):
         self._sock.sendto(data, self._peer)
 
     def recv(self, timeout_s: float) -> bytes:
-        """Next datagram; a udpin link remembers its sender as the reply peer."""
-        _wait_readable(self._sock, timeout_s)
-        data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+        """Next datagram; a plain udpin link remembers its sender as the reply peer.
+
+        A datagram longer than MAX_DATAGRAM_BYTES is dropped unread (counted in
+        :attr:`oversize`): the kernel copies at most the buffer and reports the true length.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            _wait_readable(self._sock, max(0.0, deadline - time.monotonic()))
+            size, addr = self._sock.recvfrom_into(self._buf, len(self._buf), socket.MSG_TRUNC)
+            if size <= len(self._buf):
+                break
+            self.oversize += 1
         if self._listen:
             self._peer = (str(addr[0]), int(addr[1]))
-        return data
+        return bytes(self._buf[:size])
 
     def close(self) -> None:
         """Close the socket."""
@@ -377,15 +528,18 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def open_link(url: str) -> Link:
-    """Open the transport ``url`` names (see the module docstring for the forms)."""
+def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0) -> Link:
+    """Open the transport ``url`` names (see the module docstring for the forms).
+
+    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port.
+    """
     scheme, sep, rest = url.partition(":")
     if url.endswith(".tlog"):
         return TlogLink(url)
     if sep and scheme in ("udpin", "udp"):
-        return UdpLink(url, *_host_port(url, rest), listen=True)
+        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer)
     if sep and scheme == "udpout":
-        return UdpLink(url, *_host_port(url, rest), listen=False)
+        return UdpLink(url, *_host_port(url, rest), listen=False, bind_port=bind_port)
     if sep and scheme == "serial":
         dev, sep2, baud = rest.rpartition(":")
         if not sep2 or not dev or not baud.isdigit():

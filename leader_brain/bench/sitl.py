@@ -15,6 +15,9 @@ Three figures from one invocation:
   trip) of a bare UDP ping between two Python processes on loopback, measured in the same
   run. A setpoint crosses three such process hops to a one-hop follower (leader, leader's
   vehicle, radio, follower) and five to a relayed one.
+
+The lockstep and realtime flights are flown signed (the SITL default) and again unsigned,
+and both sets of figures are printed side by side: what MAVLink 2 signing costs.
 """
 
 from __future__ import annotations
@@ -133,18 +136,19 @@ def _stats(values_ms: list[float]) -> dict:
             "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max())}
 
 
-def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str,
-                     tmp: Path) -> list[dict]:
+def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str, tmp: Path,
+                     signed: bool) -> list[dict]:
     """Lockstep flights of seeds 0..seeds-1 on ``backend``: outcome, steps, speed."""
+    tag = f"{backend}-{'signed' if signed else 'unsigned'}"
     out = []
     for seed in range(seeds):
         started = time.monotonic()
         flight = fly(FlightSpec(scenario=sc, seed=seed, controller=controller,
-                                gcs_url="udpout:127.0.0.1:9", backend=backend,
-                                log_dir=tmp / f"lockstep-{backend}{seed}"))
+                                gcs_url="udpout:127.0.0.1:9", backend=backend, signed=signed,
+                                log_dir=tmp / f"lockstep-{tag}{seed}"))
         total = time.monotonic() - started
         if not flight.result.ok or flight.summary is None:
-            raise RuntimeError(f"lockstep {backend} flight seed {seed} failed: "
+            raise RuntimeError(f"lockstep flight seed {seed} ({tag}) failed: "
                                f"{flight.result.message}")
         s = flight.summary
         out.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
@@ -153,26 +157,42 @@ def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str,
     return out
 
 
+def realtime_transit(sc: Scenario, args: argparse.Namespace, tmp: Path,
+                     signed: bool) -> dict:
+    """The realtime flight's setpoint transit times, one hop and relayed."""
+    tag = "signed" if signed else "unsigned"
+    rt_dir = tmp / f"realtime-{tag}"
+    flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller, clock="realtime",
+                            speedup=args.rt_speedup, duration_s=args.rt_duration,
+                            gcs_url="udpout:127.0.0.1:9", log_dir=rt_dir, transit_log=True,
+                            signed=signed))
+    if not flight.result.ok:
+        raise RuntimeError(f"realtime flight ({tag}) failed: {flight.result.message}")
+    transit = transit_times(rt_dir)
+    return {"one_hop": _stats(transit["one_hop"]), "relayed": _stats(transit["relayed"])}
+
+
 def run_bench_sitl(args: argparse.Namespace) -> dict:
-    """Fly the benchmark flights and return every figure (see the module docstring)."""
+    """Fly the benchmark flights and return every figure (see the module docstring).
+
+    The kinematic flights are flown twice, signed (the default) and unsigned, to show
+    signing's cost; ``--backend jsbsim`` adds the same lockstep flights on JSBSim.
+    """
     _check(args)
     sc = load_scenario("keep")
     with tempfile.TemporaryDirectory(prefix="bench-sitl-") as tmp:
-        lockstep = lockstep_flights(sc, args.seeds, args.controller, "kinematic", Path(tmp))
-        jsbsim = (lockstep_flights(sc, args.seeds, args.controller, "jsbsim", Path(tmp))
-                  if args.backend == "jsbsim" else None)
-        rt_dir = Path(tmp) / "realtime"
-        flight = fly(FlightSpec(scenario=sc, seed=0, controller=args.controller,
-                                clock="realtime", speedup=args.rt_speedup,
-                                duration_s=args.rt_duration, gcs_url="udpout:127.0.0.1:9",
-                                log_dir=rt_dir, transit_log=True))
-        if not flight.result.ok:
-            raise RuntimeError(f"realtime flight failed: {flight.result.message}")
-        transit = transit_times(rt_dir)
+        lockstep = lockstep_flights(sc, args.seeds, args.controller, "kinematic", Path(tmp),
+                                    signed=True)
+        plain_lockstep = lockstep_flights(sc, args.seeds, args.controller, "kinematic",
+                                          Path(tmp), signed=False)
+        jsbsim = (lockstep_flights(sc, args.seeds, args.controller, "jsbsim", Path(tmp),
+                                   signed=True) if args.backend == "jsbsim" else None)
+        transit = realtime_transit(sc, args, Path(tmp), signed=True)
+        plain_transit = realtime_transit(sc, args, Path(tmp), signed=False)
     env = [env_realtime_factor(r["seed"], args.controller) for r in lockstep]
     floor = loopback_floor()
     factor = float(np.median([r["realtime_factor"] for r in lockstep]))
-    one, relayed = _stats(transit["one_hop"]), _stats(transit["relayed"])
+    one, relayed = transit["one_hop"], transit["relayed"]
     result = {
         "scenario": "keep", "controller": args.controller, "uavs": 6,
         "lockstep": {"flights": lockstep, "median_realtime_factor": factor,
@@ -186,6 +206,11 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
             "meets_target": all(st["count"] > 0 and st["median_ms"] < MEDIAN_TARGET_MS
                                 and st["p99_ms"] < P99_TARGET_MS for st in (one, relayed)),
         },
+        "unsigned": {
+            "lockstep": {"flights": plain_lockstep, "median_realtime_factor": float(
+                np.median([r["realtime_factor"] for r in plain_lockstep]))},
+            "realtime_transit": plain_transit,
+        },
     }
     if jsbsim is not None:
         jfactor = float(np.median([r["realtime_factor"] for r in jsbsim]))
@@ -198,8 +223,10 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
 def format_bench_sitl(result: dict) -> str:
     """The figures as a short human-readable table."""
     ls, env, rt = result["lockstep"], result["env_in_process"], result["realtime_transit"]
+    plain = result["unsigned"]
     lines = [
-        f"SITL bench, keep scenario, {result['uavs']} UAVs, controller {result['controller']}",
+        f"SITL bench, keep scenario, {result['uavs']} UAVs, controller {result['controller']}, "
+        "MAVLink 2 signing on (unsigned figures from the same run beside)",
         f"  lockstep realtime factor (median of {len(ls['flights'])} flights): "
         f"{ls['median_realtime_factor']:8.1f}x   target >= {ls['target_x']:g}x  "
         f"{'OK' if ls['meets_target'] else 'MISSED'}",
@@ -208,17 +235,21 @@ def format_bench_sitl(result: dict) -> str:
            f"{result['lockstep_jsbsim']['target_x']:g}x  "
            f"{'OK' if result['lockstep_jsbsim']['meets_target'] else 'MISSED'}"]
           if "lockstep_jsbsim" in result else []),
+        f"  the same flights unsigned:                     "
+        f"{plain['lockstep']['median_realtime_factor']:8.1f}x",
         f"  in-process env, same flights:                  "
         f"{env['median_realtime_factor']:8.1f}x",
         f"  realtime setpoint transit (speedup {rt['speedup']:g}, no radio latency):",
     ]
     for name in ("one_hop", "relayed"):
         st = rt[name]
-        if st["count"]:
-            lines.append(f"    {name:8s} n={st['count']:5d}  median {st['median_ms']:.3f} ms  "
-                         f"p99 {st['p99_ms']:.3f} ms  max {st['max_ms']:.3f} ms")
-        else:
-            lines.append(f"    {name:8s} no samples")
+        for tag, st in (("signed", rt[name]), ("unsigned", plain["realtime_transit"][name])):
+            if st["count"]:
+                lines.append(f"    {name:8s} {tag:8s} n={st['count']:5d}  median "
+                             f"{st['median_ms']:.3f} ms  p99 {st['p99_ms']:.3f} ms  "
+                             f"max {st['max_ms']:.3f} ms")
+            else:
+                lines.append(f"    {name:8s} {tag:8s} no samples")
     fl = rt["loopback_one_way_floor"]
     lines.append(f"    floor: bare UDP one-way between two processes, median {fl['median_ms']:.3f}"
                  f" ms, p99 {fl['p99_ms']:.3f} ms (one hop crosses 3 such, relayed 5)")
