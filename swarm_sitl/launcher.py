@@ -172,14 +172,19 @@ class Launcher:
                 return self._death(self.radio, code, pids)
             for child in self.children[1:]:
                 code = child.poll()
-                if code is not None and not (code == 0 and self._radio_finishing()):
+                if code is not None and not self._radio_finishing():
                     return self._death(child, code, pids)
             if on_tick is not None:
                 on_tick(self)
             time.sleep(POLL_S)
 
     def _radio_finishing(self) -> bool:
-        """A vehicle exits 0 only after the radio's FINISH: is the radio done, too?"""
+        """A child ended: is the radio finishing the run, too?
+
+        Vehicles exit after the radio's FINISH, and the leader's link to its vehicle is
+        refused once that vehicle has gone; neither is a failure when the radio then exits 0
+        with the summary written. A death mid-flight leaves the radio running (or failing).
+        """
         deadline = time.monotonic() + SETTLE_S
         while self.radio.poll() is None and time.monotonic() < deadline:
             time.sleep(POLL_S)
