@@ -94,7 +94,11 @@ class FormationCore:
         code = protocol.graph_codes(pair_dist, self.scenario.comm.d_com_m)
         self.downlink[idx] = self._tables.delivered[code]
         self._dist[idx] = rules.target_distance(setup.state[..., :2], setup.target)
-        self._form_err[idx] = self.formation_errors()[idx].mean(axis=-1)
+        # Only the envs that start over: an autoreset must not recompute the whole batch.
+        heading = (setup.state[:, 0, 2] if self.mission.slot_frame == "leader"
+                   else setup.ref_heading_rad)
+        self._form_err[idx] = rules.formation_errors(setup.state[..., :2], heading,
+                                                     self._bearing, self._length).mean(axis=-1)
 
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """The physics of one decision step: the kinematic model (subclasses fly others)."""
