@@ -1,14 +1,22 @@
 """Flight modes and the setpoint-loss failsafe timeline, on simulation time.
 
-=================  ===========  ==============================================================
-mode               custom_mode  entered
-=================  ===========  ==============================================================
-OFFBOARD           1            at boot, and on every fresh valid setpoint (rejoin)
-FAILSAFE_LEVEL     2            no valid setpoint for ``fs_short_s`` (1.5 s): wings level,
-                                cruise speed
-FAILSAFE_LOITER    3            no valid setpoint for ``fs_long_s`` (5 s): constant bank
-                                ``loiter_bank_rad`` (a circle around where it is)
-=================  ===========  ==============================================================
+The firmware announces itself as ArduPilot (``MAV_AUTOPILOT_ARDUPILOTMEGA``, fixed wing), so
+its modes are ArduPlane's, by number and by behaviour: a ground station (MAVProxy through
+pymavlink's ArduPlane table, QGroundControl through its ArduPlane plugin) names them right.
+
+======  ===========  ===================================================================
+mode    custom_mode  entered, and what ArduPlane's mode of that number does that this does
+======  ===========  ===================================================================
+GUIDED  15           at boot, and on every fresh valid setpoint (rejoin): flies the
+                     leader's SET_ATTITUDE_TARGET, as ArduPlane's GUIDED flies an external
+                     attitude target
+FBWB    6            no valid setpoint for ``fs_short_s`` (1.5 s): wings level, cruise
+                     airspeed, altitude held (ArduPlane's FBWB with centred sticks; its
+                     short failsafe goes there with ``FS_SHORT_ACTN`` = 4)
+CIRCLE  1            no valid setpoint for ``fs_long_s`` (5 s): constant bank
+                     ``loiter_bank_rad``, a circle around where it is, no waypoint
+                     (ArduPlane's CIRCLE, not its LOITER, which circles a GPS point)
+======  ===========  ===================================================================
 
 The silence clock starts at the first :meth:`Failsafe.update` (boot) when no setpoint has
 arrived yet. Every change of mode is reported by :meth:`Failsafe.update` so the node can send
@@ -25,16 +33,16 @@ from follower_firmware.params import FirmwareParams
 class Mode(IntEnum):
     """Flight mode, sent as HEARTBEAT.custom_mode."""
 
-    OFFBOARD = 1
-    FAILSAFE_LEVEL = 2
-    FAILSAFE_LOITER = 3
+    GUIDED = 15
+    FBWB = 6
+    CIRCLE = 1
 
 
 class Failsafe:
     """The mode state machine: fed valid setpoints and the clock, it reports mode changes."""
 
     def __init__(self) -> None:
-        self.mode = Mode.OFFBOARD
+        self.mode = Mode.GUIDED
         self.last_valid_s: float | None = None
         """simulation time of the last valid setpoint (or of boot, before the first one)"""
         self.events = 0
@@ -42,8 +50,8 @@ class Failsafe:
     def on_setpoint(self, now_s: float) -> Mode | None:
         """A valid setpoint arrived; returns the new mode if this was a rejoin."""
         self.last_valid_s = now_s
-        if self.mode != Mode.OFFBOARD:
-            self.mode = Mode.OFFBOARD
+        if self.mode != Mode.GUIDED:
+            self.mode = Mode.GUIDED
             return self.mode
         return None
 
@@ -53,14 +61,14 @@ class Failsafe:
             self.last_valid_s = now_s
         silent_s = now_s - self.last_valid_s
         if silent_s >= params.fs_long_s:
-            wanted = Mode.FAILSAFE_LOITER
+            wanted = Mode.CIRCLE
         elif silent_s >= params.fs_short_s:
-            wanted = Mode.FAILSAFE_LEVEL
+            wanted = Mode.FBWB
         else:
             wanted = self.mode
         if wanted == self.mode:
             return None
-        if self.mode == Mode.OFFBOARD:
+        if self.mode == Mode.GUIDED:
             self.events += 1
         self.mode = wanted
         return wanted

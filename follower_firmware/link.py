@@ -32,14 +32,17 @@
   pymavlink records a stream's timestamp before it checks the signature, so one forged frame
   with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
   stream's previous timestamp back when the signature fails.
-* ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py``): each record is an 8-byte
-  big-endian unsigned timestamp in microseconds followed by one raw MAVLink frame.
-  :class:`TlogWriter` writes it; the timestamp is whatever clock the caller passes (the SITL
-  passes simulation seconds).
+* ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py`` and MAVExplorer): each record
+  is an 8-byte big-endian unsigned timestamp in microseconds since the Unix epoch followed
+  by one raw MAVLink frame. :class:`TlogWriter` stamps ``epoch_s`` (the SITL passes the run's
+  start time) plus the caller's time (simulation seconds), never earlier than the record
+  before it: a log is in the order it was sent, as a reader counting sequence numbers
+  (``mavloss.py``, MAVProxy) needs it, even when a host's clock reads differ by a hair.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import socket
@@ -492,17 +495,25 @@ class TlogLink(Link):
 
 
 class TlogWriter:
-    """Append (timestamp, frame) records to a ``.tlog``; context manager."""
+    """Append (timestamp, frame) records to a ``.tlog``; context manager.
 
-    def __init__(self, path: str | Path) -> None:
+    Records are stamped ``epoch_s + time_s`` (Unix seconds), never before the previous one.
+    """
+
+    def __init__(self, path: str | Path, epoch_s: float = 0.0) -> None:
+        if not (math.isfinite(epoch_s) and epoch_s >= 0):
+            raise ValueError(f"tlog epoch must be a Unix time >= 0 s, got {epoch_s}")
         self.path = Path(path)
+        self.epoch_s = epoch_s
+        self._last_us = 0
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
 
     def write(self, frame: bytes, time_s: float) -> None:
-        """Record one MAVLink frame stamped ``time_s`` seconds (>= 0)."""
+        """Record one MAVLink frame at ``time_s`` seconds (>= 0) after the epoch."""
         if not time_s >= 0:
             raise ValueError(f"tlog timestamps must be >= 0 s, got {time_s}")
-        self._file.write(_TLOG_STAMP.pack(round(time_s * 1e6)) + frame)
+        self._last_us = max(self._last_us, round((self.epoch_s + time_s) * 1e6))
+        self._file.write(_TLOG_STAMP.pack(self._last_us) + frame)
 
     def flush(self) -> None:
         """Push buffered records to the file."""

@@ -31,14 +31,24 @@ The root broadcasts its own ODOMETRY as a beacon only when it sent nothing for 1
 (at boot, or when the leader process is silent), so followers can find it before any
 setpoint flows.
 
+Ground station (:mod:`follower_firmware.gcs` for the rules): parameters (list, read, set;
+a refused set is answered with the value in force and its reason), mission download (count
+0) and upload (refused at once with a MISSION_ACK), MAVLink FTP (a NAK, so parameters come
+by the PARAM protocol at once), TIMESYNC, and the commands REQUEST_MESSAGE (HEARTBEAT, the
+streamed telemetry, HOME_POSITION, AUTOPILOT_VERSION), GET_HOME_POSITION,
+REQUEST_AUTOPILOT_CAPABILITIES, SET/GET_MESSAGE_INTERVAL; DO_REPOSITION, DO_SET_MODE and
+SET_MODE are denied with the reason (setpoints and the failsafe timeline set the mode), any
+other command is UNSUPPORTED. Every answer goes to the ground-station link with its own
+sequence counter (the air link has another).
+
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
 is signed; the air and companion links take signed frames only; the ground-station link also
-takes unsigned frames, but answers them only when they read (parameter reads and lists,
-mission count, heartbeat and autopilot-version requests). An unsigned write (PARAM_SET, a
-setpoint, a command or mode change) is refused with a STATUSTEXT that says why and counted in
-``refused_unsigned``. Setpoints are flown or relayed only from the leader process's ids
-(sysid 1, ``LEADER_COMPID``); others count in ``refused_source``. One codec checks all three
-links, so a frame recorded on one link is a replay on every other.
+takes unsigned frames, but answers them only when they read. An unsigned write (PARAM_SET,
+a setpoint, a command, a mission upload or mode change) is refused with its ack (DENIED),
+a STATUSTEXT that says why, and counted in ``refused_unsigned``. Setpoints are flown or
+relayed only from the leader process's ids (sysid 1, ``LEADER_COMPID``); others count in
+``refused_source``. One codec checks all three links, so a frame recorded on one link is a
+replay on every other.
 """
 
 from __future__ import annotations
@@ -49,7 +59,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from follower_firmware import telemetry
+from follower_firmware import gcs, telemetry
 from follower_firmware.failsafe import Failsafe, Mode
 from follower_firmware.link import GCS_LINK, MavCodec, Signing, is_signed, mavlink
 from follower_firmware.messages import (
@@ -68,13 +78,8 @@ from follower_firmware.setpoint import inner_loop
 from follower_firmware.swarm import LEADER, NUM_UAVS
 from follower_firmware.telemetry import NodeCounters
 
-HEARTBEAT_PERIOD_S = 1.0
-_READ_ONLY = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
-                        "HEARTBEAT", "SYSTEM_TIME", "REQUEST_DATA_STREAM"})
-"""ground-station messages that change nothing on the vehicle (COMMAND_* is checked by
-command: only requests for a message are read-only)"""
-_READ_COMMANDS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE,
-                            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES})
+HEARTBEAT_PERIOD_S = gcs.HEARTBEAT_PERIOD_S
+_HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _SLACK_S = 1e-6  # a host's float clock may land just short of a due time
 
 
@@ -136,7 +141,11 @@ class FirmwareNode:
         self._last_tx_s = -math.inf
         self._last_state: tuple[float, np.ndarray] | None = None
         """(time_s, state) of the latest update, for an uplink sent between updates"""
-        self._sched = {k: _Schedule() for k in ("hb", "fast", "slow", "uplink")}
+        self._last_air: telemetry.AirData | None = None
+        self._sched: dict[int | str, _Schedule] = {
+            k: _Schedule() for k in (*gcs.STREAMED, "uplink")}
+        self._rates = gcs.MessageRates()
+        self._speaker = gcs.Speaker()
 
     @property
     def is_root(self) -> bool:
@@ -204,21 +213,21 @@ class FirmwareNode:
             raise ValueError(f"simulation time must be >= 0, got {now_s}")
         p = self.params
         self._last_state = (now_s, np.array(state, dtype=float))
+        self._last_air = air
         self.protocol.expire(now_s)
         changed = self.failsafe.update(now_s, p)
         if changed is not None:
             self._announce(changed)
         self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, state, p)
-        if self._sched["hb"].due(now_s, HEARTBEAT_PERIOD_S):
+        if self._sched[_HB].due(now_s, self._rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
             self._to_gcs(telemetry.heartbeat(self.mode))
-        if self._sched["fast"].due(now_s, 1.0 / p.telem_hz if p.telem_hz else 0.0):
-            for msg in telemetry.fast_telemetry(now_s, state, self._command, p, self.home,
-                                                air):
-                self._to_gcs(msg)
-        if self._sched["slow"].due(now_s, 1.0 / p.status_hz if p.status_hz else 0.0):
-            for msg in telemetry.slow_telemetry(now_s, state, self.counters, p, self.home,
-                                                 self.protocol.hop, air):
-                self._to_gcs(msg)
+        for ids in (telemetry.FAST_IDS, telemetry.SLOW_IDS):
+            due = {mid for mid in ids
+                   if self._sched[mid].due(now_s, self._rates.period_s(mid, self._default_s(mid)))}
+            if due:  # build only what is due: update runs at every physics substep
+                for msg in self._telemetry(ids, now_s, state, air):
+                    if msg.get_msgId() in due:
+                        self._to_gcs(msg)
         if self._sched["uplink"].due(now_s, p.uplink_period_s):
             self._send_own_state(now_s, state)
         return self.flush(now_s)
@@ -243,16 +252,52 @@ class FirmwareNode:
     def _to_gcs(self, msg: mavlink.MAVLink_message) -> None:
         self._gcs_out.append(self._gcs_codec.encode(msg))
 
+    def _say(self, msgs: list[mavlink.MAVLink_message]) -> None:
+        for msg in msgs:
+            self._to_gcs(msg)
+
+    def _refuse(self, reason: str, now_s: float) -> None:
+        self._say(self._speaker.refuse(reason, now_s))
+
+    def _default_s(self, msgid: int) -> float:
+        """The period a streamed message has unless a ground station set another."""
+        if msgid == _HB:
+            return HEARTBEAT_PERIOD_S
+        hz = self.params.telem_hz if msgid in telemetry.FAST_IDS else self.params.status_hz
+        return 1.0 / hz if hz else 0.0
+
+    def _telemetry(self, ids: tuple[int, ...], now_s: float, state: np.ndarray,
+                   air: telemetry.AirData | None) -> list[mavlink.MAVLink_message]:
+        if ids == telemetry.FAST_IDS:
+            return telemetry.fast_telemetry(now_s, state, self._command, self.params,
+                                            self.home, air)
+        return telemetry.slow_telemetry(now_s, state, self.counters, self.params, self.home,
+                                        self.protocol.hop, air)
+
+    def _current(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
+        """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""
+        if msgid == _HB:
+            return telemetry.heartbeat(self.mode)
+        if msgid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return telemetry.autopilot_version(self.sysid)
+        if msgid == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return telemetry.home_position(self.home, now_s)
+        ids = next((g for g in (telemetry.FAST_IDS, telemetry.SLOW_IDS) if msgid in g), None)
+        if ids is None or self._last_state is None:
+            return None
+        msgs = self._telemetry(ids, *self._last_state, self._last_air)
+        return msgs[ids.index(msgid)]
+
     def _announce(self, mode: Mode) -> None:
-        if mode == Mode.OFFBOARD:
-            text, sev = "mode OFFBOARD: setpoints resumed", mavlink.MAV_SEVERITY_INFO
+        if mode == Mode.GUIDED:
+            text, sev = "mode GUIDED: setpoints resumed", mavlink.MAV_SEVERITY_INFO
         else:
             self.counters.failsafe_events = self.failsafe.events
-            limit = self.params.fs_short_s if mode == Mode.FAILSAFE_LEVEL \
+            limit = self.params.fs_short_s if mode == Mode.FBWB \
                 else self.params.fs_long_s
             text = f"mode {mode.name}: no setpoint for {limit:g} s"
             sev = mavlink.MAV_SEVERITY_WARNING
-        self._to_gcs(telemetry.statustext(text, sev))
+        self._say(self._speaker.say(text, sev))
         self._to_gcs(telemetry.heartbeat(mode))
 
     def _send_own_state(self, now_s: float, state: np.ndarray) -> None:
@@ -297,15 +342,20 @@ class FirmwareNode:
             self._send_air(parent, bytes(msg.get_msgbuf()))
             self.counters.relayed_up += 1
 
-    def _may_change(self, msg: mavlink.MAVLink_message) -> bool:
-        """Whether a GCS message may be acted on; refuses (and says so) unsigned writes."""
-        kind = msg.get_type()
-        if not self._codec.signing or is_signed(msg) or kind in _READ_ONLY or (
-                kind in ("COMMAND_LONG", "COMMAND_INT") and msg.command in _READ_COMMANDS):
+    def _may_change(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
+                    now_s: float) -> bool:
+        """Whether a GCS message may be acted on; refuses (ack and reason) unsigned writes."""
+        if not self._codec.signing or is_signed(msg) or gcs.is_read_only(msg):
             return True
         self.counters.refused_unsigned += 1
-        self._to_gcs(telemetry.statustext(f"refused {kind}: unsigned",
-                                          mavlink.MAV_SEVERITY_WARNING))
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._ack(msg, src, mavlink.MAV_RESULT_DENIED)
+        elif kind in gcs.MISSION_WRITES:
+            self._to_gcs(gcs.mission_write_ack(msg, src, signed=False)[0])
+        elif kind == "PARAM_SET" and msg.param_id in PARAM_ORDER:
+            self._to_gcs(telemetry.param_value(self.params, msg.param_id))
+        self._refuse(f"refused {gcs.describe(msg)}: unsigned", now_s)
         return False
 
     def _from_leader(self, msg: mavlink.MAVLink_message) -> bool:
@@ -352,29 +402,45 @@ class FirmwareNode:
         if getattr(msg, "target_component", 0) not in (0, VEHICLE_COMPID):
             self.counters.ignored += 1  # for another component of this system
             return
-        if not self._may_change(msg):
-            return
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if not self._may_change(msg, src, now_s):
+            return
         if kind == "PARAM_REQUEST_LIST":
             for pid in PARAM_ORDER:
                 self._to_gcs(telemetry.param_value(self.params, pid))
         elif kind == "PARAM_REQUEST_READ":
             self._param_read(msg)
         elif kind == "PARAM_SET":
-            self._param_set(msg)
+            self._param_set(msg, now_s)
         elif kind == "MISSION_REQUEST_LIST":
             self._to_gcs(mavlink.MAVLink_mission_count_message(
                 target_system=src[0], target_component=src[1], count=0,
                 mission_type=msg.mission_type))
+        elif kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+            self._to_gcs(mavlink.MAVLink_mission_ack_message(  # there is no item to send
+                target_system=src[0], target_component=src[1],
+                type=mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type=msg.mission_type))
+        elif kind in gcs.MISSION_WRITES:
+            ack, reason = gcs.mission_write_ack(msg, src, signed=True)
+            self._to_gcs(ack)
+            if reason is not None:
+                self._refuse(reason, now_s)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._command_in(msg, src)
+            self._command_in(msg, src, now_s)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request (a reply carries the answerer's time in tc1)
+                self._to_gcs(mavlink.MAVLink_timesync_message(tc1=round(now_s * 1e9),
+                                                              ts1=msg.ts1))
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._to_gcs(telemetry.ftp_nak(msg, src))
+        elif kind == "SET_MODE":
+            self._refuse(f"refused SET_MODE: {gcs.SETPOINT_STEERED}", now_s)
         elif kind == "SET_ATTITUDE_TARGET":
             if target == self.sysid and self._from_leader(msg):
                 self._apply_setpoint(msg, now_s)
             elif target == self.sysid:
-                self._to_gcs(telemetry.statustext("refused setpoint: not from the leader",
-                                                  mavlink.MAV_SEVERITY_WARNING))
+                self._refuse("refused setpoint: not from the leader", now_s)
             else:
                 self.counters.dropped_wrong_sysid += 1
         else:
@@ -390,37 +456,51 @@ class FirmwareNode:
             return
         self._to_gcs(telemetry.param_value(self.params, pid))
 
-    def _param_set(self, msg: mavlink.MAVLink_message) -> None:
+    def _param_set(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
         pid = msg.param_id
         if pid not in PARAM_ORDER:
-            self._to_gcs(telemetry.statustext(f"PARAM_SET: unknown {pid}"[:50],
-                                              mavlink.MAV_SEVERITY_WARNING))
+            self._refuse(f"PARAM_SET: unknown parameter {pid}", now_s)
             return
         try:
-            self.params = self.params.with_param(pid, msg.param_value)
+            # The wire carries float32: take the decimal a user typed (7 significant digits)
+            # rather than its binary neighbour, in the value and in any reason quoting it.
+            self.params = self.params.with_param(pid, float(f"{msg.param_value:.7g}"))
         except ValueError as err:
-            self._to_gcs(telemetry.statustext(f"PARAM_SET rejected: {err}"[:50],
-                                              mavlink.MAV_SEVERITY_WARNING))
+            self._refuse(f"PARAM_SET {pid} rejected: {err}", now_s)
         self.protocol.neighbour_timeout_s = self.params.nbr_timeout_s
         # The answer carries the value now in force, whether or not the set was accepted.
         self._to_gcs(telemetry.param_value(self.params, pid))
 
-    def _command_in(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
-        result = mavlink.MAV_RESULT_UNSUPPORTED
-        # param1 is a float on the wire: NaN or inf must not reach int()
-        requested = int(msg.param1) if math.isfinite(msg.param1) else -1
-        wants_version = (
-            (msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
-             and requested == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-            or msg.command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
-        if wants_version:
-            result = mavlink.MAV_RESULT_ACCEPTED
-        elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE \
-                and requested == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            result = mavlink.MAV_RESULT_ACCEPTED
-            self._to_gcs(telemetry.heartbeat(self.mode))
+    def _ack(self, msg: mavlink.MAVLink_message, src: tuple[int, int], result: int) -> None:
         self._to_gcs(mavlink.MAVLink_command_ack_message(
             command=msg.command, result=result, progress=0, result_param2=0,
             target_system=src[0], target_component=src[1]))
-        if wants_version:
-            self._to_gcs(telemetry.autopilot_version(self.sysid))
+
+    def _command_in(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
+                    now_s: float) -> None:
+        cmd = msg.command
+        # param1 is a float on the wire: NaN or inf must not reach int()
+        msgid = int(msg.param1) if math.isfinite(msg.param1) else -1
+        reply: mavlink.MAVLink_message | None = None
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            reply = self._current(msgid, now_s)
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            reply = telemetry.autopilot_version(self.sysid)
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            reply = telemetry.home_position(self.home, now_s)
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL and msgid in gcs.STREAMED:
+            reply = mavlink.MAVLink_message_interval_message(
+                message_id=msgid, interval_us=self._rates.interval_us(msgid,
+                                                                      self._default_s(msgid)))
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._rates.set_interval(msgid, float(msg.param2))
+        elif cmd in (mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE):
+            result = mavlink.MAV_RESULT_DENIED
+            name = "DO_REPOSITION" if cmd == mavlink.MAV_CMD_DO_REPOSITION else "DO_SET_MODE"
+            self._refuse(f"refused {name}: {gcs.SETPOINT_STEERED}", now_s)
+        if reply is not None:
+            result = mavlink.MAV_RESULT_ACCEPTED
+        self._ack(msg, src, result)
+        if reply is not None:
+            self._to_gcs(reply)

@@ -4,6 +4,14 @@
 station builds a new one with :meth:`FirmwareParams.with_param` (checked the same way), so a
 rejected value never takes effect. Each field has a MAVLink parameter id (at most 16
 characters) in :data:`PARAM_IDS`; all are sent as ``MAV_PARAM_TYPE_REAL32``.
+
+Every writable parameter changes what its name says at once. Three are facts about the
+swarm that the firmware reports but cannot change, so a write is refused with the reason
+(:data:`READ_ONLY`): ``D_COM_M`` (the radio's range is a property of the radio: the SITL's
+radio medium enforces the scenario's ``comm.d_com_m``), ``PHI_MAX_RAD`` (the airframe's
+bank limit, the scenario's ``model.phi_max_rad``; here it bounds ``LOIT_BANK_RAD``) and
+``ALT_REL_M`` (the flight altitude, set at start: the planar model has no climb, and the
+JSBSim backend's altitude hold is its own configuration).
 """
 
 from __future__ import annotations
@@ -60,11 +68,11 @@ class FirmwareParams:
     """Every tunable of the firmware; times are simulation seconds."""
 
     fs_short_s: float = 1.5
-    """no valid setpoint this long: FAILSAFE_LEVEL (wings level, cruise speed)"""
+    """no valid setpoint this long: FBWB (wings level, cruise speed)"""
     fs_long_s: float = 5.0
-    """no valid setpoint this long: FAILSAFE_LOITER (constant bank)"""
+    """no valid setpoint this long: CIRCLE (constant bank)"""
     d_com_m: float = 30.0
-    """radio range the swarm is configured for (reported; the radio medium enforces it)"""
+    """radio range the swarm is configured for (read-only: the radio medium enforces it)"""
     telem_hz: float = 4.0
     """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD rate; 0 disables them"""
     status_hz: float = 1.0
@@ -88,7 +96,7 @@ class FirmwareParams:
     sp_reject_factor: float = 10.0
     """setpoint values beyond this many times their limit are rejected, not clipped"""
     alt_rel_m: float = 100.0
-    """flight altitude above home (the model is planar)"""
+    """flight altitude above home (read-only: the model is planar)"""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -134,6 +142,8 @@ class FirmwareParams:
         name = FIELD_OF.get(param_id)
         if name is None:
             raise ValueError(f"unknown parameter {param_id!r}")
+        if param_id in READ_ONLY:
+            raise ValueError(f"{param_id} is read-only: {READ_ONLY[param_id]}")
         return dataclasses.replace(self, **{name: float(value)})
 
     def value_of(self, param_id: str) -> float:
@@ -164,3 +174,9 @@ PARAM_IDS: dict[str, str] = {
 """dataclass field -> MAVLink param id, in PARAM_VALUE index order"""
 FIELD_OF: dict[str, str] = {pid: name for name, pid in PARAM_IDS.items()}
 PARAM_ORDER: tuple[str, ...] = tuple(PARAM_IDS.values())
+READ_ONLY: dict[str, str] = {
+    "D_COM_M": "the radio's range is the scenario's comm.d_com_m, which the radio enforces",
+    "PHI_MAX_RAD": "the airframe's bank limit is the scenario's model.phi_max_rad",
+    "ALT_REL_M": "the flight altitude is set at start (the planar model does not climb)",
+}
+"""parameters a ground station can read but not write, with the reason a write is refused"""

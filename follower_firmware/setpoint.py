@@ -2,13 +2,13 @@
 
 Command = (a_v_mps2, alpha_phi_radps2), both clipped to their limits.
 
-* OFFBOARD, exact setpoint, within ``uplink_period_s`` of its arrival: the exact accelerations
+* GUIDED, exact setpoint, within ``uplink_period_s`` of its arrival: the exact accelerations
   it carries, held constant (so a lockstep follower flies the env's action).
-* OFFBOARD otherwise (setpoint older than one decision step, or one with only roll rate and
+* GUIDED otherwise (setpoint older than one decision step, or one with only roll rate and
   thrust): keep its a_v and track its roll rate,
   ``alpha = k_rate_hz * (roll_rate - w)``.
-* OFFBOARD before any setpoint: a_v = 0, track roll rate 0.
-* FAILSAFE_LEVEL: bank target 0, FAILSAFE_LOITER: bank target ``loiter_bank_rad``; roll-rate
+* GUIDED before any setpoint: a_v = 0, track roll rate 0.
+* FBWB: bank target 0, CIRCLE: bank target ``loiter_bank_rad``; roll-rate
   target ``k_bank_hz * (bank - phi)`` (within ±w_max), speed held at cruise by
   ``a_v = k_speed_hz * (v_cruise - v)``.
 """
@@ -37,14 +37,14 @@ def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: 
     """(a_v_mps2, alpha_phi_radps2) for the vehicle at ``now_s`` (rules in the module doc)."""
     phi, v, w = float(state[3]), float(state[4]), float(state[5])
     p = params
-    if mode == Mode.OFFBOARD:
+    if mode == Mode.GUIDED:
         if setpoint is None:
             return 0.0, _track_rate(0.0, w, p)
         fresh = now_s - setpoint_s < p.uplink_period_s - _EPS_S
         if setpoint.alpha_phi_radps2 is not None and fresh:
             return setpoint.a_v_mps2, setpoint.alpha_phi_radps2
         return setpoint.a_v_mps2, _track_rate(setpoint.roll_rate_radps, w, p)
-    bank = 0.0 if mode == Mode.FAILSAFE_LEVEL else p.loiter_bank_rad
+    bank = 0.0 if mode == Mode.FBWB else p.loiter_bank_rad
     rate = _clip(p.k_bank_hz * (bank - phi), p.w_max_radps)
     a_v = _clip(p.k_speed_hz * (p.v_cruise_mps - v), p.a_v_max_mps2)
     return a_v, _track_rate(rate, w, p)

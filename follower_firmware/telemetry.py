@@ -1,15 +1,17 @@
 """Ground-station messages built from the vehicle's state, mode, counters and params.
 
 Rates (simulation time), scheduled by the node: HEARTBEAT 1 Hz; GLOBAL_POSITION_INT,
-ATTITUDE and VFR_HUD at ``TELEM_HZ`` (default 4); SYS_STATUS and GPS_RAW_INT at
-``STATUS_HZ`` (default 1), with NAMED_VALUE_INT "HOP" (this node's protocol hop count to the
-leader, 99 when it has none); STATUSTEXT on every mode change.
+ATTITUDE and VFR_HUD at ``TELEM_HZ`` (default 4); SYS_STATUS, GPS_RAW_INT, HOME_POSITION and
+EXTENDED_SYS_STATE at ``STATUS_HZ`` (default 1), with NAMED_VALUE_INT "HOP" (this node's
+protocol hop count to the leader, 99 when it has none); STATUSTEXT on every mode change and
+every refusal. A signed ``MAV_CMD_SET_MESSAGE_INTERVAL`` overrides one message's rate.
 
 Field mapping (world x east, y north, math heading psi counter-clockwise from east):
 
-* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_GENERIC, base_mode =
-  CUSTOM_MODE_ENABLED | SAFETY_ARMED (| GUIDED_ENABLED in OFFBOARD), custom_mode = the
-  :class:`~follower_firmware.failsafe.Mode` value, system_status ACTIVE (CRITICAL in failsafe).
+* HEARTBEAT: type MAV_TYPE_FIXED_WING, autopilot MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode =
+  the :class:`~follower_firmware.failsafe.Mode` value (ArduPlane's mode numbers), base_mode
+  as ArduPlane sets it: CUSTOM_MODE_ENABLED | SAFETY_ARMED | STABILIZE_ENABLED, and
+  GUIDED_ENABLED in GUIDED and CIRCLE; system_status ACTIVE (CRITICAL in failsafe).
 * GLOBAL_POSITION_INT: lat/lon from :meth:`Home.to_geodetic`, alt = home alt + ALT_REL_M,
   vx north = v sin(psi), vy east = v cos(psi) (cm/s), hdg = NED heading (cdeg).
 * ATTITUDE: roll = phi, pitch 0, yaw = wrap(pi/2 - psi), rollspeed = w.
@@ -22,8 +24,17 @@ Field mapping (world x east, y north, math heading psi counter-clockwise from ea
   packets (all kinds, see :class:`NodeCounters`); errors_count1 = packets dropped (valid but
   not deliverable: no route, wrong system id, loop, unexpected type); errors_count2 =
   rejected setpoints (NaN/inf/huge); errors_count3 = MAVLink 1 frames; errors_count4 =
-  failsafe events. Battery fields are "not sent".
+  failsafe events. Battery fields are "not sent". The geofence health bit is set (no
+  fence, so never breached), as ArduPilot sets it, so a ground station reports no breach.
 * GPS_RAW_INT: 3D fix, 12 satellites, eph/epv 100 (1.0), vel and cog from v and heading.
+* HOME_POSITION: the :class:`Home` (local origin x = y = z = 0, ground altitude), no
+  approach vector. EXTENDED_SYS_STATE: not a VTOL, in air (the SITL starts airborne).
+* STATUSTEXT: a text longer than the 50-character field goes in chunks of 50 with one
+  nonzero ``id`` and ``chunk_seq`` 0, 1, ... (MAVLink 2); a text of exactly a multiple of 50
+  ends with an empty chunk, so a receiver knows it is whole.
+* FILE_TRANSFER_PROTOCOL: every request is answered with a NAK (there is no file system):
+  ``FileNotFound`` for an operation on a path, ``InvalidSession`` for one on a session, so
+  a ground station falls back from FTP to the PARAM protocol at once.
 """
 
 from __future__ import annotations
@@ -44,6 +55,19 @@ FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 official
 _U16 = 65535
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+_HEALTH = _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE
+STATUSTEXT_LEN = 50
+FAST_IDS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD)
+"""what :func:`fast_telemetry` builds, in order (default rate ``TELEM_HZ``)"""
+SLOW_IDS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+            mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+"""what :func:`slow_telemetry` builds, in order (default rate ``STATUS_HZ``)"""
+_FTP_PATH_OPS = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})
+"""FTP opcodes that name a path (list, open, create, remove, rename, CRC...)"""
+_FTP_NAK = 129
+_FTP_ERR_INVALID_SESSION, _FTP_ERR_FILE_NOT_FOUND = 4, 10
 _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                  | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
@@ -119,20 +143,31 @@ def _heading_cdeg(psi_rad: float) -> int:
 
 
 def heartbeat(mode: Mode) -> mavlink.MAVLink_message:
-    """HEARTBEAT with the mode in custom_mode."""
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode == Mode.OFFBOARD:
+    """HEARTBEAT as ArduPlane sends it, with the mode in custom_mode."""
+    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    if mode in (Mode.GUIDED, Mode.CIRCLE):
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    status = mavlink.MAV_STATE_ACTIVE if mode == Mode.OFFBOARD else mavlink.MAV_STATE_CRITICAL
+    status = mavlink.MAV_STATE_ACTIVE if mode == Mode.GUIDED else mavlink.MAV_STATE_CRITICAL
     return mavlink.MAVLink_heartbeat_message(
-        type=mavlink.MAV_TYPE_FIXED_WING, autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
+        type=mavlink.MAV_TYPE_FIXED_WING, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
         base_mode=base, custom_mode=int(mode), system_status=status, mavlink_version=3)
 
 
-def statustext(text: str, severity: int) -> mavlink.MAVLink_message:
-    """STATUSTEXT (truncated to the 50-character field)."""
-    return mavlink.MAVLink_statustext_message(severity=severity,
-                                              text=text.encode("ascii", "replace")[:50])
+def statustexts(text: str, severity: int, text_id: int) -> list[mavlink.MAVLink_message]:
+    """STATUSTEXT frames carrying all of ``text``: one if it fits in 50 characters, else
+    chunks sharing the nonzero ``text_id`` (1..65535), the last one shorter than 50."""
+    raw = text.encode("ascii", "replace")
+    if len(raw) <= STATUSTEXT_LEN:
+        return [mavlink.MAVLink_statustext_message(severity=severity, text=raw)]
+    if not 1 <= text_id <= 0xFFFF:
+        raise ValueError(f"a chunked STATUSTEXT needs an id in 1..65535, got {text_id}")
+    # a last chunk of exactly 50 would leave the receiver waiting for more: end with ""
+    pieces = [raw[k:k + STATUSTEXT_LEN] for k in range(0, len(raw) + 1, STATUSTEXT_LEN)]
+    if len(pieces) > 256:
+        raise ValueError(f"STATUSTEXT of {len(raw)} characters needs more than 256 chunks")
+    return [mavlink.MAVLink_statustext_message(severity=severity, text=piece, id=text_id,
+                                               chunk_seq=k) for k, piece in enumerate(pieces)]
 
 
 class AirData(NamedTuple):
@@ -195,7 +230,7 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
     return [
         mavlink.MAVLink_sys_status_message(
             onboard_control_sensors_present=_SENSORS, onboard_control_sensors_enabled=_SENSORS,
-            onboard_control_sensors_health=_SENSORS, load=0, voltage_battery=_U16,
+            onboard_control_sensors_health=_HEALTH, load=0, voltage_battery=_U16,
             current_battery=-1, battery_remaining=-1, drop_rate_comm=min(drop_cpct, 10000),
             errors_comm=min(bad, _U16), errors_count1=min(counters.packets_dropped, _U16),
             errors_count2=min(counters.rejected_setpoints, _U16),
@@ -209,7 +244,32 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
             vel=round(v * 100), cog=_heading_cdeg(psi), satellites_visible=12),
         mavlink.MAVLink_named_value_int_message(time_boot_ms=_ms(now_s), name=b"HOP",
                                                 value=int(hop)),
+        home_position(home, now_s),
+        mavlink.MAVLink_extended_sys_state_message(
+            vtol_state=mavlink.MAV_VTOL_STATE_UNDEFINED,
+            landed_state=mavlink.MAV_LANDED_STATE_IN_AIR),
     ]
+
+
+def home_position(home: Home, now_s: float) -> mavlink.MAVLink_message:
+    """HOME_POSITION: the local frame's origin on the ground."""
+    return mavlink.MAVLink_home_position_message(
+        latitude=round(home.lat_deg * 1e7), longitude=round(home.lon_deg * 1e7),
+        altitude=round(home.alt_m * 1000), x=0.0, y=0.0, z=0.0, q=[1.0, 0.0, 0.0, 0.0],
+        approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=round(now_s * 1e6))
+
+
+def ftp_nak(request: mavlink.MAVLink_message, src: tuple[int, int]) -> mavlink.MAVLink_message:
+    """The NAK answering one FILE_TRANSFER_PROTOCOL request from ``src`` (sysid, compid)."""
+    data = bytes(request.payload)
+    seq, session, opcode = data[0] | data[1] << 8, data[2], data[3]
+    err = _FTP_ERR_FILE_NOT_FOUND if opcode in _FTP_PATH_OPS else _FTP_ERR_INVALID_SESSION
+    # header: seq+1 (u16), session, NAK, size 1, the request's opcode, burst 0, pad, offset 0
+    reply = bytes([(seq + 1) & 0xFF, ((seq + 1) >> 8) & 0xFF, session, _FTP_NAK, 1, opcode,
+                   0, 0, 0, 0, 0, 0, err])
+    return mavlink.MAVLink_file_transfer_protocol_message(
+        target_network=0, target_system=src[0], target_component=src[1],
+        payload=list(reply.ljust(len(data), b"\0")))
 
 
 def param_value(params: FirmwareParams, param_id: str) -> mavlink.MAVLink_message:

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import math
 import secrets
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,6 +87,9 @@ class RunConfig:
     token: str = ""
     """the run's secret (hex, ``swarm_sitl.wire.TOKEN_BYTES``) that every internal datagram
     carries; :meth:`write` keeps the file private"""
+    start_epoch_s: float = dataclasses.field(default_factory=time.time)
+    """Unix time the run was configured: every ``.tlog`` record is stamped this plus its
+    simulation time, so log tools show the flight's real date"""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -100,6 +104,9 @@ class RunConfig:
             raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
                                  "setpoint failsafe does not trip before the first decision")
         check_latency(self.latency_s, self.clock)
+        if not (math.isfinite(self.start_epoch_s) and self.start_epoch_s >= 0):
+            raise RunConfigError(f"start_epoch_s must be a Unix time >= 0, "
+                                 f"got {self.start_epoch_s}")
         if self.backend not in BACKENDS:
             raise RunConfigError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
         try:

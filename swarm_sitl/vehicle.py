@@ -92,7 +92,8 @@ class Vehicle:
         self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.vehicle_ports[node]), 1 << 21,
                                  peer=(HOST, cfg.radio_port))
         self.gcs: Link = open_link(cfg.gcs_url)
-        self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog")
+        self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog",
+                               cfg.start_epoch_s)
         self.companion: Link | None = None
         # The host's own frames to the companion get a link id of their own: the firmware's
         # frames carry the same (sysid, compid), and one signing stream must only go up.

@@ -41,6 +41,24 @@ def _types(msgs: list[mavlink.MAVLink_message]) -> list[str]:
     return [m.get_type() for m in msgs]
 
 
+def _texts(msgs: list[mavlink.MAVLink_message]) -> list[str]:
+    """The STATUSTEXTs among ``msgs``, chunks joined as a ground station joins them."""
+    whole: list[str] = []
+    chunks: dict[int, list[str]] = {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            whole.append(m.text)
+            continue
+        assert m.chunk_seq == len(chunks.setdefault(m.id, []))  # in order, none missing
+        chunks[m.id].append(m.text)
+        if len(m.text) < 50:
+            whole.append("".join(chunks.pop(m.id)))
+    assert not chunks, f"unfinished chunked STATUSTEXT {chunks}"
+    return whole
+
+
 def test_param_ids_are_unique_mavlink_names() -> None:
     assert len(set(PARAM_ORDER)) == len(PARAM_ORDER)
     assert all(len(pid) <= 16 and pid.isupper() for pid in PARAM_ORDER)
@@ -64,12 +82,18 @@ def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
     # An invalid value is refused, and the answer carries the value still in force.
     refused = _ask(node, gcs, mavlink.MAVLink_param_set_message(
         3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32))
-    assert _types(refused) == ["STATUSTEXT", "PARAM_VALUE"]
+    assert _types(refused)[-1] == "PARAM_VALUE" and set(_types(refused)[:-1]) == {"STATUSTEXT"}
+    assert _texts(refused) == ["PARAM_SET FS_LONG_S rejected: param fs_long_s (0.1) must "
+                               "exceed fs_short_s (0.75): loiter follows wings-level"]
     assert refused[-1].param_value == pytest.approx(5.0) and node.params.fs_long_s == 5.0
+    # A ground station's retries (MAVProxy sends a set three times) hear the reason once.
+    again = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32), now_s=1.0)
+    assert _types(again) == ["PARAM_VALUE"]
     # The new short timeout governs the failsafe.
     node.update(0.0, STATE)
     node.update(0.8, STATE)
-    assert node.mode == Mode.FAILSAFE_LEVEL
+    assert node.mode == Mode.FBWB
 
 
 def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
@@ -111,15 +135,16 @@ def test_heartbeat_and_telemetry_rates_on_simulation_time(gcs: MavCodec) -> None
                 heartbeats.append(msg)
     assert counts["HEARTBEAT"] == 11  # t = 0, 1, ..., 10
     assert counts["GLOBAL_POSITION_INT"] == counts["ATTITUDE"] == counts["VFR_HUD"] == 41
-    assert counts["SYS_STATUS"] == counts["GPS_RAW_INT"] == 11
+    assert counts["SYS_STATUS"] == counts["GPS_RAW_INT"] == counts["HOME_POSITION"] == 11
+    assert counts["EXTENDED_SYS_STATE"] == 11
     assert "STATUSTEXT" not in counts
     assert node.counters.bad_packets == node.counters.packets_dropped == 0
     hb = heartbeats[0]
     assert hb.type == mavlink.MAV_TYPE_FIXED_WING
-    assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    assert hb.custom_mode == Mode.OFFBOARD and hb.get_srcSystem() == 4
+    assert hb.custom_mode == Mode.GUIDED and hb.get_srcSystem() == 4
 
 
 def test_global_position_uses_documented_home() -> None:
@@ -147,19 +172,19 @@ def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
         modes[round(now_s, 3)] = (node.mode, out.command)
         log += [(round(now_s, 3), m.text) for m in gcs.parse(b"".join(out.gcs))
                 if m.get_type() == "STATUSTEXT"]
-    assert modes[1.4][0] == Mode.OFFBOARD and modes[1.5][0] == Mode.FAILSAFE_LEVEL
-    assert modes[4.9][0] == Mode.FAILSAFE_LEVEL and modes[5.0][0] == Mode.FAILSAFE_LOITER
+    assert modes[1.4][0] == Mode.GUIDED and modes[1.5][0] == Mode.FBWB
+    assert modes[4.9][0] == Mode.FBWB and modes[5.0][0] == Mode.CIRCLE
     assert [t for t, _ in log] == [1.5, 5.0]
-    assert "FAILSAFE_LEVEL" in log[0][1] and "FAILSAFE_LOITER" in log[1][1]
+    assert "FBWB" in log[0][1] and "CIRCLE" in log[1][1]
     # Wings level: roll back toward 0 (STATE has phi = +0.1); loiter: bank toward +20 deg.
     assert modes[1.5][1][1] < 0
     assert modes[5.0][1][1] > 0
     node.receive_companion(encode_setpoint(2, -0.5, 0.1, 0.0, p), 6.05)
     out = node.update(6.1, STATE)
-    assert node.mode == Mode.OFFBOARD and out.command == pytest.approx((-0.5, 0.1))
+    assert node.mode == Mode.GUIDED and out.command == pytest.approx((-0.5, 0.1))
     texts = [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
-    assert texts and "OFFBOARD" in texts[0]
-    assert node.counters.failsafe_events == 1  # one excursion out of OFFBOARD
+    assert texts and "GUIDED" in texts[0]
+    assert node.counters.failsafe_events == 1  # one excursion out of GUIDED
 
 
 def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:

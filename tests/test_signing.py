@@ -144,7 +144,7 @@ def test_unsigned_param_set_is_refused_with_a_reason_and_reads_back_unchanged() 
             3, 1, pid.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)), 0.0)
         text = [m.text for m in gcs.parse(b"".join(node.flush(0.0).gcs))
                 if m.get_type() == "STATUSTEXT"]
-        assert text == ["refused PARAM_SET: unsigned"]
+        assert text == [f"refused PARAM_SET {pid}: unsigned"]
         node.receive_gcs(gcs.encode(mavlink.MAVLink_param_request_read_message(
             3, 1, pid.encode(), -1)), 0.0)  # a read: answered although unsigned
         back = [m for m in gcs.parse(b"".join(node.flush(0.0).gcs))
@@ -181,8 +181,15 @@ def test_unsigned_commands_that_change_state_are_refused() -> None:
     mode = mavlink.MAVLink_set_mode_message(3, 1, 0)
     for msg in (arm, mode, _setpoint(3), ask):
         node.receive_gcs(gcs.encode(msg), 0.0)
-    kinds = [m.get_type() for m in gcs.parse(b"".join(node.flush(0.0).gcs))]
-    assert kinds.count("STATUSTEXT") == 3 and "AUTOPILOT_VERSION" in kinds
+    msgs = gcs.parse(b"".join(node.flush(0.0).gcs))
+    assert "AUTOPILOT_VERSION" in [m.get_type() for m in msgs]
+    # each reason whole (the first in two chunks), each refused command acked as denied
+    assert "".join(m.text for m in msgs if m.get_type() == "STATUSTEXT") == (
+        "refused COMMAND_LONG COMPONENT_ARM_DISARM: unsigned" "refused SET_MODE: unsigned"
+        "refused SET_ATTITUDE_TARGET: unsigned")
+    assert [(m.command, m.result) for m in msgs if m.get_type() == "COMMAND_ACK"] == [
+        (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED),
+        (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_RESULT_ACCEPTED)]
     assert node.counters.refused_unsigned == 3 and node.counters.setpoints_applied == 0
 
 

@@ -98,7 +98,7 @@ def test_monitor_replays_the_tlog_one_row_per_vehicle(flights: list, capsys) -> 
             if line.strip()[:1].isdigit()]
     assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
     assert rows[0][1] == "leader" and all(r[1] == "follower" for r in rows[1:])
-    assert all(r[2] == "OFFBOARD" for r in rows)
+    assert all(r[2] == "GUIDED" for r in rows)
     hops = [int(r[7]) for r in rows]
     assert hops[0] == 0 and all(1 <= h <= 2 for h in hops[1:])
     # the leader ends inside the target circle, as the summary says

@@ -43,7 +43,7 @@ def test_live_monitor_shows_every_vehicle(capsys) -> None:
             if line.strip()[:1].isdigit()]
     assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
     # nobody sends these nodes setpoints: each shows its failsafe mode from HEARTBEAT
-    assert all(r[2] in ("FS_LEVEL", "FS_LOITER") for r in rows)
+    assert all(r[2] in ("FBWB", "CIRCLE") for r in rows)
     xs = [float(r[3]) for r in rows]
     assert np.allclose(xs, [200.0 + 20 * i for i in range(6)], atol=0.5)
     assert all(abs(float(r[6]) - 90.0) < 1.0 for r in rows)  # heading north, as psi

@@ -57,12 +57,13 @@ def replay(path: Path, speed: float, once: bool) -> SwarmPicture:
             except EOFError:
                 break
             start_log = time_s if start_log is None else start_log
+            log_s = time_s - start_log  # records are stamped on the epoch: show flight time
             if speed > 0:
-                time.sleep(max(0.0, start_wall + (time_s - start_log) / speed - time.monotonic()))
-            picture.feed(frame, time_s)
-            if not once and time_s >= next_draw:
+                time.sleep(max(0.0, start_wall + log_s / speed - time.monotonic()))
+            picture.feed(frame, log_s)
+            if not once and log_s >= next_draw:
                 _show(picture, redraw)
-                next_draw = time_s + REFRESH_S * max(speed, 1.0)
+                next_draw = log_s + REFRESH_S * max(speed, 1.0)
     finally:
         link.close()
     _show(picture, redraw)

@@ -1,7 +1,7 @@
 """A terminal ground-station view of the swarm: one row per vehicle, live or from a .tlog.
 
 It listens like any MAVLink ground station and reads only standard messages: HEARTBEAT
-(mode in ``custom_mode``: 1 OFFBOARD, 2 FAILSAFE_LEVEL, 3 FAILSAFE_LOITER), GLOBAL_POSITION_INT
+(mode in ``custom_mode``, ArduPlane's numbers: 15 GUIDED, 6 FBWB, 1 CIRCLE), GLOBAL_POSITION_INT
 (position through the firmware's documented home, heading), VFR_HUD (airspeed) and
 SYS_STATUS (``drop_rate_comm``). Columns: system id, role (sysid 1 is the leader), mode,
 position x/y in metres, speed, heading (degrees, counter-clockwise from east, like the
@@ -25,13 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from follower_firmware import protocol
+from follower_firmware.failsafe import Mode
 from follower_firmware.link import MavCodec
 from follower_firmware.params import Home
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.mission import Mission
 from swarm_sitl.outcome import formation_errors
 
-MODES = {1: "OFFBOARD", 2: "FS_LEVEL", 3: "FS_LOITER"}
+MODES = {int(m): m.name for m in Mode}
 
 
 @dataclass
