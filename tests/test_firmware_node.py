@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from follower_firmware import telemetry
 from follower_firmware.failsafe import Mode
 from follower_firmware.link import LinkTimeout, MavCodec, mavlink, open_link
 from follower_firmware.messages import (
@@ -21,7 +22,7 @@ from follower_firmware.messages import (
     unpack_air,
 )
 from follower_firmware.node import FirmwareNode
-from follower_firmware.params import PARAM_IDS, PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.params import PARAM_IDS, PARAM_ORDER, READ_ONLY, FirmwareParams, Home
 
 STATE = np.array([200.0, -380.0, math.pi / 2, 0.1, 15.0, 0.02])
 
@@ -273,3 +274,131 @@ def test_pymavlink_ground_station_over_udp_gets_params() -> None:
                 link.recv(0.01)
         finally:
             gcs.close()
+
+
+def test_modes_are_named_by_pymavlink_as_arduplane_names_them() -> None:
+    """What MAVProxy shows (pymavlink's table for an ArduPilot fixed wing) is the mode's name,
+    and the number is ArduPlane's mode of the same behaviour."""
+    for mode in Mode:
+        hb = telemetry.heartbeat(mode)
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert mavutil.mode_string_v10(hb) == mode.name
+        assert mavutil.mode_mapping_apm[int(mode)] == mode.name
+    assert (Mode.GUIDED, Mode.FBWB, Mode.CIRCLE) == (15, 6, 1)
+
+
+@pytest.mark.parametrize("length", [12, 50, 51, 100, 137])
+def test_statustext_carries_any_length_whole(length: int) -> None:
+    text = "".join(chr(ord("a") + k % 26) for k in range(length))
+    msgs = telemetry.statustexts(text, mavlink.MAV_SEVERITY_WARNING, 7)
+    frames = MavCodec(1, 1).parse(b"".join(MavCodec(2, 1).encode(m) for m in msgs))
+    assert _texts(frames) == [text]
+    assert all(len(m.text) <= 50 for m in frames)
+    assert {m.id for m in frames} == ({0} if length <= 50 else {7})
+
+
+def test_common_requests_are_answered(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home(lat_deg=47.0, lon_deg=8.0, alt_m=400.0))
+    node.update(0.0, STATE)
+    node.flush(0.0)
+
+    def command(cmd: int, *params: float) -> list[mavlink.MAVLink_message]:
+        args = (list(params) + [0.0] * 7)[:7]
+        return _ask(node, gcs, mavlink.MAVLink_command_long_message(2, 1, cmd, 0, *args), 0.1)
+
+    home = command(mavlink.MAV_CMD_GET_HOME_POSITION)
+    assert _types(home) == ["COMMAND_ACK", "HOME_POSITION"]
+    assert home[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert (home[1].latitude, home[1].longitude, home[1].altitude) == (470000000, 80000000,
+                                                                       400000)
+    for name in ("HEARTBEAT", "SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "GLOBAL_POSITION_INT",
+                 "VFR_HUD", "HOME_POSITION", "EXTENDED_SYS_STATE", "AUTOPILOT_VERSION"):
+        got = command(mavlink.MAV_CMD_REQUEST_MESSAGE, getattr(mavlink, f"MAVLINK_MSG_ID_{name}"))
+        assert _types(got) == ["COMMAND_ACK", name]
+        assert got[0].result == mavlink.MAV_RESULT_ACCEPTED
+    state = command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+    assert state[1].landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+    unknown = command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS)
+    assert _types(unknown) == ["COMMAND_ACK"]
+    assert unknown[0].result == mavlink.MAV_RESULT_UNSUPPORTED
+    sync = _ask(node, gcs, mavlink.MAVLink_timesync_message(tc1=0, ts1=123456789), 2.5)
+    assert _types(sync) == ["TIMESYNC"] and (sync[0].tc1, sync[0].ts1) == (2_500_000_000,
+                                                                          123456789)
+    assert _ask(node, gcs, mavlink.MAVLink_timesync_message(tc1=5, ts1=1), 2.5) == []
+    repo = command(mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, 47.1, 8.1, 500)
+    acks = [m for m in repo if m.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 1 and acks[0].result == mavlink.MAV_RESULT_DENIED
+    assert _texts(repo) == ["refused DO_REPOSITION: the leader's setpoints steer this vehicle "
+                            "in GUIDED; without them the failsafe timeline sets FBWB, then "
+                            "CIRCLE"]
+
+
+def test_set_message_interval_changes_the_stream(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    gpi = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+
+    def interval(msgid: int, interval_us: float, cmd: int = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                 ) -> list[mavlink.MAVLink_message]:
+        return _ask(node, gcs, mavlink.MAVLink_command_long_message(
+            2, 1, cmd, 0, msgid, interval_us, 0, 0, 0, 0, 0))
+
+    def counted(seconds: float, start_s: float) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for k in range(round(seconds / 0.05)):
+            for msg in gcs.parse(b"".join(node.update(start_s + k * 0.05, STATE).gcs)):
+                counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+        return counts
+
+    assert interval(gpi, 100_000)[0].result == mavlink.MAV_RESULT_ACCEPTED  # 10 Hz
+    assert interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, -1)[0].result == \
+        mavlink.MAV_RESULT_ACCEPTED  # stopped
+    got = interval(gpi, 0, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL)
+    assert _types(got) == ["COMMAND_ACK", "MESSAGE_INTERVAL"] and got[1].interval_us == 100_000
+    counts = counted(2.0, 0.0)
+    assert counts["GLOBAL_POSITION_INT"] == 20 and counts["ATTITUDE"] == 8  # 10 Hz and 4 Hz
+    assert "SYS_STATUS" not in counts and counts["GPS_RAW_INT"] == 2
+    assert interval(gpi, 0)[0].result == mavlink.MAV_RESULT_ACCEPTED  # back to TELEM_HZ
+    assert counted(2.0, 2.0)["GLOBAL_POSITION_INT"] == 8
+    for bad in (math.nan, -5.0):
+        assert interval(gpi, bad)[0].result == mavlink.MAV_RESULT_DENIED
+    assert interval(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1e6)[0].result == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_ftp_gets_a_nak_and_mission_upload_a_mission_ack(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    path = b"@PARAM/param.pck?withdefaults=1"
+    # seq 7, session 3, OpenFileRO, size, then the path at offset 12
+    request = bytes([7, 0, 3, 4, len(path), 0, 0, 0, 0, 0, 0, 0]) + path
+    nak = _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
+        0, 0, 0, list(request.ljust(251, b"\0"))))
+    assert _types(nak) == ["FILE_TRANSFER_PROTOCOL"]
+    reply = bytes(nak[0].payload)
+    assert (nak[0].target_system, nak[0].target_component) == (255,
+                                                               mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    # seq + 1, the same session, NAK (129), one byte of data, for OpenFileRO: FileNotFound
+    assert list(reply[:6]) == [8, 0, 3, 129, 1, 4] and reply[12] == 10
+    upload = _ask(node, gcs, mavlink.MAVLink_mission_count_message(2, 1, 3, 0))
+    assert _types(upload)[0] == "MISSION_ACK"
+    assert upload[0].type == mavlink.MAV_MISSION_UNSUPPORTED and upload[0].target_system == 255
+    assert _texts(upload) == ["refused mission upload: this firmware flies the leader's "
+                              "setpoints and stores no mission"]
+    fence = _ask(node, gcs, mavlink.MAVLink_mission_count_message(
+        2, 1, 4, mavlink.MAV_MISSION_TYPE_FENCE), 1.0)
+    assert _types(fence) == ["MISSION_ACK"]  # the same reason again is not repeated
+    assert fence[0].mission_type == mavlink.MAV_MISSION_TYPE_FENCE
+    clear = _ask(node, gcs, mavlink.MAVLink_mission_clear_all_message(2, 1, 0))
+    assert _types(clear) == ["MISSION_ACK"] and clear[0].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+def test_read_only_params_refuse_writes_and_say_why(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    for pid, reason in READ_ONLY.items():
+        before = node.params.value_of(pid)
+        got = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+            2, 1, pid.encode(), before + 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        assert _texts(got) == [f"PARAM_SET {pid} rejected: {pid} is read-only: {reason}"]
+        assert got[-1].param_value == pytest.approx(before)
+        assert node.params.value_of(pid) == before
+    writable = set(PARAM_ORDER) - set(READ_ONLY)
+    assert len(writable) == len(PARAM_ORDER) - 3

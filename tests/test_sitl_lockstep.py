@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
 from leader_brain.cli import main
 from leader_brain.learning.core import FormationCore
@@ -90,6 +92,32 @@ def test_tlog_is_readable_by_mavlogdump(flights: list) -> None:
     # six distinct vehicles: mavlogdump prints no sysid, so count distinct start positions
     firsts = {line.split("lat : ")[1].split(",")[0] for line in lines[:12]}
     assert len(firsts) >= 6
+
+
+def test_tlog_is_stamped_on_the_epoch_in_send_order(flights: list) -> None:
+    """Start time plus simulation time, so log tools show the flight's date, not 1970; and
+    no gaps in any vehicle's sequence numbers (one counter per link)."""
+    start_s = json.loads((flights[0].log_dir / "run.json").read_text())["start_epoch_s"]
+    assert abs(start_s - time.time()) < 3600  # flown by this test session
+    log = mavutil.mavlink_connection(str(flights[0].tlog_path))
+    stamps, last_seq, gaps = [], {}, 0
+    while (msg := log.recv_match()) is not None:
+        stamps.append(msg._timestamp)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        gaps += src in last_seq and msg.get_seq() != (last_seq[src] + 1) % 256
+        last_seq[src] = msg.get_seq()
+    log.close()
+    assert len(stamps) > 1000 and sorted(last_seq) == [(k, 1) for k in range(1, 7)]
+    assert gaps == 0
+    assert stamps == sorted(stamps)
+    flown_s = flights[0].summary["sim_time_s"] + 2 * 0.5  # and the firmware's warm-up
+    assert stamps[0] == pytest.approx(start_s, abs=0.5)
+    assert stamps[-1] == pytest.approx(start_s + flown_s, abs=1.0)
+    tool = Path(sys.executable).with_name("mavlogdump.py")
+    first = subprocess.run([sys.executable, str(tool), "--types", "HEARTBEAT",
+                            str(flights[0].tlog_path)], capture_output=True, text=True,
+                           check=True, timeout=60).stdout.splitlines()[0]
+    assert first.startswith(time.strftime("%Y-%m-%d", time.localtime(start_s))), first
 
 
 def test_monitor_replays_the_tlog_one_row_per_vehicle(flights: list, capsys) -> None:
