@@ -96,7 +96,7 @@ def seeds() -> dict[str, list[bytes]]:
         "gcs": reads + [b"".join(reads)],
         "wire": [wire.round_msg(3, 1.5, True, [(0, pack_air(AirPacket(0, 2, 0, sp[0])))]),
                  wire.reply_msg(3, 2, STATE, [pack_air(AirPacket(2, 0, 1, odo[0]))]),
-                 wire.counters_msg(2, {"bad_packets": 3, "mode": "GUIDED"}),
+                 wire.counters_msg(2, {"bad_packets": 3, "mode": "OFFBOARD"}),
                  wire.air_msg(1, [pack_air(AirPacket(1, None, 1, odo[1]))]),
                  wire.step_msg(4, 2.0), wire.truth_msg(2, 1.0, STATE), wire.hello_msg(5)],
         "leader": odo + [b"".join(odo)] + marker,
