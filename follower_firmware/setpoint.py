@@ -32,6 +32,16 @@ def _track_rate(rate_radps: float, w_radps: float, p: FirmwareParams) -> float:
     return _clip(p.k_rate_hz * (rate_radps - w_radps), p.alpha_phi_max_radps2)
 
 
+def hold_command(w_radps: np.ndarray, period_s: float,
+                 alpha_max_radps2: float) -> np.ndarray:
+    """What a follower flies without a fresh exact setpoint: ``(..., 2)``, speed held
+    (``a_v = 0``) and the roll rate brought to zero over one period (the bank held), so a
+    lost setpoint leaves the vehicle in its turn instead of rolling on. The env and the
+    firmware (:func:`inner_loop`) both use it, per decision step."""
+    alpha = np.clip(-np.asarray(w_radps) / period_s, -alpha_max_radps2, alpha_max_radps2)
+    return np.stack([np.zeros_like(alpha), alpha], axis=-1)
+
+
 def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: float,
                state: np.ndarray, params: FirmwareParams) -> tuple[float, float]:
     """(a_v_mps2, alpha_phi_radps2) for the vehicle at ``now_s`` (rules in the module doc)."""

@@ -11,6 +11,7 @@ import math
 
 from leader_brain.runtime.mission import Mission
 from swarm_sitl.config import Scenario
+from swarm_sitl.radio_model import report_lead_s
 
 
 def mission_from_scenario(sc: Scenario) -> Mission:
@@ -31,4 +32,6 @@ def mission_from_scenario(sc: Scenario) -> Mission:
         w_max_radps=m.w_max_radps, a_v_max_mps2=m.a_v_max_mps2,
         alpha_phi_max_radps2=m.alpha_phi_max_radps2,
         d_com_m=sc.comm.d_com_m, d_cra_m=sc.comm.d_cra_m, dt_s=m.dt_s, g_mps2=m.g_mps2,
+        substeps=m.substeps,
+        command_lead_s=report_lead_s(sc.comm.radio, m.dt_s, m.substeps),
     )

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.radio_model import LOSS_MODELS, RadioParams
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -189,12 +190,26 @@ class CommConfig:
     d_cra_m: float = 3.0
     variant: str = "protocol"
     """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
+    loss_model: str = "bernoulli"
+    """'bernoulli' (each packet lost with loss_prob) or 'gilbert_elliott' (bursts: each
+    directed link good or bad on simulation time, the ge_* fields); swarm_sitl.radio_model"""
     loss_prob: float = 0.0
-    """probability that one packet is lost on one hop (env: uplink states and downlink
-    setpoints, compounded over their hops; SITL radio: every packet)"""
+    """bernoulli: probability that one packet is lost on one link (one hop), in the env and
+    the SITL radio alike: states up the uplink, setpoints down the downlink"""
+    ge_good_loss_prob: float = 0.0
+    """gilbert_elliott: loss probability in the good state"""
+    ge_bad_loss_prob: float = 1.0
+    """gilbert_elliott: loss probability in the bad state"""
+    ge_good_mean_s: float = 10.0
+    """gilbert_elliott: mean time a link stays good"""
+    ge_bad_mean_s: float = 1.0
+    """gilbert_elliott: mean time a link stays bad (the mean burst length)"""
     latency_s: float = 0.0
-    """radio latency per air packet; SITL realtime clock only (the env and lockstep deliver
-    within the decision step)"""
+    """delay of one transmission (one hop), in simulation time, both clocks and the env"""
+    jitter_s: float = 0.0
+    """the delay is uniform in latency_s +- jitter_s (reordering arises from it)"""
+    duplicate_prob: float = 0.0
+    """probability that a delivered packet is delivered again, one more delay later"""
 
     def __post_init__(self) -> None:
         _require(self.d_cra_m > 0, "comm.d_cra_m", "must be > 0")
@@ -204,8 +219,27 @@ class CommConfig:
             "comm.variant",
             f"must be one of {COMM_VARIANTS}, got {self.variant!r}",
         )
+        _require(self.loss_model in LOSS_MODELS, "comm.loss_model",
+                 f"must be one of {LOSS_MODELS}, got {self.loss_model!r}")
         _require(0.0 <= self.loss_prob < 1.0, "comm.loss_prob", "must be in [0, 1)")
+        _require(self.loss_model == "bernoulli" or self.loss_prob == 0, "comm.loss_prob",
+                 "is the bernoulli model's; with comm.loss_model=gilbert_elliott set "
+                 "comm.ge_good_loss_prob and comm.ge_bad_loss_prob instead")
+        for name in ("ge_good_loss_prob", "ge_bad_loss_prob", "duplicate_prob"):
+            _require(0.0 <= getattr(self, name) <= 1.0, f"comm.{name}", "must be in [0, 1]")
+        for name in ("ge_good_mean_s", "ge_bad_mean_s"):
+            _require(getattr(self, name) > 0, f"comm.{name}", "must be > 0 seconds")
         _require(0.0 <= self.latency_s < 1.0, "comm.latency_s", "must be in [0, 1) seconds")
+        _require(0.0 <= self.jitter_s <= self.latency_s, "comm.jitter_s",
+                 f"must be in [0, comm.latency_s] (a delay is never negative), got "
+                 f"{self.jitter_s} with comm.latency_s = {self.latency_s}")
+
+    @property
+    def radio(self) -> RadioParams:
+        """The radio model's parameters (``swarm_sitl.radio_model``)."""
+        return RadioParams(self.loss_model, self.loss_prob, self.ge_good_loss_prob,
+                           self.ge_bad_loss_prob, self.ge_good_mean_s, self.ge_bad_mean_s,
+                           self.latency_s, self.jitter_s, self.duplicate_prob)
 
 
 @dataclass(frozen=True)

@@ -3,10 +3,12 @@
 It composes the pure pieces (``swarm_sitl.dynamics``, ``follower_firmware.protocol``,
 ``swarm_sitl.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
 holds only state. Commands reach a follower only if the downlink reaches it at the decision
-instant (and, with ``comm.loss_prob``, survive the loss on each hop, as the states up the
-uplink do); an unreached follower executes zero acceleration. The leader sees each follower
-as last delivered by the uplink. RNG order follows ``swarm_sitl.scenario`` so the SITL can
-replay the same flight.
+instant; an unreached follower executes zero acceleration. The leader sees each follower as
+last delivered by the uplink, advanced by its age (``leader_brain.runtime.view.extrapolate``,
+as the leader process does). With a lossy or slow radio (``[comm]``), every state and setpoint
+goes through the SITL radio's model hop by hop (``leader_brain.learning.delivery``), on a
+generator of its own. RNG order follows ``swarm_sitl.scenario`` so the SITL can replay the
+same flight.
 """
 
 from __future__ import annotations
@@ -16,11 +18,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
+from follower_firmware.setpoint import hold_command
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import rewards
-from leader_brain.runtime.view import LeaderView
+from leader_brain.learning.delivery import Paths, RadioDelivery, parent_table
+from leader_brain.runtime.view import LeaderView, Limits, predict
 from swarm_sitl import outcome as rules
+from swarm_sitl import radio_model
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.outcome import Outcome
@@ -69,6 +74,16 @@ class FormationCore:
         self._dist = np.zeros(n)
         self._form_err = np.zeros(n)
         self._tables = protocol.build_tables(scenario.comm.variant)
+        self.radio = scenario.comm.radio
+        self._ideal = not (self.radio.lossy or self.radio.delayed)
+        self.radio_rng = np.random.default_rng()
+        self._parents = parent_table(self._tables)
+        self._air = RadioDelivery(self.radio, n, self.params.dt_s, self.params.substeps)
+        self._stamp_s = np.zeros((n, NUM_UAVS - 1))
+        self._code = np.zeros(n, dtype=np.int64)
+        self._limits = Limits.of(self.mission)
+        lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
+        self._lead_steps = int(round(lead * self.params.substeps / self.params.dt_s))
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
         """Start new episodes in the envs selected by ``mask`` (all by default).
@@ -77,6 +92,8 @@ class FormationCore:
         """
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+            # The radio's own stream (as the SITL radio's), so loss never shifts the noise.
+            self.radio_rng = np.random.default_rng([seed, 0x5AD10])
         idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         if idx.size == 0:
             return
@@ -90,8 +107,11 @@ class FormationCore:
         self.steps[idx] = 0
         self.delivered[idx] = setup.state[:, 1:]
         self.age_s[idx] = 0.0
+        self._stamp_s[idx] = 0.0
+        self._air.reset(idx)
         pair_dist = protocol.pair_distances(setup.state[..., 0], setup.state[..., 1])
         code = protocol.graph_codes(pair_dist, self.scenario.comm.d_com_m)
+        self._code[idx] = code
         self.downlink[idx] = self._tables.delivered[code]
         self._dist[idx] = rules.target_distance(setup.state[..., :2], setup.target)
         # Only the envs that start over: an autoreset must not recompute the whole batch.
@@ -114,7 +134,14 @@ class FormationCore:
     def view(self) -> LeaderView:
         """What the leader knows now."""
         heading = self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
-        return LeaderView(self.state[:, 0], self.delivered, self.age_s, heading, self.target,
+        now = self.steps * self.params.dt_s
+        followers = self.delivered
+        if np.any(self.age_s > 0):
+            followers = predict(self.delivered, now[:, None] - self.age_s,
+                                now + self.mission.command_lead_s,
+                                self._air.cmd[:, :, 1:], self._air.cmd_stamp[:, :, 0],
+                                self._limits)
+        return LeaderView(self.state[:, 0], followers, self.age_s, heading, self.target,
                           self.obstacle)
 
     def formation_errors(self) -> np.ndarray:
@@ -127,26 +154,25 @@ class FormationCore:
         """Advance every env by one decision step under physical actions ``(N, 6, 2)``."""
         sc = self.scenario
         eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)
-        act = np.where(self.downlink[..., None], action, 0.0)
-        self.state = self.advance(act, eta)
+        if self._ideal:
+            self._air.record(action, self.steps * self.params.dt_s, self.steps)
+            self.state = self.advance(np.where(self.downlink[..., None], action, self._hold()), eta)
+            reported = self.state
+        else:
+            self.state, reported = self._fly_radio(action, eta)
         self.steps += 1
 
         pos = self.state[..., :2]
         pair_dist = protocol.pair_distances(self.state[..., 0], self.state[..., 1])
         code = protocol.graph_codes(pair_dist, sc.comm.d_com_m)
+        self._code = code
         reach = self._tables.delivered[code]
-        up = reach[:, 1:]
-        down = reach.copy()
-        if sc.comm.loss_prob > 0:
-            # The radio loses each packet on each hop, as the SITL radio does: a state or a
-            # setpoint relayed over h hops survives with probability (1 - p)^h.
-            hops = self._tables.hops[code][:, 1:].astype(float)
-            survive = (1.0 - sc.comm.loss_prob) ** hops
-            up = up & (self.rng.random(up.shape) < survive)
-            down[:, 1:] &= self.rng.random(up.shape) < survive
-        self.delivered = np.where(up[..., None], self.state[:, 1:], self.delivered)
-        self.age_s = np.where(up, 0.0, self.age_s + self.params.dt_s)
-        self.downlink = down
+        if self._ideal:
+            self.delivered = np.where(reach[:, 1:, None], self.state[:, 1:], self.delivered)
+            self.age_s = np.where(reach[:, 1:], 0.0, self.age_s + self.params.dt_s)
+            self.downlink = reach
+        else:
+            self._report(code, reported)
 
         verdict = rules.judge(pos, pair_dist, self._tables.num_components[code], self.target,
                               self.obstacle, sc.comm.d_cra_m)
@@ -171,6 +197,67 @@ class FormationCore:
         outcome = np.where(truncated, Outcome.TIMEOUT, verdict.outcome)
         return StepResult(r.total, r.exploration, terminated, truncated, outcome,
                           form_err.mean(axis=-1), self._tables.transmissions[code])
+
+
+    def _hold(self) -> np.ndarray:
+        """What a UAV without a fresh setpoint flies (``follower_firmware.setpoint.hold``)."""
+        return hold_command(self.state[..., 5], self.params.dt_s,
+                            self.params.alpha_phi_max_radps2)
+
+    def _paths(self, code: np.ndarray) -> Paths:
+        return Paths(self._parents[code], self._tables.delivered[code][:, 1:],
+                     self._tables.hops[code][:, 1:].astype(np.int64))
+
+    def _fly_radio(self, action: np.ndarray,
+                   eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Send this decision's setpoints down, then fly each substep on what has arrived;
+        returns the states at the step's end and at the next report instant."""
+        now = self.steps * self.params.dt_s
+        bad = self._air.links_at(self.radio_rng, now)
+        self._air.send_commands(self.radio_rng, self._paths(self._code), bad, action, now,
+                                self.steps)
+        held = self._air.commands(now, self._hold())
+        self.downlink = self._air.cmd_arrive[np.arange(self.num_envs),
+                                             self.steps % self._air.slots] <= now[:, None]
+        if self._lead_steps == 0 and np.all(held == held[:, :1]):
+            end = self.advance(held[:, 0], eta)
+            return end, end
+        return self.advance_substeps(held, eta)
+
+    def advance_substeps(self, held: np.ndarray,
+                         eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The physics of one step under per-substep actions ``(N, S, 6, 2)``; returns the
+        states at the end and at the report instant, ``report_lead_s`` before the end.
+
+        The kinematic model integrates them exactly, substep by substep (as a lockstep SITL
+        vehicle with radio delay does); another backend flies their mean over the step and
+        reports at its end.
+        """
+        if type(self).advance is not FormationCore.advance:
+            end = self.advance(held.mean(axis=1), eta)
+            return end, end
+        s = self.params.substeps
+        fine = self.params._replace(dt_s=self.params.dt_s / s, substeps=1)
+        state = reported = self.state
+        for j in range(s):
+            if j == s - self._lead_steps:
+                reported = state
+            state = step(state, held[:, j], eta, fine)
+        return state, (state if self._lead_steps == 0 else reported)
+
+    def _report(self, code: np.ndarray, reported: np.ndarray) -> None:
+        """The followers' states went up at the report instant; the leader takes the newest
+        arrived by now (the graph of the decision instant stands for the report's)."""
+        now = self.steps * self.params.dt_s
+        sent = now - self._lead_steps * self.params.dt_s / self.params.substeps
+        bad = self._air.links_at(self.radio_rng, now)
+        self._air.send_states(self.radio_rng, self._paths(code), bad, reported[:, 1:], sent,
+                              self.steps)
+        found, state, stamp = self._air.newest_states(now)
+        newer = found & (stamp > self._stamp_s)
+        self.delivered = np.where(newer[..., None], state, self.delivered)
+        self._stamp_s = np.where(newer, stamp, self._stamp_s)
+        self.age_s = now[:, None] - self._stamp_s
 
 
 def scale_actions(action: np.ndarray, core: FormationCore) -> np.ndarray:

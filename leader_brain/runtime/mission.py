@@ -40,6 +40,11 @@ class Mission:
     d_cra_m: float
     dt_s: float
     g_mps2: float = 9.81
+    substeps: int = 5
+    """integration substeps per decision step (the leader's state prediction uses them)"""
+    command_lead_s: float = 0.0
+    """with radio delay: how far past a decision the leader predicts the followers (when its
+    setpoints take effect; ``swarm_sitl.radio_model.report_lead_s``)"""
 
     def to_json(self) -> str:
         """Serialize as JSON."""

@@ -10,6 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from leader_brain.runtime.mission import Mission
+
 
 class LeaderView(NamedTuple):
     """Batched arrays, leading axis ``num_envs``.
@@ -38,3 +40,67 @@ def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarr
     offs = np.stack([np.cos(ang), np.sin(ang)], axis=-1) * length_m[None, :, None]
     pos: np.ndarray = view.own[:, None, :2] + offs
     return pos
+
+
+
+MAX_PREDICTION_S = 2.0
+"""older states are advanced no further: beyond this the guess is worse than the sample"""
+_EPS_S = 1e-9
+
+
+class Limits(NamedTuple):
+    """What the prediction needs of the model: step, substeps and the saturations."""
+
+    dt_s: float
+    substeps: int
+    g_mps2: float
+    v_min_mps: float
+    v_max_mps: float
+    phi_max_rad: float
+    w_max_radps: float
+
+    @classmethod
+    def of(cls, m: Mission) -> Limits:
+        """The limits of a mission."""
+        return cls(m.dt_s, m.substeps, m.g_mps2, m.v_min_mps, m.v_max_mps, m.phi_max_rad,
+                   m.w_max_radps)
+
+
+def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, cmd: np.ndarray,
+            cmd_s: np.ndarray, lim: Limits) -> np.ndarray:
+    """Each follower's state ``(N, 5, 6)`` at ``now_s`` ``(N,)`` from its sample at ``stamp_s``
+    ``(N, 5)``, flown under the setpoints the leader sent: ``cmd`` ``(N, K, 5, 2)`` decided at
+    ``cmd_s`` ``(N, K)`` (-inf: none).
+
+    This is how the leader plans with what it knows and how old it is. Each setpoint is
+    assumed flown from its decision for one decision period, then zero acceleration (the
+    firmware's rule, ``follower_firmware.setpoint``), by the same semi-implicit Euler
+    substeps as the model, without noise; at most ``MAX_PREDICTION_S``; a state of age 0
+    comes back unchanged.
+    """
+    out = np.array(states, dtype=float, copy=True)
+    t = np.maximum(now_s[:, None] - stamp_s, 0.0)
+    h = lim.dt_s / lim.substeps
+    steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
+    x, y, psi, phi, v, w = (out[..., k] for k in range(6))
+    for j in range(steps):
+        tau = stamp_s + j * h  # (N, 5)
+        run = tau < now_s[:, None] - _EPS_S
+        if not run.any():
+            break
+        # the newest setpoint decided by tau, if less than one period before it
+        known = cmd_s[:, :, None] <= tau[:, None, :] + _EPS_S
+        when = np.where(known, cmd_s[:, :, None], -np.inf)
+        pick = when.argmax(axis=1)
+        rows, cols = np.arange(out.shape[0])[:, None], np.arange(out.shape[1])[None, :]
+        fresh = tau - when[rows, pick, cols] < lim.dt_s - _EPS_S
+        act = np.where(fresh[..., None], cmd[rows, pick, cols], 0.0)
+        step = np.minimum(h, np.maximum(now_s[:, None] - tau, 0.0)) * run
+        v[...] = np.clip(v + act[..., 0] * step, lim.v_min_mps, lim.v_max_mps)
+        w[...] = np.clip(w + act[..., 1] * step, -lim.w_max_radps, lim.w_max_radps)
+        phi[...] = np.clip(phi + w * step, -lim.phi_max_rad, lim.phi_max_rad)
+        psi[...] = psi - lim.g_mps2 * np.tan(phi) / v * step
+        x[...] = x + v * np.cos(psi) * step
+        y[...] = y + v * np.sin(psi) * step
+    out[..., 2] = np.arctan2(np.sin(psi), np.cos(psi))
+    return out
