@@ -31,6 +31,12 @@ The root broadcasts its own ODOMETRY as a beacon only when it sent nothing for 1
 (at boot, or when the leader process is silent), so followers can find it before any
 setpoint flows.
 
+Setpoints carry the leader's decision time (``time_boot_ms``): one older than the setpoint
+held is dropped (``stale_setpoints``: the radio reordered them), the held one heard again is
+ignored (``duplicate_setpoints``), so a duplicated or late setpoint never replaces a newer
+one nor stretches its hold. With radio delay the host passes ``report_lead_s``: own states
+then go up that long before each decision instant (``swarm_sitl.radio_model``).
+
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
 is signed; the air and companion links take signed frames only; the ground-station link also
 takes unsigned frames, but answers them only when they read (parameter reads and lists,
@@ -111,7 +117,7 @@ class FirmwareNode:
     """One UAV's firmware; ``sysid`` = node index + 1, component 1."""
 
     def __init__(self, sysid: int, params: FirmwareParams, home: Home,
-                 signing: Signing | None = None) -> None:
+                 signing: Signing | None = None, report_lead_s: float = 0.0) -> None:
         if not 1 <= sysid <= NUM_UAVS:
             raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
@@ -137,6 +143,13 @@ class FirmwareNode:
         self._last_state: tuple[float, np.ndarray] | None = None
         """(time_s, state) of the latest update, for an uplink sent between updates"""
         self._sched = {k: _Schedule() for k in ("hb", "fast", "slow", "uplink")}
+        self._setpoint_ms = -1
+        """the held setpoint's time_boot_ms: an older one is never flown"""
+        if report_lead_s > 0 and not self.is_root:
+            # Followers report report_lead_s before each decision instant (the multiples of
+            # the period), so their states are in by the decision despite radio delay; the
+            # leader's own state needs no radio.
+            self._sched["uplink"].next_s = params.uplink_period_s - report_lead_s
 
     @property
     def is_root(self) -> bool:
@@ -338,6 +351,14 @@ class FirmwareNode:
         if sp is None:
             self.counters.rejected_setpoints += 1
             return
+        stamp = int(msg.time_boot_ms)
+        if stamp < self._setpoint_ms:
+            self.counters.stale_setpoints += 1
+            return
+        if stamp == self._setpoint_ms and sp == self._setpoint:
+            self.counters.duplicate_setpoints += 1
+            return
+        self._setpoint_ms = stamp
         self.counters.setpoints_applied += 1
         self._setpoint, self._setpoint_s = sp, now_s
         changed = self.failsafe.on_setpoint(now_s)

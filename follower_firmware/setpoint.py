@@ -4,8 +4,9 @@ Command = (a_v_mps2, alpha_phi_radps2), both clipped to their limits.
 
 * OFFBOARD, exact setpoint, within ``uplink_period_s`` of its arrival: the exact accelerations
   it carries, held constant (so a lockstep follower flies the env's action).
-* OFFBOARD otherwise (setpoint older than one decision step, or one with only roll rate and
-  thrust): keep its a_v and track its roll rate,
+* OFFBOARD, exact setpoint older than that (the next one was lost or is late): hold bank and
+  speed, :func:`hold_command` (the env flies the same).
+* OFFBOARD, a setpoint with only roll rate and thrust: keep its a_v and track its roll rate,
   ``alpha = k_rate_hz * (roll_rate - w)``.
 * OFFBOARD before any setpoint: a_v = 0, track roll rate 0.
 * FAILSAFE_LEVEL: bank target 0, FAILSAFE_LOITER: bank target ``loiter_bank_rad``; roll-rate
@@ -50,9 +51,11 @@ def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: 
     if mode == Mode.OFFBOARD:
         if setpoint is None:
             return 0.0, _track_rate(0.0, w, p)
-        fresh = now_s - setpoint_s < p.uplink_period_s - _EPS_S
-        if setpoint.alpha_phi_radps2 is not None and fresh:
-            return setpoint.a_v_mps2, setpoint.alpha_phi_radps2
+        if setpoint.alpha_phi_radps2 is not None:
+            if now_s - setpoint_s < p.uplink_period_s - _EPS_S:
+                return setpoint.a_v_mps2, setpoint.alpha_phi_radps2
+            a_v, alpha = hold_command(np.asarray(w), p.uplink_period_s, p.alpha_phi_max_radps2)
+            return float(a_v), float(alpha)
         return setpoint.a_v_mps2, _track_rate(setpoint.roll_rate_radps, w, p)
     bank = 0.0 if mode == Mode.FAILSAFE_LEVEL else p.loiter_bank_rad
     rate = _clip(p.k_bank_hz * (bank - phi), p.w_max_radps)

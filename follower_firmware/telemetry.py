@@ -66,6 +66,10 @@ class NodeCounters:
     refused_source: int = 0
     """setpoints from anyone but the leader process's system and component id"""
     setpoints_applied: int = 0
+    stale_setpoints: int = 0
+    """setpoints older than the one held (reordered by the radio): never flown"""
+    duplicate_setpoints: int = 0
+    """the setpoint held, heard again (a radio duplicate): not re-applied"""
     overheard: int = 0
     """air packets addressed to another node (used only to learn the neighbour)"""
     relayed_up: int = 0

@@ -13,10 +13,16 @@ Clocks (``swarm_sitl.clock``):
   same simulation time until no packet is in flight, then asks the leader's vehicle to
   consult the leader process (``decide``) and delivers the downlink the same way. Nothing
   advances until every addressed process has answered, so the flight depends only on the
-  seed. Messages take no simulation time (as in the env); radio latency needs ``realtime``.
-* ``realtime``: packets are forwarded as they arrive (after ``latency_s`` of wall time
-  scaled by the speed-up) and the flight is judged at each decision instant from the latest
-  reported positions.
+  seed. Without radio delay messages take no simulation time. With delay (``comm.latency_s``,
+  ``comm.jitter_s``) the radio runs the vehicles substep by substep and delivers each copy
+  at its own simulation time in between (:meth:`Radio.run_lockstep_delayed`), the timing
+  the env models (``swarm_sitl.radio_model``).
+* ``realtime``: packets are forwarded as they arrive, each transmission after its delay of
+  wall time scaled by the speed-up, and the flight is judged at each decision instant from
+  the latest reported positions.
+
+Loss, delay and duplication are ``swarm_sitl.radio_model``'s, on the radio's own seeded
+stream; the Gilbert-Elliott link states run on simulation time.
 """
 
 from __future__ import annotations
@@ -28,15 +34,16 @@ import math
 import select
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
 from follower_firmware.messages import unpack_air
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl import wire
+from swarm_sitl import radio_model, wire
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.outcome import Outcome
+from swarm_sitl.radio_model import RadioParams
 from swarm_sitl.run_config import HOST, RunConfig
 from swarm_sitl.summary import (
     FlightJudge,
@@ -60,16 +67,21 @@ class RadioError(RuntimeError):
 
 
 class Medium:
-    """Who hears a transmission: range at the sender's instant, then random loss."""
+    """Who hears a transmission, and when: range at the sender's instant, then the radio
+    model (``swarm_sitl.radio_model``: loss per link, one delay per transmission, duplicates).
+    """
 
-    def __init__(self, d_com_m: float, loss_prob: float, seed: int) -> None:
+    def __init__(self, d_com_m: float, radio: RadioParams, seed: int) -> None:
         self.d_com_m = d_com_m
-        self.loss_prob = loss_prob
+        self.radio = radio
+        self.loss_prob = radio_model.mean_loss_prob(radio)
         # A stream of its own, so loss never shifts the vehicles' noise draws.
         self.rng = np.random.default_rng([seed, 0x5AD10])
+        self.links = radio_model.LinkStates(radio, (NUM_UAVS, NUM_UAVS))
         self.transmissions = 0
         self.deliveries = 0
         self.losses = 0
+        self.duplicates = 0
         self.packets_dropped = 0
         self.bad_packets = 0
 
@@ -82,7 +94,34 @@ class Medium:
                 and math.hypot(float(pos_m[n, 0]) - sx, float(pos_m[n, 1]) - sy) < self.d_com_m]
 
     def receivers(self, sender: int, packet: bytes, reach: list[int]) -> list[int]:
-        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses."""
+        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses
+        (each once; delays and duplicates are :meth:`transmit`'s)."""
+        return sorted({n for n, _, _ in self.transmit(sender, [packet], reach, 0.0)})
+
+    def transmit(self, sender: int, packets: list[bytes], reach: list[int],
+                 now_s: float) -> list[tuple[int, float, bytes]]:
+        """(receiver, delay_s, packet) of every copy that arrives of what ``sender`` sends
+        at simulation ``now_s``: each packet is one transmission, heard by ``reach`` minus
+        the lost. The burst takes one delay (a radio sends it in order, and MAVLink signing
+        drops a frame older than one already heard from its stream); a duplicate arrives
+        one more delay later."""
+        if not packets:
+            return []
+        delay = float(radio_model.delays_s(self.rng, (1,), self.radio)[0])
+        out: list[tuple[int, float, bytes]] = []
+        for packet in packets:
+            heard = self._hear(sender, packet, reach, now_s)
+            twice = radio_model.duplicated(self.rng, (len(heard),), self.radio)
+            again = radio_model.delays_s(self.rng, (int(twice.sum()),), self.radio)
+            self.duplicates += int(twice.sum())
+            out += [(n, delay, packet) for n in heard]
+            out += [(n, delay + float(d), packet)
+                    for n, d in zip([n for n, t in zip(heard, twice, strict=True) if t], again,
+                                    strict=True)]
+        return out
+
+    def _hear(self, sender: int, packet: bytes, reach: list[int], now_s: float) -> list[int]:
+        """One transmission: who of ``reach`` hears it (the counters follow)."""
         self.transmissions += 1
         try:
             next_hop = unpack_air(packet).next_hop
@@ -90,8 +129,11 @@ class Medium:
             self.bad_packets += 1
             next_hop = None
         out = reach
-        if self.loss_prob > 0:
-            out = [n for n in reach if self.rng.random() >= self.loss_prob]
+        if self.radio.lossy and reach:
+            idx = np.array(reach)
+            bad = self.links.at(self.rng, (np.full(idx.size, sender), idx), now_s)
+            lost = radio_model.lost(self.rng, bad, (idx.size,), self.radio)
+            out = [n for n, gone in zip(reach, lost, strict=True) if not gone]
             self.losses += len(reach) - len(out)
         self.deliveries += len(out)
         if next_hop is not None and next_hop not in out:
@@ -101,8 +143,8 @@ class Medium:
     def stats(self) -> MediumStats:
         """Counters for the summary."""
         return {"transmissions": self.transmissions, "deliveries": self.deliveries,
-                "losses": self.losses, "packets_dropped": self.packets_dropped,
-                "bad_packets": self.bad_packets}
+                "losses": self.losses, "duplicates": self.duplicates,
+                "packets_dropped": self.packets_dropped, "bad_packets": self.bad_packets}
 
 
 class Radio:
@@ -115,13 +157,16 @@ class Radio:
         self.pos_m = setup.state[0, :, :2].astype(float).copy()
         self.states = setup.state[0].astype(float).copy()
         self.judge = FlightJudge(self.scenario, setup)
-        self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.loss_prob, cfg.seed)
+        self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.radio, cfg.seed)
         self.addr = [(HOST, p) for p in cfg.vehicle_ports]
         self.node_of = {addr: node for node, addr in enumerate(self.addr)}
         self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.radio_port), 1 << 22)
         self.counters: dict[int, wire.Counters] = {}
         self.flight_start_wall = time.monotonic()
         """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
+        self.clock_now_s: Callable[[], float] = lambda: 0.0
+        """realtime: simulation time now (the Gilbert-Elliott links run on it)"""
+        self._seq = 0
 
     def wait_ready(self) -> None:
         """Wait for a HELLO from every vehicle (they repeat it until answered)."""
@@ -198,7 +243,7 @@ class Radio:
             inbox: dict[int, list[tuple[int, bytes]]] = {}
             for sender, packet in pending:
                 reach = self.medium.in_range(sender, self.pos_m)
-                for node in self.medium.receivers(sender, packet, reach):
+                for node, _, _ in self.medium.transmit(sender, [packet], reach, now_s):
                     inbox.setdefault(node, []).append((sender, packet))
             requests = {n: wire.round_msg(tick, now_s, False, pk) for n, pk in inbox.items()}
             replies = self._rpc(requests, tick)
@@ -209,6 +254,8 @@ class Radio:
 
         Tick j runs at firmware time ``j * dt``; the flight's step k is ``j - warmup_ticks``.
         """
+        if self.medium.radio.delayed:
+            return self.run_lockstep_delayed()
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
         for tick in range(warmup + self.cfg.max_ticks + 1):
             now_s, k = tick * dt, tick - warmup
@@ -228,10 +275,84 @@ class Radio:
                 self._exchange([(0, p) for _, p in replies[0].packets], tick, now_s)
         return self.judge.steps
 
+    # ------------------------------------------------------ lockstep with delay
+    def _schedule(self, sender: int, packets: Iterable[bytes], now_s: float,
+                  air: list[tuple[float, int, int, int, bytes]]) -> None:
+        """Put one node's transmissions at simulation ``now_s`` in the air."""
+        reach = self.medium.in_range(sender, self.pos_m)
+        for node, delay, packet in self.medium.transmit(sender, list(packets), reach, now_s):
+            heapq.heappush(air, (now_s + delay, self._seq, node, sender, packet))
+            self._seq += 1
+
+    def _schedule_replies(self, replies: dict[int, wire.Message], now_s: float,
+                          air: list[tuple[float, int, int, int, bytes]]) -> None:
+        for node in sorted(replies):
+            self._schedule(node, (p for _, p in replies[node].packets), now_s, air)
+
+    def _deliver_until(self, until_s: float, tick: int,
+                       air: list[tuple[float, int, int, int, bytes]]) -> None:
+        """Deliver, in time order, every copy due by ``until_s``; each receiver hears it at
+        its own due time, and what it sends then goes into the air from that instant."""
+        rounds = 0
+        while air and air[0][0] <= until_s + 1e-9:
+            rounds += 1
+            if rounds > MAX_ROUNDS * NUM_UAVS * 4:
+                raise RadioError(f"air traffic did not settle at step {tick}")
+            due = air[0][0]
+            inbox: dict[int, list[tuple[int, bytes]]] = {}
+            while air and air[0][0] <= due + 1e-9:
+                _, _, node, sender, packet = heapq.heappop(air)
+                inbox.setdefault(node, []).append((sender, packet))
+            replies = self._rpc({n: wire.round_msg(tick, due, False, pk)
+                                 for n, pk in inbox.items()}, tick)
+            self._schedule_replies(replies, due, air)
+
+    def run_lockstep_delayed(self) -> int:
+        """Lockstep with radio delay (``swarm_sitl.radio_model``): physics in substeps, and
+        each copy delivered at its own simulation time between them.
+
+        Per substep boundary b: the copies due by b are delivered, then every vehicle
+        advances one substep to b under the command latched at the previous boundary and
+        does its periodic work at b (reporting ``report_lead_s`` before each decision); at a
+        decision instant the flight is judged and the leader decides. Everything waits for
+        every answer, so the flight still depends only on the seed.
+        """
+        dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
+        substeps = int(self.scenario.model.substeps)
+        air: list[tuple[float, int, int, int, bytes]] = []
+        self._seq = 0
+        for tick in range(warmup + self.cfg.max_ticks + 1):
+            now_s, k = tick * dt, tick - warmup
+            if k == 0:
+                self.flight_start_wall = time.monotonic()
+            if tick == 0:
+                replies = self._rpc({n: wire.step_msg(0, 0.0) for n in range(NUM_UAVS)}, 0)
+                self._note_states(replies)
+                self._schedule_replies(replies, 0.0, air)
+            for j in range(1, substeps + 1 if tick > 0 else 0):
+                b = now_s if j == substeps else (tick - 1) * dt + j * dt / substeps
+                self._deliver_until(b, tick, air)
+                replies = self._rpc({n: wire.sub_msg(tick, b, j == 1)
+                                     for n in range(NUM_UAVS)}, tick)
+                self._note_states(replies)
+                self._schedule_replies(replies, b, air)
+            self._deliver_until(now_s, tick, air)
+            if k > 0 and self.judge.observe(self.states) != Outcome.RUNNING:
+                break
+            if k == self.cfg.max_ticks:
+                self.judge.time_out()
+                break
+            if k >= 0:
+                replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
+                self._schedule_replies(replies, now_s, air)
+                self._deliver_until(now_s, tick, air)
+        return self.judge.steps
+
     # ---------------------------------------------------------------- realtime
     def run_realtime(self, epoch_s: float) -> int:
         """Forward packets as they come and judge at each decision instant."""
         clock = RealtimeClock(epoch_s, self.cfg.speedup)
+        self.clock_now_s = clock.now_s
         dt, warmup_s = self.cfg.dt_s, self.cfg.warmup_s
         self.flight_start_wall = epoch_s + warmup_s / self.cfg.speedup
         late: list[tuple[float, int, int, bytes]] = []
@@ -268,15 +389,16 @@ class Radio:
     def _forward(self, msg: wire.Message, late: list[tuple[float, int, int, bytes]],
                  seq: int) -> int:
         """Realtime: deliver one node's simultaneous packets, one datagram per receiver."""
-        inbox: dict[int, list[tuple[int, bytes]]] = {}
+        inbox: dict[tuple[int, float], list[bytes]] = {}
         reach = self.medium.in_range(msg.node, self.pos_m)
-        for sender, packet in msg.packets:
-            for node in self.medium.receivers(sender, packet, reach):
-                inbox.setdefault(node, []).append((sender, packet))
-        for node, packets in inbox.items():
-            out = wire.air_msg(msg.node, [p for _, p in packets])
-            if self.cfg.latency_s > 0:
-                due = time.monotonic() + self.cfg.latency_s / self.cfg.speedup
+        now_s = self.clock_now_s()
+        for node, delay, packet in self.medium.transmit(msg.node, [p for _, p in msg.packets],
+                                                        reach, now_s):
+            inbox.setdefault((node, delay), []).append(packet)
+        for (node, delay), packets in inbox.items():
+            out = wire.air_msg(msg.node, packets)
+            if delay > 0:
+                due = time.monotonic() + delay / self.cfg.speedup
                 heapq.heappush(late, (due, seq, node, out))
                 seq += 1
             else:
@@ -300,7 +422,9 @@ class Radio:
         """Write the summary and tracks; return the summary."""
         radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.chan.stats.total,
                              "foreign_datagrams": self.chan.stats.foreign,
-                             "latency_s": self.cfg.latency_s,
+                             "latency_s": self.medium.radio.latency_s,
+                             "jitter_s": self.medium.radio.jitter_s,
+                             "loss_model": self.medium.radio.loss_model,
                              "loss_prob": self.medium.loss_prob}
         summary = self.judge.summary(self.cfg.dt_s, wall_time_s, radio, self.counters)
         summary["clock"] = self.cfg.clock

@@ -37,12 +37,9 @@ def new_token() -> str:
 
 
 def check_latency(latency_s: float, clock: str) -> None:
-    """Radio latency is for the realtime clock only; RunConfigError otherwise."""
+    """Radio latency must be >= 0 (both clocks model it); RunConfigError otherwise."""
     if latency_s < 0:
         raise RunConfigError(f"comm.latency_s must be >= 0, got {latency_s}")
-    if latency_s > 0 and clock != "realtime":
-        raise RunConfigError("comm.latency_s needs --clock realtime (lockstep delivers every "
-                             "packet within its decision step, as the env does)")
 
 
 @dataclass(frozen=True)
@@ -69,7 +66,8 @@ class RunConfig:
     log_dir: str
     summary_path: str
     latency_s: float = 0.0
-    """radio latency per air packet, realtime only (lockstep delivers within the step)"""
+    """radio latency per air packet (the radio reads the scenario's ``[comm]``; kept for
+    the summary's readers)"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
     warmup_ticks: int = 2

@@ -30,6 +30,7 @@ class MediumStats(TypedDict):
     transmissions: int
     deliveries: int
     losses: int
+    duplicates: int
     packets_dropped: int
     bad_packets: int
 
@@ -40,7 +41,10 @@ class RadioStats(MediumStats):
     bad_datagrams: int
     foreign_datagrams: int
     latency_s: float
+    jitter_s: float
+    loss_model: str
     loss_prob: float
+    """the long-run loss per link (``swarm_sitl.radio_model.mean_loss_prob``)"""
 
 
 class FlightSummary(TypedDict):

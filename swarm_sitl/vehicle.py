@@ -50,6 +50,7 @@ from swarm_sitl import wire
 from swarm_sitl.backends import BackendError, make_backend
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
+from swarm_sitl.radio_model import report_lead_s
 from swarm_sitl.run_config import HOST, RunConfig
 
 HELLO_PERIOD_S = 0.2
@@ -86,9 +87,16 @@ class Vehicle:
         sc = cfg.load_scenario()
         self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
+        m = sc.model
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
-                               self._signing(self.role, AIR_LINK))
+                               self._signing(self.role, AIR_LINK),
+                               report_lead_s(sc.comm.radio, m.dt_s, m.substeps)
+                               if cfg.clock == "lockstep" else 0.0)
         self.command: tuple[float, float] = (0.0, 0.0)
+        self.flown: tuple[float, float] = (0.0, 0.0)
+        """lockstep with radio delay: the command latched at the last substep boundary"""
+        self.physics_s = 0.0
+        """lockstep with radio delay: the time the physics has reached"""
         self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.vehicle_ports[node]), 1 << 21,
                                  peer=(HOST, cfg.radio_port))
         self.gcs: Link = open_link(cfg.gcs_url)
@@ -275,6 +283,8 @@ class Vehicle:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
+            elif msg.kind == wire.SUB:
+                self._substep(msg)
             elif msg.kind == wire.ROUND:
                 self.hear(msg.packets, msg.now_s)
                 if msg.decide and self.companion is not None:
@@ -283,8 +293,22 @@ class Vehicle:
                 msg = None
                 continue
             air = self.update(msg.now_s)
+            if msg.kind == wire.SUB or abs(msg.now_s - self.physics_s) < 1e-9:
+                # What arrives between boundaries is flown from the next one (causal, and
+                # the env's rule); a boundary's own update decides the next substep.
+                self.flown = self.command
             self.chan.send(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air))
             msg = None
+
+    def _substep(self, msg: wire.Message) -> None:
+        """Lockstep with radio delay: one substep of physics under the latched command."""
+        p = self.model.params
+        if msg.tick > self.cfg.warmup_ticks:
+            if msg.decide:
+                self.model.draw()
+            self.model.advance(self.flown, p._replace(dt_s=p.dt_s / p.substeps, substeps=1))
+        self.physics_s = msg.now_s
+        self.poll_gcs(msg.now_s)
 
     # ------------------------------------------------------------------ realtime
     def run_realtime(self, start: wire.Message) -> None:

@@ -5,6 +5,9 @@ firmware's ``pack_air`` envelope, unchanged) and, in lockstep, the clock. All in
 little-endian. Layout, after a one-byte kind:
 
 * ``STEP``   radio -> vehicle: tick u32, now_s f64. Advance physics to ``now_s`` (lockstep).
+* ``SUB``    radio -> vehicle: tick u32, now_s f64, first u8. Lockstep with radio delay:
+  advance physics one substep to ``now_s`` (``first``: the step's first, draw its noise),
+  then the firmware's periodic work; the command is latched for the next substep.
 * ``ROUND``  radio -> vehicle: tick u32, now_s f64, decide u8, then packets. Hear packets.
 * ``FINISH`` radio -> vehicle: no body. Reply with counters, then exit.
 * ``AIR``    either way (realtime): node u8, then packets: what ``node`` transmitted at one
@@ -38,7 +41,7 @@ from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
-STEP, ROUND, FINISH, AIR, START = b"S", b"R", b"F", b"A", b"G"
+STEP, ROUND, FINISH, AIR, START, SUB = b"S", b"R", b"F", b"A", b"G", b"s"
 REPLY, TRUTH, COUNTERS, HELLO = b"r", b"t", b"c", b"h"
 MAX_DATAGRAM = 65507
 TOKEN_BYTES = 16
@@ -68,6 +71,7 @@ class Message(NamedTuple):
     now_s: float = 0.0
     node: int = 0
     decide: bool = False
+    """ROUND: consult the leader process; SUB: the decision step's first substep"""
     state: tuple[float, ...] = ()
     packets: tuple[tuple[int, bytes], ...] = ()
     """(sender node, air packet bytes)"""
@@ -105,6 +109,11 @@ def _unpack_packets(buf: bytes, offset: int) -> tuple[tuple[int, bytes], ...]:
 def step_msg(tick: int, now_s: float) -> bytes:
     """Lockstep: advance the vehicle to ``now_s``."""
     return STEP + _TICK.pack(tick, now_s)
+
+
+def sub_msg(tick: int, now_s: float, first: bool) -> bytes:
+    """Lockstep with radio delay: advance the vehicle one substep to ``now_s``."""
+    return SUB + _ROUND.pack(tick, now_s, int(first))
 
 
 def round_msg(tick: int, now_s: float, decide: bool, packets: list[tuple[int, bytes]]) -> bytes:
@@ -157,6 +166,9 @@ def decode(buf: bytes) -> Message:
         if kind == STEP:
             tick, now_s = _TICK.unpack(body)
             return Message(kind, tick, now_s)
+        if kind == SUB:
+            tick, now_s, first = _ROUND.unpack(body)
+            return Message(kind, tick, now_s, decide=bool(first))
         if kind == ROUND:
             tick, now_s, decide = _ROUND.unpack_from(body)
             return Message(kind, tick, now_s, decide=bool(decide),

@@ -133,20 +133,19 @@ class FormationCore:
 
     def view(self) -> LeaderView:
         """What the leader knows now."""
-        heading = self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
         now = self.steps * self.params.dt_s
-        followers = self.delivered
-        if np.any(self.age_s > 0):
-            followers = predict(self.delivered, now[:, None] - self.age_s,
-                                now + self.mission.command_lead_s,
-                                self._air.cmd[:, :, 1:], self._air.cmd_stamp[:, :, 0],
-                                self._limits)
-        return LeaderView(self.state[:, 0], followers, self.age_s, heading, self.target,
-                          self.obstacle)
+        followers = predict(self.delivered, now[:, None] - self.age_s,
+                            now + self.mission.command_lead_s, self._air.cmd[:, :, 1:],
+                            self._air.cmd_stamp[:, :, 0], self._limits)
+        return LeaderView(self.state[:, 0], followers, self.age_s, self._ref_heading(),
+                          self.target, self.obstacle)
+
+    def _ref_heading(self) -> np.ndarray:
+        return self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
 
     def formation_errors(self) -> np.ndarray:
         """Per-follower formation error ``(N, 5)`` in metres against the goal slots."""
-        heading = self.view().ref_heading_rad
+        heading = self._ref_heading()
         return rules.formation_errors(self.state[..., :2], heading, self._bearing,
                                       self._length)
 

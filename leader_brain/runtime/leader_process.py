@@ -42,7 +42,7 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy
-from leader_brain.runtime.view import LeaderView
+from leader_brain.runtime.view import MAX_PREDICTION_S, LeaderView, Limits, predict
 
 POSITION_LIMIT_M = 1e5
 ENVELOPE_MARGIN = 1.5
@@ -53,6 +53,8 @@ REJECT_KINDS = ("unknown_sysid", "non_finite", "out_of_envelope", "future")
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
 HELLO_PERIOD_S = 0.2
+SENT_KEPT = 2 + int(math.ceil(MAX_PREDICTION_S / 0.1))
+"""decisions remembered for the prediction (enough for its horizon at any dt >= 0.1 s)"""
 ROLE = "leader"
 """this process's name for its saved signing state"""
 Act = Callable[[LeaderView], np.ndarray]
@@ -131,6 +133,10 @@ class LeaderBrain:
         """sample time of each UAV's last delivered state; NaN = never heard"""
         self.params = firmware_params_of(mission)
         self.decisions = 0
+        self.sent = np.zeros((1, SENT_KEPT, NUM_UAVS - 1, 2))
+        self.sent_s = np.full((1, SENT_KEPT), -np.inf)
+        """the followers' setpoints of the last decisions and their times, for the prediction"""
+        self.limits = Limits.of(mission)
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         """state samples refused, by kind (see :meth:`on_state`)"""
 
@@ -181,11 +187,20 @@ class LeaderBrain:
         return bool(recent.any() and np.all(self.stamp_s[1:][recent] > time_s))
 
     def view(self) -> LeaderView:
-        """The env's LeaderView from what has been delivered; requires the own state."""
+        """The env's LeaderView from what has been delivered; requires the own state.
+
+        Followers are predicted from their samples to ``command_lead_s`` past now under the
+        setpoints sent since (``leader_brain.runtime.view.predict``), as the env does.
+        """
         now_s = self.stamp_s[0]
         heard = ~np.isnan(self.stamp_s[1:])
-        age = np.where(heard, now_s - np.where(heard, self.stamp_s[1:], now_s), UNHEARD_AGE_S)
+        stamp = np.where(heard, self.stamp_s[1:], now_s)
+        age = np.where(heard, now_s - stamp, UNHEARD_AGE_S)
         followers = np.where(heard[:, None], self.states[1:], self.states[0])
+        ahead = np.array([now_s + self.mission.command_lead_s])
+        guess = predict(followers[None], stamp[None], ahead, self.sent, self.sent_s,
+                        self.limits)[0]
+        followers = np.where(heard[:, None], guess, followers)
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
@@ -196,6 +211,8 @@ class LeaderBrain:
         if np.isnan(self.stamp_s[0]):
             return []
         actions = np.asarray(self.act(self.view()), dtype=float).reshape(NUM_UAVS, 2)
+        slot = self.decisions % SENT_KEPT
+        self.sent[0, slot], self.sent_s[0, slot] = actions[1:], self.stamp_s[0]
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
         out = []
