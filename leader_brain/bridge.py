@@ -11,7 +11,7 @@ import math
 
 from leader_brain.runtime.mission import Mission
 from swarm_sitl.config import Scenario
-from swarm_sitl.radio_model import report_lead_s
+from swarm_sitl.radio_model import expected_command_delay_s
 
 
 def mission_from_scenario(sc: Scenario) -> Mission:
@@ -33,5 +33,5 @@ def mission_from_scenario(sc: Scenario) -> Mission:
         alpha_phi_max_radps2=m.alpha_phi_max_radps2,
         d_com_m=sc.comm.d_com_m, d_cra_m=sc.comm.d_cra_m, dt_s=m.dt_s, g_mps2=m.g_mps2,
         substeps=m.substeps,
-        command_lead_s=report_lead_s(sc.comm.radio, m.dt_s, m.substeps),
+        command_delay_s=expected_command_delay_s(sc.comm.radio),
     )

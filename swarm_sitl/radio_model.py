@@ -40,7 +40,8 @@ before each (twice the longest one-hop delay, on the physics substep grid, so a 
 relayed over two hops is in by the decision; 0 without delay, as before); the leader
 decides on the newest state of each follower that has *arrived* by ``t_k`` and plans with
 its age (``leader_brain.runtime.view.predict``: the state flown forward under the setpoints
-it sent); a setpoint takes effect from the first physics substep boundary at or after its
+it sent, each assumed to arrive :func:`expected_command_delay_s` after its decision, to that
+far past ``t_k``, when the new setpoint takes effect); a setpoint takes effect from the first physics substep boundary at or after its
 arrival and is flown exactly for one decision period after its arrival, then the follower
 holds its bank and speed (``follower_firmware.setpoint.hold_command``) until a newer one
 comes.
@@ -94,6 +95,16 @@ def report_lead_s(p: RadioParams, dt_s: float, substeps: int) -> float:
         return 0.0
     h = dt_s / substeps
     return min(substeps - 1, int(np.ceil(2.0 * p.max_delay_s / h - 1e-9))) * h
+
+
+MEAN_HOPS = 1.5
+"""a setpoint's typical hop count in the default formation (followers 1, 3, 5 one hop from
+the leader, 2 and 4 two): what the leader assumes for its delay"""
+
+
+def expected_command_delay_s(p: RadioParams) -> float:
+    """The leader's estimate of a setpoint's delay to its follower: ``MEAN_HOPS`` latencies."""
+    return MEAN_HOPS * p.latency_s
 
 
 def mean_loss_prob(p: RadioParams) -> float:

@@ -134,9 +134,10 @@ class FormationCore:
     def view(self) -> LeaderView:
         """What the leader knows now."""
         now = self.steps * self.params.dt_s
-        followers = predict(self.delivered, now[:, None] - self.age_s,
-                            now + self.mission.command_lead_s, self._air.cmd[:, :, 1:],
-                            self._air.cmd_stamp[:, :, 0], self._limits)
+        delay = self.mission.command_delay_s
+        followers = predict(self.delivered, now[:, None] - self.age_s, now + delay,
+                            self._air.cmd[:, :, 1:], self._air.cmd_stamp[:, :, 0],
+                            self._limits, delay)
         return LeaderView(self.state[:, 0], followers, self.age_s, self._ref_heading(),
                           self.target, self.obstacle)
 

@@ -189,7 +189,7 @@ class LeaderBrain:
     def view(self) -> LeaderView:
         """The env's LeaderView from what has been delivered; requires the own state.
 
-        Followers are predicted from their samples to ``command_lead_s`` past now under the
+        Followers are predicted from their samples to ``command_delay_s`` past now under the
         setpoints sent since (``leader_brain.runtime.view.predict``), as the env does.
         """
         now_s = self.stamp_s[0]
@@ -197,9 +197,9 @@ class LeaderBrain:
         stamp = np.where(heard, self.stamp_s[1:], now_s)
         age = np.where(heard, now_s - stamp, UNHEARD_AGE_S)
         followers = np.where(heard[:, None], self.states[1:], self.states[0])
-        ahead = np.array([now_s + self.mission.command_lead_s])
-        guess = predict(followers[None], stamp[None], ahead, self.sent, self.sent_s,
-                        self.limits)[0]
+        delay = self.mission.command_delay_s
+        guess = predict(followers[None], stamp[None], np.array([now_s + delay]), self.sent,
+                        self.sent_s, self.limits, delay)[0]
         followers = np.where(heard[:, None], guess, followers)
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)

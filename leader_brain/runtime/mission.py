@@ -42,9 +42,10 @@ class Mission:
     g_mps2: float = 9.81
     substeps: int = 5
     """integration substeps per decision step (the leader's state prediction uses them)"""
-    command_lead_s: float = 0.0
-    """with radio delay: how far past a decision the leader predicts the followers (when its
-    setpoints take effect; ``swarm_sitl.radio_model.report_lead_s``)"""
+    command_delay_s: float = 0.0
+    """with radio delay: the leader's estimate of a setpoint's delay to its follower; it
+    predicts the followers to that far past each decision, when the setpoint takes effect
+    (``swarm_sitl.radio_model.expected_command_delay_s``)"""
 
     def to_json(self) -> str:
         """Serialize as JSON."""

@@ -67,16 +67,16 @@ class Limits(NamedTuple):
 
 
 def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, cmd: np.ndarray,
-            cmd_s: np.ndarray, lim: Limits) -> np.ndarray:
+            cmd_s: np.ndarray, lim: Limits, delay_s: float = 0.0) -> np.ndarray:
     """Each follower's state ``(N, 5, 6)`` at ``now_s`` ``(N,)`` from its sample at ``stamp_s``
     ``(N, 5)``, flown under the setpoints the leader sent: ``cmd`` ``(N, K, 5, 2)`` decided at
     ``cmd_s`` ``(N, K)`` (-inf: none).
 
     This is how the leader plans with what it knows and how old it is. Each setpoint is
-    assumed flown from its decision for one decision period, then zero acceleration (the
-    firmware's rule, ``follower_firmware.setpoint``), by the same semi-implicit Euler
-    substeps as the model, without noise; at most ``MAX_PREDICTION_S``; a state of age 0
-    comes back unchanged.
+    assumed to arrive ``delay_s`` after its decision and to be flown for one decision period
+    from then, then the bank and speed held (the firmware's rule,
+    ``follower_firmware.setpoint``), by the same semi-implicit Euler substeps as the model,
+    without noise; at most ``MAX_PREDICTION_S``; a state of age 0 comes back unchanged.
     """
     out = np.array(states, dtype=float, copy=True)
     t = np.maximum(now_s[:, None] - stamp_s, 0.0)
@@ -89,12 +89,13 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, cmd: np.
         if not run.any():
             break
         # the newest setpoint decided by tau, if less than one period before it
-        known = cmd_s[:, :, None] <= tau[:, None, :] + _EPS_S
-        when = np.where(known, cmd_s[:, :, None], -np.inf)
+        known = cmd_s[:, :, None] + delay_s <= tau[:, None, :] + _EPS_S
+        when = np.where(known, cmd_s[:, :, None] + delay_s, -np.inf)
         pick = when.argmax(axis=1)
         rows, cols = np.arange(out.shape[0])[:, None], np.arange(out.shape[1])[None, :]
         fresh = tau - when[rows, pick, cols] < lim.dt_s - _EPS_S
-        act = np.where(fresh[..., None], cmd[rows, pick, cols], 0.0)
+        hold = np.stack([np.zeros_like(w), -w / lim.dt_s], axis=-1)
+        act = np.where(fresh[..., None], cmd[rows, pick, cols], hold)
         step = np.minimum(h, np.maximum(now_s[:, None] - tau, 0.0)) * run
         v[...] = np.clip(v + act[..., 0] * step, lim.v_min_mps, lim.v_max_mps)
         w[...] = np.clip(w + act[..., 1] * step, -lim.w_max_radps, lim.w_max_radps)
