@@ -191,7 +191,8 @@ def test_mavproxy_names_the_failsafe_modes_of_a_silent_leader(tmp_path: Path) ->
             while len(modes) < 3 and time.monotonic() - t0 < 30.0:
                 now_s += 0.1 if modes else 0.025  # 4x once MAVProxy has seen the vehicle
                 if not modes:  # the leader holds it in GUIDED until MAVProxy is up
-                    node.receive_companion(encode_setpoint(2, 0.0, 0.0, 0.0, node.params), now_s)
+                    node.receive_companion(encode_setpoint(
+                        2, 0.0, 0.0, 0.0, node.params, time_boot_ms=round(now_s * 1000)), now_s)
                 _exchange(node, link, node.update(now_s, STATE).gcs, now_s)
                 lines = mp.drain(0.0)
                 modes = _modes_shown(lines)
