@@ -122,11 +122,11 @@ def test_heartbeat_and_telemetry_rates_on_simulation_time(gcs: MavCodec) -> None
     node = FirmwareNode(4, FirmwareParams(), Home())
     counts: dict[str, int] = {}
     heartbeats = []
-    setpoint = encode_setpoint(4, 0.0, 0.0, 0.0, node.params)
     for k in range(101):  # 10 s at 10 Hz, with setpoints every 0.5 s
         now_s = k * 0.1
-        if k % 5 == 0:
-            node.receive_companion(setpoint, now_s)
+        if k % 5 == 0:  # each a new decision (the same one again would be a duplicate)
+            node.receive_companion(encode_setpoint(4, 0.0, 0.0, 0.0, node.params,
+                                                   time_boot_ms=k * 100), now_s)
         if k % 10 == 0:  # a ground station's own heartbeat is normal traffic, not an error
             node.receive_gcs(gcs.encode(mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)), now_s)
@@ -200,11 +200,10 @@ def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
     node.receive_companion(frame, 0.0)
     cmd = node.update(0.0, STATE).command
     assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
-    # After one decision step without a new setpoint the inner loop tracks the roll rate.
+    # After one decision step without a new setpoint it holds speed and bank: a_v 0, the
+    # roll rate (0.02 rad/s in STATE) brought to zero over one period.
     cmd_late = node.update(0.6, STATE).command
-    assert cmd_late[0] == pytest.approx(a_v, rel=1e-6)
-    # k_rate 4/s * (roll rate 0.1 - 0.3218 * 0.5 = -0.06088, minus the 0.02 flown now)
-    assert cmd_late[1] == pytest.approx(-0.32353, abs=1e-4)
+    assert cmd_late == pytest.approx((0.0, -0.02 / p.uplink_period_s))
 
 
 def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:

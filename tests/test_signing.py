@@ -50,8 +50,8 @@ def _leader(key: bytes = KEY) -> MavCodec:
     return MavCodec(1, LEADER_COMPID, signing=Signing(key, COMPANION_LINK))
 
 
-def _setpoint(target: int, a_v: float = 1.0) -> mavlink.MAVLink_message:
-    return setpoint_message(target, a_v, 0.0, 0.0, FirmwareParams())
+def _setpoint(target: int, a_v: float = 1.0, time_ms: int = 0) -> mavlink.MAVLink_message:
+    return setpoint_message(target, a_v, 0.0, 0.0, FirmwareParams(), time_boot_ms=time_ms)
 
 
 def _air(frame: bytes) -> bytes:
@@ -97,7 +97,8 @@ def test_signed_setpoint_from_the_leader_is_flown() -> None:
 def _attacks(target: int) -> dict[str, list[bytes]]:
     """N command frames of each kind an outsider can make (setpoints, a PARAM_SET)."""
     leader = _leader()
-    recorded = [leader.encode(_setpoint(target)) for _ in range(N)]
+    # distinct decisions (one decision heard twice is a duplicate, not flown again)
+    recorded = [leader.encode(_setpoint(target, time_ms=k + 1)) for k in range(N)]
     wrong = _leader(secrets.token_bytes(32))
     unsigned = MavCodec(1, LEADER_COMPID)
     v1 = mavlink1.MAVLink(None, srcSystem=1, srcComponent=LEADER_COMPID)
