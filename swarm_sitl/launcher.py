@@ -6,9 +6,18 @@ Each child runs in the launcher's process group with ``PR_SET_PDEATHSIG`` = SIGT
 even if the launcher itself is killed outright, the kernel stops the children; normally
 the launcher stops them itself: SIGTERM, then SIGKILL after a grace period, then reaps.
 
-The run is over when the radio exits. A radio exit code 0 is success; any other child
-that exits first, or the radio failing, ends the run with a message that names the process,
-its pid, its exit status (or signal) and the last lines of its log, and a non-zero result.
+The run is over when the radio exits (it has written the summary by then). Faults:
+
+* a vehicle or the leader process that dies mid-run (any exit but 0, which a vehicle gives
+  only after the radio's FINISH) is reported LOST to the radio at once, and the run goes
+  on: the radio drops it, judges the others, and ends the run itself when the leader is
+  gone (``swarm_sitl.radio``); its summary says what was lost. Hung processes are the
+  radio's and the leader's vehicle's to see, on simulation time.
+* the radio dying ends the run with a message that names it, its pid, its exit status (or
+  signal) and the last lines of its log, and a non-zero result.
+* SIGINT (Ctrl-C) or SIGTERM to the launcher: the radio gets SIGTERM, stops the run where
+  it is and writes the summary; then every child is stopped (SIGTERM, so each flushes its
+  tlog; SIGCONT too, so a stopped one can) and reaped.
 """
 
 from __future__ import annotations
@@ -20,12 +29,14 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
+from swarm_sitl import wire
 from swarm_sitl.run_config import HOST, RunConfig
 
 POLL_S = 0.02
@@ -33,6 +44,8 @@ GRACE_S = 2.0
 """seconds between SIGTERM and SIGKILL when stopping children"""
 SETTLE_S = 3.0
 """seconds the others may take to exit on their own after the radio finished"""
+INTERRUPT_WAIT_S = 8.0
+"""seconds the radio may take to stop the run and write the summary after SIGTERM"""
 LOG_TAIL_LINES = 8
 _PR_SET_PDEATHSIG = 1
 
@@ -59,6 +72,7 @@ def _die_with_parent() -> None:
     stops the children in order, so they do not each die with a traceback.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the launcher's own handler is not theirs
     libc_name = ctypes.util.find_library("c")
     if libc_name is None:
         return
@@ -123,10 +137,21 @@ class LaunchResult:
     """How a run ended."""
 
     ok: bool
+    """the radio ended the run and wrote the summary (which says how the flight went)"""
     message: str
     failed: str | None = None
-    """name of the process that died, if one did"""
+    """name of the process whose death ended the run (the radio), if one did"""
     pids: dict[str, int] = field(default_factory=dict)
+    interrupted: str | None = None
+    """the signal that stopped the run (SIGINT, SIGTERM), if one did"""
+
+
+class Stop(Exception):
+    """SIGTERM reached the launcher: stop the run as Ctrl-C does."""
+
+
+def _raise_stop(signum: int, frame: object) -> None:
+    raise Stop(signal.Signals(signum).name)
 
 
 class Launcher:
@@ -146,6 +171,8 @@ class Launcher:
                 [py, "-m", "swarm_sitl.vehicle", "--config", conf, "--node", str(node)],
                 log_dir / f"vehicle{node + 1}.log"))
         self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
+        self.reported: set[str] = set()
+        """children already reported LOST to the radio"""
 
     def run(self, on_tick: Callable[[Launcher], None] | None = None) -> LaunchResult:
         """Start everything, wait for the radio to finish, stop the rest. Ctrl-C stops all.
@@ -153,15 +180,27 @@ class Launcher:
         ``on_tick(launcher)`` is called every poll interval (for a live view).
         """
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        main_thread = threading.current_thread() is threading.main_thread()
+        old_term = signal.signal(signal.SIGTERM, _raise_stop) if main_thread else None
+        chan = wire.Channel(self.cfg.token_bytes, (HOST, self.cfg.launcher_port), 1 << 16,
+                            peer=(HOST, self.cfg.radio_port))
         try:
             for child in self.children:
                 child.start(env)
-            result = self._supervise(on_tick)
+            try:
+                result = self._supervise(on_tick, chan)
+            except (KeyboardInterrupt, Stop) as exc:
+                signame = str(exc) if isinstance(exc, Stop) else "SIGINT"
+                result = self._interrupt(signame)
         finally:
+            if main_thread:
+                signal.signal(signal.SIGTERM, old_term)
+            chan.close()
             self.stop_all()
         return result
 
-    def _supervise(self, on_tick: Callable[[Launcher], None] | None) -> LaunchResult:
+    def _supervise(self, on_tick: Callable[[Launcher], None] | None,
+                   chan: wire.Channel) -> LaunchResult:
         pids = {c.name: c.pid for c in self.children}
         while True:
             code = self.radio.poll()
@@ -170,25 +209,41 @@ class Launcher:
                     self._settle()
                     return LaunchResult(True, "run finished", pids=pids)
                 return self._death(self.radio, code, pids)
-            for child in self.children[1:]:
+            for node, child in enumerate(self.children[1:]):
                 code = child.poll()
-                if code is not None and not self._radio_finishing():
-                    return self._death(child, code, pids)
+                if code is None or child.name in self.reported or self._finishing():
+                    continue
+                # A death just as the radio finishes reaches it too late to count: the
+                # radio takes reports only while the flight runs.
+                self.reported.add(child.name)
+                # node index for a vehicle; the leader process, last, is LEADER_PROCESS
+                chan.send(wire.lost_msg(wire.LAUNCHER, node,
+                                        f"{describe_exit(code)}, pid {child.pid}"))
             if on_tick is not None:
                 on_tick(self)
             time.sleep(POLL_S)
 
-    def _radio_finishing(self) -> bool:
-        """A child ended: is the radio finishing the run, too?
+    def _finishing(self) -> bool:
+        """Has the radio finished the run? Vehicles exit 0 only after its FINISH.
 
-        Vehicles exit after the radio's FINISH, and the leader's link to its vehicle is
-        refused once that vehicle has gone; neither is a failure when the radio then exits 0
-        with the summary written. A death mid-flight leaves the radio running (or failing).
+        After that, a vehicle's exit is the run's end, and so is the leader process's (its
+        link to its vehicle is refused once that vehicle has gone), not a fault.
         """
-        deadline = time.monotonic() + SETTLE_S
-        while self.radio.poll() is None and time.monotonic() < deadline:
-            time.sleep(POLL_S)
-        return self.radio.poll() == 0
+        return any(c.poll() == 0 for c in self.children[1:-1])
+
+    def _interrupt(self, signame: str) -> LaunchResult:
+        """Have the radio stop the run and write the summary, then let the vehicles go."""
+        pids = {c.name: c.pid for c in self.children if c.proc is not None}
+        radio = self.radio.proc
+        if radio is not None and radio.poll() is None:
+            radio.terminate()
+            try:
+                radio.wait(INTERRUPT_WAIT_S)
+                self._settle()
+            except subprocess.TimeoutExpired:
+                pass  # stop_all() kills it; the caller writes a summary of its own
+        return LaunchResult(False, f"interrupted by {signame}", pids=pids,
+                            interrupted=signame)
 
     def _settle(self) -> None:
         """After the radio's FINISH the vehicles exit by themselves; give them a moment."""
@@ -206,10 +261,14 @@ class Launcher:
         return LaunchResult(False, msg, failed=child.name, pids=pids)
 
     def stop_all(self) -> None:
-        """SIGTERM every child still running, SIGKILL the stubborn, reap all."""
+        """SIGTERM every child still running, SIGKILL the stubborn, reap all.
+
+        SIGCONT follows the SIGTERM, so a stopped (hung) child handles it and flushes too.
+        """
         running = [c.proc for c in self.children if c.proc is not None and c.poll() is None]
         for proc in running:
             proc.terminate()
+            proc.send_signal(signal.SIGCONT)
         deadline = time.monotonic() + GRACE_S
         for proc in running:
             try:

@@ -105,9 +105,20 @@ def judge(pos_m: np.ndarray, pair_dist_m: np.ndarray, num_components: np.ndarray
 
 
 def judge_states(states: np.ndarray, target: np.ndarray, obstacle: np.ndarray,
-                 d_com_m: float, d_cra_m: float) -> Judgement:
-    """:func:`judge` from true states ``(N, 6, >=2)``, building the range graph itself."""
+                 d_com_m: float, d_cra_m: float, alive: np.ndarray | None = None) -> Judgement:
+    """:func:`judge` from true states ``(N, 6, >=2)``, building the range graph itself.
+
+    ``alive`` ``(N, 6)`` (SITL only: a UAV whose process was lost) leaves the others to be
+    judged among themselves: no collision or link with a lost UAV, and it forms no
+    component of its own. Its frozen last position still counts for the obstacle (it was
+    outside, or the flight would have ended).
+    """
     pair = protocol.pair_distances(states[..., 0], states[..., 1])
+    if alive is not None:
+        i, j = np.array(protocol.PAIRS).T
+        pair = np.where(alive[:, i] & alive[:, j], pair, np.inf)
     code = protocol.graph_codes(pair, d_com_m)
     comps = protocol.num_components(protocol.adjacency_from_codes(code))
+    if alive is not None:
+        comps = comps - np.sum(~alive, axis=-1)
     return judge(states[..., :2], pair, comps, target, obstacle, d_cra_m)

@@ -17,6 +17,15 @@ Clocks (``swarm_sitl.clock``):
 * ``realtime``: packets are forwarded as they arrive (after ``latency_s`` of wall time
   scaled by the speed-up) and the flight is judged at each decision instant from the latest
   reported positions.
+
+Faults (``swarm_sitl.faults``): a process reported LOST (by the launcher: it died; by the
+leader's vehicle: the leader process went silent), or a vehicle that stops answering
+(lockstep: within ``reply_timeout_s`` of wall time; realtime: silent on simulation time), is
+dropped: nothing waits for it or is delivered to it, and the judge leaves it out. The
+others fly on. Once the leader process (or vehicle 1) is lost, the run goes on for the
+firmware's ``fs_long_s`` plus a step of simulation time, so every vehicle is seen to reach
+failsafe and loiter, then ends. SIGTERM (from the launcher, on the user's Ctrl-C) stops the
+run where it is. Every ending collects the vehicles' counters and writes the summary.
 """
 
 from __future__ import annotations
@@ -26,16 +35,26 @@ import gc
 import heapq
 import math
 import select
+import signal
 import sys
 import time
 from collections.abc import Iterable
+from types import FrameType
 
 import numpy as np
 
 from follower_firmware.messages import unpack_air
+from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
 from swarm_sitl.clock import RealtimeClock
+from swarm_sitl.faults import (
+    LostProcess,
+    Watchdog,
+    leader_gone,
+    process_name,
+    run_end,
+)
 from swarm_sitl.outcome import Outcome
 from swarm_sitl.run_config import HOST, RunConfig
 from swarm_sitl.summary import (
@@ -56,7 +75,19 @@ START_DELAY_S = 0.1
 
 
 class RadioError(RuntimeError):
-    """The run cannot continue (a vehicle stopped answering, traffic never settles)."""
+    """The run cannot continue (every vehicle lost, traffic never settles)."""
+
+
+class Interrupted(Exception):
+    """SIGTERM arrived: stop the run where it is, then write everything."""
+
+    def __init__(self, signame: str) -> None:
+        super().__init__(signame)
+        self.signame = signame
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise Interrupted(signal.Signals(signum).name)
 
 
 class Medium:
@@ -122,42 +153,87 @@ class Radio:
         self.counters: dict[int, wire.Counters] = {}
         self.flight_start_wall = time.monotonic()
         """wall time at flight step 0 (after the warm-up): the realtime factor's origin"""
+        self.launcher_addr = (HOST, cfg.launcher_port)
+        self.lost: dict[int, LostProcess] = {}
+        """processes (node index or LEADER_PROCESS) dropped from the run"""
+        self.now_s = 0.0
+        """simulation (firmware) time, for the fault records"""
+        self.interrupted: str | None = None
+        self.failure: str | None = None
+        # fs_long_s is the firmware's own, not the scenario's (firmware_params keeps it)
+        self.leader_grace_s = FirmwareParams().fs_long_s + cfg.dt_s
+        """simulation seconds the run goes on after the leader is lost (module doc)"""
+
+    @property
+    def alive(self) -> list[int]:
+        """The vehicles still in the run, in index order."""
+        return [n for n in range(NUM_UAVS) if n not in self.lost]
+
+    def note_lost(self, subject: int, reason: str) -> None:
+        """Drop a process from the run (once), saying so in the radio's log."""
+        if subject in self.lost:
+            return
+        self.lost[subject] = LostProcess(subject, self.now_s, reason)
+        print(f"radio: {process_name(subject)} lost at t={self.now_s:.1f} s: {reason}",
+              file=sys.stderr, flush=True)
+        if not self.alive:
+            raise RadioError("every vehicle is lost")
+
+    def leader_grace_over(self) -> bool:
+        """The leader was lost long enough ago for every vehicle to be loitering."""
+        cut = leader_gone(self.lost)
+        return cut is not None and self.now_s >= cut.t_s + self.leader_grace_s
+
+    def _take(self, msg: wire.Message) -> None:
+        """A message that is not an answer awaited: counters, or a process lost."""
+        if msg.kind == wire.COUNTERS:
+            self.counters[msg.node] = msg.counters or {}
+        elif msg.kind == wire.LOST:
+            self.note_lost(msg.subject, msg.text)
 
     def wait_ready(self) -> None:
         """Wait for a HELLO from every vehicle (they repeat it until answered)."""
         ready: set[int] = set()
         deadline = time.monotonic() + READY_TIMEOUT_S
-        while len(ready) < NUM_UAVS:
+        while not set(self.alive) <= ready:
             left = deadline - time.monotonic()
             if left <= 0:
-                missing = sorted(set(range(NUM_UAVS)) - ready)
+                missing = sorted(set(self.alive) - ready)
                 raise RadioError(f"vehicle(s) {missing} never came up within "
                                  f"{READY_TIMEOUT_S:.0f} s")
             if select.select([self.chan], [], [], left)[0]:
                 msg = self._recv()
                 if msg is not None and msg.kind == wire.HELLO:
                     ready.add(msg.node)
+                elif msg is not None:
+                    self._take(msg)
 
     def start_realtime(self) -> float:
         """Fix simulation time 0 shortly ahead and tell every vehicle; returns the epoch."""
         epoch = time.monotonic() + START_DELAY_S
-        for addr in self.addr:
-            self.chan.send(wire.start_msg(epoch), addr)
+        for node in self.alive:
+            self.chan.send(wire.start_msg(epoch), self.addr[node])
         return epoch
 
     # ---------------------------------------------------------------- lockstep
     def _rpc(self, requests: dict[int, bytes], tick: int) -> dict[int, wire.Message]:
-        """Send each vehicle its request and wait until all of them have answered."""
+        """Send each live vehicle its request and wait until all of them have answered.
+
+        One that does not answer within ``reply_timeout_s`` of wall time (simulation time
+        stands still meanwhile), or is reported lost while we wait, is dropped.
+        """
+        requests = {n: r for n, r in requests.items() if n not in self.lost}
         for node in sorted(requests):
             self.chan.send(requests[node], self.addr[node])
         replies: dict[int, wire.Message] = {}
         deadline = time.monotonic() + self.cfg.reply_timeout_s
-        while len(replies) < len(requests):
+        while missing := sorted(set(requests) - set(replies) - set(self.lost)):
             left = deadline - time.monotonic()
             if left <= 0:
-                missing = sorted(set(requests) - set(replies))
-                raise RadioError(f"vehicle(s) {missing} did not answer step {tick} within "
-                                 f"{self.cfg.reply_timeout_s:.0f} s")
+                for node in missing:
+                    self.note_lost(node, f"did not answer step {tick} within "
+                                         f"{self.cfg.reply_timeout_s:g} s of wall time (hung)")
+                break
             ready, _, _ = select.select([self.chan], [], [], left)
             if not ready:
                 continue
@@ -166,9 +242,9 @@ class Radio:
                 continue
             if msg.kind == wire.REPLY and msg.tick == tick and msg.node in requests:
                 replies[msg.node] = msg
-            elif msg.kind == wire.COUNTERS:
-                self.counters[msg.node] = msg.counters or {}
-        return replies
+            else:
+                self._take(msg)
+        return {n: m for n, m in replies.items() if n not in self.lost}
 
     def _recv(self) -> wire.Message | None:
         """The next datagram from a vehicle of this run, about itself; None (counted) else."""
@@ -176,7 +252,8 @@ class Radio:
         if got is None:
             return None
         msg, addr = got
-        if self.node_of.get(addr) != msg.node:
+        sender = wire.LAUNCHER if addr == self.launcher_addr else self.node_of.get(addr)
+        if sender != msg.node:
             self.chan.stats.foreign += 1  # right token, wrong port: not who it claims to be
             return None
         return msg
@@ -212,21 +289,31 @@ class Radio:
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
         for tick in range(warmup + self.cfg.max_ticks + 1):
             now_s, k = tick * dt, tick - warmup
+            self.now_s = now_s
             if k == 0:
                 self.flight_start_wall = time.monotonic()
+            if self.leader_grace_over():
+                break
             replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
             self._note_states(replies)
-            if k > 0 and self.judge.observe(self.states) != Outcome.RUNNING:
+            if k > 0 and self.judge.observe(self.states, self._alive_mask()) != Outcome.RUNNING:
                 break
             if k == self.cfg.max_ticks:
                 self.judge.time_out()
                 break
             pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
             self._exchange(pending, tick, now_s)
-            if k >= 0:
+            if k >= 0 and leader_gone(self.lost) is None:
                 replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
-                self._exchange([(0, p) for _, p in replies[0].packets], tick, now_s)
+                self._exchange([(0, p) for _, p in replies[0].packets] if 0 in replies
+                               else [], tick, now_s)
         return self.judge.steps
+
+    def _alive_mask(self) -> np.ndarray | None:
+        """For the judge: None while every vehicle flies, else False for the lost ones."""
+        if not self.lost.keys() & set(range(NUM_UAVS)):
+            return None
+        return np.array([n not in self.lost for n in range(NUM_UAVS)])
 
     # ---------------------------------------------------------------- realtime
     def run_realtime(self, epoch_s: float) -> int:
@@ -237,7 +324,9 @@ class Radio:
         late: list[tuple[float, int, int, bytes]] = []
         seq = 0
         tick = 1
+        heard = [Watchdog(0.0, epoch_s) for _ in range(NUM_UAVS)]
         while True:
+            self.now_s = max(0.0, clock.now_s())
             wake = clock.wall_until(warmup_s + tick * dt)
             if late:
                 wake = min(wake, max(0.0, late[0][0] - time.monotonic()))
@@ -249,15 +338,26 @@ class Radio:
                 msg = self._recv()
                 if msg is None:
                     continue
+                if msg.kind in (wire.AIR, wire.TRUTH) and msg.node in self.lost:
+                    continue  # a lost vehicle is out of the run, even if it comes back
                 if msg.kind == wire.AIR:
                     seq = self._forward(msg, late, seq)
                 elif msg.kind == wire.TRUTH:
                     self.states[msg.node] = msg.state
                     self.pos_m[msg.node] = msg.state[:2]
-                elif msg.kind == wire.COUNTERS:
-                    self.counters[msg.node] = msg.counters or {}
+                    heard[msg.node].feed(clock.now_s(), time.monotonic())
+                else:
+                    self._take(msg)
             if clock.now_s() >= warmup_s + tick * dt:
-                if self.judge.observe(self.states) != Outcome.RUNNING:
+                self.now_s = clock.now_s()
+                for node in self.alive:
+                    quiet = heard[node].silent_s(self.now_s, time.monotonic())
+                    if quiet is not None:
+                        self.note_lost(node, f"silent for {quiet:.1f} s of simulation time "
+                                             "(hung)")
+                if self.leader_grace_over():
+                    break
+                if self.judge.observe(self.states, self._alive_mask()) != Outcome.RUNNING:
                     break
                 if tick >= self.cfg.max_ticks:
                     self.judge.time_out()
@@ -274,6 +374,8 @@ class Radio:
             for node in self.medium.receivers(sender, packet, reach):
                 inbox.setdefault(node, []).append((sender, packet))
         for node, packets in inbox.items():
+            if node in self.lost:
+                continue
             out = wire.air_msg(msg.node, [p for _, p in packets])
             if self.cfg.latency_s > 0:
                 due = time.monotonic() + self.cfg.latency_s / self.cfg.speedup
@@ -285,11 +387,12 @@ class Radio:
 
     # ---------------------------------------------------------------- end of run
     def finish(self) -> None:
-        """Ask every vehicle for its counters (they exit after answering)."""
-        for node in range(NUM_UAVS):
+        """Ask every live vehicle for its counters (they exit after answering)."""
+        alive = self.alive
+        for node in alive:
             self.chan.send(wire.finish_msg(), self.addr[node])
         deadline = time.monotonic() + FINISH_WAIT_S
-        while len(self.counters) < NUM_UAVS and time.monotonic() < deadline:
+        while not set(alive) <= self.counters.keys() and time.monotonic() < deadline:
             ready, _, _ = select.select([self.chan], [], [], deadline - time.monotonic())
             if ready:
                 msg = self._recv()
@@ -307,6 +410,13 @@ class Radio:
         summary["speedup"] = self.cfg.speedup if self.cfg.clock == "realtime" else None
         summary["seed"] = self.cfg.seed
         summary["vehicles_reporting"] = len(self.counters)
+        summary["flight_outcome"] = summary["outcome"]
+        summary["outcome"], summary["reason"] = run_end(
+            summary["outcome"], self.lost, self.interrupted, self.failure, self.now_s)
+        summary["lost_vehicles"] = sorted(p.subject + 1 for p in self.lost.values()
+                                          if p.subject < NUM_UAVS)
+        summary["end_t_s"] = round(self.now_s, 3)
+        summary["lost"] = [p.to_json() for p in sorted(self.lost.values(), key=lambda p: p.t_s)]
         write_summary(self.cfg.summary_path, summary)
         write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
         return summary
@@ -322,20 +432,27 @@ def main(argv: Iterable[str] | None = None) -> int:
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
     gc.freeze()
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         radio.wait_ready()
         if cfg.clock == "lockstep":
             radio.run_lockstep()
         else:
             radio.run_realtime(radio.start_realtime())
+    except Interrupted as exc:
+        radio.interrupted = exc.signame
     except RadioError as exc:
         print(f"radio: {exc}", file=sys.stderr)
-        return 1
+        radio.failure = str(exc)
+    finally:
+        # The ending's own writes must not be cut short by another SIGTERM.
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     wall = time.monotonic() - radio.flight_start_wall
     radio.finish()
     summary = radio.write_outputs(wall)
-    print(f"radio: {summary['outcome']} after {summary['steps']} steps", file=sys.stderr)
-    return 0
+    print(f"radio: {summary['outcome']} after {summary['steps']} steps"
+          + (f": {summary['reason']}" if summary.get("reason") else ""), file=sys.stderr)
+    return 1 if radio.failure is not None else 0
 
 
 if __name__ == "__main__":

@@ -83,6 +83,8 @@ class RunConfig:
     """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
     key_file: str | None = None
     """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
+    launcher_port: int = 0
+    """the launcher's own port on HOST, from which it reports dead processes to the radio"""
     token: str = ""
     """the run's secret (hex, ``swarm_sitl.wire.TOKEN_BYTES``) that every internal datagram
     carries; :meth:`write` keeps the file private"""

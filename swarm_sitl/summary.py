@@ -13,7 +13,7 @@ from typing import NotRequired, TypedDict
 
 import numpy as np
 
-from follower_firmware.link import TlogLink, TlogWriter
+from follower_firmware.link import LinkError, TlogLink, TlogWriter
 from swarm_sitl.config import Scenario
 from swarm_sitl.outcome import Outcome, formation_errors, judge_states
 from swarm_sitl.scenario import EpisodeSetup
@@ -68,6 +68,16 @@ class FlightSummary(TypedDict):
     speedup: NotRequired[float | None]
     seed: NotRequired[int]
     vehicles_reporting: NotRequired[int]
+    flight_outcome: NotRequired[str]
+    """the judge's verdict (``outcome`` is the run's: ``swarm_sitl.faults.RunEnd``)"""
+    reason: NotRequired[str | None]
+    """one line on why the run ended as it did, when it is not the judge's verdict"""
+    lost_vehicles: NotRequired[list[int]]
+    """system ids of the vehicles whose process was lost"""
+    end_t_s: NotRequired[float]
+    """simulation (firmware-clock, as in the tlogs) time at which the run ended"""
+    lost: NotRequired[list[dict[str, str | float | int | None]]]
+    """every process lost, when, and why (``swarm_sitl.faults.LostProcess``)"""
 
 
 class FlightJudge:
@@ -93,17 +103,24 @@ class FlightJudge:
             return float(states[0, 2])
         return self.ref_heading_rad
 
-    def observe(self, states: np.ndarray) -> Outcome:
-        """Judge the true states ``(6, 6)`` after one more decision step; returns the outcome."""
+    def observe(self, states: np.ndarray, alive: np.ndarray | None = None) -> Outcome:
+        """Judge the true states ``(6, 6)`` after one more decision step; returns the outcome.
+
+        ``alive`` ``(6,)``: False for a UAV whose process was lost; the rest are judged
+        among themselves (``judge_states``), and only they count in the formation error.
+        """
         sc = self.scenario
         self.steps += 1
         self.tracks.append(np.array(states, dtype=float))
         verdict = judge_states(states[None], self.target[None], self.obstacle[None],
-                               sc.comm.d_com_m, sc.comm.d_cra_m)
+                               sc.comm.d_com_m, sc.comm.d_cra_m,
+                               None if alive is None else alive[None])
         self.collisions += int(verdict.collision[0])
         self.comm_failures += int(verdict.comm_failure[0])
         err = formation_errors(states[None, :, :2], np.array([self._ref_heading(states)]),
-                               self._bearing, self._length)
+                               self._bearing, self._length)[0]
+        if alive is not None and alive[1:].any():
+            err = err[alive[1:]]
         self._form_err_sum += float(err.mean())
         self.outcome = Outcome(int(verdict.outcome[0]))
         return self.outcome
@@ -143,6 +160,13 @@ class FlightJudge:
         }
 
 
+def stub_summary(outcome: str, reason: str) -> dict[str, object]:
+    """The summary of a run whose radio (the judge) wrote none: what is known, and why."""
+    unknown: dict[str, object] = dict.fromkeys(SUMMARY_KEYS)
+    return {**unknown, "reached_target": False, "outcome": outcome, "flight_outcome": None,
+            "reason": reason, "lost_vehicles": [], "lost": []}
+
+
 def write_summary(path: str | Path, summary: FlightSummary) -> None:
     """Write the summary JSON (sorted keys, so equal flights give equal files)."""
     Path(path).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
@@ -161,6 +185,8 @@ def _tlog_records(path: Path) -> Iterator[tuple[float, bytes]]:
                 yield link.recv_record()
             except EOFError:
                 return
+            except LinkError:
+                return  # a process killed mid-write leaves its last record cut: keep the rest
     finally:
         link.close()
 

@@ -15,6 +15,12 @@ Lockstep companion exchange (``decide`` rounds): the vehicle sends the pending f
 then SYSTEM_TIME (``time_boot_ms`` = simulation ms) as the end marker; the leader process
 answers with its setpoints and ends with the same SYSTEM_TIME, echoed. In realtime the
 vehicle forwards frames as they arrive and the leader process decides on its own.
+
+A leader process that is gone (its link refused) or hung (lockstep: no answer within half
+the radio's ``reply_timeout_s`` of wall time; realtime: silent on simulation time,
+``swarm_sitl.faults.Watchdog``) is reported LOST to the radio once; the vehicle flies on
+without it, and the firmware's failsafe takes over on simulation time. The tlog is flushed
+every decision step, and on SIGTERM the vehicle closes (flushes) everything and exits 143.
 """
 
 from __future__ import annotations
@@ -23,12 +29,15 @@ import argparse
 import gc
 import json
 import select
+import signal
 import sys
 import time
 import zlib
 from collections.abc import Iterable
 from pathlib import Path
+from types import FrameType
 
+from follower_firmware.failsafe import Mode
 from follower_firmware.keys import persist_replay, signing_for
 from follower_firmware.link import (
     AIR_LINK,
@@ -50,6 +59,7 @@ from swarm_sitl import wire
 from swarm_sitl.backends import BackendError, make_backend
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
+from swarm_sitl.faults import Watchdog
 from swarm_sitl.run_config import HOST, RunConfig
 
 HELLO_PERIOD_S = 0.2
@@ -104,6 +114,11 @@ class Vehicle:
         self.companion_errors = 0
         """socket errors on the companion link (the leader process not listening)"""
         self.companion_heartbeats = 0
+        self.leader_gone = False
+        """the leader process was reported lost; no more decide exchanges"""
+        self.mode = self.fw.mode
+        self.mode_entered_ms: dict[Mode, int] = {}
+        """simulation ms of the latest entry into each mode, for the summary"""
         if node == 0:
             self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}",
                                        peer=(HOST, cfg.leader_port))
@@ -138,9 +153,15 @@ class Vehicle:
         deadline = time.monotonic() + IDLE_LIMIT_S
         while time.monotonic() < deadline:
             self.chan.send(wire.hello_msg(self.node_index))
-            msg = self._recv_radio(HELLO_PERIOD_S)
-            if msg is not None:
-                return msg
+            # A hello sent before the radio has bound comes back as a refusal, which wakes
+            # select at once: wait out the period anyway instead of spinning on refusals.
+            period_end = time.monotonic() + HELLO_PERIOD_S
+            while (left := period_end - time.monotonic()) > 0:
+                msg = self._recv_radio(left)
+                if msg is not None:
+                    # refusals while the radio was starting are not bad input
+                    self.chan.stats.socket_errors = 0
+                    return msg
         raise VehicleError(f"no word from the radio within {IDLE_LIMIT_S:.0f} s")
 
     def poll_gcs(self, now_s: float) -> None:
@@ -170,7 +191,22 @@ class Vehicle:
 
     def update(self, now_s: float) -> list[bytes]:
         """The firmware's periodic work on the vehicle's state now; the air packets to send."""
-        return self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
+        air = self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
+        self._note_mode(now_s)
+        return air
+
+    def _note_mode(self, now_s: float) -> None:
+        if self.fw.mode != self.mode:
+            self.mode = self.fw.mode
+            self.mode_entered_ms[self.mode] = int(round(now_s * 1000))
+
+    def report_leader_lost(self, reason: str) -> None:
+        """Tell the radio (once) that the leader process is gone; fly on without it."""
+        if not self.leader_gone:
+            self.leader_gone = True
+            print(f"vehicle {self.sysid}: leader process lost: {reason}", file=sys.stderr,
+                  flush=True)
+            self.chan.send(wire.lost_msg(self.node_index, wire.LEADER_PROCESS, reason))
 
     def own_state_frame(self, now_s: float) -> bytes:
         """Our ODOMETRY for the companion."""
@@ -198,7 +234,9 @@ class Vehicle:
         fw = self.fw.counters.summary()
         oversize = self.gcs.oversize + (self.companion.oversize if self.companion else 0)
         host_bad = self.chan.stats.total + oversize + self.codec.stats.bad_packets
-        return {**fw, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
+        entered = {f"{mode.name.lower()}_at_ms": ms for mode, ms in self.mode_entered_ms.items()
+                   if mode != Mode.OFFBOARD}
+        return {**fw, **entered, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
@@ -206,6 +244,8 @@ class Vehicle:
 
     def close(self) -> None:
         """Flush logs, save the signing replay state and close sockets."""
+        # The launcher's SIGTERM may come while we are already closing: finish the writes.
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         self.tlog.close()
         if self.key_path is not None:
             persist_replay(self.key_path, self.role, self.fw.replay_state())
@@ -231,17 +271,21 @@ class Vehicle:
             self._companion_send(frame)
         marker = mavlink.MAVLink_system_time_message(0, int(round(now_s * 1000)))
         self._companion_send(self.codec.encode(marker))
-        deadline = time.monotonic() + self.cfg.reply_timeout_s
+        # Half the radio's patience, so the radio hears of it before it gives up on us.
+        wait_s = self.cfg.reply_timeout_s / 2
+        deadline = time.monotonic() + wait_s
         while True:
             left = deadline - time.monotonic()
             try:
                 data = self.companion.recv(max(0.0, left))
             except ConnectionRefusedError:
-                self.companion_errors += 1  # the leader process is gone: wait out the deadline
-                continue
-            except LinkTimeout as exc:
-                raise VehicleError(f"the leader process did not answer at t={now_s:.1f} s "
-                                   f"within {self.cfg.reply_timeout_s:.0f} s") from exc
+                self.companion_errors += 1
+                self.report_leader_lost(f"its link was refused at t={now_s:.1f} s (dead)")
+                return
+            except LinkTimeout:
+                self.report_leader_lost(f"no answer at t={now_s:.1f} s within {wait_s:g} s "
+                                        "of wall time (hung)")
+                return
             if _single_frame_of(data, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME) and any(
                     m.time_boot_ms == marker.time_boot_ms
                     for m in self.codec.parse(data)):
@@ -275,9 +319,10 @@ class Vehicle:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
+                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
             elif msg.kind == wire.ROUND:
                 self.hear(msg.packets, msg.now_s)
-                if msg.decide and self.companion is not None:
+                if msg.decide and self.companion is not None and not self.leader_gone:
                     self.companion_exchange(msg.now_s)
             else:
                 msg = None
@@ -303,6 +348,7 @@ class Vehicle:
         if self.companion is not None:
             sources.append(self.companion)
         last_word = time.monotonic()
+        leader = Watchdog(0.0, start.now_s)
         while True:
             next_s = (tick + 1) * fine.dt_s
             # The Link base declares no fileno() (a .tlog replay has none); the vehicle's links
@@ -324,6 +370,7 @@ class Vehicle:
                 elif src is self.companion:
                     try:
                         self.companion_in(self.companion.recv(0.0), now_s)
+                        leader.feed(now_s, time.monotonic())
                     except (ConnectionRefusedError, LinkTimeout):
                         self.companion_errors += 1  # gone, or only an oversize datagram
                 else:
@@ -347,6 +394,12 @@ class Vehicle:
             if self.companion is not None:
                 self.to_companion.append(self.own_state_frame(now_s))
                 self._flush_companion()
+                quiet = leader.silent_s(now_s, time.monotonic())
+                if quiet is not None:
+                    self.report_leader_lost(f"silent for {quiet:.1f} s of simulation time "
+                                            "(hung)")
+            if tick % p.substeps == 0:
+                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
 
     def _transmit(self, air: list[bytes]) -> None:
         """Realtime: what the firmware sends at one instant goes to the radio in one datagram."""
@@ -368,6 +421,10 @@ class Vehicle:
             self.companion_errors += 1  # the leader process is not (yet, or any more) there
 
 
+def _stop(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)  # the launcher stops us: unwind through close()
+
+
 def main(argv: Iterable[str] | None = None) -> int:
     """Entry point: ``python -m swarm_sitl.vehicle --config run.json --node I``."""
     parser = argparse.ArgumentParser(description="one SITL UAV: vehicle backend + firmware")
@@ -375,6 +432,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
+    signal.signal(signal.SIGTERM, _stop)
     vehicle = Vehicle(cfg, args.node)
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
@@ -383,8 +441,8 @@ def main(argv: Iterable[str] | None = None) -> int:
         if vehicle.companion is not None:
             vehicle.wait_for_companion()
         first = vehicle.hello()
-        if cfg.clock == "lockstep":
-            vehicle.run_lockstep(first)
+        if cfg.clock == "lockstep" or first.kind == wire.FINISH:
+            vehicle.run_lockstep(first)  # a FINISH before any START: stopped at the start
         else:
             if first.kind != wire.START:
                 raise VehicleError(f"expected the radio's START, got {first.kind!r}")

@@ -14,6 +14,9 @@ little-endian. Layout, after a one-byte kind:
 * ``COUNTERS`` vehicle -> radio: node u8, then a JSON object of firmware counters.
 * ``HELLO``  vehicle -> radio: node u8. Sent until the radio's first message arrives.
 * ``START``  radio -> vehicle (realtime): epoch f64, the ``time.monotonic()`` of sim time 0.
+* ``LOST``   launcher or vehicle -> radio: reporter u8, subject u8, then the reason (UTF-8):
+  the process ``subject`` (a node index, or :data:`LEADER_PROCESS`) died or hung. The
+  launcher reports as :data:`LAUNCHER`; the leader's vehicle reports a silent leader process.
 
 "Packets" are a u16 count then, per packet, sender u8, length u16 and the bytes.
 Malformed datagrams raise :class:`WireError`; the receiver counts and drops them.
@@ -39,7 +42,12 @@ from typing import NamedTuple, TypeAlias
 import numpy as np
 
 STEP, ROUND, FINISH, AIR, START = b"S", b"R", b"F", b"A", b"G"
-REPLY, TRUTH, COUNTERS, HELLO = b"r", b"t", b"c", b"h"
+REPLY, TRUTH, COUNTERS, HELLO, LOST = b"r", b"t", b"c", b"h", b"l"
+LEADER_PROCESS = 6
+"""a LOST subject: the leader process (subjects 0..5 are the vehicles' node indices)"""
+LAUNCHER = 255
+"""a LOST reporter: the launcher (reporters 0..5 are vehicles)"""
+MAX_REASON_BYTES = 512
 MAX_DATAGRAM = 65507
 TOKEN_BYTES = 16
 
@@ -50,6 +58,7 @@ _TRUTH = struct.Struct("<Bd6d")
 _COUNT = struct.Struct("<H")
 _EPOCH = struct.Struct("<d")
 _PKT = struct.Struct("<BH")
+_LOST = struct.Struct("<BB")
 
 
 Counters: TypeAlias = dict[str, int | str]
@@ -72,6 +81,10 @@ class Message(NamedTuple):
     packets: tuple[tuple[int, bytes], ...] = ()
     """(sender node, air packet bytes)"""
     counters: Counters | None = None
+    subject: int = 0
+    """LOST: the process that is gone"""
+    text: str = ""
+    """LOST: why"""
 
 
 def _pack_packets(packets: list[tuple[int, bytes]]) -> bytes:
@@ -148,6 +161,11 @@ def start_msg(epoch_s: float) -> bytes:
     return START + _EPOCH.pack(epoch_s)
 
 
+def lost_msg(reporter: int, subject: int, reason: str) -> bytes:
+    """``reporter`` saw process ``subject`` die or hang, for ``reason`` (one line)."""
+    return LOST + _LOST.pack(reporter, subject) + reason.encode()[:MAX_REASON_BYTES]
+
+
 def decode(buf: bytes) -> Message:
     """Decode one datagram; raises WireError when it is malformed."""
     if not buf:
@@ -187,6 +205,12 @@ def decode(buf: bytes) -> Message:
                     for v in counters.values()):
                 raise WireError("counters must be a JSON object of counts >= 0 and names")
             return Message(kind, node=body[0], counters=counters)
+        if kind == LOST:
+            reporter, subject = _LOST.unpack_from(body)
+            if subject > LEADER_PROCESS or len(body) > _LOST.size + MAX_REASON_BYTES:
+                raise WireError("LOST names no process of the run, or its reason is too long")
+            return Message(kind, node=reporter, subject=subject,
+                           text=body[_LOST.size:].decode(errors="replace"))
     except (struct.error, UnicodeDecodeError, json.JSONDecodeError, IndexError,
             RecursionError) as exc:
         raise WireError(f"malformed {kind!r} datagram ({exc})") from exc

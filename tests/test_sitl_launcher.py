@@ -1,14 +1,11 @@
-"""The launcher: a dead child is named, the run fails, and no process is left behind."""
+"""The launcher: Ctrl-C or its own death leaves no process behind (faults: test_sitl_faults)."""
 
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
-
-import pytest
 
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import load_scenario
@@ -24,28 +21,6 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def test_killed_vehicle_is_reported_and_everything_is_cleaned_up(tmp_path) -> None:
-    pids: dict[str, int] = {}
-    started = time.monotonic()
-
-    def killer(launcher: Launcher) -> None:
-        if not pids:
-            pids.update({c.name: c.pid for c in launcher.children})
-        victim = launcher.children[3]  # vehicle 3
-        if victim.poll() is None and time.monotonic() - started > 2.0:
-            os.kill(victim.pid, signal.SIGKILL)
-
-    spec = FlightSpec(scenario=load_scenario("keep"), seed=0, controller="slot",
-                      clock="realtime", speedup=1.0, duration_s=60.0,
-                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path)
-    flight = fly(spec, on_tick=killer)
-    assert not flight.result.ok
-    assert flight.result.failed == "vehicle 3"
-    assert "vehicle 3" in flight.result.message and "SIGKILL" in flight.result.message
-    assert len(pids) == 8
-    assert all(_gone(pid) for pid in pids.values()), pids
-
-
 def test_ctrl_c_stops_every_child(tmp_path) -> None:
     pids: dict[str, int] = {}
 
@@ -57,8 +32,9 @@ def test_ctrl_c_stops_every_child(tmp_path) -> None:
     spec = FlightSpec(scenario=load_scenario("keep"), seed=0, controller="slot",
                       clock="realtime", duration_s=60.0, gcs_url="udpout:127.0.0.1:9",
                       log_dir=tmp_path)
-    with pytest.raises(KeyboardInterrupt):
-        fly(spec, on_tick=interrupt)
+    flight = fly(spec, on_tick=interrupt)
+    assert flight.result.interrupted == "SIGINT" and flight.exit_code == 130
+    assert flight.summary is not None and flight.summary["outcome"] == "interrupted"
     assert all(_gone(pid) for pid in pids.values()), pids
 
 

@@ -147,9 +147,8 @@ def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str, tm
                                 gcs_url="udpout:127.0.0.1:9", backend=backend, signed=signed,
                                 log_dir=tmp / f"lockstep-{tag}{seed}"))
         total = time.monotonic() - started
-        if not flight.result.ok or flight.summary is None:
-            raise RuntimeError(f"lockstep flight seed {seed} ({tag}) failed: "
-                               f"{flight.result.message}")
+        if flight.exit_code != 0 or flight.summary is None:
+            raise RuntimeError(f"lockstep flight seed {seed} ({tag}) failed: {flight.reason}")
         s = flight.summary
         out.append({"seed": seed, "outcome": s["outcome"], "steps": s["steps"],
                     "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
@@ -166,8 +165,8 @@ def realtime_transit(sc: Scenario, args: argparse.Namespace, tmp: Path,
                             speedup=args.rt_speedup, duration_s=args.rt_duration,
                             gcs_url="udpout:127.0.0.1:9", log_dir=rt_dir, transit_log=True,
                             signed=signed))
-    if not flight.result.ok:
-        raise RuntimeError(f"realtime flight ({tag}) failed: {flight.result.message}")
+    if flight.exit_code != 0:
+        raise RuntimeError(f"realtime flight ({tag}) failed: {flight.reason}")
     transit = transit_times(rt_dir)
     return {"one_hop": _stats(transit["one_hop"]), "relayed": _stats(transit["relayed"])}
 

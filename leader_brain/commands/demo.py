@@ -90,10 +90,10 @@ def run(args: argparse.Namespace) -> int:
         flight = fly(spec, on_tick=view)
     finally:
         view.close()
-    if not flight.result.ok or flight.summary is None:
-        print(f"swarm demo: {flight.result.message}\nlogs: {flight.log_dir}")
-        return 1
     s = flight.summary
+    if s is None or s.get("steps") is None:
+        print(f"swarm demo: {flight.reason}\nlogs: {flight.log_dir}", file=sys.stderr)
+        return flight.exit_code
     leader = json.loads((flight.log_dir / "leader.json").read_text())
     tracks = np.load(flight.tracks_path)
     try:
@@ -115,4 +115,6 @@ def run(args: argparse.Namespace) -> int:
           "  QGroundControl: listens on UDP 14550 by default, the six vehicles appear\n"
           "  MAVProxy:       mavproxy.py --master=udpin:127.0.0.1:14550\n"
           "  or this view:   swarm monitor --link udpin:127.0.0.1:14550")
-    return 0
+    if flight.reason is not None:
+        print(f"swarm demo: {flight.reason}", file=sys.stderr)
+    return flight.exit_code

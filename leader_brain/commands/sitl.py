@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 from follower_firmware.keys import KeyFileError
@@ -106,22 +107,25 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fly once; print the summary and where the outputs are. Non-zero if a process died."""
+    """Fly once; print the summary and where the outputs are.
+
+    Exit 0 for a flight without faults, whatever its outcome; 1 when a process was lost or
+    the radio failed; 130 (SIGINT) or 143 (SIGTERM) when stopped. Faults end with a
+    one-line reason; the summary and the tlog are written in every case.
+    """
     try:
         flight = fly(spec_from_args(args))
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
-    if not flight.result.ok:
-        print(f"swarm sitl: {flight.result.message}")
-        print(f"logs: {flight.log_dir}")
-        return 1
-    if flight.summary is None:
-        print(f"swarm sitl: the radio wrote no summary; see {flight.log_dir}/radio.log")
-        return 1
-    print(json.dumps({k: flight.summary[k] for k in flight.summary
-                      if k not in ("vehicles", "radio", "leader")}, indent=2))
+    if flight.summary is not None and flight.summary.get("steps") is not None:
+        print(json.dumps({k: flight.summary[k] for k in flight.summary
+                          if k not in ("vehicles", "radio", "leader", "lost")}, indent=2))
     print(f"pilot:   {flight.pilot}")
     print(f"summary: {flight.summary_path}")
     print(f"tlog:    {flight.tlog_path}")
     print(f"logs:    {flight.log_dir}")
-    return 0
+    if not flight.result.ok and flight.result.failed is not None:
+        print(f"swarm sitl: {flight.result.message}", file=sys.stderr)
+    elif flight.reason is not None:
+        print(f"swarm sitl: {flight.reason}", file=sys.stderr)
+    return flight.exit_code

@@ -6,6 +6,8 @@ observation with :func:`leader_brain.runtime.observation.build_observation` (unc
 numpy policy (or a scripted controller), and sends one SET_ATTITUDE_TARGET per UAV through
 the leader's vehicle into the downlink. A follower that is no longer heard keeps getting
 setpoints from its last known state (as the env does); a follower never heard gets none.
+A follower silent for :data:`FOLLOWER_LOST_S` is reported lost (a line in the leader's log,
+``lost_followers`` in its counters), and found again when it is heard again.
 
 Deployable runtime: this module imports neither torch nor ``swarm_sitl`` (a test checks
 ``sys.modules``). Clocks: in lockstep it decides when the vehicle's SYSTEM_TIME marker
@@ -53,6 +55,9 @@ REJECT_KINDS = ("unknown_sysid", "non_finite", "out_of_envelope", "future")
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
 HELLO_PERIOD_S = 0.2
+FOLLOWER_LOST_S = 2.0
+"""simulation seconds without a state from a follower heard before: reported lost (four
+decision steps: one late uplink round is not a loss)"""
 ROLE = "leader"
 """this process's name for its saved signing state"""
 Act = Callable[[LeaderView], np.ndarray]
@@ -227,6 +232,9 @@ class LeaderProcess:
         """messages that arrived with the vehicle's first answer"""
         self.extra_markers = 0
         self.link_errors = 0
+        self.lost_now: set[int] = set()
+        """sysids of followers silent for FOLLOWER_LOST_S now"""
+        self.lost_ever: set[int] = set()
 
     def _heartbeat(self) -> bytes:
         return self.codec.encode(mavlink.MAVLink_heartbeat_message(
@@ -243,7 +251,8 @@ class LeaderProcess:
             except LinkTimeout:
                 continue
             except ConnectionRefusedError:
-                self.link_errors += 1  # the vehicle's port is not open yet: say hello again
+                # The vehicle's port is not open yet: say hello again. Not counted in
+                # link_errors: how often depends only on which process started first.
                 time.sleep(HELLO_PERIOD_S)
                 continue
             self.pending = self.take(data)
@@ -271,6 +280,7 @@ class LeaderProcess:
 
         With transit logging, each frame is recorded with the time just before the send.
         """
+        self.watch_followers()
         frames = [(sysid, self.codec.encode(msg)) for sysid, msg in self.brain.decide()]
         if not frames:
             return
@@ -278,6 +288,26 @@ class LeaderProcess:
         self.link.send(b"".join(f for _, f in frames))
         if self.cfg.transit_log is not None:
             self.sent += [(zlib.crc32(f), len(f), sent_ns, sysid) for sysid, f in frames]
+
+    def watch_followers(self) -> None:
+        """Report (in the log and the counters) followers lost or found again, on sim time."""
+        own = self.brain.stamp_s[0]
+        if np.isnan(own):
+            return
+        for i in range(1, NUM_UAVS):
+            sysid, stamp = i + 1, self.brain.stamp_s[i]
+            if np.isnan(stamp):
+                continue  # never heard (or its state refused): nothing to lose yet
+            silent = own - stamp >= FOLLOWER_LOST_S
+            if silent and sysid not in self.lost_now:
+                self.lost_now.add(sysid)
+                self.lost_ever.add(sysid)
+                print(f"leader: follower sysid {sysid} lost: no state since t={stamp:.1f} s "
+                      f"(now t={own:.1f} s)", file=sys.stderr, flush=True)
+            elif not silent and sysid in self.lost_now:
+                self.lost_now.discard(sysid)
+                print(f"leader: follower sysid {sysid} heard again at t={own:.1f} s",
+                      file=sys.stderr, flush=True)
 
     def run_lockstep(self) -> None:
         """Decide on each SYSTEM_TIME marker and echo it after the setpoints.
@@ -331,15 +361,17 @@ class LeaderProcess:
             except LinkTimeout:
                 continue
 
-    def counters(self) -> dict[str, int]:
-        """What the leader refused, by kind, its decisions, and ``bad_packets`` in all."""
+    def counters(self) -> dict[str, int | list[int]]:
+        """What the leader refused, by kind, its decisions, ``bad_packets`` in all, and the
+        followers it lost (``lost_followers``, sysids)."""
         parse = {k: v for k, v in vars(self.codec.stats).items() if k != "frames_ok"}
         oversize = self.link.oversize
         bad = self.codec.stats.bad_packets + sum(self.brain.rejected.values()) + oversize
         return {**parse, **{f"rejected_{k}": v for k, v in self.brain.rejected.items()},
                 "link_oversize": oversize, "extra_markers": self.extra_markers,
                 "link_errors": self.link_errors,
-                "decisions": self.brain.decisions, "bad_packets": bad}
+                "decisions": self.brain.decisions, "bad_packets": bad,
+                "lost_followers": sorted(self.lost_ever)}
 
     def close(self) -> None:
         """Write the counters and the transit log, save the replay state, close the link."""

@@ -4,6 +4,11 @@ Used by ``swarm sitl``, ``swarm demo`` and ``swarm bench sitl``. The run directo
 ``run.json`` (what every simulator process reads), ``leader.json`` (the leader process's
 mission and episode), ``scenario.toml``, one log per process, per-vehicle ``.tlog`` files
 merged into ``run.tlog``, ``tracks.npy`` (true states per decision step) and the summary.
+
+Every ending leaves the summary and ``run.tlog``: the radio writes the summary (also when a
+process was lost, or on Ctrl-C); if the radio itself died, a summary that says so is
+written here. :attr:`Flight.exit_code` and :attr:`Flight.reason` tell the command how the
+run ended.
 """
 
 from __future__ import annotations
@@ -20,13 +25,15 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
 from swarm_sitl.config import Scenario, scenario_to_dict, scenario_to_toml
+from swarm_sitl.faults import RunEnd
 from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
 from swarm_sitl.run_config import HOST, RunConfig, new_token
 from swarm_sitl.scenario import SitlEpisode, episode_to_dict, sitl_episode
-from swarm_sitl.summary import merge_tlogs
+from swarm_sitl.summary import merge_tlogs, stub_summary
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
 DEFAULT_CONTROLLER = "slot"
+SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,8 @@ class FlightSpec:
     """MAVLink 2 signing on every link (off only to measure what it costs)"""
     key_file: Path | None = None
     """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
+    reply_timeout_s: float = 10.0
+    """lockstep: wall seconds a process may take to answer before it counts as hung"""
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,21 @@ class Flight:
     tlog_path: Path
     tracks_path: Path
     pilot: str
+
+    @property
+    def reason(self) -> str | None:
+        """One line on why the run did not simply fly to its outcome; None if it did."""
+        if self.summary is not None and self.summary.get("reason"):
+            return str(self.summary["reason"])
+        return None if self.result.ok else self.result.message.splitlines()[0]
+
+    @property
+    def exit_code(self) -> int:
+        """0 for a flight without faults (whatever its outcome), 130/143 when a signal
+        stopped it, 1 when a process was lost or the radio failed."""
+        if self.result.interrupted is not None:
+            return SIGNAL_EXIT.get(self.result.interrupted, 1)
+        return 0 if self.result.ok and self.reason is None else 1
 
 
 def default_pilot(policy: str | None, controller: str | None,
@@ -111,12 +135,12 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
         load_or_create_key(key_path)
         key_file = str(key_path)
-    ports = free_udp_ports(9)
+    ports = free_udp_ports(10)
     cfg = RunConfig(
         scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
         clock=spec.clock, speedup=spec.speedup, duration_s=duration,
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
-        leader_port=ports[8],
+        leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         latency_s=sc.comm.latency_s, transit_log=spec.transit_log, backend=spec.backend,
         key_file=key_file, token=new_token(),
@@ -145,15 +169,21 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     tlog = log_dir / "run.tlog"
     merge_tlogs(parts, tlog)
     pilot = f"policy {policy}" if policy is not None else f"controller {controller}"
-    summary = None
-    if summary_path.exists():
-        summary = json.loads(summary_path.read_text())
-        summary["pilot"] = pilot
-        leader_counts = log_dir / "leader_counters.json"
-        try:
-            summary["leader"] = json.loads(leader_counts.read_text())
-            summary["bad_packets"] += summary["leader"]["bad_packets"]
-        except (FileNotFoundError, json.JSONDecodeError, KeyError, TypeError):
-            summary["leader"] = None  # the leader wrote no counters (killed before its end)
-        summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    if not summary_path.exists():
+        # The radio (the judge) died before writing one: say so, with what is known.
+        end = RunEnd.INTERRUPTED if result.interrupted else RunEnd.RADIO_LOST
+        summary_path.write_text(json.dumps(
+            stub_summary(end.value, result.message.splitlines()[0]), indent=2) + "\n")
+    summary = json.loads(summary_path.read_text())
+    summary["pilot"] = pilot
+    if result.interrupted is not None and summary["outcome"] == RunEnd.INTERRUPTED:
+        # The radio saw the launcher's SIGTERM; the user's signal is the one to name.
+        summary["reason"] = str(summary["reason"]).replace("SIGTERM", result.interrupted)
+    try:
+        summary["leader"] = json.loads((log_dir / "leader_counters.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        summary["leader"] = None  # the leader wrote no counters (killed before its end)
+    if isinstance(summary["leader"], dict) and isinstance(summary["bad_packets"], int):
+        summary["bad_packets"] += int(summary["leader"].get("bad_packets", 0))
+    summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)
