@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ import pytest
 from leader_brain.cli import main
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
+from leader_brain.runtime.policy import shipped_policy_dir
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import load_scenario
 from swarm_sitl.outcome import OUTCOME_NAMES
@@ -107,10 +109,22 @@ def test_monitor_replays_the_tlog_one_row_per_vehicle(flights: list, capsys) -> 
     assert np.hypot(x - leader["target"][0], y - leader["target"][1]) <= leader["target"][2] + 1
 
 
-def test_sitl_command_rejects_bad_input_in_one_line(capsys) -> None:
+def test_sitl_command_rejects_bad_input_in_one_line(capsys, tmp_path: Path) -> None:
+    """Issue 9's cases too: each fails at once, before any process starts or file is made."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    policy = tmp_path / "policy"
+    shutil.copytree(shipped_policy_dir("keep"), policy)
+    (policy / "weights.npz").write_bytes(b"not an npz archive")
     for argv in (["sitl", "--speedup", "0"], ["sitl", "--duration", "-3"],
                  ["sitl", "--set", "comm.nope=1"], ["sitl", "--policy", "/no/such/policy"],
-                 ["sitl", "--gcs", "tcp:1.2.3.4:5"]):
-        assert main(argv) == 2
+                 ["sitl", "--gcs", "tcp:1.2.3.4:5"], ["sitl", "--seed", "-1"],
+                 ["sitl", "--log-dir", str(a_file)], ["sitl", "--log-dir", str(a_file / "d")],
+                 ["sitl", "--summary", str(tmp_path / "missing" / "s.json")],
+                 ["sitl", "--summary", str(tmp_path)], ["sitl", "--policy", str(policy)],
+                 ["sitl", "--clock", "realtime", "--speedup", "1e9"],
+                 ["sitl", "--speedup", "nan"]):
+        assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("swarm sitl: error:")
+        assert len(err) == 1 and err[0].startswith("swarm sitl: error:"), (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "policy"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -67,14 +68,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _check_log_dir(log_dir: Path) -> None:
+    """UserError unless ``log_dir`` is, or can be created as, a writable directory."""
+    if log_dir.exists() and not log_dir.is_dir():
+        raise UserError(f"--log-dir {log_dir}: exists and is not a directory")
+    existing = next(p for p in (log_dir, *log_dir.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise UserError(f"--log-dir {log_dir}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"--log-dir {log_dir}: {existing} is not writable")
+
+
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
     check_seed(args.seed)
     check_speedup(args.speedup)
-    if args.log_dir is not None and args.log_dir.exists() and not args.log_dir.is_dir():
-        raise UserError(f"--log-dir {args.log_dir}: exists and is not a directory")
+    if args.log_dir is not None:
+        _check_log_dir(args.log_dir)
     if args.summary is not None and not args.summary.parent.is_dir():
         raise UserError(f"--summary {args.summary}: no such directory {args.summary.parent}")
+    if args.summary is not None and args.summary.is_dir():
+        raise UserError(f"--summary {args.summary}: is a directory (give a file name)")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
