@@ -24,6 +24,8 @@ UNREACHABLE = 99
 RANK = (0, 1, 3, 5, 2, 4)
 """parent preference order among equal hop counts"""
 VARIANTS = ("protocol", "flooding", "direct")
+ROUTE_TIMEOUT_FACTOR = 4.0
+"""downlink routes outlive neighbour entries by this factor (see NodeProtocol)"""
 
 _RANK_OF = np.argsort(np.array(RANK))  # position of each node in the preference order
 
@@ -128,8 +130,18 @@ class NodeProtocol:
 
     Call :meth:`hear` for every packet heard (its sender and the hop count it advertises),
     :meth:`note_uplink` when an uplink packet from ``origin`` arrives from child ``via``, and
-    read :attr:`hop`, :attr:`parent` and :meth:`next_hop_down`. Entries older than
-    ``neighbour_timeout_s`` (simulation time) are forgotten.
+    read :attr:`hop`, :attr:`parent` and :meth:`next_hop_down`. Neighbours older than
+    ``neighbour_timeout_s`` (simulation time) are forgotten; downlink routes older than
+    :data:`ROUTE_TIMEOUT_FACTOR` times that.
+
+    The downlink retraces the path the target's uplink took: each hop of it was chosen by
+    a node that hears its parent, so every reversed hop is a link known to work that way.
+    Merely hearing the target is not: near the edge of range, in real time, a node may hear
+    a target (whose uplink it overhears) that does not hear it back, as they transmit at
+    different instants from moving positions; sending to it directly then lost every
+    setpoint until the failsafe tripped. A route outlives its neighbour entry so that a
+    target whose uplink stops arriving (its new parent does not hear it) still gets its
+    setpoints the old way, through a node that still hears it.
     """
 
     node_id: int
@@ -152,6 +164,7 @@ class NodeProtocol:
         """Forget neighbours and routes not refreshed within the timeout."""
         limit = now_s - self.neighbour_timeout_s
         self.neighbours = {k: v for k, v in self.neighbours.items() if v[1] >= limit}
+        limit = now_s - ROUTE_TIMEOUT_FACTOR * self.neighbour_timeout_s
         self.routes = {k: v for k, v in self.routes.items() if v[1] >= limit}
 
     @property
@@ -174,11 +187,14 @@ class NodeProtocol:
     def next_hop_down(self, target: int) -> int | None:
         """Neighbour a downlink command for ``target`` goes to, or None when unknown.
 
-        A neighbour that is the target itself is sent to directly.
+        The child its uplink came through while that child is still heard; else the
+        target itself if heard; else the last route (see the class doc).
         """
+        route = self.routes.get(target)
+        if route is not None and route[0] in self.neighbours:
+            return route[0]
         if target in self.neighbours:
             return target
-        route = self.routes.get(target)
         return route[0] if route is not None else None
 
 

@@ -134,3 +134,32 @@ def test_downlink_routes_toward_the_subtree() -> None:
     assert leader.next_hop_down(2) == 1
     assert leader.next_hop_down(1) == 1
     assert leader.next_hop_down(4) is None
+
+
+def test_downlink_retraces_the_uplink_not_a_target_merely_overheard() -> None:
+    """Realtime flicker (issue 9): follower 2 near the edge of the leader's range. The
+    leader overhears its uplink to follower 1 (so it hears 2), but 2 does not hear the
+    leader (it advertises hop 2). Its setpoints must go through follower 1, the way its
+    uplink came, not straight to it: every one of those was lost until the failsafe."""
+    leader = NodeProtocol(0, neighbour_timeout_s=0.75)
+    for k in range(4):
+        t = 0.5 * k
+        leader.hear(1, 1, t)
+        leader.hear(2, 2, t)  # overheard: addressed to follower 1
+        leader.note_uplink(origin=2, via=1, now_s=t)  # relayed by follower 1
+        leader.expire(t)
+        assert leader.next_hop_down(2) == 1
+
+
+def test_a_route_outlives_the_uplink_that_made_it() -> None:
+    """Follower 2 now hears the leader (one way) and sends its uplink there, which the
+    leader does not hear: the leader keeps sending through follower 1, who still hears 2."""
+    leader = NodeProtocol(0, neighbour_timeout_s=0.75)
+    leader.hear(1, 1, 0.0)
+    leader.note_uplink(origin=2, via=1, now_s=0.0)
+    for k in range(1, 5):
+        leader.hear(1, 1, 0.5 * k)
+        leader.expire(0.5 * k)
+        assert leader.next_hop_down(2) == 1, k
+    leader.expire(10.0)
+    assert leader.next_hop_down(2) is None
