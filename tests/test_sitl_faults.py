@@ -36,11 +36,7 @@ GCS = "udpout:127.0.0.1:9"
 
 def _gone(pid: int) -> bool:
     """No process (not even an unreaped zombie) has this pid any more."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return False
+    return not Path(f"/proc/{pid}").exists()
 
 
 def _fault_at(log_dir: Path, victim: str, sig: signal.Signals,
