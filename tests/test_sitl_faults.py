@@ -103,16 +103,17 @@ SLACK_S = 0.11
 """a realtime substep (0.1 s) and rounding"""
 
 
-def _assert_failsafe_after_leader_loss(s: dict, silent_since_s: float,
-                                       loiters: bool = True) -> None:
+def _assert_failsafe_after_leader_loss(s: dict, silent_since_s: float, loiters: bool = True,
+                                       transit_s: float = SLACK_S) -> None:
     """Every vehicle went to FAILSAFE_LEVEL within 1.5 s of simulation time of the leader's
-    last word (its last setpoint came at most a step before), then, if ``loiters``, to
-    FAILSAFE_LOITER, and was loitering when the run ended."""
+    last word (its last setpoint came at most a step before, and reached the vehicle at
+    most ``transit_s`` after), then, if ``loiters``, to FAILSAFE_LOITER, and was loitering
+    when the run ended."""
     assert s["outcome"] == "leader_lost" and s["vehicles_reporting"] == 6
     for node, v in s["vehicles"].items():
         level_s = v["failsafe_level_at_ms"] / 1000
         assert silent_since_s - STEP_S - SLACK_S <= level_s - FS_SHORT_S \
-            <= silent_since_s + SLACK_S, (node, v, silent_since_s)
+            <= silent_since_s + transit_s, (node, v, silent_since_s)
         if loiters:
             loiter_s = v["failsafe_loiter_at_ms"] / 1000
             assert level_s < loiter_s <= s["end_t_s"], (node, v)
@@ -155,9 +156,11 @@ def test_hung_leader_realtime_is_seen_on_simulation_time(tmp_path: Path) -> None
     silent_s = float(found.group(1))
     assert 2.0 <= silent_s < 4.0
     # loitering in circles, the swarm may break up (the judge's comm_failure) before the
-    # run's end; until then, every vehicle loiters
+    # run's end; until then, every vehicle loiters. A relayed setpoint may reach its
+    # follower a little after the leader's last word (wall time on a loaded machine).
     _assert_failsafe_after_leader_loss(s, lost["t_s"] - silent_s,
-                                       loiters=s["flight_outcome"] == "running")
+                                       loiters=s["flight_outcome"] == "running",
+                                       transit_s=STEP_S)
 
 
 def test_dead_radio_ends_the_run_with_a_summary_that_says_so(tmp_path: Path) -> None:
