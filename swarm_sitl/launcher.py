@@ -217,8 +217,11 @@ class Launcher:
                 # radio takes reports only while the flight runs.
                 self.reported.add(child.name)
                 # node index for a vehicle; the leader process, last, is LEADER_PROCESS
-                chan.send(wire.lost_msg(wire.LAUNCHER, node,
-                                        f"{describe_exit(code)}, pid {child.pid}"))
+                try:
+                    chan.send(wire.lost_msg(wire.LAUNCHER, node,
+                                            f"{describe_exit(code)}, pid {child.pid}"))
+                except ConnectionRefusedError:
+                    break  # the radio's socket is closed: its exit, polled next, ends the run
             if on_tick is not None:
                 on_tick(self)
             time.sleep(POLL_S)
