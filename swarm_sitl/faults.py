@@ -22,7 +22,7 @@ from swarm_sitl.wire import LEADER_PROCESS
 HANG_SIM_S = 2.0
 """simulation seconds of silence after which a process counts as hung (four decision
 steps; vehicles report every substep, the leader process decides every step)"""
-HANG_MIN_WALL_S = 0.5
+HANG_MIN_WALL_S = 1.0
 """...and at least this many wall seconds, so a loaded machine's scheduling pause at a high
 speed-up is not taken for a hang"""
 
@@ -98,11 +98,16 @@ def run_end(flight_outcome: str, lost: dict[int, LostProcess], interrupted: str 
 
 
 class Watchdog:
-    """Silence of one peer, on simulation time with a wall-time floor (module doc)."""
+    """Silence of one peer, on simulation time with a wall-time floor (module doc).
 
-    def __init__(self, sim_s: float, wall_s: float) -> None:
-        self.sim_s = sim_s
-        self.wall_s = wall_s
+    It watches only once the peer has been heard: on a loaded machine a process may take a
+    while to get going after the start, and that is not a hang (a death is the launcher's
+    to see).
+    """
+
+    def __init__(self) -> None:
+        self.sim_s: float | None = None
+        self.wall_s = 0.0
 
     def feed(self, sim_s: float, wall_s: float) -> None:
         """The peer was heard now."""
@@ -111,6 +116,8 @@ class Watchdog:
 
     def silent_s(self, sim_s: float, wall_s: float) -> float | None:
         """Simulation seconds of silence if that counts as hung now, else None."""
+        if self.sim_s is None:
+            return None
         quiet = sim_s - self.sim_s
         if quiet >= HANG_SIM_S and wall_s - self.wall_s >= HANG_MIN_WALL_S:
             return quiet

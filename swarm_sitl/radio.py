@@ -448,7 +448,7 @@ class Radio:
         late: list[tuple[float, int, int, bytes]] = []
         seq = 0
         tick = 1
-        heard = [Watchdog(0.0, epoch_s) for _ in range(NUM_UAVS)]
+        heard = [Watchdog() for _ in range(NUM_UAVS)]
         while True:
             self.now_s = max(0.0, clock.now_s())
             wake = clock.wall_until(warmup_s + tick * dt)

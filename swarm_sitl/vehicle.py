@@ -372,7 +372,7 @@ class Vehicle:
         if self.companion is not None:
             sources.append(self.companion)
         last_word = time.monotonic()
-        leader = Watchdog(0.0, start.now_s)
+        leader = Watchdog()
         while True:
             next_s = (tick + 1) * fine.dt_s
             # The Link base declares no fileno() (a .tlog replay has none); the vehicle's links

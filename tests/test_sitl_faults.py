@@ -146,7 +146,7 @@ def test_hung_leader_lockstep_is_seen_within_a_bounded_wait(tmp_path: Path) -> N
 
 def test_hung_leader_realtime_is_seen_on_simulation_time(tmp_path: Path) -> None:
     flight, pids = _fly_with_fault(tmp_path, "leader", signal.SIGSTOP, clock="realtime",
-                                   speedup=4.0)
+                                   speedup=2.0)
     _assert_everything_written(flight, pids)
     s = flight.summary
     assert s is not None and flight.exit_code == 1
@@ -154,7 +154,7 @@ def test_hung_leader_realtime_is_seen_on_simulation_time(tmp_path: Path) -> None
     found = re.search(r"silent for ([0-9.]+) s of simulation time", lost["reason"])
     assert found and lost["process"] == "leader process", lost
     silent_s = float(found.group(1))
-    assert 2.0 <= silent_s < 4.0
+    assert 2.0 <= silent_s < 4.0  # HANG_SIM_S, and HANG_MIN_WALL_S at x2
     # loitering in circles, the swarm may break up (the judge's comm_failure) before the
     # run's end; until then, every vehicle loiters. A relayed setpoint may reach its
     # follower a little after the leader's last word (wall time on a loaded machine).
