@@ -356,11 +356,13 @@ class Radio:
                                else [], tick, now_s)
         return self.judge.steps
 
-    def _alive_mask(self) -> np.ndarray | None:
-        """For the judge: None while every vehicle flies, else False for the lost ones."""
-        if not self.lost.keys() & set(range(NUM_UAVS)):
+    def _alive_mask(self, stale: Iterable[int] = ()) -> np.ndarray | None:
+        """For the judge: None while every vehicle flies and reports, else False for the
+        lost ones and for those whose latest state is ``stale``."""
+        out = (self.lost.keys() & set(range(NUM_UAVS))) | set(stale)
+        if not out:
             return None
-        return np.array([n not in self.lost for n in range(NUM_UAVS)])
+        return np.array([n not in out for n in range(NUM_UAVS)])
 
     # ------------------------------------------------------ lockstep with delay
     def _schedule(self, sender: int, packets: Iterable[bytes], now_s: float,
@@ -481,7 +483,11 @@ class Radio:
                                              "(hung)")
                 if self.leader_grace_over():
                     break
-                if self.judge.observe(self.states, self._alive_mask()) != Outcome.RUNNING:
+                # A vehicle silent for a step (hung, not yet declared) is not judged on its
+                # frozen position: the others flying away from it is no comm failure.
+                stale = [n for n in self.alive if heard[n].sim_s is not None
+                         and self.now_s - heard[n].sim_s > dt]
+                if self.judge.observe(self.states, self._alive_mask(stale)) != Outcome.RUNNING:
                     break
                 if tick >= self.cfg.max_ticks:
                     self.judge.time_out()
