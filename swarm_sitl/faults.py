@@ -114,6 +114,10 @@ class Watchdog:
         self.sim_s = sim_s
         self.wall_s = wall_s
 
+    def quiet_s(self, sim_s: float) -> float:
+        """Simulation seconds since the peer was last heard (0 before it ever was)."""
+        return 0.0 if self.sim_s is None else sim_s - self.sim_s
+
     def silent_s(self, sim_s: float, wall_s: float) -> float | None:
         """Simulation seconds of silence if that counts as hung now, else None."""
         if self.sim_s is None:

@@ -485,8 +485,7 @@ class Radio:
                     break
                 # A vehicle silent for a step (hung, not yet declared) is not judged on its
                 # frozen position: the others flying away from it is no comm failure.
-                stale = [n for n in self.alive if heard[n].sim_s is not None
-                         and self.now_s - heard[n].sim_s > dt]
+                stale = [n for n in self.alive if heard[n].quiet_s(self.now_s) > dt]
                 if self.judge.observe(self.states, self._alive_mask(stale)) != Outcome.RUNNING:
                     break
                 if tick >= self.cfg.max_ticks:
