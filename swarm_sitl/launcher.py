@@ -44,6 +44,8 @@ GRACE_S = 2.0
 """seconds between SIGTERM and SIGKILL when stopping children"""
 SETTLE_S = 3.0
 """seconds the others may take to exit on their own after the radio finished"""
+REPORT_PERIOD_S = 0.5
+"""wall seconds between repeats of the LOST reports to the radio"""
 INTERRUPT_WAIT_S = 8.0
 """seconds the radio may take to stop the run and write the summary after SIGTERM"""
 LOG_TAIL_LINES = 8
@@ -171,8 +173,10 @@ class Launcher:
                 [py, "-m", "swarm_sitl.vehicle", "--config", conf, "--node", str(node)],
                 log_dir / f"vehicle{node + 1}.log"))
         self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
-        self.reported: set[str] = set()
-        """children already reported LOST to the radio"""
+        self.reported: dict[str, bytes] = {}
+        """children reported LOST to the radio, and the report"""
+        self.refused_reports = 0
+        """report rounds the radio's port refused"""
 
     def run(self, on_tick: Callable[[Launcher], None] | None = None) -> LaunchResult:
         """Start everything, wait for the radio to finish, stop the rest. Ctrl-C stops all.
@@ -202,6 +206,7 @@ class Launcher:
     def _supervise(self, on_tick: Callable[[Launcher], None] | None,
                    chan: wire.Channel) -> LaunchResult:
         pids = {c.name: c.pid for c in self.children}
+        next_report = 0.0
         while True:
             code = self.radio.poll()
             if code is not None:
@@ -215,13 +220,20 @@ class Launcher:
                     continue
                 # A death just as the radio finishes reaches it too late to count: the
                 # radio takes reports only while the flight runs.
-                self.reported.add(child.name)
-                # node index for a vehicle; the leader process, last, is LEADER_PROCESS
+                self.reported[child.name] = wire.lost_msg(  # node index; leader is last
+                    wire.LAUNCHER, node, f"{describe_exit(code)}, pid {child.pid}")
+                next_report = 0.0
+            if self.reported and time.monotonic() >= next_report:
+                # Repeated (the radio takes each once): a report sent before the radio has
+                # bound its socket, when a child dies at start-up, is otherwise lost.
+                next_report = time.monotonic() + REPORT_PERIOD_S
                 try:
-                    chan.send(wire.lost_msg(wire.LAUNCHER, node,
-                                            f"{describe_exit(code)}, pid {child.pid}"))
+                    for report in self.reported.values():
+                        chan.send(report)
                 except ConnectionRefusedError:
-                    break  # the radio's socket is closed: its exit, polled next, ends the run
+                    # not up yet (retried next period), or closed at its end (its exit is
+                    # polled next)
+                    self.refused_reports += 1
             if on_tick is not None:
                 on_tick(self)
             time.sleep(POLL_S)

@@ -219,3 +219,24 @@ def test_the_judge_leaves_a_lost_uav_out() -> None:
     states[0, 5, 0] = 0.5  # a lost UAV frozen on the leader: no collision
     assert judge_states(states, *args).collision[0]
     assert not judge_states(states, *args, alive=alive).collision[0]
+
+
+def test_a_follower_dead_at_start_up_is_dropped_too(tmp_path: Path) -> None:
+    """Killed before the radio is even listening: the launcher's report is repeated until
+    the radio takes it, instead of the radio waiting a minute for a HELLO."""
+    pids: dict[str, int] = {}
+
+    def kill_at_once(launcher: Launcher) -> None:
+        if not pids:
+            pids.update({c.name: c.pid for c in launcher.children})
+            os.kill(pids["vehicle 3"], signal.SIGKILL)
+
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=0, controller="slot", gcs_url=GCS,
+                      log_dir=tmp_path, duration_s=10.0)
+    started = time.monotonic()
+    flight = fly(spec, on_tick=kill_at_once)
+    assert time.monotonic() - started < 40
+    _assert_everything_written(flight, pids)
+    s = flight.summary
+    assert s is not None and s["outcome"] == "vehicle_lost" and s["lost_vehicles"] == [3]
+    assert s["steps"] == 20 and s["vehicles_reporting"] == 5
