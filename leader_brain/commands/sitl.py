@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import sys
 from pathlib import Path
 
 from follower_firmware.keys import KeyFileError
@@ -66,14 +68,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _check_log_dir(log_dir: Path) -> None:
+    """UserError unless ``log_dir`` is, or can be created as, a writable directory."""
+    if log_dir.exists() and not log_dir.is_dir():
+        raise UserError(f"--log-dir {log_dir}: exists and is not a directory")
+    existing = next(p for p in (log_dir, *log_dir.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise UserError(f"--log-dir {log_dir}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"--log-dir {log_dir}: {existing} is not writable")
+
+
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
     check_seed(args.seed)
     check_speedup(args.speedup)
-    if args.log_dir is not None and args.log_dir.exists() and not args.log_dir.is_dir():
-        raise UserError(f"--log-dir {args.log_dir}: exists and is not a directory")
+    if args.log_dir is not None:
+        _check_log_dir(args.log_dir)
     if args.summary is not None and not args.summary.parent.is_dir():
         raise UserError(f"--summary {args.summary}: no such directory {args.summary.parent}")
+    if args.summary is not None and args.summary.is_dir():
+        raise UserError(f"--summary {args.summary}: is a directory (give a file name)")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
@@ -106,22 +121,25 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fly once; print the summary and where the outputs are. Non-zero if a process died."""
+    """Fly once; print the summary and where the outputs are.
+
+    Exit 0 for a flight without faults, whatever its outcome; 1 when a process was lost or
+    the radio failed; 130 (SIGINT) or 143 (SIGTERM) when stopped. Faults end with a
+    one-line reason; the summary and the tlog are written in every case.
+    """
     try:
         flight = fly(spec_from_args(args))
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
-    if not flight.result.ok:
-        print(f"swarm sitl: {flight.result.message}")
-        print(f"logs: {flight.log_dir}")
-        return 1
-    if flight.summary is None:
-        print(f"swarm sitl: the radio wrote no summary; see {flight.log_dir}/radio.log")
-        return 1
-    print(json.dumps({k: flight.summary[k] for k in flight.summary
-                      if k not in ("vehicles", "radio", "leader")}, indent=2))
+    if flight.summary is not None and flight.summary.get("steps") is not None:
+        print(json.dumps({k: flight.summary[k] for k in flight.summary
+                          if k not in ("vehicles", "radio", "leader", "lost")}, indent=2))
     print(f"pilot:   {flight.pilot}")
     print(f"summary: {flight.summary_path}")
     print(f"tlog:    {flight.tlog_path}")
     print(f"logs:    {flight.log_dir}")
-    return 0
+    if not flight.result.ok and flight.result.failed is not None:
+        print(f"swarm sitl: {flight.result.message}", file=sys.stderr)
+    elif flight.reason is not None:
+        print(f"swarm sitl: {flight.reason}", file=sys.stderr)
+    return flight.exit_code
