@@ -244,7 +244,7 @@ class Vehicle:
         oversize = self.gcs.oversize + (self.companion.oversize if self.companion else 0)
         host_bad = self.chan.stats.total + oversize + self.codec.stats.bad_packets
         entered = {f"{mode.name.lower()}_at_ms": ms for mode, ms in self.mode_entered_ms.items()
-                   if mode != Mode.OFFBOARD}
+                   if mode != Mode.GUIDED}
         return {**fw, **entered, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,

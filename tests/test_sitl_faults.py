@@ -27,7 +27,7 @@ from swarm_sitl.outcome import OUTCOME_NAMES, judge_states
 pytestmark = pytest.mark.slow
 
 FS_SHORT_S = 1.5
-"""the firmware's setpoint-loss failsafe (FAILSAFE_LEVEL)"""
+"""the firmware's setpoint-loss failsafe (FBWB)"""
 STEP_S = 0.5
 TLOG_BYTES_AT_KILL = 8000
 """vehicle 1's tlog (flushed every step, ~290 bytes each) this big: the flight is ~25 steps in"""
@@ -92,7 +92,7 @@ def test_dead_follower_leaves_the_others_flying(tmp_path: Path) -> None:
     assert s["flight_outcome"] in OUTCOME_NAMES and s["flight_outcome"] != "running"
     assert s["end_t_s"] > lost_at_s + 10 * STEP_S
     assert s["vehicles_reporting"] == 5 and "2" not in s["vehicles"]
-    assert all(v["mode"] == "OFFBOARD" for v in s["vehicles"].values())
+    assert all(v["mode"] == "GUIDED" for v in s["vehicles"].values())
     assert s["leader"]["lost_followers"] == [3]
     assert "follower sysid 3 lost" in (tmp_path / "leader.log").read_text()
     beats = _heartbeats(flight.tlog_path)
@@ -105,19 +105,19 @@ SLACK_S = 0.11
 
 def _assert_failsafe_after_leader_loss(s: dict, silent_since_s: float, loiters: bool = True,
                                        transit_s: float = SLACK_S) -> None:
-    """Every vehicle went to FAILSAFE_LEVEL within 1.5 s of simulation time of the leader's
+    """Every vehicle went to FBWB within 1.5 s of simulation time of the leader's
     last word (its last setpoint came at most a step before, and reached the vehicle at
-    most ``transit_s`` after), then, if ``loiters``, to FAILSAFE_LOITER, and was loitering
+    most ``transit_s`` after), then, if ``loiters``, to CIRCLE, and was loitering
     when the run ended."""
     assert s["outcome"] == "leader_lost" and s["vehicles_reporting"] == 6
     for node, v in s["vehicles"].items():
-        level_s = v["failsafe_level_at_ms"] / 1000
+        level_s = v["fbwb_at_ms"] / 1000
         assert silent_since_s - STEP_S - SLACK_S <= level_s - FS_SHORT_S \
             <= silent_since_s + transit_s, (node, v, silent_since_s)
         if loiters:
-            loiter_s = v["failsafe_loiter_at_ms"] / 1000
+            loiter_s = v["circle_at_ms"] / 1000
             assert level_s < loiter_s <= s["end_t_s"], (node, v)
-            assert v["mode"] == "FAILSAFE_LOITER", (node, v)
+            assert v["mode"] == "CIRCLE", (node, v)
 
 
 def test_dead_leader_puts_every_vehicle_in_failsafe(tmp_path: Path) -> None:
