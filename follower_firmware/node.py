@@ -34,7 +34,7 @@ setpoint flows.
 Setpoints carry the leader's decision time (``time_boot_ms``): one older than the setpoint
 held is dropped (``stale_setpoints``: the radio reordered them), the held one heard again is
 ignored (``duplicate_setpoints``), so a duplicated or late setpoint never replaces a newer
-one nor stretches its hold. With radio delay the host passes ``report_lead_s``: own states
+one nor stretches its hold (a sender that stamps 0 is taken as it comes). With radio delay the host passes ``report_lead_s``: own states
 then go up that long before each decision instant (``swarm_sitl.radio_model``).
 
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
@@ -352,13 +352,14 @@ class FirmwareNode:
             self.counters.rejected_setpoints += 1
             return
         stamp = int(msg.time_boot_ms)
-        if stamp < self._setpoint_ms:
-            self.counters.stale_setpoints += 1
-            return
-        if stamp == self._setpoint_ms and sp == self._setpoint:
-            self.counters.duplicate_setpoints += 1
-            return
-        self._setpoint_ms = stamp
+        if stamp > 0:  # a sender that stamps nothing (0) is taken as it comes
+            if stamp < self._setpoint_ms:
+                self.counters.stale_setpoints += 1
+                return
+            if stamp == self._setpoint_ms and sp == self._setpoint:
+                self.counters.duplicate_setpoints += 1
+                return
+            self._setpoint_ms = stamp
         self.counters.setpoints_applied += 1
         self._setpoint, self._setpoint_s = sp, now_s
         changed = self.failsafe.on_setpoint(now_s)

@@ -174,11 +174,10 @@ def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
     node.receive_companion(frame, 0.0)
     cmd = node.update(0.0, STATE).command
     assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
-    # After one decision step without a new setpoint the inner loop tracks the roll rate.
+    # After one decision step without a new setpoint the follower holds bank and speed:
+    # no acceleration, and its roll rate (0.02 rad/s) brought to zero over one period.
     cmd_late = node.update(0.6, STATE).command
-    assert cmd_late[0] == pytest.approx(a_v, rel=1e-6)
-    # k_rate 4/s * (roll rate 0.1 - 0.3218 * 0.5 = -0.06088, minus the 0.02 flown now)
-    assert cmd_late[1] == pytest.approx(-0.32353, abs=1e-4)
+    assert cmd_late == pytest.approx((0.0, -0.02 / p.uplink_period_s))
 
 
 def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:

@@ -24,7 +24,7 @@ from leader_brain.learning.evaluate import evaluate
 from leader_brain.learning.robustness import wilson_interval
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import DEFAULT_POLICY_DIR, load_policy
+from leader_brain.runtime.policy import load_policy, shipped_policy_dir
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.config import Scenario, load_scenario
 
@@ -44,14 +44,14 @@ def env_success(sc: Scenario, pilot: str, episodes: int) -> float:
     """Success rate of ``pilot`` in the env over ``episodes`` evaluation episodes."""
     mission = mission_from_scenario(sc)
     act = (make_controller("slot", mission) if pilot == "slot"
-           else make_policy_pilot(load_policy(DEFAULT_POLICY_DIR), mission))
+           else make_policy_pilot(load_policy(shipped_policy_dir("keep")), mission))
     return float(evaluate(lambda view, core: act(view), sc, episodes, EVAL_SEED)
                  .stats["success_rate"])
 
 
 def sitl_success(sc: Scenario, pilot: str, seeds: int, tmp: Path) -> tuple[int, int]:
     """(successes, flights) of ``pilot`` in lockstep SITL over seeds 0..seeds-1."""
-    how = {"controller": "slot"} if pilot == "slot" else {"policy": str(DEFAULT_POLICY_DIR)}
+    how = {"controller": "slot"} if pilot == "slot" else {"policy": str(shipped_policy_dir("keep"))}
     wins = 0
     for seed in range(seeds):
         spec = FlightSpec(scenario=sc, seed=seed, gcs_url="udpout:127.0.0.1:9",
@@ -80,7 +80,9 @@ def main() -> None:
         if table == "loss":
             cells += [("loss", p, 0.0) for p in LOSSES]
         elif table == "latency":
-            cells += [("latency", 0.0, lat) for lat in LATENCIES_S]
+            # the 0 ms cell is the loss table's 0 % cell when both are asked for
+            cells += [("latency", 0.0, lat) for lat in LATENCIES_S
+                      if lat > 0 or "loss" not in (args.table or ["loss"])]
         else:
             cells.append(("agree", 0.1, 0.1))
     rows = []
