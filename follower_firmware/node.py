@@ -34,8 +34,9 @@ setpoint flows.
 Setpoints carry the leader's decision time (``time_boot_ms``): one older than the setpoint
 held is dropped (``stale_setpoints``: the radio reordered them), the held one heard again is
 ignored (``duplicate_setpoints``), so a duplicated or late setpoint never replaces a newer
-one nor stretches its hold (a sender that stamps 0 is taken as it comes). With radio delay the host passes ``report_lead_s``: own states
-then go up that long before each decision instant (``swarm_sitl.radio_model``).
+one nor stretches its hold (a sender that stamps 0 is taken as it comes). With radio delay
+the host passes ``report_lead_s``: followers then report that long before each decision
+instant (``swarm_sitl.radio_model``).
 
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
 is signed; the air and companion links take signed frames only; the ground-station link also
