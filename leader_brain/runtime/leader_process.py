@@ -189,8 +189,9 @@ class LeaderBrain:
     def view(self) -> LeaderView:
         """The env's LeaderView from what has been delivered; requires the own state.
 
-        Followers are predicted from their samples to ``command_delay_s`` past now under the
-        setpoints sent since (``leader_brain.runtime.view.predict``), as the env does.
+        Followers are predicted from their samples (or from the first decision, if later) to
+        ``command_delay_s`` past now under the setpoints sent since
+        (``leader_brain.runtime.view.predict``), as the env does.
         """
         now_s = self.stamp_s[0]
         heard = ~np.isnan(self.stamp_s[1:])
@@ -198,8 +199,12 @@ class LeaderBrain:
         age = np.where(heard, now_s - stamp, UNHEARD_AGE_S)
         followers = np.where(heard[:, None], self.states[1:], self.states[0])
         delay = self.mission.command_delay_s
-        guess = predict(followers[None], stamp[None], np.array([now_s + delay]), self.sent,
-                        self.sent_s, self.limits, delay)[0]
+        # Only over the time it has been commanding: before its first setpoint it does not
+        # know how they flew (in SITL their physics waits out the warm-up).
+        first = self.sent_s[0, np.isfinite(self.sent_s[0])].min(initial=now_s)
+        guess = predict(followers[None], np.maximum(stamp, first)[None],
+                        np.array([now_s + delay]), self.sent, self.sent_s, self.limits,
+                        delay)[0]
         followers = np.where(heard[:, None], guess, followers)
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)
