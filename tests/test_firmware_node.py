@@ -200,8 +200,8 @@ def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
     node.receive_companion(frame, 0.0)
     cmd = node.update(0.0, STATE).command
     assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
-    # After one decision step without a new setpoint it holds speed and bank: a_v 0, the
-    # roll rate (0.02 rad/s in STATE) brought to zero over one period.
+    # After one decision step without a new setpoint the follower holds bank and speed:
+    # no acceleration, and its roll rate (0.02 rad/s) brought to zero over one period.
     cmd_late = node.update(0.6, STATE).command
     assert cmd_late == pytest.approx((0.0, -0.02 / p.uplink_period_s))
 
