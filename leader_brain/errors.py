@@ -5,7 +5,8 @@ from __future__ import annotations
 PACKAGE = "swarm-sitl"
 """the distribution name, for install hints"""
 EXTRA_OF = {"torch": "train", "gymnasium": "train", "stable_baselines3": "train",
-            "tensorboard": "train", "matplotlib": "train", "tqdm": "train"}
+            "tensorboard": "train", "matplotlib": "train", "tqdm": "train",
+            "onnx": "deploy", "onnxruntime": "deploy"}
 """optional modules -> the extra that installs them (pyproject.toml)"""
 CORE = ("numpy", "pymavlink", "jsbsim")
 """what the core install brings; missing, the install is broken"""

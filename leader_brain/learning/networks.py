@@ -147,3 +147,23 @@ def actor_arrays(actor: GaussianActor) -> dict[str, np.ndarray]:
             out[f"{name}.{i}.w"] = lin.weight.detach().numpy().copy()
             out[f"{name}.{i}.b"] = lin.bias.detach().numpy().copy()
     return out
+
+
+def actor_from_arrays(arrays: dict[str, np.ndarray], arch: str) -> GaussianActor:
+    """The torch actor holding ``arrays`` (the inverse of :func:`actor_arrays`)."""
+    head = "body" if arch == "mlp" else "leader"
+    n = sum(1 for k in arrays if k.startswith(f"{head}.") and k.endswith(".w"))
+    hidden = tuple(int(arrays[f"{head}.{i}.w"].shape[0]) for i in range(n - 1))
+    actor = GaussianActor(arch, hidden, 0.0)
+    with torch.no_grad():
+        actor.norm.mean.copy_(torch.as_tensor(np.asarray(arrays["norm.mean"], np.float64)))
+        actor.norm.var.copy_(torch.as_tensor(np.asarray(arrays["norm.var"], np.float64)))
+        if "log_std" in arrays:
+            actor.log_std.copy_(torch.as_tensor(np.asarray(arrays["log_std"], np.float32)))
+        heads = {"body": actor.body} if arch == "mlp" else {
+            "leader": actor.leader, "follower": actor.follower}
+        for name, net in heads.items():
+            for i, lin in enumerate(m for m in net if isinstance(m, nn.Linear)):
+                lin.weight.copy_(torch.as_tensor(np.asarray(arrays[f"{name}.{i}.w"], np.float32)))
+                lin.bias.copy_(torch.as_tensor(np.asarray(arrays[f"{name}.{i}.b"], np.float32)))
+    return actor

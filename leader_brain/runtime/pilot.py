@@ -17,7 +17,7 @@ import numpy as np
 from leader_brain.runtime.controllers import CONTROLLERS, Controller, make_controller
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import build_observation
-from leader_brain.runtime.policy import NumpyPolicy, PolicyFileError
+from leader_brain.runtime.policy import Policy, PolicyFileError
 from leader_brain.runtime.view import LeaderView
 
 
@@ -32,7 +32,7 @@ def combine_residual(base: np.ndarray, residual: np.ndarray, scale: float,
 class PolicyPilot:
     """A policy flying the mission, residually on ``baseline`` when there is one."""
 
-    policy: NumpyPolicy
+    policy: Policy
     mission: Mission
     baseline: Controller | None = None
     residual_scale: float = 1.0
@@ -51,7 +51,7 @@ class PolicyPilot:
             self.baseline.reset(mask)
 
 
-def make_policy_pilot(policy: NumpyPolicy, mission: Mission) -> PolicyPilot:
+def make_policy_pilot(policy: Policy, mission: Mission) -> PolicyPilot:
     """The pilot a policy file describes (PolicyFileError for an unknown baseline)."""
     residual = str(policy.meta.get("residual") or "")
     if not residual:

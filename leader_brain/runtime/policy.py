@@ -12,12 +12,13 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from follower_firmware.swarm import NUM_FOLLOWERS
+from follower_firmware.swarm import NUM_FOLLOWERS, NUM_UAVS
+from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
 
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "weights.npz"
@@ -31,8 +32,26 @@ NORM_CLIP = 10.0
 NORM_EPS = 1e-8
 
 
+ONNX_SUFFIX = ".onnx"
+"""a policy path ending so is an ONNX file (``leader_brain.runtime.onnx_policy``)"""
+
+
 class PolicyFileError(ValueError):
     """A policy folder is missing, incomplete, or was written by an incompatible version."""
+
+
+class Policy(Protocol):
+    """What a pilot needs of a policy, whatever runs it (numpy or onnxruntime)."""
+
+    meta: dict[str, Any]
+
+    def act(self, obs: np.ndarray) -> NDArray[np.float32]:
+        """Normalized actions ``(N, 12)`` in [-1, 1] for observations ``(N, OBS_DIM)``."""
+        ...
+
+    def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
+        """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
+        ...
 
 
 def _mlp(arrays: dict[str, np.ndarray], head: str, x: np.ndarray) -> np.ndarray:
@@ -57,19 +76,26 @@ class NumpyPolicy:
         self.follower_features: int = int(meta["follower_features"])
         self._arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
         self._mean = self._arrays["norm.mean"]
-        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(NORM_EPS))
+        # Files carry their normalizer's constants; older ones used these very defaults.
+        self.norm_clip = float(meta.get("norm_clip", NORM_CLIP))
+        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(meta.get("norm_eps", NORM_EPS)))
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
         """Physical bound per UAV component ``(a_v_max_mps2, alpha_phi_max_radps2)``."""
         return np.asarray(self.meta["action_scale"], dtype=np.float64)
 
+    @property
+    def arrays(self) -> dict[str, NDArray[np.float32]]:
+        """The actor's arrays as loaded (float32), e.g. to export them in another format."""
+        return dict(self._arrays)
+
     def act(self, obs: np.ndarray) -> NDArray[np.float32]:
         """Normalized actions ``(N, act_dim)`` in [-1, 1] for observations ``(N, obs_dim)``."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
-        z = np.clip((obs - self._mean) / self._std, -NORM_CLIP, NORM_CLIP)
+        z = np.clip((obs - self._mean) / self._std, -self.norm_clip, self.norm_clip)
         if self.arch == "mlp":
             out = _mlp(self._arrays, "body", z)
         else:
@@ -115,7 +141,11 @@ def resolve_policy_dir(path: str | Path, task: str = "keep") -> Path:
 
 
 def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
-    """The metadata of a policy folder (``policy.json``); ``default`` is ``task``'s."""
+    """The metadata of a policy folder (``policy.json``) or ONNX file; ``default`` is
+    ``task``'s."""
+    if str(path).endswith(ONNX_SUFFIX):
+        from leader_brain.runtime.onnx_policy import read_onnx_meta
+        return read_onnx_meta(Path(path))
     d = resolve_policy_dir(path, task)
     try:
         meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
@@ -123,12 +153,45 @@ def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
         raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
     except json.JSONDecodeError as exc:
         raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
+    check_format(meta, d)
+    return meta
+
+
+def check_format(meta: dict[str, Any], where: str | Path) -> None:
+    """PolicyFileError unless this build reads the file's format version."""
     if meta.get("format_version") != FORMAT_VERSION:
         raise PolicyFileError(
-            f"{d}: policy format {meta.get('format_version')!r}, this build reads "
+            f"{where}: policy format {meta.get('format_version')!r}, this build reads "
             f"{FORMAT_VERSION}; re-export it with this version"
         )
-    return meta
+
+
+def check_layout(meta: dict[str, Any], where: str | Path) -> None:
+    """PolicyFileError unless the policy reads this build's observation and writes its action.
+
+    The layout is what the numbers mean, not only how many there are: a file built for
+    another observation layout must not be flown however its shapes look.
+    """
+    want = {"obs_dim": OBS_DIM, "act_dim": 2 * NUM_UAVS, "leader_features": LEADER_FEATURES,
+            "follower_features": FOLLOWER_FEATURES}
+    got = {k: meta.get(k) for k in want}
+    if got != want:
+        bad = ", ".join(f"{k} {got[k]!r} (this build: {v})" for k, v in want.items()
+                        if got[k] != v)
+        raise PolicyFileError(f"{where}: observation/action layout differs: {bad}; "
+                              "export a policy trained with this version")
+
+
+def check_limits(meta: dict[str, Any], a_v_max_mps2: float, alpha_phi_max_radps2: float) -> None:
+    """PolicyFileError unless the policy scales its actions to these limits.
+
+    A policy trained with other limits would command other accelerations than it learned.
+    """
+    scale = [float(v) for v in meta.get("action_scale", ())]
+    want = [a_v_max_mps2, alpha_phi_max_radps2]
+    if len(scale) != 2 or not np.allclose(scale, want, rtol=1e-6, atol=0.0):
+        raise PolicyFileError(f"the policy scales actions to (a_v, alpha_phi) = {scale}, but the "
+                              f"mission's limits are {want}: retrain or fix the mission")
 
 
 def check_fits(meta: dict[str, Any], task: str, comm_variant: str) -> None:
@@ -145,8 +208,18 @@ def check_fits(meta: dict[str, Any], task: str, comm_variant: str) -> None:
             f"{comm_variant!r} (--force flies it anyway)")
 
 
-def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
-    """Load a policy folder, a run folder, or ``default`` (``task``'s shipped policy)."""
+def load_policy(path: str | Path, task: str = "keep") -> Policy:
+    """Load a policy folder, a run folder, ``default`` (``task``'s shipped policy), or an
+    ``.onnx`` file (which needs onnxruntime, the ``[deploy]`` extra)."""
+    if str(path).endswith(ONNX_SUFFIX):
+        # onnxruntime is optional: only an ONNX policy needs it, and only when it is loaded
+        from leader_brain.runtime.onnx_policy import load_onnx_policy
+        return load_onnx_policy(Path(path))
+    return load_npz_policy(path, task)
+
+
+def load_npz_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
+    """Load a policy folder (``weights.npz`` + ``policy.json``) run in numpy."""
     d = resolve_policy_dir(path, task)
     meta = read_meta(d)
     try:
@@ -161,4 +234,5 @@ def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
     missing = {"norm.mean", "norm.var"} - set(arrays)
     if missing:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
+    check_layout(meta, d)
     return NumpyPolicy(arrays, meta)
