@@ -15,6 +15,7 @@
   ``udpout:HOST:PORT``        send to HOST:PORT from ``bind_port`` (default ephemeral) and
                               hear only HOST:PORT (a connected socket)
   ``serial:DEV:BAUD``         raw tty through termios (thin; no flow control)
+  ``tcp:HOST:PORT``           a TCP client stream (an autopilot's or MAVProxy's server)
   ``PATH.tlog``               read-only replay of a telemetry log
   ==========================  ========================================================
 
@@ -56,7 +57,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 __all__ = [
     "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "Link", "LinkError",
-    "LinkTimeout", "MavCodec", "ParseStats", "Signing", "TlogLink", "TlogWriter", "frame_length",
+    "LinkTimeout", "MavCodec", "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink",
+    "TlogWriter", "frame_length",
     "is_signed", "mavlink", "open_link",
 ]
 
@@ -452,6 +454,35 @@ class SerialLink(Link):
             os.close(self._fd)
 
 
+class TcpLink(Link):
+    """A TCP client: a byte stream, so frames may span :meth:`recv` calls."""
+
+    def __init__(self, url: str, host: str, port: int, connect_timeout_s: float = 5.0) -> None:
+        self.url = url
+        self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
+        self._sock.settimeout(None)
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for selectors."""
+        return self._sock.fileno()
+
+    def send(self, data: bytes) -> None:
+        """Write all of ``data``."""
+        self._sock.sendall(data)
+
+    def recv(self, timeout_s: float) -> bytes:
+        """Whatever bytes are available; LinkError once the peer has closed the stream."""
+        _wait_readable(self._sock, timeout_s)
+        data = self._sock.recv(4096)
+        if not data:
+            raise LinkError(f"{self.url}: the peer closed the connection")
+        return data
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sock.close()
+
+
 class TlogLink(Link):
     """Read-only replay of a ``.tlog``: :meth:`recv` returns one frame per call."""
 
@@ -546,5 +577,7 @@ def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int =
             raise LinkError(f"bad link URL {url!r}: expected serial:DEVICE:BAUD, "
                             "e.g. serial:/dev/ttyUSB0:57600")
         return SerialLink(url, dev, int(baud))
+    if sep and scheme == "tcp":
+        return TcpLink(url, *_host_port(url, rest))
     raise LinkError(f"bad link URL {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
-                    "serial:DEVICE:BAUD or a path ending in .tlog")
+                    "serial:DEVICE:BAUD, tcp:HOST:PORT or a path ending in .tlog")

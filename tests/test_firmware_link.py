@@ -95,7 +95,8 @@ def test_udpin_without_peer_and_bad_urls_raise_clear_errors() -> None:
     with open_link("udpin:127.0.0.1:0") as server:
         with pytest.raises(LinkError, match="no peer"):
             server.send(b"x")
-    for url in ("tcp:127.0.0.1:5760", "udpin:127.0.0.1", "udpout:host:port", "serial:/dev/x"):
+    for url in ("tcp:127.0.0.1", "udpin:127.0.0.1", "udpout:host:port", "serial:/dev/x",
+                "ftp:127.0.0.1:21"):
         with pytest.raises(LinkError, match="bad link URL"):
             open_link(url)
 

@@ -56,6 +56,8 @@ HELLO_PERIOD_S = 0.2
 ROLE = "leader"
 """this process's name for its saved signing state"""
 Act = Callable[[LeaderView], np.ndarray]
+Decision = list[tuple[int, mavlink.MAVLink_message]]
+"""(sysid, SET_ATTITUDE_TARGET) per UAV commanded in one decision"""
 
 
 @dataclass(frozen=True)
@@ -209,14 +211,22 @@ class LeaderBrain:
 
 
 class LeaderProcess:
-    """The brain on a MAVLink link to the leader's vehicle."""
+    """The brain on a MAVLink link to the leader's vehicle.
 
-    def __init__(self, cfg: LeaderConfig, link: Link) -> None:
+    ``sink``, when given, receives each decision instead of the link (``swarm fly
+    --dry-run``); ``stop_after`` ends the run loops after that many decisions.
+    """
+
+    def __init__(self, cfg: LeaderConfig, link: Link,
+                 sink: Callable[[float, Decision], None] | None = None,
+                 stop_after: int | None = None) -> None:
         self.cfg = cfg
         mission = Mission.from_json(json.dumps(cfg.mission))
         self.brain = LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
                                  make_act(cfg, mission))
         self.link = link
+        self.sink = sink
+        self.stop_after = stop_after
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
         signing = (None if self.key_path is None
                    else signing_for(self.key_path, ROLE, COMPANION_LINK))
@@ -228,7 +238,7 @@ class LeaderProcess:
         self.extra_markers = 0
         self.link_errors = 0
 
-    def _heartbeat(self) -> bytes:
+    def heartbeat_frame(self) -> bytes:
         return self.codec.encode(mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3))
@@ -237,7 +247,7 @@ class LeaderProcess:
         """Say hello until the vehicle speaks, then take in what it said."""
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while time.monotonic() < deadline:
-            self.link.send(self._heartbeat())
+            self.link.send(self.heartbeat_frame())
             try:
                 data = self.link.recv(HELLO_PERIOD_S)
             except LinkTimeout:
@@ -253,8 +263,13 @@ class LeaderProcess:
 
     def take(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Parse one datagram from the vehicle, keep the states; return the other messages."""
+        return self.take_messages(self.codec.parse(data))
+
+    def take_messages(self, msgs: Iterable[mavlink.MAVLink_message]
+                      ) -> list[mavlink.MAVLink_message]:
+        """Keep the states among parsed messages; return the other messages."""
         rest = []
-        for msg in self.codec.parse(data):
+        for msg in msgs:
             if msg.get_type() == "ODOMETRY":
                 try:
                     sysid, state, time_s = state_from_message(msg)
@@ -271,13 +286,22 @@ class LeaderProcess:
 
         With transit logging, each frame is recorded with the time just before the send.
         """
-        frames = [(sysid, self.codec.encode(msg)) for sysid, msg in self.brain.decide()]
+        decision = self.brain.decide()
+        if self.sink is not None:
+            if decision:
+                self.sink(float(self.brain.stamp_s[0]), decision)
+            return
+        frames = [(sysid, self.codec.encode(msg)) for sysid, msg in decision]
         if not frames:
             return
         sent_ns = time.monotonic_ns()
         self.link.send(b"".join(f for _, f in frames))
         if self.cfg.transit_log is not None:
             self.sent += [(zlib.crc32(f), len(f), sent_ns, sysid) for sysid, f in frames]
+
+    def done(self) -> bool:
+        """Whether ``stop_after`` decisions have been made."""
+        return self.stop_after is not None and self.brain.decisions >= self.stop_after
 
     def run_lockstep(self) -> None:
         """Decide on each SYSTEM_TIME marker and echo it after the setpoints.
@@ -287,7 +311,7 @@ class LeaderProcess:
         """
         half_step_ms = 500 * self.brain.mission.dt_s
         decided_ms = -math.inf
-        while True:
+        while not self.done():
             msgs, self.pending = self.pending, []
             msgs += self.take(self.link.recv(self.cfg.reply_timeout_s))
             for msg in msgs:
@@ -312,10 +336,10 @@ class LeaderProcess:
         deadline = time.monotonic() + period
         next_heartbeat = time.monotonic()
         decided_at_s = -np.inf
-        while True:
+        while not self.done():
             now = time.monotonic()
             if now >= next_heartbeat:
-                self.link.send(self._heartbeat())
+                self.link.send(self.heartbeat_frame())
                 next_heartbeat += 1.0
             # A fresh round counts only once the leader's own clock moved most of a step:
             # no flood of states, however fresh they look, buys a second decision.
