@@ -132,6 +132,8 @@ class PeerWatch:
     unsigned: dict[int, int] = field(default_factory=dict)
     bad_key: dict[int, int] = field(default_factory=dict)
     frames: int = 0
+    markers: int = 0
+    """lockstep markers echoed, without setpoints, while the check listened"""
 
     def __post_init__(self) -> None:
         self._diag = MavCodec(LEADER_SYSID, LEADER_COMPID)  # no key: sees every frame
@@ -217,27 +219,36 @@ def startup_check(proc: LeaderProcess, expect: frozenset[int], silent_s: float,
     """Listen until every expected sysid is heard and nothing is wrong (module doc), for at
     least ``listen_s`` after the first word (a clash shows only over several frames).
 
-    Heartbeats go out every HELLO_PERIOD_S until the first word, then at 1 Hz; the states
-    heard are kept by ``proc``'s brain.
+    ``heard_s`` and ``listen_s`` run on the wall clock, in lockstep on simulation time (the
+    markers' ``time_boot_ms``); ``silent_s`` on the wall clock: before the first word, and
+    between any two datagrams. Heartbeats go out every HELLO_PERIOD_S until the first word,
+    then at 1 Hz; the states heard are kept by ``proc``'s brain.
     """
     watch = PeerWatch(key, expect)
     link = proc.link
-    start = time.monotonic()
-    next_hello = start
-    first_word: float | None = None
+    last_rx = time.monotonic()
+    next_hello = last_rx
+    first: float | None = None
+    """when the first word came, on the check's clock"""
+    sim_s: float | None = None
+    """the latest lockstep marker's simulation time"""
     while True:
         now = time.monotonic()
         if now >= next_hello and _can_send(link):
             link.send(proc.heartbeat_frame())
-            next_hello = now + (HELLO_PERIOD_S if first_word is None else 1.0)
-        if first_word is None and now - start > silent_s:
-            raise SilentLinkTimeout(f"the link {link.url} is silent: nothing received in "
-                                    f"{silent_s:g} s (wiring, URL, baud rate, peer running?)")
-        if first_word is not None:
+            next_hello = now + (HELLO_PERIOD_S if first is None else 1.0)
+        if now - last_rx > silent_s:
+            raise SilentLinkTimeout(
+                f"the link {link.url} is silent: nothing received in {silent_s:g} s "
+                f"({'wiring, URL, baud rate, peer running?' if first is None else 'it stopped'})")
+        clock = sim_s if lockstep else now
+        if first is None and clock is not None and watch.frames:
+            first = clock
+        if first is not None and clock is not None:
             watch.check_signing()
-            if expect <= watch.heard and now - first_word >= listen_s:
+            if not lockstep and expect <= watch.heard and clock - first >= listen_s:
                 return watch
-            if now - first_word > heard_s:
+            if clock - first > heard_s:
                 missing = expect - watch.heard
                 raise HeartbeatTimeout(
                     f"no heartbeat or state from sysid {_ranges(missing)} within {heard_s:g} s "
@@ -252,15 +263,22 @@ def startup_check(proc: LeaderProcess, expect: frozenset[int], silent_s: float,
             proc.link_errors += 1  # the peer's port is not open yet: keep saying hello
             time.sleep(HELLO_PERIOD_S)
             continue
-        if first_word is None:
-            first_word = time.monotonic()
+        last_rx = time.monotonic()
         msgs = proc.codec.parse(data)
         watch.observe(data, msgs)
-        for msg in proc.take_messages(msgs):
-            if lockstep and msg.get_type() == "SYSTEM_TIME":
-                proc.extra_markers += 1
-                link.send(proc.codec.encode(mavlink.MAVLink_system_time_message(
-                    0, msg.time_boot_ms)))
+        rest = proc.take_messages(msgs)
+        for i, msg in enumerate(rest):
+            if not (lockstep and msg.get_type() == "SYSTEM_TIME"):
+                continue
+            sim_s = msg.time_boot_ms / 1000.0
+            first = sim_s if first is None else first
+            if expect <= watch.heard and sim_s - first >= listen_s:
+                watch.check_signing()
+                proc.pending = rest[i:]  # the leader decides on this very marker
+                return watch
+            watch.markers += 1
+            link.send(proc.codec.encode(mavlink.MAVLink_system_time_message(
+                0, msg.time_boot_ms)))
 
 
 def expected_sysids(spec: str) -> frozenset[int]:

@@ -313,7 +313,8 @@ class LeaderProcess:
         decided_ms = -math.inf
         while not self.done():
             msgs, self.pending = self.pending, []
-            msgs += self.take(self.link.recv(self.cfg.reply_timeout_s))
+            if not msgs:  # what arrived before the loop goes first: it may hold a marker
+                msgs = self.take(self.link.recv(self.cfg.reply_timeout_s))
             for msg in msgs:
                 if msg.get_type() == "SYSTEM_TIME":
                     if msg.time_boot_ms >= decided_ms + half_step_ms:

@@ -53,6 +53,9 @@ class FlightSpec:
     """MAVLink 2 signing on every link (off only to measure what it costs)"""
     key_file: Path | None = None
     """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
+    leader: str = "process"
+    """``process``: the leader process module; ``fly``: ``swarm fly`` on the companion link,
+    with its start-up checks (every sysid heard before the first decision)"""
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,21 @@ def new_log_dir(root: Path = Path("runs")) -> Path:
             path.mkdir(parents=True)
             return path
     raise FileExistsError(f"could not create a fresh run directory under {root}")
+
+
+def fly_argv(leader: LeaderConfig, plan: Path) -> list[str]:
+    """``swarm fly`` as the SITL leader: the run's ``leader.json`` is its plan; in lockstep
+    it decides on the first marker once all six are heard (no listening window)."""
+    argv = [sys.executable, "-m", "leader_brain.cli", "fly", "--plan", str(plan),
+            "--link", leader.companion_url, "--bind-port", str(leader.companion_bind_port),
+            "--clock", leader.clock, "--speedup", str(leader.speedup),
+            "--listen-s", "0" if leader.clock == "lockstep" else "1"]
+    argv += (["--policy", leader.policy] if leader.policy is not None
+             else ["--controller", str(leader.controller)])
+    argv += ["--unsigned"] if leader.key_file is None else ["--key-file", leader.key_file]
+    if leader.counters_path is not None:
+        argv += ["--counters", leader.counters_path]
+    return argv
 
 
 def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> Flight:
@@ -138,8 +156,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     )
     leader_json = log_dir / "leader.json"
     leader.write(leader_json)
-    argv = [sys.executable, "-m", "leader_brain.runtime.leader_process",
-            "--config", str(leader_json)]
+    argv = ([sys.executable, "-m", "leader_brain.runtime.leader_process",
+             "--config", str(leader_json)] if spec.leader == "process"
+            else fly_argv(leader, leader_json))
     result = Launcher(cfg, run_json, argv).run(on_tick)
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
