@@ -180,3 +180,23 @@ def test_dry_run_prints_the_setpoints_and_sends_none(setup: tuple[Path, bytes, P
     # what did reach the peers: heartbeats only, no setpoint
     got = {m.get_type() for p in peers for m in MavCodec(255, 0).parse(p.received)}
     assert "HEARTBEAT" in got and "SET_ATTITUDE_TARGET" not in got
+
+
+@pytest.mark.slow
+def test_swarm_fly_as_the_sitl_leader_flies_the_same_flight(tmp_path: Path) -> None:
+    from leader_brain.sitl.flight import FlightSpec
+    from leader_brain.sitl.flight import fly as sitl_fly
+    from swarm_sitl.config import load_scenario
+
+    tracks = {}
+    for leader in ("process", "fly"):
+        spec = FlightSpec(scenario=load_scenario("keep"), seed=3, controller="slot",
+                          gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path / leader,
+                          key_file=tmp_path / "swarm.key", leader=leader)
+        flight = sitl_fly(spec)
+        assert flight.result.ok, flight.result.message
+        assert flight.summary is not None and flight.summary["outcome"] == "success"
+        tracks[leader] = np.load(flight.tracks_path)
+    log = (tmp_path / "fly" / "leader.log").read_text()
+    assert "heard sysids [1, 2, 3, 4, 5, 6] (signed" in log
+    np.testing.assert_array_equal(tracks["fly"], tracks["process"])

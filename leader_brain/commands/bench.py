@@ -1,4 +1,4 @@
-"""``swarm bench {env,train,sitl}``: each prints our figure beside its peer's, same run.
+"""``swarm bench {env,train,sitl,leader}``: each prints our figure beside its peer's, same run.
 
 The flags live here; the benchmark modules (``leader_brain.bench``) import torch and
 gymnasium, so each is imported only when its benchmark runs.
@@ -54,10 +54,23 @@ def _sitl_args(p: argparse.ArgumentParser) -> None:
     add_backend_arg(p)
 
 
+def _leader_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", default=None,
+                   help="policy folder (default: the task's shipped policy)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the recorded flight")
+    p.add_argument("--passes", type=int, default=10,
+                   help="replays of the recorded flight per runtime (default 10)")
+    p.add_argument("--inference-calls", type=int, default=20000,
+                   help="single inference calls timed alone per runtime (default 20000)")
+    add_scenario_args(p)
+
+
 BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str, str, str | None]] = {
     "env": (_env_args, "leader_brain.bench.env", "run_bench_env", "format_bench_env"),
     "train": (_train_args, "leader_brain.bench.train", "run_bench_train", None),
     "sitl": (_sitl_args, "leader_brain.bench.sitl", "run_bench_sitl", "format_bench_sitl"),
+    "leader": (_leader_args, "leader_brain.bench.leader", "run_bench_leader",
+               "format_bench_leader"),
 }
 """bench name -> (its flags, module, run function, optional formatter)"""
 

@@ -193,11 +193,15 @@ class LeaderBrain:
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
                           np.array([heading]), self.target, self.obstacle)
 
-    def decide(self) -> list[tuple[int, mavlink.MAVLink_message]]:
+    def decide(self) -> Decision:
         """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""
         if np.isnan(self.stamp_s[0]):
             return []
-        actions = np.asarray(self.act(self.view()), dtype=float).reshape(NUM_UAVS, 2)
+        return self.setpoints(self.act(self.view()))
+
+    def setpoints(self, actions: np.ndarray) -> Decision:
+        """One decision's messages from physical actions ``(1, 6, 2)`` (counted)."""
+        actions = np.asarray(actions, dtype=float).reshape(NUM_UAVS, 2)
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
         out = []

@@ -54,12 +54,24 @@ class Policy(Protocol):
         ...
 
 
-def _mlp(arrays: dict[str, np.ndarray], head: str, x: np.ndarray) -> np.ndarray:
-    i = 0
-    while f"{head}.{i + 1}.w" in arrays:
-        x = np.tanh(x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"])
-        i += 1
-    y: np.ndarray = x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"]
+Layers = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
+"""a tanh MLP's (weight transposed to (in, out), bias) per layer"""
+
+
+def _layers(arrays: dict[str, np.ndarray], head: str) -> Layers:
+    out: Layers = []
+    while f"{head}.{len(out)}.w" in arrays:
+        i = len(out)
+        out.append((np.ascontiguousarray(arrays[f"{head}.{i}.w"].T), arrays[f"{head}.{i}.b"]))
+    return out
+
+
+def _mlp(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """Tanh after every layer but the last."""
+    for wt, b in layers[:-1]:
+        x = np.tanh(x @ wt + b)
+    wt, b = layers[-1]
+    y: np.ndarray = x @ wt + b
     return y
 
 
@@ -79,6 +91,21 @@ class NumpyPolicy:
         # Files carry their normalizer's constants; older ones used these very defaults.
         self.norm_clip = float(meta.get("norm_clip", NORM_CLIP))
         self._std = np.sqrt(self._arrays["norm.var"] + np.float32(meta.get("norm_eps", NORM_EPS)))
+        self._scale = np.tile(self.action_scale, self.act_dim // 2)
+        self._lo, self._hi = np.float32(-self.norm_clip), np.float32(self.norm_clip)
+        self._neg1, self._pos1 = np.float32(-1.0), np.float32(1.0)
+        if self.arch == "mlp":
+            self._body = _layers(self._arrays, "body")
+        else:
+            self._leader = _layers(self._arrays, "leader")
+            follower = _layers(self._arrays, "follower")
+            # The follower head's first layer, split by its inputs: the leader features' term
+            # is computed once and broadcast over the five followers, and the one-hot index's
+            # term (a constant per follower) is folded into the bias.
+            (w0t, b0), self._follower_rest = follower[0], follower[1:]
+            lf, ff = self.leader_features, self.follower_features
+            self._f_lead, self._f_own = w0t[:lf], w0t[lf:lf + ff]
+            self._f_hot = (np.eye(NUM_FOLLOWERS, dtype=np.float32) @ w0t[lf + ff:] + b0)
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
@@ -95,29 +122,29 @@ class NumpyPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
-        z = np.clip((obs - self._mean) / self._std, -self.norm_clip, self.norm_clip)
+        # np.clip's wrapper costs more than the two ufuncs on a single observation
+        z = np.minimum(np.maximum((obs - self._mean) / self._std, self._lo), self._hi)
         if self.arch == "mlp":
-            out = _mlp(self._arrays, "body", z)
+            out = _mlp(self._body, z)
         else:
-            out = np.concatenate([_mlp(self._arrays, "leader", z), self._followers(z)], axis=-1)
+            out = np.concatenate([_mlp(self._leader, z), self._followers(z)], axis=-1)
         if self.output == "tanh":
             out = np.tanh(out)
-        actions: NDArray[np.float32] = np.clip(out, -1.0, 1.0).astype(np.float32)
+        actions: NDArray[np.float32] = np.minimum(np.maximum(out, self._neg1), self._pos1)
         return actions
 
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
-        a = self.act(obs).reshape(obs.shape[0], -1, 2).astype(np.float64)
-        return a * self.action_scale
+        a: NDArray[np.float64] = self.act(obs) * self._scale
+        return a.reshape(a.shape[0], -1, 2)
 
     def _followers(self, z: np.ndarray) -> np.ndarray:
-        n, lf, ff = z.shape[0], self.leader_features, self.follower_features
-        leader = np.broadcast_to(z[:, None, :lf], (n, NUM_FOLLOWERS, lf))
-        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, ff)
-        onehot = np.broadcast_to(np.eye(NUM_FOLLOWERS, dtype=np.float32), (n, NUM_FOLLOWERS,
-                                                                            NUM_FOLLOWERS))
-        x = np.concatenate([leader, own, onehot], axis=-1)
-        return _mlp(self._arrays, "follower", x).reshape(n, 2 * NUM_FOLLOWERS)
+        n, lf = z.shape[0], self.leader_features
+        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, self.follower_features)
+        x = own @ self._f_own + (z[:, :lf] @ self._f_lead)[:, None, :] + self._f_hot
+        if self._follower_rest:
+            x = _mlp(self._follower_rest, np.tanh(x))
+        return x.reshape(n, 2 * NUM_FOLLOWERS)
 
 
 def shipped_policy_dir(task: str) -> Path:
