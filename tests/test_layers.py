@@ -46,13 +46,17 @@ def test_lower_layers_do_not_import_upper_ones(package: str) -> None:
 
 
 def test_runtime_imports_only_numpy_the_firmware_and_itself() -> None:
+    """... and onnxruntime, in the one module that runs .onnx policies (imported there only
+    when such a policy is loaded: see test_fly_dry_run_imports_nothing_optional)."""
     std = set(sys.stdlib_module_names)
     seen: dict[str, set[str]] = {}
     for mod, path in _modules().items():
         if mod.startswith("leader_brain.runtime"):
             names = graph_tool.imports_of(path)
-            foreign = {n for n in names if n.split(".")[0] not in std | {"numpy", "__future__",
-                                                                         "follower_firmware"}
+            allowed = std | {"numpy", "__future__", "follower_firmware"}
+            if mod == "leader_brain.runtime.onnx_policy":
+                allowed.add("onnxruntime")
+            foreign = {n for n in names if n.split(".")[0] not in allowed
                        and not n.startswith("leader_brain.runtime")}
             if foreign:
                 seen[mod] = foreign
@@ -103,7 +107,19 @@ def test_monitor_help_imports_no_torch() -> None:
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))
 
 
+def test_fly_imports_nothing_optional() -> None:
+    code = ("import contextlib, io\nfrom leader_brain.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "    try:\n        main(['fly', '--help'])\n    except SystemExit:\n        pass\n"
+            "assert 'usage: swarm fly' in out.getvalue()\n"
+            "import leader_brain.runtime.fly, leader_brain.commands.fly")
+    loaded = _loaded_after(code)
+    optional = {*HEAVY, "onnxruntime", "onnx", "jsbsim"}
+    assert loaded.isdisjoint(optional), sorted(loaded & optional)
+
+
 @pytest.mark.parametrize("module", ["leader_brain.runtime.leader_process",
+                                    "leader_brain.runtime.fly",
                                     "leader_brain.sitl.flight", "swarm_sitl.vehicle",
                                     "swarm_sitl.radio"])
 def test_what_flies_and_the_sitl_import_no_torch(module: str) -> None:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from leader_brain.runtime.policy import PolicyFileError, check_format, check_layout
+from leader_brain.runtime.policy_meta import PolicyFileError, check_format, check_layout
 
 META_KEY = "swarm.policy"
 """the metadata_props key holding the policy's metadata as JSON"""

@@ -17,16 +17,26 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from follower_firmware.swarm import NUM_FOLLOWERS, NUM_UAVS
-from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
+from follower_firmware.swarm import NUM_FOLLOWERS
+from leader_brain.runtime.policy_meta import (
+    DEFAULT_COMM_VARIANT,
+    FORMAT_VERSION,
+    PolicyFileError,
+    check_fits,
+    check_format,
+    check_layout,
+    check_limits,
+)
 
-FORMAT_VERSION = 1
+__all__ = ["DEFAULT_COMM_VARIANT", "FORMAT_VERSION", "META_FILE", "NORM_CLIP", "NORM_EPS",
+           "ONNX_SUFFIX", "NumpyPolicy", "Policy", "PolicyFileError", "WEIGHTS_FILE",
+           "check_fits", "check_format", "check_layout", "check_limits", "load_npz_policy",
+           "load_policy", "read_meta", "resolve_policy_dir", "shipped_policy_dir"]
+
 WEIGHTS_FILE = "weights.npz"
 META_FILE = "policy.json"
 SHIPPED_DIR = Path(__file__).resolve().parent / "policies"
 """the shipped policies, one folder per task: ``--policy default`` is the scenario task's"""
-DEFAULT_COMM_VARIANT = "protocol"
-"""the comm variant of policy files that do not record one (written before it was recorded)"""
 NORM_CLIP = 10.0
 """normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
 NORM_EPS = 1e-8
@@ -34,10 +44,6 @@ NORM_EPS = 1e-8
 
 ONNX_SUFFIX = ".onnx"
 """a policy path ending so is an ONNX file (``leader_brain.runtime.onnx_policy``)"""
-
-
-class PolicyFileError(ValueError):
-    """A policy folder is missing, incomplete, or was written by an incompatible version."""
 
 
 class Policy(Protocol):
@@ -182,57 +188,6 @@ def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
         raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
     check_format(meta, d)
     return meta
-
-
-def check_format(meta: dict[str, Any], where: str | Path) -> None:
-    """PolicyFileError unless this build reads the file's format version."""
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise PolicyFileError(
-            f"{where}: policy format {meta.get('format_version')!r}, this build reads "
-            f"{FORMAT_VERSION}; re-export it with this version"
-        )
-
-
-def check_layout(meta: dict[str, Any], where: str | Path) -> None:
-    """PolicyFileError unless the policy reads this build's observation and writes its action.
-
-    The layout is what the numbers mean, not only how many there are: a file built for
-    another observation layout must not be flown however its shapes look.
-    """
-    want = {"obs_dim": OBS_DIM, "act_dim": 2 * NUM_UAVS, "leader_features": LEADER_FEATURES,
-            "follower_features": FOLLOWER_FEATURES}
-    got = {k: meta.get(k) for k in want}
-    if got != want:
-        bad = ", ".join(f"{k} {got[k]!r} (this build: {v})" for k, v in want.items()
-                        if got[k] != v)
-        raise PolicyFileError(f"{where}: observation/action layout differs: {bad}; "
-                              "export a policy trained with this version")
-
-
-def check_limits(meta: dict[str, Any], a_v_max_mps2: float, alpha_phi_max_radps2: float) -> None:
-    """PolicyFileError unless the policy scales its actions to these limits.
-
-    A policy trained with other limits would command other accelerations than it learned.
-    """
-    scale = [float(v) for v in meta.get("action_scale", ())]
-    want = [a_v_max_mps2, alpha_phi_max_radps2]
-    if len(scale) != 2 or not np.allclose(scale, want, rtol=1e-6, atol=0.0):
-        raise PolicyFileError(f"the policy scales actions to (a_v, alpha_phi) = {scale}, but the "
-                              f"mission's limits are {want}: retrain or fix the mission")
-
-
-def check_fits(meta: dict[str, Any], task: str, comm_variant: str) -> None:
-    """PolicyFileError unless the policy was trained for this task and comm variant.
-
-    A policy sees the world through its task's observation and its variant's deliveries;
-    flown elsewhere it fails silently (a keep policy on the change task: 0 % success).
-    """
-    trained = (meta.get("task"), meta.get("comm_variant", DEFAULT_COMM_VARIANT))
-    if trained != (task, comm_variant):
-        raise PolicyFileError(
-            f"the policy was trained for task {trained[0]!r} with comm variant "
-            f"{trained[1]!r}, but the scenario is task {task!r} with comm variant "
-            f"{comm_variant!r} (--force flies it anyway)")
 
 
 def load_policy(path: str | Path, task: str = "keep") -> Policy:

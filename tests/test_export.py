@@ -1,0 +1,156 @@
+"""``swarm export``: the ONNX graph holds the whole actor, its metadata travels and is checked."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from leader_brain.bridge import mission_from_scenario
+from leader_brain.cli import main
+from leader_brain.learning.networks import GaussianActor, actor_arrays
+from leader_brain.learning.onnx_export import export_onnx
+from leader_brain.learning.parity import TOLERANCE, parity, random_observations, worst
+from leader_brain.learning.policy_file import save_policy_arrays
+from leader_brain.runtime.observation import OBS_DIM
+from leader_brain.runtime.onnx_policy import META_KEY
+from leader_brain.runtime.pilot import make_policy_pilot
+from leader_brain.runtime.policy import (
+    PolicyFileError,
+    check_fits,
+    load_npz_policy,
+    load_policy,
+    read_meta,
+    shipped_policy_dir,
+)
+from leader_brain.runtime.view import LeaderView
+from swarm_sitl.config import load_scenario
+
+INFO = {"algo": "ppo-exp", "task": "keep", "comm_variant": "protocol", "seed": 7,
+        "config_hash": "0123456789abcdef", "command": "x"}
+
+
+def _policy_dir(tmp_path: Path, arch: str, output: str) -> Path:
+    torch.manual_seed(0)
+    actor = GaussianActor(arch, (32, 16), -0.5)
+    with torch.no_grad():  # weights large enough that both clips are exercised
+        for p in actor.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    actor.norm.update(np.random.default_rng(0).normal(0.5, 2.0, (500, OBS_DIM)))
+    return save_policy_arrays(tmp_path / f"{arch}-{output}", actor_arrays(actor), arch, output,
+                              (1.5, 0.5), INFO)
+
+
+@pytest.mark.parametrize(("arch", "output"), [("mlp", "clip"), ("structured", "clip"),
+                                              ("structured", "tanh")])
+def test_numpy_onnxruntime_and_torch_agree_on_random_and_recorded(tmp_path: Path, arch: str,
+                                                                  output: str) -> None:
+    policy = load_npz_policy(_policy_dir(tmp_path, arch, output))
+    onnx_path = export_onnx(policy, tmp_path / "p.onnx")
+    result = parity(policy, onnx_path)
+    for name in ("random", "recorded"):
+        assert result[name]["onnxruntime"] is not None and result[name]["torch"] is not None
+        assert result[name]["observations"] >= 800
+    assert worst(result) <= TOLERANCE
+    # the clip inside the graph is exercised, not only the linear part
+    unit = load_policy(onnx_path).act(random_observations())
+    assert np.any(np.abs(unit) < 1.0)
+    assert np.any(np.abs(unit) == 1.0) == (output == "clip")
+
+
+@pytest.mark.parametrize("task", ["keep", "obstacle"])
+def test_shipped_policies_export_with_parity(tmp_path: Path, task: str) -> None:
+    policy = load_npz_policy(shipped_policy_dir(task))
+    assert worst(parity(policy, export_onnx(policy, tmp_path / f"{task}.onnx"))) <= TOLERANCE
+
+
+def test_metadata_travels_inside_the_onnx_file(tmp_path: Path) -> None:
+    path = export_onnx(load_npz_policy(_policy_dir(tmp_path, "structured", "clip")),
+                       tmp_path / "p.onnx")
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    meta = json.loads(props[META_KEY])
+    for key in ("task", "comm_variant", "obs_layout", "action_scale", "config_hash",
+                "format_version", "obs_dim", "norm_clip"):
+        assert key in meta, key
+    assert json.loads(props["task"]) == "keep" and json.loads(props["action_scale"]) == [1.5, 0.5]
+    assert read_meta(path)["config_hash"] == "0123456789abcdef"
+    with pytest.raises(PolicyFileError, match="trained for task 'keep'"):
+        check_fits(read_meta(path), "change", "protocol")
+
+
+def _rewrite_meta(src: Path, dest: Path, **change: object) -> Path:
+    model = onnx.load(str(src))
+    for prop in model.metadata_props:
+        if prop.key == META_KEY:
+            prop.value = json.dumps({**json.loads(prop.value), **change})
+    onnx.save(model, str(dest))
+    return dest
+
+
+def test_a_mismatched_or_foreign_onnx_file_is_refused_in_one_line(tmp_path: Path) -> None:
+    good = export_onnx(load_npz_policy(_policy_dir(tmp_path, "mlp", "clip")), tmp_path / "p.onnx")
+    cases = {
+        "format": (_rewrite_meta(good, tmp_path / "f.onnx", format_version=99), "format 99"),
+        "layout": (_rewrite_meta(good, tmp_path / "l.onnx", follower_features=11),
+                   "follower_features 11 (this build: 10)"),
+    }
+    bare = onnx.load(str(good))
+    del bare.metadata_props[:]
+    onnx.save(bare, str(tmp_path / "bare.onnx"))
+    cases["bare"] = (tmp_path / "bare.onnx", "without swarm policy metadata")
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    cases["junk"] = (tmp_path / "junk.onnx", "not a loadable ONNX model")
+    cases["absent"] = (tmp_path / "absent.onnx", "no such ONNX file")
+    for path, needle in cases.values():
+        with pytest.raises(PolicyFileError, match=needle.replace("(", r"\(").replace(")", r"\)")
+                           ) as err:
+            load_policy(path)
+        assert "\n" not in str(err.value)
+
+
+def test_a_residual_export_keeps_its_controller_outside_the_graph(tmp_path: Path) -> None:
+    npz = load_npz_policy(shipped_policy_dir("obstacle"))
+    onnx_policy = load_policy(export_onnx(npz, tmp_path / "obstacle.onnx"))
+    assert onnx_policy.meta["residual"] == "slot" and onnx_policy.meta["residual_scale"] == 0.3
+    mission = mission_from_scenario(load_scenario("obstacle"))
+    rng = np.random.default_rng(3)
+    own = np.array([[200.0, -300.0, np.pi / 2, 0.05, 15.0, 0.0]])
+    view = LeaderView(own, own[:, None, :] + rng.normal(0, 8, (1, 5, 6)) * [1, 1, 0, 0, 0, 0],
+                      np.zeros((1, 5)), np.array([np.pi / 2]), np.array([[200.0, 400.0, 40.0]]),
+                      np.array([[200.0, 0.0, 30.0]]))
+    a = make_policy_pilot(npz, mission)(view)
+    b = make_policy_pilot(onnx_policy, mission)(view)
+    np.testing.assert_allclose(b, a, atol=TOLERANCE)
+    # the graph alone is the correction, not the flown action
+    assert np.max(np.abs(onnx_policy.act_physical(
+        np.zeros((1, OBS_DIM), np.float32)))) <= 1.5
+
+
+def test_export_command_prints_parity_and_refuses_bad_destinations(tmp_path: Path, capsys
+                                                                   ) -> None:
+    src = _policy_dir(tmp_path, "mlp", "clip")
+    assert main(["export", str(src), "--to", str(tmp_path / "out.onnx")]) == 0
+    out = capsys.readouterr().out
+    assert "onnx; task keep, comm protocol, config 0123456789abcdef" in out
+    assert "random   (2000 obs): onnxruntime" in out and "torch" in out
+    assert main(["export", str(src), "--to", str(tmp_path / "dir"), "--format", "onnx"]) == 2
+    assert "one file ending in .onnx" in capsys.readouterr().err
+    assert main(["export", str(src), "--to", str(tmp_path / "npz")]) == 0
+    meta = json.loads((tmp_path / "npz" / "policy.json").read_text())
+    assert meta["norm_clip"] == 10.0 and meta["norm_eps"] == 1e-8  # baked into the file
+
+
+def test_without_onnxruntime_an_onnx_policy_says_which_extra(tmp_path: Path) -> None:
+    path = export_onnx(load_npz_policy(_policy_dir(tmp_path, "mlp", "clip")), tmp_path / "p.onnx")
+    code = ("import sys; sys.modules['onnxruntime'] = None\n"
+            "from leader_brain.runtime.policy import load_policy, PolicyFileError\n"
+            f"try:\n    load_policy({str(path)!r})\n"
+            "except PolicyFileError as e:\n    print(e)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "needs onnxruntime (the [deploy] extra)" in res.stdout, res.stdout + res.stderr
