@@ -27,9 +27,10 @@ class Peer:
     key: bytes | None
     compid: int = 1
     mav_type: int = mavlink.MAV_TYPE_FIXED_WING
+    link_id: int = AIR_LINK
 
     def __post_init__(self) -> None:
-        signing = None if self.key is None else Signing(self.key, AIR_LINK)
+        signing = None if self.key is None else Signing(self.key, self.link_id)
         self.codec = MavCodec(self.sysid, self.compid, signing=signing)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))

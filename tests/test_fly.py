@@ -11,7 +11,7 @@ import pytest
 from fake_peers import Peer, swarm
 
 from follower_firmware.keys import new_key
-from follower_firmware.link import MavCodec, mavlink
+from follower_firmware.link import COMPANION_LINK, MavCodec, mavlink
 from leader_brain.runtime.policy import shipped_policy_dir
 from swarm_sitl.launcher import free_udp_ports
 
@@ -57,7 +57,8 @@ def test_missing_sysids_are_named(setup: tuple[Path, bytes, Path, int]) -> None:
 
 def test_a_missing_sysid_not_expected_is_fine(setup: tuple[Path, bytes, Path, int]) -> None:
     key_file, key, plan, port = setup
-    with swarm([Peer(i, key) for i in (1, 2, 3)], port):
+    # the leader UAV's own companion firmware may also be (1, 191), on another signing link
+    with swarm([Peer(i, key) for i in (1, 2, 3)] + [Peer(1, key, compid=191)], port):
         res = fly(key_file, plan, port, "--expect", "1-3", "--dry-run", "--decisions", "1")
     assert res.returncode == 0, res.stderr
     assert "heard sysids [1, 2, 3]" in res.stdout
@@ -79,7 +80,7 @@ def test_bad_peers_stop_the_leader_in_one_line(setup: tuple[Path, bytes, Path, i
     elif bad == "types":
         peers.append(Peer(3, key, mav_type=mavlink.MAV_TYPE_QUADROTOR))
     elif bad == "leader":
-        peers.append(Peer(1, key, compid=191))
+        peers.append(Peer(1, key, compid=191, link_id=COMPANION_LINK))
     elif bad == "unsigned":
         peers[3] = Peer(4, None)
     else:

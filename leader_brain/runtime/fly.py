@@ -12,7 +12,8 @@ Before the first setpoint, :func:`startup_check` listens to the link and stops w
 * a silent link: nothing at all within ``silent_s`` (:class:`SilentLinkTimeout`);
 * a peer that sends unsigned frames or signs with another key (:class:`SigningRefused`);
   frames from sysids outside the swarm are only reported (a ground station may be unsigned);
-* a sysid clash (:class:`SysidClash`): another component 191 of system 1 (a second leader),
+* a sysid clash (:class:`SysidClash`): another component 191 of system 1 (a second leader:
+  signing on the leader's signing link id, or sending the leader's heartbeat),
   one (sysid, component) announcing two vehicle types, or one signing stream whose sequence
   numbers interleave like two senders';
 * expected sysids not heard within ``heard_s`` of the first word (:class:`HeartbeatTimeout`).
@@ -36,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from follower_firmware.link import Link, LinkTimeout, MavCodec, UdpLink, mavlink
+from follower_firmware.link import COMPANION_LINK, Link, LinkTimeout, MavCodec, UdpLink, mavlink
 from follower_firmware.messages import LEADER_COMPID
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.leader_process import HELLO_PERIOD_S, LeaderProcess
@@ -147,7 +148,7 @@ class PeerWatch:
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
             signed = bool(buf[2] & _SIGNED)
             self._sequence((sysid, compid, buf[-13] if signed else -1), msg.get_seq())
-            if (sysid, compid) == (LEADER_SYSID, LEADER_COMPID):
+            if (sysid, compid) == (LEADER_SYSID, LEADER_COMPID) and self._leader_like(msg, buf):
                 raise SysidClash(f"another component {LEADER_COMPID} of system {LEADER_SYSID} "
                                  "is on the link (a second leader? this one must be alone)")
             if self.key is not None and buf not in ok:
@@ -162,6 +163,17 @@ class PeerWatch:
                                      f"types {sorted(seen)}: two vehicles share the sysid")
             if kind in ("HEARTBEAT", "ODOMETRY"):
                 self.heard.add(sysid)
+
+    @staticmethod
+    def _leader_like(msg: mavlink.MAVLink_message, buf: bytes) -> bool:
+        """Whether a frame from (1, 191) is another leader's: signed on the leader's own
+        signing link, or announcing itself with the leader's heartbeat. The leader UAV's own
+        companion firmware may share (1, 191) on another signing link."""
+        if buf[2] & _SIGNED:
+            return buf[-13] == COMPANION_LINK
+        return (msg.get_type() == "HEARTBEAT"
+                and (msg.type, msg.autopilot) == (mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                  mavlink.MAV_AUTOPILOT_INVALID))
 
     def _refused(self, sysid: int, buf: bytes, signed: bool) -> None:
         assert self.key is not None
