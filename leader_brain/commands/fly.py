@@ -155,7 +155,8 @@ def _key(args: argparse.Namespace) -> Path | None:
     try:
         read_key(path)
     except KeyFileError as exc:
-        raise UserError(f"{exc} (make one with swarm key new, or copy the swarm's)") from exc
+        hint = "" if path.exists() else " (copy the swarm's key here, or point --key-file at it)"
+        raise UserError(f"{exc}{hint}") from exc
     return path
 
 
