@@ -154,3 +154,14 @@ def test_without_onnxruntime_an_onnx_policy_says_which_extra(tmp_path: Path) -> 
             "except PolicyFileError as e:\n    print(e)\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert "needs onnxruntime (the [deploy] extra)" in res.stdout, res.stdout + res.stderr
+
+
+def test_bench_leader_times_every_phase_for_both_runtimes(capsys) -> None:
+    assert main(["bench", "leader", "--passes", "1", "--inference-calls", "200", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    for runtime in ("numpy", "onnxruntime"):
+        assert r[runtime]["decisions"] == r["steps"] > 50
+        for phase in ("gather", "observation", "inference", "send", "total", "inference_alone"):
+            assert 0 < r[runtime][phase]["p50_us"] <= r[runtime][phase]["p99_us"]
+    assert r["ratio_onnx_over_numpy"]["inference"] > 0
+    assert main(["bench", "leader", "--passes", "0"]) == 2
