@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from follower_firmware.link import COMPANION_LINK, Link, LinkTimeout, MavCodec, UdpLink, mavlink
+from follower_firmware.link import COMPANION_LINK, Link, MavCodec, UdpLink, mavlink
 from follower_firmware.messages import LEADER_COMPID
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.leader_process import HELLO_PERIOD_S, LeaderProcess
@@ -266,14 +266,8 @@ def startup_check(proc: LeaderProcess, expect: frozenset[int], silent_s: float,
                     f"no heartbeat or state from sysid {_ranges(missing)} within {heard_s:g} s "
                     f"(heard: {_ranges(watch.heard) or 'none'}); check their sysids, links "
                     "and that they fly this swarm's key")
-        wait = max(0.0, min(next_hello - time.monotonic(), 0.2))
-        try:
-            data = link.recv(wait)
-        except LinkTimeout:
-            continue
-        except ConnectionRefusedError:
-            proc.link_errors += 1  # the peer's port is not open yet: keep saying hello
-            time.sleep(HELLO_PERIOD_S)
+        data = proc.recv_early(max(0.0, min(next_hello - time.monotonic(), 0.2)))
+        if data is None:
             continue
         last_rx = time.monotonic()
         msgs = proc.codec.parse(data)

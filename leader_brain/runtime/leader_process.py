@@ -247,21 +247,27 @@ class LeaderProcess:
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3))
 
+    def recv_early(self, timeout_s: float) -> bytes | None:
+        """A datagram, or None when none came in time or the vehicle's port is not open yet
+        (counted in ``link_errors``): what waiting for the vehicle to speak tolerates."""
+        try:
+            return self.link.recv(timeout_s)
+        except LinkTimeout:
+            return None
+        except ConnectionRefusedError:
+            self.link_errors += 1
+            time.sleep(HELLO_PERIOD_S)
+            return None
+
     def hello(self) -> None:
         """Say hello until the vehicle speaks, then take in what it said."""
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while time.monotonic() < deadline:
             self.link.send(self.heartbeat_frame())
-            try:
-                data = self.link.recv(HELLO_PERIOD_S)
-            except LinkTimeout:
-                continue
-            except ConnectionRefusedError:
-                self.link_errors += 1  # the vehicle's port is not open yet: say hello again
-                time.sleep(HELLO_PERIOD_S)
-                continue
-            self.pending = self.take(data)
-            return
+            data = self.recv_early(HELLO_PERIOD_S)
+            if data is not None:
+                self.pending = self.take(data)
+                return
         raise LinkTimeout(f"the leader's vehicle never answered within "
                           f"{self.cfg.reply_timeout_s:.0f} s")
 
