@@ -97,6 +97,13 @@ def test_a_policy_for_another_task_is_refused_before_the_link(
     _one_line_failure(res, "trained for task 'obstacle'")
 
 
+def test_a_policy_with_another_config_hash_is_refused(setup: tuple[Path, bytes, Path, int]
+                                                      ) -> None:
+    key_file, _, plan, port = setup
+    res = fly(key_file, plan, port, "--policy", "default", "--config-hash", "feedfeedfeedfeed")
+    _one_line_failure(res, "its config hash is 'c7723275966fc174', not 'feedfeedfeedfeed'")
+
+
 @pytest.mark.parametrize("fmt", ["npz", "onnx"])
 def test_dry_run_prints_the_setpoints_and_sends_none(setup: tuple[Path, bytes, Path, int],
                                                      tmp_path: Path, fmt: str) -> None:
@@ -111,6 +118,7 @@ def test_dry_run_prints_the_setpoints_and_sends_none(setup: tuple[Path, bytes, P
         res = fly(key_file, plan, port, "--policy", policy, "--dry-run", "--decisions", "2")
     assert res.returncode == 0, res.stdout + res.stderr
     assert "heard sysids [1, 2, 3, 4, 5, 6]" in res.stdout and "DRY RUN" in res.stdout
+    assert "(ppo-exp, task keep, config c7723275966fc174)" in res.stdout
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("dry-run")]
     assert len(lines) == 12  # two decisions, six UAVs
     assert {ln.split("sysid ")[1].split(":")[0] for ln in lines} == {"1", "2", "3", "4", "5", "6"}

@@ -71,6 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     pilot = p.add_mutually_exclusive_group()
     pilot.add_argument("--policy", help="policy folder (npz), .onnx file, or default")
     pilot.add_argument("--controller", choices=CONTROLLERS, help="a scripted controller")
+    p.add_argument("--config-hash", default=None, metavar="HASH",
+                   help="refuse a policy whose training config hash is not HASH (the one "
+                   "swarm export printed)")
     p.add_argument("--key-file", type=Path, default=None,
                    help="swarm key (default: $SWARM_KEY_FILE or the default key path)")
     p.add_argument("--unsigned", action="store_true",
@@ -128,6 +131,9 @@ def _policy(args: argparse.Namespace, plan: FlightPlan) -> str | None:
         meta = read_meta(path)
         check_fits(meta, m.task, plan.comm_variant)
         check_limits(meta, m.a_v_max_mps2, m.alpha_phi_max_radps2)
+        if args.config_hash is not None and meta.get("config_hash") != args.config_hash:
+            raise PolicyFileError(f"its config hash is {meta.get('config_hash')!r}, not "
+                                  f"{args.config_hash!r}: not the policy you exported")
     except PolicyFileError as exc:
         why = str(exc).replace(" (--force flies it anyway)", "")
         raise UserError(f"--policy {args.policy}: {why}") from exc
@@ -176,6 +182,13 @@ def _printer(decision_time_s: float, decision: Decision) -> None:
               f"(a_v {a_v:+.3f} m/s^2, alpha_phi {alpha:+.4f} rad/s^2)", flush=True)
 
 
+def proc_policy_summary(proc: LeaderProcess) -> str:
+    """``algo, task T, config HASH`` of the policy the leader flies."""
+    meta = getattr(getattr(proc.brain.act, "policy", None), "meta", {})
+    return (f"{meta.get('algo', '?')}, task {meta.get('task', '?')}, "
+            f"config {meta.get('config_hash', '?')}")
+
+
 def _stop(signum: int, frame: FrameType | None) -> None:
     raise SystemExit(0)
 
@@ -214,7 +227,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"swarm fly: ignoring refused frames from sysid {stranger} (not in the swarm)",
                   file=sys.stderr)
         signed = "unsigned" if key is None else f"signed, key {key_id(key)}"
-        pilot = policy if policy is not None else f"controller {args.controller}"
+        pilot = (f"policy {policy} ({proc_policy_summary(proc)})" if policy is not None
+                 else f"controller {args.controller}")
         print(f"swarm fly: {args.link}: heard sysids {sorted(watch.heard)} ({signed}); "
               f"{pilot}; {'DRY RUN, no setpoints sent' if args.dry_run else 'flying'}",
               flush=True)
