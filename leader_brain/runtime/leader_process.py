@@ -63,6 +63,8 @@ SENT_KEPT = 2 + int(math.ceil(MAX_PREDICTION_S / 0.1))
 ROLE = "leader"
 """this process's name for its saved signing state"""
 Act = Callable[[LeaderView], np.ndarray]
+Decision = list[tuple[int, mavlink.MAVLink_message]]
+"""(sysid, SET_ATTITUDE_TARGET) per UAV commanded in one decision"""
 
 
 @dataclass(frozen=True)
@@ -216,11 +218,16 @@ class LeaderBrain:
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
                           np.array([heading]), self.target, self.obstacle)
 
-    def decide(self) -> list[tuple[int, mavlink.MAVLink_message]]:
+    def decide(self) -> Decision:
         """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""
         if np.isnan(self.stamp_s[0]):
             return []
-        actions = np.asarray(self.act(self.view()), dtype=float).reshape(NUM_UAVS, 2)
+        return self.setpoints(self.act(self.view()))
+
+    def setpoints(self, actions: np.ndarray) -> Decision:
+        """One decision's messages from physical actions ``(1, 6, 2)`` (counted, and kept for
+        the followers' prediction)."""
+        actions = np.asarray(actions, dtype=float).reshape(NUM_UAVS, 2)
         slot = self.decisions % SENT_KEPT
         self.sent[0, slot], self.sent_s[0, slot] = actions[1:], self.stamp_s[0]
         self.decisions += 1
@@ -236,14 +243,22 @@ class LeaderBrain:
 
 
 class LeaderProcess:
-    """The brain on a MAVLink link to the leader's vehicle."""
+    """The brain on a MAVLink link to the leader's vehicle.
 
-    def __init__(self, cfg: LeaderConfig, link: Link) -> None:
+    ``sink``, when given, receives each decision instead of the link (``swarm fly
+    --dry-run``); ``stop_after`` ends the run loops after that many decisions.
+    """
+
+    def __init__(self, cfg: LeaderConfig, link: Link,
+                 sink: Callable[[float, Decision], None] | None = None,
+                 stop_after: int | None = None) -> None:
         self.cfg = cfg
         mission = Mission.from_json(json.dumps(cfg.mission))
         self.brain = LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
                                  make_act(cfg, mission))
         self.link = link
+        self.sink = sink
+        self.stop_after = stop_after
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
         signing = (None if self.key_path is None
                    else signing_for(self.key_path, ROLE, COMPANION_LINK))
@@ -258,34 +273,45 @@ class LeaderProcess:
         """sysids of followers silent for FOLLOWER_LOST_S now"""
         self.lost_ever: set[int] = set()
 
-    def _heartbeat(self) -> bytes:
+    def heartbeat_frame(self) -> bytes:
         return self.codec.encode(mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3))
+
+    def recv_early(self, timeout_s: float) -> bytes | None:
+        """A datagram, or None when none came in time or the vehicle's port is not open
+        yet: what waiting for the vehicle to speak tolerates."""
+        try:
+            return self.link.recv(timeout_s)
+        except LinkTimeout:
+            return None
+        except ConnectionRefusedError:
+            # The vehicle's port is not open yet. Not counted in link_errors: how often
+            # depends only on which process started first.
+            time.sleep(HELLO_PERIOD_S)
+            return None
 
     def hello(self) -> None:
         """Say hello until the vehicle speaks, then take in what it said."""
         deadline = time.monotonic() + self.cfg.reply_timeout_s
         while time.monotonic() < deadline:
-            self.link.send(self._heartbeat())
-            try:
-                data = self.link.recv(HELLO_PERIOD_S)
-            except LinkTimeout:
-                continue
-            except ConnectionRefusedError:
-                # The vehicle's port is not open yet: say hello again. Not counted in
-                # link_errors: how often depends only on which process started first.
-                time.sleep(HELLO_PERIOD_S)
-                continue
-            self.pending = self.take(data)
-            return
+            self.link.send(self.heartbeat_frame())
+            data = self.recv_early(HELLO_PERIOD_S)
+            if data is not None:
+                self.pending = self.take(data)
+                return
         raise LinkTimeout(f"the leader's vehicle never answered within "
                           f"{self.cfg.reply_timeout_s:.0f} s")
 
     def take(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Parse one datagram from the vehicle, keep the states; return the other messages."""
+        return self.take_messages(self.codec.parse(data))
+
+    def take_messages(self, msgs: Iterable[mavlink.MAVLink_message]
+                      ) -> list[mavlink.MAVLink_message]:
+        """Keep the states among parsed messages; return the other messages."""
         rest = []
-        for msg in self.codec.parse(data):
+        for msg in msgs:
             if msg.get_type() == "ODOMETRY":
                 try:
                     sysid, state, time_s = state_from_message(msg)
@@ -303,7 +329,12 @@ class LeaderProcess:
         With transit logging, each frame is recorded with the time just before the send.
         """
         self.watch_followers()
-        frames = [(sysid, self.codec.encode(msg)) for sysid, msg in self.brain.decide()]
+        decision = self.brain.decide()
+        if self.sink is not None:
+            if decision:
+                self.sink(float(self.brain.stamp_s[0]), decision)
+            return
+        frames = [(sysid, self.codec.encode(msg)) for sysid, msg in decision]
         if not frames:
             return
         sent_ns = time.monotonic_ns()
@@ -331,6 +362,10 @@ class LeaderProcess:
                 print(f"leader: follower sysid {sysid} heard again at t={own:.1f} s",
                       file=sys.stderr, flush=True)
 
+    def done(self) -> bool:
+        """Whether ``stop_after`` decisions have been made."""
+        return self.stop_after is not None and self.brain.decisions >= self.stop_after
+
     def run_lockstep(self) -> None:
         """Decide on each SYSTEM_TIME marker and echo it after the setpoints.
 
@@ -339,9 +374,10 @@ class LeaderProcess:
         """
         half_step_ms = 500 * self.brain.mission.dt_s
         decided_ms = -math.inf
-        while True:
+        while not self.done():
             msgs, self.pending = self.pending, []
-            msgs += self.take(self.link.recv(self.cfg.reply_timeout_s))
+            if not msgs:  # what arrived before the loop goes first: it may hold a marker
+                msgs = self.take(self.link.recv(self.cfg.reply_timeout_s))
             for msg in msgs:
                 if msg.get_type() == "SYSTEM_TIME":
                     if msg.time_boot_ms >= decided_ms + half_step_ms:
@@ -364,10 +400,10 @@ class LeaderProcess:
         deadline = time.monotonic() + period
         next_heartbeat = time.monotonic()
         decided_at_s = -np.inf
-        while True:
+        while not self.done():
             now = time.monotonic()
             if now >= next_heartbeat:
-                self.link.send(self._heartbeat())
+                self.link.send(self.heartbeat_frame())
                 next_heartbeat += 1.0
             # A fresh round counts only once the leader's own clock moved most of a step:
             # no flood of states, however fresh they look, buys a second decision.

@@ -12,35 +12,72 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from follower_firmware.swarm import NUM_FOLLOWERS
+from leader_brain.runtime.policy_meta import (
+    DEFAULT_COMM_VARIANT,
+    FORMAT_VERSION,
+    PolicyFileError,
+    check_fits,
+    check_format,
+    check_layout,
+    check_limits,
+)
 
-FORMAT_VERSION = 1
+__all__ = ["DEFAULT_COMM_VARIANT", "FORMAT_VERSION", "META_FILE", "NORM_CLIP", "NORM_EPS",
+           "ONNX_SUFFIX", "NumpyPolicy", "Policy", "PolicyFileError", "WEIGHTS_FILE",
+           "check_fits", "check_format", "check_layout", "check_limits", "load_npz_policy",
+           "load_policy", "read_meta", "resolve_policy_dir", "shipped_policy_dir"]
+
 WEIGHTS_FILE = "weights.npz"
 META_FILE = "policy.json"
 SHIPPED_DIR = Path(__file__).resolve().parent / "policies"
 """the shipped policies, one folder per task: ``--policy default`` is the scenario task's"""
-DEFAULT_COMM_VARIANT = "protocol"
-"""the comm variant of policy files that do not record one (written before it was recorded)"""
 NORM_CLIP = 10.0
 """normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
 NORM_EPS = 1e-8
 
 
-class PolicyFileError(ValueError):
-    """A policy folder is missing, incomplete, or was written by an incompatible version."""
+ONNX_SUFFIX = ".onnx"
+"""a policy path ending so is an ONNX file (``leader_brain.runtime.onnx_policy``)"""
 
 
-def _mlp(arrays: dict[str, np.ndarray], head: str, x: np.ndarray) -> np.ndarray:
-    i = 0
-    while f"{head}.{i + 1}.w" in arrays:
-        x = np.tanh(x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"])
-        i += 1
-    y: np.ndarray = x @ arrays[f"{head}.{i}.w"].T + arrays[f"{head}.{i}.b"]
+class Policy(Protocol):
+    """What a pilot needs of a policy, whatever runs it (numpy or onnxruntime)."""
+
+    meta: dict[str, Any]
+
+    def act(self, obs: np.ndarray) -> NDArray[np.float32]:
+        """Normalized actions ``(N, 12)`` in [-1, 1] for observations ``(N, OBS_DIM)``."""
+        ...
+
+    def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
+        """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
+        ...
+
+
+Layers = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
+"""a tanh MLP's (weight transposed to (in, out), bias) per layer"""
+
+
+def _layers(arrays: dict[str, np.ndarray], head: str) -> Layers:
+    out: Layers = []
+    while f"{head}.{len(out)}.w" in arrays:
+        i = len(out)
+        out.append((np.ascontiguousarray(arrays[f"{head}.{i}.w"].T), arrays[f"{head}.{i}.b"]))
+    return out
+
+
+def _mlp(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """Tanh after every layer but the last."""
+    for wt, b in layers[:-1]:
+        x = np.tanh(x @ wt + b)
+    wt, b = layers[-1]
+    y: np.ndarray = x @ wt + b
     return y
 
 
@@ -57,41 +94,63 @@ class NumpyPolicy:
         self.follower_features: int = int(meta["follower_features"])
         self._arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
         self._mean = self._arrays["norm.mean"]
-        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(NORM_EPS))
+        # Files carry their normalizer's constants; older ones used these very defaults.
+        self.norm_clip = float(meta.get("norm_clip", NORM_CLIP))
+        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(meta.get("norm_eps", NORM_EPS)))
+        self._scale = np.tile(self.action_scale, self.act_dim // 2)
+        self._lo, self._hi = np.float32(-self.norm_clip), np.float32(self.norm_clip)
+        self._neg1, self._pos1 = np.float32(-1.0), np.float32(1.0)
+        if self.arch == "mlp":
+            self._body = _layers(self._arrays, "body")
+        else:
+            self._leader = _layers(self._arrays, "leader")
+            follower = _layers(self._arrays, "follower")
+            # The follower head's first layer, split by its inputs: the leader features' term
+            # is computed once and broadcast over the five followers, and the one-hot index's
+            # term (a constant per follower) is folded into the bias.
+            (w0t, b0), self._follower_rest = follower[0], follower[1:]
+            lf, ff = self.leader_features, self.follower_features
+            self._f_lead, self._f_own = w0t[:lf], w0t[lf:lf + ff]
+            self._f_hot = (np.eye(NUM_FOLLOWERS, dtype=np.float32) @ w0t[lf + ff:] + b0)
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
         """Physical bound per UAV component ``(a_v_max_mps2, alpha_phi_max_radps2)``."""
         return np.asarray(self.meta["action_scale"], dtype=np.float64)
 
+    @property
+    def arrays(self) -> dict[str, NDArray[np.float32]]:
+        """The actor's arrays as loaded (float32), e.g. to export them in another format."""
+        return dict(self._arrays)
+
     def act(self, obs: np.ndarray) -> NDArray[np.float32]:
         """Normalized actions ``(N, act_dim)`` in [-1, 1] for observations ``(N, obs_dim)``."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
-        z = np.clip((obs - self._mean) / self._std, -NORM_CLIP, NORM_CLIP)
+        # np.clip's wrapper costs more than the two ufuncs on a single observation
+        z = np.minimum(np.maximum((obs - self._mean) / self._std, self._lo), self._hi)
         if self.arch == "mlp":
-            out = _mlp(self._arrays, "body", z)
+            out = _mlp(self._body, z)
         else:
-            out = np.concatenate([_mlp(self._arrays, "leader", z), self._followers(z)], axis=-1)
+            out = np.concatenate([_mlp(self._leader, z), self._followers(z)], axis=-1)
         if self.output == "tanh":
             out = np.tanh(out)
-        actions: NDArray[np.float32] = np.clip(out, -1.0, 1.0).astype(np.float32)
+        actions: NDArray[np.float32] = np.minimum(np.maximum(out, self._neg1), self._pos1)
         return actions
 
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
-        a = self.act(obs).reshape(obs.shape[0], -1, 2).astype(np.float64)
-        return a * self.action_scale
+        a: NDArray[np.float64] = self.act(obs) * self._scale
+        return a.reshape(a.shape[0], -1, 2)
 
     def _followers(self, z: np.ndarray) -> np.ndarray:
-        n, lf, ff = z.shape[0], self.leader_features, self.follower_features
-        leader = np.broadcast_to(z[:, None, :lf], (n, NUM_FOLLOWERS, lf))
-        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, ff)
-        onehot = np.broadcast_to(np.eye(NUM_FOLLOWERS, dtype=np.float32), (n, NUM_FOLLOWERS,
-                                                                            NUM_FOLLOWERS))
-        x = np.concatenate([leader, own, onehot], axis=-1)
-        return _mlp(self._arrays, "follower", x).reshape(n, 2 * NUM_FOLLOWERS)
+        n, lf = z.shape[0], self.leader_features
+        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, self.follower_features)
+        x = own @ self._f_own + (z[:, :lf] @ self._f_lead)[:, None, :] + self._f_hot
+        if self._follower_rest:
+            x = _mlp(self._follower_rest, np.tanh(x))
+        return x.reshape(n, 2 * NUM_FOLLOWERS)
 
 
 def shipped_policy_dir(task: str) -> Path:
@@ -115,7 +174,11 @@ def resolve_policy_dir(path: str | Path, task: str = "keep") -> Path:
 
 
 def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
-    """The metadata of a policy folder (``policy.json``); ``default`` is ``task``'s."""
+    """The metadata of a policy folder (``policy.json``) or ONNX file; ``default`` is
+    ``task``'s."""
+    if str(path).endswith(ONNX_SUFFIX):
+        from leader_brain.runtime.onnx_policy import read_onnx_meta
+        return read_onnx_meta(Path(path))
     d = resolve_policy_dir(path, task)
     try:
         meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
@@ -123,30 +186,22 @@ def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
         raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
     except json.JSONDecodeError as exc:
         raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise PolicyFileError(
-            f"{d}: policy format {meta.get('format_version')!r}, this build reads "
-            f"{FORMAT_VERSION}; re-export it with this version"
-        )
+    check_format(meta, d)
     return meta
 
 
-def check_fits(meta: dict[str, Any], task: str, comm_variant: str) -> None:
-    """PolicyFileError unless the policy was trained for this task and comm variant.
-
-    A policy sees the world through its task's observation and its variant's deliveries;
-    flown elsewhere it fails silently (a keep policy on the change task: 0 % success).
-    """
-    trained = (meta.get("task"), meta.get("comm_variant", DEFAULT_COMM_VARIANT))
-    if trained != (task, comm_variant):
-        raise PolicyFileError(
-            f"the policy was trained for task {trained[0]!r} with comm variant "
-            f"{trained[1]!r}, but the scenario is task {task!r} with comm variant "
-            f"{comm_variant!r} (--force flies it anyway)")
+def load_policy(path: str | Path, task: str = "keep") -> Policy:
+    """Load a policy folder, a run folder, ``default`` (``task``'s shipped policy), or an
+    ``.onnx`` file (which needs onnxruntime, the ``[deploy]`` extra)."""
+    if str(path).endswith(ONNX_SUFFIX):
+        # onnxruntime is optional: only an ONNX policy needs it, and only when it is loaded
+        from leader_brain.runtime.onnx_policy import load_onnx_policy
+        return load_onnx_policy(Path(path))
+    return load_npz_policy(path, task)
 
 
-def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
-    """Load a policy folder, a run folder, or ``default`` (``task``'s shipped policy)."""
+def load_npz_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
+    """Load a policy folder (``weights.npz`` + ``policy.json``) run in numpy."""
     d = resolve_policy_dir(path, task)
     meta = read_meta(d)
     try:
@@ -161,4 +216,5 @@ def load_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
     missing = {"norm.mean", "norm.var"} - set(arrays)
     if missing:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
+    check_layout(meta, d)
     return NumpyPolicy(arrays, meta)
