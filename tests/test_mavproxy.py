@@ -140,7 +140,8 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     packets, lost, loss_pct = int(link.group(1)), int(link.group(2)), float(link.group(3))
     assert packets > 500 and lost == 0 and loss_pct == 0.0
     assert not [line for line in lines if "FTP" in line and "timed out" in line]
-    reasons = [line for line in lines if "D_COM_M rejected" in line]
+    # MAVProxy may print its mode prompt ("GUIDED> ") in front of a line
+    reasons = [re.sub(r"^\w+> ", "", line) for line in lines if "D_COM_M rejected" in line]
     assert reasons == [f"AP: PARAM_SET D_COM_M rejected: D_COM_M is read-only: "
                        f"{READ_ONLY['D_COM_M']}"]
     assert sum("refused mission upload" in line for line in lines) == 1
