@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from leader_brain.commands.eval import policy_act_fn
+from leader_brain.commands.eval import controller_act_fn, policy_act_fn
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.policy import load_policy, shipped_policy_dir
 from swarm_sitl.config import load_scenario
@@ -20,11 +20,25 @@ def test_default_policy_is_small_and_described() -> None:
 
 def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
     keep = load_scenario("keep")
+    policy = load_policy("default")
+    assert policy.meta["residual"] == "slot"
     act, _ = policy_act_fn("default", keep)
     stats = evaluate(act, keep, 200, seed=31_337).stats
-    # The shipped bar is 99 % on 1000 episodes; 200 episodes leave room for sampling noise.
-    assert stats["success_rate"] >= 0.97
-    assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.03
+    # The shipped bar (issue 10) is 99.5 % success, 0.2 % failures and 2.0 m formation error
+    # on 1000 episodes; 200 episodes leave room for sampling noise.
+    assert stats["success_rate"] >= 0.985
+    assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.015
+    assert stats["formation_error_mean_m"] <= 2.0
+
+
+def test_default_policy_beats_slot_under_radio_loss() -> None:
+    # Where the slot controller fails (a follower that misses its setpoint keeps rolling).
+    lossy = load_scenario("keep", ["comm.loss_prob=0.05"])
+    policy, _ = policy_act_fn("default", lossy)
+    slot, _ = controller_act_fn("slot", lossy)
+    ours = evaluate(policy, lossy, 200, seed=31_337).stats["success_rate"]
+    theirs = evaluate(slot, lossy, 200, seed=31_337).stats["success_rate"]
+    assert ours >= theirs + 0.15, (ours, theirs)
 
 
 def test_shipped_obstacle_policy_is_a_residual_on_the_baseline_and_flies_its_task() -> None:

@@ -84,6 +84,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
         help="override a scenario field, e.g. --set noise.sigma_xy_mps=1.5 (repeatable)")
+    p.add_argument(
+        "--variant", dest="variants", action="append", default=None,
+        metavar="'SECTION.FIELD=VALUE; ...'",
+        help="train an equal share of the envs on the scenario plus these overrides "
+        "(';'-separated; repeatable, one share each; replaces the preset's variants; "
+        "--variant '' alone trains every env on the scenario)")
     _add_config_flags(p.add_argument_group("PPO hyperparameters (ppo-exp, ppo-clip, ppo-kl)"),
                       PPOConfig)
     g = p.add_argument_group("TD3/DDPG options (Stable-Baselines3); prefixed --sb3-")
@@ -109,6 +115,10 @@ def _config_from_args(args: argparse.Namespace, cls: type, prefix: str, base: di
         raise UserError(str(exc)) from exc
 
 
+def _split_variant(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(";") if part.strip())
+
+
 def run(args: argparse.Namespace) -> int:
     """Build the run spec from flags (or the run folder on --resume) and train."""
     from leader_brain.learning.run_folder import TrainSpec, load_spec, prepare_run_folder
@@ -119,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         if args.force:
             raise UserError("--resume and --force contradict each other; pick one")
-        if args.algo or args.task or args.preset or args.overrides:
+        if args.algo or args.task or args.preset or args.overrides or args.variants:
             raise UserError("--resume continues the run as recorded in its config.toml; "
-                            "drop --algo/--task/--preset/--set (only --steps may change)")
+                            "drop --algo/--task/--preset/--set/--variant (only --steps may change)")
         spec = load_spec(args.out, args.steps, progress=not args.no_progress)
         return train(spec, resume=True)
     preset = PRESETS.get(args.preset) if args.preset else None
@@ -143,11 +153,16 @@ def run(args: argparse.Namespace) -> int:
     sb3 = None
     if algo in SB3_ALGOS:
         sb3 = _config_from_args(args, SB3Config, "sb3_", {})
+    variants = (tuple(preset.variants if preset else ()) if args.variants is None
+                else tuple(_split_variant(text) for text in args.variants))
+    if not any(variants):  # only empty variants: every env flies the scenario
+        variants = ()
     spec = TrainSpec(
         algo=algo, task=task, steps=steps, seed=args.seed if args.seed is not None else 0,
         out=args.out, scenario=scenario, ppo=ppo, sb3=sb3,
         checkpoint_every=args.checkpoint_every or 10, val_every=args.val_every,
-        val_episodes=args.val_episodes, overrides=overrides, command=command,
+        val_episodes=args.val_episodes, overrides=overrides, variants=variants,
+        command=command,
         progress=not args.no_progress,
     )
     prepare_run_folder(spec, force=args.force)

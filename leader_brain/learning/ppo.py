@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from leader_brain.learning.config import PPOConfig
-from leader_brain.learning.envs import FormationVectorEnv
+from leader_brain.learning.envs.mixture import TrainEnv
 from leader_brain.learning.networks import ACT_DIM, Critic, GaussianActor
 from leader_brain.runtime.observation import OBS_DIM
 from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
@@ -127,7 +127,7 @@ class Rollout:
 class PPO:
     """A PPO-family learner bound to one vector env; its state is checkpointable."""
 
-    def __init__(self, cfg: PPOConfig, env: FormationVectorEnv, seed: int) -> None:
+    def __init__(self, cfg: PPOConfig, env: TrainEnv, seed: int) -> None:
         self.cfg = cfg
         self.env = env
         # The actor is built first so every variant gets the same actor for a seed.

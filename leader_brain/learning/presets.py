@@ -7,10 +7,23 @@ from typing import Any
 
 TRAIN_RANDOMIZATION = (
     "randomization.sigma_xy_min_mps=0.5",
-    "randomization.sigma_xy_max_mps=1.6",
-    "randomization.wind_max_mps=2.5",
+    "randomization.sigma_xy_max_mps=2.0",
+    "randomization.wind_max_mps=4.0",
+    "randomization.start_heading_deg=45.0",
 )
-"""noise level and wind drawn per episode, so the policy holds up off the nominal level"""
+"""the keep envelope's noise level, wind (any direction) and start heading, drawn per
+episode (``configs/robustness/keep.toml``)"""
+
+COMM_VARIANTS = (
+    ("comm.d_com_m=30.0",),
+    ("comm.d_com_m=26.0", "comm.loss_prob=0.05"),
+    ("comm.d_com_m=34.0", "comm.loss_prob=0.05"),
+    ("comm.d_com_m=28.0", "comm.loss_prob=0.1"),
+    ("comm.d_com_m=32.0", "comm.loss_prob=0.1"),
+    ("comm.d_com_m=30.0", "comm.loss_prob=0.2"),
+)
+"""the envelope's radio range and loss, which the env fixes per scenario: one share of the
+training envs each (``TrainSpec.variants``)"""
 
 
 @dataclass(frozen=True)
@@ -23,15 +36,19 @@ class Preset:
     overrides: tuple[str, ...]
     ppo: tuple[tuple[str, Any], ...]
     """PPOConfig fields as (name, value) pairs"""
+    variants: tuple[tuple[str, ...], ...] = ()
+    """scenario overrides per equal share of the training envs (``TrainSpec.variants``)"""
 
 
 PRESETS = {
+    # The keep task: PPO-Exp learns corrections on top of the slot controller over the whole
+    # robustness envelope; alone it lost to slot in wind, noise and short range (README,
+    # "Results").
     "default-policy": Preset(
-        algo="ppo-exp", task="keep", steps=3_000_000, overrides=TRAIN_RANDOMIZATION,
-        # Larger rollouts and a slower actor learn later than PPOConfig's defaults but settle
-        # higher and hold up better off-distribution (README, "Results").
+        algo="ppo-exp", task="keep", steps=2_000_000, overrides=TRAIN_RANDOMIZATION,
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
-             ("lr_actor", 3e-4)),
+             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.6)),
+        variants=COMM_VARIANTS,
     ),
     # The change and obstacle tasks: PPO-Exp learns corrections on top of the task's classical
     # baseline (--controller slot), which flies the task; alone it did not learn either task

@@ -31,6 +31,7 @@ from torch.utils.tensorboard import SummaryWriter
 from leader_brain.errors import UserError
 from leader_brain.learning.config import ALGOS, PPO_ALGOS, SB3_ALGOS, PPOConfig, SB3Config
 from leader_brain.learning.envs import FormationVectorEnv
+from leader_brain.learning.envs.mixture import MixtureVectorEnv, TrainEnv, variant_scenario
 from leader_brain.learning.policy_file import config_hash
 from swarm_sitl.config import (
     ConfigError,
@@ -69,6 +70,9 @@ class TrainSpec:
     """updates between validations of the deterministic policy (0: keep the last policy)"""
     val_episodes: int = 200
     overrides: tuple[str, ...] = ()
+    variants: tuple[tuple[str, ...], ...] = ()
+    """scenario overrides per equal share of the training envs (``envs.mixture``), on top of
+    ``scenario``; empty: every env flies ``scenario``"""
     command: str = ""
     progress: bool = True
 
@@ -81,6 +85,7 @@ class TrainSpec:
             raise UserError(f"--checkpoint-every must be >= 1, got {self.checkpoint_every}")
         if self.val_every < 0 or self.val_episodes < 1:
             raise UserError("--val-every must be >= 0 and --val-episodes >= 1")
+        variant_scenarios(self)
 
 
 def config_from_table(cls: type[ConfigT], table: dict[str, Any], section: str) -> ConfigT:
@@ -101,7 +106,7 @@ def spec_to_toml(spec: TrainSpec) -> str:
     train = {"algo": spec.algo, "task": spec.task, "steps": spec.steps, "seed": spec.seed,
              "checkpoint_every": spec.checkpoint_every, "val_every": spec.val_every,
              "val_episodes": spec.val_episodes, "overrides": list(spec.overrides),
-             "command": spec.command}
+             "variants": [list(v) for v in spec.variants], "command": spec.command}
     parts = [scenario_to_toml(spec.scenario), "[train]"]
     parts += [f"{k} = {toml_value(v)}" for k, v in train.items()]
     algo_cfg: PPOConfig | SB3Config = spec.ppo
@@ -140,6 +145,7 @@ def load_spec(out: Path, steps: int | None, progress: bool) -> TrainSpec:
         seed=train["seed"], out=out, scenario=scenario, ppo=ppo_cfg, sb3=sb3_cfg,
         checkpoint_every=train["checkpoint_every"], val_every=train.get("val_every", 0),
         val_episodes=train.get("val_episodes", 200), overrides=tuple(train["overrides"]),
+        variants=tuple(tuple(v) for v in train.get("variants", ())),
         command=train["command"], progress=progress,
     )
 
@@ -215,8 +221,22 @@ def policy_info(spec: TrainSpec) -> dict[str, Any]:
             "config_hash": config_hash(spec_to_toml(spec)), "command": spec.command}
 
 
-def make_vector_env(spec: TrainSpec, num_envs: int) -> FormationVectorEnv:
-    """The native vector env for this run's scenario."""
+def make_vector_env(spec: TrainSpec, num_envs: int) -> TrainEnv:
+    """The native vector env for this run's scenario (a mixture with ``spec.variants``)."""
     residual = spec.ppo.residual if spec.algo in PPO_ALGOS else ""
+    if spec.variants:
+        return MixtureVectorEnv(num_envs, spec.scenario, spec.variants, residual=residual,
+                                residual_scale=spec.ppo.residual_scale)
     return FormationVectorEnv(num_envs=num_envs, task=spec.task, scenario=spec.scenario,
                               residual=residual, residual_scale=spec.ppo.residual_scale)
+
+
+def variant_scenarios(spec: TrainSpec) -> list[Scenario]:
+    """The scenarios the run trains on: one per variant, or the run's own (UserError for a
+    bad variant)."""
+    if spec.variants and spec.algo not in PPO_ALGOS:
+        raise UserError(f"variants train the PPO family only, not {spec.algo}")
+    try:
+        return [variant_scenario(spec.scenario, v) for v in spec.variants] or [spec.scenario]
+    except ConfigError as exc:
+        raise UserError(f"variant: {exc}") from exc

@@ -32,6 +32,7 @@ from leader_brain.learning.run_folder import (
     make_vector_env,
     policy_info,
     stop_on_signals,
+    variant_scenarios,
 )
 from leader_brain.learning.sb3_adapter import train_sb3
 from leader_brain.runtime.controllers import make_controller
@@ -89,8 +90,12 @@ def validate(actor: GaussianActor, spec: TrainSpec) -> tuple[float, float]:
         return combine_residual(baseline(view), action, cfg.residual_scale,
                                 core.params.action_max)
 
-    stats = evaluate(act, spec.scenario, spec.val_episodes, VAL_SEED).stats
-    return stats["success_rate"], stats["return_mean"]
+    # With variants, the score is the mean over them, each on its share of the episodes.
+    scenarios = variant_scenarios(spec)
+    per = max(spec.val_episodes // len(scenarios), 1)
+    scores = [evaluate(act, sc, per, VAL_SEED).stats for sc in scenarios]
+    return (float(np.mean([s["success_rate"] for s in scores])),
+            float(np.mean([s["return_mean"] for s in scores])))
 
 
 def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int:
