@@ -43,6 +43,8 @@ def test_grid_points_nominal_axes_corners_and_combinations(tmp_path) -> None:
     assert labels[0] == "nominal" and len(labels) == 1 + 4 + 4 + 1
     assert "corner wind_x_mps=-2.0 d_com_m=32.0" in labels
     assert grid.points[-1].overrides == ("noise.wind_x_mps=1.0", "comm.loss_prob=0.05")
+    path.write_text(GOOD.replace('fields = ["noise.wind_x_mps", "comm.d_com_m"]', "fields = []"))
+    assert [p.label for p in load_grid(path).points] == [labels[0], *labels[1:5], labels[-1]]
 
 
 @pytest.mark.parametrize(("change", "named"), [

@@ -96,3 +96,16 @@ def test_a_zero_residual_flies_exactly_the_baseline_and_autoreset_restarts_its_p
     env.baseline.reset(np.arange(8) == 3)
     env.step(np.zeros((8, 12), np.float32))
     assert env.baseline._steps[3] == 1 and env.baseline._steps[0] == 31
+
+
+def test_a_followers_only_residual_leaves_the_leader_to_its_controller() -> None:
+    from leader_brain.runtime.pilot import combine_residual, residual_scales
+
+    base = np.zeros((2, 6, 2))
+    residual = np.ones((2, 6, 2))
+    limits = np.array([1.5, 0.5])
+    both = combine_residual(base, residual, residual_scales(0.6, leader=True), limits)
+    followers = combine_residual(base, residual, residual_scales(0.6, leader=False), limits)
+    np.testing.assert_array_equal(both[:, 0], 0.6)
+    np.testing.assert_array_equal(followers[:, 0], 0.0)
+    np.testing.assert_array_equal(followers[:, 1:], both[:, 1:])

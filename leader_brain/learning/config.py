@@ -87,6 +87,8 @@ class PPOConfig:
     controller's, scaled by residual_scale (leader_brain.runtime.pilot)"""
     residual_scale: float = 0.3
     """with residual: the policy's share of the action limits"""
+    residual_leader: bool = True
+    """with residual: the policy corrects the leader too (false: the followers only)"""
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:

@@ -106,6 +106,8 @@ def _corner_points(path: Path, corners: Any, values: dict[str, list[float]]) -> 
     unknown = [f for f in fields if f not in values]
     if unknown:
         raise _fail(path, f"corners.fields: {unknown} are not axes")
+    if not fields:  # the product of no axes is one empty combination: the nominal again
+        return []
     extremes = [(f, (min(values[f]), max(values[f]))) for f in fields]
     out = []
     for combo in itertools.product(*(ends for _, ends in extremes)):

@@ -214,7 +214,8 @@ class MetricsLog:
 
 def policy_info(spec: TrainSpec) -> dict[str, Any]:
     """Metadata recorded in the policy file."""
-    residual = {"residual": spec.ppo.residual, "residual_scale": spec.ppo.residual_scale} if (
+    residual = {"residual": spec.ppo.residual, "residual_scale": spec.ppo.residual_scale,
+                "residual_leader": spec.ppo.residual_leader} if (
         spec.algo in PPO_ALGOS and spec.ppo.residual) else {}
     return {"algo": spec.algo, "task": spec.task, "comm_variant": spec.scenario.comm.variant,
             **residual, "seed": spec.seed,
@@ -226,9 +227,11 @@ def make_vector_env(spec: TrainSpec, num_envs: int) -> TrainEnv:
     residual = spec.ppo.residual if spec.algo in PPO_ALGOS else ""
     if spec.variants:
         return MixtureVectorEnv(num_envs, spec.scenario, spec.variants, residual=residual,
-                                residual_scale=spec.ppo.residual_scale)
+                                residual_scale=spec.ppo.residual_scale,
+                                residual_leader=spec.ppo.residual_leader)
     return FormationVectorEnv(num_envs=num_envs, task=spec.task, scenario=spec.scenario,
-                              residual=residual, residual_scale=spec.ppo.residual_scale)
+                              residual=residual, residual_scale=spec.ppo.residual_scale,
+                              residual_leader=spec.ppo.residual_leader)
 
 
 def variant_scenarios(spec: TrainSpec) -> list[Scenario]:

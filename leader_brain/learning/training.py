@@ -37,7 +37,7 @@ from leader_brain.learning.run_folder import (
 from leader_brain.learning.sb3_adapter import train_sb3
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
-from leader_brain.runtime.pilot import combine_residual
+from leader_brain.runtime.pilot import combine_residual, residual_scales
 from leader_brain.runtime.view import LeaderView
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
@@ -87,7 +87,8 @@ def validate(actor: GaussianActor, spec: TrainSpec) -> tuple[float, float]:
         action = scale_actions(actor.act_deterministic(obs).numpy(), core)
         if baseline is None:
             return action
-        return combine_residual(baseline(view), action, cfg.residual_scale,
+        return combine_residual(baseline(view), action,
+                                residual_scales(cfg.residual_scale, cfg.residual_leader),
                                 core.params.action_max)
 
     # With variants, the score is the mean over them, each on its share of the episodes.

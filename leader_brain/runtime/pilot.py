@@ -3,9 +3,11 @@
 A residual policy's physical action is ``clip(base + residual_scale * policy, +-max)``, where
 ``base`` is the controller's action and ``policy`` the policy's own physical action: the
 controller flies the task and the policy learns corrections within ``residual_scale`` of
-the limits. ``policy.json`` records ``residual`` (the controller's name, or none) and
-``residual_scale``; training (``leader_brain.learning``), evaluation and the leader process all
-build the same pilot from it here.
+the limits. With ``residual_leader`` false the leader flies the controller's action
+unchanged and the policy corrects the followers only. ``policy.json`` records ``residual``
+(the controller's name, or none), ``residual_scale`` and ``residual_leader`` (default true);
+training (``leader_brain.learning``), evaluation and the leader process all build the same
+pilot from it here.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.controllers import CONTROLLERS, Controller, make_controller
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import build_observation
@@ -21,9 +24,18 @@ from leader_brain.runtime.policy import NumpyPolicy, PolicyFileError
 from leader_brain.runtime.view import LeaderView
 
 
-def combine_residual(base: np.ndarray, residual: np.ndarray, scale: float,
+def residual_scales(scale: float, leader: bool) -> np.ndarray:
+    """Per-UAV residual scales ``(6, 1)``: ``scale`` each, 0 for the leader unless ``leader``."""
+    out = np.full((NUM_UAVS, 1), scale)
+    if not leader:
+        out[0] = 0.0
+    return out
+
+
+def combine_residual(base: np.ndarray, residual: np.ndarray, scale: float | np.ndarray,
                      action_max: np.ndarray) -> np.ndarray:
-    """``clip(base + scale * residual, +-action_max)`` over ``(N, 6, 2)`` physical actions."""
+    """``clip(base + scale * residual, +-action_max)`` over ``(N, 6, 2)`` physical actions
+    (``scale`` a number or per-UAV, :func:`residual_scales`)."""
     out: np.ndarray = np.clip(base + scale * residual, -action_max, action_max)
     return out
 
@@ -36,6 +48,7 @@ class PolicyPilot:
     mission: Mission
     baseline: Controller | None = None
     residual_scale: float = 1.0
+    residual_leader: bool = True
 
     def __call__(self, view: LeaderView) -> np.ndarray:
         """Physical actions ``(N, 6, 2)``."""
@@ -43,7 +56,9 @@ class PolicyPilot:
         if self.baseline is None:
             return action
         limits = np.array([self.mission.a_v_max_mps2, self.mission.alpha_phi_max_radps2])
-        return combine_residual(self.baseline(view), action, self.residual_scale, limits)
+        return combine_residual(self.baseline(view), action,
+                                residual_scales(self.residual_scale, self.residual_leader),
+                                limits)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start the baseline's plan afresh for the selected episodes."""
@@ -59,4 +74,5 @@ def make_policy_pilot(policy: NumpyPolicy, mission: Mission) -> PolicyPilot:
     if residual not in CONTROLLERS:
         raise PolicyFileError(f"policy.json: residual {residual!r} is not one of {CONTROLLERS}")
     return PolicyPilot(policy, mission, make_controller(residual, mission),
-                       float(policy.meta.get("residual_scale", 1.0)))
+                       float(policy.meta.get("residual_scale", 1.0)),
+                       bool(policy.meta.get("residual_leader", True)))

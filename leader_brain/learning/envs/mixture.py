@@ -42,11 +42,13 @@ class MixtureVectorEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, scenario: Scenario, variants: Sequence[Sequence[str]],
-                 residual: str = "", residual_scale: float = 0.3) -> None:
+                 residual: str = "", residual_scale: float = 0.3,
+                 residual_leader: bool = True) -> None:
         sizes = split_sizes(num_envs, len(variants))
         self.parts = [FormationVectorEnv(num_envs=size,
                                          scenario=variant_scenario(scenario, variant),
-                                         residual=residual, residual_scale=residual_scale)
+                                         residual=residual, residual_scale=residual_scale,
+                                         residual_leader=residual_leader)
                       for size, variant in zip(sizes, variants, strict=True)]
         self._edges = np.cumsum([0, *sizes])
         self.num_envs = num_envs

@@ -10,7 +10,8 @@ and ``transmissions``; at episode ends also ``episode_return``, ``episode_length
 ``episode_formation_error_m`` (mean over the episode) and ``episode_transmissions``.
 
 With ``residual`` (a controller name) the actions are corrections on top of that controller,
-within ``residual_scale`` of the limits (``leader_brain.runtime.pilot``).
+within ``residual_scale`` of the limits, on the followers only unless ``residual_leader``
+(``leader_brain.runtime.pilot``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from gymnasium.vector import AutoresetMode
 from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
-from leader_brain.runtime.pilot import combine_residual
+from leader_brain.runtime.pilot import combine_residual, residual_scales
 from swarm_sitl.config import Scenario, load_scenario
 
 
@@ -46,12 +47,13 @@ class FormationVectorEnv(gym.vector.VectorEnv):
 
     def __init__(self, num_envs: int = 1, task: str = "keep", overrides: Sequence[str] = (),
                  scenario: Scenario | None = None, residual: str = "",
-                 residual_scale: float = 0.3, **_ignored: Any) -> None:
+                 residual_scale: float = 0.3, residual_leader: bool = True,
+                 **_ignored: Any) -> None:
         self.scenario = scenario if scenario is not None else load_scenario(task, overrides)
         self.core = FormationCore(self.scenario, num_envs)
         self.baseline = make_controller(residual, self.core.mission) if residual else None
         """with ``residual``: the controller the actions are added to (runtime.pilot)"""
-        self.residual_scale = residual_scale
+        self.residual_scale = residual_scales(residual_scale, residual_leader)
         self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()
