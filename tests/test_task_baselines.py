@@ -102,10 +102,10 @@ def test_a_followers_only_residual_leaves_the_leader_to_its_controller() -> None
     from leader_brain.runtime.pilot import combine_residual, residual_scales
 
     base = np.zeros((2, 6, 2))
-    residual = np.ones((2, 6, 2))
+    residual = np.full((2, 6, 2), 0.5)
     limits = np.array([1.5, 0.5])
     both = combine_residual(base, residual, residual_scales(0.6, leader=True), limits)
     followers = combine_residual(base, residual, residual_scales(0.6, leader=False), limits)
-    np.testing.assert_array_equal(both[:, 0], 0.6)
+    np.testing.assert_allclose(both[:, 0], 0.3)
     np.testing.assert_array_equal(followers[:, 0], 0.0)
     np.testing.assert_array_equal(followers[:, 1:], both[:, 1:])
