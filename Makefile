@@ -24,7 +24,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 policy: $(STAMP)
-	$(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force
+	$(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force --val-every 10
 	$(BIN)/swarm export runs/default-policy --to leader_brain/runtime/policies/keep
 
 policy-obstacle: $(STAMP)

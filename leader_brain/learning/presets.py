@@ -41,13 +41,14 @@ class Preset:
 
 
 PRESETS = {
-    # The keep task: PPO-Exp learns corrections on top of the slot controller over the whole
-    # robustness envelope; alone it lost to slot in wind, noise and short range (README,
-    # "Results").
+    # The keep task: PPO-Exp learns corrections to the followers' slot-controller commands
+    # over the whole robustness envelope; alone it lost to slot in wind, noise and short
+    # range, and correcting the leader too cost timeouts in crosswind (README, "Results").
     "default-policy": Preset(
-        algo="ppo-exp", task="keep", steps=2_000_000, overrides=TRAIN_RANDOMIZATION,
+        algo="ppo-exp", task="keep", steps=1_000_000, overrides=TRAIN_RANDOMIZATION,
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
-             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.6)),
+             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.6),
+             ("residual_leader", False)),
         variants=COMM_VARIANTS,
     ),
     # The change and obstacle tasks: PPO-Exp learns corrections on top of the task's classical
