@@ -53,7 +53,6 @@ def test_grid_points_nominal_axes_corners_and_combinations(tmp_path) -> None:
     (("\"comm.d_com_m\" = [28.0, 32.0]", "\"comm.d_com_m\" = [2.0]"), "comm.d_com_m"),
     (("episodes = 20", "episodes = 0"), "episodes"),
     (("seed = 777001", "seed = 777001\nmystery = 1"), "mystery"),
-    (("[axes]", "[axes]\n\"comm.latency_s\" = [0.1]"), "latency"),
     (("fields = [\"noise.wind_x_mps\", \"comm.d_com_m\"]", "fields = [\"noise.sigma_xy_mps\"]"),
      "corners.fields"),
 ])

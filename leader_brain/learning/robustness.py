@@ -32,8 +32,6 @@ from swarm_sitl.config import (
     toml_value,
 )
 
-NOT_MODELED = {"comm.latency_s": "the env does not model radio latency yet (SITL realtime only)"}
-"""scenario fields the env ignores: a grid over them would measure nothing"""
 Z_95 = 1.959964
 RATES = ("success_rate", "collision_rate", "comm_failure_rate", "obstacle_hit_rate",
          "timeout_rate")
@@ -89,8 +87,6 @@ def _axis_points(path: Path, axes: Any) -> tuple[list[GridPoint], dict[str, list
         raise _fail(path, "[axes] must be a table of \"section.field\" = [values]")
     points, values = [], {}
     for name, vals in axes.items():
-        if name in NOT_MODELED:
-            raise _fail(path, f"axes.{name}: {NOT_MODELED[name]}")
         if not isinstance(vals, list) or not vals:
             raise _fail(path, f"axes.{name}: needs a non-empty list of values")
         values[name] = vals
@@ -126,10 +122,6 @@ def _combination_points(path: Path, combos: Any) -> list[GridPoint]:
                 and c["set"] and all(isinstance(x, str) for x in c["set"])):
             raise _fail(path, f"combination {k + 1}: needs name = \"...\" and a non-empty "
                         "set = [\"section.field=value\", ...]")
-        for text in c["set"]:
-            field = text.split("=", 1)[0].strip()
-            if field in NOT_MODELED:
-                raise _fail(path, f"combination {c['name']!r}: {field}: {NOT_MODELED[field]}")
         out.append(GridPoint(str(c["name"]), tuple(c["set"])))
     return out
 
