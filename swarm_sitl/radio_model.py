@@ -43,8 +43,8 @@ its age (``leader_brain.runtime.view.predict``: the state flown forward under th
 it sent, each assumed to arrive :func:`expected_command_delay_s` after its decision, to that
 far past ``t_k``, when the new setpoint takes effect); a setpoint takes effect from the first
 physics substep boundary at or after its arrival and is flown exactly for one decision
-period after its arrival, then the follower holds its bank and speed (``follower_firmware.setpoint.hold_command``) until a newer one
-comes.
+period after its arrival, then the follower holds its bank and speed
+(``follower_firmware.setpoint.hold_command``) until a newer one comes.
 """
 
 from __future__ import annotations
