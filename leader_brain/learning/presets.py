@@ -16,14 +16,16 @@ episode (``configs/robustness/keep.toml``)"""
 
 COMM_VARIANTS = (
     ("comm.d_com_m=30.0",),
-    ("comm.d_com_m=26.0", "comm.loss_prob=0.05", "comm.latency_s=0.05"),
-    ("comm.d_com_m=34.0", "comm.loss_prob=0.05", "comm.latency_s=0.15"),
-    ("comm.d_com_m=28.0", "comm.loss_prob=0.1", "comm.latency_s=0.1"),
+    ("comm.d_com_m=26.0", "comm.loss_prob=0.05"),
+    ("comm.d_com_m=34.0", "comm.loss_prob=0.05"),
+    ("comm.d_com_m=28.0", "comm.loss_prob=0.1"),
     ("comm.d_com_m=32.0", "comm.loss_prob=0.1"),
-    ("comm.d_com_m=30.0", "comm.loss_prob=0.2", "comm.latency_s=0.15"),
+    ("comm.d_com_m=30.0", "comm.loss_prob=0.2"),
 )
-"""the envelope's radio range, loss and latency, which the env fixes per scenario: one share
-of the training envs each (``TrainSpec.variants``)"""
+"""the envelope's radio range and loss, which the env fixes per scenario: one share of the
+training envs each (``TrainSpec.variants``). Latency is not among them: the shipped weights
+were trained before the env modelled it, and the env with the radio model trains about ten
+times slower (README, "Results")"""
 
 
 @dataclass(frozen=True)
