@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from leader_brain.learning.envs.vector import FormationVectorEnv, action_space, observation_space
+from leader_brain.learning.envs.vector import FormationVectorEnv, set_spaces
 from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
 from swarm_sitl.config import apply_overrides as apply_to_dict
 
@@ -51,13 +51,8 @@ class MixtureVectorEnv(gym.vector.VectorEnv):
                                          residual_leader=residual_leader)
                       for size, variant in zip(sizes, variants, strict=True)]
         self._edges = np.cumsum([0, *sizes])
-        self.num_envs = num_envs
         self.scenario = scenario
-        self.single_observation_space = observation_space()
-        self.single_action_space = action_space()
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
-                                                              num_envs)
-        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        set_spaces(self, num_envs)
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

@@ -40,6 +40,15 @@ def action_space() -> gym.spaces.Box:
     return gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
 
 
+def set_spaces(env: gym.vector.VectorEnv, num_envs: int) -> None:
+    """Give a formation vector env of ``num_envs`` its single and batched spaces."""
+    env.num_envs = num_envs
+    env.single_observation_space = observation_space()
+    env.single_action_space = action_space()
+    env.observation_space = gym.vector.utils.batch_space(env.single_observation_space, num_envs)
+    env.action_space = gym.vector.utils.batch_space(env.single_action_space, num_envs)
+
+
 class FormationVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` formation episodes stepped as one batch."""
 
@@ -54,12 +63,7 @@ class FormationVectorEnv(gym.vector.VectorEnv):
         self.baseline = make_controller(residual, self.core.mission) if residual else None
         """with ``residual``: the controller the actions are added to (runtime.pilot)"""
         self.residual_scale = residual_scales(residual_scale, residual_leader)
-        self.num_envs = num_envs
-        self.single_observation_space = observation_space()
-        self.single_action_space = action_space()
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
-                                                              num_envs)
-        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        set_spaces(self, num_envs)
         self._ep_return = np.zeros(num_envs)
         self._ep_form = np.zeros(num_envs)
         self._ep_tx = np.zeros(num_envs)
