@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from follower_firmware import telemetry
 from follower_firmware.failsafe import Mode
 from follower_firmware.link import LinkTimeout, MavCodec, mavlink, open_link
 from follower_firmware.messages import (
@@ -21,7 +22,7 @@ from follower_firmware.messages import (
     unpack_air,
 )
 from follower_firmware.node import FirmwareNode
-from follower_firmware.params import PARAM_IDS, PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.params import PARAM_IDS, PARAM_ORDER, READ_ONLY, FirmwareParams, Home
 
 STATE = np.array([200.0, -380.0, math.pi / 2, 0.1, 15.0, 0.02])
 
@@ -39,6 +40,24 @@ def _ask(node: FirmwareNode, gcs: MavCodec, msg: mavlink.MAVLink_message,
 
 def _types(msgs: list[mavlink.MAVLink_message]) -> list[str]:
     return [m.get_type() for m in msgs]
+
+
+def _texts(msgs: list[mavlink.MAVLink_message]) -> list[str]:
+    """The STATUSTEXTs among ``msgs``, chunks joined as a ground station joins them."""
+    whole: list[str] = []
+    chunks: dict[int, list[str]] = {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            whole.append(m.text)
+            continue
+        assert m.chunk_seq == len(chunks.setdefault(m.id, []))  # in order, none missing
+        chunks[m.id].append(m.text)
+        if len(m.text) < 50:
+            whole.append("".join(chunks.pop(m.id)))
+    assert not chunks, f"unfinished chunked STATUSTEXT {chunks}"
+    return whole
 
 
 def test_param_ids_are_unique_mavlink_names() -> None:
@@ -64,12 +83,18 @@ def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
     # An invalid value is refused, and the answer carries the value still in force.
     refused = _ask(node, gcs, mavlink.MAVLink_param_set_message(
         3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32))
-    assert _types(refused) == ["STATUSTEXT", "PARAM_VALUE"]
+    assert _types(refused)[-1] == "PARAM_VALUE" and set(_types(refused)[:-1]) == {"STATUSTEXT"}
+    assert _texts(refused) == ["PARAM_SET FS_LONG_S rejected: param fs_long_s (0.1) must "
+                               "exceed fs_short_s (0.75): loiter follows wings-level"]
     assert refused[-1].param_value == pytest.approx(5.0) and node.params.fs_long_s == 5.0
+    # A ground station's retries (MAVProxy sends a set three times) hear the reason once.
+    again = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32), now_s=1.0)
+    assert _types(again) == ["PARAM_VALUE"]
     # The new short timeout governs the failsafe.
     node.update(0.0, STATE)
     node.update(0.8, STATE)
-    assert node.mode == Mode.FAILSAFE_LEVEL
+    assert node.mode == Mode.FBWB
 
 
 def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
@@ -97,11 +122,11 @@ def test_heartbeat_and_telemetry_rates_on_simulation_time(gcs: MavCodec) -> None
     node = FirmwareNode(4, FirmwareParams(), Home())
     counts: dict[str, int] = {}
     heartbeats = []
-    setpoint = encode_setpoint(4, 0.0, 0.0, 0.0, node.params)
     for k in range(101):  # 10 s at 10 Hz, with setpoints every 0.5 s
         now_s = k * 0.1
-        if k % 5 == 0:
-            node.receive_companion(setpoint, now_s)
+        if k % 5 == 0:  # each a new decision (the same one again would be a duplicate)
+            node.receive_companion(encode_setpoint(4, 0.0, 0.0, 0.0, node.params,
+                                                   time_boot_ms=k * 100), now_s)
         if k % 10 == 0:  # a ground station's own heartbeat is normal traffic, not an error
             node.receive_gcs(gcs.encode(mavlink.MAVLink_heartbeat_message(
                 mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)), now_s)
@@ -111,15 +136,16 @@ def test_heartbeat_and_telemetry_rates_on_simulation_time(gcs: MavCodec) -> None
                 heartbeats.append(msg)
     assert counts["HEARTBEAT"] == 11  # t = 0, 1, ..., 10
     assert counts["GLOBAL_POSITION_INT"] == counts["ATTITUDE"] == counts["VFR_HUD"] == 41
-    assert counts["SYS_STATUS"] == counts["GPS_RAW_INT"] == 11
+    assert counts["SYS_STATUS"] == counts["GPS_RAW_INT"] == counts["HOME_POSITION"] == 11
+    assert counts["EXTENDED_SYS_STATE"] == 11
     assert "STATUSTEXT" not in counts
     assert node.counters.bad_packets == node.counters.packets_dropped == 0
     hb = heartbeats[0]
     assert hb.type == mavlink.MAV_TYPE_FIXED_WING
-    assert hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    assert hb.custom_mode == Mode.OFFBOARD and hb.get_srcSystem() == 4
+    assert hb.custom_mode == Mode.GUIDED and hb.get_srcSystem() == 4
 
 
 def test_global_position_uses_documented_home() -> None:
@@ -147,19 +173,19 @@ def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
         modes[round(now_s, 3)] = (node.mode, out.command)
         log += [(round(now_s, 3), m.text) for m in gcs.parse(b"".join(out.gcs))
                 if m.get_type() == "STATUSTEXT"]
-    assert modes[1.4][0] == Mode.OFFBOARD and modes[1.5][0] == Mode.FAILSAFE_LEVEL
-    assert modes[4.9][0] == Mode.FAILSAFE_LEVEL and modes[5.0][0] == Mode.FAILSAFE_LOITER
+    assert modes[1.4][0] == Mode.GUIDED and modes[1.5][0] == Mode.FBWB
+    assert modes[4.9][0] == Mode.FBWB and modes[5.0][0] == Mode.CIRCLE
     assert [t for t, _ in log] == [1.5, 5.0]
-    assert "FAILSAFE_LEVEL" in log[0][1] and "FAILSAFE_LOITER" in log[1][1]
+    assert "FBWB" in log[0][1] and "CIRCLE" in log[1][1]
     # Wings level: roll back toward 0 (STATE has phi = +0.1); loiter: bank toward +20 deg.
     assert modes[1.5][1][1] < 0
     assert modes[5.0][1][1] > 0
     node.receive_companion(encode_setpoint(2, -0.5, 0.1, 0.0, p), 6.05)
     out = node.update(6.1, STATE)
-    assert node.mode == Mode.OFFBOARD and out.command == pytest.approx((-0.5, 0.1))
+    assert node.mode == Mode.GUIDED and out.command == pytest.approx((-0.5, 0.1))
     texts = [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
-    assert texts and "OFFBOARD" in texts[0]
-    assert node.counters.failsafe_events == 1  # one excursion out of OFFBOARD
+    assert texts and "GUIDED" in texts[0]
+    assert node.counters.failsafe_events == 1  # one excursion out of GUIDED
 
 
 def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
@@ -174,11 +200,10 @@ def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
     node.receive_companion(frame, 0.0)
     cmd = node.update(0.0, STATE).command
     assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
-    # After one decision step without a new setpoint the inner loop tracks the roll rate.
+    # After one decision step without a new setpoint it holds speed and bank: a_v 0, the
+    # roll rate (0.02 rad/s in STATE) brought to zero over one period.
     cmd_late = node.update(0.6, STATE).command
-    assert cmd_late[0] == pytest.approx(a_v, rel=1e-6)
-    # k_rate 4/s * (roll rate 0.1 - 0.3218 * 0.5 = -0.06088, minus the 0.02 flown now)
-    assert cmd_late[1] == pytest.approx(-0.32353, abs=1e-4)
+    assert cmd_late == pytest.approx((0.0, -0.02 / p.uplink_period_s))
 
 
 def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:
@@ -248,3 +273,131 @@ def test_pymavlink_ground_station_over_udp_gets_params() -> None:
                 link.recv(0.01)
         finally:
             gcs.close()
+
+
+def test_modes_are_named_by_pymavlink_as_arduplane_names_them() -> None:
+    """What MAVProxy shows (pymavlink's table for an ArduPilot fixed wing) is the mode's name,
+    and the number is ArduPlane's mode of the same behaviour."""
+    for mode in Mode:
+        hb = telemetry.heartbeat(mode)
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert mavutil.mode_string_v10(hb) == mode.name
+        assert mavutil.mode_mapping_apm[int(mode)] == mode.name
+    assert (Mode.GUIDED, Mode.FBWB, Mode.CIRCLE) == (15, 6, 1)
+
+
+@pytest.mark.parametrize("length", [12, 50, 51, 100, 137])
+def test_statustext_carries_any_length_whole(length: int) -> None:
+    text = "".join(chr(ord("a") + k % 26) for k in range(length))
+    msgs = telemetry.statustexts(text, mavlink.MAV_SEVERITY_WARNING, 7)
+    frames = MavCodec(1, 1).parse(b"".join(MavCodec(2, 1).encode(m) for m in msgs))
+    assert _texts(frames) == [text]
+    assert all(len(m.text) <= 50 for m in frames)
+    assert {m.id for m in frames} == ({0} if length <= 50 else {7})
+
+
+def test_common_requests_are_answered(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home(lat_deg=47.0, lon_deg=8.0, alt_m=400.0))
+    node.update(0.0, STATE)
+    node.flush(0.0)
+
+    def command(cmd: int, *params: float) -> list[mavlink.MAVLink_message]:
+        args = (list(params) + [0.0] * 7)[:7]
+        return _ask(node, gcs, mavlink.MAVLink_command_long_message(2, 1, cmd, 0, *args), 0.1)
+
+    home = command(mavlink.MAV_CMD_GET_HOME_POSITION)
+    assert _types(home) == ["COMMAND_ACK", "HOME_POSITION"]
+    assert home[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert (home[1].latitude, home[1].longitude, home[1].altitude) == (470000000, 80000000,
+                                                                       400000)
+    for name in ("HEARTBEAT", "SYS_STATUS", "GPS_RAW_INT", "ATTITUDE", "GLOBAL_POSITION_INT",
+                 "VFR_HUD", "HOME_POSITION", "EXTENDED_SYS_STATE", "AUTOPILOT_VERSION"):
+        got = command(mavlink.MAV_CMD_REQUEST_MESSAGE, getattr(mavlink, f"MAVLINK_MSG_ID_{name}"))
+        assert _types(got) == ["COMMAND_ACK", name]
+        assert got[0].result == mavlink.MAV_RESULT_ACCEPTED
+    state = command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+    assert state[1].landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+    unknown = command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS)
+    assert _types(unknown) == ["COMMAND_ACK"]
+    assert unknown[0].result == mavlink.MAV_RESULT_UNSUPPORTED
+    sync = _ask(node, gcs, mavlink.MAVLink_timesync_message(tc1=0, ts1=123456789), 2.5)
+    assert _types(sync) == ["TIMESYNC"] and (sync[0].tc1, sync[0].ts1) == (2_500_000_000,
+                                                                          123456789)
+    assert _ask(node, gcs, mavlink.MAVLink_timesync_message(tc1=5, ts1=1), 2.5) == []
+    repo = command(mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, 47.1, 8.1, 500)
+    acks = [m for m in repo if m.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 1 and acks[0].result == mavlink.MAV_RESULT_DENIED
+    assert _texts(repo) == ["refused DO_REPOSITION: the leader's setpoints steer this vehicle "
+                            "in GUIDED; without them the failsafe timeline sets FBWB, then "
+                            "CIRCLE"]
+
+
+def test_set_message_interval_changes_the_stream(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    gpi = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+
+    def interval(msgid: int, interval_us: float, cmd: int = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                 ) -> list[mavlink.MAVLink_message]:
+        return _ask(node, gcs, mavlink.MAVLink_command_long_message(
+            2, 1, cmd, 0, msgid, interval_us, 0, 0, 0, 0, 0))
+
+    def counted(seconds: float, start_s: float) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for k in range(round(seconds / 0.05)):
+            for msg in gcs.parse(b"".join(node.update(start_s + k * 0.05, STATE).gcs)):
+                counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+        return counts
+
+    assert interval(gpi, 100_000)[0].result == mavlink.MAV_RESULT_ACCEPTED  # 10 Hz
+    assert interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, -1)[0].result == \
+        mavlink.MAV_RESULT_ACCEPTED  # stopped
+    got = interval(gpi, 0, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL)
+    assert _types(got) == ["COMMAND_ACK", "MESSAGE_INTERVAL"] and got[1].interval_us == 100_000
+    counts = counted(2.0, 0.0)
+    assert counts["GLOBAL_POSITION_INT"] == 20 and counts["ATTITUDE"] == 8  # 10 Hz and 4 Hz
+    assert "SYS_STATUS" not in counts and counts["GPS_RAW_INT"] == 2
+    assert interval(gpi, 0)[0].result == mavlink.MAV_RESULT_ACCEPTED  # back to TELEM_HZ
+    assert counted(2.0, 2.0)["GLOBAL_POSITION_INT"] == 8
+    for bad in (math.nan, -5.0):
+        assert interval(gpi, bad)[0].result == mavlink.MAV_RESULT_DENIED
+    assert interval(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1e6)[0].result == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_ftp_gets_a_nak_and_mission_upload_a_mission_ack(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    path = b"@PARAM/param.pck?withdefaults=1"
+    # seq 7, session 3, OpenFileRO, size, then the path at offset 12
+    request = bytes([7, 0, 3, 4, len(path), 0, 0, 0, 0, 0, 0, 0]) + path
+    nak = _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
+        0, 0, 0, list(request.ljust(251, b"\0"))))
+    assert _types(nak) == ["FILE_TRANSFER_PROTOCOL"]
+    reply = bytes(nak[0].payload)
+    assert (nak[0].target_system, nak[0].target_component) == (255,
+                                                               mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    # seq + 1, the same session, NAK (129), one byte of data, for OpenFileRO: FileNotFound
+    assert list(reply[:6]) == [8, 0, 3, 129, 1, 4] and reply[12] == 10
+    upload = _ask(node, gcs, mavlink.MAVLink_mission_count_message(2, 1, 3, 0))
+    assert _types(upload)[0] == "MISSION_ACK"
+    assert upload[0].type == mavlink.MAV_MISSION_UNSUPPORTED and upload[0].target_system == 255
+    assert _texts(upload) == ["refused mission upload: this firmware flies the leader's "
+                              "setpoints and stores no mission"]
+    fence = _ask(node, gcs, mavlink.MAVLink_mission_count_message(
+        2, 1, 4, mavlink.MAV_MISSION_TYPE_FENCE), 1.0)
+    assert _types(fence) == ["MISSION_ACK"]  # the same reason again is not repeated
+    assert fence[0].mission_type == mavlink.MAV_MISSION_TYPE_FENCE
+    clear = _ask(node, gcs, mavlink.MAVLink_mission_clear_all_message(2, 1, 0))
+    assert _types(clear) == ["MISSION_ACK"] and clear[0].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+def test_read_only_params_refuse_writes_and_say_why(gcs: MavCodec) -> None:
+    node = FirmwareNode(2, FirmwareParams(), Home())
+    for pid, reason in READ_ONLY.items():
+        before = node.params.value_of(pid)
+        got = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+            2, 1, pid.encode(), before + 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        assert _texts(got) == [f"PARAM_SET {pid} rejected: {pid} is read-only: {reason}"]
+        assert got[-1].param_value == pytest.approx(before)
+        assert node.params.value_of(pid) == before
+    writable = set(PARAM_ORDER) - set(READ_ONLY)
+    assert len(writable) == len(PARAM_ORDER) - 3
