@@ -140,6 +140,12 @@ class Launcher:
         self.radio = Child("radio", [py, "-m", "swarm_sitl.radio", "--config", conf],
                            log_dir / "radio.log")
         self.children = [self.radio]
+        if cfg.autopilot != "native":  # each airframe behind its autopilot, its own process
+            for node in range(len(cfg.vehicle_ports)):
+                self.children.append(Child(
+                    f"autopilot {node + 1}",
+                    [py, "-m", "swarm_sitl.airframe", "--config", conf, "--node", str(node)],
+                    log_dir / f"autopilot{node + 1}.log"))
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import write_private
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.backends import BACKENDS
@@ -83,6 +84,9 @@ class RunConfig:
     """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
     key_file: str | None = None
     """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
+    autopilot: str = "native"
+    """``native``: the firmware drives the backend; ``arduplane`` / ``px4``: the backend sits
+    behind that autopilot personality in its own process (``swarm_sitl.airframe``)"""
     token: str = ""
     """the run's secret (hex, ``swarm_sitl.wire.TOKEN_BYTES``) that every internal datagram
     carries; :meth:`write` keeps the file private"""
@@ -102,6 +106,12 @@ class RunConfig:
         check_latency(self.latency_s, self.clock)
         if self.backend not in BACKENDS:
             raise RunConfigError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.autopilot not in AUTOPILOTS:
+            raise RunConfigError(f"--autopilot must be one of {AUTOPILOTS}, got "
+                                 f"{self.autopilot!r}")
+        if self.autopilot != "native" and self.clock != "lockstep":
+            raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
+                                 "autopilot's serial port is exchanged on simulation time)")
         try:
             ok = len(bytes.fromhex(self.token)) == TOKEN_BYTES
         except ValueError:

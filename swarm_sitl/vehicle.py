@@ -29,7 +29,7 @@ import zlib
 from collections.abc import Iterable
 from pathlib import Path
 
-from follower_firmware.keys import persist_replay, signing_for
+from follower_firmware.keys import persist_replay, read_key, signing_for
 from follower_firmware.link import (
     AIR_LINK,
     HOST_LINK,
@@ -47,7 +47,8 @@ from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import FirmwareParams, Home
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
-from swarm_sitl.backends import BackendError, make_backend
+from swarm_sitl.autopilot_link import AutopilotLink
+from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
 from swarm_sitl.run_config import HOST, RunConfig
@@ -84,8 +85,17 @@ class Vehicle:
         self.node_index = node
         self.sysid = node + 1
         sc = cfg.load_scenario()
-        self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
+        self.autopilot: AutopilotLink | None = None
+        """with --autopilot arduplane|px4: this process is the companion computer and flies
+        through the autopilot's serial port (``swarm_sitl.autopilot_link``)"""
+        self.model: VehicleBackend
+        if cfg.autopilot == "native":
+            self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
+        else:
+            key = None if self.key_path is None else read_key(self.key_path)
+            self.autopilot = AutopilotLink(cfg, node, firmware_params(sc), key)
+            self.model = self.autopilot
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
                                self._signing(self.role, AIR_LINK))
         self.command: tuple[float, float] = (0.0, 0.0)
@@ -216,6 +226,8 @@ class Vehicle:
         self.gcs.close()
         if self.companion is not None:
             self.companion.close()
+        if self.autopilot is not None:
+            self.autopilot.close()
         self.chan.close()
 
     def finish(self) -> None:
@@ -274,6 +286,10 @@ class Vehicle:
                 if msg.tick > self.cfg.warmup_ticks:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
+                elif self.autopilot is not None and msg.tick > 0:
+                    # the autopilot's clock, mode handshake and stream run through the
+                    # warm-up; its airframe holds the physics by itself
+                    self.autopilot.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
             elif msg.kind == wire.ROUND:
                 self.hear(msg.packets, msg.now_s)

@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
 from leader_brain.commands import (
@@ -61,6 +62,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                    help="run directory (default: runs/sitl-DATE-TIME)")
     add_backend_arg(p)
+    p.add_argument("--autopilot", default="native", choices=AUTOPILOTS,
+                   help="native: the firmware drives the simulated vehicle; arduplane / px4: "
+                   "each vehicle sits behind that autopilot's personality in its own process "
+                   "and the firmware talks MAVLink to it over a pty as a companion computer "
+                   "(component 191); lockstep only (default: native)")
     add_scenario_args(p)
     add_force_arg(p)
     p.set_defaults(func=run)
@@ -84,6 +90,9 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     check_backend(args.backend)
+    if args.autopilot != "native" and args.clock != "lockstep":
+        raise UserError(f"--autopilot {args.autopilot} needs --clock lockstep (the autopilot "
+                        "link is exchanged on simulation time)")
     scenario = scenario_from_args(args.task, args.overrides)
     policy = None
     if args.policy is not None:
@@ -101,7 +110,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
-        key_file=args.key_file,
+        key_file=args.key_file, autopilot=args.autopilot,
     )
 
 

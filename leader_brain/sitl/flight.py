@@ -53,6 +53,8 @@ class FlightSpec:
     """MAVLink 2 signing on every link (off only to measure what it costs)"""
     key_file: Path | None = None
     """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
+    autopilot: str = "native"
+    """``follower_firmware.autopilot.AUTOPILOTS``: what each vehicle's firmware flies through"""
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
     for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
-                  log_dir / "leader_counters.json",
+                  log_dir / "leader_counters.json", *log_dir.glob("autopilot*.pty"),
                   *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
@@ -119,7 +121,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         leader_port=ports[8],
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         latency_s=sc.comm.latency_s, transit_log=spec.transit_log, backend=spec.backend,
-        key_file=key_file, token=new_token(),
+        key_file=key_file, token=new_token(), autopilot=spec.autopilot,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

@@ -1,0 +1,111 @@
+"""The ``arduplane`` adapter: GUIDED mode, roll angle + thrust, speed by GUIDED_CHANGE_SPEED.
+
+What ArduPlane does with it (``ArduPlane/GCS_Mavlink.cpp``,
+``GCS_MAVLINK_Plane::handle_set_attitude_target`` and
+``handle_command_int_guided_slew_commands``; ``ArduPlane/mode_guided.cpp``,
+``ModeGuided::update``):
+
+* ``SET_ATTITUDE_TARGET`` is taken only in GUIDED. With the body-rate bits set in
+  ``type_mask`` (rates ignored) and the attitude and throttle bits clear, it takes the
+  quaternion's Euler roll and pitch as its navigation roll and pitch (clamped to LIM_ROLL_CD
+  and the pitch limits) and ``thrust * 100`` as the throttle in percent. Each holds for
+  3000 ms after the last message; then GUIDED flies its own navigation again: a loiter round
+  the point where GUIDED was entered, at its own airspeed target.
+* ``MAV_CMD_GUIDED_CHANGE_SPEED`` (43000) goes in ``COMMAND_INT``, GUIDED only
+  (``MAV_RESULT_FAILED`` otherwise), ``param1 = SPEED_TYPE_AIRSPEED``, ``param2`` the
+  airspeed (denied outside ARSPD_FBW_MIN..MAX), ``param3`` the acceleration for the change.
+
+So this adapter asks for GUIDED (``MAV_CMD_DO_SET_MODE``, custom mode 15) and sends nothing
+else until the autopilot reports it; then every ``period_s`` (0.1 s, well inside the 3 s
+hold) one ``SET_ATTITUDE_TARGET``:
+
+    type_mask = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE  (= 7)
+    q         = quaternion(roll = roll_cmd, pitch = 0, yaw = 0)   (ArduPlane flies no yaw)
+    roll_cmd  = clip(phi + roll_tc_s * rate_cmd, ±phi_max)
+    rate_cmd  = clip(w + alpha_phi * rate_tc_s, ±w_max)
+    thrust    = 0.5 + a_v / (2 a_v_max)          (``messages.thrust_of``)
+
+``roll_cmd`` is the roll-rate command integrated over the autopilot's roll time constant: an
+autopilot that turns a roll error into a rate ``error / roll_tc_s`` then flies ``rate_cmd``.
+Speed: the firmware's speed at the end of the decision step, ``v + a_v * uplink_period_s``
+within the airspeed envelope, goes out as ``GUIDED_CHANGE_SPEED`` when it moved by
+``speed_step_mps`` or ``speed_resend_s`` passed, so a lapsed hold loiters at the last speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from follower_firmware.autopilot.base import AUTOPILOT_COMPID, Adapter, AdapterConfig, Due
+from follower_firmware.link import mavlink
+from follower_firmware.messages import thrust_of
+from follower_firmware.params import FirmwareParams
+
+GUIDED = 15
+"""ArduPlane's ``Mode::Number::GUIDED``"""
+TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+             | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+             | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+
+
+class ArduPlaneAdapter(Adapter):
+    """Companion side of ArduPlane GUIDED attitude control."""
+
+    name = "arduplane"
+    wanted_mode = (GUIDED, 0)
+
+    def __init__(self, sysid: int, params: FirmwareParams, cfg: AdapterConfig) -> None:
+        super().__init__(sysid, params, cfg)
+        self._stream = Due()
+        self._speed_due = Due()
+        self._speed_sent: float | None = None
+
+    def mode_code(self) -> int:
+        """GUIDED's custom_mode."""
+        return GUIDED
+
+    def _step(self, now_s: float, command: tuple[float, float], state: np.ndarray
+              ) -> list[mavlink.MAVLink_message]:
+        if not self.in_wanted_mode():
+            self._speed_sent = None  # a new GUIDED session starts at the autopilot's own speed
+            return self._mode_request_msg(now_s)
+        out: list[mavlink.MAVLink_message] = []
+        if self._stream(now_s, self.cfg.period_s):
+            out.append(self.attitude_target(now_s, command, state))
+        speed = self.speed_target(command, state)
+        if self._speed_sent is None or abs(speed - self._speed_sent) >= self.cfg.speed_step_mps \
+                or now_s - self._speed_due.last_s >= self.cfg.speed_resend_s:
+            self._speed_due.last_s = now_s
+            self._speed_sent = speed
+            out.append(self.change_speed(speed))
+        return out
+
+    def roll_command(self, command: tuple[float, float], state: np.ndarray) -> float:
+        """The roll angle (rad) to ask for (the module doc's ``roll_cmd``)."""
+        roll = float(state[3]) + self.cfg.roll_tc_s * self.roll_rate_for(command, state)
+        return min(max(roll, -self.params.phi_max_rad), self.params.phi_max_rad)
+
+    def speed_target(self, command: tuple[float, float], state: np.ndarray) -> float:
+        """The airspeed (m/s) for GUIDED_CHANGE_SPEED, within the autopilot's envelope."""
+        speed = float(state[4]) + command[0] * self.params.uplink_period_s
+        return min(max(speed, self.cfg.v_min_mps), self.cfg.v_max_mps)
+
+    def attitude_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
+                        ) -> mavlink.MAVLink_set_attitude_target_message:
+        """The SET_ATTITUDE_TARGET of the module doc."""
+        half = self.roll_command(command, state) / 2
+        return mavlink.MAVLink_set_attitude_target_message(
+            time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
+            target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK,
+            q=[math.cos(half), math.sin(half), 0.0, 0.0], body_roll_rate=0.0,
+            body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust_of(command[0], self.params))
+
+    def change_speed(self, speed_mps: float) -> mavlink.MAVLink_command_int_message:
+        """MAV_CMD_GUIDED_CHANGE_SPEED to ``speed_mps`` at up to a_v_max."""
+        return mavlink.MAVLink_command_int_message(
+            target_system=self.sysid, target_component=AUTOPILOT_COMPID, frame=0,
+            command=mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, current=0, autocontinue=0,
+            param1=float(mavlink.SPEED_TYPE_AIRSPEED), param2=float(speed_mps),
+            param3=float(self.params.a_v_max_mps2), param4=0.0, x=0, y=0, z=0.0)
