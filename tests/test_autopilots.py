@@ -1,0 +1,403 @@
+"""Autopilot adapters (follower firmware) and personalities (SITL) against the documented
+behaviour of ArduPlane and PX4; each test names the source it checks against."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from follower_firmware.autopilot import AdapterConfig, make_adapter
+from follower_firmware.autopilot.arduplane import GUIDED, ArduPlaneAdapter
+from follower_firmware.autopilot.estimate import TelemetryEstimate
+from follower_firmware.autopilot.px4 import OFFBOARD_CODE, Px4Adapter
+from follower_firmware.autopilot.stream import FrameStream
+from follower_firmware.link import MavCodec, mavlink
+from follower_firmware.messages import thrust_of
+from follower_firmware.params import FirmwareParams
+from swarm_sitl.autopilots import AirframeLimits, make_personality, px4
+from swarm_sitl.autopilots import arduplane as ap
+from swarm_sitl.autopilots.base import LOOP_HZ
+from swarm_sitl.dynamics import ModelParams, step
+
+SYSID = 3
+PARAMS = FirmwareParams()
+STATE = np.array([10.0, -20.0, 0.3, math.radians(5), 15.0, math.radians(4)])
+
+
+def arrived(msg: mavlink.MAVLink_message, compid: int, sysid: int = SYSID
+            ) -> mavlink.MAVLink_message:
+    """``msg`` as it arrives from (sysid, compid): encoded, decoded, with its header."""
+    (got,) = MavCodec(0, 0).parse(MavCodec(sysid, compid).encode(msg))
+    return got
+
+
+def heartbeat(custom_mode: int) -> mavlink.MAVLink_message:
+    """The autopilot's HEARTBEAT reporting ``custom_mode``, as received."""
+    return arrived(mavlink.MAVLink_heartbeat_message(
+        type=mavlink.MAV_TYPE_FIXED_WING, autopilot=mavlink.MAV_AUTOPILOT_GENERIC,
+        base_mode=mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode=custom_mode,
+        system_status=mavlink.MAV_STATE_ACTIVE, mavlink_version=3), 1)
+
+
+def of_type(msgs: list[mavlink.MAVLink_message], kind: str) -> list[mavlink.MAVLink_message]:
+    return [m for m in msgs if m.get_type() == kind]
+
+
+def run(adapter, t0: float, t1: float, command=(0.5, 0.2), state=STATE, dt=0.1):
+    """(time, message) of everything the adapter sends from t0 to t1 on a dt grid."""
+    out = []
+    for k in range(int(round((t1 - t0) / dt))):
+        now = t0 + k * dt
+        out += [(now, m) for m in adapter.step(now, command, state)]
+    return out
+
+
+# ---------------------------------------------------------------------------- adapters
+def test_arduplane_adapter_asks_for_guided_first_and_streams_only_in_guided() -> None:
+    """ArduPlane/GCS_Mavlink.cpp, GCS_MAVLINK_Plane::handle_set_attitude_target drops the
+    message outside GUIDED, so the adapter switches first (DO_SET_MODE, custom mode 15,
+    repeated each second until confirmed) and sends attitude targets only once it is in."""
+    adapter = make_adapter("arduplane", SYSID, PARAMS)
+    before = run(adapter, 0.0, 2.5)
+    requests = [(t, m) for t, m in before if m.get_type() == "COMMAND_LONG"]
+    assert [t for t, _ in requests] == pytest.approx([0.0, 1.0, 2.0])
+    for _, m in requests:
+        assert (m.command, m.target_system, m.target_component) == \
+            (mavlink.MAV_CMD_DO_SET_MODE, SYSID, 1)
+        assert (int(m.param1), int(m.param2)) == (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                  GUIDED)
+    assert not of_type([m for _, m in before], "SET_ATTITUDE_TARGET")
+    adapter.receive(heartbeat(GUIDED), 2.5)
+    after = [m for _, m in run(adapter, 2.5, 3.0)]
+    assert of_type(after, "SET_ATTITUDE_TARGET") and not of_type(after, "COMMAND_LONG")
+    adapter.receive(heartbeat(ap.CRUISE), 3.0)  # a pilot switched away: ask again
+    assert of_type([m for _, m in run(adapter, 3.0, 3.1)], "COMMAND_LONG")
+
+
+def guided_arduplane() -> ArduPlaneAdapter:
+    adapter = make_adapter("arduplane", SYSID, PARAMS)
+    assert isinstance(adapter, ArduPlaneAdapter)
+    adapter.receive(heartbeat(GUIDED), 0.0)
+    return adapter
+
+
+def test_arduplane_attitude_target_is_roll_angle_plus_thrust() -> None:
+    """GCS_MAVLINK_Plane::handle_set_attitude_target: with the body-rate bits set the
+    inverted mask's angle bits are 0b10000000 (all angles: roll, pitch from q) and the
+    throttle bit clear (thrust * 100 is the throttle)."""
+    cfg = AdapterConfig()
+    (msg,) = of_type(guided_arduplane().step(0.0, (0.6, 0.3), STATE), "SET_ATTITUDE_TARGET")
+    used = msg.type_mask ^ 0xFF
+    assert used & 0b10000111 == 0b10000000 and used & 0x40
+    assert (msg.target_system, msg.target_component) == (SYSID, 1)
+    roll, pitch = ap.euler_roll_pitch(msg.q)
+    rate = STATE[5] + 0.3 * cfg.rate_tc_s
+    assert roll == pytest.approx(STATE[3] + cfg.roll_tc_s * rate, abs=1e-6)
+    assert pitch == pytest.approx(0.0, abs=1e-9)
+    assert msg.thrust == pytest.approx(thrust_of(0.6, PARAMS))
+    (steep,) = of_type(guided_arduplane().step(0.0, (0.0, 0.5), np.array(
+        [0, 0, 0, PARAMS.phi_max_rad, 15.0, PARAMS.w_max_radps])), "SET_ATTITUDE_TARGET")
+    assert ap.euler_roll_pitch(steep.q)[0] == pytest.approx(PARAMS.phi_max_rad, abs=1e-6)
+
+
+def test_arduplane_resends_well_inside_the_3_s_hold() -> None:
+    """ArduPlane/mode_guided.cpp, ModeGuided::update holds a forced roll and throttle for
+    3000 ms after the last message: the adapter re-sends every 0.1 s, at any host rate."""
+    for host_dt in (0.05, 0.1):
+        adapter = guided_arduplane()
+        times = [t for t, m in run(adapter, 0.0, 20.0, dt=host_dt)
+                 if m.get_type() == "SET_ATTITUDE_TARGET"]
+        gaps = np.diff(times)
+        assert len(times) == pytest.approx(200, abs=1)
+        assert gaps.max() <= 0.1 + 1e-9 and gaps.max() < 3.0
+
+
+def test_arduplane_speed_goes_by_guided_change_speed() -> None:
+    """GCS_MAVLINK_Plane::handle_command_int_guided_slew_commands: MAV_CMD_GUIDED_CHANGE_SPEED
+    in COMMAND_INT, param1 SPEED_TYPE_AIRSPEED, param2 within ARSPD_FBW_MIN..MAX, param3 the
+    acceleration. Sent on a change of 0.5 m/s or every 2 s."""
+    adapter = guided_arduplane()
+    sent = [(t, m) for t, m in run(adapter, 0.0, 5.0, command=(1.0, 0.0))
+            if m.get_type() == "COMMAND_INT"]
+    assert [t for t, _ in sent] == pytest.approx([0.0, 2.0, 4.0])
+    t, m = sent[0]
+    assert (m.command, m.target_system, m.target_component) == \
+        (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, SYSID, 1)
+    assert int(m.param1) == mavlink.SPEED_TYPE_AIRSPEED
+    assert m.param2 == pytest.approx(STATE[4] + 1.0 * PARAMS.uplink_period_s)
+    assert m.param3 == pytest.approx(PARAMS.a_v_max_mps2)
+    faster = STATE.copy()
+    faster[4] = 16.0
+    (change,) = of_type(adapter.step(5.0, (1.0, 0.0), faster), "COMMAND_INT")
+    assert change.param2 == pytest.approx(16.5)
+    fast = STATE.copy()
+    fast[4] = 40.0
+    (capped,) = of_type(adapter.step(9.0, (1.0, 0.0), fast), "COMMAND_INT")
+    assert capped.param2 == pytest.approx(AdapterConfig().v_max_mps)
+
+
+def test_px4_adapter_streams_rates_at_10_hz_from_before_the_mode_switch() -> None:
+    """docs/en/flight_modes/offboard.md: the setpoint stream must run (> 2 Hz) before the
+    switch and PX4 enables offboard only after more than a second of it; the adapter streams
+    from its first step at 10 Hz and asks for offboard (main mode 6) after 1.2 s."""
+    adapter = make_adapter("px4", SYSID, PARAMS)
+    assert isinstance(adapter, Px4Adapter)
+    sent = run(adapter, 0.0, 3.0)
+    stream = [t for t, m in sent if m.get_type() == "SET_ATTITUDE_TARGET"]
+    switch = [(t, m) for t, m in sent if m.get_type() == "COMMAND_LONG"]
+    assert stream[0] == 0.0 and np.diff(stream).max() <= 0.1 + 1e-9  # >= 10 Hz
+    assert [t for t, _ in switch] == pytest.approx([1.2, 2.2])
+    assert switch[0][0] - stream[0] > 1.0
+    m = switch[0][1]
+    assert (m.command, int(m.param1), int(m.param2)) == \
+        (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    adapter.receive(heartbeat(OFFBOARD_CODE), 3.0)
+    assert not of_type([m for _, m in run(adapter, 3.0, 6.0)], "COMMAND_LONG")
+    adapter.receive(heartbeat(px4.POSCTL), 6.0)  # the loss action: PX4 does not come back
+    assert of_type([m for _, m in run(adapter, 6.0, 6.1)], "COMMAND_LONG")
+
+
+def test_px4_setpoint_is_body_rates_plus_thrust() -> None:
+    """PX4 fixed-wing offboard (FixedwingAttitudeControl): with ATTITUDE_IGNORE set the body
+    rates and thrust are flown; the roll rate is the one whose tracking gives the command."""
+    cfg = AdapterConfig()
+    (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (-0.9, -0.4), STATE),
+                     "SET_ATTITUDE_TARGET")
+    assert msg.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+    assert msg.body_roll_rate == pytest.approx(STATE[5] - 0.4 * cfg.rate_tc_s, abs=1e-6)
+    assert msg.body_pitch_rate == 0.0
+    assert msg.body_yaw_rate == pytest.approx(9.81 / 15.0 * math.tan(STATE[3]), rel=1e-5)
+    assert msg.thrust == pytest.approx(thrust_of(-0.9, PARAMS))
+    (sat,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (0.0, 5.0), STATE),
+                     "SET_ATTITUDE_TARGET")
+    assert sat.body_roll_rate == pytest.approx(PARAMS.w_max_radps, abs=1e-6)
+
+
+def test_native_adapter_sends_nothing_and_drives_directly() -> None:
+    adapter = make_adapter("native", SYSID, PARAMS)
+    assert adapter.drives_directly
+    assert [m.get_type() for _, m in run(adapter, 0.0, 3.0)] == ["HEARTBEAT"] * 3
+    with pytest.raises(ValueError, match="autopilot must be one of"):
+        make_adapter("inav", SYSID, PARAMS)
+
+
+def test_frames_split_across_serial_reads_come_out_whole() -> None:
+    codec = MavCodec(SYSID, 191)
+    frames = [codec.encode(mavlink.MAVLink_system_time_message(0, k)) for k in range(5)]
+    data = b"\x00junk" + b"".join(frames[:3]) + b"\x01" + b"".join(frames[3:])
+    stream = FrameStream()
+    got = []
+    for i in range(0, len(data), 7):
+        got += stream.feed(data[i:i + 7])
+    assert got == frames and stream.skipped == 2
+
+
+def test_the_companion_estimate_is_the_autopilots_telemetry(keep) -> None:
+    """The state the firmware flies on: ATTITUDE, LOCAL_POSITION_NED and VFR_HUD, inverted."""
+    pers = make_personality("px4", SYSID, keep, (0.0, 0.0))
+    est = TelemetryEstimate(np.zeros(6))
+    for msg in pers.telemetry(1.0, STATE, 0.5):
+        est.update(arrived(msg, 1))
+    assert est.complete
+    np.testing.assert_allclose(est.state, STATE, atol=1e-5)
+
+
+# ---------------------------------------------------------------------------- personalities
+def fly(pers, state, t0, t1, on_step=None):
+    """Integrate the kinematic model under the personality's loop from t0 to t1."""
+    params = ModelParams.from_config(_keep().model)
+    fine = params._replace(dt_s=1 / LOOP_HZ, substeps=1)
+    s = np.array(state, dtype=float).reshape(1, 1, 6)
+    n = int(round((t1 - t0) * LOOP_HZ))
+    for k in range(n):
+        now = t0 + k / LOOP_HZ
+        cmd = pers.control(now, s[0, 0])
+        if on_step is not None:
+            on_step(now, s[0, 0], cmd)
+        s = step(s, np.array(cmd).reshape(1, 1, 2), np.zeros((1, 1, 4)), fine)
+    return s[0, 0]
+
+
+def _keep():
+    from swarm_sitl.config import load_scenario
+    return load_scenario("keep")
+
+
+def companion(msg):
+    return arrived(msg, 191)
+
+
+def attitude_target(roll_rad: float, thrust: float, type_mask: int = 7):
+    half = roll_rad / 2
+    return companion(mavlink.MAVLink_set_attitude_target_message(
+        time_boot_ms=0, target_system=SYSID, target_component=1, type_mask=type_mask,
+        q=[math.cos(half), math.sin(half), 0.0, 0.0], body_roll_rate=0.1, body_pitch_rate=0.0,
+        body_yaw_rate=0.0, thrust=thrust))
+
+
+def set_mode(main: int, sub: int = 0):
+    return companion(mavlink.MAVLink_command_long_message(
+        target_system=SYSID, target_component=1, command=mavlink.MAV_CMD_DO_SET_MODE,
+        confirmation=0, param1=float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+        param2=float(main), param3=float(sub), param4=0.0, param5=0.0, param6=0.0,
+        param7=0.0))
+
+
+def change_speed(speed: float, speed_type: int = mavlink.SPEED_TYPE_AIRSPEED):
+    return companion(mavlink.MAVLink_command_int_message(
+        target_system=SYSID, target_component=1, frame=0,
+        command=mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, current=0, autocontinue=0,
+        param1=float(speed_type), param2=speed, param3=1.0, param4=0.0, x=0, y=0, z=0.0))
+
+
+def results(answers) -> list[int]:
+    return [a.result for a in answers]
+
+
+def arduplane() -> ap.ArduPlanePersonality:
+    pers = make_personality("arduplane", SYSID, _keep(), (0.0, 0.0))
+    assert isinstance(pers, ap.ArduPlanePersonality)
+    return pers
+
+
+def test_arduplane_takes_attitude_targets_in_guided_only() -> None:
+    """GCS_MAVLINK_Plane::handle_set_attitude_target: `if (plane.control_mode !=
+    &plane.mode_guided) break;` (and DO_SET_MODE 15 enters GUIDED)."""
+    pers = arduplane()
+    assert pers.mode == ap.CRUISE
+    pers.receive(attitude_target(0.3, 0.8), 1.0, STATE)
+    assert pers.ignored == 1 and pers.nav_roll(1.0, STATE) == 0.0
+    assert results(pers.receive(set_mode(GUIDED), 1.0, STATE)) == [mavlink.MAV_RESULT_ACCEPTED]
+    assert pers.mode == GUIDED and pers.guided_wp == (STATE[0], STATE[1])
+    pers.receive(attitude_target(0.3, 0.8), 1.5, STATE)
+    assert pers.nav_roll(1.5, STATE) == pytest.approx(0.3, abs=1e-6)
+    assert pers.forced_throttle_pct == pytest.approx(80.0, abs=1e-4)  # thrust * 100
+    assert pers.control(1.5, STATE)[0] == pytest.approx((0.8 - 0.5) * 2 * 1.5, abs=1e-5)
+    assert results(pers.receive(set_mode(99), 2.0, STATE)) == [mavlink.MAV_RESULT_DENIED]
+
+
+def test_arduplane_clamps_roll_to_lim_roll_cd(keep) -> None:
+    """ModeGuided::update: nav_roll_cd = constrain_int32(forced_rpy_cd.x, -roll_limit_cd,
+    roll_limit_cd)."""
+    pers = arduplane()
+    pers.receive(set_mode(GUIDED), 0.0, STATE)
+    pers.receive(attitude_target(math.radians(60), 0.5), 0.0, STATE)
+    assert pers.nav_roll(0.0, STATE) == pytest.approx(keep.model.phi_max_rad)
+    pers.receive(attitude_target(math.radians(-60), 0.5), 0.1, STATE)
+    assert pers.nav_roll(0.1, STATE) == pytest.approx(-keep.model.phi_max_rad)
+
+
+def test_arduplane_holds_3_s_after_the_stream_stops_then_loiters(keep) -> None:
+    """ArduPlane/mode_guided.cpp, ModeGuided::update: `millis() - last_forced_rpy_ms.x <
+    3000` keeps the forced roll (and throttle); then calc_nav_roll loiters round
+    guided_WP_loc (set by ModeGuided::_enter) at WP_LOITER_RAD."""
+    pers = arduplane()
+    start = np.array([0.0, 0.0, 0.0, 0.0, 15.0, 0.0])
+    pers.receive(set_mode(GUIDED), 0.0, start)
+    roll = math.radians(10)
+    for k in range(50):  # the companion streams at 10 Hz for 5 s, then dies
+        pers.receive(attitude_target(roll, 0.5), k * 0.1, start)
+    last = 4.9
+    seen: list[tuple[float, bool, float]] = []
+    state = fly(pers, start, 0.0, 60.0,
+                lambda t, s, c: seen.append((t, pers.roll_held(t), pers.nav_roll(t, s))))
+    held = [t for t, h, _ in seen if h]
+    assert max(held) == pytest.approx(last + 3.0 - 1 / LOOP_HZ, abs=1e-6)
+    assert all(r == pytest.approx(roll, abs=1e-6) for t, h, r in seen if h and t > last)
+    assert pers.mode == GUIDED  # the hold lapses into GUIDED's own loiter, not a mode change
+    late = [(t, r) for t, h, r in seen if t > 40]
+    assert max(r for _, r in late) > math.radians(5)  # circling
+    dist = math.hypot(state[0] - pers.guided_wp[0], state[1] - pers.guided_wp[1])
+    assert dist == pytest.approx(ap.WP_LOITER_RAD_M, abs=15.0)
+    assert state[4] == pytest.approx(keep.formation.speed_mps, abs=0.3)
+
+
+def test_arduplane_guided_change_speed_rules(keep) -> None:
+    """handle_command_int_guided_slew_commands: FAILED outside GUIDED, DENIED for another
+    speed type or outside ARSPD_FBW_MIN..MAX; the accepted airspeed is what GUIDED flies
+    once the throttle hold lapses."""
+    pers = arduplane()
+    assert results(pers.receive(change_speed(17.0), 0.0, STATE)) == [mavlink.MAV_RESULT_FAILED]
+    pers.receive(set_mode(GUIDED), 0.0, STATE)
+    assert results(pers.receive(change_speed(17.0, 1), 0.0, STATE)) == \
+        [mavlink.MAV_RESULT_DENIED]
+    assert results(pers.receive(change_speed(keep.model.v_max_mps + 1), 0.0, STATE)) == \
+        [mavlink.MAV_RESULT_DENIED]
+    assert results(pers.receive(change_speed(17.0), 0.0, STATE)) == \
+        [mavlink.MAV_RESULT_ACCEPTED]
+    final = fly(pers, np.array([0, 0, 0, 0, 15.0, 0]), 0.0, 30.0)
+    assert final[4] == pytest.approx(17.0, abs=0.2)
+
+
+def px4_in_offboard(t_stream: float = 0.0, rate: float = 0.1) -> px4.Px4Personality:
+    pers = make_personality("px4", SYSID, _keep(), (0.0, 0.0))
+    assert isinstance(pers, px4.Px4Personality)
+    for k in range(12):
+        pers.receive(rates_target(rate, 0.5), t_stream + 0.1 * k, STATE)
+    assert results(pers.receive(set_mode(6), t_stream + 1.15, STATE)) == \
+        [mavlink.MAV_RESULT_ACCEPTED]
+    return pers
+
+
+def rates_target(rate: float, thrust: float):
+    return companion(mavlink.MAVLink_set_attitude_target_message(
+        time_boot_ms=0, target_system=SYSID, target_component=1,
+        type_mask=mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE, q=[1.0, 0, 0, 0],
+        body_roll_rate=rate, body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust))
+
+
+def test_px4_refuses_offboard_without_a_second_of_stream() -> None:
+    """docs/en/flight_modes/offboard.md: offboard is enabled only after the > 2 Hz signal has
+    been received for more than a second; DO_SET_MODE 6 is TEMPORARILY_REJECTED before."""
+    pers = make_personality("px4", SYSID, _keep(), (0.0, 0.0))
+    rejected = [mavlink.MAV_RESULT_TEMPORARILY_REJECTED]
+    assert results(pers.receive(set_mode(6), 0.0, STATE)) == rejected
+    for k in range(6):
+        pers.receive(rates_target(0.1, 0.5), 0.1 * k, STATE)
+    assert results(pers.receive(set_mode(6), 0.55, STATE)) == rejected
+    slow = make_personality("px4", SYSID, _keep(), (0.0, 0.0))
+    for k in range(6):  # 1.67 Hz for 3 s: under 2 Hz the stream never counts as one
+        slow.receive(rates_target(0.1, 0.5), 0.6 * k, STATE)
+    assert results(slow.receive(set_mode(6), 3.05, STATE)) == rejected
+    assert slow.mode == px4.POSCTL
+    assert px4_in_offboard().mode == px4.OFFBOARD
+
+
+def test_px4_flies_body_rates_and_thrust_in_offboard() -> None:
+    """FixedwingAttitudeControl in offboard with ATTITUDE_IGNORE: the rate setpoint goes to
+    the rate loop, thrust to the throttle."""
+    pers = px4_in_offboard(rate=0.2)
+    a_v, alpha = pers.control(1.2, STATE)
+    assert a_v == pytest.approx(0.0, abs=1e-6)
+    assert alpha == pytest.approx(min((0.2 - STATE[5]) / pers.rate_tc_s, 0.5), abs=1e-6)
+
+
+@pytest.mark.parametrize(("action", "mode"), [(0, px4.POSCTL), (5, px4.HOLD)])
+def test_px4_leaves_offboard_com_of_loss_t_after_the_stream_stops(keep, action, mode) -> None:
+    """src/modules/commander: no setpoint for COM_OF_LOSS_T (1 s) loses the offboard signal
+    and COM_OBL_RC_ACT picks the mode (0 Position: wings level at trim airspeed; 5 Hold:
+    loiter); a resumed stream does not bring offboard back by itself."""
+    pers = px4.Px4Personality(SYSID, AirframeLimits.from_scenario(keep), (0.0, 0.0),
+                              com_obl_rc_act=action)
+    start = np.array([0.0, 0.0, 0.0, math.radians(20), 17.0, 0.0])
+    for k in range(50):  # 5 s of stream, last setpoint at 4.9 s
+        pers.receive(rates_target(0.0, 0.5), 0.1 * k, start)
+        if k == 12:
+            pers.receive(set_mode(6), 1.25, start)
+    assert pers.mode == px4.OFFBOARD
+    final = fly(pers, start, 4.9, 60.0)
+    (lost,) = pers.losses
+    assert 4.9 + px4.COM_OF_LOSS_T_S < lost <= 4.9 + px4.COM_OF_LOSS_T_S + 1 / LOOP_HZ + 1e-9
+    assert pers.mode == mode and pers.mode_changes[-1] == (lost, mode)
+    assert final[4] == pytest.approx(keep.formation.speed_mps, abs=0.3)
+    if mode == px4.POSCTL:
+        assert final[3] == pytest.approx(0.0, abs=1e-3)  # wings level
+    else:
+        assert abs(final[3]) > math.radians(5)  # circling
+    pers.receive(rates_target(0.0, 0.5), 60.0, final)
+    fly(pers, final, 60.0, 61.0)
+    assert pers.mode == mode
+    with pytest.raises(ValueError, match="COM_OBL_RC_ACT"):
+        px4.Px4Personality(SYSID, AirframeLimits.from_scenario(keep), (0.0, 0.0), 3)

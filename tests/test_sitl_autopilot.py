@@ -1,0 +1,144 @@
+"""The deployed path in SITL: each airframe behind an autopilot personality in its own
+process, the follower firmware as its companion over a pseudo-terminal, on simulation time."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from follower_firmware.keys import load_or_create_key
+from follower_firmware.link import MavCodec, mavlink
+from leader_brain.sitl.flight import FlightSpec, fly
+from swarm_sitl.airframe import Airframe
+from swarm_sitl.autopilot_link import AutopilotLink
+from swarm_sitl.autopilots import arduplane as ap
+from swarm_sitl.autopilots import px4
+from swarm_sitl.config import Scenario, scenario_to_dict
+from swarm_sitl.run_config import RunConfig, RunConfigError, new_token
+from swarm_sitl.scenario import episode_to_dict, sitl_episode
+from swarm_sitl.vehicle import firmware_params
+
+NODE = 2
+
+
+def run_config(sc: Scenario, log_dir: Path, autopilot: str, key_file: Path | None,
+               clock: str = "lockstep") -> RunConfig:
+    return RunConfig(
+        scenario=scenario_to_dict(sc), seed=0, episode=episode_to_dict(sitl_episode(sc, 0)),
+        clock=clock, speedup=1.0, duration_s=10.0, radio_port=1, vehicle_ports=(2,) * 6,
+        companion_port=3, leader_port=4, gcs_url="udpout:127.0.0.1:9", log_dir=str(log_dir),
+        summary_path=str(log_dir / "summary.json"), autopilot=autopilot,
+        key_file=None if key_file is None else str(key_file), token=new_token())
+
+
+@pytest.fixture
+def pair(keep, tmp_path, swarm_key_file):
+    """An airframe (ArduPlane) serving in a thread and the companion's link to it, signed."""
+    key = load_or_create_key(swarm_key_file)
+    cfg = run_config(keep, tmp_path, "arduplane", swarm_key_file)
+    airframe = Airframe(cfg, NODE)
+    seen: list[tuple[int, int, bool, str]] = []
+    handle = airframe.handle
+
+    def recording(msg):
+        seen.append((msg.get_srcSystem(), msg.get_srcComponent(), bool(msg.get_signed()),
+                     msg.get_type()))
+        return handle(msg)
+
+    airframe.handle = recording  # type: ignore[method-assign]
+    server = threading.Thread(target=airframe.serve, daemon=True)
+    server.start()
+    link = AutopilotLink(cfg, NODE, firmware_params(keep), key)
+    yield airframe, link, seen
+    link.close()
+    server.join(5.0)
+    assert not server.is_alive()  # the companion closing its port ends the airframe
+
+
+def test_companion_flies_arduplane_over_a_pty_as_component_191_signed(pair, keep) -> None:
+    """The firmware's frames reach the autopilot from (sysid, 191), SETUP_SIGNING first and
+    every frame signed; GUIDED is entered and the roll command flown; the autopilot's state
+    comes back as the companion's estimate."""
+    airframe, link, seen = pair
+    params = link.params
+    for _ in range(6):  # 3 s of 0.5 s decision steps, rolling right
+        link.advance((0.0, 0.3), params)
+    pers = airframe.personality
+    assert pers.mode == ap.GUIDED and pers.mode_changes[0][0] == pytest.approx(0.0)
+    # the key's own frame cannot be checked yet (the autopilot has no key); all later are
+    assert seen[0][:2] == (NODE + 1, 191) and seen[0][3] == "SETUP_SIGNING"
+    assert {(s, c, signed) for s, c, signed, _ in seen[1:]} == {(NODE + 1, 191, True)}
+    assert {"SET_ATTITUDE_TARGET", "COMMAND_INT", "COMMAND_LONG", "HEARTBEAT"} <= \
+        {k for *_, k in seen}
+    assert airframe.codec.signing and airframe.codec.stats.bad_packets == 0
+    assert link.codec.stats.bad_packets == 0 and link.now_s == pytest.approx(3.0)
+    # the warm-up (1 s) held the physics; since then it rolled right under GUIDED
+    assert link.truth[3] > math.radians(10)
+    assert link.truth == pytest.approx(airframe.model.truth, abs=1e-4)
+    # once keyed, the autopilot takes no unsigned frame: a stranger's wings-level is refused
+    forged = MavCodec(NODE + 1, 191).encode(mavlink.MAVLink_set_attitude_target_message(
+        time_boot_ms=0, target_system=NODE + 1, target_component=1, type_mask=7,
+        q=[1.0, 0.0, 0.0, 0.0], body_roll_rate=0.0, body_pitch_rate=0.0, body_yaw_rate=0.0,
+        thrust=0.0))
+    link.port.send(forged)
+    link._exchange([], 0.1)
+    assert airframe.codec.stats.unsigned == 1 and pers.forced_throttle_pct > 40
+
+
+def test_stream_loss_over_the_pty_holds_3_s_then_loiters(pair) -> None:
+    """ModeGuided::update (ArduPlane/mode_guided.cpp) on simulation time through the pty:
+    the firmware stops sending at t = 4 s while the clock runs on; the roll is held until
+    3 s after the last SET_ATTITUDE_TARGET, then GUIDED loiters."""
+    airframe, link, seen = pair
+    for _ in range(8):
+        link.advance((0.0, 0.0), link.params)
+    last = max(i for i, s in enumerate(seen) if s[3] == "SET_ATTITUDE_TARGET")
+    pers = airframe.personality
+    last_s = pers.forced_roll_s
+    assert last_s == pytest.approx(3.9)
+    held = []
+    for _ in range(50):  # 5 s of exchanges carrying nothing but the clock
+        link._exchange([], 0.1)
+        held.append((link.now_s, pers.roll_held(link.now_s)))
+    assert not any(s[3] == "SET_ATTITUDE_TARGET" for s in seen[last + 1:])
+    lapse = min(t for t, h in held if not h)
+    assert lapse == pytest.approx(last_s + ap.GUIDED_HOLD_S)
+    assert pers.mode == ap.GUIDED
+
+
+def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
+    with pytest.raises(RunConfigError, match="needs --clock lockstep"):
+        run_config(keep, tmp_path, "px4", None, clock="realtime")
+    with pytest.raises(RunConfigError, match="--autopilot must be one of"):
+        run_config(keep, tmp_path, "inav", None)
+    proc = subprocess.run([sys.executable, "-m", "leader_brain.cli", "sitl", "--autopilot",
+                           "px4", "--clock", "realtime"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "needs --clock lockstep" in lines[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("autopilot", "mode", "switch_s"),
+                         [("arduplane", ap.GUIDED, 0.0), ("px4", px4.OFFBOARD, 1.2)])
+def test_sitl_flight_behind_each_autopilot_reaches_the_target(keep, tmp_path, autopilot, mode,
+                                                               switch_s) -> None:
+    """swarm sitl --autopilot: the shipped policy flies seed 0 to the target with no
+    collision, every airframe switched to the adapter's mode and read no bad frame."""
+    flight = fly(FlightSpec(scenario=keep, seed=0, gcs_url="udpout:127.0.0.1:9",
+                            log_dir=tmp_path, autopilot=autopilot))
+    assert flight.result.ok, flight.result.message
+    s = flight.summary
+    assert s is not None
+    assert (s["outcome"], s["collisions"], s["comm_failures"]) == ("success", 0, 0)
+    assert s["failsafe_events"] == 0 and s["bad_packets"] == 0
+    for i in range(1, 7):
+        log = (tmp_path / f"autopilot{i}.log").read_text()
+        assert f"mode changes [{switch_s:.2f}s->{mode}]" in log, log
+        assert "bad frames 0, skipped 0" in log
