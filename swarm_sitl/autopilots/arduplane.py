@@ -65,23 +65,17 @@ class ArduPlanePersonality(Personality):
         elif mode == LOITER:
             self.loiter_centre = here
 
-    def receive(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray
-                ) -> list[mavlink.MAVLink_message]:
-        """SET_ATTITUDE_TARGET, DO_SET_MODE and GUIDED_CHANGE_SPEED, as the module doc."""
-        kind = msg.get_type()
-        if kind == "SET_ATTITUDE_TARGET":
-            self._attitude_target(msg, now_s)
-            return []
-        if kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_MODE:
-            return [self.ack(msg, self._set_mode_cmd(msg, now_s, state))]
-        if kind == "COMMAND_INT" and msg.command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
-            return [self.ack(msg, self._change_speed(msg))]
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            return [self.ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
-        self.ignored += kind != "HEARTBEAT"
-        return []
+    def command(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray) -> int:
+        """DO_SET_MODE and (in COMMAND_INT) GUIDED_CHANGE_SPEED, as the module doc."""
+        if msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            return self._set_mode_cmd(msg, now_s, state)
+        if msg.get_type() == "COMMAND_INT" and \
+                msg.command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
+            return self._change_speed(msg)
+        return int(mavlink.MAV_RESULT_UNSUPPORTED)
 
-    def _attitude_target(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+    def setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """SET_ATTITUDE_TARGET: GUIDED only, fields by the inverted type_mask."""
         if self.mode != GUIDED:
             self.ignored += 1  # "don't screw up failsafes": external control in GUIDED only
             return

@@ -101,9 +101,27 @@ class Personality:
     # ------------------------------------------------------------------ inputs
     def receive(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray
                 ) -> list[mavlink.MAVLink_message]:
-        """Act on one message from the companion; returns the answers (acks)."""
-        self.ignored += 1
+        """Act on one message from the companion; returns the answers (acks).
+
+        SET_ATTITUDE_TARGET goes to :meth:`setpoint`, COMMAND_LONG / COMMAND_INT to
+        :meth:`command` (acked with its result); anything else but a heartbeat is ignored.
+        """
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            self.setpoint(msg, now_s)
+            return []
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            return [self.ack(msg, self.command(msg, now_s, state))]
+        self.ignored += kind != "HEARTBEAT"
         return []
+
+    def setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Hook: a SET_ATTITUDE_TARGET arrived."""
+        self.ignored += 1
+
+    def command(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray) -> int:
+        """Hook: a command arrived; returns its MAV_RESULT."""
+        return int(mavlink.MAV_RESULT_UNSUPPORTED)
 
     @staticmethod
     def ack(msg: mavlink.MAVLink_message, result: int) -> mavlink.MAVLink_command_ack_message:

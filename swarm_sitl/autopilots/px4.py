@@ -76,21 +76,14 @@ class Px4Personality(Personality):
         return now_s - self.last_setpoint_s <= COM_OF_LOSS_T_S and \
             now_s - self.stream_since_s > SIGNAL_BEFORE_OFFBOARD_S
 
-    def receive(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray
-                ) -> list[mavlink.MAVLink_message]:
-        """SET_ATTITUDE_TARGET (any mode: it is the offboard signal) and DO_SET_MODE."""
-        kind = msg.get_type()
-        if kind == "SET_ATTITUDE_TARGET":
-            self._setpoint(msg, now_s)
-            return []
-        if kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_MODE:
-            return [self.ack(msg, self._set_mode_cmd(msg, now_s, state))]
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            return [self.ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)]
-        self.ignored += kind != "HEARTBEAT"
-        return []
+    def command(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray) -> int:
+        """DO_SET_MODE (module doc); other commands are unsupported."""
+        if msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            return self._set_mode_cmd(msg, now_s, state)
+        return int(mavlink.MAV_RESULT_UNSUPPORTED)
 
-    def _setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+    def setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """SET_ATTITUDE_TARGET in any mode: it is the offboard signal, flown in offboard."""
         if now_s - self.last_setpoint_s > STREAM_GAP_S:
             self.stream_since_s = now_s
         self.last_setpoint_s = now_s
