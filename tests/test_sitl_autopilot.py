@@ -37,10 +37,11 @@ def run_config(sc: Scenario, log_dir: Path, autopilot: str, key_file: Path | Non
 
 
 @pytest.fixture
-def pair(keep, tmp_path, swarm_key_file):
-    """An airframe (ArduPlane) serving in a thread and the companion's link to it, signed."""
+def pair(request, keep, tmp_path, swarm_key_file):
+    """An airframe (ArduPlane, or the indirect parameter) serving in a thread and the
+    companion's link to it, signed."""
     key = load_or_create_key(swarm_key_file)
-    cfg = run_config(keep, tmp_path, "arduplane", swarm_key_file)
+    cfg = run_config(keep, tmp_path, getattr(request, "param", "arduplane"), swarm_key_file)
     airframe = Airframe(cfg, NODE)
     seen: list[tuple[int, int, bool, str]] = []
     handle = airframe.handle
@@ -109,6 +110,26 @@ def test_stream_loss_over_the_pty_holds_3_s_then_loiters(pair) -> None:
     lapse = min(t for t, h in held if not h)
     assert lapse == pytest.approx(last_s + ap.GUIDED_HOLD_S)
     assert pers.mode == ap.GUIDED
+
+
+@pytest.mark.parametrize("pair", ["px4"], indirect=True)
+def test_px4_stream_loss_over_the_pty_leaves_offboard_after_com_of_loss_t(pair) -> None:
+    """PX4 commander offboard loss on simulation time through the pty: offboard entered
+    1.2 s into the stream (DO_SET_MODE accepted), then with the stream stopped the signal is
+    lost COM_OF_LOSS_T (1 s) after the last setpoint and COM_OBL_RC_ACT 0 (Position) flies."""
+    airframe, link, seen = pair
+    for _ in range(8):
+        link.advance((0.0, 0.0), link.params)
+    pers = airframe.personality
+    assert pers.mode_changes == [(pytest.approx(1.2), px4.OFFBOARD)]
+    last_s = pers.last_setpoint_s
+    assert last_s == pytest.approx(3.9)
+    for _ in range(30):
+        link._exchange([], 0.1)
+    assert pers.mode == px4.POSCTL
+    (lost,) = pers.losses
+    assert last_s + px4.COM_OF_LOSS_T_S < lost <= last_s + px4.COM_OF_LOSS_T_S + 0.025 + 1e-6
+    assert link.adapter.autopilot_mode == px4.POSCTL  # the companion heard it
 
 
 def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:

@@ -31,10 +31,16 @@ from swarm_sitl.autopilots.base import AirframeLimits, Personality, euler_roll_p
 
 FBWA, CRUISE, LOITER, GUIDED = 5, 7, 12, 15
 MODES = {FBWA: "FBWA", CRUISE: "CRUISE", LOITER: "LOITER", GUIDED: "GUIDED"}
-GUIDED_HOLD_S = 3.0
-"""ModeGuided::update's hard-coded 3000 ms"""
+GUIDED_HOLD_MS = 3000
+"""ModeGuided::update's hard-coded hold, compared in whole milliseconds as ArduPlane does"""
+GUIDED_HOLD_S = GUIDED_HOLD_MS / 1000
 WP_LOITER_RAD_M = 60.0
 _ROLL_BITS, _PITCH_BITS, _ALL_ANGLES, _THROTTLE_BIT = 0b10000001, 0b10000010, 0b10000000, 0x40
+
+
+def _ms(elapsed_s: float) -> float:
+    """Elapsed time on ArduPlane's millisecond clock (``millis()``)."""
+    return math.inf if not math.isfinite(elapsed_s) else round(elapsed_s * 1000)
 
 
 class ArduPlanePersonality(Personality):
@@ -110,11 +116,11 @@ class ArduPlanePersonality(Personality):
     # ------------------------------------------------------------------ loops
     def roll_held(self, now_s: float) -> bool:
         """Whether GUIDED still flies the forced roll (younger than 3000 ms)."""
-        return self.mode == GUIDED and now_s - self.forced_roll_s < GUIDED_HOLD_S
+        return self.mode == GUIDED and _ms(now_s - self.forced_roll_s) < GUIDED_HOLD_MS
 
     def throttle_held(self, now_s: float) -> bool:
         """Whether GUIDED still flies the forced throttle (younger than 3000 ms)."""
-        return self.mode == GUIDED and now_s - self.forced_throttle_s < GUIDED_HOLD_S
+        return self.mode == GUIDED and _ms(now_s - self.forced_throttle_s) < GUIDED_HOLD_MS
 
     def nav_roll(self, now_s: float, state: np.ndarray) -> float:
         """The navigation roll (rad) this mode flies now, within LIM_ROLL_CD."""

@@ -42,6 +42,11 @@ LOSS_ACTIONS = {0: POSCTL, 5: HOLD}
 """COM_OBL_RC_ACT values modelled: 0 Position, 5 Hold"""
 
 
+def _us(elapsed_s: float) -> float:
+    """Elapsed time on PX4's microsecond clock (``hrt_absolute_time``)."""
+    return math.inf if not math.isfinite(elapsed_s) else round(elapsed_s * 1e6)
+
+
 class Px4Personality(Personality):
     """PX4 fixed-wing in the air, starting in Position mode."""
 
@@ -73,8 +78,12 @@ class Px4Personality(Personality):
 
     def signal_ok(self, now_s: float) -> bool:
         """Offboard is available: a stream for more than a second, none lost."""
-        return now_s - self.last_setpoint_s <= COM_OF_LOSS_T_S and \
-            now_s - self.stream_since_s > SIGNAL_BEFORE_OFFBOARD_S
+        return not self.lost(now_s) and \
+            _us(now_s - self.stream_since_s) > SIGNAL_BEFORE_OFFBOARD_S * 1e6
+
+    def lost(self, now_s: float) -> bool:
+        """No setpoint for more than COM_OF_LOSS_T."""
+        return _us(now_s - self.last_setpoint_s) > COM_OF_LOSS_T_S * 1e6
 
     def command(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray) -> int:
         """DO_SET_MODE (module doc); other commands are unsupported."""
@@ -84,7 +93,7 @@ class Px4Personality(Personality):
 
     def setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
         """SET_ATTITUDE_TARGET in any mode: it is the offboard signal, flown in offboard."""
-        if now_s - self.last_setpoint_s > STREAM_GAP_S:
+        if _us(now_s - self.last_setpoint_s) > STREAM_GAP_S * 1e6:
             self.stream_since_s = now_s
         self.last_setpoint_s = now_s
         self.rates_mode = bool(msg.type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
@@ -111,7 +120,7 @@ class Px4Personality(Personality):
 
     def control(self, now_s: float, state: np.ndarray) -> tuple[float, float]:
         """The commander's loss check, then the mode's rate or attitude loop and throttle."""
-        if self.mode == OFFBOARD and now_s - self.last_setpoint_s > COM_OF_LOSS_T_S:
+        if self.mode == OFFBOARD and self.lost(now_s):
             self.losses.append(now_s)
             self.set_mode(self.loss_mode, now_s, state)
         if self.mode == OFFBOARD:
