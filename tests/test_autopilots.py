@@ -229,11 +229,12 @@ def companion(msg):
     return arrived(msg, 191)
 
 
-def attitude_target(roll_rad: float, thrust: float, type_mask: int = 7):
+def attitude_target(roll_rad: float, thrust: float, type_mask: int = 7, q=None):
     half = roll_rad / 2
     return companion(mavlink.MAVLink_set_attitude_target_message(
         time_boot_ms=0, target_system=SYSID, target_component=1, type_mask=type_mask,
-        q=[math.cos(half), math.sin(half), 0.0, 0.0], body_roll_rate=0.1, body_pitch_rate=0.0,
+        q=q or [math.cos(half), math.sin(half), 0.0, 0.0], body_roll_rate=0.1,
+        body_pitch_rate=0.0,
         body_yaw_rate=0.0, thrust=thrust))
 
 
@@ -401,3 +402,26 @@ def test_px4_leaves_offboard_com_of_loss_t_after_the_stream_stops(keep, action, 
     assert pers.mode == mode
     with pytest.raises(ValueError, match="COM_OBL_RC_ACT"):
         px4.Px4Personality(SYSID, AirframeLimits.from_scenario(keep), (0.0, 0.0), 3)
+
+
+@pytest.mark.parametrize("name", ["arduplane", "px4"])
+def test_personalities_take_any_values_without_raising(name) -> None:
+    """Non-finite setpoints are ignored, commands with them denied; huge ones are clamped by
+    the limits: the airframe never gets a non-finite command."""
+    pers = make_personality(name, SYSID, _keep(), (0.0, 0.0))
+    nan, inf = float("nan"), float("inf")
+    for k in range(15):
+        pers.receive(rates_target(0.0, 0.5), 0.1 * k, STATE)
+    pers.receive(set_mode(GUIDED if name == "arduplane" else 6), 1.45, STATE)
+    before = pers.control(1.5, STATE)
+    for bad in (nan, inf, -inf):
+        for msg in (attitude_target(0.0, 0.5, q=[bad, bad, 0.0, 0.0]),
+                    attitude_target(0.1, bad), rates_target(bad, 0.5)):
+            pers.receive(msg, 1.5, STATE)
+        assert results(pers.receive(set_mode(bad), 1.5, STATE)) == [mavlink.MAV_RESULT_DENIED]
+        assert results(pers.receive(change_speed(bad), 1.5, STATE)) == \
+            [mavlink.MAV_RESULT_DENIED]
+    assert pers.control(1.5, STATE) == before
+    pers.receive(rates_target(1e30, 1e30), 1.6, STATE)
+    pers.receive(attitude_target(0.0, -1e30, q=[1e30, 1e30, 0.0, 0.0]), 1.6, STATE)
+    assert all(math.isfinite(c) for c in pers.control(1.6, STATE))

@@ -98,7 +98,7 @@ class ArduPlanePersonality(Personality):
     def _set_mode_cmd(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray
                       ) -> int:
         if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED \
-                or not math.isfinite(msg.param2) or int(msg.param2) not in MODES:
+                or int(msg.param2) not in MODES:
             return int(mavlink.MAV_RESULT_DENIED)
         self.set_mode(int(msg.param2), now_s, state)
         return int(mavlink.MAV_RESULT_ACCEPTED)

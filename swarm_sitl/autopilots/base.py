@@ -104,13 +104,19 @@ class Personality:
         """Act on one message from the companion; returns the answers (acks).
 
         SET_ATTITUDE_TARGET goes to :meth:`setpoint`, COMMAND_LONG / COMMAND_INT to
-        :meth:`command` (acked with its result); anything else but a heartbeat is ignored.
+        :meth:`command` (acked with its result); anything else but a heartbeat is ignored,
+        and so is a setpoint with a non-finite field (a command with one is denied).
         """
         kind = msg.get_type()
         if kind == "SET_ATTITUDE_TARGET":
-            self.setpoint(msg, now_s)
+            if all(math.isfinite(v) for v in (*msg.q, msg.body_roll_rate, msg.thrust)):
+                self.setpoint(msg, now_s)
+            else:
+                self.ignored += 1
             return []
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if not all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3)):
+                return [self.ack(msg, int(mavlink.MAV_RESULT_DENIED))]
             return [self.ack(msg, self.command(msg, now_s, state))]
         self.ignored += kind != "HEARTBEAT"
         return []

@@ -106,8 +106,7 @@ class Px4Personality(Personality):
 
     def _set_mode_cmd(self, msg: mavlink.MAVLink_message, now_s: float, state: np.ndarray
                       ) -> int:
-        if not all(math.isfinite(p) for p in (msg.param1, msg.param2, msg.param3)) \
-                or not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return int(mavlink.MAV_RESULT_DENIED)
         main, sub = int(msg.param2), int(msg.param3)
         mode = (main << 16) | ((sub << 24) if main == MAIN_AUTO else 0)
