@@ -92,10 +92,6 @@ class Vehicle:
         self.model: VehicleBackend
         if cfg.autopilot == "native":
             self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
-        else:
-            key = None if self.key_path is None else read_key(self.key_path)
-            self.autopilot = AutopilotLink(cfg, node, firmware_params(sc), key)
-            self.model = self.autopilot
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
                                self._signing(self.role, AIR_LINK))
         self.command: tuple[float, float] = (0.0, 0.0)
@@ -117,6 +113,12 @@ class Vehicle:
         if node == 0:
             self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}",
                                        peer=(HOST, cfg.leader_port))
+        if cfg.autopilot != "native":
+            # after binding the run's ports (they were free when the launcher picked them):
+            # this waits for the airframe process to come up
+            key = None if self.key_path is None else read_key(self.key_path)
+            self.autopilot = AutopilotLink(cfg, node, firmware_params(sc), key)
+            self.model = self.autopilot
 
     @property
     def role(self) -> str:
