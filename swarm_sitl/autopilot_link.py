@@ -86,11 +86,16 @@ class AutopilotLink:
         """Nothing: the airframe process draws its own noise."""
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
-        """Fly ``params.dt_s`` through the autopilot, one exchange per substep."""
-        dt = params.dt_s / params.substeps
-        for _ in range(params.substeps):
+        """Fly ``params.dt_s`` through the autopilot (see :meth:`fly_to`)."""
+        self.fly_to(command, self.now_s + params.dt_s)
+
+    def fly_to(self, command: tuple[float, float], end_s: float) -> None:
+        """Fly to simulation time ``end_s`` under ``command``, one exchange per model
+        substep (the adapter's stream rate); nothing if the link is there already."""
+        dt = self.params.dt_s / self.params.substeps
+        while self.now_s < end_s - 1e-6:
             msgs = self.adapter.step(self.now_s, command, self.estimate.state)
-            self._exchange([self.codec.encode(m) for m in msgs], dt)
+            self._exchange([self.codec.encode(m) for m in msgs], min(dt, end_s - self.now_s))
 
     def _exchange(self, frames: list[bytes], dt_s: float) -> None:
         end_ms = int(round((self.now_s + dt_s) * 1000))
