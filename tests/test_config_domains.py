@@ -25,6 +25,7 @@ from swarm_sitl.config import (
     scenario_from_dict,
     scenario_to_dict,
 )
+from swarm_sitl.radio_model import LOSS_MODELS
 
 NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 WORDS = st.text(min_size=1, max_size=12)
@@ -93,6 +94,13 @@ DOMAINS: dict[str, st.SearchStrategy[object]] = {
     "comm.variant": not_in(COMM_VARIANTS),
     "comm.loss_prob": below(0.0) | above(1.0, inclusive=True),
     "comm.latency_s": below(0.0) | above(1.0, inclusive=True),
+    "comm.loss_model": not_in(LOSS_MODELS),
+    "comm.ge_good_loss_prob": below(0.0) | above(1.0),
+    "comm.ge_bad_loss_prob": below(0.0) | above(1.0),
+    "comm.ge_good_mean_s": below(0.0, inclusive=True),
+    "comm.ge_bad_mean_s": below(0.0, inclusive=True),
+    "comm.jitter_s": below(0.0) | above(0.0),
+    "comm.duplicate_prob": below(0.0) | above(1.0),
     "randomization.enabled": st.integers() | WORDS,
     "randomization.start_xy_m": below(0.0),
     "randomization.start_heading_deg": below(0.0),
