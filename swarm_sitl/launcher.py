@@ -167,6 +167,12 @@ class Launcher:
         self.radio = Child("radio", [py, "-m", "swarm_sitl.radio", "--config", conf],
                            log_dir / "radio.log")
         self.children = [self.radio]
+        self.airframes = [] if cfg.autopilot == "native" else [Child(
+            f"autopilot {node + 1}",
+            [py, "-m", "swarm_sitl.airframe", "--config", conf, "--node", str(node)],
+            log_dir / f"autopilot{node + 1}.log") for node in range(len(cfg.vehicle_ports))]
+        """with --autopilot: each airframe behind its autopilot, its own process, started
+        first (kept out of ``children``, whose order gives the radio's node indices)"""
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",
@@ -189,7 +195,7 @@ class Launcher:
         chan = wire.Channel(self.cfg.token_bytes, (HOST, self.cfg.launcher_port), 1 << 16,
                             peer=(HOST, self.cfg.radio_port))
         try:
-            for child in self.children:
+            for child in [*self.airframes, *self.children]:
                 child.start(env)
             try:
                 result = self._supervise(on_tick, chan)
@@ -205,7 +211,7 @@ class Launcher:
 
     def _supervise(self, on_tick: Callable[[Launcher], None] | None,
                    chan: wire.Channel) -> LaunchResult:
-        pids = {c.name: c.pid for c in self.children}
+        pids = {c.name: c.pid for c in [*self.airframes, *self.children]}
         next_report = 0.0
         while True:
             code = self.radio.poll()
@@ -222,6 +228,14 @@ class Launcher:
                 # radio takes reports only while the flight runs.
                 self.reported[child.name] = wire.lost_msg(  # node index; leader is last
                     wire.LAUNCHER, node, f"{describe_exit(code)}, pid {child.pid}")
+                next_report = 0.0
+            for node, child in enumerate(self.airframes):
+                code = child.poll()
+                if code is None or code == 0 or child.name in self.reported \
+                        or self._finishing():
+                    continue  # an airframe exits 0 once its companion closed the port
+                self.reported[child.name] = wire.lost_msg(  # its vehicle cannot fly on
+                    wire.LAUNCHER, node, f"its {child.name} {describe_exit(code)}")
                 next_report = 0.0
             if self.reported and time.monotonic() >= next_report:
                 # Repeated (the radio takes each once): a report sent before the radio has
@@ -280,7 +294,8 @@ class Launcher:
 
         SIGCONT follows the SIGTERM, so a stopped (hung) child handles it and flushes too.
         """
-        running = [c.proc for c in self.children if c.proc is not None and c.poll() is None]
+        every = [*self.airframes, *self.children]
+        running = [c.proc for c in every if c.proc is not None and c.poll() is None]
         for proc in running:
             proc.terminate()
             proc.send_signal(signal.SIGCONT)
@@ -291,5 +306,5 @@ class Launcher:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        for child in self.children:
+        for child in every:
             child.close()

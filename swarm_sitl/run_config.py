@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import write_private
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.backends import BACKENDS
@@ -82,6 +83,9 @@ class RunConfig:
     """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
     key_file: str | None = None
     """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
+    autopilot: str = "native"
+    """``native``: the firmware drives the backend; ``arduplane`` / ``px4``: the backend sits
+    behind that autopilot personality in its own process (``swarm_sitl.airframe``)"""
     launcher_port: int = 0
     """the launcher's own port on HOST, from which it reports dead processes to the radio"""
     token: str = ""
@@ -109,6 +113,12 @@ class RunConfig:
                                  f"got {self.start_epoch_s}")
         if self.backend not in BACKENDS:
             raise RunConfigError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.autopilot not in AUTOPILOTS:
+            raise RunConfigError(f"--autopilot must be one of {AUTOPILOTS}, got "
+                                 f"{self.autopilot!r}")
+        if self.autopilot != "native" and self.clock != "lockstep":
+            raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
+                                 "autopilot's serial port is exchanged on simulation time)")
         try:
             ok = len(bytes.fromhex(self.token)) == TOKEN_BYTES
         except ValueError:

@@ -38,7 +38,7 @@ from pathlib import Path
 from types import FrameType
 
 from follower_firmware.failsafe import Mode
-from follower_firmware.keys import persist_replay, signing_for
+from follower_firmware.keys import persist_replay, read_key, signing_for
 from follower_firmware.link import (
     AIR_LINK,
     HOST_LINK,
@@ -56,7 +56,8 @@ from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import FirmwareParams, Home
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
-from swarm_sitl.backends import BackendError, make_backend
+from swarm_sitl.autopilot_link import AutopilotLink
+from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.clock import RealtimeClock
 from swarm_sitl.config import Scenario
 from swarm_sitl.faults import Watchdog
@@ -95,8 +96,13 @@ class Vehicle:
         self.node_index = node
         self.sysid = node + 1
         sc = cfg.load_scenario()
-        self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
+        self.autopilot: AutopilotLink | None = None
+        """with --autopilot arduplane|px4: this process is the companion computer and flies
+        through the autopilot's serial port (``swarm_sitl.autopilot_link``)"""
+        self.model: VehicleBackend
+        if cfg.autopilot == "native":
+            self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         m = sc.model
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
                                self._signing(self.role, AIR_LINK),
@@ -131,6 +137,12 @@ class Vehicle:
         if node == 0:
             self.companion = open_link(f"udpin:{HOST}:{cfg.companion_port}",
                                        peer=(HOST, cfg.leader_port))
+        if cfg.autopilot != "native":
+            # after binding the run's ports (they were free when the launcher picked them):
+            # this waits for the airframe process to come up
+            key = None if self.key_path is None else read_key(self.key_path)
+            self.autopilot = AutopilotLink(cfg, node, firmware_params(sc), key)
+            self.model = self.autopilot
 
     @property
     def role(self) -> str:
@@ -265,6 +277,8 @@ class Vehicle:
         self.gcs.close()
         if self.companion is not None:
             self.companion.close()
+        if self.autopilot is not None:
+            self.autopilot.close()
         self.chan.close()
 
     def finish(self) -> None:
@@ -324,7 +338,11 @@ class Vehicle:
                 self.finish()
                 return
             if msg.kind == wire.STEP:
-                if msg.tick > self.cfg.warmup_ticks:
+                if self.autopilot is not None:
+                    # the autopilot's clock, mode handshake and stream run through the
+                    # warm-up too; its airframe holds the physics by itself
+                    self.autopilot.fly_to(self.command, msg.now_s)
+                elif msg.tick > self.cfg.warmup_ticks:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
@@ -349,7 +367,9 @@ class Vehicle:
     def _substep(self, msg: wire.Message) -> None:
         """Lockstep with radio delay: one substep of physics under the latched command."""
         p = self.model.params
-        if msg.tick > self.cfg.warmup_ticks:
+        if self.autopilot is not None:
+            self.autopilot.fly_to(self.flown, msg.now_s)
+        elif msg.tick > self.cfg.warmup_ticks:
             if msg.decide:
                 self.model.draw()
             self.model.advance(self.flown, p._replace(dt_s=p.dt_s / p.substeps, substeps=1))
