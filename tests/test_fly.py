@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -97,11 +98,16 @@ def test_a_policy_for_another_task_is_refused_before_the_link(
     _one_line_failure(res, "trained for task 'obstacle'")
 
 
+def _shipped_hash() -> str:
+    """The shipped keep policy's config hash, as its policy.json records it."""
+    return str(json.loads((shipped_policy_dir("keep") / "policy.json").read_text())["config_hash"])
+
+
 def test_a_policy_with_another_config_hash_is_refused(setup: tuple[Path, bytes, Path, int]
                                                       ) -> None:
     key_file, _, plan, port = setup
     res = fly(key_file, plan, port, "--policy", "default", "--config-hash", "feedfeedfeedfeed")
-    _one_line_failure(res, "its config hash is 'c7723275966fc174', not 'feedfeedfeedfeed'")
+    _one_line_failure(res, f"its config hash is '{_shipped_hash()}', not 'feedfeedfeedfeed'")
 
 
 @pytest.mark.parametrize("fmt", ["npz", "onnx"])
@@ -118,7 +124,7 @@ def test_dry_run_prints_the_setpoints_and_sends_none(setup: tuple[Path, bytes, P
         res = fly(key_file, plan, port, "--policy", policy, "--dry-run", "--decisions", "2")
     assert res.returncode == 0, res.stdout + res.stderr
     assert "heard sysids [1, 2, 3, 4, 5, 6]" in res.stdout and "DRY RUN" in res.stdout
-    assert "(ppo-exp, task keep, config c7723275966fc174)" in res.stdout
+    assert f"(ppo-exp, task keep, config {_shipped_hash()})" in res.stdout
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("dry-run")]
     assert len(lines) == 12  # two decisions, six UAVs
     assert {ln.split("sysid ")[1].split(":")[0] for ln in lines} == {"1", "2", "3", "4", "5", "6"}
