@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint policy policy-obstacle clean-venv
+.PHONY: demo test lint policy policy-change policy-obstacle clean-venv
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -26,6 +26,10 @@ lint: $(STAMP)
 policy: $(STAMP)
 	$(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force
 	$(BIN)/swarm export runs/default-policy --to leader_brain/runtime/policies/keep
+
+policy-change: $(STAMP)
+	$(BIN)/swarm train --preset change-policy --seed 1 --out runs/change-policy --force
+	$(BIN)/swarm export runs/change-policy --to leader_brain/runtime/policies/change
 
 policy-obstacle: $(STAMP)
 	$(BIN)/swarm train --preset obstacle-policy --seed 1 --out runs/obstacle-policy --force

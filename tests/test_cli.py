@@ -113,10 +113,12 @@ def test_force_flies_a_policy_of_another_variant(capsys) -> None:
     assert json.loads(capsys.readouterr().out)["comm_variant"] == "flooding"
 
 
-def test_default_policy_of_a_task_without_one_says_what_to_do() -> None:
-    proc = _run_cli("eval", "--policy", "default", "--task", "change", "--episodes", "2")
-    assert proc.returncode == 2
-    assert "no policy is shipped for task 'change'" in proc.stderr
+def test_default_policy_of_a_task_without_one_says_what_to_do(monkeypatch, tmp_path,
+                                                              capsys) -> None:
+    # Every task ships a policy now; an empty shipped folder stands for a task without one.
+    monkeypatch.setattr("leader_brain.runtime.policy.SHIPPED_DIR", tmp_path)
+    assert main(["eval", "--policy", "default", "--task", "change", "--episodes", "2"]) == 2
+    assert "no policy is shipped for task 'change'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("argv", "says"), [

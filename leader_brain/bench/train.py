@@ -1,21 +1,33 @@
 """``swarm bench train``: our PPO against Stable-Baselines3 PPO on the keep task, same run.
 
-Two comparisons:
+Three comparisons and a profile:
 
 * **like for like** -- our PPO-Clip on the native vector env against SB3 PPO on the same
   env through ``DummyVecEnv`` (one ``FormationEnv`` per slot), with the same network
   (tanh MLP), env count, rollout length, epochs, minibatch size and step budget. With equal
   gradient work the ratio of env-steps/s measures overhead; each side reports how its time
   splits between rollout and update.
-* **time to quality** -- wall-clock training time until the deterministic policy reaches
-  95 % success on held-out evaluation seeds: our PPO-Exp with its shipped defaults against
-  SB3 PPO with its own defaults (one env, n_steps 2048, batch 64, 10 epochs, lr 3e-4) and
-  the same network size. Both get the same wall-clock cap; evaluation time is not counted.
+* **time to quality, our recipe** -- wall-clock training time until the deterministic policy
+  reaches 95 % success on held-out evaluation seeds: our PPO-Exp with its shipped defaults
+  against SB3 PPO configured with the same recipe (``leader_brain.learning.sb3_recipe``:
+  our actor and critic networks and initial weights, our observation normalisation, our
+  native env, env count, rollout, minibatch, epochs, learning rate, gamma, lambda, clip,
+  reward scale). Both are checked after the same updates (1, 11, 21, ...).
+* **time to quality, SB3 defaults** -- the same target for SB3 PPO with its own defaults (one
+  env, n_steps 2048, batch 64, 10 epochs, lr 3e-4) and the same network size.
+
+Every time-to-quality run gets the same wall-clock cap; evaluation time is not counted. A
+side that does not reach 95 % within the cap has ``null`` time; the ratio is then ``null``
+too, with its lower bound (cap / our time) and a flag. The **profile** runs a few of our
+PPO-Exp updates under cProfile and splits rollout and update time by part (the fractions
+are of cProfile's timings; the unprofiled rollout/update split is given beside them).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import inspect
 import time
 from collections.abc import Callable
 from typing import Any
@@ -26,6 +38,7 @@ import torch
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import evaluate
+from leader_brain.learning.networks import GaussianActor, RunningNorm
 from leader_brain.learning.ppo import PPO
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.view import LeaderView
@@ -34,6 +47,8 @@ from swarm_sitl.config import load_scenario
 EVAL_SEED = 50_000
 """held-out evaluation seeds: training seeds are small integers"""
 TARGET_SUCCESS = 0.95
+PROFILE_UPDATES = 5
+"""updates timed (and profiled) per phase"""
 
 
 def _check(args: argparse.Namespace) -> tuple[int, float]:
@@ -54,8 +69,8 @@ def _success(act_obs: Callable[[np.ndarray], np.ndarray], episodes: int) -> floa
     return evaluate(act, load_scenario("keep"), episodes, EVAL_SEED).stats["success_rate"]
 
 
-def _ours_act(agent: PPO) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda obs: agent.actor.act_deterministic(torch.from_numpy(obs)).numpy()
+def _actor_act(actor: GaussianActor) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda obs: actor.act_deterministic(torch.from_numpy(obs)).numpy()
 
 
 def _sb3_ppo(num_envs: int, like: PPOConfig | None, seed: int) -> Any:
@@ -145,26 +160,70 @@ def like_for_like(steps: int, seed: int) -> dict[str, Any]:
     }
 
 
-def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
-    """Wall time (eval excluded) to 95 % held-out success: our PPO-Exp vs SB3 PPO defaults."""
+CHECK_EVERY = 10
+"""updates between quality checks (the first check follows the first update)"""
+
+
+def _ratio(peer_s: float | None, ours_s: float | None, cap_s: float
+           ) -> tuple[float | None, float | None, bool]:
+    """(peer / ours, its lower bound when the peer missed the cap, whether it is a bound)."""
+    if ours_s is None:
+        return None, None, False
+    if peer_s is None:
+        return None, cap_s / ours_s, True
+    return peer_s / ours_s, None, False
+
+
+def _ours_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: int
+                     ) -> dict[str, Any]:
     from leader_brain.learning.envs import FormationVectorEnv
 
-    cfg = PPOConfig()
     agent = PPO(cfg, FormationVectorEnv(num_envs=cfg.num_envs, task="keep"), seed)
-    train_s, ours_t95, ours_best, next_check = 0.0, None, 0.0, 0
-    while train_s < cap_s and ours_t95 is None:
+    train_s, t95, best = 0.0, None, 0.0
+    while train_s < cap_s and t95 is None:
         t0 = time.perf_counter()
         agent.collect()
         agent.update()
         train_s += time.perf_counter() - t0
-        if agent.updates >= next_check:  # check every 10 updates (~20k steps)
-            next_check = agent.updates + 10
-            succ = _success(_ours_act(agent), episodes)
-            ours_best = max(ours_best, succ)
+        if (agent.updates - 1) % CHECK_EVERY == 0:
+            succ = _success(_actor_act(agent.actor), episodes)
+            best = max(best, succ)
             if succ >= TARGET_SUCCESS:
-                ours_t95 = train_s
-    ours_steps = agent.env_steps
+                t95 = train_s
+    return {"t95": t95, "best": best, "steps": agent.env_steps}
 
+
+def _sb3_recipe_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: int
+                           ) -> dict[str, Any]:
+    """SB3 PPO with our recipe, checked after the same updates as ours."""
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    from leader_brain.learning.sb3_recipe import recipe_actor, recipe_ppo
+
+    model, norm_update = recipe_ppo(cfg, "keep", seed)
+    state: dict[str, Any] = {"train_s": 0.0, "best": 0.0, "t95": None, "rollouts": 0,
+                             "mark": time.perf_counter()}
+
+    class Check(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            # Runs after the previous update and its normaliser update: a finished update.
+            state["train_s"] += time.perf_counter() - state["mark"]
+            if state["rollouts"] > 0 and (state["rollouts"] - 1) % CHECK_EVERY == 0:
+                succ = _success(_actor_act(recipe_actor(self.model)), episodes)
+                state["best"] = max(state["best"], succ)
+                if succ >= TARGET_SUCCESS:
+                    state["t95"] = state["train_s"]
+            state["rollouts"] += 1
+            state["mark"] = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return state["t95"] is None and state["train_s"] < cap_s
+
+    model.learn(10**12, callback=CallbackList([norm_update, Check()]))
+    return {"t95": state["t95"], "best": state["best"], "steps": model.num_timesteps}
+
+
+def _sb3_defaults_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
     state = {"train_s": 0.0, "best": 0.0, "t95": None, "mark": time.perf_counter(),
              "next": 0}
 
@@ -181,29 +240,150 @@ def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
         return state["t95"] is not None or state["train_s"] >= cap_s
 
     model = _sb3_ppo(1, None, seed)
-    timer = _Timer(check)
-    model.learn(10**12, callback=timer)
-    sb3_t95 = state["t95"]
-    if ours_t95 is None:
-        ratio, bound = None, False
-    elif sb3_t95 is None:
-        ratio, bound = cap_s / ours_t95, True
-    else:
-        ratio, bound = sb3_t95 / ours_t95, False
+    model.learn(10**12, callback=_Timer(check))
+    return {"t95": state["t95"], "best": state["best"], "steps": model.num_timesteps}
+
+
+def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
+    """Wall time (eval excluded) to 95 % held-out success: our PPO-Exp against SB3 PPO with
+    our recipe and with SB3's defaults."""
+    cfg = PPOConfig()
+    ours = _ours_to_quality(cfg, cap_s, episodes, seed)
+    recipe = _sb3_recipe_to_quality(dataclasses.replace(cfg, algo="ppo-clip"), cap_s,
+                                    episodes, seed)
+    defaults = _sb3_defaults_to_quality(cap_s, episodes, seed)
+    r_ratio, r_bound, r_is_bound = _ratio(recipe["t95"], ours["t95"], cap_s)
+    d_ratio, d_bound, d_is_bound = _ratio(defaults["t95"], ours["t95"], cap_s)
     return {
         "cap_s": cap_s, "eval_episodes": episodes, "eval_seed": EVAL_SEED,
-        "ours_time_to_95_s": ours_t95, "ours_best_success": ours_best,
-        "ours_steps": ours_steps, "sb3_time_to_95_s": sb3_t95,
-        "sb3_best_success": state["best"], "sb3_steps": model.num_timesteps,
-        "time_to_quality_ratio": ratio, "time_to_quality_ratio_is_lower_bound": bound,
+        "check_every_updates": CHECK_EVERY,
+        "ours_time_to_95_s": ours["t95"], "ours_best_success": ours["best"],
+        "ours_steps": ours["steps"],
+        "sb3_recipe_time_to_95_s": recipe["t95"], "sb3_recipe_best_success": recipe["best"],
+        "sb3_recipe_steps": recipe["steps"],
+        "recipe_time_to_quality_ratio": r_ratio,
+        "recipe_time_to_quality_ratio_lower_bound": r_bound,
+        "recipe_time_to_quality_ratio_is_lower_bound": r_is_bound,
+        "sb3_time_to_95_s": defaults["t95"], "sb3_best_success": defaults["best"],
+        "sb3_steps": defaults["steps"],
+        # The defaults' ratio keeps its old meaning: the bound itself when SB3 missed the cap.
+        "time_to_quality_ratio": d_ratio if d_ratio is not None else d_bound,
+        "time_to_quality_ratio_is_lower_bound": d_is_bound,
     }
 
 
+def _profile_parts() -> dict[str, dict[str, tuple[Callable[..., Any], ...]]]:
+    """Profile part -> the functions whose cumulative time it is, per phase."""
+    from torch.distributions import Normal
+
+    from leader_brain.learning import ppo
+    from leader_brain.learning.envs import FormationVectorEnv
+    from leader_brain.learning.networks import Critic
+
+    return {
+        "rollout": {"env step": (FormationVectorEnv.step,),
+                    "policy forward": (GaussianActor.dist,), "value forward": (PPO._values,),
+                    "GAE": (ppo.compute_gae,)},
+        "update": {"actor forward": (GaussianActor.dist,), "critic forward": (Critic.forward,),
+                   "log_prob and entropy": (Normal.log_prob, Normal.entropy),
+                   "backward": (torch.Tensor.backward,),
+                   "optimizer step": (torch.optim.Adam.step,),
+                   "grad-norm clip": (torch.nn.utils.clip_grad_norm_,),
+                   "zero_grad": (torch.optim.Optimizer.zero_grad,),
+                   "minibatch slicing": (PPO._minibatches,),
+                   "normaliser update": (RunningNorm.update,)},
+    }
+
+
+def _code_key(fn: Callable[..., Any]) -> tuple[str, int, str]:
+    code = inspect.unwrap(fn).__code__
+    return code.co_filename, code.co_firstlineno, code.co_name
+
+
+def _cumulative(stats: Any, fns: tuple[Callable[..., Any], ...]) -> float:
+    keys = {_code_key(fn) for fn in fns}
+    return float(sum(v[3] for k, v in stats.stats.items() if k in keys))
+
+
+def profile_updates(updates: int, seed: int) -> dict[str, Any]:
+    """Where our PPO-Exp's training time goes (the time-to-quality recipe), by part."""
+    import cProfile
+    import pstats
+
+    from leader_brain.learning.envs import FormationVectorEnv
+
+    cfg = PPOConfig()
+    agent = PPO(cfg, FormationVectorEnv(num_envs=cfg.num_envs, task="keep"), seed)
+    agent.collect()
+    agent.update()  # warm-up: first-call allocations
+    plain = {"rollout": 0.0, "update": 0.0}
+    for _ in range(updates):
+        t0 = time.perf_counter()
+        agent.collect()
+        t1 = time.perf_counter()
+        agent.update()
+        plain["rollout"] += t1 - t0
+        plain["update"] += time.perf_counter() - t1
+    out: dict[str, Any] = {"profile_updates": updates,
+                           "profile_update_share": plain["update"] / sum(plain.values()),
+                           "profile_rollout_s_per_update": plain["rollout"] / updates,
+                           "profile_update_s_per_update": plain["update"] / updates}
+    for phase, run in (("rollout", agent.collect), ("update", agent.update)):
+        prof = cProfile.Profile()
+        for _ in range(updates):
+            if phase == "update":
+                agent.collect()
+            prof.enable()
+            run()
+            prof.disable()
+            if phase == "rollout":
+                agent.update()
+        stats = pstats.Stats(prof)
+        total = float(stats.total_tt)  # type: ignore[attr-defined]
+        parts = {name: _cumulative(stats, fns) / total
+                 for name, fns in _profile_parts()[phase].items()}
+        parts["other"] = max(1.0 - sum(parts.values()), 0.0)
+        out[f"profile_{phase}_parts"] = parts
+    return out
+
+
+def format_bench_train(r: dict[str, Any]) -> str:
+    """The figures a reader compares, then every field."""
+    def secs(t: float | None, cap: float) -> str:
+        return f"{t:.1f} s" if t is not None else f"> {cap:.0f} s (not reached)"
+
+    def ratio(value: float | None, bound: float | None) -> str:
+        if value is not None:
+            return f"{value:.2f}"
+        return f"> {bound:.2f} (lower bound)" if bound is not None else "n/a (ours missed the cap)"
+
+    cap = r["cap_s"]
+    recipe = ratio(r["recipe_time_to_quality_ratio"], r["recipe_time_to_quality_ratio_lower_bound"])
+    defaults = (ratio(None, r["time_to_quality_ratio"]) if r["time_to_quality_ratio_is_lower_bound"]
+                else ratio(r["time_to_quality_ratio"], None))
+    lines = [
+        f"like for like (PPO-Clip, {r['like_for_like_steps']} steps): ours "
+        f"{r['ours_steps_per_s']:,.0f} steps/s, SB3 {r['sb3_steps_per_s']:,.0f} steps/s, "
+        f"ratio {r['like_for_like_ratio']:.2f}",
+        f"time to 95 % held-out success (cap {cap:.0f} s each, eval excluded):",
+        f"  ours (PPO-Exp defaults)     {secs(r['ours_time_to_95_s'], cap)}",
+        f"  SB3 PPO with our recipe     {secs(r['sb3_recipe_time_to_95_s'], cap)}   ratio {recipe}",
+        f"  SB3 PPO defaults            {secs(r['sb3_time_to_95_s'], cap)}   ratio {defaults}",
+        f"profile of our PPO-Exp ({r['profile_updates']} updates): update "
+        f"{100 * r['profile_update_share']:.0f} % of training time",
+    ]
+    for phase in ("rollout", "update"):
+        parts = sorted(r[f"profile_{phase}_parts"].items(), key=lambda kv: -kv[1])
+        lines.append(f"  {phase}: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in parts))
+    return "\n".join(lines)
+
+
 def run_bench_train(args: argparse.Namespace) -> dict[str, Any]:
-    """Both comparisons; keys documented in the module docstring and the README."""
+    """The comparisons and the profile; keys documented in the module docstring and README."""
     steps, cap_s = _check(args)
     torch.set_num_threads(1)
     out: dict[str, Any] = {"full": bool(args.full)}
     out.update(like_for_like(steps, args.seed))
     out.update(time_to_quality(cap_s, args.eval_episodes, args.seed))
+    out.update(profile_updates(PROFILE_UPDATES, args.seed))
     return out

@@ -56,7 +56,7 @@ def _sitl_args(p: argparse.ArgumentParser) -> None:
 
 BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str, str, str | None]] = {
     "env": (_env_args, "leader_brain.bench.env", "run_bench_env", "format_bench_env"),
-    "train": (_train_args, "leader_brain.bench.train", "run_bench_train", None),
+    "train": (_train_args, "leader_brain.bench.train", "run_bench_train", "format_bench_train"),
     "sitl": (_sitl_args, "leader_brain.bench.sitl", "run_bench_sitl", "format_bench_sitl"),
 }
 """bench name -> (its flags, module, run function, optional formatter)"""

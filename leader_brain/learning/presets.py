@@ -38,8 +38,12 @@ PRESETS = {
     # within the budget (README, "Results").
     "change-policy": Preset(
         algo="ppo-exp", task="change", steps=1_000_000, overrides=(),
+        # A tenth of the limits, not 0.3: while the column forms, links cross d_com and the
+        # firmware needs about 1.5 s to re-learn a downlink route (setpoint failsafe), which the
+        # env does not model; 0.3's corrections moved links across d_com and back on 2 of 10
+        # SITL seeds and broke the chain there (README, "Change and obstacle").
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
-             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.3)),
+             ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.1)),
     ),
     "obstacle-policy": Preset(
         algo="ppo-exp", task="obstacle", steps=1_000_000, overrides=(),
