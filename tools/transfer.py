@@ -41,17 +41,18 @@ def main() -> None:
     args = parser.parse_args()
     sc = load_scenario(args.task)
     policy = args.policy or str(shipped_policy_dir(args.task))
-    pilots = {"policy": ({"policy": policy}, policy_act_fn(policy, sc)[0]),
-              "slot": ({"controller": "slot"}, controller_act_fn("slot", sc)[0])}
+    # A fresh pilot per episode: a task baseline keeps its plan between calls.
+    pilots = {"policy": ({"policy": policy}, lambda: policy_act_fn(policy, sc)[0]),
+              "slot": ({"controller": "slot"}, lambda: controller_act_fn("slot", sc)[0])}
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     with tempfile.TemporaryDirectory() as tmp:
         for backend in args.backend or BACKENDS:
-            for pilot, (how, act) in pilots.items():
+            for pilot, (how, make_act) in pilots.items():
                 outcomes: collections.Counter[str] = collections.Counter()
                 env_outcomes: collections.Counter[str] = collections.Counter()
                 errors, collisions, differ = [], 0, []
                 for seed in seeds:
-                    env = evaluate(act, sc, 1, seed, make_core=CORES[backend]).stats
+                    env = evaluate(make_act(), sc, 1, seed, make_core=CORES[backend]).stats
                     env_out = next(k[: -len("_rate")] for k in ("success_rate",
                                    "collision_rate", "comm_failure_rate", "obstacle_hit_rate",
                                    "timeout_rate") if env[k] > 0)
