@@ -43,6 +43,7 @@ def test_a_peer_that_misses_the_cap_gives_a_lower_bound_not_a_ratio() -> None:
 def test_printout_says_not_reached_and_lower_bound() -> None:
     r = {"like_for_like_steps": 2048, "ours_steps_per_s": 5000.0, "sb3_steps_per_s": 1500.0,
          "like_for_like_ratio": 3.33, "cap_s": 120.0, "ours_time_to_95_s": 40.0,
+         "ours_train_steps_per_s": 4000.0, "sb3_recipe_train_steps_per_s": 3000.0,
          "sb3_recipe_time_to_95_s": None, "recipe_time_to_quality_ratio": None,
          "recipe_time_to_quality_ratio_lower_bound": 3.0,
          "sb3_time_to_95_s": None, "time_to_quality_ratio": 3.0,

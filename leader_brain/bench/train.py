@@ -190,7 +190,7 @@ def _ours_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: int
             best = max(best, succ)
             if succ >= TARGET_SUCCESS:
                 t95 = train_s
-    return {"t95": t95, "best": best, "steps": agent.env_steps}
+    return {"t95": t95, "best": best, "steps": agent.env_steps, "train_s": train_s}
 
 
 def _sb3_recipe_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: int
@@ -220,7 +220,8 @@ def _sb3_recipe_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: in
             return state["t95"] is None and state["train_s"] < cap_s
 
     model.learn(10**12, callback=CallbackList([norm_update, Check()]))
-    return {"t95": state["t95"], "best": state["best"], "steps": model.num_timesteps}
+    return {"t95": state["t95"], "best": state["best"], "steps": model.num_timesteps,
+            "train_s": state["train_s"]}
 
 
 def _sb3_defaults_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
@@ -264,6 +265,9 @@ def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
         "recipe_time_to_quality_ratio": r_ratio,
         "recipe_time_to_quality_ratio_lower_bound": r_bound,
         "recipe_time_to_quality_ratio_is_lower_bound": r_is_bound,
+        # Throughput of the same two runs: what the ratio is made of when neither reaches 95 %.
+        "ours_train_steps_per_s": ours["steps"] / max(ours["train_s"], 1e-9),
+        "sb3_recipe_train_steps_per_s": recipe["steps"] / max(recipe["train_s"], 1e-9),
         "sb3_time_to_95_s": defaults["t95"], "sb3_best_success": defaults["best"],
         "sb3_steps": defaults["steps"],
         # The defaults' ratio keeps its old meaning: the bound itself when SB3 missed the cap.
@@ -365,6 +369,8 @@ def format_bench_train(r: dict[str, Any]) -> str:
         f"like for like (PPO-Clip, {r['like_for_like_steps']} steps): ours "
         f"{r['ours_steps_per_s']:,.0f} steps/s, SB3 {r['sb3_steps_per_s']:,.0f} steps/s, "
         f"ratio {r['like_for_like_ratio']:.2f}",
+        f"training throughput, our recipe: ours {r['ours_train_steps_per_s']:,.0f} steps/s, "
+        f"SB3 {r['sb3_recipe_train_steps_per_s']:,.0f} steps/s",
         f"time to 95 % held-out success (cap {cap:.0f} s each, eval excluded):",
         f"  ours (PPO-Exp defaults)     {secs(r['ours_time_to_95_s'], cap)}",
         f"  SB3 PPO with our recipe     {secs(r['sb3_recipe_time_to_95_s'], cap)}   ratio {recipe}",
