@@ -132,6 +132,21 @@ def test_px4_stream_loss_over_the_pty_leaves_offboard_after_com_of_loss_t(pair) 
     assert link.adapter.autopilot_mode == px4.POSCTL  # the companion heard it
 
 
+def test_swarm_sitl_flies_the_leader_through_swarm_fly_behind_an_autopilot() -> None:
+    """The deployed path by default: `swarm fly` leads behind arduplane / px4, the leader
+    process with the native firmware; --leader overrides either."""
+    from leader_brain.cli import build_parser
+    from leader_brain.commands.sitl import spec_from_args
+
+    def leader(*argv: str) -> str:
+        return spec_from_args(build_parser().parse_args(["sitl", *argv])).leader
+
+    assert leader("--autopilot", "px4") == leader("--autopilot", "arduplane") == "fly"
+    assert leader() == "process"
+    assert leader("--autopilot", "px4", "--leader", "process") == "process"
+    assert leader("--leader", "fly") == "fly"
+
+
 def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
     with pytest.raises(RunConfigError, match="needs --clock lockstep"):
         run_config(keep, tmp_path, "px4", None, clock="realtime")
@@ -150,15 +165,17 @@ def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
                          [("arduplane", ap.GUIDED, 0.0), ("px4", px4.OFFBOARD, 1.2)])
 def test_sitl_flight_behind_each_autopilot_reaches_the_target(keep, tmp_path, autopilot, mode,
                                                                switch_s) -> None:
-    """swarm sitl --autopilot: the shipped policy flies seed 0 to the target with no
-    collision, every airframe switched to the adapter's mode and read no bad frame."""
+    """swarm sitl --autopilot: the shipped policy, flown by ``swarm fly`` as on the aircraft,
+    takes seed 0 to the target with no collision, every airframe switched to the adapter's
+    mode and read no bad frame."""
     flight = fly(FlightSpec(scenario=keep, seed=0, gcs_url="udpout:127.0.0.1:9",
-                            log_dir=tmp_path, autopilot=autopilot))
+                            log_dir=tmp_path, autopilot=autopilot, leader="fly"))
     assert flight.result.ok, flight.result.message
     s = flight.summary
     assert s is not None
     assert (s["outcome"], s["collisions"], s["comm_failures"]) == ("success", 0, 0)
     assert s["failsafe_events"] == 0 and s["bad_packets"] == 0
+    assert "swarm fly: " in (tmp_path / "leader.log").read_text()
     for i in range(1, 7):
         log = (tmp_path / f"autopilot{i}.log").read_text()
         assert f"mode changes [{switch_s:.2f}s->{mode}]" in log, log

@@ -25,7 +25,7 @@ from leader_brain.commands import (
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
-from leader_brain.sitl.flight import DEFAULT_GCS, FlightSpec, fly
+from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
 from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
 
 
@@ -69,6 +69,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "each vehicle sits behind that autopilot's personality in its own process "
                    "and the firmware talks MAVLink to it over a pty as a companion computer "
                    "(component 191); lockstep only (default: native)")
+    p.add_argument("--leader", choices=LEADERS, default=None,
+                   help="process: the SITL leader process; fly: `swarm fly` on the leader's "
+                   "companion link with its start-up checks, the deployed path (default: fly "
+                   "behind an arduplane / px4 autopilot, process otherwise)")
     add_scenario_args(p)
     add_force_arg(p)
     p.set_defaults(func=run)
@@ -126,6 +130,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
         key_file=args.key_file, autopilot=args.autopilot,
+        leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
     )
 
 

@@ -32,6 +32,8 @@ from swarm_sitl.scenario import SitlEpisode, episode_to_dict, sitl_episode
 from swarm_sitl.summary import merge_tlogs, stub_summary
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
+LEADERS = ("process", "fly")
+"""what runs the SITL leader: the leader process module, or ``swarm fly``"""
 DEFAULT_CONTROLLER = "slot"
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 
