@@ -236,10 +236,10 @@ class CommConfig:
 
     @property
     def radio(self) -> RadioParams:
-        """The radio model's parameters (``swarm_sitl.radio_model``)."""
-        return RadioParams(self.loss_model, self.loss_prob, self.ge_good_loss_prob,
-                           self.ge_bad_loss_prob, self.ge_good_mean_s, self.ge_bad_mean_s,
-                           self.latency_s, self.jitter_s, self.duplicate_prob)
+        """The radio model's parameters (``swarm_sitl.radio_model``): the ``[comm]`` fields
+        of the same names, copied by name so a field added to both cannot land in another."""
+        return RadioParams(**{f.name: getattr(self, f.name)
+                              for f in dataclasses.fields(RadioParams)})
 
 
 @dataclass(frozen=True)
