@@ -32,11 +32,17 @@ Setpoint: ``SET_ATTITUDE_TARGET`` (#82) from the leader's companion (sysid 1, co
 
     type_mask      = PITCH_RATE_IGNORE | YAW_RATE_IGNORE | ATTITUDE_IGNORE  (= 134)
     body_roll_rate = clip(w_now + alpha_phi * uplink_period_s, ±w_max)   roll rate at the end
-                     of the decision step (rad/s)
+                     of the decision step (rad/s): the roll-rate target
     thrust         = 0.5 + a_v / (2 a_v_max), in [0, 1]
-    q              = (0, a_v_mps2, alpha_phi_radps2, 0): the exact commanded accelerations.
-                     q is ignored by the ATTITUDE_IGNORE bit for any standard consumer; this
-                     firmware reads it as "exact feed-forward" when q[0] == 0 and the bit is set.
+    q              = (0, a_v_mps2, alpha_phi_radps2, v_end_mps): the commanded accelerations
+                     and the speed target clip(v_now + a_v * uplink_period_s, v_min, v_max)
+                     (0: none, fly a_v as it is). q is ignored by the ATTITUDE_IGNORE bit for
+                     any standard consumer; this firmware reads it as "exact feed-forward"
+                     when q[0] == 0 and the bit is set.
+
+``w_now`` and ``v_now`` are the leader's estimate of the follower when the setpoint takes
+effect; the firmware steers to the two targets over the period
+(``follower_firmware.setpoint.steer``), so an error in that estimate does not carry on.
 
 A setpoint without that form (e.g. from a ground-station tool) is flown from ``thrust`` and
 ``body_roll_rate`` alone: a_v = (thrust - 0.5) * 2 a_v_max, and the inner loop tracks the
@@ -83,6 +89,9 @@ class Setpoint(NamedTuple):
     alpha_phi_radps2: float | None
     """None when the sender gave no exact form: track ``roll_rate_radps`` instead"""
     roll_rate_radps: float
+    """the exact form's roll-rate target at the end of the period"""
+    v_end_mps: float | None = None
+    """the exact form's speed target at the end of the period (None: fly ``a_v_mps2``)"""
 
 
 def pack_air(pkt: AirPacket) -> bytes:
@@ -161,16 +170,18 @@ def thrust_of(a_v_mps2: float, params: FirmwareParams) -> float:
 
 
 def setpoint_message(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,
-                     w_now_radps: float, params: FirmwareParams, time_boot_ms: int = 0
-                     ) -> mavlink.MAVLink_set_attitude_target_message:
-    """The SET_ATTITUDE_TARGET for one follower (mapping in the module docstring)."""
+                     w_now_radps: float, params: FirmwareParams, time_boot_ms: int = 0,
+                     v_end_mps: float = 0.0) -> mavlink.MAVLink_set_attitude_target_message:
+    """The SET_ATTITUDE_TARGET for one follower (mapping in the module docstring);
+    ``v_end_mps`` is the speed target (0: none)."""
     w_end = w_now_radps + alpha_phi_radps2 * params.uplink_period_s
     roll_rate = min(max(w_end, -params.w_max_radps), params.w_max_radps)
     return mavlink.MAVLink_set_attitude_target_message(
         time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF, target_system=target_sysid,
         target_component=VEHICLE_COMPID, type_mask=SETPOINT_TYPE_MASK,
-        q=[0.0, float(a_v_mps2), float(alpha_phi_radps2), 0.0], body_roll_rate=roll_rate,
-        body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust_of(a_v_mps2, params))
+        q=[0.0, float(a_v_mps2), float(alpha_phi_radps2), float(v_end_mps)],
+        body_roll_rate=roll_rate, body_pitch_rate=0.0, body_yaw_rate=0.0,
+        thrust=thrust_of(a_v_mps2, params))
 
 
 def encode_setpoint(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,
@@ -207,12 +218,13 @@ def setpoint_from_message(msg: mavlink.MAVLink_set_attitude_target_message,
         return None
     roll_rate = min(max(roll_rate, -params.w_max_radps), params.w_max_radps)
     if exact:
-        a_v, alpha = float(msg.q[1]), float(msg.q[2])
-        if not _finite(a_v, alpha) or abs(a_v) > k * params.a_v_max_mps2 \
-                or abs(alpha) > k * params.alpha_phi_max_radps2:
+        a_v, alpha, v_end = float(msg.q[1]), float(msg.q[2]), float(msg.q[3])
+        if not _finite(a_v, alpha, v_end) or abs(a_v) > k * params.a_v_max_mps2 \
+                or abs(alpha) > k * params.alpha_phi_max_radps2 \
+                or not 0.0 <= v_end <= k * params.v_cruise_mps:
             return None
         a_v = min(max(a_v, -params.a_v_max_mps2), params.a_v_max_mps2)
         alpha_c = min(max(alpha, -params.alpha_phi_max_radps2), params.alpha_phi_max_radps2)
-        return Setpoint(a_v, alpha_c, roll_rate)
+        return Setpoint(a_v, alpha_c, roll_rate, v_end if v_end > 0 else None)
     a_v = (min(max(thrust, 0.0), 1.0) - 0.5) * 2 * params.a_v_max_mps2
     return Setpoint(a_v, None, roll_rate)

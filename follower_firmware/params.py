@@ -95,6 +95,9 @@ class FirmwareParams:
     """failsafe: speed error to acceleration gain (1/s)"""
     sp_reject_factor: float = 10.0
     """setpoint values beyond this many times their limit are rejected, not clipped"""
+    steer_floor_s: float = 0.1
+    """setpoint steering never aims to reach its targets sooner than this: the inner loop's
+    step (SITL: the physics substep), so its last step does not overshoot"""
     alt_rel_m: float = 100.0
     """flight altitude above home (read-only: the model is planar)"""
 
@@ -105,7 +108,7 @@ class FirmwareParams:
                 raise ValueError(f"param {f.name} must be finite, got {value}")
         positive = ("fs_short_s", "uplink_period_s", "nbr_timeout_s", "a_v_max_mps2",
                     "alpha_phi_max_radps2", "w_max_radps", "phi_max_rad", "v_cruise_mps",
-                    "k_rate_hz", "k_bank_hz", "k_speed_hz", "d_com_m")
+                    "k_rate_hz", "k_bank_hz", "k_speed_hz", "d_com_m", "steer_floor_s")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"param {name} must be > 0, got {getattr(self, name)}")
@@ -123,7 +126,7 @@ class FirmwareParams:
     @classmethod
     def for_swarm(cls, *, d_com_m: float, dt_s: float, a_v_max_mps2: float,
                   alpha_phi_max_radps2: float, w_max_radps: float, phi_max_rad: float,
-                  v_cruise_mps: float) -> FirmwareParams:
+                  v_cruise_mps: float, substep_s: float) -> FirmwareParams:
         """The parameters a swarm's limits, range and decision step imply.
 
         Every node transmits at least once per decision step (its uplink), so a neighbour
@@ -131,11 +134,12 @@ class FirmwareParams:
         than after the default 1.5 s, re-routes a follower that left its parent's range one
         step later instead of three (which would trip its setpoint failsafe). The env's
         protocol tables re-route in the same step; this lag is the one protocol difference.
+        Setpoint steering's floor is the physics substep ``substep_s``, as the env's.
         """
         return cls(d_com_m=d_com_m, uplink_period_s=dt_s, a_v_max_mps2=a_v_max_mps2,
                    alpha_phi_max_radps2=alpha_phi_max_radps2, w_max_radps=w_max_radps,
                    phi_max_rad=phi_max_rad, v_cruise_mps=v_cruise_mps,
-                   nbr_timeout_s=NBR_TIMEOUT_STEPS * dt_s)
+                   nbr_timeout_s=NBR_TIMEOUT_STEPS * dt_s, steer_floor_s=substep_s)
 
     def with_param(self, param_id: str, value: float) -> FirmwareParams:
         """A copy with the parameter named ``param_id`` set; ValueError if unknown or invalid."""
@@ -169,6 +173,7 @@ PARAM_IDS: dict[str, str] = {
     "k_bank_hz": "K_BANK_HZ",
     "k_speed_hz": "K_SPEED_HZ",
     "sp_reject_factor": "SP_REJECT_K",
+    "steer_floor_s": "STEER_FLOOR_S",
     "alt_rel_m": "ALT_REL_M",
 }
 """dataclass field -> MAVLink param id, in PARAM_VALUE index order"""

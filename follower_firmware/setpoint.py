@@ -2,10 +2,17 @@
 
 Command = (a_v_mps2, alpha_phi_radps2), both clipped to their limits.
 
-* GUIDED, exact setpoint, within ``uplink_period_s`` of its arrival: the exact accelerations
-  it carries, held constant (so a lockstep follower flies the env's action).
-* GUIDED, exact setpoint older than that (the next one was lost or is late): hold bank and
-  speed, :func:`hold_command` (the env flies the same).
+* GUIDED, exact setpoint, within ``uplink_period_s`` of its arrival: steer to the setpoint's
+  targets, the speed and roll rate the leader wants at the end of that period
+  (:func:`steer`: the acceleration that gets there in the time left, recomputed at every
+  update, never aiming sooner than ``steer_floor_s``). When the leader's estimate of this
+  vehicle was right, that is exactly the acceleration it commanded (so a lockstep follower
+  flies the env's action); when it was not (a lost or late state, a lost setpoint), the
+  vehicle still ends the period where the leader wants it instead of carrying the error on.
+  A setpoint without a speed target keeps its exact a_v.
+* GUIDED, exact setpoint older than that (the next one was lost or is late): wings level at
+  the speed held, :func:`level_command` (FBWB's roll law with ``a_v = 0``; the env and the
+  leader's prediction fly the same).
 * GUIDED, a setpoint with only roll rate and thrust: keep its a_v and track its roll rate,
   ``alpha = k_rate_hz * (roll_rate - w)``.
 * GUIDED before any setpoint: a_v = 0, track roll rate 0.
@@ -33,13 +40,37 @@ def _track_rate(rate_radps: float, w_radps: float, p: FirmwareParams) -> float:
     return _clip(p.k_rate_hz * (rate_radps - w_radps), p.alpha_phi_max_radps2)
 
 
-def hold_command(w_radps: np.ndarray, period_s: float,
-                 alpha_max_radps2: float) -> np.ndarray:
+def end_targets(v_mps: np.ndarray, w_radps: np.ndarray, action: np.ndarray, period_s: float,
+                v_min_mps: float, v_max_mps: float, w_max_radps: float) -> np.ndarray:
+    """The targets ``(..., 2)`` = ``(v_end_mps, w_end_radps)`` a setpoint carries: where one
+    period of ``action`` ``(..., 2)`` takes a vehicle the leader believes at ``(v, w)``,
+    within the model's limits."""
+    a = np.asarray(action, dtype=float)
+    v_end = np.clip(np.asarray(v_mps) + a[..., 0] * period_s, v_min_mps, v_max_mps)
+    w_end = np.clip(np.asarray(w_radps) + a[..., 1] * period_s, -w_max_radps, w_max_radps)
+    return np.stack([v_end, w_end], axis=-1)
+
+
+def steer(v_mps: np.ndarray, w_radps: np.ndarray, targets: np.ndarray, time_left_s: np.ndarray,
+          floor_s: float, a_v_max_mps2: float, alpha_max_radps2: float) -> np.ndarray:
+    """Accelerations ``(..., 2)`` that bring ``(v, w)`` to ``targets`` ``(..., 2)`` in the time
+    left (at least ``floor_s``, the inner loop's step, so the last step does not overshoot)."""
+    t = np.maximum(np.asarray(time_left_s, dtype=float), floor_s)
+    a_v = np.clip((targets[..., 0] - v_mps) / t, -a_v_max_mps2, a_v_max_mps2)
+    alpha = np.clip((targets[..., 1] - w_radps) / t, -alpha_max_radps2, alpha_max_radps2)
+    return np.stack([a_v, alpha], axis=-1)
+
+
+def level_command(phi_rad: np.ndarray, w_radps: np.ndarray, k_bank_hz: float, k_rate_hz: float,
+                  w_max_radps: float, alpha_max_radps2: float) -> np.ndarray:
     """What a follower flies without a fresh exact setpoint: ``(..., 2)``, speed held
-    (``a_v = 0``) and the roll rate brought to zero over one period (the bank held), so a
-    lost setpoint leaves the vehicle in its turn instead of rolling on. The env and the
-    firmware (:func:`inner_loop`) both use it, per decision step."""
-    alpha = np.clip(-np.asarray(w_radps) / period_s, -alpha_max_radps2, alpha_max_radps2)
+    (``a_v = 0``) and the wings brought level by FBWB's roll law. Holding the bank instead
+    (the earlier rule) left a vehicle turning through every lost setpoint; at 10 % loss that
+    cost the slot controller a quarter of its flights. The env, the firmware
+    (:func:`inner_loop`) and the leader's prediction all use it."""
+    rate = np.clip(-k_bank_hz * np.asarray(phi_rad), -w_max_radps, w_max_radps)
+    alpha = np.clip(k_rate_hz * (rate - np.asarray(w_radps)), -alpha_max_radps2,
+                    alpha_max_radps2)
     return np.stack([np.zeros_like(alpha), alpha], axis=-1)
 
 
@@ -52,10 +83,16 @@ def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: 
         if setpoint is None:
             return 0.0, _track_rate(0.0, w, p)
         if setpoint.alpha_phi_radps2 is not None:
-            if now_s - setpoint_s < p.uplink_period_s - _EPS_S:
-                return setpoint.a_v_mps2, setpoint.alpha_phi_radps2
-            a_v, alpha = hold_command(np.asarray(w), p.uplink_period_s, p.alpha_phi_max_radps2)
-            return float(a_v), float(alpha)
+            left = setpoint_s + p.uplink_period_s - now_s
+            if left <= _EPS_S:
+                a_v, alpha = level_command(np.asarray(phi), np.asarray(w), p.k_bank_hz,
+                                           p.k_rate_hz, p.w_max_radps, p.alpha_phi_max_radps2)
+                return float(a_v), float(alpha)
+            v_end = v if setpoint.v_end_mps is None else setpoint.v_end_mps
+            a_v, alpha = steer(np.asarray(v), np.asarray(w),
+                               np.array([v_end, setpoint.roll_rate_radps]), np.asarray(left),
+                               p.steer_floor_s, p.a_v_max_mps2, p.alpha_phi_max_radps2)
+            return (setpoint.a_v_mps2 if setpoint.v_end_mps is None else float(a_v)), float(alpha)
         return setpoint.a_v_mps2, _track_rate(setpoint.roll_rate_radps, w, p)
     bank = 0.0 if mode == Mode.FBWB else p.loiter_bank_rad
     rate = _clip(p.k_bank_hz * (bank - phi), p.w_max_radps)

@@ -163,8 +163,8 @@ def test_global_position_uses_documented_home() -> None:
 def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
     p = FirmwareParams()
     node = FirmwareNode(2, p, Home())
-    node.receive_companion(encode_setpoint(2, 1.0, 0.2, 0.0, p), 0.0)
-    assert node.update(0.0, STATE).command == pytest.approx((1.0, 0.2))
+    node.receive_companion(encode_setpoint(2, 1.0, 0.2, STATE[5], p), 0.0)
+    assert node.update(0.0, STATE).command == pytest.approx((1.0, 0.2), rel=1e-6)
     log: list[tuple[float, str]] = []
     modes = {}
     for k in range(1, 61):
@@ -180,30 +180,34 @@ def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
     # Wings level: roll back toward 0 (STATE has phi = +0.1); loiter: bank toward +20 deg.
     assert modes[1.5][1][1] < 0
     assert modes[5.0][1][1] > 0
-    node.receive_companion(encode_setpoint(2, -0.5, 0.1, 0.0, p), 6.05)
+    node.receive_companion(encode_setpoint(2, -0.5, 0.1, STATE[5], p), 6.05)
     out = node.update(6.1, STATE)
-    assert node.mode == Mode.GUIDED and out.command == pytest.approx((-0.5, 0.1))
+    # it steers to its roll-rate target (w + 0.1 * 0.5) in the 0.45 s its period has left
+    assert node.mode == Mode.GUIDED
+    assert out.command == pytest.approx((-0.5, 0.05 / 0.45), rel=1e-6)
     texts = [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
     assert texts and "GUIDED" in texts[0]
     assert node.counters.failsafe_events == 1  # one excursion out of GUIDED
 
 
-def test_setpoint_encode_apply_round_trip_is_float32_exact() -> None:
+def test_setpoint_encode_apply_round_trip_flies_the_sent_action() -> None:
     p = FirmwareParams()
     node = FirmwareNode(6, p, Home())
     a_v, alpha = 0.8123456789, -0.3217654321
-    frame = encode_setpoint(6, a_v, alpha, 0.1, p)
+    frame = encode_setpoint(6, a_v, alpha, STATE[5], p)
     msg = MavCodec(0, 0).parse(frame)[0]
     assert msg.target_system == 6 and msg.get_srcSystem() == 1
     assert msg.thrust == pytest.approx(0.5 + a_v / 3.0, rel=1e-6)
-    assert msg.body_roll_rate == pytest.approx(0.1 + alpha * 0.5, rel=1e-6)
+    assert msg.body_roll_rate == pytest.approx(STATE[5] + alpha * 0.5, rel=1e-6)
     node.receive_companion(frame, 0.0)
     cmd = node.update(0.0, STATE).command
-    assert cmd == (float(np.float32(a_v)), float(np.float32(alpha)))
-    # After one decision step without a new setpoint the follower holds bank and speed:
-    # no acceleration, and its roll rate (0.02 rad/s) brought to zero over one period.
+    # a_v exactly as sent; alpha from steering to the float32 roll-rate target
+    assert cmd[0] == float(np.float32(a_v))
+    assert cmd[1] == pytest.approx(alpha, abs=1e-6)
+    # After one decision step without a new setpoint the follower levels its wings at the
+    # speed held: FBWB's roll law from phi = 0.1, w = 0.02.
     cmd_late = node.update(0.6, STATE).command
-    assert cmd_late == pytest.approx((0.0, -0.02 / p.uplink_period_s))
+    assert cmd_late == pytest.approx((0.0, p.k_rate_hz * (-p.k_bank_hz * 0.1 - 0.02)))
 
 
 def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None:

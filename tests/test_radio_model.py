@@ -112,7 +112,7 @@ def test_config_refuses_bad_radio_settings() -> None:
 def follower(sysid: int = 2) -> FirmwareNode:
     p = FirmwareParams.for_swarm(d_com_m=30, dt_s=0.5, a_v_max_mps2=1.5,
                                  alpha_phi_max_radps2=0.5, w_max_radps=0.35,
-                                 phi_max_rad=0.6, v_cruise_mps=15)
+                                 phi_max_rad=0.6, v_cruise_mps=15, substep_s=0.1)
     return FirmwareNode(sysid, p, Home())
 
 
@@ -126,7 +126,8 @@ def test_a_late_or_repeated_setpoint_never_replaces_a_newer_one() -> None:
     node.receive_companion(newer, 1.6)
     node.receive_companion(older, 1.7)  # reordered by the radio
     node.receive_companion(newer, 1.8)  # duplicated by the radio
-    assert node.update(1.9, state).command == pytest.approx((1.0, 0.2))
+    # the newer one steers to its roll-rate target (0 + 0.2 * 0.5) in the 0.2 s it has left
+    assert node.update(1.9, state).command == pytest.approx((1.0, 0.5))
     assert node.counters.setpoints_applied == 1
     assert node.counters.stale_setpoints == 1 and node.counters.duplicate_setpoints == 1
     # the duplicate did not stretch the hold: half a period after the first copy it is over
@@ -155,9 +156,11 @@ def test_prediction_flies_the_sent_setpoints() -> None:
     start = np.tile([200.0, 0.0, 1.2, 0.1, 15.0, 0.05], (1, 5, 1))
     cmd = np.tile([0.8, -0.3], (1, 1, 5, 1))
     truth = step(start.copy(), cmd[:, 0], np.zeros((1, 5, 4)), params)
-    guess = predict(start, np.zeros((1, 5)), np.array([0.5]), cmd, np.zeros((1, 1)), lim)
+    targets = lim.targets(start[:, None], cmd)
+    guess = predict(start, np.zeros((1, 5)), np.array([0.5]), targets, np.zeros((1, 1)), lim)
     assert np.abs(guess - truth).max() < 1e-9
-    same = predict(start, np.full((1, 5), 0.5), np.array([0.5]), cmd, np.zeros((1, 1)), lim)
+    same = predict(start, np.full((1, 5), 0.5), np.array([0.5]), targets, np.zeros((1, 1)),
+                   lim)
     assert np.array_equal(same, start)
 
 

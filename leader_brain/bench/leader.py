@@ -107,11 +107,12 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
                 t0 = time.perf_counter_ns()
                 proc.take(link.recv(1.0))
                 t1 = time.perf_counter_ns()
-                obs = build_observation(proc.brain.view(), mission)
+                view = proc.brain.view()
+                obs = build_observation(view, mission)
                 t2 = time.perf_counter_ns()
                 action = policy.act_physical(obs)
                 t3 = time.perf_counter_ns()
-                frames = [proc.codec.encode(m) for _, m in proc.brain.setpoints(action)]
+                frames = [proc.codec.encode(m) for _, m in proc.brain.setpoints(action, view)]
                 link.send(b"".join(frames))
                 t4 = time.perf_counter_ns()
                 for p, dt in zip(PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):

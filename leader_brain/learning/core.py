@@ -3,12 +3,13 @@
 It composes the pure pieces (``swarm_sitl.dynamics``, ``follower_firmware.protocol``,
 ``swarm_sitl.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
 holds only state. Commands reach a follower only if the downlink reaches it at the decision
-instant; an unreached follower executes zero acceleration. The leader sees each follower as
-last delivered by the uplink, advanced by its age (``leader_brain.runtime.view.extrapolate``,
-as the leader process does). With a lossy or slow radio (``[comm]``), every state and setpoint
-goes through the SITL radio's model hop by hop (``leader_brain.learning.delivery``), on a
-generator of its own. RNG order follows ``swarm_sitl.scenario`` so the SITL can replay the
-same flight.
+instant; an unreached follower levels its wings (``follower_firmware.setpoint``). The leader
+sees each follower as last delivered by the uplink, advanced by its age
+(``leader_brain.runtime.view.predict``, as the leader process does). With a lossy or slow
+radio (``[comm]``), every state and setpoint goes through the SITL radio's model hop by hop
+(``leader_brain.learning.delivery``), on a generator of its own, and each follower steers to
+its setpoint's targets substep by substep, as its firmware does. RNG order follows
+``swarm_sitl.scenario`` so the SITL can replay the same flight.
 """
 
 from __future__ import annotations
@@ -18,12 +19,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
-from follower_firmware.setpoint import hold_command
+from follower_firmware.params import FirmwareParams
+from follower_firmware.setpoint import level_command, steer
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import rewards
 from leader_brain.learning.delivery import Paths, RadioDelivery, parent_table
-from leader_brain.runtime.view import LeaderView, Limits, predict
+from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predict
 from swarm_sitl import outcome as rules
 from swarm_sitl import radio_model
 from swarm_sitl.config import Scenario
@@ -31,6 +33,8 @@ from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.outcome import Outcome
 from swarm_sitl.scenario import sample_episode
 
+_FALLBACK = FirmwareParams()
+"""the firmware's default gains: its wings-level fallback is flown with them"""
 ACTION_DIM = NUM_UAVS * 2
 """normalized action per env: ``(a_v, alpha_phi)`` of each UAV as a fraction of its limit"""
 
@@ -82,6 +86,8 @@ class FormationCore:
         self._stamp_s = np.zeros((n, NUM_UAVS - 1))
         self._code = np.zeros(n, dtype=np.int64)
         self._limits = Limits.of(self.mission)
+        self._believed: tuple[np.ndarray, np.ndarray] | None = None
+        """(steps, (N, 6, 6)): what the leader believed of each UAV at the last view"""
         lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
         self._lead_steps = int(round(lead * self.params.substeps / self.params.dt_s))
 
@@ -136,10 +142,20 @@ class FormationCore:
         now = self.steps * self.params.dt_s
         delay = self.mission.command_delay_s
         followers = predict(self.delivered, now[:, None] - self.age_s, now + delay,
-                            self._air.cmd[:, :, 1:], self._air.cmd_stamp[:, :, 0],
+                            self._air.target[:, :, 1:], self._air.cmd_stamp[:, :, 0],
                             self._limits, delay)
-        return LeaderView(self.state[:, 0], followers, self.age_s, self._ref_heading(),
-                          self.target, self.obstacle)
+        self._believed = (self.steps.copy(),
+                          np.concatenate([self.state[:, None, 0], followers], axis=1))
+        return LeaderView(self.state[:, 0], align_to_leader(followers, self.state[:, 0], delay),
+                          self.age_s, self._ref_heading(), self.target, self.obstacle)
+
+    def _targets(self, action: np.ndarray) -> np.ndarray:
+        """The targets ``(N, 6, 2)`` the leader puts in this step's setpoints: from what it
+        believed at this step's view (taken now if the caller decided without one)."""
+        if self._believed is None or not np.array_equal(self._believed[0], self.steps):
+            self.view()
+        assert self._believed is not None
+        return self._limits.targets(self._believed[1], action)
 
     def _ref_heading(self) -> np.ndarray:
         return self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
@@ -155,8 +171,10 @@ class FormationCore:
         sc = self.scenario
         eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)
         if self._ideal:
-            self._air.record(action, self.steps * self.params.dt_s, self.steps)
-            self.state = self.advance(np.where(self.downlink[..., None], action, self._hold()), eta)
+            self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
+                             self.steps)
+            self.state = self.advance(np.where(self.downlink[..., None], action, self._level()),
+                                      eta)
             reported = self.state
         else:
             self.state, reported = self._fly_radio(action, eta)
@@ -199,10 +217,18 @@ class FormationCore:
                           form_err.mean(axis=-1), self._tables.transmissions[code])
 
 
-    def _hold(self) -> np.ndarray:
-        """What a UAV without a fresh setpoint flies (``follower_firmware.setpoint.hold``)."""
-        return hold_command(self.state[..., 5], self.params.dt_s,
-                            self.params.alpha_phi_max_radps2)
+    def _level(self, state: np.ndarray | None = None) -> np.ndarray:
+        """What a UAV without a fresh setpoint flies (``follower_firmware.setpoint``)."""
+        s = self.state if state is None else state
+        return level_command(s[..., 3], s[..., 5], _FALLBACK.k_bank_hz, _FALLBACK.k_rate_hz,
+                             self.params.w_max_radps, self.params.alpha_phi_max_radps2)
+
+    def _steer(self, state: np.ndarray, target: np.ndarray, left: np.ndarray) -> np.ndarray:
+        """Each UAV's accelerations ``(N, 6, 2)`` toward its setpoint's targets, or level."""
+        p = self.params
+        go = steer(state[..., 4], state[..., 5], target, left, p.dt_s / p.substeps,
+                   p.a_v_max_mps2, p.alpha_phi_max_radps2)
+        return np.where((left > 0)[..., None], go, self._level(state))
 
     def _paths(self, code: np.ndarray) -> Paths:
         return Paths(self._parents[code], self._tables.delivered[code][:, 1:],
@@ -214,27 +240,27 @@ class FormationCore:
         returns the states at the step's end and at the next report instant."""
         now = self.steps * self.params.dt_s
         bad = self._air.links_at(self.radio_rng, now)
-        self._air.send_commands(self.radio_rng, self._paths(self._code), bad, action, now,
-                                self.steps)
-        held = self._air.commands(now, self._hold())
+        self._air.send_commands(self.radio_rng, self._paths(self._code), bad, action,
+                                self._targets(action), now, self.steps)
+        target, left = self._air.commands(now)
         self.downlink = self._air.cmd_arrive[np.arange(self.num_envs),
                                              self.steps % self._air.slots] <= now[:, None]
-        if self._lead_steps == 0 and np.all(held == held[:, :1]):
-            end = self.advance(held[:, 0], eta)
-            return end, end
-        return self.advance_substeps(held, eta)
+        return self.advance_substeps(target, left, eta)
 
-    def advance_substeps(self, held: np.ndarray,
+    def advance_substeps(self, target: np.ndarray, left: np.ndarray,
                          eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The physics of one step under per-substep actions ``(N, S, 6, 2)``; returns the
+        """The physics of one step, each UAV steering to the targets ``(N, S, 6, 2)`` with the
+        time left ``(N, S, 6)`` of each substep (``RadioDelivery.commands``); returns the
         states at the end and at the report instant, ``report_lead_s`` before the end.
 
-        The kinematic model integrates them exactly, substep by substep (as a lockstep SITL
-        vehicle with radio delay does); another backend flies their mean over the step and
-        reports at its end.
+        The kinematic model steers and integrates substep by substep (as a lockstep SITL
+        vehicle's firmware does at every physics substep); another backend flies the mean of
+        the substeps' commands taken from the step's start state and reports at its end.
         """
         if type(self).advance is not FormationCore.advance:
-            end = self.advance(held.mean(axis=1), eta)
+            held = [self._steer(self.state, target[:, j], left[:, j])
+                    for j in range(target.shape[1])]
+            end = self.advance(np.mean(held, axis=0), eta)
             return end, end
         s = self.params.substeps
         fine = self.params._replace(dt_s=self.params.dt_s / s, substeps=1)
@@ -242,7 +268,7 @@ class FormationCore:
         for j in range(s):
             if j == s - self._lead_steps:
                 reported = state
-            state = step(state, held[:, j], eta, fine)
+            state = step(state, self._steer(state, target[:, j], left[:, j]), eta, fine)
         return state, (state if self._lead_steps == 0 else reported)
 
     def _report(self, code: np.ndarray, reported: np.ndarray) -> None:

@@ -11,9 +11,11 @@ nothing a step could see.
 Timing (the radio model's docstring): states are sent at each decision instant and enter
 the leader's view at the first decision at or after their arrival, the newest by timestamp
 winning; a setpoint takes effect from the first substep boundary at or after its arrival,
-is flown exactly for one decision period from then, and zero acceleration after that until
-a newer one arrives. In flight the samples still in the air live in rings of ``slots``
-decision steps (enough for the longest delay over five hops).
+is steered to for one decision period from its arrival (``follower_firmware.setpoint``),
+and the wings are levelled after that until a newer one arrives. In flight the samples still
+in the air live in rings of ``slots`` decision steps (enough for the longest delay over five
+hops). Besides each setpoint's action the rings keep its targets, what the firmware steers
+to and the leader's prediction flies.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class RadioDelivery:
         self.up_arrive = np.full((n, m, NUM_FOLLOWERS), np.inf)
         self.up_stamp = np.full((n, m, NUM_FOLLOWERS), -np.inf)
         self.cmd = np.zeros((n, m, NUM_UAVS, 2))
+        self.target = np.zeros((n, m, NUM_UAVS, 2))
         self.cmd_arrive = np.full((n, m, NUM_UAVS), np.inf)
         self.cmd_stamp = np.full((n, m, NUM_UAVS), -np.inf)
 
@@ -123,8 +126,10 @@ class RadioDelivery:
         return np.isfinite(best), self.up_state[rows, pick, cols], best
 
     def send_commands(self, rng: np.random.Generator, paths: Paths, bad: np.ndarray | None,
-                      action: np.ndarray, now_s: np.ndarray, step: np.ndarray) -> None:
-        """The leader's setpoints ``(N, 6, 2)`` sent down at ``now_s``; its own needs no radio."""
+                      action: np.ndarray, target: np.ndarray, now_s: np.ndarray,
+                      step: np.ndarray) -> None:
+        """The leader's setpoints ``(N, 6, 2)`` and their targets sent down at ``now_s``; its
+        own needs no radio."""
         ok, delay = self._hops(rng, paths, bad, upward=False)
         slot = step % self.slots
         rows = np.arange(action.shape[0])
@@ -132,32 +137,40 @@ class RadioDelivery:
         arrive[:, LEADER] = now_s
         arrive[:, 1:] = np.where(ok, now_s[:, None] + delay, np.inf)
         self.cmd[rows, slot] = action
+        self.target[rows, slot] = target
         self.cmd_arrive[rows, slot] = arrive
         self.cmd_stamp[rows, slot] = now_s[:, None]
 
-    def record(self, action: np.ndarray, now_s: np.ndarray, step: np.ndarray) -> None:
+    def record(self, action: np.ndarray, target: np.ndarray, now_s: np.ndarray,
+               step: np.ndarray) -> None:
         """Only remember the setpoints sent (a radio without loss or delay): the leader's
         prediction reads them."""
         slot = step % self.slots
         rows = np.arange(action.shape[0])
         self.cmd[rows, slot] = action
+        self.target[rows, slot] = target
         self.cmd_stamp[rows, slot] = now_s[:, None]
 
-    def commands(self, now_s: np.ndarray, hold: np.ndarray) -> np.ndarray:
-        """What every UAV flies in each substep of the step from ``now_s``: ``(N, S, 6, 2)``.
+    def commands(self, now_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What every UAV steers to in each substep of the step from ``now_s``: targets
+        ``(N, S, 6, 2)`` and the time left to reach them ``(N, S, 6)``.
 
-        Per substep boundary, the newest setpoint arrived by then, if it arrived less than
-        one decision period before; else ``hold`` ``(N, 6, 2)``.
+        Per substep boundary, the newest setpoint arrived by then and the time left of its
+        period (one decision period from its arrival); 0 where there is none or it is older
+        (the wings-level fallback).
         """
         h = self.dt_s / self.substeps
-        out = np.zeros((now_s.shape[0], self.substeps, NUM_UAVS, 2))
-        rows, cols = np.arange(now_s.shape[0])[:, None], np.arange(NUM_UAVS)[None, :]
+        n = now_s.shape[0]
+        target = np.zeros((n, self.substeps, NUM_UAVS, 2))
+        left = np.zeros((n, self.substeps, NUM_UAVS))
+        rows, cols = np.arange(n)[:, None], np.arange(NUM_UAVS)[None, :]
         for j in range(self.substeps):
             b = now_s[:, None, None] + j * h
             arrived = self.cmd_arrive <= b + _EPS_S
             stamp = np.where(arrived, self.cmd_stamp, -np.inf)
             pick = stamp.argmax(axis=1)
-            fresh = np.isfinite(stamp[rows, pick, cols]) & (
-                b[:, :, 0] - self.cmd_arrive[rows, pick, cols] < self.dt_s - _EPS_S)
-            out[:, j] = np.where(fresh[..., None], self.cmd[rows, pick, cols], hold)
-        return out
+            rest = self.cmd_arrive[rows, pick, cols] + self.dt_s - b[:, :, 0]
+            left[:, j] = np.where(np.isfinite(stamp[rows, pick, cols]), np.maximum(rest, 0.0),
+                                  0.0)
+            target[:, j] = self.target[rows, pick, cols]
+        return target, left

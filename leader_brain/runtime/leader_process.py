@@ -44,7 +44,13 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy
-from leader_brain.runtime.view import MAX_PREDICTION_S, LeaderView, Limits, predict
+from leader_brain.runtime.view import (
+    MAX_PREDICTION_S,
+    LeaderView,
+    Limits,
+    align_to_leader,
+    predict,
+)
 
 POSITION_LIMIT_M = 1e5
 ENVELOPE_MARGIN = 1.5
@@ -122,7 +128,8 @@ def firmware_params_of(mission: Mission) -> FirmwareParams:
     return FirmwareParams.for_swarm(
         d_com_m=mission.d_com_m, dt_s=mission.dt_s, a_v_max_mps2=mission.a_v_max_mps2,
         alpha_phi_max_radps2=mission.alpha_phi_max_radps2, w_max_radps=mission.w_max_radps,
-        phi_max_rad=mission.phi_max_rad, v_cruise_mps=mission.cruise_speed_mps)
+        phi_max_rad=mission.phi_max_rad, v_cruise_mps=mission.cruise_speed_mps,
+        substep_s=mission.dt_s / mission.substeps)
 
 
 class LeaderBrain:
@@ -198,7 +205,8 @@ class LeaderBrain:
 
         Followers are predicted from their samples (or from the first decision, if later) to
         ``command_delay_s`` past now under the setpoints sent since
-        (``leader_brain.runtime.view.predict``), as the env does.
+        (``leader_brain.runtime.view.predict``), then placed relative to the leader at that
+        instant (``align_to_leader``), as the env does.
         """
         now_s = self.stamp_s[0]
         heard = ~np.isnan(self.stamp_s[1:])
@@ -213,6 +221,7 @@ class LeaderBrain:
                         np.array([now_s + delay]), self.sent, self.sent_s, self.limits,
                         delay)[0]
         followers = np.where(heard[:, None], guess, followers)
+        followers = align_to_leader(followers, self.states[0], delay)
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
@@ -222,14 +231,22 @@ class LeaderBrain:
         """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""
         if np.isnan(self.stamp_s[0]):
             return []
-        return self.setpoints(self.act(self.view()))
+        view = self.view()
+        return self.setpoints(self.act(view), view)
 
-    def setpoints(self, actions: np.ndarray) -> Decision:
-        """One decision's messages from physical actions ``(1, 6, 2)`` (counted, and kept for
-        the followers' prediction)."""
+    def setpoints(self, actions: np.ndarray, view: LeaderView) -> Decision:
+        """One decision's messages from physical actions ``(1, 6, 2)`` decided on ``view``
+        (counted, and their targets kept for the followers' prediction).
+
+        Each carries its targets (``follower_firmware.messages``) from what the leader believes
+        of the vehicle when the setpoint takes effect: its own state now, each follower as
+        the view predicts it (speed and roll rate do not depend on the alignment).
+        """
         actions = np.asarray(actions, dtype=float).reshape(NUM_UAVS, 2)
+        believed = np.concatenate([self.states[:1], view.followers[0]], axis=0)
+        targets = self.limits.targets(believed, actions)
         slot = self.decisions % SENT_KEPT
-        self.sent[0, slot], self.sent_s[0, slot] = actions[1:], self.stamp_s[0]
+        self.sent[0, slot], self.sent_s[0, slot] = targets[1:], self.stamp_s[0]
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
         out = []
@@ -237,8 +254,9 @@ class LeaderBrain:
             if np.isnan(self.stamp_s[i]):
                 continue
             a_v, alpha = (float(v) for v in actions[i])
-            out.append((i + 1, setpoint_message(i + 1, a_v, alpha, float(self.states[i, 5]),
-                                                self.params, time_ms)))
+            out.append((i + 1, setpoint_message(i + 1, a_v, alpha, float(believed[i, 5]),
+                                                self.params, time_ms,
+                                                v_end_mps=float(targets[i, 0]))))
         return out
 
 

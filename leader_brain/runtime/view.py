@@ -10,6 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from follower_firmware.params import FirmwareParams
+from follower_firmware.setpoint import end_targets, level_command, steer
 from leader_brain.runtime.mission import Mission
 
 
@@ -49,7 +51,8 @@ _EPS_S = 1e-9
 
 
 class Limits(NamedTuple):
-    """What the prediction needs of the model: step, substeps and the saturations."""
+    """What the prediction needs of the model and the firmware: step, substeps, the
+    saturations, and the gains of the firmware's wings-level fallback."""
 
     dt_s: float
     substeps: int
@@ -58,23 +61,48 @@ class Limits(NamedTuple):
     v_max_mps: float
     phi_max_rad: float
     w_max_radps: float
+    a_v_max_mps2: float
+    alpha_phi_max_radps2: float
+    k_bank_hz: float
+    k_rate_hz: float
 
     @classmethod
     def of(cls, m: Mission) -> Limits:
-        """The limits of a mission."""
+        """The limits of a mission, with the firmware's default fallback gains."""
+        fw = FirmwareParams()
         return cls(m.dt_s, m.substeps, m.g_mps2, m.v_min_mps, m.v_max_mps, m.phi_max_rad,
-                   m.w_max_radps)
+                   m.w_max_radps, m.a_v_max_mps2, m.alpha_phi_max_radps2, fw.k_bank_hz,
+                   fw.k_rate_hz)
+
+    def targets(self, estimate: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The ``(v_end, w_end)`` targets ``(..., 2)`` of setpoints ``action`` ``(..., 2)`` for
+        vehicles the leader believes in ``estimate`` ``(..., 6)``."""
+        return end_targets(estimate[..., 4], estimate[..., 5], action, self.dt_s,
+                           self.v_min_mps, self.v_max_mps, self.w_max_radps)
 
 
-def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, cmd: np.ndarray,
+def align_to_leader(followers: np.ndarray, own: np.ndarray, ahead_s: float) -> np.ndarray:
+    """Followers predicted ``ahead_s`` past now, moved back by the leader's own straight-line
+    travel over that time: positions relative to the leader at one instant, so a slot error
+    is not biased by the leader's speed times the delay."""
+    if ahead_s <= 0:
+        return followers
+    out = np.array(followers, dtype=float, copy=True)
+    travel = own[..., 4] * ahead_s
+    out[..., 0] -= (travel * np.cos(own[..., 2]))[..., None]
+    out[..., 1] -= (travel * np.sin(own[..., 2]))[..., None]
+    return out
+
+
+def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, targets: np.ndarray,
             cmd_s: np.ndarray, lim: Limits, delay_s: float = 0.0) -> np.ndarray:
     """Each follower's state ``(N, 5, 6)`` at ``now_s`` ``(N,)`` from its sample at ``stamp_s``
-    ``(N, 5)``, flown under the setpoints the leader sent: ``cmd`` ``(N, K, 5, 2)`` decided at
-    ``cmd_s`` ``(N, K)`` (-inf: none).
+    ``(N, 5)``, flown under the setpoints the leader sent: their targets ``targets``
+    ``(N, K, 5, 2)`` (``Limits.targets``), decided at ``cmd_s`` ``(N, K)`` (-inf: none).
 
     This is how the leader plans with what it knows and how old it is. Each setpoint is
-    assumed to arrive ``delay_s`` after its decision and to be flown for one decision period
-    from then, then the bank and speed held (the firmware's rule,
+    assumed to arrive ``delay_s`` after its decision and to be steered to for one decision
+    period from then, then the wings levelled at the speed held (the firmware's rules,
     ``follower_firmware.setpoint``), by the same semi-implicit Euler substeps as the model,
     without noise; at most ``MAX_PREDICTION_S``; a state of age 0 comes back unchanged.
     """
@@ -83,19 +111,23 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, cmd: np.
     h = lim.dt_s / lim.substeps
     steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
     x, y, psi, phi, v, w = (out[..., k] for k in range(6))
+    rows, cols = np.arange(out.shape[0])[:, None], np.arange(out.shape[1])[None, :]
     for j in range(steps):
         tau = stamp_s + j * h  # (N, 5)
         run = tau < now_s[:, None] - _EPS_S
         if not run.any():
             break
-        # the newest setpoint decided by tau, if less than one period before it
+        # the newest setpoint arrived by tau, if less than one period before it
         known = cmd_s[:, :, None] + delay_s <= tau[:, None, :] + _EPS_S
         when = np.where(known, cmd_s[:, :, None] + delay_s, -np.inf)
         pick = when.argmax(axis=1)
-        rows, cols = np.arange(out.shape[0])[:, None], np.arange(out.shape[1])[None, :]
-        fresh = tau - when[rows, pick, cols] < lim.dt_s - _EPS_S
-        hold = np.stack([np.zeros_like(w), -w / lim.dt_s], axis=-1)
-        act = np.where(fresh[..., None], cmd[rows, pick, cols], hold)
+        left = when[rows, pick, cols] + lim.dt_s - tau
+        fresh = left > _EPS_S
+        act = np.where(fresh[..., None],
+                       steer(v, w, targets[rows, pick, cols], left, h, lim.a_v_max_mps2,
+                             lim.alpha_phi_max_radps2),
+                       level_command(phi, w, lim.k_bank_hz, lim.k_rate_hz, lim.w_max_radps,
+                                     lim.alpha_phi_max_radps2))
         step = np.minimum(h, np.maximum(now_s[:, None] - tau, 0.0)) * run
         v[...] = np.clip(v + act[..., 0] * step, lim.v_min_mps, lim.v_max_mps)
         w[...] = np.clip(w + act[..., 1] * step, -lim.w_max_radps, lim.w_max_radps)
