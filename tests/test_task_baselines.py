@@ -10,7 +10,7 @@ from follower_firmware import protocol
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands.eval import controller_act_fn
 from leader_brain.learning.core import FormationCore
-from leader_brain.learning.evaluate import evaluate
+from leader_brain.learning.evaluate import evaluate, outcome_names
 from leader_brain.runtime.controllers import ColumnMergeController
 from swarm_sitl.config import load_scenario
 
@@ -54,13 +54,44 @@ def test_merge_plan_keeps_uavs_apart_and_the_chain_inside_radio_range() -> None:
     plan = _planned_offsets(100)
     pos = np.concatenate([np.zeros((len(plan), 1, 2)), plan], axis=1)  # leader at the origin
     pair = protocol.pair_distances(pos[..., 0], pos[..., 1])
-    assert pair.min() > 8.0  # the crash distance is 3 m; noise needs the rest
-    # Even with the radio range cut to 27 m the planned formation stays one component.
-    codes = protocol.graph_codes(pair, 27.0)
+    assert pair.min() > 10.5  # the crash distance is 3 m; noise needs the rest
+    # Even with the radio range cut to 25 m the planned formation stays one component.
+    codes = protocol.graph_codes(pair, 25.0)
     assert np.all(protocol.num_components(protocol.adjacency_from_codes(codes)) == 1)
     # It ends in the column: every follower on the centre line at its goal distance.
     np.testing.assert_allclose(plan[-1], [[-36, 0], [-72, 0], [-54, 0], [-90, 0], [-18, 0]],
                                atol=1e-9)
+
+
+def _min_separation_m(tracks: np.ndarray) -> np.ndarray:
+    """Each episode's closest approach of any two UAVs ``(N,)`` over tracks ``(T, N, 6, 6)``."""
+    pos = tracks[..., :2]
+    d = np.linalg.norm(pos[:, :, :, None] - pos[:, :, None, :], axis=-1)
+    d[..., np.arange(6), np.arange(6)] = np.inf
+    out: np.ndarray = d.min(axis=(0, 2, 3))
+    return out
+
+
+def test_the_merge_no_longer_collides_where_the_wing_passed_the_follower_behind_close() -> None:
+    # Episodes 1327 and 1407 of ``swarm eval --task change --seed 777001 --episodes 2000``:
+    # under the old plan (one lateral exponent, 1.5, for every follower) follower 1 passed
+    # follower 5 with about 8 m planned between them and tracking noise closed the rest
+    # (2.1 m and 2.5 m, collisions at 25.5 s); episodes 51 and 1015 lost follower 4, which
+    # fell back ahead of the column, out of radio range (comm failures at 30 s).
+    sc = load_scenario("change")
+    formerly = np.array([51, 1015, 1327, 1407])
+    runs = {}
+    for name, ctl_args in (("old", {"lateral_exponent": (1.5,) * 5,
+                                    "along_exponent": (1.0,) * 5}), ("new", {})):
+        ctl = ColumnMergeController(mission_from_scenario(sc), **ctl_args)
+        runs[name] = evaluate(lambda view, _core, c=ctl: c(view), sc, 2000, 777_001,
+                              record_tracks=True)
+    old, new = runs["old"], runs["new"]
+    assert outcome_names(old.outcome[formerly]) == ["comm_failure", "comm_failure",
+                                                    "collision", "collision"]
+    assert outcome_names(new.outcome[formerly]) == ["success"] * 4
+    assert _min_separation_m(new.tracks[:, formerly]).min() > 5.0
+    assert new.stats["collision_rate"] == 0.0 and new.stats["comm_failure_rate"] == 0.0
 
 
 @pytest.mark.parametrize(("task", "checks"), [

@@ -163,21 +163,34 @@ class ColumnMergeController:
 
     At an episode's first decision it records where each follower is relative to the leader,
     in the slot frame; over ``merge_s`` seconds every follower's slot then moves from there to
-    its goal slot in the column. The along-track part moves in proportion to time, the
-    lateral part as time to the power ``lateral_exponent``: followers fall back before they
-    close in on the centre line, so the inner wings pass the follower behind the leader with
-    room, no two paths cross, and every link of the chain stays well inside radio range
-    (checked in the tests). The slots' own velocity is fed forward. It counts each episode's
-    decisions; :meth:`reset` starts episodes afresh (a vector env's autoreset).
+    its goal slot in the column. Follower ``i``'s along-track part moves as time to the power
+    ``along_exponent[i]``, its lateral part as time to the power ``lateral_exponent[i]``, so
+    that followers fall back before they close in on the centre line. The two wings nearest
+    the leader pass the follower behind the leader on their way back: they close in late, so
+    they pass it wide. The outer two fall back furthest and lead the column's stretch: they
+    close in early and fall back late, so they never run ahead of the column out of radio
+    range. No two paths cross, every planned pair stays more than 10 m apart and the chain
+    well inside radio range (checked in the tests). The slots' own velocity is fed forward.
+    It counts each episode's decisions; :meth:`reset` starts episodes afresh (a vector env's
+    autoreset).
     """
 
     mission: Mission
     merge_s: float = 40.0
-    lateral_exponent: float = 1.5
+    lateral_exponent: tuple[float, ...] = (3.0, 2.0, 3.0, 2.0, 1.0)
+    along_exponent: tuple[float, ...] = (1.0, 1.3, 1.0, 1.3, 1.0)
     _start: np.ndarray | None = None
     """``(N, 5, 2)`` each episode's start offsets in the slot frame"""
     _steps: np.ndarray | None = None
     """``(N,)`` decisions so far; -1 = not started"""
+
+    def __post_init__(self) -> None:
+        for name in ("lateral_exponent", "along_exponent"):
+            value = getattr(self, name)
+            if len(value) != NUM_UAVS - 1 or min(value) < 1.0:
+                raise ValueError(f"{name} must be {NUM_UAVS - 1} exponents >= 1 (one per "
+                                 f"follower; below 1 a slot would start at infinite speed), "
+                                 f"got {value}")
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start the episodes selected by ``mask`` (all by default) afresh."""
@@ -201,10 +214,11 @@ class ColumnMergeController:
         dt, total = m.dt_s, max(self.merge_s, m.dt_s)
         s = np.minimum(self._steps * dt / total, 1.0)[:, None, None]
         ds = np.where(s < 1.0, dt / total, 0.0)
-        k = self.lateral_exponent
-        weight = np.concatenate([s, s ** k], axis=-1)
-        lateral_rate = np.where(s > 0, k * np.maximum(s, 1e-12) ** (k - 1), 0.0) * ds
-        rate = np.concatenate([ds, lateral_rate], axis=-1) / dt
+        k = np.stack([self.along_exponent, self.lateral_exponent], -1)[None]
+        weight = s ** k
+        # d(s^k)/ds, with 0^0 = 1 at the start for k = 1
+        slope = k * np.where(s > 0, np.maximum(s, 1e-12) ** (k - 1), (k == 1.0) * 1.0)
+        rate = slope * ds / dt
         delta = goal[None] - self._start
         return self._start + delta * weight, delta * rate
 
