@@ -63,6 +63,14 @@ def test_merge_plan_keeps_uavs_apart_and_the_chain_inside_radio_range() -> None:
                                atol=1e-9)
 
 
+def test_the_merge_plan_refuses_exponents_it_cannot_fly() -> None:
+    mission = mission_from_scenario(load_scenario("change"))
+    with pytest.raises(ValueError, match="lateral_exponent must be 5 exponents >= 1"):
+        ColumnMergeController(mission, lateral_exponent=(0.5, 2.0, 3.0, 2.0, 1.0))
+    with pytest.raises(ValueError, match="along_exponent must be 5 exponents"):
+        ColumnMergeController(mission, along_exponent=(1.0, 1.3))
+
+
 def _min_separation_m(tracks: np.ndarray) -> np.ndarray:
     """Each episode's closest approach of any two UAVs ``(N,)`` over tracks ``(T, N, 6, 6)``."""
     pos = tracks[..., :2]
