@@ -187,7 +187,7 @@ def setpoint_message(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float
 def encode_setpoint(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,
                     w_now_radps: float, params: FirmwareParams, *, seq: int = 0,
                     time_boot_ms: int = 0, src_sysid: int = 1,
-                    src_compid: int = LEADER_COMPID) -> bytes:
+                    src_compid: int = LEADER_COMPID, v_end_mps: float = 0.0) -> bytes:
     """The frame the leader sends to command follower ``target_sysid``.
 
     Prefer one :class:`MavCodec` per sender and :func:`setpoint_message` when sending many,
@@ -195,7 +195,7 @@ def encode_setpoint(target_sysid: int, a_v_mps2: float, alpha_phi_radps2: float,
     """
     codec = MavCodec(src_sysid, src_compid, seq)
     return codec.encode(setpoint_message(target_sysid, a_v_mps2, alpha_phi_radps2,
-                                         w_now_radps, params, time_boot_ms))
+                                         w_now_radps, params, time_boot_ms, v_end_mps))
 
 
 def _finite(*values: float) -> bool:

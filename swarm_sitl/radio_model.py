@@ -41,10 +41,11 @@ relayed over two hops is in by the decision; 0 without delay, as before); the le
 decides on the newest state of each follower that has *arrived* by ``t_k`` and plans with
 its age (``leader_brain.runtime.view.predict``: the state flown forward under the setpoints
 it sent, each assumed to arrive :func:`expected_command_delay_s` after its decision, to that
-far past ``t_k``, when the new setpoint takes effect); a setpoint takes effect from the
-first physics substep boundary at or after its arrival and is flown exactly for one decision
-period after its arrival, then the follower holds its bank and speed
-(``follower_firmware.setpoint.hold_command``) until a newer one comes.
+far past ``t_k``, when the new setpoint takes effect, and placed relative to the leader at
+that instant); a setpoint takes effect from the first physics substep boundary at or after
+its arrival and its targets (speed and roll rate at the end of the period) are steered to
+for one decision period after its arrival, then the follower levels its wings at the speed
+held (``follower_firmware.setpoint``) until a newer one comes.
 """
 
 from __future__ import annotations

@@ -99,6 +99,18 @@ def test_dead_follower_leaves_the_others_flying(tmp_path: Path) -> None:
     assert all(beats[sysid] >= int(s["end_t_s"]) - 1 for sysid in (1, 2, 4, 5, 6)), beats
 
 
+def test_hung_follower_is_dropped_and_the_others_fly_on(tmp_path: Path) -> None:
+    flight, pids = _fly_with_fault(tmp_path, "vehicle 3", signal.SIGSTOP)
+    _assert_everything_written(flight, pids)
+    s = flight.summary
+    assert s is not None and flight.exit_code == 1
+    assert s["outcome"] == "vehicle_lost" and s["lost_vehicles"] == [3]
+    assert "vehicle 3" in flight.reason
+    assert s["flight_outcome"] in OUTCOME_NAMES and s["flight_outcome"] != "running"
+    assert s["end_t_s"] > s["lost"][0]["t_s"] + 10 * STEP_S
+    assert s["leader"]["lost_followers"] == [3]
+
+
 SLACK_S = 0.11
 """a realtime substep (0.1 s) and rounding"""
 

@@ -7,9 +7,10 @@ Tables (keep task): success against ``comm.loss_prob`` 0, 10, 20, 30 % and again
 ``comm.latency_s`` 0, 50, 100, 150, 200 ms (jitter 20 % of the latency), for the slot
 controller and the shipped policy; ``agree`` is the one agreement cell, 10 % loss with
 100 +- 20 ms. SITL flies seeds 0..n-1 in lockstep (each seed's episode is the env's first
-episode of that seed); the env runs ``swarm eval``'s evaluation (seed 20000). Each row
-prints both rates, their difference and the SITL's Wilson 95 % interval. Run it under
-``nice``: a SITL flight takes seconds.
+episode of that seed); in the loss and latency tables the env runs ``swarm eval``'s
+evaluation (seed 20000), in the agreement cell it flies the same episodes as the SITL (the
+first of each seed 0..n-1). Each row prints both rates, their difference and the SITL's
+Wilson 95 % interval. Run it under ``nice``: a SITL flight takes seconds.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.evaluate import evaluate
@@ -40,13 +43,23 @@ def overrides(loss: float, latency_s: float) -> list[str]:
             f"comm.jitter_s={round(JITTER_SHARE * latency_s, 6)}"]
 
 
-def env_success(sc: Scenario, pilot: str, episodes: int) -> float:
-    """Success rate of ``pilot`` in the env over ``episodes`` evaluation episodes."""
+def _pilot(sc: Scenario, pilot: str) -> Callable[[Any, Any], Any]:
     mission = mission_from_scenario(sc)
     act = (make_controller("slot", mission) if pilot == "slot"
            else make_policy_pilot(load_policy(shipped_policy_dir("keep")), mission))
-    return float(evaluate(lambda view, core: act(view), sc, episodes, EVAL_SEED)
-                 .stats["success_rate"])
+    return lambda view, core: act(view)
+
+
+def env_success(sc: Scenario, pilot: str, episodes: int) -> float:
+    """Success rate of ``pilot`` in the env over ``episodes`` evaluation episodes."""
+    return float(evaluate(_pilot(sc, pilot), sc, episodes, EVAL_SEED).stats["success_rate"])
+
+
+def env_success_on_seeds(sc: Scenario, pilot: str, seeds: int) -> float:
+    """Success rate of ``pilot`` in the env on the SITL's episodes: the first of each seed."""
+    wins = sum(evaluate(_pilot(sc, pilot), sc, 1, seed).stats["success_rate"]
+               for seed in range(seeds))
+    return float(wins / seeds)
 
 
 def sitl_success(sc: Scenario, pilot: str, seeds: int, tmp: Path) -> tuple[int, int]:
@@ -95,12 +108,14 @@ def main() -> None:
                 if table == "agree" and pilot != "slot":
                     continue
                 seeds = args.agree_seeds if table == "agree" else args.sitl_seeds
-                env = env_success(sc, pilot, args.env_episodes)
+                env = (env_success_on_seeds(sc, pilot, seeds) if table == "agree"
+                       else env_success(sc, pilot, args.env_episodes))
                 wins, n = sitl_success(sc, pilot, seeds, Path(tmp_dir))
                 lo, hi = wilson_interval(wins, n)
                 row = {"table": table, "pilot": pilot, "loss_prob": loss,
                        "latency_s": latency, "jitter_s": JITTER_SHARE * latency,
-                       "env_success": env, "env_episodes": args.env_episodes,
+                       "env_success": env,
+                       "env_episodes": seeds if table == "agree" else args.env_episodes,
                        "sitl_successes": wins, "sitl_flights": n}
                 rows.append(row)
                 print(f"{table:7s} {pilot:7s} {loss:5.2f} {1000 * latency:10.0f} "

@@ -2,6 +2,7 @@
 
     python tools/transfer.py [--seeds 20] [--task keep] [--policy PATH] [--backend B]
                              [--pilot policy|slot] [--autopilot native|arduplane|px4 ...]
+                             [--set SECTION.FIELD=VALUE ...]
 
 Flies every seed in lockstep SITL with both pilots (or ``--pilot``; the policy defaults to the
 task's shipped one), behind each ``--autopilot`` (default native), and prints, per backend,
@@ -43,8 +44,10 @@ def main() -> None:
                         help="repeatable (default: every backend)")
     parser.add_argument("--pilot", action="append", choices=("policy", "slot"), default=None)
     parser.add_argument("--autopilot", action="append", choices=AUTOPILOTS, default=None)
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="scenario override, as swarm eval's (repeatable)")
     args = parser.parse_args()
-    sc = load_scenario(args.task)
+    sc = load_scenario(args.task, args.set)
     policy = args.policy or str(shipped_policy_dir(args.task))
     # A fresh pilot per episode: a task baseline keeps its plan between calls.
     pilots = {"policy": ({"policy": policy}, lambda: policy_act_fn(policy, sc)[0]),
