@@ -5,9 +5,10 @@
 
 Tables (keep task): success against ``comm.loss_prob`` 0, 10, 20, 30 % and against
 ``comm.latency_s`` 0, 50, 100, 150, 200 ms (jitter 20 % of the latency), for the slot
-controller and the shipped policy; ``agree`` is the one agreement cell, 10 % loss with
-100 +- 20 ms. SITL flies seeds 0..n-1 in lockstep (each seed's episode is the env's first
-episode of that seed); in the loss and latency tables the env runs ``swarm eval``'s
+controller and the shipped policy; ``agree`` is the agreement cell, 10 % loss with
+100 +- 20 ms unless ``--agree-loss`` / ``--agree-latency-s`` say otherwise. SITL flies
+seeds 0..n-1 in lockstep (each seed's episode is the env's first episode of that seed); in
+the loss and latency tables the env runs ``swarm eval``'s
 evaluation (seed 20000), in the agreement cell it flies the same episodes as the SITL (the
 first of each seed 0..n-1). Each row prints both rates, their difference and the SITL's
 Wilson 95 % interval. Run it under ``nice``: a SITL flight takes seconds.
@@ -82,6 +83,10 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sitl-seeds", type=int, default=20)
     parser.add_argument("--agree-seeds", type=int, default=100)
+    parser.add_argument("--agree-loss", type=float, default=0.1,
+                        help="the agreement cell's comm.loss_prob (default 0.1)")
+    parser.add_argument("--agree-latency-s", type=float, default=0.1,
+                        help="the agreement cell's comm.latency_s (default 0.1)")
     parser.add_argument("--env-episodes", type=int, default=1000)
     parser.add_argument("--pilot", action="append", choices=("slot", "default"))
     parser.add_argument("--table", action="append", choices=("loss", "latency", "agree"))
@@ -97,7 +102,7 @@ def main() -> None:
             cells += [("latency", 0.0, lat) for lat in LATENCIES_S
                       if lat > 0 or "loss" not in (args.table or ["loss"])]
         else:
-            cells.append(("agree", 0.1, 0.1))
+            cells.append(("agree", args.agree_loss, args.agree_latency_s))
     rows = []
     print("table   pilot    loss  latency_ms  env_success  sitl_success  sitl_95%  diff_pts",
           flush=True)
