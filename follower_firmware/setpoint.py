@@ -74,6 +74,33 @@ def level_command(phi_rad: np.ndarray, w_radps: np.ndarray, k_bank_hz: float, k_
     return np.stack([np.zeros_like(alpha), alpha], axis=-1)
 
 
+def failsafe_law(bank_rad: float | np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarray,
+                 w_radps: np.ndarray, p: FirmwareParams) -> np.ndarray:
+    """FBWB's and CIRCLE's command ``(..., 2)``: roll to ``bank_rad`` (a roll-rate target
+    ``k_bank_hz * (bank - phi)`` tracked at ``k_rate_hz``), speed to cruise."""
+    rate = np.clip(p.k_bank_hz * (bank_rad - np.asarray(phi_rad)), -p.w_max_radps, p.w_max_radps)
+    alpha = np.clip(p.k_rate_hz * (rate - np.asarray(w_radps)), -p.alpha_phi_max_radps2,
+                    p.alpha_phi_max_radps2)
+    a_v = np.clip(p.k_speed_hz * (p.v_cruise_mps - np.asarray(v_mps)), -p.a_v_max_mps2,
+                  p.a_v_max_mps2)
+    return np.stack([a_v * np.ones_like(alpha), alpha], axis=-1)
+
+
+def fallback_command(silent_s: np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarray,
+                     w_radps: np.ndarray, p: FirmwareParams) -> np.ndarray:
+    """What a vehicle flies ``silent_s`` after its last setpoint arrived, once that one's
+    period is over: wings level at the speed held, then FBWB from ``fs_short_s`` and CIRCLE
+    from ``fs_long_s`` (the failsafe timeline, ``follower_firmware.failsafe``). The env
+    flies it for every follower without a fresh setpoint, as the firmware does."""
+    silent = np.asarray(silent_s)[..., None]
+    level = level_command(phi_rad, w_radps, p.k_bank_hz, p.k_rate_hz, p.w_max_radps,
+                          p.alpha_phi_max_radps2)
+    return np.where(silent >= p.fs_long_s, failsafe_law(p.loiter_bank_rad, phi_rad, v_mps,
+                                                        w_radps, p),
+                    np.where(silent >= p.fs_short_s,
+                             failsafe_law(0.0, phi_rad, v_mps, w_radps, p), level))
+
+
 def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: float,
                state: np.ndarray, params: FirmwareParams) -> tuple[float, float]:
     """(a_v_mps2, alpha_phi_radps2) for the vehicle at ``now_s`` (rules in the module doc)."""
@@ -95,6 +122,5 @@ def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: 
             return (setpoint.a_v_mps2 if setpoint.v_end_mps is None else float(a_v)), float(alpha)
         return setpoint.a_v_mps2, _track_rate(setpoint.roll_rate_radps, w, p)
     bank = 0.0 if mode == Mode.FBWB else p.loiter_bank_rad
-    rate = _clip(p.k_bank_hz * (bank - phi), p.w_max_radps)
-    a_v = _clip(p.k_speed_hz * (p.v_cruise_mps - v), p.a_v_max_mps2)
-    return a_v, _track_rate(rate, w, p)
+    a_v, alpha = failsafe_law(bank, np.asarray(phi), np.asarray(v), np.asarray(w), p)
+    return float(a_v), float(alpha)

@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
@@ -124,3 +125,13 @@ def noise_generator(ep: SitlEpisode) -> np.random.Generator:
     rng = np.random.default_rng()
     rng.bit_generator.state = ep.noise_rng_state
     return rng
+
+
+def firmware_params(sc: Scenario) -> FirmwareParams:
+    """The firmware parameters that a scenario implies (limits, range, decision step)."""
+    m = sc.model
+    return FirmwareParams.for_swarm(
+        d_com_m=sc.comm.d_com_m, dt_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
+        alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
+        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps,
+        substep_s=m.dt_s / m.substeps)

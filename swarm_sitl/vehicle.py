@@ -53,16 +53,16 @@ from follower_firmware.link import (
 )
 from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, unpack_air
 from follower_firmware.node import FirmwareNode, NodeOutput
-from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.params import Home
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl import wire
 from swarm_sitl.autopilot_link import AutopilotLink
 from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.clock import RealtimeClock
-from swarm_sitl.config import Scenario
 from swarm_sitl.faults import Watchdog
 from swarm_sitl.radio_model import report_lead_s
 from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.scenario import firmware_params
 
 HELLO_PERIOD_S = 0.2
 IDLE_LIMIT_S = 60.0
@@ -77,16 +77,6 @@ def _single_frame_of(data: bytes, msgid: int) -> bool:
 
 class VehicleError(RuntimeError):
     """This vehicle cannot go on (the radio or the leader process went silent)."""
-
-
-def firmware_params(sc: Scenario) -> FirmwareParams:
-    """The firmware parameters that a scenario implies (limits, range, decision step)."""
-    m = sc.model
-    return FirmwareParams.for_swarm(
-        d_com_m=sc.comm.d_com_m, dt_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
-        alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
-        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps,
-        substep_s=m.dt_s / m.substeps)
 
 
 class Vehicle:

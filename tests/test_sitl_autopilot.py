@@ -20,8 +20,7 @@ from swarm_sitl.autopilots import arduplane as ap
 from swarm_sitl.autopilots import px4
 from swarm_sitl.config import Scenario, scenario_to_dict
 from swarm_sitl.run_config import RunConfig, RunConfigError, new_token
-from swarm_sitl.scenario import episode_to_dict, sitl_episode
-from swarm_sitl.vehicle import firmware_params
+from swarm_sitl.scenario import episode_to_dict, firmware_params, sitl_episode
 
 NODE = 2
 

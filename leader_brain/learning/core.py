@@ -19,8 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
-from follower_firmware.params import FirmwareParams
-from follower_firmware.setpoint import level_command, steer
+from follower_firmware.setpoint import fallback_command, level_command, steer
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import rewards
@@ -31,10 +30,8 @@ from swarm_sitl import radio_model
 from swarm_sitl.config import Scenario
 from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.outcome import Outcome
-from swarm_sitl.scenario import sample_episode
+from swarm_sitl.scenario import firmware_params, sample_episode
 
-_FALLBACK = FirmwareParams()
-"""the firmware's default gains: its wings-level fallback is flown with them"""
 ACTION_DIM = NUM_UAVS * 2
 """normalized action per env: ``(a_v, alpha_phi)`` of each UAV as a fraction of its limit"""
 
@@ -86,6 +83,8 @@ class FormationCore:
         self._stamp_s = np.zeros((n, NUM_UAVS - 1))
         self._code = np.zeros(n, dtype=np.int64)
         self._limits = Limits.of(self.mission)
+        self._fw = firmware_params(scenario)
+        """the followers' firmware parameters, as a SITL vehicle has them (its fallbacks)"""
         self._believed: tuple[np.ndarray, np.ndarray] | None = None
         """(steps, (N, 6, 6)): what the leader believed of each UAV at the last view"""
         lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
@@ -220,15 +219,20 @@ class FormationCore:
     def _level(self, state: np.ndarray | None = None) -> np.ndarray:
         """What a UAV without a fresh setpoint flies (``follower_firmware.setpoint``)."""
         s = self.state if state is None else state
-        return level_command(s[..., 3], s[..., 5], _FALLBACK.k_bank_hz, _FALLBACK.k_rate_hz,
-                             self.params.w_max_radps, self.params.alpha_phi_max_radps2)
+        fw = self._fw
+        return level_command(s[..., 3], s[..., 5], fw.k_bank_hz, fw.k_rate_hz, fw.w_max_radps,
+                             fw.alpha_phi_max_radps2)
 
-    def _steer(self, state: np.ndarray, target: np.ndarray, left: np.ndarray) -> np.ndarray:
-        """Each UAV's accelerations ``(N, 6, 2)`` toward its setpoint's targets, or level."""
+    def _steer(self, state: np.ndarray, target: np.ndarray, left: np.ndarray,
+               silent: np.ndarray) -> np.ndarray:
+        """Each UAV's accelerations ``(N, 6, 2)`` toward its setpoint's targets, or the
+        firmware's fallback ``silent`` ``(N, 6)`` seconds after its last setpoint."""
         p = self.params
         go = steer(state[..., 4], state[..., 5], target, left, p.dt_s / p.substeps,
                    p.a_v_max_mps2, p.alpha_phi_max_radps2)
-        return np.where((left > 0)[..., None], go, self._level(state))
+        return np.where((left > 0)[..., None], go,
+                        fallback_command(silent, state[..., 3], state[..., 4], state[..., 5],
+                                         self._fw))
 
     def _paths(self, code: np.ndarray) -> Paths:
         return Paths(self._parents[code], self._tables.delivered[code][:, 1:],
@@ -242,15 +246,16 @@ class FormationCore:
         bad = self._air.links_at(self.radio_rng, now)
         self._air.send_commands(self.radio_rng, self._paths(self._code), bad, action,
                                 self._targets(action), now, self.steps)
-        target, left = self._air.commands(now)
+        target, left, silent = self._air.commands(now)
         self.downlink = self._air.cmd_arrive[np.arange(self.num_envs),
                                              self.steps % self._air.slots] <= now[:, None]
-        return self.advance_substeps(target, left, eta)
+        return self.advance_substeps(target, left, silent, eta)
 
-    def advance_substeps(self, target: np.ndarray, left: np.ndarray,
+    def advance_substeps(self, target: np.ndarray, left: np.ndarray, silent: np.ndarray,
                          eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The physics of one step, each UAV steering to the targets ``(N, S, 6, 2)`` with the
-        time left ``(N, S, 6)`` of each substep (``RadioDelivery.commands``); returns the
+        time left ``(N, S, 6)`` of each substep, or flying the firmware's fallback ``silent``
+        ``(N, S, 6)`` after its last setpoint (``RadioDelivery.commands``); returns the
         states at the end and at the report instant, ``report_lead_s`` before the end.
 
         The kinematic model steers and integrates substep by substep (as a lockstep SITL
@@ -258,7 +263,7 @@ class FormationCore:
         the substeps' commands taken from the step's start state and reports at its end.
         """
         if type(self).advance is not FormationCore.advance:
-            held = [self._steer(self.state, target[:, j], left[:, j])
+            held = [self._steer(self.state, target[:, j], left[:, j], silent[:, j])
                     for j in range(target.shape[1])]
             end = self.advance(np.mean(held, axis=0), eta)
             return end, end
@@ -268,7 +273,8 @@ class FormationCore:
         for j in range(s):
             if j == s - self._lead_steps:
                 reported = state
-            state = step(state, self._steer(state, target[:, j], left[:, j]), eta, fine)
+            state = step(state, self._steer(state, target[:, j], left[:, j], silent[:, j]),
+                         eta, fine)
         return state, (state if self._lead_steps == 0 else reported)
 
     def _report(self, code: np.ndarray, reported: np.ndarray) -> None:

@@ -151,26 +151,30 @@ class RadioDelivery:
         self.target[rows, slot] = target
         self.cmd_stamp[rows, slot] = now_s[:, None]
 
-    def commands(self, now_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def commands(self, now_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What every UAV steers to in each substep of the step from ``now_s``: targets
-        ``(N, S, 6, 2)`` and the time left to reach them ``(N, S, 6)``.
+        ``(N, S, 6, 2)``, the time left to reach them ``(N, S, 6)``, and the time since that
+        setpoint arrived ``(N, S, 6)``.
 
         Per substep boundary, the newest setpoint arrived by then and the time left of its
         period (one decision period from its arrival); 0 where there is none or it is older
-        (the wings-level fallback).
+        (the firmware's fallback, by the time since: ``follower_firmware.setpoint``).
         """
         h = self.dt_s / self.substeps
         n = now_s.shape[0]
         target = np.zeros((n, self.substeps, NUM_UAVS, 2))
         left = np.zeros((n, self.substeps, NUM_UAVS))
+        silent = np.zeros((n, self.substeps, NUM_UAVS))
         rows, cols = np.arange(n)[:, None], np.arange(NUM_UAVS)[None, :]
         for j in range(self.substeps):
             b = now_s[:, None, None] + j * h
             arrived = self.cmd_arrive <= b + _EPS_S
             stamp = np.where(arrived, self.cmd_stamp, -np.inf)
             pick = stamp.argmax(axis=1)
-            rest = self.cmd_arrive[rows, pick, cols] + self.dt_s - b[:, :, 0]
-            left[:, j] = np.where(np.isfinite(stamp[rows, pick, cols]), np.maximum(rest, 0.0),
-                                  0.0)
+            heard = np.isfinite(stamp[rows, pick, cols])
+            since = b[:, :, 0] - self.cmd_arrive[rows, pick, cols]
+            left[:, j] = np.where(heard, np.maximum(self.dt_s - since, 0.0), 0.0)
+            # before an episode's first setpoint: the wings-level rule, as after a fresh one
+            silent[:, j] = np.where(heard, since, 0.0)
             target[:, j] = self.target[rows, pick, cols]
-        return target, left
+        return target, left, silent
