@@ -59,7 +59,7 @@ def test_round_trip_keeps_metadata_and_weights(tmp_path: Path) -> None:
     assert meta["action_scale"] == [1.5, 0.5]
     pol = load_policy(tmp_path / "pol")
     np.testing.assert_array_equal(pol.act(_obs()), load_policy(tmp_path / "pol").act(_obs()))
-    np.testing.assert_allclose(pol._mean, actor.norm.mean.float().numpy())
+    np.testing.assert_allclose(pol.folded.mean[0], actor.norm.mean.float().numpy())
 
 
 def test_tanh_output_actor(tmp_path: Path) -> None:

@@ -17,7 +17,15 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from follower_firmware.swarm import NUM_FOLLOWERS
+from leader_brain.runtime.folded import (
+    NORM_CLIP,
+    NORM_EPS,
+    FoldedActor,
+    OneObservation,
+    fold_actor,
+    forward,
+    normalize,
+)
 from leader_brain.runtime.policy_meta import (
     DEFAULT_COMM_VARIANT,
     FORMAT_VERSION,
@@ -37,9 +45,6 @@ WEIGHTS_FILE = "weights.npz"
 META_FILE = "policy.json"
 SHIPPED_DIR = Path(__file__).resolve().parent / "policies"
 """the shipped policies, one folder per task: ``--policy default`` is the scenario task's"""
-NORM_CLIP = 10.0
-"""normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
-NORM_EPS = 1e-8
 
 
 ONNX_SUFFIX = ".onnx"
@@ -60,29 +65,13 @@ class Policy(Protocol):
         ...
 
 
-Layers = list[tuple[NDArray[np.float32], NDArray[np.float32]]]
-"""a tanh MLP's (weight transposed to (in, out), bias) per layer"""
-
-
-def _layers(arrays: dict[str, np.ndarray], head: str) -> Layers:
-    out: Layers = []
-    while f"{head}.{len(out)}.w" in arrays:
-        i = len(out)
-        out.append((np.ascontiguousarray(arrays[f"{head}.{i}.w"].T), arrays[f"{head}.{i}.b"]))
-    return out
-
-
-def _mlp(layers: Layers, x: np.ndarray) -> np.ndarray:
-    """Tanh after every layer but the last."""
-    for wt, b in layers[:-1]:
-        x = np.tanh(x @ wt + b)
-    wt, b = layers[-1]
-    y: np.ndarray = x @ wt + b
-    return y
-
-
 class NumpyPolicy:
-    """A deterministic actor: ``act(obs (N, obs_dim) float32) -> (N, 12)`` in [-1, 1]."""
+    """A deterministic actor: ``act(obs (N, obs_dim) float32) -> (N, 12)`` in [-1, 1].
+
+    The layers are folded at load (``leader_brain.runtime.folded``); a single observation,
+    the leader's one call per decision, runs in buffers made at load, so one policy object
+    serves one thread.
+    """
 
     def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
         self.meta = meta
@@ -93,25 +82,13 @@ class NumpyPolicy:
         self.leader_features: int = int(meta["leader_features"])
         self.follower_features: int = int(meta["follower_features"])
         self._arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
-        self._mean = self._arrays["norm.mean"]
         # Files carry their normalizer's constants; older ones used these very defaults.
         self.norm_clip = float(meta.get("norm_clip", NORM_CLIP))
-        self._std = np.sqrt(self._arrays["norm.var"] + np.float32(meta.get("norm_eps", NORM_EPS)))
-        self._scale = np.tile(self.action_scale, self.act_dim // 2)
-        self._lo, self._hi = np.float32(-self.norm_clip), np.float32(self.norm_clip)
-        self._neg1, self._pos1 = np.float32(-1.0), np.float32(1.0)
-        if self.arch == "mlp":
-            self._body = _layers(self._arrays, "body")
-        else:
-            self._leader = _layers(self._arrays, "leader")
-            follower = _layers(self._arrays, "follower")
-            # The follower head's first layer, split by its inputs: the leader features' term
-            # is computed once and broadcast over the five followers, and the one-hot index's
-            # term (a constant per follower) is folded into the bias.
-            (w0t, b0), self._follower_rest = follower[0], follower[1:]
-            lf, ff = self.leader_features, self.follower_features
-            self._f_lead, self._f_own = w0t[:lf], w0t[lf:lf + ff]
-            self._f_hot = (np.eye(NUM_FOLLOWERS, dtype=np.float32) @ w0t[lf + ff:] + b0)
+        self._net = fold_actor(self._arrays, meta)
+        self._one = OneObservation(self._net)
+        # 2-D like the action: a single observation's product needs no broadcasting
+        self._scale = np.tile(self.action_scale, self.act_dim // 2)[None]
+        self._neg1, self._pos1 = np.array(-1.0, np.float32), np.array(1.0, np.float32)
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
@@ -123,17 +100,20 @@ class NumpyPolicy:
         """The actor's arrays as loaded (float32), e.g. to export them in another format."""
         return dict(self._arrays)
 
+    @property
+    def folded(self) -> FoldedActor:
+        """The actor's layers folded for speed (what both runtimes compute)."""
+        return self._net
+
     def act(self, obs: np.ndarray) -> NDArray[np.float32]:
         """Normalized actions ``(N, act_dim)`` in [-1, 1] for observations ``(N, obs_dim)``."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
-        # np.clip's wrapper costs more than the two ufuncs on a single observation
-        z = np.minimum(np.maximum((obs - self._mean) / self._std, self._lo), self._hi)
-        if self.arch == "mlp":
-            out = _mlp(self._body, z)
+        if obs.shape[0] == 1:
+            out = self._one(obs)
         else:
-            out = np.concatenate([_mlp(self._leader, z), self._followers(z)], axis=-1)
+            out = forward(self._net, normalize(self._net, obs))
         if self.output == "tanh":
             out = np.tanh(out)
         actions: NDArray[np.float32] = np.minimum(np.maximum(out, self._neg1), self._pos1)
@@ -143,14 +123,6 @@ class NumpyPolicy:
         """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
         a: NDArray[np.float64] = self.act(obs) * self._scale
         return a.reshape(a.shape[0], -1, 2)
-
-    def _followers(self, z: np.ndarray) -> np.ndarray:
-        n, lf = z.shape[0], self.leader_features
-        own = z[:, lf:].reshape(n, NUM_FOLLOWERS, self.follower_features)
-        x = own @ self._f_own + (z[:, :lf] @ self._f_lead)[:, None, :] + self._f_hot
-        if self._follower_rest:
-            x = _mlp(self._follower_rest, np.tanh(x))
-        return x.reshape(n, 2 * NUM_FOLLOWERS)
 
 
 def shipped_policy_dir(task: str) -> Path:
