@@ -1,12 +1,15 @@
 """Export a policy folder as one self-contained ``.onnx`` file, and check it against its peers.
 
-The graph is built directly with ``onnx.helper`` from the folder's arrays (no torch exporter):
+The graph is built directly with ``onnx.helper`` from the folder's arrays (no torch exporter),
+folded as the numpy runtime folds them (``leader_brain.runtime.folded``), so that a single
+observation crosses few nodes (each costs ~0.3-1 us in onnxruntime):
 
     obs (N, 59) -> Sub mean -> Div sqrt(var + eps) -> Clip +-norm_clip      (normalization)
-      mlp:        MatMul/Add/Tanh layers -> (N, 12)
-      structured: leader head on z -> (N, 2); follower head on (leader features, own
-                  features, one-hot) per follower, the first layer split so the leader part
-                  broadcasts over the five followers -> (N, 5, 2) -> (N, 10); Concat
+      mlp:        Gemm/Tanh layers -> (N, 12)
+      structured: leader row: Gemm/Tanh layers on z -> last Gemm to (N, 12) (its 2 slots);
+                  follower rows: first Gemm on z to (N, 5 * h) -> Reshape (N * 5, h) ->
+                  Gemm/Tanh layers (one shared head) -> Reshape (N, 5 * h) -> last Gemm
+                  (block-diagonal) adding the leader's (N, 12)
     [Tanh for TD3/DDPG actors] -> Clip [-1, 1] = action_norm -> Mul action scale = action
 
 so normalization, clipping and action scaling are all inside the file (SB3's own export guide
@@ -28,9 +31,9 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from follower_firmware.swarm import NUM_FOLLOWERS
+from leader_brain.runtime.folded import FoldedActor, fold_actor
 from leader_brain.runtime.onnx_policy import INPUT, META_KEY, OUTPUT, OUTPUT_NORM
-from leader_brain.runtime.policy import NORM_CLIP, NORM_EPS, NumpyPolicy
+from leader_brain.runtime.policy import NORM_EPS, NumpyPolicy
 
 OPSET = 17
 IR_VERSION = 8
@@ -63,63 +66,50 @@ class _Graph:
         return name
 
 
-def _layers(arrays: dict[str, np.ndarray], head: str) -> int:
-    n = 0
-    while f"{head}.{n}.w" in arrays:
-        n += 1
-    return n
+def _gemm(g: _Graph, x: str, name: str, wt: np.ndarray, c: np.ndarray | str, tanh: bool
+          ) -> str:
+    """``x @ wt + c`` (a bias array, or another node's output), then tanh if asked."""
+    bias = c if isinstance(c, str) else g.const(f"{name}.b", c)
+    y = g.op("Gemm", x, g.const(f"{name}.wt", wt), bias)
+    return g.op("Tanh", y) if tanh else y
 
 
-def _mlp(g: _Graph, arrays: dict[str, np.ndarray], head: str, x: str, start: int = 0) -> str:
-    """Layers ``start..`` of a tanh MLP (no activation after the last)."""
-    n = _layers(arrays, head)
-    for i in range(start, n):
-        w = g.const(f"{head}.{i}.wt", arrays[f"{head}.{i}.w"].T)
-        x = g.op("Add", g.op("MatMul", x, w), g.const(f"{head}.{i}.b", arrays[f"{head}.{i}.b"]))
-        if i < n - 1:
-            x = g.op("Tanh", x)
-    return x
+def _layers(g: _Graph, net: FoldedActor, z: str) -> str:
+    """The folded layers (``leader_brain.runtime.folded``) as Gemm nodes: ``(N, act_dim)``.
 
-
-def _followers(g: _Graph, arrays: dict[str, np.ndarray], z: str, lf: int, ff: int) -> str:
-    """The shared follower head over all five followers: ``(N, 10)``."""
-    w0, b0 = arrays["follower.0.w"], arrays["follower.0.b"]
-    w_lead, w_own, w_hot = w0[:, :lf], w0[:, lf:lf + ff], w0[:, lf + ff:]
-    lead = g.op("Slice", z, g.ints("lead.start", [0]), g.ints("lead.end", [lf]),
-                g.ints("axis1", [1]))
-    own = g.op("Slice", z, g.ints("own.start", [lf]), g.ints("own.end", [lf + NUM_FOLLOWERS * ff]),
-               "axis1")
-    own = g.op("Reshape", own, g.ints("own.shape", [-1, NUM_FOLLOWERS, ff]))
-    lead_h = g.op("Unsqueeze", g.op("MatMul", lead, g.const("follower.0.wlead", w_lead.T)),
-                  "axis1")  # (N, 1, h): the same leader term for every follower
-    own_h = g.op("MatMul", own, g.const("follower.0.wown", w_own.T))  # (N, 5, h)
-    # the one-hot index and the bias are constants: (5, h), broadcast over the batch
-    hot_h = g.const("follower.0.hot", np.eye(NUM_FOLLOWERS, dtype=np.float32) @ w_hot.T + b0)
-    x = g.op("Add", g.op("Add", own_h, lead_h), hot_h)
-    if _layers(arrays, "follower") > 1:
-        x = _mlp(g, arrays, "follower", g.op("Tanh", x), start=1)
-    return g.op("Reshape", x, g.ints("fol.shape", [-1, 2 * NUM_FOLLOWERS]))
+    The leader row and the follower rows run as separate Gemms, the followers' as ONE over
+    ``(N * 5, h)`` (they share a head): onnxruntime's batched MatMul over the stacked groups
+    costs more than the two plain products, and Gemm carries its bias (and, for the last
+    layer, the leader's output) inside the node.
+    """
+    h0 = net.widths[0]
+    lead = _gemm(g, z, "lead.0", net.first_wt[:, :h0], net.first_b[:h0], tanh=True)
+    fol = None
+    if net.groups > 1:
+        fol = g.op("Reshape", _gemm(g, z, "fol.0", net.first_wt[:, h0:], net.first_b[h0:],
+                                    tanh=True), g.ints("rows.shape", [-1, h0]))
+    for i, layer in enumerate(net.hidden, start=1):
+        lead = _gemm(g, lead, f"lead.{i}", layer.lead_wt, layer.bias[0], tanh=True)
+        if fol is not None and layer.fol_wt is not None:
+            fol = _gemm(g, fol, f"fol.{i}", layer.fol_wt, layer.bias[1], tanh=True)
+    h = net.widths[-1]
+    out = _gemm(g, lead, "lead.last", net.last_wt[:h], net.last_b, tanh=False)
+    if fol is not None:
+        flat = g.op("Reshape", fol, g.ints("fol.flat", [-1, (net.groups - 1) * h]))
+        out = _gemm(g, flat, "fol.last", net.last_wt[h:], out, tanh=False)
+    return out
 
 
 def build_model(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> onnx.ModelProto:
     """The whole deterministic actor of a policy folder as an ONNX model."""
-    arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+    net = fold_actor({k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}, meta)
     obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
-    norm_clip = float(meta.get("norm_clip", NORM_CLIP))
-    std = np.sqrt(arrays["norm.var"] + np.float32(meta.get("norm_eps", NORM_EPS)))
     g = _Graph()
-    z = g.op("Div", g.op("Sub", INPUT, g.const("norm.mean", arrays["norm.mean"])),
-             g.const("norm.std", std))
-    z = g.op("Clip", z, g.const("norm.lo", np.float32(-norm_clip)),
-             g.const("norm.hi", np.float32(norm_clip)))
-    if meta["arch"] == "mlp":
-        out = _mlp(g, arrays, "body", z)
-    else:
-        lead = _mlp(g, arrays, "leader", z)
-        fol = _followers(g, arrays, z, int(meta["leader_features"]),
-                         int(meta["follower_features"]))
-        out = g.op("Concat", lead, fol)
-        g.nodes[-1].attribute.append(helper.make_attribute("axis", -1))
+    z = g.op("Div", g.op("Sub", INPUT, g.const("norm.mean", net.mean)),
+             g.const("norm.std", net.std))
+    z = g.op("Clip", z, g.const("norm.lo", np.float32(-net.norm_clip)),
+             g.const("norm.hi", np.float32(net.norm_clip)))
+    out = _layers(g, net, z)
     if meta.get("output", "clip") == "tanh":
         out = g.op("Tanh", out)
     unit = g.op("Clip", out, g.const("act.lo", np.float32(-1.0)),
@@ -134,7 +124,8 @@ def build_model(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> onnx.Mod
         g.inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
                               producer_name="swarm-sitl", ir_version=IR_VERSION)
-    full = {**meta, "norm_clip": norm_clip, "norm_eps": float(meta.get("norm_eps", NORM_EPS))}
+    full = {**meta, "norm_clip": net.norm_clip,
+            "norm_eps": float(meta.get("norm_eps", NORM_EPS))}
     props = {META_KEY: json.dumps(full, sort_keys=True)}
     props.update({k: json.dumps(full[k]) for k in META_FIELDS if k in full})
     helper.set_model_props(model, props)

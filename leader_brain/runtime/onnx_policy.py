@@ -46,6 +46,8 @@ def _session(path: Path) -> Any:
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    # (the default level, said aloud: it fuses each Gemm with its Tanh)
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.log_severity_level = 3
     if not path.is_file():
         raise PolicyFileError(f"{path}: no such ONNX file")
@@ -75,8 +77,39 @@ def read_onnx_meta(path: Path) -> dict[str, Any]:
     return _meta_of(_session(path), path)
 
 
+class _OneObservation:
+    """One observation per call through an IOBinding made once (the leader's hot path).
+
+    ``session.run`` converts its input dict and output list on every call (~2.5 us of a
+    ~10 us call); here the input and the physical action are bound once to numpy buffers
+    that onnxruntime reads and writes in place, and a call is a copy in, the run and a copy
+    out. One instance per thread: the buffers are shared between calls.
+    """
+
+    def __init__(self, session: Any, obs_dim: int, act_dim: int) -> None:
+        import onnxruntime as ort  # present: the session was made by it
+        self._session = session
+        self._obs = np.zeros((1, obs_dim), np.float32)
+        self._action = np.zeros((1, act_dim), np.float32)
+        self._binding = session.io_binding()
+        self._binding.bind_ortvalue_input(INPUT, ort.OrtValue.ortvalue_from_numpy(self._obs))
+        self._binding.bind_ortvalue_output(OUTPUT,
+                                           ort.OrtValue.ortvalue_from_numpy(self._action))
+
+    def __call__(self, obs: np.ndarray) -> NDArray[np.float64]:
+        """Physical actions ``(1, act_dim)`` float64 for one observation ``(1, obs_dim)``."""
+        np.copyto(self._obs, obs)
+        self._session.run_with_iobinding(self._binding)
+        return self._action.astype(np.float64)
+
+
 class OnnxPolicy:
-    """A deterministic actor in an onnxruntime session; same interface as ``NumpyPolicy``."""
+    """A deterministic actor in an onnxruntime session; same interface as ``NumpyPolicy``.
+
+    Any swarm ``.onnx`` file runs here, the folded graphs of this version
+    (``leader_brain.learning.onnx_export``) and the unfolded ones exported before, which
+    compute the same actions, only slower.
+    """
 
     def __init__(self, session: Any, meta: dict[str, Any]) -> None:
         self.meta = meta
@@ -87,17 +120,21 @@ class OnnxPolicy:
         if inputs != [INPUT] or OUTPUT not in outputs or OUTPUT_NORM not in outputs:
             raise PolicyFileError(f"the ONNX graph has inputs {inputs} and outputs {outputs}; "
                                   f"a swarm policy has {[INPUT]} and {[OUTPUT, OUTPUT_NORM]}")
+        self._one = _OneObservation(session, self.obs_dim, int(meta["act_dim"]))
 
     @property
     def action_scale(self) -> NDArray[np.float64]:
         """Physical bound per UAV component ``(a_v_max_mps2, alpha_phi_max_radps2)``."""
         return np.asarray(self.meta["action_scale"], dtype=np.float64)
 
-    def _run(self, name: str, obs: np.ndarray) -> NDArray[np.float32]:
+    def _checked(self, obs: np.ndarray) -> NDArray[np.float32]:
         obs = np.ascontiguousarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must be (N, {self.obs_dim}), got {obs.shape}")
-        out: NDArray[np.float32] = self._session.run([name], {INPUT: obs})[0]
+        return obs
+
+    def _run(self, name: str, obs: np.ndarray) -> NDArray[np.float32]:
+        out: NDArray[np.float32] = self._session.run([name], {INPUT: self._checked(obs)})[0]
         return out
 
     def act(self, obs: np.ndarray) -> NDArray[np.float32]:
@@ -106,7 +143,10 @@ class OnnxPolicy:
 
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``, scaled inside the graph."""
-        out = self._run(OUTPUT, obs)
+        obs = self._checked(obs)
+        if obs.shape[0] == 1:
+            return self._one(obs).reshape(1, -1, 2)
+        out: NDArray[np.float32] = self._session.run([OUTPUT], {INPUT: obs})[0]
         return out.astype(np.float64).reshape(out.shape[0], -1, 2)
 
 
