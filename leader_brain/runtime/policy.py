@@ -121,7 +121,10 @@ class NumpyPolicy:
 
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``: ``(a_v_mps2, alpha_phi_radps2)`` per UAV."""
-        a: NDArray[np.float64] = self.act(obs) * self._scale
+        # widened first, then scaled in place: the same numbers as the mixed float32 * float64
+        # product, which costs ~0.7 us more on one observation
+        a: NDArray[np.float64] = self.act(obs).astype(np.float64)
+        a *= self._scale
         return a.reshape(a.shape[0], -1, 2)
 
 
