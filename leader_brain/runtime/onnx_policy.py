@@ -95,12 +95,13 @@ class _OneObservation:
         self._binding.bind_ortvalue_input(INPUT, ort.OrtValue.ortvalue_from_numpy(self._obs))
         self._binding.bind_ortvalue_output(OUTPUT,
                                            ort.OrtValue.ortvalue_from_numpy(self._action))
+        self._per_uav = self._action.reshape(1, -1, 2)  # the shape returned, made once
 
     def __call__(self, obs: np.ndarray) -> NDArray[np.float64]:
-        """Physical actions ``(1, act_dim)`` float64 for one observation ``(1, obs_dim)``."""
-        np.copyto(self._obs, obs)
+        """Physical actions ``(1, 6, 2)`` float64 for one observation ``(1, obs_dim)``."""
+        np.copyto(self._obs, obs)  # casts to float32 as it copies
         self._session.run_with_iobinding(self._binding)
-        return self._action.astype(np.float64)
+        return self._per_uav.astype(np.float64)
 
 
 class OnnxPolicy:
@@ -143,9 +144,10 @@ class OnnxPolicy:
 
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``, scaled inside the graph."""
+        obs = np.asarray(obs)
+        if obs.shape == (1, self.obs_dim):
+            return self._one(obs)
         obs = self._checked(obs)
-        if obs.shape[0] == 1:
-            return self._one(obs).reshape(1, -1, 2)
         out: NDArray[np.float32] = self._session.run([OUTPUT], {INPUT: obs})[0]
         return out.astype(np.float64).reshape(out.shape[0], -1, 2)
 
