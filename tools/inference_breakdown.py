@@ -59,9 +59,11 @@ def numpy_ops(policy: NumpyPolicy, obs: np.ndarray) -> dict[str, Callable[[], ob
             ops["dot hidden followers (out=)"] = lambda: np.dot(s.x_fol, wt, out=s.y_fol)
         ops["add hidden bias (out=)"] = lambda: np.add(s.y, s.layer.bias, out=s.y)
         ops["tanh hidden (out=)"] = lambda: np.tanh(s.y, out=s.y)
-    u = policy.act(obs)
-    ops["clip [-1, 1] (max, min)"] = lambda: np.minimum(np.maximum(u, -1.0), 1.0)
-    ops["to float64, scale"] = lambda: u.astype(np.float64) * policy.action_scale[0]
+    u, scale = policy.act(obs), policy._scale
+    lo, hi = np.array(-1.0, np.float32), np.array(1.0, np.float32)
+    ops["clip [-1, 1] (max, min)"] = lambda: np.minimum(np.maximum(u, lo), hi)
+    ops["to float64, scale in place"] = lambda: np.multiply(u.astype(np.float64), scale,
+                                                            out=np.empty_like(scale))
     return ops
 
 
