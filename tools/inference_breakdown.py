@@ -62,8 +62,13 @@ def numpy_ops(policy: NumpyPolicy, obs: np.ndarray) -> dict[str, Callable[[], ob
     u, scale = policy.act(obs), policy._scale
     lo, hi = np.array(-1.0, np.float32), np.array(1.0, np.float32)
     ops["clip [-1, 1] (max, min)"] = lambda: np.minimum(np.maximum(u, lo), hi)
-    ops["to float64, scale in place"] = lambda: np.multiply(u.astype(np.float64), scale,
-                                                            out=np.empty_like(scale))
+
+    def widen_and_scale() -> np.ndarray:
+        a = u.astype(np.float64)
+        a *= scale
+        return a
+
+    ops["to float64, scale in place"] = widen_and_scale
     return ops
 
 
