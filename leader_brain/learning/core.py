@@ -88,6 +88,9 @@ class FormationCore:
         self._limits = Limits.of(self.mission)
         self._believed: tuple[np.ndarray, np.ndarray] | None = None
         """(steps, (N, 6, 6)): what the leader believed of each UAV at the last view"""
+        self._view: LeaderView | None = None
+        """the view since the last step or reset: a training step asks for it twice (the
+        residual's controller, then the observation) and the prediction is the step's cost"""
         lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
         self._lead_steps = int(round(lead * self.params.substeps / self.params.dt_s))
 
@@ -125,6 +128,7 @@ class FormationCore:
                    else setup.ref_heading_rad)
         self._form_err[idx] = rules.formation_errors(setup.state[..., :2], heading,
                                                      self._bearing, self._length).mean(axis=-1)
+        self._view = None
 
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """The physics of one decision step: the kinematic model (subclasses fly others)."""
@@ -138,7 +142,9 @@ class FormationCore:
         """Release what the physics holds (nothing here)."""
 
     def view(self) -> LeaderView:
-        """What the leader knows now."""
+        """What the leader knows now (the same object until the next step or reset)."""
+        if self._view is not None:
+            return self._view
         now = self.steps * self.params.dt_s
         delay = self.mission.command_delay_s
         followers = predict(self.delivered, now[:, None] - self.age_s, now + delay,
@@ -146,8 +152,10 @@ class FormationCore:
                             self._limits, delay)
         self._believed = (self.steps.copy(),
                           np.concatenate([self.state[:, None, 0], followers], axis=1))
-        return LeaderView(self.state[:, 0], align_to_leader(followers, self.state[:, 0], delay),
-                          self.age_s, self._ref_heading(), self.target, self.obstacle)
+        self._view = LeaderView(self.state[:, 0],
+                                align_to_leader(followers, self.state[:, 0], delay),
+                                self.age_s, self._ref_heading(), self.target, self.obstacle)
+        return self._view
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
         """The targets ``(N, 6, 2)`` the leader puts in this step's setpoints: from what it
@@ -213,6 +221,7 @@ class FormationCore:
         terminated = verdict.outcome != Outcome.RUNNING
         truncated = ~terminated & (self.steps >= sc.max_steps)
         outcome = np.where(truncated, Outcome.TIMEOUT, verdict.outcome)
+        self._view = None
         return StepResult(r.total, r.exploration, terminated, truncated, outcome,
                           form_err.mean(axis=-1), self._tables.transmissions[code])
 

@@ -110,30 +110,50 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, targets:
     t = np.maximum(now_s[:, None] - stamp_s, 0.0)
     h = lim.dt_s / lim.substeps
     steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
-    x, y, psi, phi, v, w = (out[..., k] for k in range(6))
-    rows, cols = np.arange(out.shape[0])[:, None], np.arange(out.shape[1])[None, :]
+    # Only the samples older than now move, and each only while it is: flying the fresh
+    # ones with zero steps (as one batch would) costs most of a lossy env's step.
+    env, col = np.nonzero(stamp_s < now_s[:, None] - _EPS_S)
+    if steps > 0 and env.size:
+        _fly(out, env, col, stamp_s[env, col], now_s[env], targets[env, :, col],
+             cmd_s[env], lim, delay_s, steps)
+    out[..., 2] = np.arctan2(np.sin(out[..., 2]), np.cos(out[..., 2]))
+    return out
+
+
+def _fly(out: np.ndarray, env: np.ndarray, col: np.ndarray, stamp_s: np.ndarray,
+         now_s: np.ndarray, targets: np.ndarray, cmd_s: np.ndarray, lim: Limits,
+         delay_s: float, steps: int) -> None:
+    """:func:`predict`'s substeps for the samples ``out[env, col]`` ``(M,)``, in place: their
+    stamps and ends ``(M,)``, their setpoints' targets ``(M, K, 2)`` and decisions ``(M, K)``."""
+    h = lim.dt_s / lim.substeps
+    x, y, psi, phi, v, w = (out[env, col, k] for k in range(6))
+    arrive = cmd_s + delay_s
+    live = np.arange(env.size)
     for j in range(steps):
-        tau = stamp_s + j * h  # (N, 5)
-        run = tau < now_s[:, None] - _EPS_S
-        if not run.any():
+        tau = stamp_s[live] + j * h
+        run = tau < now_s[live] - _EPS_S
+        if not run.all():
+            live, tau = live[run], tau[run]
+        if live.size == 0:
             break
         # the newest setpoint arrived by tau, if less than one period before it
-        known = cmd_s[:, :, None] + delay_s <= tau[:, None, :] + _EPS_S
-        when = np.where(known, cmd_s[:, :, None] + delay_s, -np.inf)
+        when = np.where(arrive[live] <= tau[:, None] + _EPS_S, arrive[live], -np.inf)
         pick = when.argmax(axis=1)
-        left = when[rows, pick, cols] + lim.dt_s - tau
-        fresh = left > _EPS_S
-        act = np.where(fresh[..., None],
-                       steer(v, w, targets[rows, pick, cols], left, h, lim.a_v_max_mps2,
+        rows = np.arange(live.size)
+        left = when[rows, pick] + lim.dt_s - tau
+        vl, wl, phil = v[live], w[live], phi[live]
+        act = np.where((left > _EPS_S)[:, None],
+                       steer(vl, wl, targets[live, pick], left, h, lim.a_v_max_mps2,
                              lim.alpha_phi_max_radps2),
-                       level_command(phi, w, lim.k_bank_hz, lim.k_rate_hz, lim.w_max_radps,
+                       level_command(phil, wl, lim.k_bank_hz, lim.k_rate_hz, lim.w_max_radps,
                                      lim.alpha_phi_max_radps2))
-        step = np.minimum(h, np.maximum(now_s[:, None] - tau, 0.0)) * run
-        v[...] = np.clip(v + act[..., 0] * step, lim.v_min_mps, lim.v_max_mps)
-        w[...] = np.clip(w + act[..., 1] * step, -lim.w_max_radps, lim.w_max_radps)
-        phi[...] = np.clip(phi + w * step, -lim.phi_max_rad, lim.phi_max_rad)
-        psi[...] = psi - lim.g_mps2 * np.tan(phi) / v * step
-        x[...] = x + v * np.cos(psi) * step
-        y[...] = y + v * np.sin(psi) * step
-    out[..., 2] = np.arctan2(np.sin(psi), np.cos(psi))
-    return out
+        step = np.minimum(h, np.maximum(now_s[live] - tau, 0.0))
+        vl = np.clip(vl + act[:, 0] * step, lim.v_min_mps, lim.v_max_mps)
+        wl = np.clip(wl + act[:, 1] * step, -lim.w_max_radps, lim.w_max_radps)
+        phil = np.clip(phil + wl * step, -lim.phi_max_rad, lim.phi_max_rad)
+        psil = psi[live] - lim.g_mps2 * np.tan(phil) / vl * step
+        v[live], w[live], phi[live], psi[live] = vl, wl, phil, psil
+        x[live] = x[live] + vl * np.cos(psil) * step
+        y[live] = y[live] + vl * np.sin(psil) * step
+    for k, arr in enumerate((x, y, psi, phi, v, w)):
+        out[env, col, k] = arr
