@@ -24,8 +24,9 @@ COMM_VARIANTS = (
 )
 """the envelope's radio range and loss, which the env fixes per scenario: one share of the
 training envs each (``TrainSpec.variants``). Latency is not among them: the shipped weights
-were trained before the env modelled it, and the env with the radio model trains about ten
-times slower (README, "Results")"""
+were trained before the env modelled it, and retraining with latency shares on the current
+env (residual scale 0.6 or 0.3) lost the policy's lead over slot at 20 % loss (README,
+"Robustness of the keep pilots")"""
 
 
 @dataclass(frozen=True)
