@@ -61,6 +61,24 @@ def steer(v_mps: np.ndarray, w_radps: np.ndarray, targets: np.ndarray, time_left
     return np.stack([a_v, alpha], axis=-1)
 
 
+def _roll_to(bank_rad: float | np.ndarray, phi_rad: np.ndarray, w_radps: np.ndarray,
+             k_bank_hz: float, k_rate_hz: float, w_max_radps: float,
+             alpha_max_radps2: float) -> np.ndarray:
+    """FBWB's and CIRCLE's roll law: a roll-rate target ``k_bank_hz * (bank - phi)`` (within
+    +-w_max) tracked at ``k_rate_hz``; the roll acceleration."""
+    rate = np.clip(k_bank_hz * (bank_rad - np.asarray(phi_rad)), -w_max_radps, w_max_radps)
+    alpha: np.ndarray = np.clip(k_rate_hz * (rate - np.asarray(w_radps)), -alpha_max_radps2,
+                                alpha_max_radps2)
+    return alpha
+
+
+def _cruise(v_mps: np.ndarray, p: FirmwareParams) -> np.ndarray:
+    """The failsafe's speed law: acceleration toward cruise speed."""
+    a_v: np.ndarray = np.clip(p.k_speed_hz * (p.v_cruise_mps - np.asarray(v_mps)),
+                              -p.a_v_max_mps2, p.a_v_max_mps2)
+    return a_v
+
+
 def level_command(phi_rad: np.ndarray, w_radps: np.ndarray, k_bank_hz: float, k_rate_hz: float,
                   w_max_radps: float, alpha_max_radps2: float) -> np.ndarray:
     """What a follower flies without a fresh exact setpoint: ``(..., 2)``, speed held
@@ -68,22 +86,17 @@ def level_command(phi_rad: np.ndarray, w_radps: np.ndarray, k_bank_hz: float, k_
     (the earlier rule) left a vehicle turning through every lost setpoint; at 10 % loss that
     cost the slot controller a quarter of its flights. The env, the firmware
     (:func:`inner_loop`) and the leader's prediction all use it."""
-    rate = np.clip(-k_bank_hz * np.asarray(phi_rad), -w_max_radps, w_max_radps)
-    alpha = np.clip(k_rate_hz * (rate - np.asarray(w_radps)), -alpha_max_radps2,
-                    alpha_max_radps2)
+    alpha = _roll_to(0.0, phi_rad, w_radps, k_bank_hz, k_rate_hz, w_max_radps,
+                     alpha_max_radps2)
     return np.stack([np.zeros_like(alpha), alpha], axis=-1)
 
 
 def failsafe_law(bank_rad: float | np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarray,
                  w_radps: np.ndarray, p: FirmwareParams) -> np.ndarray:
-    """FBWB's and CIRCLE's command ``(..., 2)``: roll to ``bank_rad`` (a roll-rate target
-    ``k_bank_hz * (bank - phi)`` tracked at ``k_rate_hz``), speed to cruise."""
-    rate = np.clip(p.k_bank_hz * (bank_rad - np.asarray(phi_rad)), -p.w_max_radps, p.w_max_radps)
-    alpha = np.clip(p.k_rate_hz * (rate - np.asarray(w_radps)), -p.alpha_phi_max_radps2,
-                    p.alpha_phi_max_radps2)
-    a_v = np.clip(p.k_speed_hz * (p.v_cruise_mps - np.asarray(v_mps)), -p.a_v_max_mps2,
-                  p.a_v_max_mps2)
-    return np.stack([a_v * np.ones_like(alpha), alpha], axis=-1)
+    """FBWB's and CIRCLE's command ``(..., 2)``: roll to ``bank_rad``, speed to cruise."""
+    alpha = _roll_to(bank_rad, phi_rad, w_radps, p.k_bank_hz, p.k_rate_hz, p.w_max_radps,
+                     p.alpha_phi_max_radps2)
+    return np.stack([_cruise(v_mps, p) * np.ones_like(alpha), alpha], axis=-1)
 
 
 def fallback_command(silent_s: np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarray,
@@ -92,13 +105,12 @@ def fallback_command(silent_s: np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarra
     period is over: wings level at the speed held, then FBWB from ``fs_short_s`` and CIRCLE
     from ``fs_long_s`` (the failsafe timeline, ``follower_firmware.failsafe``). The env
     flies it for every follower without a fresh setpoint, as the firmware does."""
-    silent = np.asarray(silent_s)[..., None]
-    level = level_command(phi_rad, w_radps, p.k_bank_hz, p.k_rate_hz, p.w_max_radps,
-                          p.alpha_phi_max_radps2)
-    return np.where(silent >= p.fs_long_s, failsafe_law(p.loiter_bank_rad, phi_rad, v_mps,
-                                                        w_radps, p),
-                    np.where(silent >= p.fs_short_s,
-                             failsafe_law(0.0, phi_rad, v_mps, w_radps, p), level))
+    silent = np.asarray(silent_s)
+    bank = np.where(silent >= p.fs_long_s, p.loiter_bank_rad, 0.0)
+    alpha = _roll_to(bank, phi_rad, w_radps, p.k_bank_hz, p.k_rate_hz, p.w_max_radps,
+                     p.alpha_phi_max_radps2)
+    a_v = np.where(silent >= p.fs_short_s, _cruise(v_mps, p), 0.0)
+    return np.stack([a_v, alpha], axis=-1)
 
 
 def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: float,

@@ -85,8 +85,6 @@ class FormationCore:
         self._limits = Limits.of(self.mission)
         self._fw = firmware_params(scenario)
         """the followers' firmware parameters, as a SITL vehicle has them (its fallbacks)"""
-        self._believed: tuple[np.ndarray, np.ndarray] | None = None
-        """(steps, (N, 6, 6)): what the leader believed of each UAV at the last view"""
         self._view: LeaderView | None = None
         """the view since the last step or reset: a training step asks for it twice (the
         residual's controller, then the observation) and the prediction is the step's cost"""
@@ -149,8 +147,6 @@ class FormationCore:
         followers = predict(self.delivered, now[:, None] - self.age_s, now + delay,
                             self._air.target[:, :, 1:], self._air.cmd_stamp[:, :, 0],
                             self._limits, delay)
-        self._believed = (self.steps.copy(),
-                          np.concatenate([self.state[:, None, 0], followers], axis=1))
         self._view = LeaderView(self.state[:, 0],
                                 align_to_leader(followers, self.state[:, 0], delay),
                                 self.age_s, self._ref_heading(), self.target, self.obstacle)
@@ -158,11 +154,11 @@ class FormationCore:
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
         """The targets ``(N, 6, 2)`` the leader puts in this step's setpoints: from what it
-        believed at this step's view (taken now if the caller decided without one)."""
-        if self._believed is None or not np.array_equal(self._believed[0], self.steps):
-            self.view()
-        assert self._believed is not None
-        return self._limits.targets(self._believed[1], action)
+        believes at this step's view (speed and roll rate: the alignment moves positions
+        only)."""
+        v = self.view()
+        return self._limits.targets(np.concatenate([v.own[:, None], v.followers], axis=1),
+                                    action)
 
     def _ref_heading(self) -> np.ndarray:
         return self.state[:, 0, 2] if self.mission.slot_frame == "leader" else self.ref_heading
