@@ -219,6 +219,10 @@ def test_out_of_range_setpoints_clip_and_huge_or_nan_ones_are_rejected() -> None
         node.receive_companion(encode_setpoint(2, bad, 0.0, 0.0, p), 0.1)
         node.receive_companion(encode_setpoint(2, 0.0, bad, 0.0, p), 0.1)
     assert node.counters.rejected_setpoints == 8
+    # a speed target that is not a number, negative, or far beyond cruise: rejected too
+    for bad in (math.nan, math.inf, -1.0, 1e6):
+        node.receive_companion(encode_setpoint(2, 0.0, 0.0, 0.0, p, v_end_mps=bad), 0.1)
+    assert node.counters.rejected_setpoints == 12
     assert node.update(0.1, STATE).command == (p.a_v_max_mps2, -p.alpha_phi_max_radps2)
 
 
