@@ -123,7 +123,7 @@ def test_a_residual_export_keeps_its_controller_outside_the_graph(tmp_path: Path
     own = np.array([[200.0, -300.0, np.pi / 2, 0.05, 15.0, 0.0]])
     view = LeaderView(own, own[:, None, :] + rng.normal(0, 8, (1, 5, 6)) * [1, 1, 0, 0, 0, 0],
                       np.zeros((1, 5)), np.array([np.pi / 2]), np.array([[200.0, 400.0, 40.0]]),
-                      np.array([[200.0, 0.0, 30.0]]))
+                      np.array([[200.0, 0.0, 30.0]]), np.array([[1.0, -2.0]]))
     a = make_policy_pilot(npz, mission)(view)
     b = make_policy_pilot(onnx_policy, mission)(view)
     np.testing.assert_allclose(b, a, atol=TOLERANCE)

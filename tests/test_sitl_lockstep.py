@@ -17,7 +17,7 @@ from leader_brain.cli import main
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.policy import shipped_policy_dir
-from leader_brain.sitl.flight import FlightSpec, fly
+from leader_brain.sitl.flight import Flight, FlightSpec, fly
 from swarm_sitl.config import load_scenario
 from swarm_sitl.outcome import OUTCOME_NAMES
 from swarm_sitl.summary import SUMMARY_KEYS
@@ -39,9 +39,9 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> list:
     return out
 
 
-def env_rollout(seed: int) -> tuple[np.ndarray, str]:
+def env_rollout(seed: int, overrides: tuple[str, ...] = ()) -> tuple[np.ndarray, str]:
     """The env core flying the same controller: tracks (steps + 1, 6, 6) and outcome."""
-    sc = load_scenario("keep")
+    sc = load_scenario("keep", list(overrides))
     core = FormationCore(sc, 1)
     core.reset(seed=seed)
     ctl = make_controller("slot", core.mission)
@@ -64,10 +64,24 @@ def test_same_seed_gives_the_same_flight(flights: list) -> None:
 def test_flight_matches_the_env_rollout(flights: list) -> None:
     """Identical: start state, noise, step count, outcome. Positions within 1 mm (float32
     on the MAVLink wire is the only difference), headings within 1e-4 rad."""
-    sitl = np.load(flights[0].tracks_path)
-    env, outcome = env_rollout(SEED)
+    _assert_matches(flights[0], *env_rollout(SEED))
+
+
+def test_a_crosswind_flight_matches_the_env_rollout(tmp_path: Path) -> None:
+    """The leader's drift estimate from its own reported track is the env's: the crab
+    towards the target is the same in both (and the warm-up's frozen samples are no track)."""
+    wind = ("noise.wind_x_mps=-4.0",)
+    spec = FlightSpec(scenario=load_scenario("keep", list(wind)), seed=SEED, controller="slot",
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path)
+    flight = fly(spec)
+    assert flight.result.ok, flight.result.message
+    _assert_matches(flight, *env_rollout(SEED, wind))
+
+
+def _assert_matches(flight: Flight, env: np.ndarray, outcome: str) -> None:
+    sitl = np.load(flight.tracks_path)
     assert sitl.shape == env.shape
-    assert flights[0].summary["outcome"] == outcome
+    assert flight.summary["outcome"] == outcome
     assert np.array_equal(sitl[0], env[0])
     assert np.abs(sitl[..., :2] - env[..., :2]).max() < 1e-3
     dpsi = np.angle(np.exp(1j * (sitl[..., 2] - env[..., 2])))

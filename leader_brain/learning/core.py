@@ -24,7 +24,7 @@ from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import rewards
 from leader_brain.learning.delivery import Paths, RadioDelivery, parent_table
-from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predict
+from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predict, track_drift
 from swarm_sitl import outcome as rules
 from swarm_sitl import radio_model
 from swarm_sitl.config import Scenario
@@ -69,6 +69,8 @@ class FormationCore:
         self.target = np.zeros((n, 3))
         self.obstacle = np.zeros((n, 3))
         self.ref_heading = np.zeros(n)
+        self.drift = np.zeros((n, 2))
+        """the leader's drift estimate from its own track (``view.track_drift``)"""
         self.noise = NoiseParams(*(np.zeros(n) for _ in range(5)))
         self.steps = np.zeros(n, dtype=np.int64)
         self.downlink = np.ones((n, NUM_UAVS), dtype=bool)
@@ -108,6 +110,7 @@ class FormationCore:
         self.target[idx] = setup.target
         self.obstacle[idx] = setup.obstacle
         self.ref_heading[idx] = setup.ref_heading_rad
+        self.drift[idx] = 0.0
         for mine, new in zip(self.noise, setup.noise, strict=True):
             mine[idx] = new
         self.steps[idx] = 0
@@ -149,7 +152,8 @@ class FormationCore:
                             self._limits, delay)
         self._view = LeaderView(self.state[:, 0],
                                 align_to_leader(followers, self.state[:, 0], delay),
-                                self.age_s, self._ref_heading(), self.target, self.obstacle)
+                                self.age_s, self._ref_heading(), self.target, self.obstacle,
+                                self.drift)
         return self._view
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
@@ -173,6 +177,7 @@ class FormationCore:
         """Advance every env by one decision step under physical actions ``(N, 6, 2)``."""
         sc = self.scenario
         eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)
+        own_before = self.state[:, 0].copy()
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
                              self.steps)
@@ -182,6 +187,7 @@ class FormationCore:
         else:
             self.state, reported = self._fly_radio(action, eta)
         self.steps += 1
+        self.drift = track_drift(self.drift, own_before, self.state[:, 0], self.params.dt_s)
 
         pos = self.state[..., :2]
         pair_dist = protocol.pair_distances(self.state[..., 0], self.state[..., 1])

@@ -63,6 +63,28 @@ def _bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
     return bearing
 
 
+def crab_heading(from_xy: np.ndarray, to_xy: np.ndarray, drift_mps: np.ndarray,
+                 airspeed_mps: np.ndarray) -> np.ndarray:
+    """The heading ``(N,)`` whose air velocity plus ``drift_mps`` ``(N, 2)`` points the
+    ground track from ``from_xy`` at ``to_xy`` (the wind triangle); the plain bearing where
+    the drift across the line is as fast as the airspeed.
+
+    Pointing the nose at the target in a crosswind curves the track downwind until the turn
+    rate limit cannot follow it near the target: the leader then passes the target circle by
+    a few metres and needs a whole slow turn to come back (a timeout).
+    """
+    d = to_xy - from_xy
+    u = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+    along = np.sum(u * drift_mps, axis=-1)
+    across = u[..., 0] * drift_mps[..., 1] - u[..., 1] * drift_mps[..., 0]
+    margin = airspeed_mps ** 2 - across ** 2
+    ground = along + np.sqrt(np.maximum(margin, 0.0))
+    air = ground[..., None] * u - drift_mps
+    heading: np.ndarray = np.where(margin > 0.0, np.arctan2(air[..., 1], air[..., 0]),
+                                   np.arctan2(u[..., 1], u[..., 0]))
+    return heading
+
+
 class NoneController(_Stateless):
     """No control at all: the formation drifts apart under noise."""
 
@@ -103,6 +125,8 @@ class SlotController(_Stateless):
     Followers fly the leader's velocity plus a proportional correction toward their slot.
     The leader turns toward the target, but its turn rate is limited, and limited further
     while the wings are out of their slots, so that they can catch up before links stretch.
+    It steers its ground track, not its nose, at the target (:func:`crab_heading`), so that
+    wind does not carry it past.
     """
 
     mission: Mission
@@ -139,7 +163,8 @@ class SlotController(_Stateless):
         slot_err = np.linalg.norm(slots_m - fol[..., :2], axis=-1).max(axis=-1)
         limit = self.leader_turn_limit_radps * np.clip(
             1.0 - slot_err / self.leader_slow_error_m, 0.15, 1.0)
-        lead_err = wrap_angle(_bearing(own[:, :2], aim_m) - own[:, 2])
+        lead_err = wrap_angle(crab_heading(own[:, :2], aim_m, view.own_drift_mps, own[:, 4])
+                              - own[:, 2])
         lead_turn = np.clip(self.leader_heading_gain_per_s * lead_err, -limit, limit)
 
         states = np.concatenate([own[:, None, :], fol], axis=1)

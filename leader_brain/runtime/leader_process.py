@@ -50,6 +50,7 @@ from leader_brain.runtime.view import (
     Limits,
     align_to_leader,
     predict,
+    track_drift,
 )
 
 POSITION_LIMIT_M = 1e5
@@ -151,6 +152,8 @@ class LeaderBrain:
         self.sent_s = np.full((1, SENT_KEPT), -np.inf)
         """the followers' setpoints of the last decisions and their times, for the prediction"""
         self.limits = Limits.of(mission)
+        self.drift = np.zeros((1, 2))
+        """the drift estimate from the own track (``view.track_drift``), as the env keeps it"""
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         """state samples refused, by kind (see :meth:`on_state`)"""
 
@@ -184,6 +187,11 @@ class LeaderBrain:
             self.rejected[why] += 1
             return
         i = sysid - 1
+        # A sample that repeats the last one carries no track: so is the SITL vehicle's
+        # state while its physics waits out the warm-up, whose clock runs meanwhile.
+        if i == 0 and time_s > self.stamp_s[0] and not np.array_equal(state, self.states[0]):
+            self.drift = track_drift(self.drift, self.states[None, 0], state[None],
+                                     time_s - float(self.stamp_s[0]))
         if np.isnan(self.stamp_s[i]) or time_s >= self.stamp_s[i]:
             self.states[i] = state
             self.stamp_s[i] = time_s
@@ -225,7 +233,7 @@ class LeaderBrain:
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
-                          np.array([heading]), self.target, self.obstacle)
+                          np.array([heading]), self.target, self.obstacle, self.drift.copy())
 
     def decide(self) -> Decision:
         """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""

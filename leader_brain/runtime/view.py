@@ -34,6 +34,9 @@ class LeaderView(NamedTuple):
     """``(N, 3)`` target circle ``(x_m, y_m, radius_m)``"""
     obstacle: np.ndarray
     """``(N, 3)`` obstacle circle ``(x_m, y_m, radius_m)``; radius 0 means none"""
+    own_drift_mps: np.ndarray
+    """``(N, 2)`` the leader's estimate of how the air carries it (wind), from its own track:
+    :func:`track_drift`"""
 
 
 def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarray) -> np.ndarray:
@@ -44,10 +47,39 @@ def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarr
     return pos
 
 
-
 MAX_PREDICTION_S = 2.0
 """older states are advanced no further: beyond this the guess is worse than the sample"""
 _EPS_S = 1e-9
+
+
+DRIFT_TAU_S = 4.0
+"""time constant of the leader's drift estimate: long enough to average out the gusts of one
+step (sigma_xy up to 2 m/s gives about 0.5 m/s of spread), short enough to settle well
+within the first fifth of a 100 s flight"""
+
+
+def track_drift(drift_mps: np.ndarray, before: np.ndarray, after: np.ndarray,
+                elapsed_s: float | np.ndarray) -> np.ndarray:
+    """The leader's drift estimate ``(N, 2)`` updated from two of its own states ``(N, 6)``
+    ``elapsed_s`` apart: how far it went over the ground minus what its heading and airspeed
+    (averaged over the two ends) account for, smoothed over :data:`DRIFT_TAU_S`.
+
+    A GPS ground velocity would do the same; the track needs nothing the leader's own
+    vehicle does not already report, in the env and in flight alike.
+    """
+    dt = np.asarray(elapsed_s, dtype=float)
+    air = 0.5 * (_air_velocity(before) + _air_velocity(after))
+    seen = (after[..., :2] - before[..., :2]) / np.maximum(dt, _EPS_S)[..., None] - air
+    gain = (1.0 - np.exp(-dt / DRIFT_TAU_S))[..., None]
+    out: np.ndarray = drift_mps + gain * (seen - drift_mps)
+    return out
+
+
+def _air_velocity(state: np.ndarray) -> np.ndarray:
+    """Velocity ``(..., 2)`` through the air from heading and airspeed."""
+    vel: np.ndarray = state[..., 4:5] * np.stack([np.cos(state[..., 2]), np.sin(state[..., 2])],
+                                                 axis=-1)
+    return vel
 
 
 class Limits(NamedTuple):
