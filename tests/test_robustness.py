@@ -10,7 +10,13 @@ import sys
 import pytest
 
 from leader_brain.cli import main
-from leader_brain.learning.robustness import default_grid_path, load_grid, wilson_interval
+from leader_brain.learning.robustness import (
+    default_grid_path,
+    format_grid,
+    load_grid,
+    verdict,
+    wilson_interval,
+)
 from swarm_sitl.config import TASKS, ConfigError
 
 GOOD = '''task = "keep"
@@ -83,6 +89,31 @@ def test_eval_robustness_json_pilots_side_by_side(tmp_path, capsys) -> None:
     assert nominal["slot"]["success_rate"] > nominal["none"]["success_rate"]
     lo, hi = nominal["slot"]["success_ci95"]
     assert lo <= nominal["slot"]["success_rate"] <= hi
+    # no control breaks up: significantly below slot wherever slot flies
+    assert nominal["point"] in out["against_slot"]["none"]["below"]
+    assert out["against_slot"]["none"]["above"] == []
+
+
+def _cell(successes: int, n: int = 300) -> dict:
+    return {"success_rate": successes / n, "success_ci95": list(wilson_interval(successes, n))}
+
+
+@pytest.mark.parametrize(("pilot", "slot", "expected"), [
+    (299, 300, "below"),   # one failure where slot has none: [98.1, 99.9] ends under 100
+    (290, 272, "above"),   # 96.7 [94.0, 98.2] starts over 90.7
+    (290, 297, "below"),   # 96.7 [94.0, 98.2] ends under 99.0
+    (296, 297, "level"),   # 98.7 [96.6, 99.5] holds 99.0
+])
+def test_a_pilot_is_judged_against_slot_by_its_interval(pilot, slot, expected) -> None:
+    assert verdict(_cell(pilot), _cell(slot)) == expected
+    rows = [{"point": "p", "slot": {**_cell(slot), **RATES0}, "x": {**_cell(pilot), **RATES0}}]
+    text = format_grid(rows, ["x", "slot"], 300)
+    assert f"above at {int(expected == 'above')}" in text
+    assert f"below at {int(expected == 'below')} of 1 points" in text
+
+
+RATES0 = {"collision_rate": 0.0, "comm_failure_rate": 0.0, "obstacle_hit_rate": 0.0,
+          "timeout_rate": 0.0, "formation_error_mean_m": 1.0}
 
 
 def test_eval_robustness_bad_grid_is_one_line_exit_2(tmp_path) -> None:

@@ -148,7 +148,8 @@ def run_robustness(args: argparse.Namespace) -> int:
                         f"{grid.episodes} episodes per point, seed {grid.seed}")
     if args.json:
         print(json.dumps({"grid": str(path), "task": grid.task, "episodes": grid.episodes,
-                          "seed": grid.seed, "pilots": specs, "points": rows}))
+                          "seed": grid.seed, "pilots": specs, "points": rows,
+                          "against_slot": robustness.verdicts(rows, specs)}))
     else:
         print(robustness.format_grid(rows, specs, grid.episodes))
         if args.plot is not None:

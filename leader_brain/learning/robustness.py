@@ -10,6 +10,9 @@ episodes and the held-out seed of every point, and the points:
 The nominal scenario is always the first point. Every point's scenario is built when the
 grid loads, so a bad field or value fails at once, naming it. Each point reports success,
 each failure rate and formation error; success and failures carry Wilson 95 % intervals.
+With a reference pilot among them (``slot``), each other pilot's success is judged against
+it point by point (:func:`verdicts`), as issue 10 states its bar: significantly below when
+the pilot's interval ends under the reference's rate, above when it starts over it.
 """
 
 from __future__ import annotations
@@ -182,8 +185,47 @@ def run_grid(grid: RobustnessGrid, pilots: dict[str, Pilot], base: Sequence[str]
     return rows
 
 
+REFERENCE_PILOT = "slot"
+"""the classical controller every other pilot is judged against when it is in the grid"""
+MARKS = {"below": "-", "above": "+", "level": " "}
+
+
+def verdict(cell: dict[str, Any], reference: dict[str, Any]) -> str:
+    """``below``, ``above`` or ``level``: the cell's success interval against the
+    reference's success rate."""
+    lo, hi = cell["success_ci95"]
+    rate = reference["success_rate"]
+    # a hair of slack: the interval's end and the rate come from the same counts
+    if hi < rate - 1e-12:
+        return "below"
+    if lo > rate + 1e-12:
+        return "above"
+    return "level"
+
+
+def verdicts(rows: list[dict[str, Any]], pilots: Sequence[str],
+             reference: str = REFERENCE_PILOT) -> dict[str, dict[str, list[str]]]:
+    """Per pilot other than ``reference``: the points it is ``below`` and ``above`` it at
+    (empty when the reference was not flown)."""
+    if reference not in pilots:
+        return {}
+    out: dict[str, dict[str, list[str]]] = {}
+    for p in pilots:
+        if p == reference:
+            continue
+        out[p] = {"below": [], "above": []}
+        for r in rows:
+            v = verdict(r[p], r[reference])
+            if v != "level":
+                out[p][v].append(r["point"])
+    return out
+
+
 def format_grid(rows: list[dict[str, Any]], pilots: Sequence[str], episodes: int) -> str:
-    """A table: one line per point, per pilot success [95 % CI], failures, formation error."""
+    """A table: one line per point, per pilot success [95 % CI], failures, formation error;
+    against ``slot`` when it was flown, a mark after the interval (``-`` significantly below,
+    ``+`` above) and a count per pilot at the end."""
+    judged = REFERENCE_PILOT in pilots
     width = max(len(r["point"]) for r in rows)
     head = f"{'point':<{width}}" + "".join(
         f" | {p[:30]:^44}" for p in pilots)
@@ -195,9 +237,15 @@ def format_grid(rows: list[dict[str, Any]], pilots: Sequence[str], episodes: int
         for p in pilots:
             c = r[p]
             lo, hi = c["success_ci95"]
-            line += (f" | {100 * c['success_rate']:5.1f} [{100 * lo:5.1f},{100 * hi:5.1f}]  "
+            mark = (MARKS[verdict(c, r[REFERENCE_PILOT])]
+                    if judged and p != REFERENCE_PILOT else " ")
+            line += (f" | {100 * c['success_rate']:5.1f} [{100 * lo:5.1f},{100 * hi:5.1f}]{mark} "
                      f"{100 * c['collision_rate']:5.1f} {100 * c['comm_failure_rate']:5.1f} "
                      f"{100 * c['obstacle_hit_rate']:5.1f} {100 * c['timeout_rate']:5.1f} "
                      f"{c['formation_error_mean_m']:5.1f}")
         lines.append(line)
+    for p, v in verdicts(rows, pilots).items():
+        lines.append(f"{p} against {REFERENCE_PILOT}: significantly below at "
+                     f"{len(v['below'])} of {len(rows)} points, above at {len(v['above'])}"
+                     + "".join(f"\n  below: {label}" for label in v["below"]))
     return "\n".join(lines)
