@@ -33,7 +33,7 @@ def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
 
 def test_default_policy_beats_slot_under_radio_loss() -> None:
     # Where the slot controller fails: a third of setpoints and states lost on every hop
-    # (measured here: 68.5 % against 51.5 %; at 10 % loss both now fly every episode).
+    # (measured here: 61 % against 48 %; at 10 % loss both fly every episode).
     lossy = load_scenario("keep", ["comm.loss_prob=0.3"])
     policy, _ = policy_act_fn("default", lossy)
     slot, _ = controller_act_fn("slot", lossy)

@@ -21,12 +21,14 @@ COMM_VARIANTS = (
     ("comm.d_com_m=28.0", "comm.loss_prob=0.1"),
     ("comm.d_com_m=32.0", "comm.loss_prob=0.1"),
     ("comm.d_com_m=30.0", "comm.loss_prob=0.2"),
+    ("comm.d_com_m=26.0", "comm.loss_prob=0.2"),
+    ("comm.d_com_m=30.0", "comm.loss_prob=0.3"),
 )
 """the envelope's radio range and loss, which the env fixes per scenario: one share of the
-training envs each (``TrainSpec.variants``). Latency is not among them: the shipped weights
-were trained before the env modelled it, and retraining with latency shares on the current
-env (residual scale 0.6 or 0.3) lost the policy's lead over slot at 20 % loss (README,
-"Robustness of the keep pilots")"""
+training envs each (``TrainSpec.variants``). The last two shares weigh the heavy losses where
+slot fails: over three seeds they kept the lead there without costing a point elsewhere
+(README, "Robustness of the keep pilots"). Latency is not among them: retraining with
+latency shares gained nothing at latency and lost the lead at 20 % loss (same section)"""
 
 
 @dataclass(frozen=True)
