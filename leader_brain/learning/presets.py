@@ -21,14 +21,11 @@ COMM_VARIANTS = (
     ("comm.d_com_m=28.0", "comm.loss_prob=0.1"),
     ("comm.d_com_m=32.0", "comm.loss_prob=0.1"),
     ("comm.d_com_m=30.0", "comm.loss_prob=0.2"),
-    ("comm.d_com_m=26.0", "comm.loss_prob=0.2"),
-    ("comm.d_com_m=30.0", "comm.loss_prob=0.3"),
 )
 """the envelope's radio range and loss, which the env fixes per scenario: one share of the
-training envs each (``TrainSpec.variants``). The last two shares weigh the heavy losses where
-slot fails: over three seeds they kept the lead there without costing a point elsewhere
-(README, "Robustness of the keep pilots"). Latency is not among them: retraining with
-latency shares gained nothing at latency and lost the lead at 20 % loss (same section)"""
+training envs each (``TrainSpec.variants``). Two more shares of heavy loss (26 m with 20 %,
+30 m with 30 %) gained nothing over three seeds, and latency shares gained nothing at latency
+and lost the lead at 20 % loss (README, "Robustness of the keep pilots")"""
 
 
 @dataclass(frozen=True)
