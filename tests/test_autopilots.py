@@ -166,13 +166,31 @@ def test_px4_setpoint_is_body_rates_plus_thrust() -> None:
     (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (-0.9, -0.4), STATE),
                      "SET_ATTITUDE_TARGET")
     assert msg.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-    assert msg.body_roll_rate == pytest.approx(STATE[5] - 0.4 * cfg.rate_tc_s, abs=1e-6)
+    gain_s = cfg.period_s / -math.expm1(-cfg.period_s / cfg.rate_tc_s)
+    assert msg.body_roll_rate == pytest.approx(STATE[5] - 0.4 * gain_s, abs=1e-6)
     assert msg.body_pitch_rate == 0.0
     assert msg.body_yaw_rate == pytest.approx(9.81 / 15.0 * math.tan(STATE[3]), rel=1e-5)
     assert msg.thrust == pytest.approx(thrust_of(-0.9, PARAMS))
     (sat,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (0.0, 5.0), STATE),
                      "SET_ATTITUDE_TARGET")
     assert sat.body_roll_rate == pytest.approx(PARAMS.w_max_radps, abs=1e-6)
+
+
+@pytest.mark.parametrize("alpha", [-0.3, 0.1, 0.3])
+def test_px4_rate_held_one_period_gives_the_commanded_roll_acceleration(alpha: float) -> None:
+    """The personality's rate loop (FixedwingAttitudeControl's, first order) flown for one
+    stream period on the adapter's roll rate changes the roll rate by alpha * period: the
+    adapter makes up for the loop closing only part of the error between two setpoints (at
+    10 Hz it fell a third short, and the formation broke in every PX4 flight)."""
+    cfg = AdapterConfig()
+    (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (0.0, alpha), STATE),
+                     "SET_ATTITUDE_TARGET")
+    pers = px4_in_offboard(rate=msg.body_roll_rate)
+    state = STATE.copy()
+    fine_s = cfg.period_s / 1000
+    for k in range(1000):
+        state[5] += pers.control(1.2 + k * fine_s, state)[1] * fine_s
+    assert state[5] - STATE[5] == pytest.approx(alpha * cfg.period_s, rel=2e-3)
 
 
 def test_native_adapter_sends_nothing_and_drives_directly() -> None:

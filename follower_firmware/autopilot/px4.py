@@ -11,7 +11,7 @@ stops for ``COM_OF_LOSS_T`` (1 s) the commander leaves offboard for ``COM_OBL_RC
 So this adapter streams from its first step, every ``period_s`` (0.1 s: 10 Hz), in any mode:
 
     type_mask       = ATTITUDE_IGNORE  (= 128: rates and thrust used)
-    body_roll_rate  = clip(w + alpha_phi * rate_tc_s, ±w_max)
+    body_roll_rate  = clip(w + alpha_phi * T / (1 - exp(-T / rate_tc_s)), ±w_max), T = period_s
     body_pitch_rate = 0, body_yaw_rate = (g / v) tan(phi)  (the coordinated turn's)
     thrust          = 0.5 + a_v / (2 a_v_max)
     q               = (1, 0, 0, 0)  (ignored)
@@ -22,6 +22,8 @@ another mode (after a loss action PX4 does not return to offboard by itself).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -65,12 +67,28 @@ class Px4Adapter(Adapter):
             out.extend(self._mode_request_msg(now_s))
         return out
 
+    def held_roll_rate(self, command: tuple[float, float], state: np.ndarray) -> float:
+        """The roll rate that, held for one stream period by PX4's first-order rate loop
+        (time constant ``rate_tc_s``), changes the roll rate by what the commanded roll
+        acceleration would over that period, within ±w_max.
+
+        The loop closes ``1 - exp(-period / tc)`` of a rate error per period (63 % at 10 Hz
+        and 0.1 s), so the instantaneous ``w + alpha * tc`` fell a third short each period:
+        a lag the leader's prediction does not fly, which grew into a roll oscillation that
+        broke the formation on every seed.
+        """
+        w = float(state[5])
+        hold_s = self.cfg.period_s
+        gain_s = hold_s / -math.expm1(-hold_s / self.cfg.rate_tc_s)
+        rate = w + command[1] * gain_s
+        return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
+
     def rates_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
                      ) -> mavlink.MAVLink_set_attitude_target_message:
         """The SET_ATTITUDE_TARGET of the module doc."""
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK, q=[1.0, 0.0, 0.0, 0.0],
-            body_roll_rate=self.roll_rate_for(command, state), body_pitch_rate=0.0,
+            body_roll_rate=self.held_roll_rate(command, state), body_pitch_rate=0.0,
             body_yaw_rate=yaw_rate_ned_radps(float(state[4]), float(state[3])),
             thrust=thrust_of(command[0], self.params))
