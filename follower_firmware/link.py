@@ -43,6 +43,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import select
@@ -52,9 +53,12 @@ import termios
 import time
 import tty
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
+from operator import attrgetter, itemgetter
 from pathlib import Path
-from types import TracebackType
+from types import MappingProxyType, TracebackType
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -79,6 +83,80 @@ MAX_FRAME_BYTES = 280
 MAX_DATAGRAM_BYTES = 8 * MAX_FRAME_BYTES
 """the longest datagram a link takes (the leader sends six setpoints in one)"""
 _TLOG_STAMP = struct.Struct(">Q")
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_HEAD = struct.Struct("<BQ")
+_SIGN_STAMP = struct.Struct("<IH")
+_NEW_STREAM_MAX_AGE = 6000 * 1000
+"""pymavlink's limit on how far behind our clock a new signing stream may start (1 min)"""
+
+
+class _Layout(NamedTuple):
+    """One message type's payload, precomputed from pymavlink's own tables: what its generated
+    ``pack`` and the generic ``decode`` work out again for every frame."""
+
+    msgtype: type[mavlink.MAVLink_message]
+    crc_extra: int
+    unpacker: struct.Struct
+    get: Callable[[Any], tuple[Any, ...]]
+    """the fields in wire order (char arrays as their raw bytes), as ``pack`` reads them;
+    a tuple, also for a message of one field"""
+    arrays: tuple[tuple[int, int], ...]
+    """(index in ``get``'s tuple, length) of each numeric array field, which ``pack`` spreads
+    into its elements"""
+    pick: Callable[[tuple[Any, ...]], tuple[Any, ...]]
+    """the constructor's arguments from the unpacked tuple: each argument's first item"""
+    spans: tuple[tuple[int, int, int], ...]
+    """(argument, start in the unpacked tuple, length) of each numeric array argument"""
+    chars: tuple[int, ...]
+    """the char arguments (bytes, their trailing NULs cut)"""
+
+
+def _layout(cls: type[mavlink.MAVLink_message]) -> _Layout:
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+    names, arrays = [], []
+    for k, (name, n) in enumerate(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)):
+        chars = types[name] == "char" and n > 0
+        names.append(f"_{name}_raw" if chars else name)
+        if n and not chars:
+            arrays.append((k, n))
+    # decode's reordering: constructor argument i is wire field orders[i], which starts at
+    # the sum of the lengths before it in the unpacked tuple
+    starts = [sum(cls.lengths[:k]) for k in range(len(cls.lengths))]
+    blank = cls.unpacker.unpack(bytes(cls.unpacker.size))
+    firsts, spans, chars = [], [], []
+    for arg, order in enumerate(cls.orders):
+        start, n = starts[order], cls.lengths[order]
+        firsts.append(start)
+        if isinstance(blank[start], bytes):
+            chars.append(arg)
+        elif n > 1:
+            spans.append((arg, start, n))
+    return _Layout(cls, cls.crc_extra, cls.unpacker, _getter(attrgetter, names), tuple(arrays),
+                   _getter(itemgetter, firsts), tuple(spans), tuple(chars))
+
+
+def _getter(kind: Callable[..., Callable[[Any], Any]], keys: list[Any]
+            ) -> Callable[[Any], tuple[Any, ...]]:
+    """``attrgetter`` or ``itemgetter`` of these keys, returning a tuple for one key too."""
+    if len(keys) > 1:
+        return kind(*keys)
+    one = kind(keys[0])
+    return lambda obj: (one(obj),)
+
+
+_LAYOUTS: Mapping[int, _Layout] = MappingProxyType(
+    {msg_id: _layout(cls) for msg_id, cls in mavlink.mavlink_map.items()})
+"""message id -> its layout, for every message of the dialect"""
+
+
+def _crc(buf: bytearray, crc_extra: int) -> int:
+    """The frame checksum of ``buf`` (a copy of the frame after its magic byte, up to the
+    CRC; it gets the extra byte appended), as pymavlink computes it."""
+    buf.append(crc_extra)
+    if mavlink.mcrf4xx is not None:  # pymavlink's own choice: fastcrc when installed
+        return int(mavlink.mcrf4xx(buf, 0xFFFF))
+    return int(mavlink.x25crc(buf).crc)
 
 
 class LinkError(OSError):
@@ -170,7 +248,10 @@ class MavCodec:
         self.stats = ParseStats()
         self._allow_unsigned = False
         self._frame_signed = False
+        self._keyed: Any = None
+        """sha256 already fed the key: a signature is a copy of it fed the frame"""
         if signing is not None:
+            self._keyed = hashlib.sha256(signing.key)
             sg = self._mav.signing
             sg.secret_key = signing.key
             sg.link_id = signing.link_id
@@ -200,10 +281,41 @@ class MavCodec:
         return int(self._mav.srcSystem)
 
     def encode(self, msg: mavlink.MAVLink_message) -> bytes:
-        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number."""
-        buf = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        return bytes(buf)
+        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number.
+
+        The bytes are exactly those of pymavlink's ``msg.pack`` (trailing zeros of the
+        payload cut, CRC with the type's extra byte, signature of the key and the frame),
+        built from the type's precomputed layout instead of pymavlink's generic steps; the
+        message object itself is left as it was.
+        """
+        mav, lay = self._mav, _LAYOUTS[msg.get_msgId()]
+        values: Sequence[Any] = lay.get(msg)
+        if lay.arrays:
+            spread: list[Any] = []
+            at = 0
+            for k, n in lay.arrays:
+                spread += values[at:k]
+                spread += values[k][:n]
+                at = k + 1
+            spread += values[at:]
+            values = spread
+        payload = lay.unpacker.pack(*values)
+        size = max(len(payload.rstrip(b"\0")), 1)  # MAVLink 2 keeps at least one byte
+        sg = mav.signing
+        msg_id = lay.msgtype.id
+        frame = bytearray(_HEADER_V2.pack(
+            MAGIC_V2, size, mavlink.MAVLINK_IFLAG_SIGNED if sg.sign_outgoing else 0, 0,
+            mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16))
+        frame += payload[:size]
+        frame += _CRC.pack(_crc(frame[1:], lay.crc_extra))
+        if sg.sign_outgoing:
+            frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
+            h = self._keyed.copy()
+            h.update(frame)
+            frame += h.digest()[:6]
+            sg.timestamp += 1
+        mav.seq = (mav.seq + 1) % 256
+        return bytes(frame)
 
     def parse(self, data: bytes | bytearray, allow_unsigned: bool = False
               ) -> list[mavlink.MAVLink_message]:
@@ -259,6 +371,10 @@ class MavCodec:
             return "bad_header"
         signed = v2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
         self._frame_signed = signed
+        if v2:
+            good = self._accept(frame, signed)
+            if good is not None:
+                return good
         stream, before = None, None
         if signed and self.signing:
             stream = (frame[-13], frame[5], frame[6])
@@ -274,6 +390,64 @@ class MavCodec:
             # pymavlink raises these for some malformed payloads it does not wrap
             return "bad_header"
         return msg
+
+    def _accept(self, frame: bytearray, signed: bool) -> mavlink.MAVLink_message | None:
+        """pymavlink's decode of a MAVLink 2 frame it would accept, from the type's layout:
+        the message, with the signing streams updated as pymavlink does; None for any other
+        frame (an unknown id, a bad CRC, an unsigned frame or a refused signature where
+        signing is on), which pymavlink's own decode then judges and counts unchanged."""
+        lay = _LAYOUTS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
+        if lay is None:
+            return None
+        end = len(frame) - 2 - (_SIGNATURE_LEN if signed else 0)
+        crc = frame[end] | frame[end + 1] << 8
+        if _crc(frame[1:end], lay.crc_extra) != crc:
+            return None
+        sg = self._mav.signing
+        if sg.secret_key is not None and not (signed and self._signature_ok(frame)):
+            return None
+        if signed:
+            sg.sig_count += 1
+        payload = frame[10:end]
+        if len(payload) < lay.unpacker.size:  # MAVLink 2 cut its trailing zeros
+            payload += bytes(lay.unpacker.size - len(payload))
+        t = lay.unpacker.unpack_from(payload)
+        args = list(lay.pick(t))
+        for arg, at, n in lay.spans:
+            args[arg] = list(t[at:at + n])
+        for arg in lay.chars:
+            args[arg] = args[arg].rstrip(b"\0")
+        msg = lay.msgtype(*args)
+        msg._signed = signed and sg.secret_key is not None
+        if msg._signed:
+            sg.goodsig_count += 1
+            msg._link_id = frame[-13]
+        msg._msgbuf = frame
+        msg._payload = frame[6:end]  # sic: pymavlink's offset, for MAVLink 1 and 2 alike
+        msg._crc = crc
+        msg._header = mavlink.MAVLink_header(lay.msgtype.id, frame[2], frame[3], frame[1],
+                                             frame[4], frame[5], frame[6])
+        return msg
+
+    def _signature_ok(self, frame: bytearray) -> bool:
+        """pymavlink's check of a signed frame (stream timestamp newer than the stream's,
+        or a new stream at most a minute old; the key's signature); on success the stream
+        and our clock advance as pymavlink advances them. No state changes on failure."""
+        sg = self._mav.signing
+        low, high = _SIGN_STAMP.unpack_from(frame, len(frame) - 12)
+        stamp = low + (high << 32)
+        stream = (frame[-13], frame[5], frame[6])
+        last = sg.stream_timestamps.get(stream)
+        if (stamp <= last) if last is not None else (stamp + _NEW_STREAM_MAX_AGE
+                                                      < sg.timestamp):
+            return False
+        h = self._keyed.copy()
+        h.update(memoryview(frame)[:-6])
+        if h.digest()[:6] != frame[-6:]:
+            return False
+        sg.stream_timestamps[stream] = stamp
+        sg.timestamp = max(sg.timestamp, stamp)
+        return True
 
     def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
                  before: int | None) -> None:

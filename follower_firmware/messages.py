@@ -149,10 +149,11 @@ def state_from_message(msg: mavlink.MAVLink_message) -> tuple[int, np.ndarray, f
     if msg.get_type() != "ODOMETRY":
         raise ValueError(f"not an uplink state: {msg.get_type()}")
     roll, yaw = _roll_yaw_of(msg.q)
-    state = np.array([msg.y, msg.x, wrap_angle(math.pi / 2 - yaw), roll, msg.vx, msg.rollspeed])
-    if not np.all(np.isfinite(state)):
+    values = (float(msg.y), float(msg.x), wrap_angle(math.pi / 2 - yaw), roll, float(msg.vx),
+              float(msg.rollspeed))
+    if not all(map(math.isfinite, values)):
         raise ValueError(f"uplink state from sysid {msg.get_srcSystem()} is not finite")
-    return msg.get_srcSystem(), state, msg.time_usec / 1e6
+    return msg.get_srcSystem(), np.array(values), msg.time_usec / 1e6
 
 
 def decode_state(frame: bytes) -> tuple[int, np.ndarray, float]:

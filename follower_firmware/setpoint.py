@@ -46,9 +46,15 @@ def end_targets(v_mps: np.ndarray, w_radps: np.ndarray, action: np.ndarray, peri
     period of ``action`` ``(..., 2)`` takes a vehicle the leader believes at ``(v, w)``,
     within the model's limits."""
     a = np.asarray(action, dtype=float)
-    v_end = np.clip(np.asarray(v_mps) + a[..., 0] * period_s, v_min_mps, v_max_mps)
-    w_end = np.clip(np.asarray(w_radps) + a[..., 1] * period_s, -w_max_radps, w_max_radps)
-    return np.stack([v_end, w_end], axis=-1)
+    # minimum(maximum()) is np.clip's arithmetic without its argument handling, which is
+    # most of the cost for the leader's six vehicles
+    v_end = np.minimum(np.maximum(np.asarray(v_mps) + a[..., 0] * period_s, v_min_mps),
+                       v_max_mps)
+    w_end = np.minimum(np.maximum(np.asarray(w_radps) + a[..., 1] * period_s, -w_max_radps),
+                       w_max_radps)
+    out = np.empty((*np.broadcast_shapes(v_end.shape, w_end.shape), 2))
+    out[..., 0], out[..., 1] = v_end, w_end
+    return out
 
 
 def steer(v_mps: np.ndarray, w_radps: np.ndarray, targets: np.ndarray, time_left_s: np.ndarray,

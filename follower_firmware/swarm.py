@@ -27,6 +27,10 @@ def wrap_angle(angle_rad: float) -> float: ...
 def wrap_angle(angle_rad: np.ndarray) -> np.ndarray: ...
 def wrap_angle(angle_rad: float | np.ndarray) -> float | np.ndarray:
     """Angles wrapped into [-pi, pi) (scalars or arrays)."""
+    if isinstance(angle_rad, float):
+        # Python's float modulo is numpy's (fmod, then the divisor's sign): the same bits,
+        # without numpy's cost on one number
+        return (angle_rad + math.pi) % (2 * math.pi) - math.pi
     return np.mod(angle_rad + np.pi, 2 * np.pi) - np.pi
 
 

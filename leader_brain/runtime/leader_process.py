@@ -159,9 +159,10 @@ class LeaderBrain:
         m = self.mission
         if not 1 <= sysid <= NUM_UAVS:
             return "unknown_sysid"
-        if not (np.all(np.isfinite(state)) and math.isfinite(time_s)):
+        values = [float(s) for s in state]
+        if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
             return "non_finite"
-        x, y, _, phi, v, w = (float(s) for s in state)
+        x, y, _, phi, v, w = values
         if (max(abs(x), abs(y)) > POSITION_LIMIT_M
                 or not ENVELOPE_MARGIN ** -1 * m.v_min_mps <= v <= ENVELOPE_MARGIN * m.v_max_mps
                 or abs(phi) > ENVELOPE_MARGIN * m.phi_max_rad
@@ -184,13 +185,15 @@ class LeaderBrain:
             self.rejected[why] += 1
             return
         i = sysid - 1
-        if np.isnan(self.stamp_s[i]) or time_s >= self.stamp_s[i]:
+        held = float(self.stamp_s[i])
+        if not time_s < held:  # also when never heard (NaN)
             self.states[i] = state
             self.stamp_s[i] = time_s
         if i == 0:
             future = self.stamp_s[1:] > time_s + FUTURE_SLACK_STEPS * self.mission.dt_s
-            self.rejected["future"] += int(future.sum())
-            self.stamp_s[1:][future] = np.nan
+            if future.any():
+                self.rejected["future"] += int(future.sum())
+                self.stamp_s[1:][future] = np.nan
 
     def fresh_since(self, time_s: float) -> bool:
         """Whether every follower heard within two steps has a state newer than ``time_s``."""
@@ -249,15 +252,12 @@ class LeaderBrain:
         self.sent[0, slot], self.sent_s[0, slot] = targets[1:], self.stamp_s[0]
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
-        out = []
-        for i in range(NUM_UAVS):
-            if np.isnan(self.stamp_s[i]):
-                continue
-            a_v, alpha = (float(v) for v in actions[i])
-            out.append((i + 1, setpoint_message(i + 1, a_v, alpha, float(believed[i, 5]),
-                                                self.params, time_ms,
-                                                v_end_mps=float(targets[i, 0]))))
-        return out
+        # as Python floats at once: numpy's per-element access costs more than the messages
+        heard = (~np.isnan(self.stamp_s)).tolist()
+        w_now, v_end = believed[:, 5].tolist(), targets[:, 0].tolist()
+        return [(i + 1, setpoint_message(i + 1, a_v, alpha, w_now[i], self.params, time_ms,
+                                         v_end_mps=v_end[i]))
+                for i, (a_v, alpha) in enumerate(actions.tolist()) if heard[i]]
 
 
 class LeaderProcess:

@@ -15,6 +15,9 @@ Layout (``OBS_DIM`` = 9 + 5 * 10):
 
 from __future__ import annotations
 
+import math
+from typing import TypeVar
+
 import numpy as np
 
 from follower_firmware.swarm import NUM_FOLLOWERS, wrap_angle
@@ -32,14 +35,23 @@ _VEL_SCALE_MPS = 5.0
 _OBS_SCALE_M = 100.0
 
 
-def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
-              s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+_V = TypeVar("_V", float, np.ndarray)
+
+
+def _to_frame(dx: _V, dy: _V, c: _V, s: _V) -> tuple[_V, _V]:
     """Rotate world vectors into a heading frame (forward, left), given cos/sin of it."""
     return c * dx + s * dy, c * dy - s * dx
 
 
 def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     """Normalized observation ``(N, OBS_DIM)`` float32 from the leader's view."""
+    if view.own.shape[0] == 1:
+        return _one_observation(view, mission)
+    return _batch_observation(view, mission)
+
+
+def _batch_observation(view: LeaderView, mission: Mission) -> np.ndarray:
+    """:func:`build_observation` on arrays, for any number of envs."""
     own, fol = view.own, view.followers
     n = own.shape[0]
     out = np.empty((n, OBS_DIM), dtype=np.float32)
@@ -79,3 +91,42 @@ def build_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     per[..., 8] = np.sqrt(dx * dx + dy * dy) / mission.d_com_m
     per[..., 9] = view.age_s
     return np.clip(out, -OBS_CLIP, OBS_CLIP, out=out)
+
+
+def _one_observation(view: LeaderView, mission: Mission) -> np.ndarray:
+    """:func:`build_observation` of one env (the leader's every decision) in Python floats.
+
+    The same operations in the same order as the arrays' path, so the same bits (a test
+    holds them equal); numpy's fixed cost per call on arrays of one made that path ~5x
+    slower than the arithmetic.
+    """
+    lx, ly, lpsi, lphi, lv, lw = view.own[0].tolist()
+    tx, ty, tr = view.target[0].tolist()
+    ox, oy, obs_r = view.obstacle[0].tolist()
+    lc, ls = math.cos(lpsi), math.sin(lpsi)
+    tf, tl = _to_frame(tx - lx, ty - ly, lc, ls)
+    of, ol = _to_frame(ox - lx, oy - ly, lc, ls)
+    has_obs = obs_r > 0
+    values = [tf / _TARGET_SCALE_M, tl / _TARGET_SCALE_M,
+              (math.sqrt(tf * tf + tl * tl) - tr) / _TARGET_SCALE_M,
+              lphi / mission.phi_max_rad, lw / mission.w_max_radps,
+              (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS,
+              of / _OBS_SCALE_M if has_obs else 0.0, ol / _OBS_SCALE_M if has_obs else 0.0,
+              obs_r / _OBS_SCALE_M]
+    ref = float(view.ref_heading_rad[0])
+    for (fx, fy, fpsi, fphi, fv, fw), bearing, length, age in zip(
+            view.followers[0].tolist(), mission.slot_bearing_rad, mission.slot_length_m,
+            view.age_s[0].tolist(), strict=True):
+        ang = ref + bearing  # slot_positions
+        slot_x, slot_y = lx + math.cos(ang) * length, ly + math.sin(ang) * length
+        fc, fs = math.cos(fpsi), math.sin(fpsi)
+        ef, el = _to_frame(slot_x - fx, slot_y - fy, fc, fs)
+        rvf, rvl = _to_frame(lv * lc - fv * fc, lv * ls - fv * fs, fc, fs)
+        dx, dy = fx - lx, fy - ly
+        values += [ef / _SLOT_SCALE_M, el / _SLOT_SCALE_M, rvf / _VEL_SCALE_MPS,
+                   rvl / _VEL_SCALE_MPS, fphi / mission.phi_max_rad, fw / mission.w_max_radps,
+                   (fv - lv) / _VEL_SCALE_MPS, wrap_angle(fpsi - lpsi) / math.pi,
+                   math.sqrt(dx * dx + dy * dy) / mission.d_com_m, age]
+    out = np.array(values, dtype=np.float32).reshape(1, OBS_DIM)
+    # np.clip's arithmetic (NaN stays NaN) without its argument handling
+    return np.minimum(np.maximum(out, -OBS_CLIP, out=out), OBS_CLIP, out=out)
