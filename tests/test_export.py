@@ -162,6 +162,8 @@ def test_bench_leader_times_every_phase_for_both_runtimes(capsys) -> None:
     for runtime in ("numpy", "onnxruntime"):
         assert r[runtime]["decisions"] == r["steps"] > 50
         for phase in ("gather", "observation", "inference", "send", "total", "inference_alone"):
-            assert 0 < r[runtime][phase]["p50_us"] <= r[runtime][phase]["p99_us"]
+            f = r[runtime][phase]
+            assert 0 < f["p50_us"] <= f["p99_us"] <= f["p999_us"] <= f["max_us"]
+        assert r[runtime]["gc_collections"] >= 0
     assert r["ratio_onnx_over_numpy"]["inference"] > 0
     assert main(["bench", "leader", "--passes", "0"]) == 2

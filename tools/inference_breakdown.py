@@ -53,11 +53,11 @@ def numpy_ops(policy: NumpyPolicy, obs: np.ndarray) -> dict[str, Callable[[], ob
         "dot last": lambda: np.dot(one._x_last, one._last),
     }
     if s is not None:
-        ops["dot hidden leader (out=)"] = lambda: np.dot(s.x_lead, s.layer.lead_wt, out=s.y_lead)
-        if s.layer.fol_wt is not None:
-            wt = s.layer.fol_wt
+        ops["dot hidden leader (out=)"] = lambda: np.dot(s.x_lead, s.lead_wt, out=s.y_lead)
+        if s.fol_wt is not None:
+            wt = s.fol_wt
             ops["dot hidden followers (out=)"] = lambda: np.dot(s.x_fol, wt, out=s.y_fol)
-        ops["add hidden bias (out=)"] = lambda: np.add(s.y, s.layer.bias, out=s.y)
+        ops["add hidden bias (out=)"] = lambda: np.add(s.y, s.bias, out=s.y)
         ops["tanh hidden (out=)"] = lambda: np.tanh(s.y, out=s.y)
     u, scale = policy.act(obs), policy._scale
     lo, hi = np.array(-1.0, np.float32), np.array(1.0, np.float32)

@@ -87,7 +87,12 @@ def _f3(v: np.ndarray) -> tuple[float, float, float]:
 
 def _percentiles(us: np.ndarray) -> dict[str, float]:
     return {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
-            "max_us": float(us.max())}
+            "p999_us": float(np.percentile(us, 99.9)), "max_us": float(us.max())}
+
+
+def _collections() -> int:
+    """Garbage collections so far, all generations (a collection is a pause)."""
+    return sum(int(g["collections"]) for g in gc.get_stats())
 
 
 def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
@@ -98,6 +103,7 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
     link = open_link("udpin:127.0.0.1:0", peer=("127.0.0.1", vehicle.getsockname()[1]))
     target = ("127.0.0.1", link.local_address[1])
     times: dict[str, list[float]] = {p: [] for p in PHASES}
+    collections = _collections()
     try:
         for _ in range(passes):
             proc = LeaderProcess(cfg, link)
@@ -121,10 +127,11 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
     finally:
         link.close()
         vehicle.close()
+    collections = _collections() - collections
     arr = {p: np.asarray(v) for p, v in times.items()}
     total = sum(arr.values())
     return {**{p: _percentiles(a) for p, a in arr.items()}, "total": _percentiles(total),
-            "decisions": len(total)}
+            "decisions": len(total), "gc_collections": collections}
 
 
 def _time_inference(policy: Policy, obs: np.ndarray, calls: int) -> dict[str, float]:
@@ -197,6 +204,11 @@ def format_bench_leader(r: dict[str, Any]) -> str:
         lines.append(f"  {p:<16}{a['p50_us']:>11.1f}{a['p99_us']:>9.1f}   {b['p50_us']:>11.1f}"
                      f"{b['p99_us']:>9.1f}   {r['ratio_onnx_over_numpy'][p]:>8.2f}x")
     t = r["targets"]
+    a, b = r["numpy"], r["onnxruntime"]
+    lines.append(f"  total p99.9 / max: numpy {a['total']['p999_us']:.0f} / "
+                 f"{a['total']['max_us']:.0f} us, onnxruntime {b['total']['p999_us']:.0f} / "
+                 f"{b['total']['max_us']:.0f} us; garbage collections while timing: numpy "
+                 f"{a['gc_collections']}, onnxruntime {b['gc_collections']}")
     for name in ("numpy", "onnxruntime"):
         total, inf = r[name]["total"]["p99_us"], r[name]["inference_alone"]["p50_us"]
         lines.append(f"  {name}: total p99 {total:.0f} us (target <= {t['total_p99_us']:.0f}: "

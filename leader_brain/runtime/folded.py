@@ -186,11 +186,32 @@ def forward(net: FoldedActor, z: F32) -> F32:
     return out
 
 
+CACHE_LINE_B = 64
+
+
+def aligned(a: np.ndarray) -> F32:
+    """A float32 copy of ``a`` that starts on a cache line (64 bytes).
+
+    numpy's allocator aligns to 16 bytes only, so where a small buffer or matrix starts
+    varies from run to run, and with it how many of the products' vector loads straddle
+    two cache lines: 5-10 % of the one-observation call in a measurement.
+    """
+    src = np.asarray(a, np.float32)
+    raw = np.empty(src.nbytes + CACHE_LINE_B, np.uint8)
+    start = -raw.ctypes.data % CACHE_LINE_B
+    out: F32 = raw[start:start + src.nbytes].view(np.float32).reshape(src.shape)
+    out[...] = src
+    return out
+
+
 @dataclass(frozen=True)
 class _Step:
-    """One hidden layer's views into the state buffers (slicing per call costs time)."""
+    """One hidden layer's aligned matrices and views into the state buffers (slicing per
+    call costs time)."""
 
-    layer: Hidden
+    lead_wt: F32
+    fol_wt: F32 | None
+    bias: F32
     x_lead: F32
     x_fol: F32
     y: F32
@@ -211,19 +232,21 @@ class OneObservation:
 
     def __init__(self, net: FoldedActor) -> None:
         obs_dim, g, widths = net.mean.shape[1], net.groups, net.widths
-        self._mean, self._std = net.mean, net.std
+        self._mean, self._std = aligned(net.mean), aligned(net.std)
         self._lo, self._hi = np.array(-net.norm_clip, np.float32), np.array(net.norm_clip,
                                                                             np.float32)
-        self._z = np.ones((1, obs_dim + 1), np.float32)
+        self._z = aligned(np.ones((1, obs_dim + 1)))
         self._z_obs = self._z[:, :obs_dim]
-        self._first = np.vstack([net.first_wt, net.first_b])
-        self._last = np.vstack([net.last_wt, net.last_b])
-        self._x_last = np.ones((1, g * widths[-1] + 1), np.float32)
-        states = [np.empty((g, w), np.float32) for w in widths[:-1]]
+        self._first = aligned(np.vstack([net.first_wt, net.first_b]))
+        self._last = aligned(np.vstack([net.last_wt, net.last_b]))
+        self._x_last = aligned(np.ones((1, g * widths[-1] + 1)))
+        states = [aligned(np.empty((g, w))) for w in widths[:-1]]
         states.append(self._x_last[:, :-1].reshape(g, widths[-1]))
         self._x0, self._x0_flat = states[0], states[0].reshape(1, -1)
-        self._steps = [_Step(layer, x[:1], x[1:], y, y[:1], y[1:])
-                       for layer, x, y in zip(net.hidden, states[:-1], states[1:], strict=True)]
+        self._steps = [
+            _Step(aligned(layer.lead_wt), None if layer.fol_wt is None else aligned(layer.fol_wt),
+                  aligned(layer.bias), x[:1], x[1:], y, y[:1], y[1:])
+            for layer, x, y in zip(net.hidden, states[:-1], states[1:], strict=True)]
 
     def __call__(self, obs: F32) -> F32:
         """``(1, act_dim)`` unsquashed for one observation ``(1, obs_dim)`` float32."""
@@ -232,9 +255,9 @@ class OneObservation:
         np.dot(self._z, self._first, out=self._x0_flat)
         np.tanh(self._x0, out=self._x0)
         for s in self._steps:
-            np.dot(s.x_lead, s.layer.lead_wt, out=s.y_lead)
-            if s.layer.fol_wt is not None:
-                np.dot(s.x_fol, s.layer.fol_wt, out=s.y_fol)
-            np.tanh(np.add(s.y, s.layer.bias, out=s.y), out=s.y)
+            np.dot(s.x_lead, s.lead_wt, out=s.y_lead)
+            if s.fol_wt is not None:
+                np.dot(s.x_fol, s.fol_wt, out=s.y_fol)
+            np.tanh(np.add(s.y, s.bias, out=s.y), out=s.y)
         out: F32 = np.dot(self._x_last, self._last)
         return out
