@@ -240,7 +240,7 @@ class OneObservation:
         self._first = aligned(np.vstack([net.first_wt, net.first_b]))
         self._last = aligned(np.vstack([net.last_wt, net.last_b]))
         self._x_last = aligned(np.ones((1, g * widths[-1] + 1)))
-        states = [aligned(np.empty((g, w))) for w in widths[:-1]]
+        states = [aligned(np.zeros((g, w))) for w in widths[:-1]]
         states.append(self._x_last[:, :-1].reshape(g, widths[-1]))
         self._x0, self._x0_flat = states[0], states[0].reshape(1, -1)
         self._steps = [
