@@ -5,6 +5,12 @@
   bad input: garbage runs, truncated frames, bad CRC, MAVLink 1 frames and unknown message
   ids are dropped and counted in :class:`ParseStats`. Each call is one datagram (UDP, one
   radio packet): bytes left over at its end are a truncated frame, never carried over.
+  Both directions run from per-type layouts precomputed at import from pymavlink's own
+  tables (field order, array lengths, CRC extra): the bytes are pymavlink's ``pack`` and
+  the messages its ``decode`` exactly (a test holds every message of the dialect to it),
+  without its generic per-frame work. Only frames pymavlink would accept are decoded so;
+  any other goes through pymavlink's decode, so what is refused, and how it is counted,
+  is pymavlink's judgement as before.
 * :func:`open_link` picks a transport from a URL, like pymavlink's ``mavutil`` but with no
   module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
 

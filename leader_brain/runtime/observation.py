@@ -11,6 +11,10 @@ Layout (``OBS_DIM`` = 9 + 5 * 10):
   heading frame, velocity relative to the leader in that frame, roll, roll rate, speed
   offset from the leader, heading offset from the leader, distance to the leader, and the
   age of the delivered state.
+
+One env (the leader's every decision) is computed in Python floats, more envs on arrays:
+the same operations in the same order, so the same float32 bits (a test compares them);
+on arrays of one, numpy's fixed cost per call was most of the leader's observation time.
 """
 
 from __future__ import annotations
