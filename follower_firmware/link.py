@@ -414,10 +414,11 @@ class MavCodec:
             return None
         if signed:
             sg.sig_count += 1
-        payload = frame[10:end]
-        if len(payload) < lay.unpacker.size:  # MAVLink 2 cut its trailing zeros
-            payload += bytes(lay.unpacker.size - len(payload))
-        t = lay.unpacker.unpack_from(payload)
+        short = lay.unpacker.size - (end - 10)
+        if short > 0:  # MAVLink 2 cut the payload's trailing zeros: put them back
+            t = lay.unpacker.unpack(frame[10:end] + bytes(short))
+        else:  # a longer payload's extra bytes (a newer dialect's fields) are ignored
+            t = lay.unpacker.unpack_from(frame, 10)
         args = list(lay.pick(t))
         for arg, at, n in lay.spans:
             args[arg] = list(t[at:at + n])

@@ -159,7 +159,7 @@ class LeaderBrain:
         m = self.mission
         if not 1 <= sysid <= NUM_UAVS:
             return "unknown_sysid"
-        values = [float(s) for s in state]
+        values = np.asarray(state, dtype=float).tolist()
         if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
             return "non_finite"
         x, y, _, phi, v, w = values

@@ -107,15 +107,16 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, targets:
     without noise; at most ``MAX_PREDICTION_S``; a state of age 0 comes back unchanged.
     """
     out = np.array(states, dtype=float, copy=True)
-    t = np.maximum(now_s[:, None] - stamp_s, 0.0)
-    h = lim.dt_s / lim.substeps
-    steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
     # Only the samples older than now move, and each only while it is: flying the fresh
     # ones with zero steps (as one batch would) costs most of a lossy env's step.
     env, col = np.nonzero(stamp_s < now_s[:, None] - _EPS_S)
-    if steps > 0 and env.size:
-        _fly(out, env, col, stamp_s[env, col], now_s[env], targets[env, :, col],
-             cmd_s[env], lim, delay_s, steps)
+    if env.size:
+        t = np.maximum(now_s[:, None] - stamp_s, 0.0)
+        h = lim.dt_s / lim.substeps
+        steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
+        if steps > 0:
+            _fly(out, env, col, stamp_s[env, col], now_s[env], targets[env, :, col],
+                 cmd_s[env], lim, delay_s, steps)
     out[..., 2] = np.arctan2(np.sin(out[..., 2]), np.cos(out[..., 2]))
     return out
 
