@@ -99,9 +99,11 @@ class _OneObservation:
 
     def __call__(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(1, 6, 2)`` float64 for one observation ``(1, obs_dim)``."""
-        np.copyto(self._obs, obs)  # casts to float32 as it copies
+        # (item assignment and np.array: the same casts as np.copyto and astype, ~0.15 us
+        # less of a ~10 us call)
+        self._obs[...] = obs  # casts to float32 as it copies
         self._session.run_with_iobinding(self._binding)
-        return self._per_uav.astype(np.float64)
+        return np.array(self._per_uav, dtype=np.float64)
 
 
 class OnnxPolicy:
@@ -115,6 +117,7 @@ class OnnxPolicy:
     def __init__(self, session: Any, meta: dict[str, Any]) -> None:
         self.meta = meta
         self.obs_dim = int(meta["obs_dim"])
+        self._one_shape = (1, self.obs_dim)
         self._session = session
         inputs = [i.name for i in session.get_inputs()]
         outputs = [o.name for o in session.get_outputs()]
@@ -145,7 +148,7 @@ class OnnxPolicy:
     def act_physical(self, obs: np.ndarray) -> NDArray[np.float64]:
         """Physical actions ``(N, 6, 2)``, scaled inside the graph."""
         obs = np.asarray(obs)
-        if obs.shape == (1, self.obs_dim):
+        if obs.shape == self._one_shape:
             return self._one(obs)
         obs = self._checked(obs)
         out: NDArray[np.float32] = self._session.run([OUTPUT], {INPUT: obs})[0]
