@@ -37,7 +37,8 @@ def _views(rng: np.random.Generator, count: int) -> LeaderView:
     radius = np.where(rng.random(count) < 0.5, 0.0, rng.uniform(1, 100, count))
     obstacle = np.stack([rng.uniform(-900, 900, count), rng.uniform(-900, 900, count), radius],
                         axis=-1)
-    return LeaderView(own, fol, age, rng.uniform(-7, 7, count), target, obstacle)
+    drift = rng.normal(0.0, 2.0, (count, 2))  # not observed; the view carries it
+    return LeaderView(own, fol, age, rng.uniform(-7, 7, count), target, obstacle, drift)
 
 
 def _row(view: LeaderView, i: int) -> LeaderView:
