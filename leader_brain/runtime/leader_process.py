@@ -157,12 +157,11 @@ class LeaderBrain:
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         """state samples refused, by kind (see :meth:`on_state`)"""
 
-    def _rejects(self, sysid: int, state: np.ndarray, time_s: float) -> str | None:
-        """Why a state sample must not be used (a ``rejected`` key), or None."""
+    def _rejects(self, sysid: int, values: list[float], time_s: float) -> str | None:
+        """Why a state sample (as floats) must not be used (a ``rejected`` key), or None."""
         m = self.mission
         if not 1 <= sysid <= NUM_UAVS:
             return "unknown_sysid"
-        values = np.asarray(state, dtype=float).tolist()
         if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
             return "non_finite"
         x, y, _, phi, v, w = values
@@ -183,7 +182,9 @@ class LeaderBrain:
         :attr:`rejected`; a follower state held from before the leader's first own state
         that turns out to be stamped in its future is dropped the same way.
         """
-        why = self._rejects(sysid, state, time_s)
+        # checked as Python floats: numpy's cost per call on six numbers is most of the time
+        values = np.asarray(state, dtype=float).tolist()
+        why = self._rejects(sysid, values, time_s)
         if why is not None:
             self.rejected[why] += 1
             return
@@ -191,7 +192,7 @@ class LeaderBrain:
         held = float(self.stamp_s[i])
         # A sample that repeats the last one carries no track: so is the SITL vehicle's
         # state while its physics waits out the warm-up, whose clock runs meanwhile.
-        if i == 0 and time_s > held and not np.array_equal(state, self.states[0]):
+        if i == 0 and time_s > held and values != self.states[0].tolist():
             self.drift = track_drift(self.drift, self.states[None, 0], state[None],
                                      time_s - held)
         if not time_s < held:  # also when never heard (NaN)
