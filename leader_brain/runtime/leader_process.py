@@ -157,14 +157,14 @@ class LeaderBrain:
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         """state samples refused, by kind (see :meth:`on_state`)"""
 
-    def _rejects(self, sysid: int, state: np.ndarray, time_s: float) -> str | None:
-        """Why a state sample must not be used (a ``rejected`` key), or None."""
+    def _rejects(self, sysid: int, values: list[float], time_s: float) -> str | None:
+        """Why a state sample (as floats) must not be used (a ``rejected`` key), or None."""
         m = self.mission
         if not 1 <= sysid <= NUM_UAVS:
             return "unknown_sysid"
-        if not (np.all(np.isfinite(state)) and math.isfinite(time_s)):
+        if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
             return "non_finite"
-        x, y, _, phi, v, w = (float(s) for s in state)
+        x, y, _, phi, v, w = values
         if (max(abs(x), abs(y)) > POSITION_LIMIT_M
                 or not ENVELOPE_MARGIN ** -1 * m.v_min_mps <= v <= ENVELOPE_MARGIN * m.v_max_mps
                 or abs(phi) > ENVELOPE_MARGIN * m.phi_max_rad
@@ -182,23 +182,27 @@ class LeaderBrain:
         :attr:`rejected`; a follower state held from before the leader's first own state
         that turns out to be stamped in its future is dropped the same way.
         """
-        why = self._rejects(sysid, state, time_s)
+        # checked as Python floats: numpy's cost per call on six numbers is most of the time
+        values = np.asarray(state, dtype=float).tolist()
+        why = self._rejects(sysid, values, time_s)
         if why is not None:
             self.rejected[why] += 1
             return
         i = sysid - 1
+        held = float(self.stamp_s[i])
         # A sample that repeats the last one carries no track: so is the SITL vehicle's
         # state while its physics waits out the warm-up, whose clock runs meanwhile.
-        if i == 0 and time_s > self.stamp_s[0] and not np.array_equal(state, self.states[0]):
+        if i == 0 and time_s > held and values != self.states[0].tolist():
             self.drift = track_drift(self.drift, self.states[None, 0], state[None],
-                                     time_s - float(self.stamp_s[0]))
-        if np.isnan(self.stamp_s[i]) or time_s >= self.stamp_s[i]:
+                                     time_s - held)
+        if not time_s < held:  # also when never heard (NaN)
             self.states[i] = state
             self.stamp_s[i] = time_s
         if i == 0:
             future = self.stamp_s[1:] > time_s + FUTURE_SLACK_STEPS * self.mission.dt_s
-            self.rejected["future"] += int(future.sum())
-            self.stamp_s[1:][future] = np.nan
+            if future.any():
+                self.rejected["future"] += int(future.sum())
+                self.stamp_s[1:][future] = np.nan
 
     def fresh_since(self, time_s: float) -> bool:
         """Whether every follower heard within two steps has a state newer than ``time_s``."""
@@ -257,15 +261,12 @@ class LeaderBrain:
         self.sent[0, slot], self.sent_s[0, slot] = targets[1:], self.stamp_s[0]
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
-        out = []
-        for i in range(NUM_UAVS):
-            if np.isnan(self.stamp_s[i]):
-                continue
-            a_v, alpha = (float(v) for v in actions[i])
-            out.append((i + 1, setpoint_message(i + 1, a_v, alpha, float(believed[i, 5]),
-                                                self.params, time_ms,
-                                                v_end_mps=float(targets[i, 0]))))
-        return out
+        # as Python floats at once: numpy's per-element access costs more than the messages
+        heard = (~np.isnan(self.stamp_s)).tolist()
+        w_now, v_end = believed[:, 5].tolist(), targets[:, 0].tolist()
+        return [(i + 1, setpoint_message(i + 1, a_v, alpha, w_now[i], self.params, time_ms,
+                                         v_end_mps=v_end[i]))
+                for i, (a_v, alpha) in enumerate(actions.tolist()) if heard[i]]
 
 
 class LeaderProcess:

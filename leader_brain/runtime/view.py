@@ -77,8 +77,12 @@ def track_drift(drift_mps: np.ndarray, before: np.ndarray, after: np.ndarray,
 
 def _air_velocity(state: np.ndarray) -> np.ndarray:
     """Velocity ``(..., 2)`` through the air from heading and airspeed."""
-    vel: np.ndarray = state[..., 4:5] * np.stack([np.cos(state[..., 2]), np.sin(state[..., 2])],
-                                                 axis=-1)
+    # written into one array rather than np.stack-ed: the same products, ~2 us less a call
+    # on the leader's one state
+    vel = np.empty((*state.shape[:-1], 2))
+    np.cos(state[..., 2], out=vel[..., 0])
+    np.sin(state[..., 2], out=vel[..., 1])
+    vel *= state[..., 4:5]
     return vel
 
 
@@ -139,15 +143,16 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, targets:
     without noise; at most ``MAX_PREDICTION_S``; a state of age 0 comes back unchanged.
     """
     out = np.array(states, dtype=float, copy=True)
-    t = np.maximum(now_s[:, None] - stamp_s, 0.0)
-    h = lim.dt_s / lim.substeps
-    steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
     # Only the samples older than now move, and each only while it is: flying the fresh
     # ones with zero steps (as one batch would) costs most of a lossy env's step.
     env, col = np.nonzero(stamp_s < now_s[:, None] - _EPS_S)
-    if steps > 0 and env.size:
-        _fly(out, env, col, stamp_s[env, col], now_s[env], targets[env, :, col],
-             cmd_s[env], lim, delay_s, steps)
+    if env.size:
+        t = np.maximum(now_s[:, None] - stamp_s, 0.0)
+        h = lim.dt_s / lim.substeps
+        steps = int(np.ceil(min(float(t.max(initial=0.0)), MAX_PREDICTION_S) / h - 1e-6))
+        if steps > 0:
+            _fly(out, env, col, stamp_s[env, col], now_s[env], targets[env, :, col],
+                 cmd_s[env], lim, delay_s, steps)
     out[..., 2] = np.arctan2(np.sin(out[..., 2]), np.cos(out[..., 2]))
     return out
 
