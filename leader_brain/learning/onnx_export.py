@@ -4,7 +4,7 @@ The graph is built directly with ``onnx.helper`` from the folder's arrays (no to
 folded as the numpy runtime folds them (``leader_brain.runtime.folded``), so that a single
 observation crosses few nodes (each costs ~0.3-1 us in onnxruntime):
 
-    obs (N, 59) -> Sub mean -> Div sqrt(var + eps) -> Clip +-norm_clip      (normalization)
+    obs (N, 59) -> BatchNormalization (mean, sqrt(var + eps)) -> Clip +-norm_clip  (normalization)
       mlp:        Gemm/Tanh layers -> (N, 12)
       structured: leader row: Gemm/Tanh layers on z -> last Gemm to (N, 12) (its 2 slots);
                   follower rows: first Gemm on z to (N, 5 * h) -> Reshape (N * 5, h) ->
@@ -59,10 +59,11 @@ class _Graph:
         self.inits.append(numpy_helper.from_array(np.asarray(value, np.int64), name))
         return name
 
-    def op(self, kind: str, *inputs: str, out: str | None = None) -> str:
+    def op(self, kind: str, *inputs: str, out: str | None = None, **attrs: Any) -> str:
         self._n += 1
         name = out if out is not None else f"{kind.lower()}_{self._n}"
-        self.nodes.append(helper.make_node(kind, list(inputs), [name], name=f"n{self._n}"))
+        self.nodes.append(helper.make_node(kind, list(inputs), [name], name=f"n{self._n}",
+                                           **attrs))
         return name
 
 
@@ -105,8 +106,14 @@ def build_model(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> onnx.Mod
     net = fold_actor({k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}, meta)
     obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
     g = _Graph()
-    z = g.op("Div", g.op("Sub", INPUT, g.const("norm.mean", net.mean)),
-             g.const("norm.std", net.std))
+    # (obs - mean) / std as ONE node: BatchNormalization in inference form with unit scale,
+    # zero bias and var = std^2 (epsilon 0) is that affine map, ~0.2 us cheaper per call
+    # than a Sub and a Div; sqrt(std^2) is std to within a float32 ulp.
+    ones = np.ones(obs_dim, np.float32)
+    z = g.op("BatchNormalization", INPUT, g.const("norm.scale", ones),
+             g.const("norm.bias", np.zeros_like(ones)), g.const("norm.mean", net.mean[0]),
+             g.const("norm.var", np.square(net.std[0].astype(np.float64)).astype(np.float32)),
+             epsilon=0.0)
     z = g.op("Clip", z, g.const("norm.lo", np.float32(-net.norm_clip)),
              g.const("norm.hi", np.float32(net.norm_clip)))
     out = _layers(g, net, z)
