@@ -10,14 +10,12 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
-import torch
+from random_policy import random_policy_dir
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.cli import main
-from leader_brain.learning.networks import GaussianActor, actor_arrays
 from leader_brain.learning.onnx_export import export_onnx
 from leader_brain.learning.parity import TOLERANCE, parity, random_observations, worst
-from leader_brain.learning.policy_file import save_policy_arrays
 from leader_brain.runtime.observation import OBS_DIM
 from leader_brain.runtime.onnx_policy import META_KEY
 from leader_brain.runtime.pilot import make_policy_pilot
@@ -32,26 +30,12 @@ from leader_brain.runtime.policy import (
 from leader_brain.runtime.view import LeaderView
 from swarm_sitl.config import load_scenario
 
-INFO = {"algo": "ppo-exp", "task": "keep", "comm_variant": "protocol", "seed": 7,
-        "config_hash": "0123456789abcdef", "command": "x"}
-
-
-def _policy_dir(tmp_path: Path, arch: str, output: str) -> Path:
-    torch.manual_seed(0)
-    actor = GaussianActor(arch, (32, 16), -0.5)
-    with torch.no_grad():  # weights large enough that both clips are exercised
-        for p in actor.parameters():
-            p.add_(0.5 * torch.randn_like(p))
-    actor.norm.update(np.random.default_rng(0).normal(0.5, 2.0, (500, OBS_DIM)))
-    return save_policy_arrays(tmp_path / f"{arch}-{output}", actor_arrays(actor), arch, output,
-                              (1.5, 0.5), INFO)
-
 
 @pytest.mark.parametrize(("arch", "output"), [("mlp", "clip"), ("structured", "clip"),
                                               ("structured", "tanh")])
 def test_numpy_onnxruntime_and_torch_agree_on_random_and_recorded(tmp_path: Path, arch: str,
                                                                   output: str) -> None:
-    policy = load_npz_policy(_policy_dir(tmp_path, arch, output))
+    policy = load_npz_policy(random_policy_dir(tmp_path, arch, output))
     onnx_path = export_onnx(policy, tmp_path / "p.onnx")
     result = parity(policy, onnx_path)
     for name in ("random", "recorded"):
@@ -71,7 +55,7 @@ def test_shipped_policies_export_with_parity(tmp_path: Path, task: str) -> None:
 
 
 def test_metadata_travels_inside_the_onnx_file(tmp_path: Path) -> None:
-    path = export_onnx(load_npz_policy(_policy_dir(tmp_path, "structured", "clip")),
+    path = export_onnx(load_npz_policy(random_policy_dir(tmp_path, "structured", "clip")),
                        tmp_path / "p.onnx")
     props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     meta = json.loads(props[META_KEY])
@@ -94,7 +78,8 @@ def _rewrite_meta(src: Path, dest: Path, **change: object) -> Path:
 
 
 def test_a_mismatched_or_foreign_onnx_file_is_refused_in_one_line(tmp_path: Path) -> None:
-    good = export_onnx(load_npz_policy(_policy_dir(tmp_path, "mlp", "clip")), tmp_path / "p.onnx")
+    good = export_onnx(load_npz_policy(random_policy_dir(tmp_path, "mlp", "clip")),
+                       tmp_path / "p.onnx")
     cases = {
         "format": (_rewrite_meta(good, tmp_path / "f.onnx", format_version=99), "format 99"),
         "layout": (_rewrite_meta(good, tmp_path / "l.onnx", follower_features=11),
@@ -134,7 +119,7 @@ def test_a_residual_export_keeps_its_controller_outside_the_graph(tmp_path: Path
 
 def test_export_command_prints_parity_and_refuses_bad_destinations(tmp_path: Path, capsys
                                                                    ) -> None:
-    src = _policy_dir(tmp_path, "mlp", "clip")
+    src = random_policy_dir(tmp_path, "mlp", "clip")
     assert main(["export", str(src), "--to", str(tmp_path / "out.onnx")]) == 0
     out = capsys.readouterr().out
     assert "onnx; task keep, comm protocol, config 0123456789abcdef" in out
@@ -147,7 +132,8 @@ def test_export_command_prints_parity_and_refuses_bad_destinations(tmp_path: Pat
 
 
 def test_without_onnxruntime_an_onnx_policy_says_which_extra(tmp_path: Path) -> None:
-    path = export_onnx(load_npz_policy(_policy_dir(tmp_path, "mlp", "clip")), tmp_path / "p.onnx")
+    path = export_onnx(load_npz_policy(random_policy_dir(tmp_path, "mlp", "clip")),
+                       tmp_path / "p.onnx")
     code = ("import sys; sys.modules['onnxruntime'] = None\n"
             "from leader_brain.runtime.policy import load_policy, PolicyFileError\n"
             f"try:\n    load_policy({str(path)!r})\n"

@@ -11,13 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+from random_policy import random_policy_dir
 from reference_actor import reference_act
 
-from leader_brain.learning.networks import GaussianActor, actor_arrays
 from leader_brain.learning.onnx_export import export_onnx
 from leader_brain.learning.parity import TOLERANCE, random_observations
-from leader_brain.learning.policy_file import save_policy_arrays
 from leader_brain.runtime.observation import OBS_DIM
 from leader_brain.runtime.policy import (
     NumpyPolicy,
@@ -26,26 +24,11 @@ from leader_brain.runtime.policy import (
     load_policy,
 )
 
-INFO = {"algo": "ppo-exp", "task": "keep", "comm_variant": "protocol", "seed": 7,
-        "config_hash": "0123456789abcdef", "command": "x"}
 PRE_FOLD = Path(__file__).parent / "data" / "pre-fold-export"
 """a structured (16, 16) policy and its .onnx written by the exporter before the fold"""
 CASES = [("mlp", (32, 16), "clip"), ("structured", (32, 16), "clip"),
          ("structured", (24,), "clip"), ("structured", (16, 16, 8), "tanh"),
          ("mlp", (8,), "tanh")]
-
-
-def _random_policy(tmp_path: Path, arch: str, hidden: tuple[int, ...], output: str,
-                   seed: int = 0) -> Path:
-    torch.manual_seed(seed)
-    actor = GaussianActor(arch, hidden, -0.5)
-    with torch.no_grad():  # weights large enough that both clips are exercised
-        for p in actor.parameters():
-            p.add_(0.5 * torch.randn_like(p))
-    actor.norm.update(np.random.default_rng(seed).normal(0.5, 2.0, (500, OBS_DIM)))
-    name = f"{arch}-{'x'.join(map(str, hidden))}-{output}"
-    return save_policy_arrays(tmp_path / name, actor_arrays(actor), arch, output, (1.5, 0.5),
-                              INFO)
 
 
 def _one_at_a_time(policy: object, obs: np.ndarray) -> np.ndarray:
@@ -56,7 +39,7 @@ def _one_at_a_time(policy: object, obs: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize(("arch", "hidden", "output"), CASES)
 def test_folded_numpy_matches_the_unfolded_layers_in_batches_and_one_by_one(
         tmp_path: Path, arch: str, hidden: tuple[int, ...], output: str) -> None:
-    policy = load_npz_policy(_random_policy(tmp_path, arch, hidden, output))
+    policy = load_npz_policy(random_policy_dir(tmp_path, arch, output, hidden))
     obs = random_observations(600, seed=3)
     want = reference_act(policy.arrays, policy.meta, obs)
     assert np.max(np.abs(policy.act(obs) - want)) <= TOLERANCE
@@ -70,7 +53,7 @@ def test_folded_numpy_matches_the_unfolded_layers_in_batches_and_one_by_one(
 @pytest.mark.parametrize(("arch", "hidden", "output"), CASES[:2] + CASES[3:4])
 def test_folded_onnx_graph_matches_the_unfolded_layers_one_by_one(
         tmp_path: Path, arch: str, hidden: tuple[int, ...], output: str) -> None:
-    policy = load_npz_policy(_random_policy(tmp_path, arch, hidden, output, seed=1))
+    policy = load_npz_policy(random_policy_dir(tmp_path, arch, output, hidden, seed=1))
     onnx_policy = load_policy(export_onnx(policy, tmp_path / "p.onnx"))
     obs = random_observations(300, seed=4)
     want = reference_act(policy.arrays, policy.meta, obs).reshape(-1, 6, 2) * [1.5, 0.5]
@@ -79,7 +62,7 @@ def test_folded_onnx_graph_matches_the_unfolded_layers_one_by_one(
 
 
 def test_a_returned_action_is_not_overwritten_by_the_next_call(tmp_path: Path) -> None:
-    path = _random_policy(tmp_path, "structured", (16, 16), "clip")
+    path = random_policy_dir(tmp_path, "structured", "clip", (16, 16))
     obs = random_observations(2, seed=5)
     for policy in (load_npz_policy(path), load_policy(export_onnx(load_npz_policy(path),
                                                                   tmp_path / "p.onnx"))):
