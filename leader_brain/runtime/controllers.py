@@ -15,7 +15,7 @@ import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS, wrap_angle
 from leader_brain.runtime.mission import Mission
-from leader_brain.runtime.view import LeaderView, slot_positions
+from leader_brain.runtime.view import LeaderView, air_velocity, slot_positions
 
 CONTROLLERS = ("none", "greedy", "slot")
 
@@ -151,7 +151,7 @@ class SlotController(_Stateless):
         leader; the leader heads for the point ``aim_m`` ``(N, 2)``."""
         m = self.mission
         own, fol = view.own, view.followers
-        lead_vel = own[:, None, 4:5] * np.stack([np.cos(own[:, 2]), np.sin(own[:, 2])], -1)[:, None]
+        lead_vel = air_velocity(own)[:, None]
         corr = self.slot_gain_per_s * (slots_m - fol[..., :2])
         norm = np.linalg.norm(corr, axis=-1, keepdims=True)
         corr *= np.minimum(1.0, self.max_correction_mps / np.maximum(norm, 1e-9))

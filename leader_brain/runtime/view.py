@@ -68,15 +68,16 @@ def track_drift(drift_mps: np.ndarray, before: np.ndarray, after: np.ndarray,
     vehicle does not already report, in the env and in flight alike.
     """
     dt = np.asarray(elapsed_s, dtype=float)
-    air = 0.5 * (_air_velocity(before) + _air_velocity(after))
+    air = 0.5 * (air_velocity(before) + air_velocity(after))
     seen = (after[..., :2] - before[..., :2]) / np.maximum(dt, _EPS_S)[..., None] - air
     gain = (1.0 - np.exp(-dt / DRIFT_TAU_S))[..., None]
     out: np.ndarray = drift_mps + gain * (seen - drift_mps)
     return out
 
 
-def _air_velocity(state: np.ndarray) -> np.ndarray:
-    """Velocity ``(..., 2)`` through the air from heading and airspeed."""
+def air_velocity(state: np.ndarray) -> np.ndarray:
+    """Velocity ``(..., 2)`` through the air of states ``(..., 6)``: airspeed along the
+    heading."""
     # written into one array rather than np.stack-ed: the same products, ~2 us less a call
     # on the leader's one state
     vel = np.empty((*state.shape[:-1], 2))
