@@ -146,9 +146,11 @@ class Adapter:
             param1=float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), param2=float(main),
             param3=float(sub), param4=0.0, param5=0.0, param6=0.0, param7=0.0)]
 
-    def roll_rate_for(self, command: tuple[float, float], state: np.ndarray) -> float:
+    def roll_rate_for(self, command: tuple[float, float], state: np.ndarray,
+                      gain_s: float | None = None) -> float:
         """The roll rate whose tracking by the autopilot's rate loop (time constant
-        ``rate_tc_s``) gives the commanded roll acceleration, within ±w_max."""
+        ``rate_tc_s``, or the rate error per roll acceleration ``gain_s``) gives the
+        commanded roll acceleration, within ±w_max."""
         w = float(state[5])
-        rate = w + command[1] * self.cfg.rate_tc_s
+        rate = w + command[1] * (self.cfg.rate_tc_s if gain_s is None else gain_s)
         return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)

@@ -50,6 +50,13 @@ class Px4Adapter(Adapter):
         super().__init__(sysid, params, cfg)
         self._stream = Due()
         self._stream_since_s: float | None = None
+        hold_s = cfg.period_s
+        self._held_gain_s = hold_s / -math.expm1(-hold_s / cfg.rate_tc_s)
+        """rate error per roll acceleration for a setpoint held one stream period: PX4's
+        first-order rate loop closes ``1 - exp(-period / tc)`` of the error in that time
+        (63 % at 10 Hz and 0.1 s), so the instantaneous ``tc`` fell a third short each
+        period, a lag the leader's prediction does not fly, which grew into a roll
+        oscillation that broke the formation on every seed"""
 
     def mode_code(self) -> int:
         """Offboard's custom_mode."""
@@ -67,28 +74,13 @@ class Px4Adapter(Adapter):
             out.extend(self._mode_request_msg(now_s))
         return out
 
-    def held_roll_rate(self, command: tuple[float, float], state: np.ndarray) -> float:
-        """The roll rate that, held for one stream period by PX4's first-order rate loop
-        (time constant ``rate_tc_s``), changes the roll rate by what the commanded roll
-        acceleration would over that period, within ±w_max.
-
-        The loop closes ``1 - exp(-period / tc)`` of a rate error per period (63 % at 10 Hz
-        and 0.1 s), so the instantaneous ``w + alpha * tc`` fell a third short each period:
-        a lag the leader's prediction does not fly, which grew into a roll oscillation that
-        broke the formation on every seed.
-        """
-        w = float(state[5])
-        hold_s = self.cfg.period_s
-        gain_s = hold_s / -math.expm1(-hold_s / self.cfg.rate_tc_s)
-        rate = w + command[1] * gain_s
-        return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
-
     def rates_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
                      ) -> mavlink.MAVLink_set_attitude_target_message:
         """The SET_ATTITUDE_TARGET of the module doc."""
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK, q=[1.0, 0.0, 0.0, 0.0],
-            body_roll_rate=self.held_roll_rate(command, state), body_pitch_rate=0.0,
+            body_roll_rate=self.roll_rate_for(command, state, self._held_gain_s),
+            body_pitch_rate=0.0,
             body_yaw_rate=yaw_rate_ned_radps(float(state[4]), float(state[3])),
             thrust=thrust_of(command[0], self.params))
