@@ -46,7 +46,7 @@ held is dropped (``stale_setpoints``: the radio reordered them), the held one he
 ignored (``duplicate_setpoints``), so a duplicated or late setpoint never replaces a newer
 one nor stretches its hold (a sender that stamps 0 is taken as it comes). With radio delay
 the host passes ``report_lead_s``: followers then report that long before each decision
-instant (``swarm_sitl.radio_model``).
+instant (``swarm_sitl.model.radio_model``).
 
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
 is signed; the air and companion links take signed frames only; the ground-station link also

@@ -1,7 +1,7 @@
 """Where the world meets the runtime: the :class:`Mission` a scenario implies.
 
 The leader's runtime may not import ``swarm_sitl``; the sim core, the SITL harness and the
-CLI, which have a :class:`swarm_sitl.config.Scenario`, turn it into the runtime's plain
+CLI, which have a :class:`swarm_sitl.model.config.Scenario`, turn it into the runtime's plain
 numbers here, once.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 
 from leader_brain.runtime.mission import Mission
-from swarm_sitl.config import Scenario
-from swarm_sitl.radio_model import expected_command_delay_s
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.radio_model import expected_command_delay_s
 
 
 def mission_from_scenario(sc: Scenario) -> Mission:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from follower_firmware.keys import KEY_ENV
-from swarm_sitl.config import Scenario, load_scenario
+from swarm_sitl.model.config import Scenario, load_scenario
 
 
 @pytest.fixture

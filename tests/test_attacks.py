@@ -23,9 +23,9 @@ from follower_firmware.link import COMPANION_LINK, MavCodec, Signing, mavlink
 from follower_firmware.messages import LEADER_COMPID, encode_state, setpoint_message
 from follower_firmware.params import FirmwareParams
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
-from swarm_sitl import wire
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import Launcher, free_udp_ports
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.processes import wire
+from swarm_sitl.processes.launcher import Launcher, free_udp_ports
 
 SEED = 3
 PARAM_ATTACKS = (("FS_SHORT_S", 0.05), ("FS_LONG_S", 0.1), ("TELEM_HZ", 0.0),

@@ -19,7 +19,7 @@ from follower_firmware.params import FirmwareParams
 from swarm_sitl.autopilots import AirframeLimits, make_personality, px4
 from swarm_sitl.autopilots import arduplane as ap
 from swarm_sitl.autopilots.base import LOOP_HZ
-from swarm_sitl.dynamics import ModelParams, step
+from swarm_sitl.model.dynamics import ModelParams, step
 
 SYSID = 3
 PARAMS = FirmwareParams()
@@ -239,7 +239,7 @@ def fly(pers, state, t0, t1, on_step=None):
 
 
 def _keep():
-    from swarm_sitl.config import load_scenario
+    from swarm_sitl.model.config import load_scenario
     return load_scenario("keep")
 
 

@@ -9,8 +9,8 @@ import time
 import pytest
 
 from follower_firmware.link import MAX_DATAGRAM_BYTES, LinkTimeout, open_link
-from swarm_sitl import wire
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.processes import wire
+from swarm_sitl.processes.launcher import free_udp_ports
 
 TOKEN = bytes(range(16))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from swarm_sitl.config import (
+from swarm_sitl.model.config import (
     TASKS,
     ConfigError,
     Scenario,

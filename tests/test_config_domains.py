@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_sitl.config import (
+from swarm_sitl.model.config import (
     COMM_VARIANTS,
     DTYPES,
     REWARD_MODES,
@@ -25,7 +25,7 @@ from swarm_sitl.config import (
     scenario_from_dict,
     scenario_to_dict,
 )
-from swarm_sitl.radio_model import LOSS_MODELS
+from swarm_sitl.model.radio_model import LOSS_MODELS
 
 NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 WORDS = st.text(min_size=1, max_size=12)

@@ -7,8 +7,8 @@ import pytest
 
 from leader_brain.commands.eval import DEFAULT_EVAL_SEED, controller_act_fn
 from leader_brain.learning.evaluate import evaluate
-from swarm_sitl.config import load_scenario
-from swarm_sitl.outcome import Outcome
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.outcome import Outcome
 
 
 def _eval(name: str, overrides: list[str], episodes: int = 200, task: str = "keep"):

@@ -15,7 +15,7 @@ from fake_peers import Peer, swarm
 from follower_firmware.keys import read_key
 from leader_brain.learning.onnx_export import export_onnx
 from leader_brain.runtime.policy import load_npz_policy, shipped_policy_dir
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.processes.launcher import free_udp_ports
 
 ROOT = Path(__file__).resolve().parent.parent
 

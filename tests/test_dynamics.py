@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from swarm_sitl.config import ModelConfig
-from swarm_sitl.dynamics import PHI, PSI, ModelParams, V, W, X, Y, step
+from swarm_sitl.model.config import ModelConfig
+from swarm_sitl.model.dynamics import PHI, PSI, ModelParams, V, W, X, Y, step
 
 P = ModelParams.from_config(ModelConfig())
 

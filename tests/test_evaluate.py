@@ -7,7 +7,7 @@ import pytest
 
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.controllers import none_controller
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 STRAIGHT = ["randomization.enabled=false", "noise.sigma_xy_mps=0", "noise.sigma_psi_radps=0",
             "noise.sigma_phi_radps=0"]

@@ -28,7 +28,7 @@ from leader_brain.runtime.policy import (
     shipped_policy_dir,
 )
 from leader_brain.runtime.view import LeaderView
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 @pytest.mark.parametrize(("arch", "output"), [("mlp", "clip"), ("structured", "clip"),

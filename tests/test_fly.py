@@ -14,7 +14,7 @@ from fake_peers import Peer, swarm
 from follower_firmware.keys import new_key
 from follower_firmware.link import COMPANION_LINK, MavCodec, mavlink
 from leader_brain.runtime.policy import shipped_policy_dir
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.processes.launcher import free_udp_ports
 
 
 @pytest.fixture()
@@ -138,7 +138,7 @@ def test_dry_run_prints_the_setpoints_and_sends_none(setup: tuple[Path, bytes, P
 def test_swarm_fly_as_the_sitl_leader_flies_the_same_flight(tmp_path: Path) -> None:
     from leader_brain.sitl.flight import FlightSpec
     from leader_brain.sitl.flight import fly as sitl_fly
-    from swarm_sitl.config import load_scenario
+    from swarm_sitl.model.config import load_scenario
 
     tracks = {}
     for leader in ("process", "fly"):

@@ -80,6 +80,19 @@ def test_no_import_circle_and_no_upward_import() -> None:
     assert upward == []
 
 
+def test_learning_imports_the_world_model_not_its_processes() -> None:
+    """The envs and trainers need the world's rules and vehicle simulations, never the SITL's
+    sockets and processes: those stay importable without anything the learning layer pulls."""
+    bad = {}
+    for mod, path in _modules().items():
+        if mod.startswith("leader_brain.learning"):
+            hit = {n for n in graph_tool.imports_of(path)
+                   if n.startswith("swarm_sitl.processes")}
+            if hit:
+                bad[mod] = sorted(hit)
+    assert bad == {}
+
+
 def test_only_the_link_module_touches_pymavlink() -> None:
     users = [str(p.relative_to(ROOT)) for p in _modules().values()
              if "pymavlink" in _top_imports(p)]
@@ -120,8 +133,8 @@ def test_fly_imports_nothing_optional() -> None:
 
 @pytest.mark.parametrize("module", ["leader_brain.runtime.leader_process",
                                     "leader_brain.runtime.fly",
-                                    "leader_brain.sitl.flight", "swarm_sitl.vehicle",
-                                    "swarm_sitl.radio"])
+                                    "leader_brain.sitl.flight", "swarm_sitl.processes.vehicle",
+                                    "swarm_sitl.processes.radio"])
 def test_what_flies_and_the_sitl_import_no_torch(module: str) -> None:
     loaded = _loaded_after(f"import {module}")
     assert loaded.isdisjoint(HEAVY), sorted(loaded & set(HEAVY))

@@ -11,8 +11,8 @@ from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
 from leader_brain.commands.eval import controller_act_fn
 from leader_brain.learning.evaluate import evaluate
-from swarm_sitl.config import load_scenario
-from swarm_sitl.dynamics import ModelParams, step
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.dynamics import ModelParams, step
 
 SUBSTEP_S = 0.1
 

@@ -25,8 +25,8 @@ from follower_firmware.messages import encode_setpoint
 from follower_firmware.node import FirmwareNode
 from follower_firmware.params import PARAM_ORDER, READ_ONLY, FirmwareParams, Home
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.processes.launcher import free_udp_ports
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 STATE = np.array([200.0, -380.0, np.pi / 2, 0.0, 15.0, 0.0])

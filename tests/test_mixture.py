@@ -12,8 +12,8 @@ import pytest
 from leader_brain.cli import main
 from leader_brain.learning.envs.mixture import MixtureVectorEnv, split_sizes
 from leader_brain.learning.run_folder import load_spec
-from swarm_sitl.config import load_scenario
-from swarm_sitl.outcome import Outcome
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.outcome import Outcome
 
 TINY = ["--num-envs", "8", "--n-steps", "32", "--minibatch-size", "128", "--epochs", "2",
         "--val-episodes", "16", "--no-progress"]

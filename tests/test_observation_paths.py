@@ -17,7 +17,7 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
 from leader_brain.runtime.view import LeaderView
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 def _views(rng: np.random.Generator, count: int) -> LeaderView:

@@ -9,7 +9,7 @@ from leader_brain.commands.eval import policy_act_fn
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.policy import load_policy, shipped_policy_dir
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 def test_shipped_change_policy_is_a_small_residual_on_the_baseline_and_flies_its_task() -> None:

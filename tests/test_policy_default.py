@@ -7,7 +7,7 @@ import numpy as np
 from leader_brain.commands.eval import controller_act_fn, policy_act_fn
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.policy import load_policy, shipped_policy_dir
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 def test_default_policy_is_small_and_described() -> None:

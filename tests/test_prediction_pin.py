@@ -14,7 +14,7 @@ from leader_brain.learning import core as core_module
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.envs.vector import FormationVectorEnv
 from leader_brain.runtime.view import MAX_PREDICTION_S, Limits, predict
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 LOSSY = ["comm.loss_prob=0.1", "comm.latency_s=0.1", "comm.jitter_s=0.02"]
 _EPS_S = 1e-9

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 from follower_firmware import protocol
 from follower_firmware.protocol import UNREACHABLE, NodeProtocol
-from swarm_sitl.config import load_scenario
-from swarm_sitl.scenario import sample_episode
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.scenario import sample_episode
 
 EQ8 = np.array([
     [0, 1, 0, 1, 0, 1],

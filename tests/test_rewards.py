@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from leader_brain.learning import rewards
-from swarm_sitl import outcome
+from swarm_sitl.model import outcome
 
 
 def _pos(*xy: tuple[float, float]) -> np.ndarray:

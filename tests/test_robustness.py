@@ -17,7 +17,7 @@ from leader_brain.learning.robustness import (
     verdict,
     wilson_interval,
 )
-from swarm_sitl.config import TASKS, ConfigError
+from swarm_sitl.model.config import TASKS, ConfigError
 
 GOOD = '''task = "keep"
 episodes = 20

@@ -14,13 +14,13 @@ import pytest
 from follower_firmware.keys import load_or_create_key
 from follower_firmware.link import MavCodec, mavlink
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.airframe import Airframe
-from swarm_sitl.autopilot_link import AutopilotLink
 from swarm_sitl.autopilots import arduplane as ap
 from swarm_sitl.autopilots import px4
-from swarm_sitl.config import Scenario, scenario_to_dict
-from swarm_sitl.run_config import RunConfig, RunConfigError, new_token
-from swarm_sitl.scenario import episode_to_dict, firmware_params, sitl_episode
+from swarm_sitl.model.config import Scenario, scenario_to_dict
+from swarm_sitl.model.scenario import episode_to_dict, firmware_params, sitl_episode
+from swarm_sitl.processes.airframe import Airframe
+from swarm_sitl.processes.autopilot_link import AutopilotLink
+from swarm_sitl.processes.run_config import RunConfig, RunConfigError, new_token
 
 NODE = 2
 

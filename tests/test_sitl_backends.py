@@ -12,9 +12,9 @@ import pytest
 from follower_firmware.swarm import wrap_angle
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.backends import BACKENDS, BackendError, make_backend
-from swarm_sitl.config import load_scenario
-from swarm_sitl.dynamics import draw_noise, step
-from swarm_sitl.scenario import noise_generator, sitl_episode
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.dynamics import draw_noise, step
+from swarm_sitl.model.scenario import noise_generator, sitl_episode
 
 
 def test_kinematic_backend_is_the_envs_step_on_its_own_row() -> None:

@@ -20,9 +20,9 @@ import pytest
 from pymavlink import mavutil
 
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import Launcher
-from swarm_sitl.outcome import OUTCOME_NAMES, judge_states
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.outcome import OUTCOME_NAMES, judge_states
+from swarm_sitl.processes.launcher import Launcher
 
 pytestmark = pytest.mark.slow
 

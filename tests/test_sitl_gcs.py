@@ -14,8 +14,8 @@ from pymavlink.dialects.v10 import common as mavlink1
 from follower_firmware.link import MavCodec, mavlink
 from follower_firmware.params import PARAM_ORDER
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.processes.launcher import free_udp_ports
 
 
 def _fly_in_background(tmp_path, port: int, duration_s: float) -> tuple[threading.Thread, list]:

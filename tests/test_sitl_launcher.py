@@ -8,8 +8,8 @@ import sys
 import time
 
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import Launcher
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.processes.launcher import Launcher
 
 
 def _gone(pid: int) -> bool:

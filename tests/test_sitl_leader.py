@@ -13,7 +13,7 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.leader_process import UNHEARD_AGE_S, LeaderBrain, LeaderConfig, make_act
 from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.policy import load_policy
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 def test_leader_process_imports_neither_torch_nor_swarm_sitl() -> None:
@@ -84,7 +84,8 @@ def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
 
 
 def test_simulator_processes_import_neither_torch_nor_leader_brain() -> None:
-    code = ("import sys, swarm_sitl.radio, swarm_sitl.vehicle, swarm_sitl.launcher; "
+    code = ("import sys, swarm_sitl.processes.radio, swarm_sitl.processes.vehicle, "
+            "swarm_sitl.processes.launcher; "
             "bad = sorted(m for m in sys.modules "
             "if m.split('.')[0] in ('torch', 'leader_brain', 'gymnasium')); "
             "print(bad); sys.exit(1 if bad else 0)")

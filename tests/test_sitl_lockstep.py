@@ -18,9 +18,9 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.policy import shipped_policy_dir
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
-from swarm_sitl.config import load_scenario
-from swarm_sitl.outcome import OUTCOME_NAMES
-from swarm_sitl.summary import SUMMARY_KEYS
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.outcome import OUTCOME_NAMES
+from swarm_sitl.processes.summary import SUMMARY_KEYS
 
 SEED = 3
 WALL_KEYS = ("wall_time_s", "realtime_factor")

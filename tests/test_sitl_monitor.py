@@ -12,7 +12,7 @@ from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands.monitor import live
-from swarm_sitl.launcher import free_udp_ports
+from swarm_sitl.processes.launcher import free_udp_ports
 
 
 def _telemetry_sender(port: int, stop: threading.Event) -> None:
@@ -52,7 +52,7 @@ def test_live_monitor_shows_every_vehicle(capsys) -> None:
 def test_monitor_shows_the_hop_count_each_firmware_advertises() -> None:
     from follower_firmware.protocol import UNREACHABLE
     from leader_brain.sitl.monitor import SwarmPicture
-    from swarm_sitl.config import load_scenario
+    from swarm_sitl.model.config import load_scenario
 
     picture = SwarmPicture(mission_from_scenario(load_scenario("keep")))
     lone = FirmwareNode(3, FirmwareParams(), Home())  # has heard nobody: no path

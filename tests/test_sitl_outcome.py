@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from leader_brain.sitl.flight import FlightSpec, default_pilot, fly
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 @pytest.mark.slow

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_sitl import wire
+from swarm_sitl.processes import wire
 
 
 def test_round_trips() -> None:

@@ -12,7 +12,7 @@ from leader_brain.commands.eval import controller_act_fn
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import evaluate, outcome_names
 from leader_brain.runtime.controllers import ColumnMergeController
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 HELD_OUT = 31_337
 

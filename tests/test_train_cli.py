@@ -19,7 +19,7 @@ from leader_brain.learning.ppo import PPOConfig
 from leader_brain.learning.run_folder import TrainSpec, prepare_run_folder
 from leader_brain.learning.training import train
 from leader_brain.runtime.policy import load_policy
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 TINY_PPO = ["--num-envs", "8", "--n-steps", "32", "--minibatch-size", "128", "--epochs", "2",
             "--val-episodes", "16"]

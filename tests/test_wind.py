@@ -10,7 +10,7 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.controllers import crab_heading, make_controller
 from leader_brain.runtime.view import track_drift
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 
 def test_the_drift_estimate_settles_on_a_steady_wind() -> None:

@@ -5,7 +5,7 @@ Paths (each takes arbitrary bytes; any exception is a bug):
   air        FirmwareNode.receive_air (a follower, signed), then its update()
   companion  FirmwareNode.receive_companion (the leader's vehicle)
   gcs        FirmwareNode.receive_gcs (unsigned reads allowed)
-  wire       swarm_sitl.wire.decode and the radio's air-envelope read
+  wire       swarm_sitl.processes.wire.decode and the radio's air-envelope read
   leader     LeaderProcess.take (the leader process's companion input)
 
 Usage:
@@ -67,8 +67,8 @@ with _instrumented():
     from follower_firmware.params import FirmwareParams, Home
     from leader_brain.bridge import mission_from_scenario
     from leader_brain.runtime.leader_process import LeaderConfig, LeaderProcess
-    from swarm_sitl import wire
-    from swarm_sitl.config import load_scenario
+    from swarm_sitl.model.config import load_scenario
+    from swarm_sitl.processes import wire
 
 KEY = bytes(range(32))
 STATE = np.array([200.0, -380.0, math.pi / 2, 0.1, 15.0, 0.02])

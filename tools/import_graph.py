@@ -20,7 +20,9 @@ from pathlib import Path
 PACKAGES = ("follower_firmware", "swarm_sitl", "leader_brain")
 LAYERS = (
     ("follower_firmware",),
-    ("swarm_sitl",),
+    ("swarm_sitl", "swarm_sitl.model"),
+    ("swarm_sitl.backends", "swarm_sitl.autopilots"),
+    ("swarm_sitl.processes",),
     ("leader_brain.errors", "leader_brain.runtime"),
     ("leader_brain.bridge",),
     ("leader_brain.learning",),

@@ -30,7 +30,7 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy, shipped_policy_dir
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.config import Scenario, load_scenario
+from swarm_sitl.model.config import Scenario, load_scenario
 
 LOSSES = (0.0, 0.1, 0.2, 0.3)
 LATENCIES_S = (0.0, 0.05, 0.1, 0.15, 0.2)

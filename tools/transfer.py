@@ -28,7 +28,7 @@ from leader_brain.learning.jsbsim_core import JsbsimCore
 from leader_brain.runtime.policy import shipped_policy_dir
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.backends import BACKENDS
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 CORES = {"kinematic": FormationCore, "jsbsim": JsbsimCore}
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.envs import FormationEnv, FormationVectorEnv
-from swarm_sitl.config import Scenario
+from swarm_sitl.model.config import Scenario
 
 
 def _time_steps(env: gym.vector.VectorEnv, steps: int, rng: np.random.Generator) -> float:

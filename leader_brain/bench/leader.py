@@ -43,8 +43,8 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.leader_process import LeaderConfig, LeaderProcess
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.policy import Policy, load_npz_policy, load_policy
-from swarm_sitl.config import Scenario
-from swarm_sitl.scenario import sitl_episode
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.scenario import sitl_episode
 
 PHASES = ("gather", "observation", "inference", "send")
 TOTAL_P99_TARGET_US = 1000.0

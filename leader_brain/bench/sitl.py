@@ -37,7 +37,7 @@ import numpy as np
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.sitl.flight import FlightSpec, fly
-from swarm_sitl.config import Scenario, load_scenario
+from swarm_sitl.model.config import Scenario, load_scenario
 
 LOCKSTEP_TARGET_X = 50.0
 JSBSIM_TARGET_X = 30.0

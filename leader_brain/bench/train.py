@@ -42,7 +42,7 @@ from leader_brain.learning.networks import GaussianActor, RunningNorm
 from leader_brain.learning.ppo import PPO
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.view import LeaderView
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 EVAL_SEED = 50_000
 """held-out evaluation seeds: training seeds are small integers"""

@@ -10,7 +10,7 @@ from pathlib import Path
 from leader_brain.errors import UserError
 from leader_brain.runtime.policy import PolicyFileError, check_fits, read_meta, resolve_policy_dir
 from swarm_sitl.backends import BACKENDS, backend_module
-from swarm_sitl.config import TASKS, ConfigError, Scenario, load_scenario
+from swarm_sitl.model.config import TASKS, ConfigError, Scenario, load_scenario
 
 
 def add_backend_arg(parser: argparse.ArgumentParser) -> None:

@@ -16,9 +16,9 @@ from leader_brain.errors import PACKAGE
 from leader_brain.runtime.mission import Mission
 from leader_brain.sitl.flight import FlightSpec, fly, new_log_dir
 from leader_brain.sitl.monitor import SwarmPicture
-from swarm_sitl.config import load_scenario
-from swarm_sitl.launcher import Launcher, free_udp_ports
-from swarm_sitl.scenario import sitl_episode
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.scenario import sitl_episode
+from swarm_sitl.processes.launcher import Launcher, free_udp_ports
 
 DEMO_SPEEDUP = 5.0
 REFRESH_S = 0.5

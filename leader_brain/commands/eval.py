@@ -31,7 +31,7 @@ from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy
-from swarm_sitl.config import ConfigError, Scenario
+from swarm_sitl.model.config import ConfigError, Scenario
 
 DEFAULT_EVAL_SEED = 20_000
 """evaluation seeds live far from the small training seeds"""

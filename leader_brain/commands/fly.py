@@ -104,7 +104,7 @@ def _write_plan(args: argparse.Namespace) -> int:
     # the scenario files live with the simulation package: only this ground step needs it
     from leader_brain.bridge import mission_from_scenario
     from leader_brain.commands import check_seed, scenario_from_args
-    from swarm_sitl.scenario import sitl_episode
+    from swarm_sitl.model.scenario import sitl_episode
     check_seed(args.seed)
     sc = scenario_from_args(args.task, args.overrides)
     setup = sitl_episode(sc, args.seed).setup

@@ -12,7 +12,7 @@ from follower_firmware.link import LinkError, LinkTimeout, TlogLink, open_link
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
 from leader_brain.sitl.monitor import SwarmPicture, mission_near
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 DEFAULT_LINK = "udpin:127.0.0.1:14550"
 REFRESH_S = 0.5

@@ -26,7 +26,7 @@ from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
-from swarm_sitl.run_config import CLOCKS, RunConfigError, check_latency
+from swarm_sitl.processes.run_config import CLOCKS, RunConfigError, check_latency
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

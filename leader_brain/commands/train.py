@@ -26,7 +26,7 @@ from leader_brain.learning.config import (
     field_docs,
 )
 from leader_brain.learning.presets import PRESETS
-from swarm_sitl.config import TASKS
+from swarm_sitl.model.config import TASKS
 
 
 def _flag(name: str) -> str:

@@ -1,7 +1,7 @@
 """The batched formation simulation core, separate from the gymnasium adapters.
 
-It composes the pure pieces (``swarm_sitl.dynamics``, ``follower_firmware.protocol``,
-``swarm_sitl.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
+It composes the pure pieces (``swarm_sitl.model.dynamics``, ``follower_firmware.protocol``,
+``swarm_sitl.model.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
 holds only state. Commands reach a follower only if the downlink reaches it at the decision
 instant; an unreached follower levels its wings (``follower_firmware.setpoint``). The leader
 sees each follower as last delivered by the uplink, advanced by its age
@@ -9,7 +9,7 @@ sees each follower as last delivered by the uplink, advanced by its age
 radio (``[comm]``), every state and setpoint goes through the SITL radio's model hop by hop
 (``leader_brain.learning.delivery``), on a generator of its own, and each follower steers to
 its setpoint's targets substep by substep, as its firmware does. RNG order follows
-``swarm_sitl.scenario`` so the SITL can replay the same flight.
+``swarm_sitl.model.scenario`` so the SITL can replay the same flight.
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import rewards
 from leader_brain.learning.delivery import Paths, RadioDelivery, parent_table
 from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predict, track_drift
-from swarm_sitl import outcome as rules
-from swarm_sitl import radio_model
-from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
-from swarm_sitl.outcome import Outcome
-from swarm_sitl.scenario import firmware_params, sample_episode
+from swarm_sitl.model import outcome as rules
+from swarm_sitl.model import radio_model
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
+from swarm_sitl.model.outcome import Outcome
+from swarm_sitl.model.scenario import firmware_params, sample_episode
 
 ACTION_DIM = NUM_UAVS * 2
 """normalized action per env: ``(a_v, alpha_phi)`` of each UAV as a fraction of its limit"""

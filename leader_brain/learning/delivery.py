@@ -1,6 +1,6 @@
 """What the radio delivers in the env, batched: the uplink's states and the downlink's setpoints.
 
-The same radio model as the SITL radio (``swarm_sitl.radio_model``), applied per hop along
+The same radio model as the SITL radio (``swarm_sitl.model.radio_model``), applied per hop along
 the protocol's tree (``follower_firmware.protocol``): a follower's state travels from it to
 its parent and on to the leader, a setpoint the reverse way; each hop is one transmission
 with its own loss draw (per directed link; Gilbert-Elliott links keep their state) and delay
@@ -27,8 +27,8 @@ import numpy as np
 from follower_firmware import protocol
 from follower_firmware.swarm import LEADER, NUM_UAVS
 from leader_brain.runtime.view import MAX_PREDICTION_S
-from swarm_sitl import radio_model
-from swarm_sitl.radio_model import LinkStates, RadioParams
+from swarm_sitl.model import radio_model
+from swarm_sitl.model.radio_model import LinkStates, RadioParams
 
 _EPS_S = 1e-9
 NUM_FOLLOWERS = NUM_UAVS - 1

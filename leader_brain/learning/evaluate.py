@@ -16,8 +16,8 @@ import numpy as np
 
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.view import LeaderView
-from swarm_sitl.config import Scenario
-from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 
 ActFn = Callable[[LeaderView, FormationCore], np.ndarray]
 """view, core -> physical actions ``(N, 6, 2)``"""
@@ -38,7 +38,7 @@ def obstacle_clearance_m(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
 
 class EvalResult(NamedTuple):
     """Per-episode outcomes plus optional tracks: true states ``(steps + 1, N, 6, 6)``
-    (``swarm_sitl.dynamics`` layout), frozen at each episode's end."""
+    (``swarm_sitl.model.dynamics`` layout), frozen at each episode's end."""
 
     stats: dict[str, Any]
     outcome: np.ndarray

@@ -20,7 +20,7 @@ import numpy as np
 
 from leader_brain.learning.core import FormationCore, StepResult
 from swarm_sitl.backends import BackendError
-from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
+from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict
 
 REPLY_TIMEOUT_S = 600.0
 """wall seconds a worker may take for one decision step of its episodes"""

@@ -17,7 +17,7 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import NumpyPolicy, load_policy
-from swarm_sitl.config import load_scenario
+from swarm_sitl.model.config import load_scenario
 
 TOLERANCE = 1e-5
 """the largest physical action difference between runtimes the export accepts"""

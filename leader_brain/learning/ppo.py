@@ -28,7 +28,7 @@ from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.envs.mixture import TrainEnv
 from leader_brain.learning.networks import ACT_DIM, Critic, GaussianActor
 from leader_brain.runtime.observation import OBS_DIM
-from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
+from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 
 EPS_TINY = 1e-8
 

@@ -1,7 +1,7 @@
 """Rewards and termination tests (DESIGN.md section 4) as pure functions over arrays.
 
 Positions are ``(N, 6, 2)`` with index 0 the leader. The formation error, the termination
-tests and the outcome come from the world's rules (``swarm_sitl.outcome``). Two modes:
+tests and the outcome come from the world's rules (``swarm_sitl.model.outcome``). Two modes:
 
 * ``paper``: Eq. 9-16 (and 41-48 for the other tasks) with the corrections of DESIGN.md
   section 8. Its scale lets an early crash pay better than a long flight to the target.

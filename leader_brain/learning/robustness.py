@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from leader_brain.learning.evaluate import ActFn, evaluate
-from swarm_sitl.config import (
+from swarm_sitl.model.config import (
     CONFIG_DIR,
     TASKS,
     ConfigError,

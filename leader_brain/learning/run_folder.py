@@ -33,7 +33,7 @@ from leader_brain.learning.config import ALGOS, PPO_ALGOS, SB3_ALGOS, PPOConfig,
 from leader_brain.learning.envs import FormationVectorEnv
 from leader_brain.learning.envs.mixture import MixtureVectorEnv, TrainEnv, variant_scenario
 from leader_brain.learning.policy_file import config_hash
-from swarm_sitl.config import (
+from swarm_sitl.model.config import (
     ConfigError,
     Scenario,
     scenario_from_dict,

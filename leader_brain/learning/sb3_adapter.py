@@ -34,7 +34,7 @@ from leader_brain.learning.run_folder import (
     policy_info,
     stop_on_signals,
 )
-from swarm_sitl.outcome import OUTCOME_NAMES, Outcome
+from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 
 SB3_CLASSES: dict[str, type[TD3] | type[DDPG]] = {"td3": TD3, "ddpg": DDPG}
 

@@ -45,7 +45,7 @@ class Mission:
     command_delay_s: float = 0.0
     """with radio delay: the leader's estimate of a setpoint's delay to its follower; it
     predicts the followers to that far past each decision, when the setpoint takes effect
-    (``swarm_sitl.radio_model.expected_command_delay_s``)"""
+    (``swarm_sitl.model.radio_model.expected_command_delay_s``)"""
 
     def to_json(self) -> str:
         """Serialize as JSON."""

@@ -18,7 +18,7 @@ from leader_brain.runtime.mission import Mission
 class LeaderView(NamedTuple):
     """Batched arrays, leading axis ``num_envs``.
 
-    States use the layout of ``swarm_sitl.dynamics``: ``(x_m, y_m, psi_rad, phi_rad,
+    States use the layout of ``swarm_sitl.model.dynamics``: ``(x_m, y_m, psi_rad, phi_rad,
     speed_mps, w_radps)``.
     """
 

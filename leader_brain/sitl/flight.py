@@ -24,12 +24,12 @@ from follower_firmware.keys import default_key_path, load_or_create_key
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
-from swarm_sitl.config import Scenario, scenario_to_dict, scenario_to_toml
-from swarm_sitl.faults import RunEnd
-from swarm_sitl.launcher import Launcher, LaunchResult, free_udp_ports
-from swarm_sitl.run_config import HOST, RunConfig, new_token
-from swarm_sitl.scenario import SitlEpisode, episode_to_dict, sitl_episode
-from swarm_sitl.summary import merge_tlogs, stub_summary
+from swarm_sitl.model.config import Scenario, scenario_to_dict, scenario_to_toml
+from swarm_sitl.model.scenario import SitlEpisode, episode_to_dict, sitl_episode
+from swarm_sitl.processes.faults import RunEnd
+from swarm_sitl.processes.launcher import Launcher, LaunchResult, free_udp_ports
+from swarm_sitl.processes.run_config import HOST, RunConfig, new_token
+from swarm_sitl.processes.summary import merge_tlogs, stub_summary
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
 LEADERS = ("process", "fly")
@@ -55,7 +55,7 @@ class FlightSpec:
     summary_path: Path | None = None
     transit_log: bool = False
     episode: SitlEpisode | None = None
-    """the episode of ``seed`` (``swarm_sitl.scenario.sitl_episode``), if already derived"""
+    """the episode of ``seed`` (``swarm_sitl.model.scenario.sitl_episode``), if already derived"""
     backend: str = "kinematic"
     """each vehicle's physics (``swarm_sitl.backends.BACKENDS``)"""
     signed: bool = True

@@ -10,7 +10,7 @@ model's psi), hop count, link age and formation error.
 The hop count is the one each firmware advertises (NAMED_VALUE_INT "HOP", once a second);
 until a vehicle's first one arrives, the monitor shows the hop count of the range graph
 (``follower_firmware.protocol``) built from the positions it sees, marked with ``~``. Formation
-error is the env's baseline error (``swarm_sitl.outcome.formation_errors``) against the
+error is the env's baseline error (``swarm_sitl.model.outcome.formation_errors``) against the
 mission's slots, measured from the run's reference heading when a ``leader.json`` lies next
 to the replayed .tlog, else from the leader's current heading.
 """
@@ -30,7 +30,7 @@ from follower_firmware.link import MavCodec
 from follower_firmware.params import Home
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.mission import Mission
-from swarm_sitl.outcome import formation_errors
+from swarm_sitl.model.outcome import formation_errors
 
 MODES = {int(m): m.name for m in Mode}
 

@@ -1,7 +1,7 @@
 """Autopilot personalities: the simulated vehicle behind an autopilot that behaves as the
 documented one (modes, hold times, limits, its own attitude loop).
 
-A personality lives in the SITL airframe process (``swarm_sitl.airframe``), between the
+A personality lives in the SITL airframe process (``swarm_sitl.processes.airframe``), between the
 vehicle backend and the serial port to the companion computer: it takes the companion's
 MAVLink, answers it as the real autopilot would, and each loop step turns its own targets into
 the backend's command ``(a_v_mps2, alpha_phi_radps2)``.
@@ -10,7 +10,7 @@ the backend's command ``(a_v_mps2, alpha_phi_radps2)``.
 from __future__ import annotations
 
 from swarm_sitl.autopilots.base import AirframeLimits, Personality
-from swarm_sitl.config import Scenario
+from swarm_sitl.model.config import Scenario
 
 PERSONALITIES = ("arduplane", "px4")
 

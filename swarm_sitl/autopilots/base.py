@@ -24,7 +24,7 @@ import numpy as np
 
 from follower_firmware.link import mavlink
 from follower_firmware.swarm import G_MPS2, wrap_angle, yaw_rate_ned_radps
-from swarm_sitl.config import Scenario
+from swarm_sitl.model.config import Scenario
 
 LOOP_HZ = 40.0
 """the personality's control loop rate (divides JSBSim's 120 Hz and a 0.1 s exchange)"""

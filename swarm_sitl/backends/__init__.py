@@ -2,7 +2,7 @@
 
 A backend owns one UAV's true state and advances it under the firmware's command
 ``(a_v_mps2, alpha_phi_radps2)``; the vehicle process knows only :class:`VehicleBackend`.
-``kinematic`` is the env's model (``swarm_sitl.dynamics``); ``jsbsim`` hosts one JSBSim
+``kinematic`` is the env's model (``swarm_sitl.model.dynamics``); ``jsbsim`` hosts one JSBSim
 ``FGFDMExec`` (imported only when chosen, so the kinematic flights never load it).
 """
 
@@ -15,9 +15,9 @@ from typing import Protocol
 import numpy as np
 
 from follower_firmware.telemetry import AirData
-from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams
-from swarm_sitl.scenario import SitlEpisode
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.dynamics import ModelParams
+from swarm_sitl.model.scenario import SitlEpisode
 
 BACKENDS = ("kinematic", "jsbsim")
 _MODULE_OF = {"kinematic": "swarm_sitl.backends.kinematic",

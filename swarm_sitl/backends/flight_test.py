@@ -16,8 +16,8 @@ import numpy as np
 
 from follower_firmware.surfaces import SurfaceGains
 from swarm_sitl.backends.jsbsim_fdm import FT_M, JsbsimBackend, air_state
-from swarm_sitl.config import load_scenario
-from swarm_sitl.scenario import sitl_episode
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.scenario import sitl_episode
 
 SIGNALS = ("phi_rad", "theta_rad", "phidot_radps", "q_radps", "r_radps", "beta_rad",
            "airspeed_mps", "alt_m", "climb_mps", "alpha_rad", "aileron", "elevator", "rudder",

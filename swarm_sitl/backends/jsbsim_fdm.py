@@ -34,9 +34,9 @@ from follower_firmware.swarm import wrap_angle
 from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
 from swarm_sitl.backends.kinematic import own_noise
-from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams, NoiseParams
-from swarm_sitl.scenario import SitlEpisode, noise_generator
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.dynamics import ModelParams, NoiseParams
+from swarm_sitl.model.scenario import SitlEpisode, noise_generator
 
 AIRCRAFT_ROOT = Path(__file__).resolve().parent
 """JSBSim root: holds ``aircraft/<name>/<name>.xml``"""

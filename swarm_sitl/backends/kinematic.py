@@ -1,8 +1,8 @@
 """The ``kinematic`` backend: the env's dynamics on one UAV, with the env's noise draws.
 
-The model is ``swarm_sitl.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
+The model is ``swarm_sitl.model.dynamics.step`` on a ``(1, 1, 6)`` array, the same function the env
 steps; the initial state and the noise generator's state come with the run's episode, and by
-the env's RNG order contract (``swarm_sitl.scenario``) every vehicle draws the whole swarm's
+the env's RNG order contract (``swarm_sitl.model.scenario``) every vehicle draws the whole swarm's
 noise and keeps its own row, so vehicle i flies exactly the noise the env gives UAV i.
 """
 
@@ -14,9 +14,9 @@ import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS
 from follower_firmware.telemetry import AirData
-from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import ModelParams, NoiseParams, draw_noise, step
-from swarm_sitl.scenario import SitlEpisode, noise_generator
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
+from swarm_sitl.model.scenario import SitlEpisode, noise_generator
 
 
 def own_noise(rng: np.random.Generator, noise: NoiseParams, node: int,

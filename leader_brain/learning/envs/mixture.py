@@ -1,6 +1,6 @@
 """Several scenario variants trained as one batch: :class:`MixtureVectorEnv`.
 
-Per-episode randomization (``randomization.*``) covers what ``swarm_sitl.scenario`` draws:
+Per-episode randomization (``randomization.*``) covers what ``swarm_sitl.model.scenario`` draws:
 start pose, target, noise level and wind. The radio's range and loss are fixed per scenario,
 so a training run that must hold up over them splits its envs into equal shares, each a
 :class:`FormationVectorEnv` of its own variant (the run's scenario plus that variant's
@@ -18,8 +18,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from leader_brain.learning.envs.vector import FormationVectorEnv, set_spaces
-from swarm_sitl.config import Scenario, scenario_from_dict, scenario_to_dict
-from swarm_sitl.config import apply_overrides as apply_to_dict
+from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict
+from swarm_sitl.model.config import apply_overrides as apply_to_dict
 
 
 def variant_scenario(base: Scenario, overrides: Sequence[str]) -> Scenario:

@@ -3,7 +3,8 @@
 It shares the batched core with :class:`FormationVectorEnv`, so for the same seed and
 actions both give identical trajectories. Actions outside [-1, 1] are clipped; NaN or
 infinite actions raise ``ValueError``. ``info`` carries ``outcome`` (a name from
-``swarm_sitl.outcome.OUTCOME_NAMES``), ``formation_error_m``, ``transmissions`` and ``reward_exp``.
+``swarm_sitl.model.outcome.OUTCOME_NAMES``), ``formation_error_m``, ``transmissions``
+and ``reward_exp``.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ import numpy as np
 from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.envs.vector import action_space, observation_space
 from leader_brain.runtime.observation import build_observation
-from swarm_sitl.config import Scenario, load_scenario
-from swarm_sitl.outcome import OUTCOME_NAMES
+from swarm_sitl.model.config import Scenario, load_scenario
+from swarm_sitl.model.outcome import OUTCOME_NAMES
 
 
 class FormationEnv(gym.Env):

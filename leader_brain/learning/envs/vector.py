@@ -5,7 +5,7 @@ its limit. Out-of-range values are clipped; NaN or infinite values raise ``Value
 Autoreset is SAME_STEP: when an episode ends, the returned observation is already the first
 one of the next episode and ``info["final_obs"]`` holds the terminal one (rows where
 ``info["_final_obs"]`` is True). Every step's ``info`` has arrays ``(num_envs,)``:
-``reward_exp``, ``outcome`` (codes in ``swarm_sitl.outcome.Outcome``), ``formation_error_m``
+``reward_exp``, ``outcome`` (codes in ``swarm_sitl.model.outcome.Outcome``), ``formation_error_m``
 and ``transmissions``; at episode ends also ``episode_return``, ``episode_length``,
 ``episode_formation_error_m`` (mean over the episode) and ``episode_transmissions``.
 
@@ -27,7 +27,7 @@ from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
 from leader_brain.runtime.pilot import combine_residual, residual_scales
-from swarm_sitl.config import Scenario, load_scenario
+from swarm_sitl.model.config import Scenario, load_scenario
 
 
 def observation_space() -> gym.spaces.Box:

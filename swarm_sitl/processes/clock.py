@@ -1,7 +1,7 @@
 """Simulation clocks. Every timeout in the stack runs on simulation time from one of these.
 
 * lockstep: simulation time is ``tick * dt_s``, and the tick advances only when the radio
-  (the coordinator, ``swarm_sitl.radio``) has heard every process finish the current one;
+  (the coordinator, ``swarm_sitl.processes.radio``) has heard every process finish the current one;
   nothing here sleeps. The same seed gives the same flight at any machine speed.
 * realtime: simulation time runs ``speedup`` times faster than ``time.monotonic()`` from a
   shared epoch (``CLOCK_MONOTONIC`` is system-wide on Linux, so all processes on the host

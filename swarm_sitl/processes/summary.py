@@ -1,7 +1,7 @@
 """Ground truth of a SITL flight: outcome per decision step, statistics, the JSON summary.
 
 The radio process is the only one that sees every true position, so it judges the flight,
-with the same rules as the env (``swarm_sitl.outcome``), after each decision step.
+with the same rules as the env (``swarm_sitl.model.outcome``), after each decision step.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from typing import NotRequired, TypedDict
 import numpy as np
 
 from follower_firmware.link import LinkError, TlogLink, TlogWriter
-from swarm_sitl.config import Scenario
-from swarm_sitl.outcome import Outcome, formation_errors, judge_states
-from swarm_sitl.scenario import EpisodeSetup
-from swarm_sitl.wire import Counters
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.outcome import Outcome, formation_errors, judge_states
+from swarm_sitl.model.scenario import EpisodeSetup
+from swarm_sitl.processes.wire import Counters
 
 SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s",
                 "realtime_factor", "collisions", "comm_failures", "formation_error_mean_m",
@@ -25,7 +25,7 @@ SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s
 
 
 class MediumStats(TypedDict):
-    """The radio medium's counters (``swarm_sitl.radio.Medium.stats``)."""
+    """The radio medium's counters (``swarm_sitl.processes.radio.Medium.stats``)."""
 
     transmissions: int
     deliveries: int
@@ -44,7 +44,7 @@ class RadioStats(MediumStats):
     jitter_s: float
     loss_model: str
     loss_prob: float
-    """the long-run loss per link (``swarm_sitl.radio_model.mean_loss_prob``)"""
+    """the long-run loss per link (``swarm_sitl.model.radio_model.mean_loss_prob``)"""
 
 
 class FlightSummary(TypedDict):
@@ -73,7 +73,7 @@ class FlightSummary(TypedDict):
     seed: NotRequired[int]
     vehicles_reporting: NotRequired[int]
     flight_outcome: NotRequired[str]
-    """the judge's verdict (``outcome`` is the run's: ``swarm_sitl.faults.RunEnd``)"""
+    """the judge's verdict (``outcome`` is the run's: ``swarm_sitl.processes.faults.RunEnd``)"""
     reason: NotRequired[str | None]
     """one line on why the run ended as it did, when it is not the judge's verdict"""
     lost_vehicles: NotRequired[list[int]]
@@ -81,7 +81,7 @@ class FlightSummary(TypedDict):
     end_t_s: NotRequired[float]
     """simulation (firmware-clock, as in the tlogs) time at which the run ended"""
     lost: NotRequired[list[dict[str, str | float | int | None]]]
-    """every process lost, when, and why (``swarm_sitl.faults.LostProcess``)"""
+    """every process lost, when, and why (``swarm_sitl.processes.faults.LostProcess``)"""
 
 
 class FlightJudge:

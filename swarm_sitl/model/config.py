@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl.radio_model import LOSS_MODELS, RadioParams
+from swarm_sitl.model.radio_model import LOSS_MODELS, RadioParams
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -33,7 +33,7 @@ DTYPES = ("float64", "float32")
 def _config_dir() -> Path:
     """``configs/`` of the source tree (checkouts, editable installs), else the copy a
     regular install puts under ``<prefix>/share/swarm-sitl/configs`` (pyproject data-files)."""
-    source = Path(__file__).resolve().parent.parent / "configs"
+    source = Path(__file__).resolve().parents[2] / "configs"
     if source.is_dir():
         return source
     return Path(sys.prefix) / "share" / "swarm-sitl" / "configs"
@@ -192,7 +192,7 @@ class CommConfig:
     """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
     loss_model: str = "bernoulli"
     """'bernoulli' (each packet lost with loss_prob) or 'gilbert_elliott' (bursts: each
-    directed link good or bad on simulation time, the ge_* fields); swarm_sitl.radio_model"""
+    directed link good or bad on simulation time, the ge_* fields); swarm_sitl.model.radio_model"""
     loss_prob: float = 0.0
     """bernoulli: probability that one packet is lost on one link (one hop), in the env and
     the SITL radio alike: states up the uplink, setpoints down the downlink"""
@@ -236,7 +236,7 @@ class CommConfig:
 
     @property
     def radio(self) -> RadioParams:
-        """The radio model's parameters (``swarm_sitl.radio_model``): the ``[comm]`` fields
+        """The radio model's parameters (``swarm_sitl.model.radio_model``): the ``[comm]`` fields
         of the same names, copied by name so a field added to both cannot land in another."""
         return RadioParams(**{f.name: getattr(self, f.name)
                               for f in dataclasses.fields(RadioParams)})

@@ -3,7 +3,7 @@
 The launcher writes ``run.json`` into the log directory and starts every simulator process
 with ``--config`` pointing at it, so all of them read the same scenario, seed, ports and
 clock, and the same episode: derived once from (scenario, seed) by
-``swarm_sitl.scenario.sitl_episode``, exactly as the env's first episode for that seed.
+``swarm_sitl.model.scenario.sitl_episode``, exactly as the env's first episode for that seed.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import write_private
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.backends import BACKENDS
-from swarm_sitl.config import Scenario, scenario_from_dict
-from swarm_sitl.scenario import SitlEpisode, episode_from_dict
-from swarm_sitl.wire import TOKEN_BYTES
+from swarm_sitl.model.config import Scenario, scenario_from_dict
+from swarm_sitl.model.scenario import SitlEpisode, episode_from_dict
+from swarm_sitl.processes.wire import TOKEN_BYTES
 
 CLOCKS = ("lockstep", "realtime")
 HOST = "127.0.0.1"
@@ -52,7 +52,7 @@ class RunConfig:
     """the scenario as a plain mapping (``scenario_to_dict``)"""
     seed: int
     episode: dict[str, Any]
-    """the run's episode (``swarm_sitl.scenario.episode_to_dict``)"""
+    """the run's episode (``swarm_sitl.model.scenario.episode_to_dict``)"""
     clock: str
     speedup: float
     """realtime only: simulation seconds per wall second"""
@@ -85,12 +85,12 @@ class RunConfig:
     """the swarm's signing key file (``follower_firmware.keys``); None flies unsigned"""
     autopilot: str = "native"
     """``native``: the firmware drives the backend; ``arduplane`` / ``px4``: the backend sits
-    behind that autopilot personality in its own process (``swarm_sitl.airframe``)"""
+    behind that autopilot personality in its own process (``swarm_sitl.processes.airframe``)"""
     launcher_port: int = 0
     """the launcher's own port on HOST, from which it reports dead processes to the radio"""
     token: str = ""
-    """the run's secret (hex, ``swarm_sitl.wire.TOKEN_BYTES``) that every internal datagram
-    carries; :meth:`write` keeps the file private"""
+    """the run's secret (hex, ``swarm_sitl.processes.wire.TOKEN_BYTES``) that every internal
+    datagram carries; :meth:`write` keeps the file private"""
     start_epoch_s: float = dataclasses.field(default_factory=time.time)
     """Unix time the run was configured: every ``.tlog`` record is stamped this plus its
     simulation time, so log tools show the flight's real date"""

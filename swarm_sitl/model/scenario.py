@@ -17,8 +17,8 @@ import numpy as np
 
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl.config import Scenario
-from swarm_sitl.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
 
 
 class EpisodeSetup(NamedTuple):

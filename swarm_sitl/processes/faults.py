@@ -1,6 +1,6 @@
 """Faults of a SITL run: processes lost mid-run, hang detection, and how the run ended.
 
-The env's :class:`~swarm_sitl.outcome.Outcome` judges a *flight*; a SITL run can also end
+The env's :class:`~swarm_sitl.model.outcome.Outcome` judges a *flight*; a SITL run can also end
 because a process died or hung, or because the user stopped it. The summary keeps the
 judge's verdict in ``flight_outcome`` and puts the run's in ``outcome``: the judge's label
 when nothing went wrong, else a :class:`RunEnd` label, with a one-line ``reason``.
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl.wire import LEADER_PROCESS
+from swarm_sitl.processes.wire import LEADER_PROCESS
 
 HANG_SIM_S = 2.0
 """simulation seconds of silence after which a process counts as hung (four decision

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import DTypeLike
 
 from follower_firmware.swarm import wrap_angle
-from swarm_sitl.config import ModelConfig, NoiseConfig
+from swarm_sitl.model.config import ModelConfig, NoiseConfig
 
 X, Y, PSI, PHI, V, W = range(6)
 STATE_DIM = 6

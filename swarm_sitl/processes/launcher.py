@@ -11,7 +11,7 @@ The run is over when the radio exits (it has written the summary by then). Fault
 * a vehicle or the leader process that dies mid-run (any exit but 0, which a vehicle gives
   only after the radio's FINISH) is reported LOST to the radio at once, and the run goes
   on: the radio drops it, judges the others, and ends the run itself when the leader is
-  gone (``swarm_sitl.radio``); its summary says what was lost. Hung processes are the
+  gone (``swarm_sitl.processes.radio``); its summary says what was lost. Hung processes are the
   radio's and the leader's vehicle's to see, on simulation time.
 * the radio dying ends the run with a message that names it, its pid, its exit status (or
   signal) and the last lines of its log, and a non-zero result.
@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
-from swarm_sitl import wire
-from swarm_sitl.run_config import HOST, RunConfig
+from swarm_sitl.processes import wire
+from swarm_sitl.processes.run_config import HOST, RunConfig
 
 POLL_S = 0.02
 GRACE_S = 2.0
@@ -164,19 +164,19 @@ class Launcher:
         log_dir = Path(cfg.log_dir)
         py = sys.executable
         conf = str(config_path)
-        self.radio = Child("radio", [py, "-m", "swarm_sitl.radio", "--config", conf],
+        self.radio = Child("radio", [py, "-m", "swarm_sitl.processes.radio", "--config", conf],
                            log_dir / "radio.log")
         self.children = [self.radio]
         self.airframes = [] if cfg.autopilot == "native" else [Child(
             f"autopilot {node + 1}",
-            [py, "-m", "swarm_sitl.airframe", "--config", conf, "--node", str(node)],
+            [py, "-m", "swarm_sitl.processes.airframe", "--config", conf, "--node", str(node)],
             log_dir / f"autopilot{node + 1}.log") for node in range(len(cfg.vehicle_ports))]
         """with --autopilot: each airframe behind its autopilot, its own process, started
         first (kept out of ``children``, whose order gives the radio's node indices)"""
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",
-                [py, "-m", "swarm_sitl.vehicle", "--config", conf, "--node", str(node)],
+                [py, "-m", "swarm_sitl.processes.vehicle", "--config", conf, "--node", str(node)],
                 log_dir / f"vehicle{node + 1}.log"))
         self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
         self.reported: dict[str, bytes] = {}

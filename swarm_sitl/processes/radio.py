@@ -4,9 +4,9 @@ Every air packet a vehicle transmits comes here (one transmission). It is delive
 each other UAV closer than ``d_com`` to the sender *at that moment*, by true positions the
 vehicles report over the simulator's side channel, minus configured random loss. A unicast
 packet whose next hop is out of range or lost counts as dropped. The radio also judges the
-flight (``swarm_sitl.summary``) and writes the summary and the tracks.
+flight (``swarm_sitl.processes.summary``) and writes the summary and the tracks.
 
-Clocks (``swarm_sitl.clock``):
+Clocks (``swarm_sitl.processes.clock``):
 
 * ``lockstep``: the radio is the clock. Per decision step k it sends every vehicle ``STEP``
   (physics to t_k, then telemetry and uplink), then delivers air traffic in rounds at the
@@ -16,15 +16,15 @@ Clocks (``swarm_sitl.clock``):
   seed. Without radio delay messages take no simulation time. With delay (``comm.latency_s``,
   ``comm.jitter_s``) the radio runs the vehicles substep by substep and delivers each copy
   at its own simulation time in between (:meth:`Radio.run_lockstep_delayed`), the timing
-  the env models (``swarm_sitl.radio_model``).
+  the env models (``swarm_sitl.model.radio_model``).
 * ``realtime``: packets are forwarded as they arrive, each transmission after its delay of
   wall time scaled by the speed-up, and the flight is judged at each decision instant from
   the latest reported positions.
 
-Loss, delay and duplication are ``swarm_sitl.radio_model``'s, on the radio's own seeded
+Loss, delay and duplication are ``swarm_sitl.model.radio_model``'s, on the radio's own seeded
 stream; the Gilbert-Elliott link states run on simulation time.
 
-Faults (``swarm_sitl.faults``): a process reported LOST (by the launcher: it died; by the
+Faults (``swarm_sitl.processes.faults``): a process reported LOST (by the launcher: it died; by the
 leader's vehicle: the leader process went silent), or a vehicle that stops answering
 (lockstep: within ``reply_timeout_s`` of wall time; realtime: silent on simulation time), is
 dropped: nothing waits for it or is delivered to it, and the judge leaves it out. The
@@ -52,19 +52,20 @@ import numpy as np
 from follower_firmware.messages import unpack_air
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl import radio_model, wire
-from swarm_sitl.clock import RealtimeClock
-from swarm_sitl.faults import (
+from swarm_sitl.model import radio_model
+from swarm_sitl.model.outcome import Outcome
+from swarm_sitl.model.radio_model import RadioParams
+from swarm_sitl.processes import wire
+from swarm_sitl.processes.clock import RealtimeClock
+from swarm_sitl.processes.faults import (
     LostProcess,
     Watchdog,
     leader_gone,
     process_name,
     run_end,
 )
-from swarm_sitl.outcome import Outcome
-from swarm_sitl.radio_model import RadioParams
-from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.summary import (
+from swarm_sitl.processes.run_config import HOST, RunConfig
+from swarm_sitl.processes.summary import (
     FlightJudge,
     FlightSummary,
     MediumStats,
@@ -99,7 +100,7 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 class Medium:
     """Who hears a transmission, and when: range at the sender's instant, then the radio
-    model (``swarm_sitl.radio_model``: loss per link, one delay per transmission, duplicates).
+    model (``swarm_sitl.model.radio_model``: loss per link, one delay per transmission, duplicates).
     """
 
     def __init__(self, d_com_m: float, radio: RadioParams, seed: int) -> None:
@@ -397,7 +398,7 @@ class Radio:
             self._schedule_replies(replies, due, air)
 
     def run_lockstep_delayed(self) -> int:
-        """Lockstep with radio delay (``swarm_sitl.radio_model``): physics in substeps, and
+        """Lockstep with radio delay (``swarm_sitl.model.radio_model``): physics in substeps, and
         each copy delivered at its own simulation time between them.
 
         Per substep boundary b: the copies due by b are delivered, then every vehicle
@@ -555,7 +556,7 @@ class Radio:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
-    """Entry point: ``python -m swarm_sitl.radio --config run.json``."""
+    """Entry point: ``python -m swarm_sitl.processes.radio --config run.json``."""
     parser = argparse.ArgumentParser(description="SITL radio medium and lockstep clock")
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)

@@ -5,7 +5,7 @@ kinematic model, or one JSBSim FDM. Its initial state comes with the run's episo
 (``RunConfig.episode``).
 
 Sockets, all on 127.0.0.1 UDP: one to the radio medium (air link and, in lockstep, the
-clock; ``swarm_sitl.wire``), one ground-station link (``--gcs``, MAVLink), and on the
+clock; ``swarm_sitl.processes.wire``), one ground-station link (``--gcs``, MAVLink), and on the
 leader's vehicle (node 0, sysid 1) the companion link to the leader process (MAVLink,
 udpin). The vehicle hands the companion its own ODOMETRY and every uplink state delivered
 to it; the companion answers with SET_ATTITUDE_TARGET frames that the firmware applies or
@@ -18,7 +18,7 @@ vehicle forwards frames as they arrive and the leader process decides on its own
 
 A leader process that is gone (its link refused) or hung (lockstep: no answer within half
 the radio's ``reply_timeout_s`` of wall time; realtime: silent on simulation time,
-``swarm_sitl.faults.Watchdog``) is reported LOST to the radio once; the vehicle flies on
+``swarm_sitl.processes.faults.Watchdog``) is reported LOST to the radio once; the vehicle flies on
 without it, and the firmware's failsafe takes over on simulation time. The tlog is flushed
 every decision step, and on SIGTERM the vehicle closes (flushes) everything and exits 143.
 """
@@ -55,14 +55,14 @@ from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, 
 from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import Home
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl import wire
-from swarm_sitl.autopilot_link import AutopilotLink
 from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
-from swarm_sitl.clock import RealtimeClock
-from swarm_sitl.faults import Watchdog
-from swarm_sitl.radio_model import report_lead_s
-from swarm_sitl.run_config import HOST, RunConfig
-from swarm_sitl.scenario import firmware_params
+from swarm_sitl.model.radio_model import report_lead_s
+from swarm_sitl.model.scenario import firmware_params
+from swarm_sitl.processes import wire
+from swarm_sitl.processes.autopilot_link import AutopilotLink
+from swarm_sitl.processes.clock import RealtimeClock
+from swarm_sitl.processes.faults import Watchdog
+from swarm_sitl.processes.run_config import HOST, RunConfig
 
 HELLO_PERIOD_S = 0.2
 IDLE_LIMIT_S = 60.0
@@ -90,7 +90,7 @@ class Vehicle:
         self.key_path = Path(cfg.key_file) if cfg.key_file is not None else None
         self.autopilot: AutopilotLink | None = None
         """with --autopilot arduplane|px4: this process is the companion computer and flies
-        through the autopilot's serial port (``swarm_sitl.autopilot_link``)"""
+        through the autopilot's serial port (``swarm_sitl.processes.autopilot_link``)"""
         self.model: VehicleBackend
         if cfg.autopilot == "native":
             self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
@@ -462,7 +462,7 @@ def _stop(signum: int, frame: FrameType | None) -> None:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
-    """Entry point: ``python -m swarm_sitl.vehicle --config run.json --node I``."""
+    """Entry point: ``python -m swarm_sitl.processes.vehicle --config run.json --node I``."""
     parser = argparse.ArgumentParser(description="one SITL UAV: vehicle backend + firmware")
     parser.add_argument("--config", required=True)
     parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))

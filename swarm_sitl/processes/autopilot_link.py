@@ -6,7 +6,8 @@ hands the firmware's command to the autopilot adapter (``follower_firmware.autop
 per model substep (0.1 s: the adapter's 10 Hz stream), writes the adapter's messages to the
 autopilot's serial port (a pty opened as ``serial:PATH:921600``) as ``(sysid, 191)``,
 signed, then ``SYSTEM_TIME`` with the end of the substep; it reads the autopilot's answers
-and telemetry up to the autopilot's own ``SYSTEM_TIME`` (``swarm_sitl.airframe``). The state
+and telemetry up to the autopilot's own ``SYSTEM_TIME``
+(``swarm_sitl.processes.airframe``). The state
 the firmware flies on, reports in its uplink and the radio places the UAV by is the
 autopilot's telemetry (:class:`~follower_firmware.autopilot.estimate.TelemetryEstimate`).
 
@@ -27,10 +28,10 @@ from follower_firmware.autopilot.stream import FrameStream
 from follower_firmware.link import Link, LinkTimeout, MavCodec, Signing, mavlink, open_link
 from follower_firmware.params import FirmwareParams
 from follower_firmware.telemetry import AirData
-from swarm_sitl.airframe import pty_path_file
 from swarm_sitl.backends import BackendError
-from swarm_sitl.dynamics import ModelParams
-from swarm_sitl.run_config import RunConfig
+from swarm_sitl.model.dynamics import ModelParams
+from swarm_sitl.processes.airframe import pty_path_file
+from swarm_sitl.processes.run_config import RunConfig
 
 OPEN_TIMEOUT_S = 60.0
 """wall seconds to wait for the airframe process to open its port"""

@@ -1,11 +1,11 @@
 """One SITL airframe behind its autopilot: the vehicle backend and an autopilot personality.
 
-``python -m swarm_sitl.airframe --config run.json --node I`` runs for runs flown with
+``python -m swarm_sitl.processes.airframe --config run.json --node I`` runs for runs flown with
 ``--autopilot arduplane|px4``. It opens a pseudo-terminal pair (Python's ``pty``), writes the
 follower side's device path to ``LOG_DIR/autopilotN.pty`` and speaks MAVLink on it as the
 autopilot (system N, component 1): exactly the serial port between an autopilot and its
-companion computer. The follower firmware (the vehicle process, ``swarm_sitl.vehicle``) opens
-that device as ``serial:PATH:921600``.
+companion computer. The follower firmware (the vehicle process,
+``swarm_sitl.processes.vehicle``) opens that device as ``serial:PATH:921600``.
 
 Lockstep on simulation time: every exchange the companion writes its messages, then
 ``SYSTEM_TIME`` with ``time_boot_ms`` = the time to fly to. The personality takes the
@@ -36,7 +36,7 @@ from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.autopilots import make_personality
 from swarm_sitl.autopilots.base import LOOP_HZ
 from swarm_sitl.backends import BackendError, make_backend
-from swarm_sitl.run_config import RunConfig
+from swarm_sitl.processes.run_config import RunConfig
 
 IDLE_LIMIT_S = 60.0
 """wall seconds without a word from the companion before the airframe gives up"""
