@@ -333,8 +333,12 @@ def test_tools_exist_and_their_flags_parse() -> None:
     assert not failures, "\n".join(failures)
 
 
-def _cheap_eval(argv: list[str], tmp: Path) -> list[str] | None:
-    """A documented ``swarm eval`` as a 2-episode run with its files in tmp, or None if dear."""
+TMP = "{tmp}"
+"""stands for the test's temporary folder in a cheap run's argv"""
+
+
+def _cheap_eval(argv: list[str]) -> list[str] | None:
+    """A documented ``swarm eval`` as a 2-episode run writing into TMP, or None if dear."""
     if argv[0] != "eval" or "--robustness" in argv or "jsbsim" in argv:
         return None
     if "--policy" in argv:
@@ -345,7 +349,7 @@ def _cheap_eval(argv: list[str], tmp: Path) -> list[str] | None:
     for flag in ("--plot", "--plot-states"):
         if flag in argv:
             i = argv.index(flag)
-            argv[i + 1] = str(tmp / Path(argv[i + 1]).name)
+            argv[i + 1] = f"{TMP}/{Path(argv[i + 1]).name}"
     if "--episodes" in argv:
         argv[argv.index("--episodes") + 1] = CHEAP_EVAL_EPISODES
     else:
@@ -353,45 +357,47 @@ def _cheap_eval(argv: list[str], tmp: Path) -> list[str] | None:
     return argv
 
 
-def _cheap_write_plan(argv: list[str], tmp: Path) -> list[str] | None:
+def _cheap_write_plan(argv: list[str]) -> list[str] | None:
+    """A documented ``swarm fly --write-plan`` writing into TMP, or None."""
     if argv[0] != "fly" or "--write-plan" not in argv:
         return None
     argv = list(argv)
     i = argv.index("--write-plan")
-    argv[i + 1] = str(tmp / Path(argv[i + 1]).name)
+    argv[i + 1] = f"{TMP}/{Path(argv[i + 1]).name}"
     return argv
 
 
-def cheap_runs() -> list[tuple[Command, list[str] | None, str | None]]:
-    """(command, argv or None for 'as documented', the error line it must print or None)."""
-    runs: list[tuple[Command, list[str] | None, str | None]] = []
+def cheap_runs() -> list[tuple[Command, tuple[str, ...], str | None]]:
+    """(first command, the argv to run, the error line it must print or None), deduplicated:
+    many documented evaluations are one 2-episode run."""
+    runs: dict[tuple[str, ...], tuple[Command, tuple[str, ...], str | None]] = {}
     for command in of_kind("swarm"):
         argv = swarm_argv(command)
+        if "--help" in argv or "-h" in argv:
+            continue  # test_swarm_command_parses printed the help already
         shown = command.output[0] if command.output else ""
         if command.prompt and re.match(rf"swarm {argv[0]}: error: ", shown):
-            runs.append((command, None, shown))
-        elif "--help" not in argv and "-h" not in argv and (
-                argv[0] == "eval" and _cheap_eval(argv, Path()) is not None
-                or argv[0] == "fly" and "--write-plan" in argv):
-            runs.append((command, None, None))
-    return runs
+            runs.setdefault(tuple(argv), (command, tuple(argv), shown))
+            continue
+        cheap = _cheap_eval(argv) or _cheap_write_plan(argv)
+        if cheap is not None:
+            runs.setdefault(tuple(cheap), (command, tuple(cheap), None))
+    return list(runs.values())
 
 
-@pytest.mark.parametrize(("command", "_", "error"), cheap_runs(), ids=lambda v: str(v)[:90])
-def test_cheap_commands_run(command: Command, _: None, error: str | None,
-                            tmp_path: Path) -> None:
-    argv = swarm_argv(command)
+@pytest.mark.parametrize(("command", "argv", "error"), cheap_runs(),
+                         ids=lambda v: str(v)[:90] if isinstance(v, Command) else "")
+def test_cheap_commands_run(command: Command, argv: tuple[str, ...], error: str | None,
+                            tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main([w.replace(TMP, str(tmp_path)) for w in argv])
     if error is None:
-        argv = _cheap_eval(argv, tmp_path) or _cheap_write_plan(argv, tmp_path) or argv
-    result = subprocess.run([sys.executable, "-m", "leader_brain.cli", *argv], cwd=ROOT,
-                            capture_output=True, text=True, timeout=300,
-                            env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
-                                 "HOME": str(tmp_path), "MPLBACKEND": "Agg"})
-    if error is None:
-        assert result.returncode == 0, f"{command}\n{result.stderr}"
+        assert code == 0, f"{command}\n{err.getvalue()}"
     else:
-        assert result.returncode == 2, f"{command}: exit {result.returncode}\n{result.stderr}"
-        assert error in result.stderr.splitlines(), f"{command}: printed\n{result.stderr}"
+        assert code == 2, f"{command}: exit {code}\n{err.getvalue()}"
+        assert error in err.getvalue().splitlines(), f"{command}: printed\n{err.getvalue()}"
 
 
 def test_help_of_every_documented_subcommand() -> None:
