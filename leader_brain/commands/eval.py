@@ -2,8 +2,10 @@
 
 ``--robustness [GRID]`` evaluates one or more ``--pilot``s over a grid of scenario
 variations (``configs/robustness/<task>.toml`` by default; see
-``leader_brain.learning.robustness``) and prints them side by side; ``--plot`` then draws
-the success heat map.
+``leader_brain.learning.robustness``) and prints them side by side, each pilot judged
+against ``slot`` by the paired, Holm-corrected test; ``--plot`` then draws the success heat
+map. Its ``--json`` keeps every pilot's success in every episode (``success_per_episode``,
+episode ``k`` the same for every pilot) and each point's test under ``against_slot``.
 """
 
 from __future__ import annotations

@@ -9,10 +9,12 @@ episodes and the held-out seed of every point, and the points:
 
 The nominal scenario is always the first point. Every point's scenario is built when the
 grid loads, so a bad field or value fails at once, naming it. Each point reports success,
-each failure rate and formation error; success and failures carry Wilson 95 % intervals.
-With a reference pilot among them (``slot``), each other pilot's success is judged against
-it point by point (:func:`verdicts`), as issue 10 states its bar: significantly below when
-the pilot's interval ends under the reference's rate, above when it starts over it.
+each failure rate and formation error; success and failures carry Wilson 95 % intervals
+(descriptive: the verdicts do not come from them). Every pilot flies the same episodes at a
+point (the grid's seed), and its success in each is kept. With a reference pilot among them
+(``slot``), each other pilot's success is judged against it point by point by a paired
+exact test on those episodes, Holm-corrected over the pilot's points, with the smallest
+difference each point could have found (:func:`verdicts`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from leader_brain.learning.evaluate import ActFn, evaluate
+from leader_brain.learning.mcnemar import (
+    ALPHA,
+    POWER,
+    discordant,
+    holm,
+    mcnemar_exact,
+    minimum_detectable_effect,
+)
 from swarm_sitl.model.config import (
     CONFIG_DIR,
     TASKS,
@@ -34,6 +44,7 @@ from swarm_sitl.model.config import (
     load_scenario,
     toml_value,
 )
+from swarm_sitl.model.outcome import Outcome
 
 Z_95 = 1.959964
 RATES = ("success_rate", "collision_rate", "comm_failure_rate", "obstacle_hit_rate",
@@ -167,14 +178,18 @@ Pilot = Callable[[Scenario], ActFn]
 
 def run_grid(grid: RobustnessGrid, pilots: dict[str, Pilot], base: Sequence[str] = (),
              progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """Evaluate every pilot at every point; one row per point with each pilot's figures."""
+    """Evaluate every pilot at every point; one row per point with each pilot's figures and
+    its success in every episode (0/1, episode ``k`` the same for every pilot)."""
     rows = []
     for point in grid.points:
         sc = grid.scenario(point, base)
         row: dict[str, Any] = {"point": point.label, "overrides": list(point.overrides)}
         for name, make_act in pilots.items():
-            stats = evaluate(make_act(sc), sc, grid.episodes, grid.seed).stats
+            res = evaluate(make_act(sc), sc, grid.episodes, grid.seed)
+            stats = res.stats
             cell = {k: stats[k] for k in (*RATES, "formation_error_mean_m")}
+            # per episode, aligned across pilots: what the paired test of verdicts() needs
+            cell["success_per_episode"] = [int(o == Outcome.SUCCESS) for o in res.outcome]
             for k in RATES:
                 lo, hi = wilson_interval(round(stats[k] * grid.episodes), grid.episodes)
                 cell[k.replace("_rate", "_ci95")] = [lo, hi]
@@ -188,64 +203,114 @@ def run_grid(grid: RobustnessGrid, pilots: dict[str, Pilot], base: Sequence[str]
 REFERENCE_PILOT = "slot"
 """the classical controller every other pilot is judged against when it is in the grid"""
 MARKS = {"below": "-", "above": "+", "level": " "}
-
-
-def verdict(cell: dict[str, Any], reference: dict[str, Any]) -> str:
-    """``below``, ``above`` or ``level``: the cell's success interval against the
-    reference's success rate."""
-    lo, hi = cell["success_ci95"]
-    rate = reference["success_rate"]
-    # a hair of slack: the interval's end and the rate come from the same counts
-    if hi < rate - 1e-12:
-        return "below"
-    if lo > rate + 1e-12:
-        return "above"
-    return "level"
+TEST = ("exact McNemar: two-sided binomial test at p = 1/2 of the discordant episodes "
+        "(b: only the pilot succeeds, c: only slot does)")
+PAIRING = ("episode k of every point is the k-th episode drawn from the grid's seed, the "
+           "same start, target and noise for every pilot")
 
 
 def verdicts(rows: list[dict[str, Any]], pilots: Sequence[str],
-             reference: str = REFERENCE_PILOT) -> dict[str, dict[str, list[str]]]:
-    """Per pilot other than ``reference``: the points it is ``below`` and ``above`` it at
-    (empty when the reference was not flown)."""
+             reference: str = REFERENCE_PILOT,
+             alpha: float = ALPHA) -> dict[str, dict[str, Any]]:
+    """Per pilot other than ``reference`` (empty when the reference was not flown): the
+    paired, corrected test of its success against the reference's at every point.
+
+    At each point the two pilots flew the same episodes, so the test is the exact McNemar
+    test on their per-episode successes (:mod:`leader_brain.learning.mcnemar`). The family
+    is one pilot's points: Holm–Bonferroni over the pilot's ``len(rows)`` tests against the
+    reference, so the chance of any false verdict for that pilot is at most ``alpha``. A
+    point is ``below`` (``above``) when its Holm-adjusted p-value is <= ``alpha`` and the
+    reference (the pilot) won more of the discordant episodes; ``level`` otherwise.
+
+    Each point also gets ``mde``: the smallest difference in success rate (a fraction) the
+    test finds with 80 % power, by exact power (every count of discordant episodes and of
+    their split enumerated) at the point's episodes and observed discordance rate, at the
+    Bonferroni level ``alpha / len(rows)``. That is the level Holm's first step uses, and
+    Holm rejects whatever Bonferroni does, so the figure is what the grid is sure to have
+    the power for (Holm's later steps can only find smaller differences). ``None``: no
+    difference is findable with so few episodes.
+    """
     if reference not in pilots:
         return {}
-    out: dict[str, dict[str, list[str]]] = {}
-    for p in pilots:
-        if p == reference:
+    m = len(rows)
+    out: dict[str, dict[str, Any]] = {}
+    for pilot in pilots:
+        if pilot == reference:
             continue
-        out[p] = {"below": [], "above": []}
+        tests = []
         for r in rows:
-            v = verdict(r[p], r[reference])
-            if v != "level":
-                out[p][v].append(r["point"])
+            mine, theirs = r[pilot]["success_per_episode"], r[reference]["success_per_episode"]
+            b, c = discordant(mine, theirs)
+            tests.append({"point": r["point"], "episodes": len(mine), "b": b, "c": c,
+                          "p": mcnemar_exact(b, c)})
+        for t, adjusted in zip(tests, holm([t["p"] for t in tests]), strict=True):
+            t["p_holm"] = adjusted
+            t["verdict"] = ("level" if adjusted > alpha
+                            else "above" if t["b"] > t["c"] else "below")
+            t["mde"] = minimum_detectable_effect(t["episodes"], (t["b"] + t["c"]) / t["episodes"],
+                                                 alpha / m)
+        out[pilot] = {
+            "test": TEST, "pairing": PAIRING,
+            "family": f"Holm-Bonferroni over the {m} points of {pilot} against {reference}",
+            "alpha": alpha, "mde_power": POWER, "mde_alpha": alpha / m,
+            "below": [t["point"] for t in tests if t["verdict"] == "below"],
+            "above": [t["point"] for t in tests if t["verdict"] == "above"],
+            "points": tests,
+        }
     return out
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}"
+
+
+def format_verdicts(judged: dict[str, dict[str, Any]], reference: str = REFERENCE_PILOT
+                    ) -> list[str]:
+    """Lines per judged pilot: the count below and above, then every point's ``b``, ``c``,
+    p-value, Holm-adjusted p-value, minimum detectable effect and verdict."""
+    lines = []
+    for pilot, v in judged.items():
+        tests = v["points"]
+        width = max(len(t["point"]) for t in tests)
+        lines += [
+            f"{pilot} against {reference}: significantly below at {len(v['below'])} of "
+            f"{len(tests)} points, above at {len(v['above'])}",
+            *(f"  {what}: {label}" for what in ("below", "above") for label in v[what]),
+            f"  test: {v['test']}, on the same episodes ({v['pairing']})",
+            f"  family: {v['family']}, family-wise alpha {v['alpha']:g}",
+            f"  MDE: smallest difference in success rate found with "
+            f"{100 * v['mde_power']:.0f} % power at alpha {v['alpha']:g}/{len(tests)} = "
+            f"{v['mde_alpha']:.5f} (Bonferroni, Holm's first step), at the point's "
+            "observed discordance (exact power)",
+            f"  {'point':<{width}} {'b':>4} {'c':>4} {'p':>8} {'p Holm':>8} "
+            f"{'MDE pp':>6}  verdict",
+        ]
+        lines += [f"  {t['point']:<{width}} {t['b']:>4} {t['c']:>4} {t['p']:>8.4f} "
+                  f"{t['p_holm']:>8.4f} {_pct(t['mde']):>6}  {t['verdict']}" for t in tests]
+    return lines
 
 
 def format_grid(rows: list[dict[str, Any]], pilots: Sequence[str], episodes: int) -> str:
     """A table: one line per point, per pilot success [95 % CI], failures, formation error;
-    against ``slot`` when it was flown, a mark after the interval (``-`` significantly below,
-    ``+`` above) and a count per pilot at the end."""
-    judged = REFERENCE_PILOT in pilots
+    against ``slot`` when it was flown, a mark after the interval from the paired,
+    Holm-corrected test of :func:`verdicts` (``-`` significantly below, ``+`` above), then
+    per pilot its count and every point's test (:func:`format_verdicts`)."""
+    judged = verdicts(rows, pilots)
     width = max(len(r["point"]) for r in rows)
     head = f"{'point':<{width}}" + "".join(
         f" | {p[:30]:^44}" for p in pilots)
     sub = " " * width + "".join(f" | {'success [95% CI]':<20} {'coll':>5} {'comm':>5} "
                                 f"{'obst':>5} {'t/o':>5} {'form':>5}" for _ in pilots)
     lines = [f"{episodes} episodes per point; rates in %, formation error in m", head, sub]
-    for r in rows:
+    for k, r in enumerate(rows):
         line = f"{r['point']:<{width}}"
         for p in pilots:
             c = r[p]
             lo, hi = c["success_ci95"]
-            mark = (MARKS[verdict(c, r[REFERENCE_PILOT])]
-                    if judged and p != REFERENCE_PILOT else " ")
+            mark = MARKS[judged[p]["points"][k]["verdict"]] if p in judged else " "
             line += (f" | {100 * c['success_rate']:5.1f} [{100 * lo:5.1f},{100 * hi:5.1f}]{mark} "
                      f"{100 * c['collision_rate']:5.1f} {100 * c['comm_failure_rate']:5.1f} "
                      f"{100 * c['obstacle_hit_rate']:5.1f} {100 * c['timeout_rate']:5.1f} "
                      f"{c['formation_error_mean_m']:5.1f}")
         lines.append(line)
-    for p, v in verdicts(rows, pilots).items():
-        lines.append(f"{p} against {REFERENCE_PILOT}: significantly below at "
-                     f"{len(v['below'])} of {len(rows)} points, above at {len(v['above'])}"
-                     + "".join(f"\n  below: {label}" for label in v["below"]))
-    return "\n".join(lines)
+    return "\n".join(lines + format_verdicts(judged))
