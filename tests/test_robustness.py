@@ -100,6 +100,17 @@ def test_eval_robustness_json_pilots_side_by_side(tmp_path, capsys) -> None:
     assert nominal["slot"]["success_rate"] > nominal["none"]["success_rate"]
     lo, hi = nominal["slot"]["success_ci95"]
     assert lo <= nominal["slot"]["success_rate"] <= hi
+    # every episode's success is kept, aligned: the paired test's counts come from them
+    for pilot in ("slot", "none"):
+        success = nominal[pilot]["success_per_episode"]
+        assert len(success) == 10 and sum(success) / 10 == nominal[pilot]["success_rate"]
+    test = out["against_slot"]["none"]["points"][0]
+    assert (test["b"], test["c"]) == (
+        sum(n and not s for n, s in zip(nominal["none"]["success_per_episode"],
+                                        nominal["slot"]["success_per_episode"], strict=True)),
+        sum(s and not n for n, s in zip(nominal["none"]["success_per_episode"],
+                                        nominal["slot"]["success_per_episode"], strict=True)))
+    assert "10 points" in out["against_slot"]["none"]["family"]
     # no control breaks up: significantly below slot wherever slot flies
     assert nominal["point"] in out["against_slot"]["none"]["below"]
     assert out["against_slot"]["none"]["above"] == []
