@@ -9,7 +9,7 @@ Every writable parameter changes what its name says at once. Three are facts abo
 swarm that the firmware reports but cannot change, so a write is refused with the reason
 (:data:`READ_ONLY`): ``D_COM_M`` (the radio's range is a property of the radio: the SITL's
 radio medium enforces the scenario's ``comm.d_com_m``), ``PHI_MAX_RAD`` (the airframe's
-bank limit, the scenario's ``model.phi_max_rad``; here it bounds ``LOIT_BANK_RAD``) and
+bank limit, the scenario's ``model.phi_max_deg``; here it bounds ``LOIT_BANK_RAD``) and
 ``ALT_REL_M`` (the flight altitude, set at start: the planar model has no climb, and the
 JSBSim backend's altitude hold is its own configuration).
 """
@@ -19,6 +19,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+
+from follower_firmware.kinematics import FlightLimits
+
+_LIMITS = FlightLimits()
 
 NBR_TIMEOUT_STEPS = 1.5
 """decision steps after which a silent neighbour is forgotten (:meth:`FirmwareParams.for_swarm`)"""
@@ -81,10 +85,13 @@ class FirmwareParams:
     """own-state uplink period: the decision step"""
     nbr_timeout_s: float = 1.5
     """neighbours and routes not heard for this long are forgotten"""
-    a_v_max_mps2: float = 1.5
-    alpha_phi_max_radps2: float = 0.5
-    w_max_radps: float = math.radians(20.0)
-    phi_max_rad: float = math.radians(35.0)
+    # The swarm's flight limits the firmware clips setpoints to, each its own MAVLink
+    # parameter (a ground station reads and sets them one by one); the values are a
+    # FlightLimits' (:meth:`for_swarm`), the defaults the default one's.
+    a_v_max_mps2: float = _LIMITS.a_v_max_mps2
+    alpha_phi_max_radps2: float = _LIMITS.alpha_phi_max_radps2
+    w_max_radps: float = _LIMITS.w_max_radps
+    phi_max_rad: float = _LIMITS.phi_max_rad
     v_cruise_mps: float = 15.0
     loiter_bank_rad: float = math.radians(20.0)
     k_rate_hz: float = 4.0
@@ -124,8 +131,7 @@ class FirmwareParams:
             raise ValueError(f"param sp_reject_factor must be >= 1, got {self.sp_reject_factor}")
 
     @classmethod
-    def for_swarm(cls, *, d_com_m: float, dt_s: float, a_v_max_mps2: float,
-                  alpha_phi_max_radps2: float, w_max_radps: float, phi_max_rad: float,
+    def for_swarm(cls, *, limits: FlightLimits, d_com_m: float, dt_s: float,
                   v_cruise_mps: float, substep_s: float) -> FirmwareParams:
         """The parameters a swarm's limits, range and decision step imply.
 
@@ -136,9 +142,10 @@ class FirmwareParams:
         protocol tables re-route in the same step; this lag is the one protocol difference.
         Setpoint steering's floor is the physics substep ``substep_s``, as the env's.
         """
-        return cls(d_com_m=d_com_m, uplink_period_s=dt_s, a_v_max_mps2=a_v_max_mps2,
-                   alpha_phi_max_radps2=alpha_phi_max_radps2, w_max_radps=w_max_radps,
-                   phi_max_rad=phi_max_rad, v_cruise_mps=v_cruise_mps,
+        return cls(d_com_m=d_com_m, uplink_period_s=dt_s, a_v_max_mps2=limits.a_v_max_mps2,
+                   alpha_phi_max_radps2=limits.alpha_phi_max_radps2,
+                   w_max_radps=limits.w_max_radps, phi_max_rad=limits.phi_max_rad,
+                   v_cruise_mps=v_cruise_mps,
                    nbr_timeout_s=NBR_TIMEOUT_STEPS * dt_s, steer_floor_s=substep_s)
 
     def with_param(self, param_id: str, value: float) -> FirmwareParams:
@@ -181,7 +188,7 @@ FIELD_OF: dict[str, str] = {pid: name for name, pid in PARAM_IDS.items()}
 PARAM_ORDER: tuple[str, ...] = tuple(PARAM_IDS.values())
 READ_ONLY: dict[str, str] = {
     "D_COM_M": "the radio's range is the scenario's comm.d_com_m, which the radio enforces",
-    "PHI_MAX_RAD": "the airframe's bank limit is the scenario's model.phi_max_rad",
+    "PHI_MAX_RAD": "the airframe's bank limit is the scenario's model.phi_max_deg",
     "ALT_REL_M": "the flight altitude is set at start (the planar model does not climb)",
 }
 """parameters a ground station can read but not write, with the reason a write is refused"""

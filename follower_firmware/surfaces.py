@@ -3,8 +3,10 @@
 The firmware's command ``(a_v_mps2, alpha_phi_radps2)`` (``follower_firmware.setpoint``) is
 what the kinematic model integrates. On an airframe the same command drives a reference
 model, the kinematic model's speed and roll-rate states (:class:`Reference`: speed and roll
-rate integrate the command and saturate at the same limits, and roll rate stops at the bank
-limit), and four loops make the airframe follow it, each a pure function of its inputs and
+rate integrate the command by the model's own
+:func:`follower_firmware.kinematics.advance_rates`, saturating at the swarm's
+:class:`~follower_firmware.kinematics.FlightLimits`, and roll rate stops at the bank limit),
+and four loops make the airframe follow it, each a pure function of its inputs and
 its integrator:
 
 * roll rate -> aileron: feed-forward of the reference rate (scaled by 1/airspeed, as roll
@@ -27,7 +29,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-G_MPS2 = 9.81
+from follower_firmware.kinematics import FlightLimits, advance_rates
+from follower_firmware.swarm import G_MPS2
 
 
 @dataclass(frozen=True)
@@ -77,15 +80,6 @@ class SurfaceGains:
                              f"{self.throttle_trim}")
 
 
-class Limits(NamedTuple):
-    """The swarm's limits the reference model saturates at (SI)."""
-
-    v_min_mps: float
-    v_max_mps: float
-    phi_max_rad: float
-    w_max_radps: float
-
-
 class AirState(NamedTuple):
     """What the loops measure (an autopilot's state estimate; the FDM's truth in SITL)."""
 
@@ -130,21 +124,22 @@ def _clip(value: float, lo: float, hi: float) -> float:
 
 
 def advance_reference(ref: Reference, command: tuple[float, float], phi_rad: float,
-                      dt_s: float, lim: Limits) -> Reference:
+                      dt_s: float, lim: FlightLimits) -> Reference:
     """One step of the reference: speed and roll rate integrate ``(a_v, alpha_phi)``.
 
     As in the kinematic model both saturate, and a roll rate pushing further into the bank
-    limit is zeroed.
+    limit is zeroed: here the airframe's measured roll ``phi_rad`` is at or past the limit
+    (the model's integrated roll is clipped to it, so there the test is its roll before
+    the clip).
     """
-    a_v, alpha = command
-    speed = _clip(ref.speed_mps + a_v * dt_s, lim.v_min_mps, lim.v_max_mps)
-    w = _clip(ref.w_radps + alpha * dt_s, -lim.w_max_radps, lim.w_max_radps)
+    speed, w = advance_rates(ref.speed_mps, ref.w_radps, command[0], command[1], dt_s, lim)
     if abs(phi_rad) >= lim.phi_max_rad and w * phi_rad > 0:
-        w = 0.0
-    return Reference(speed, w)
+        return Reference(float(speed), 0.0)
+    return Reference(float(speed), float(w))
 
 
-def roll_rate_target(ref: Reference, phi_rad: float, lim: Limits, g: SurfaceGains) -> float:
+def roll_rate_target(ref: Reference, phi_rad: float, lim: FlightLimits,
+                     g: SurfaceGains) -> float:
     """The reference rate, or beyond the bank limit a rate back toward it."""
     excess = abs(phi_rad) - lim.phi_max_rad
     if excess > 0:
@@ -207,7 +202,7 @@ def rudder(r_offset_radps: float, air: AirState, g: SurfaceGains) -> float:
 class SurfaceLoops:
     """The four loops and the reference model, stepped at the airframe's rate."""
 
-    def __init__(self, gains: SurfaceGains, limits: Limits, ref: Reference,
+    def __init__(self, gains: SurfaceGains, limits: FlightLimits, ref: Reference,
                  alt_ref_m: float) -> None:
         self.gains = gains
         self.limits = limits

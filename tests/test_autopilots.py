@@ -303,9 +303,9 @@ def test_arduplane_clamps_roll_to_lim_roll_cd(keep) -> None:
     pers = arduplane()
     pers.receive(set_mode(GUIDED), 0.0, STATE)
     pers.receive(attitude_target(math.radians(60), 0.5), 0.0, STATE)
-    assert pers.nav_roll(0.0, STATE) == pytest.approx(keep.model.phi_max_rad)
+    assert pers.nav_roll(0.0, STATE) == pytest.approx(keep.model.limits.phi_max_rad)
     pers.receive(attitude_target(math.radians(-60), 0.5), 0.1, STATE)
-    assert pers.nav_roll(0.1, STATE) == pytest.approx(-keep.model.phi_max_rad)
+    assert pers.nav_roll(0.1, STATE) == pytest.approx(-keep.model.limits.phi_max_rad)
 
 
 def test_arduplane_holds_3_s_after_the_stream_stops_then_loiters(keep) -> None:

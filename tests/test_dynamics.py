@@ -47,13 +47,13 @@ def test_speed_roll_and_rate_saturate() -> None:
     s = step(s, a, np.zeros((1, 6, 4)), P)
     for _ in range(20):
         s = step(s, a, np.zeros((1, 6, 4)), P)
-        assert np.all(s[..., V] <= P.v_max_mps)
-        assert np.all(np.abs(s[..., PHI]) <= P.phi_max_rad + 1e-15)
-        assert np.all(np.abs(s[..., W]) <= P.w_max_radps + 1e-15)
-    assert np.allclose(s[..., V], P.v_max_mps)
-    assert np.allclose(s[..., PHI], P.phi_max_rad)
+        assert np.all(s[..., V] <= P.limits.v_max_mps)
+        assert np.all(np.abs(s[..., PHI]) <= P.limits.phi_max_rad + 1e-15)
+        assert np.all(np.abs(s[..., W]) <= P.limits.w_max_radps + 1e-15)
+    assert np.allclose(s[..., V], P.limits.v_max_mps)
+    assert np.allclose(s[..., PHI], P.limits.phi_max_rad)
     low = step(_state(v=10.2), np.tile([-10.0, 0.0], (1, 6, 1)), np.zeros((1, 6, 4)), P)
-    assert np.allclose(low[..., V], P.v_min_mps)
+    assert np.allclose(low[..., V], P.limits.v_min_mps)
 
 
 def test_acceleration_integrates_within_the_step() -> None:

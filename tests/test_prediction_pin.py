@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from follower_firmware.kinematics import KinState, substep
 from follower_firmware.setpoint import level_command, steer
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning import core as core_module
@@ -24,7 +25,8 @@ def batched_predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray,
                     targets: np.ndarray, cmd_s: np.ndarray, lim: Limits,
                     delay_s: float = 0.0) -> np.ndarray:
     """The prediction as it was before (commit 08b1467): every sample of the batch flown
-    through every substep, the finished ones with a zero step."""
+    through every substep, the finished ones with a zero step (each substep the model's
+    own, ``follower_firmware.kinematics.substep``, as the prediction's is now)."""
     out = np.array(states, dtype=float, copy=True)
     t = np.maximum(now_s[:, None] - stamp_s, 0.0)
     h = lim.dt_s / lim.substeps
@@ -41,18 +43,17 @@ def batched_predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray,
         pick = when.argmax(axis=1)
         left = when[rows, pick, cols] + lim.dt_s - tau
         fresh = left > _EPS_S
+        f = lim.flight
         act = np.where(fresh[..., None],
-                       steer(v, w, targets[rows, pick, cols], left, h, lim.a_v_max_mps2,
-                             lim.alpha_phi_max_radps2),
-                       level_command(phi, w, lim.k_bank_hz, lim.k_rate_hz, lim.w_max_radps,
-                                     lim.alpha_phi_max_radps2))
+                       steer(v, w, targets[rows, pick, cols], left, h, f.a_v_max_mps2,
+                             f.alpha_phi_max_radps2),
+                       level_command(phi, w, lim.k_bank_hz, lim.k_rate_hz, f.w_max_radps,
+                                     f.alpha_phi_max_radps2))
         step = np.minimum(h, np.maximum(now_s[:, None] - tau, 0.0)) * run
-        v[...] = np.clip(v + act[..., 0] * step, lim.v_min_mps, lim.v_max_mps)
-        w[...] = np.clip(w + act[..., 1] * step, -lim.w_max_radps, lim.w_max_radps)
-        phi[...] = np.clip(phi + w * step, -lim.phi_max_rad, lim.phi_max_rad)
-        psi[...] = psi - lim.g_mps2 * np.tan(phi) / v * step
-        x[...] = x + v * np.cos(psi) * step
-        y[...] = y + v * np.sin(psi) * step
+        # the model's substep (what predict flies since the roll rate stops at the bank
+        # limit there too); a zero step leaves a sample as it is
+        s = substep(KinState(x, y, psi, phi, v, w), act[..., 0], act[..., 1], step, f)
+        x[...], y[...], psi[...], phi[...], v[...], w[...] = s
     out[..., 2] = np.arctan2(np.sin(psi), np.cos(psi))
     return out
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from follower_firmware.kinematics import FlightLimits
 from follower_firmware.messages import AirPacket, encode_setpoint, pack_air
 from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
@@ -110,9 +111,10 @@ def test_config_refuses_bad_radio_settings() -> None:
 
 
 def follower(sysid: int = 2) -> FirmwareNode:
-    p = FirmwareParams.for_swarm(d_com_m=30, dt_s=0.5, a_v_max_mps2=1.5,
-                                 alpha_phi_max_radps2=0.5, w_max_radps=0.35,
-                                 phi_max_rad=0.6, v_cruise_mps=15, substep_s=0.1)
+    limits = FlightLimits(a_v_max_mps2=1.5, alpha_phi_max_radps2=0.5, w_max_radps=0.35,
+                          phi_max_rad=0.6)
+    p = FirmwareParams.for_swarm(limits=limits, d_com_m=30, dt_s=0.5, v_cruise_mps=15,
+                                 substep_s=0.1)
     return FirmwareNode(sysid, p, Home())
 
 

@@ -65,7 +65,7 @@ def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
               "norm.mean": np.zeros(obs_dim), "norm.var": np.ones(obs_dim)}
     mission = mission_from_scenario(load_scenario("keep"))
     path = save_policy_arrays(tmp_path / "pol", arrays, "mlp", "clip",
-                              (mission.a_v_max_mps2, mission.alpha_phi_max_radps2),
+                              (mission.limits.a_v_max_mps2, mission.limits.alpha_phi_max_radps2),
                               {"algo": "test", "task": "keep"})
     cfg = LeaderConfig(mission={}, target=(200.0, 400.0, 40.0), obstacle=(0.0, 0.0, 0.0),
                        ref_heading_rad=np.pi / 2, companion_url="udpout:127.0.0.1:9",
@@ -77,8 +77,8 @@ def test_policy_pilot_gives_physical_actions_within_limits(tmp_path) -> None:
         brain.on_state(sysid, state + [3.0 * sysid, 0, 0, 0, 0, 0], 1.0)
     out = act(brain.view())
     assert out.shape == (1, 6, 2)
-    assert np.all(np.abs(out[..., 0]) <= mission.a_v_max_mps2 + 1e-9)
-    assert np.all(np.abs(out[..., 1]) <= mission.alpha_phi_max_radps2 + 1e-9)
+    assert np.all(np.abs(out[..., 0]) <= mission.limits.a_v_max_mps2 + 1e-9)
+    assert np.all(np.abs(out[..., 1]) <= mission.limits.alpha_phi_max_radps2 + 1e-9)
     expected = load_policy(path).act_physical(build_observation(brain.view(), mission))
     assert np.array_equal(out, expected)
 

@@ -16,17 +16,18 @@ import math
 import numpy as np
 import pytest
 
+from follower_firmware.kinematics import FlightLimits
 from follower_firmware.surfaces import (
     G_MPS2,
     AirState,
-    Limits,
     Reference,
     SurfaceGains,
     advance_reference,
     roll_rate_target,
 )
 
-LIMITS = Limits(10.0, 25.0, math.radians(35.0), math.radians(20.0))
+LIMITS = FlightLimits(v_min_mps=10.0, v_max_mps=25.0, phi_max_rad=math.radians(35.0),
+                      w_max_radps=math.radians(20.0))
 
 
 def test_reference_integrates_and_saturates_like_the_kinematic_model() -> None:

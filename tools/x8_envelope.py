@@ -10,6 +10,7 @@ response to a 20 deg/s step, the steady 35 deg turn, and the acceleration at ful
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,7 +26,7 @@ ALPHA_STALL_RAD = math.radians(12.0)
 def fly_to(speed_mps: float) -> JsbsimBackend:
     """An x8 started at 15 m/s, brought to ``speed_mps`` at 0.5 m/s^2 (the loops' way)."""
     b = solo(15.0)
-    b.loops.limits = b.loops.limits._replace(v_min_mps=min(speed_mps, 10.0))
+    b.loops.limits = dataclasses.replace(b.loops.limits, v_min_mps=min(speed_mps, 10.0))
     record(b, 3.0)
     a_v = math.copysign(0.5, speed_mps - 15.0)
     record(b, abs(speed_mps - 15.0) / 0.5, command=(a_v, 0.0))
@@ -48,7 +49,7 @@ def trim_table() -> None:
 def stall_speed() -> None:
     """Decelerate at 0.25 m/s^2 below the loops' v_min, altitude held, until it stalls."""
     b = fly_to(12.0)
-    b.loops.limits = b.loops.limits._replace(v_min_mps=1.0)
+    b.loops.limits = dataclasses.replace(b.loops.limits, v_min_mps=1.0)
     tr = record(b, 30.0, command=(-0.25, 0.0))
     stalled = (tr["alpha_rad"] > ALPHA_STALL_RAD) | (tr["alt_m"] - b.alt_ref_m < -2.0)
     i = int(np.argmax(stalled)) if stalled.any() else len(stalled) - 1
@@ -82,7 +83,7 @@ def roll_rate() -> None:
     b.loops.gains = b.loops.gains.__class__(**{**b.loops.gains.__dict__,
                                                "roll_ff_per_radps": 10.0})
     b.loops.ref = Reference(15.0, math.radians(200.0))
-    b.loops.limits = b.loops.limits._replace(w_max_radps=4.0, phi_max_rad=1.3)
+    b.loops.limits = dataclasses.replace(b.loops.limits, w_max_radps=4.0, phi_max_rad=1.3)
     full = record(b, 0.6)
     print(f"roll rate at full aileron, 15 m/s: {math.degrees(full['phidot_radps'].max()):.0f} "
           "deg/s")

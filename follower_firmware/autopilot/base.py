@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follower_firmware.kinematics import FlightLimits
 from follower_firmware.link import mavlink
 from follower_firmware.params import FirmwareParams
 
@@ -41,9 +42,10 @@ class AdapterConfig:
     """ArduPlane: the target airspeed is re-sent at least this often"""
     speed_step_mps: float = 0.5
     """ArduPlane: ... and whenever it moved by this much"""
-    v_min_mps: float = 10.0
-    v_max_mps: float = 25.0
-    """the autopilot's airspeed envelope (ArduPlane ARSPD_FBW_MIN / ARSPD_FBW_MAX)"""
+    v_min_mps: float = FlightLimits.v_min_mps
+    v_max_mps: float = FlightLimits.v_max_mps
+    """the autopilot's airspeed envelope (ArduPlane ARSPD_FBW_MIN / ARSPD_FBW_MAX): its own
+    setting, the swarm's flight limits' speeds when a scenario drives it"""
 
     def __post_init__(self) -> None:
         for name in ("period_s", "roll_tc_s", "rate_tc_s", "mode_retry_s", "speed_resend_s",

@@ -130,7 +130,7 @@ def _policy(args: argparse.Namespace, plan: FlightPlan) -> str | None:
                 else resolve_policy_dir(args.policy, m.task))
         meta = read_meta(path)
         check_fits(meta, m.task, plan.comm_variant)
-        check_limits(meta, m.a_v_max_mps2, m.alpha_phi_max_radps2)
+        check_limits(meta, m.limits)
         if args.config_hash is not None and meta.get("config_hash") != args.config_hash:
             raise PolicyFileError(f"its config hash is {meta.get('config_hash')!r}, not "
                                   f"{args.config_hash!r}: not the policy you exported")

@@ -240,7 +240,7 @@ class FormationCore:
         firmware's fallback ``silent`` ``(N, 6)`` seconds after its last setpoint."""
         p = self.params
         go = steer(state[..., 4], state[..., 5], target, left, p.dt_s / p.substeps,
-                   p.a_v_max_mps2, p.alpha_phi_max_radps2)
+                   p.limits.a_v_max_mps2, p.limits.alpha_phi_max_radps2)
         return np.where((left > 0)[..., None], go,
                         fallback_command(silent, state[..., 3], state[..., 4], state[..., 5],
                                          self._fw))

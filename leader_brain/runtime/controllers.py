@@ -40,20 +40,21 @@ class _Stateless:
 def turn_to_roll_accel(state: np.ndarray, turn_rate_radps: np.ndarray, m: Mission,
                        roll_gain: float, phi_limit_rad: float) -> np.ndarray:
     """Roll acceleration that tracks a desired turn rate (positive = counter-clockwise)."""
-    psi_rate_to_phi = state[..., 4] / m.g_mps2
+    lim = m.limits
+    psi_rate_to_phi = state[..., 4] / lim.g_mps2
     phi_des = np.clip(np.arctan(-turn_rate_radps * psi_rate_to_phi), -phi_limit_rad,
                       phi_limit_rad)
-    w_des = np.clip(roll_gain * (phi_des - state[..., 3]), -m.w_max_radps, m.w_max_radps)
-    accel: np.ndarray = np.clip((w_des - state[..., 5]) / m.dt_s, -m.alpha_phi_max_radps2,
-                                m.alpha_phi_max_radps2)
+    w_des = np.clip(roll_gain * (phi_des - state[..., 3]), -lim.w_max_radps, lim.w_max_radps)
+    accel: np.ndarray = np.clip((w_des - state[..., 5]) / m.dt_s, -lim.alpha_phi_max_radps2,
+                                lim.alpha_phi_max_radps2)
     return accel
 
 
 def speed_to_accel(state: np.ndarray, speed_mps: np.ndarray, m: Mission,
                    gain: float) -> np.ndarray:
     """Acceleration that tracks a desired speed."""
-    accel: np.ndarray = np.clip(gain * (speed_mps - state[..., 4]), -m.a_v_max_mps2,
-                                m.a_v_max_mps2)
+    accel: np.ndarray = np.clip(gain * (speed_mps - state[..., 4]), -m.limits.a_v_max_mps2,
+                                m.limits.a_v_max_mps2)
     return accel
 
 
@@ -113,7 +114,7 @@ class GreedyController(_Stateless):
         speed = np.where(np.arange(NUM_UAVS) == 0, m.cruise_speed_mps,
                          m.cruise_speed_mps + 0.5 * dist * np.cos(err))
         out = np.zeros(states.shape[:-1] + (2,))
-        out[..., 1] = turn_to_roll_accel(states, err, m, 2.0, m.phi_max_rad)
+        out[..., 1] = turn_to_roll_accel(states, err, m, 2.0, m.limits.phi_max_rad)
         out[..., 0] = speed_to_accel(states, speed, m, 1.0)
         return out
 
@@ -156,7 +157,8 @@ class SlotController(_Stateless):
         norm = np.linalg.norm(corr, axis=-1, keepdims=True)
         corr *= np.minimum(1.0, self.max_correction_mps / np.maximum(norm, 1e-9))
         v_des = lead_vel + slot_vel_mps + corr
-        speed_des = np.clip(np.linalg.norm(v_des, axis=-1), m.v_min_mps + 0.5, m.v_max_mps - 0.5)
+        speed_des = np.clip(np.linalg.norm(v_des, axis=-1), m.limits.v_min_mps + 0.5,
+                            m.limits.v_max_mps - 0.5)
         err_psi = wrap_angle(np.arctan2(v_des[..., 1], v_des[..., 0]) - fol[..., 2])
         fol_turn = self.heading_gain_per_s * err_psi
 
@@ -171,7 +173,8 @@ class SlotController(_Stateless):
         turn = np.concatenate([lead_turn[:, None], fol_turn], axis=1)
         speed = np.concatenate([np.full((own.shape[0], 1), m.cruise_speed_mps), speed_des], 1)
         out = np.zeros(states.shape[:-1] + (2,))
-        out[..., 1] = turn_to_roll_accel(states, turn, m, self.roll_gain_per_s, m.phi_max_rad)
+        out[..., 1] = turn_to_roll_accel(states, turn, m, self.roll_gain_per_s,
+                                         m.limits.phi_max_rad)
         out[..., 0] = speed_to_accel(states, speed, m, self.speed_gain_per_s)
         return out
 

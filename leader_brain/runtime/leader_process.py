@@ -127,10 +127,8 @@ def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
 def firmware_params_of(mission: Mission) -> FirmwareParams:
     """The setpoint mapping's parameters, as the followers' firmware has them."""
     return FirmwareParams.for_swarm(
-        d_com_m=mission.d_com_m, dt_s=mission.dt_s, a_v_max_mps2=mission.a_v_max_mps2,
-        alpha_phi_max_radps2=mission.alpha_phi_max_radps2, w_max_radps=mission.w_max_radps,
-        phi_max_rad=mission.phi_max_rad, v_cruise_mps=mission.cruise_speed_mps,
-        substep_s=mission.dt_s / mission.substeps)
+        limits=mission.limits, d_com_m=mission.d_com_m, dt_s=mission.dt_s,
+        v_cruise_mps=mission.cruise_speed_mps, substep_s=mission.dt_s / mission.substeps)
 
 
 class LeaderBrain:
@@ -159,16 +157,16 @@ class LeaderBrain:
 
     def _rejects(self, sysid: int, values: list[float], time_s: float) -> str | None:
         """Why a state sample (as floats) must not be used (a ``rejected`` key), or None."""
-        m = self.mission
+        m, lim = self.mission, self.mission.limits
         if not 1 <= sysid <= NUM_UAVS:
             return "unknown_sysid"
         if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
             return "non_finite"
         x, y, _, phi, v, w = values
         if (max(abs(x), abs(y)) > POSITION_LIMIT_M
-                or not ENVELOPE_MARGIN ** -1 * m.v_min_mps <= v <= ENVELOPE_MARGIN * m.v_max_mps
-                or abs(phi) > ENVELOPE_MARGIN * m.phi_max_rad
-                or abs(w) > ENVELOPE_MARGIN * m.w_max_radps):
+                or not ENVELOPE_MARGIN ** -1 * lim.v_min_mps <= v <= ENVELOPE_MARGIN * lim.v_max_mps
+                or abs(phi) > ENVELOPE_MARGIN * lim.phi_max_rad
+                or abs(w) > ENVELOPE_MARGIN * lim.w_max_radps):
             return "out_of_envelope"
         if sysid != 1 and time_s > self.stamp_s[0] + FUTURE_SLACK_STEPS * m.dt_s:
             return "future"  # also when no own state yet: NaN compares false, so it is kept

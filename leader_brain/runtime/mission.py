@@ -1,8 +1,10 @@
-"""What the leader knows of its task: slots, target, obstacle and vehicle limits.
+"""What the leader knows of its task: slots, flight limits, radio range and decision step.
 
 This is the deployable side of a scenario: plain numbers, built from a ``Scenario`` by
 ``leader_brain.bridge.mission_from_scenario`` or loaded from JSON by the leader process,
 which must not import ``swarm_sitl``. Frames: x east, y north, headings counter-clockwise from east.
+An episode's target and obstacle are not here: they are drawn per episode and travel with
+the flight plan (``leader_brain.runtime.fly.FlightPlan``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
+
+from follower_firmware.kinematics import FlightLimits
 
 
 @dataclass(frozen=True)
@@ -23,23 +27,10 @@ class Mission:
     slot_length_m: tuple[float, ...]
     slot_frame: str
     """'world': reference heading is the initial one; 'leader': the leader's current heading"""
-    target_x_m: float
-    target_y_m: float
-    target_radius_m: float
-    obstacle_x_m: float
-    obstacle_y_m: float
-    obstacle_radius_m: float
     cruise_speed_mps: float
-    v_min_mps: float
-    v_max_mps: float
-    phi_max_rad: float
-    w_max_radps: float
-    a_v_max_mps2: float
-    alpha_phi_max_radps2: float
+    limits: FlightLimits
     d_com_m: float
-    d_cra_m: float
     dt_s: float
-    g_mps2: float = 9.81
     substeps: int = 5
     """integration substeps per decision step (the leader's state prediction uses them)"""
     command_delay_s: float = 0.0
@@ -61,6 +52,7 @@ class Mission:
             raise ValueError(f"mission JSON has unknown keys {sorted(unknown)}")
         for key in ("slot_bearing_rad", "slot_length_m"):
             data[key] = tuple(data[key])
+        data["limits"] = FlightLimits(**data["limits"])
         return cls(**data)
 
     @classmethod

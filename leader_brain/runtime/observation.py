@@ -70,8 +70,8 @@ def _batch_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     lead[:, 0] = tf / _TARGET_SCALE_M
     lead[:, 1] = tl / _TARGET_SCALE_M
     lead[:, 2] = (np.sqrt(tf * tf + tl * tl) - view.target[:, 2]) / _TARGET_SCALE_M
-    lead[:, 3] = lphi / mission.phi_max_rad
-    lead[:, 4] = lw / mission.w_max_radps
+    lead[:, 3] = lphi / mission.limits.phi_max_rad
+    lead[:, 4] = lw / mission.limits.w_max_radps
     lead[:, 5] = (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS
     lead[:, 6] = np.where(has_obs, of / _OBS_SCALE_M, 0.0)
     lead[:, 7] = np.where(has_obs, ol / _OBS_SCALE_M, 0.0)
@@ -87,8 +87,8 @@ def _batch_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     per[..., 1] = el / _SLOT_SCALE_M
     per[..., 2] = rvf / _VEL_SCALE_MPS
     per[..., 3] = rvl / _VEL_SCALE_MPS
-    per[..., 4] = fphi / mission.phi_max_rad
-    per[..., 5] = fw / mission.w_max_radps
+    per[..., 4] = fphi / mission.limits.phi_max_rad
+    per[..., 5] = fw / mission.limits.w_max_radps
     per[..., 6] = (fv - lv[:, None]) / _VEL_SCALE_MPS
     per[..., 7] = wrap_angle(fpsi - lpsi[:, None]) / np.pi
     dx, dy = fx - lx[:, None], fy - ly[:, None]
@@ -104,6 +104,7 @@ def _one_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     holds them equal); numpy's fixed cost per call on arrays of one made that path ~5x
     slower than the arithmetic.
     """
+    phi_max, w_max = mission.limits.phi_max_rad, mission.limits.w_max_radps
     lx, ly, lpsi, lphi, lv, lw = view.own[0].tolist()
     tx, ty, tr = view.target[0].tolist()
     ox, oy, obs_r = view.obstacle[0].tolist()
@@ -113,7 +114,7 @@ def _one_observation(view: LeaderView, mission: Mission) -> np.ndarray:
     has_obs = obs_r > 0
     values = [tf / _TARGET_SCALE_M, tl / _TARGET_SCALE_M,
               (math.sqrt(tf * tf + tl * tl) - tr) / _TARGET_SCALE_M,
-              lphi / mission.phi_max_rad, lw / mission.w_max_radps,
+              lphi / phi_max, lw / w_max,
               (lv - mission.cruise_speed_mps) / _VEL_SCALE_MPS,
               of / _OBS_SCALE_M if has_obs else 0.0, ol / _OBS_SCALE_M if has_obs else 0.0,
               obs_r / _OBS_SCALE_M]
@@ -128,7 +129,7 @@ def _one_observation(view: LeaderView, mission: Mission) -> np.ndarray:
         rvf, rvl = _to_frame(lv * lc - fv * fc, lv * ls - fv * fs, fc, fs)
         dx, dy = fx - lx, fy - ly
         values += [ef / _SLOT_SCALE_M, el / _SLOT_SCALE_M, rvf / _VEL_SCALE_MPS,
-                   rvl / _VEL_SCALE_MPS, fphi / mission.phi_max_rad, fw / mission.w_max_radps,
+                   rvl / _VEL_SCALE_MPS, fphi / phi_max, fw / w_max,
                    (fv - lv) / _VEL_SCALE_MPS, wrap_angle(fpsi - lpsi) / math.pi,
                    math.sqrt(dx * dx + dy * dy) / mission.d_com_m, age]
     out = np.array(values, dtype=np.float32).reshape(1, OBS_DIM)

@@ -55,7 +55,8 @@ class PolicyPilot:
         action = self.policy.act_physical(build_observation(view, self.mission))
         if self.baseline is None:
             return action
-        limits = np.array([self.mission.a_v_max_mps2, self.mission.alpha_phi_max_radps2])
+        lim = self.mission.limits
+        limits = np.array([lim.a_v_max_mps2, lim.alpha_phi_max_radps2])
         return combine_residual(self.baseline(view), action,
                                 residual_scales(self.residual_scale, self.residual_leader),
                                 limits)

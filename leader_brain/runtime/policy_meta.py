@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from follower_firmware.kinematics import FlightLimits
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
 
@@ -49,13 +50,13 @@ def check_layout(meta: dict[str, Any], where: str | Path) -> None:
                               "export a policy trained with this version")
 
 
-def check_limits(meta: dict[str, Any], a_v_max_mps2: float, alpha_phi_max_radps2: float) -> None:
+def check_limits(meta: dict[str, Any], limits: FlightLimits) -> None:
     """PolicyFileError unless the policy scales its actions to these limits.
 
     A policy trained with other limits would command other accelerations than it learned.
     """
     scale = [float(v) for v in meta.get("action_scale", ())]
-    want = [a_v_max_mps2, alpha_phi_max_radps2]
+    want = [limits.a_v_max_mps2, limits.alpha_phi_max_radps2]
     if len(scale) != 2 or not np.allclose(scale, want, rtol=1e-6, atol=0.0):
         raise PolicyFileError(f"the policy scales actions to (a_v, alpha_phi) = {scale}, but the "
                               f"mission's limits are {want}: retrain or fix the mission")

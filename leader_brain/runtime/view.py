@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from follower_firmware.kinematics import FlightLimits, KinState, substep
 from follower_firmware.params import FirmwareParams
 from follower_firmware.setpoint import end_targets, level_command, steer
 from leader_brain.runtime.mission import Mission
@@ -88,18 +89,12 @@ def air_velocity(state: np.ndarray) -> np.ndarray:
 
 
 class Limits(NamedTuple):
-    """What the prediction needs of the model and the firmware: step, substeps, the
-    saturations, and the gains of the firmware's wings-level fallback."""
+    """What the prediction needs of the model and the firmware: step, substeps, the flight
+    limits, and the gains of the firmware's wings-level fallback."""
 
     dt_s: float
     substeps: int
-    g_mps2: float
-    v_min_mps: float
-    v_max_mps: float
-    phi_max_rad: float
-    w_max_radps: float
-    a_v_max_mps2: float
-    alpha_phi_max_radps2: float
+    flight: FlightLimits
     k_bank_hz: float
     k_rate_hz: float
 
@@ -107,15 +102,14 @@ class Limits(NamedTuple):
     def of(cls, m: Mission) -> Limits:
         """The limits of a mission, with the firmware's default fallback gains."""
         fw = FirmwareParams()
-        return cls(m.dt_s, m.substeps, m.g_mps2, m.v_min_mps, m.v_max_mps, m.phi_max_rad,
-                   m.w_max_radps, m.a_v_max_mps2, m.alpha_phi_max_radps2, fw.k_bank_hz,
-                   fw.k_rate_hz)
+        return cls(m.dt_s, m.substeps, m.limits, fw.k_bank_hz, fw.k_rate_hz)
 
     def targets(self, estimate: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The ``(v_end, w_end)`` targets ``(..., 2)`` of setpoints ``action`` ``(..., 2)`` for
         vehicles the leader believes in ``estimate`` ``(..., 6)``."""
+        f = self.flight
         return end_targets(estimate[..., 4], estimate[..., 5], action, self.dt_s,
-                           self.v_min_mps, self.v_max_mps, self.w_max_radps)
+                           f.v_min_mps, f.v_max_mps, f.w_max_radps)
 
 
 def align_to_leader(followers: np.ndarray, own: np.ndarray, ahead_s: float) -> np.ndarray:
@@ -140,7 +134,8 @@ def predict(states: np.ndarray, stamp_s: np.ndarray, now_s: np.ndarray, targets:
     This is how the leader plans with what it knows and how old it is. Each setpoint is
     assumed to arrive ``delay_s`` after its decision and to be steered to for one decision
     period from then, then the wings levelled at the speed held (the firmware's rules,
-    ``follower_firmware.setpoint``), by the same semi-implicit Euler substeps as the model,
+    ``follower_firmware.setpoint``), by the model's own substep
+    (``follower_firmware.kinematics.substep``, roll rate stopped at the bank limit included),
     without noise; at most ``MAX_PREDICTION_S``; a state of age 0 comes back unchanged.
     """
     out = np.array(states, dtype=float, copy=True)
@@ -164,6 +159,7 @@ def _fly(out: np.ndarray, env: np.ndarray, col: np.ndarray, stamp_s: np.ndarray,
     """:func:`predict`'s substeps for the samples ``out[env, col]`` ``(M,)``, in place: their
     stamps and ends ``(M,)``, their setpoints' targets ``(M, K, 2)`` and decisions ``(M, K)``."""
     h = lim.dt_s / lim.substeps
+    f = lim.flight
     x, y, psi, phi, v, w = (out[env, col, k] for k in range(6))
     arrive = cmd_s + delay_s
     live = np.arange(env.size)
@@ -181,17 +177,13 @@ def _fly(out: np.ndarray, env: np.ndarray, col: np.ndarray, stamp_s: np.ndarray,
         left = when[rows, pick] + lim.dt_s - tau
         vl, wl, phil = v[live], w[live], phi[live]
         act = np.where((left > _EPS_S)[:, None],
-                       steer(vl, wl, targets[live, pick], left, h, lim.a_v_max_mps2,
-                             lim.alpha_phi_max_radps2),
-                       level_command(phil, wl, lim.k_bank_hz, lim.k_rate_hz, lim.w_max_radps,
-                                     lim.alpha_phi_max_radps2))
+                       steer(vl, wl, targets[live, pick], left, h, f.a_v_max_mps2,
+                             f.alpha_phi_max_radps2),
+                       level_command(phil, wl, lim.k_bank_hz, lim.k_rate_hz, f.w_max_radps,
+                                     f.alpha_phi_max_radps2))
         step = np.minimum(h, np.maximum(now_s[live] - tau, 0.0))
-        vl = np.clip(vl + act[:, 0] * step, lim.v_min_mps, lim.v_max_mps)
-        wl = np.clip(wl + act[:, 1] * step, -lim.w_max_radps, lim.w_max_radps)
-        phil = np.clip(phil + wl * step, -lim.phi_max_rad, lim.phi_max_rad)
-        psil = psi[live] - lim.g_mps2 * np.tan(phil) / vl * step
-        v[live], w[live], phi[live], psi[live] = vl, wl, phil, psil
-        x[live] = x[live] + vl * np.cos(psil) * step
-        y[live] = y[live] + vl * np.sin(psil) * step
+        s = substep(KinState(x[live], y[live], psi[live], phil, vl, wl), act[:, 0], act[:, 1],
+                    step, f)
+        x[live], y[live], psi[live], phi[live], v[live], w[live] = s
     for k, arr in enumerate((x, y, psi, phi, v, w)):
         out[env, col, k] = arr

@@ -52,7 +52,7 @@ class ArduPlanePersonality(Personality):
     def __init__(self, sysid: int, limits: AirframeLimits, start_xy: tuple[float, float]
                  ) -> None:
         super().__init__(sysid, limits, CRUISE)
-        self.lim_roll_cd = math.degrees(limits.phi_max_rad) * 100
+        self.lim_roll_cd = math.degrees(limits.flight.phi_max_rad) * 100
         self.forced_roll_rad = 0.0
         self.forced_pitch_rad = 0.0
         self.forced_throttle_pct = 0.0
@@ -108,7 +108,7 @@ class ArduPlanePersonality(Personality):
             return int(mavlink.MAV_RESULT_FAILED)
         if int(msg.param1) != mavlink.SPEED_TYPE_AIRSPEED:
             return int(mavlink.MAV_RESULT_DENIED)
-        if not self.limits.v_min_mps <= msg.param2 <= self.limits.v_max_mps:
+        if not self.limits.flight.v_min_mps <= msg.param2 <= self.limits.flight.v_max_mps:
             return int(mavlink.MAV_RESULT_DENIED)
         self.target_airspeed_mps = float(msg.param2)
         return int(mavlink.MAV_RESULT_ACCEPTED)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from follower_firmware.kinematics import FlightLimits
 from follower_firmware.link import mavlink
 from follower_firmware.swarm import G_MPS2, wrap_angle, yaw_rate_ned_radps
 from swarm_sitl.model.config import Scenario
@@ -33,24 +34,17 @@ _SLACK_S = 1e-6
 
 @dataclass(frozen=True)
 class AirframeLimits:
-    """The simulated airframe's limits (the scenario's model) and its cruise speed."""
+    """The simulated airframe's flight limits (the scenario's model), its cruise speed and
+    its flight altitude."""
 
-    a_v_max_mps2: float
-    alpha_phi_max_radps2: float
-    w_max_radps: float
-    phi_max_rad: float
-    v_min_mps: float
-    v_max_mps: float
+    flight: FlightLimits
     v_cruise_mps: float
     alt_rel_m: float = 100.0
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> AirframeLimits:
         """The limits a scenario's model and formation speed give."""
-        m = sc.model
-        return cls(a_v_max_mps2=m.a_v_max_mps2, alpha_phi_max_radps2=m.alpha_phi_max_radps2,
-                   w_max_radps=m.w_max_radps, phi_max_rad=m.phi_max_rad, v_min_mps=m.v_min_mps,
-                   v_max_mps=m.v_max_mps, v_cruise_mps=sc.formation.speed_mps)
+        return cls(flight=sc.model.limits, v_cruise_mps=sc.formation.speed_mps)
 
 
 def _clip(value: float, limit: float) -> float:
@@ -143,25 +137,26 @@ class Personality:
 
     def roll_loop(self, roll_cmd_rad: float, state: np.ndarray) -> float:
         """Roll angle -> roll rate -> roll acceleration (module doc)."""
-        lim = self.limits
+        lim = self.limits.flight
         rate = _clip((_clip(roll_cmd_rad, lim.phi_max_rad) - float(state[3])) / self.roll_tc_s,
                      lim.w_max_radps)
         return self.rate_loop(rate, state)
 
     def rate_loop(self, rate_cmd_radps: float, state: np.ndarray) -> float:
         """Roll rate -> roll acceleration (module doc)."""
-        lim = self.limits
+        lim = self.limits.flight
         rate = _clip(rate_cmd_radps, lim.w_max_radps)
         return _clip((rate - float(state[5])) / self.rate_tc_s, lim.alpha_phi_max_radps2)
 
     def throttle_accel(self, throttle: float) -> float:
         """The airframe's acceleration at ``throttle`` in [0, 1] (module doc)."""
-        return _clip((min(max(throttle, 0.0), 1.0) - 0.5) * 2 * self.limits.a_v_max_mps2,
-                     self.limits.a_v_max_mps2)
+        a_v_max = self.limits.flight.a_v_max_mps2
+        return _clip((min(max(throttle, 0.0), 1.0) - 0.5) * 2 * a_v_max, a_v_max)
 
     def speed_hold(self, speed_mps: float, state: np.ndarray) -> float:
         """The autopilot's own airspeed control toward ``speed_mps``."""
-        return _clip((speed_mps - float(state[4])) / self.speed_tc_s, self.limits.a_v_max_mps2)
+        return _clip((speed_mps - float(state[4])) / self.speed_tc_s,
+                     self.limits.flight.a_v_max_mps2)
 
     def loiter_roll(self, centre: tuple[float, float], radius_m: float,
                     state: np.ndarray) -> float:
@@ -173,7 +168,7 @@ class Personality:
         course = to_centre + math.pi / 2 - math.atan(2 * (dist - radius_m) / radius_m)
         err = float(wrap_angle(course - psi))
         ccw_rate = -v / radius_m + err  # 1/s on the course error
-        return _clip(math.atan(-ccw_rate * v / G_MPS2), self.limits.phi_max_rad)
+        return _clip(math.atan(-ccw_rate * v / G_MPS2), self.limits.flight.phi_max_rad)
 
     # ------------------------------------------------------------------ outputs
     def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
@@ -210,4 +205,4 @@ class Personality:
 
     def throttle_of(self, a_v_mps2: float) -> float:
         """The throttle (0..1) the airframe needs for ``a_v_mps2`` (telemetry only)."""
-        return 0.5 + a_v_mps2 / (2 * self.limits.a_v_max_mps2)
+        return 0.5 + a_v_mps2 / (2 * self.limits.flight.a_v_max_mps2)

@@ -29,7 +29,7 @@ import jsbsim
 import numpy as np
 
 from follower_firmware.params import FirmwareParams, Home
-from follower_firmware.surfaces import AirState, Limits, Reference, SurfaceGains, SurfaceLoops
+from follower_firmware.surfaces import AirState, Reference, SurfaceGains, SurfaceLoops
 from follower_firmware.swarm import wrap_angle
 from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
@@ -173,8 +173,7 @@ class JsbsimBackend:
         self.dt_s = 1.0 / cfg.rate_hz
         self.alt_ref_m = home.alt_m + cfg.alt_rel_m
         place(self.fdm, home, start, self.alt_ref_m, cfg.cruise_alpha_rad, wind_xy_mps)
-        limits = Limits(p.v_min_mps, p.v_max_mps, p.phi_max_rad, p.w_max_radps)
-        self.loops = SurfaceLoops(gains, limits, Reference(float(start[4]), float(start[5])),
+        self.loops = SurfaceLoops(gains, p.limits, Reference(float(start[4]), float(start[5])),
                                   self.alt_ref_m)
         self.time_s = 0.0
         self.gusts = gusts

@@ -5,10 +5,9 @@ speed_mps, w_radps)``; the env uses ``(num_envs, 6 uavs, 6)``. Actions are ``(..
 ``(a_v_mps2, alpha_phi_radps2)``. Noise rates are ``(..., 4)``: ``(eta_x, eta_y, eta_psi,
 eta_phi)`` in m/s, m/s, rad/s, rad/s, held constant over one decision step.
 
-Integration is semi-implicit Euler over ``substeps``: speed and roll rate are advanced first,
-then roll and heading with the new rates, then position with the new heading and speed.
-Speed, roll and roll rate saturate at their limits; a roll rate that pushes further into a
-saturated roll is zeroed, as a real roll loop would stop at the limit.
+A decision step is ``substeps`` of the firmware's one substep
+(:func:`follower_firmware.kinematics.substep`: semi-implicit Euler, saturating speed, roll
+and roll rate, a roll rate stopped at the bank limit), the leader's prediction's too.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import DTypeLike
 
+from follower_firmware.kinematics import FlightLimits, KinState, substep
 from follower_firmware.swarm import wrap_angle
 from swarm_sitl.model.config import ModelConfig, NoiseConfig
 
@@ -28,30 +28,21 @@ NOISE_DIM = 4
 
 
 class ModelParams(NamedTuple):
-    """Numeric limits of the model, in SI units (from ModelConfig)."""
+    """The model's integration and its flight limits, in SI units (from ModelConfig)."""
 
     dt_s: float
     substeps: int
-    g_mps2: float
-    v_min_mps: float
-    v_max_mps: float
-    phi_max_rad: float
-    w_max_radps: float
-    a_v_max_mps2: float
-    alpha_phi_max_radps2: float
+    limits: FlightLimits
 
     @classmethod
     def from_config(cls, cfg: ModelConfig) -> ModelParams:
         """Convert a ModelConfig (degrees) into SI parameters."""
-        return cls(
-            cfg.dt_s, cfg.substeps, cfg.g_mps2, cfg.v_min_mps, cfg.v_max_mps, cfg.phi_max_rad,
-            cfg.w_max_radps, cfg.a_v_max_mps2, cfg.alpha_phi_max_radps2,
-        )
+        return cls(cfg.dt_s, cfg.substeps, cfg.limits)
 
     @property
     def action_max(self) -> np.ndarray:
         """Per-component action bound ``(a_v_max, alpha_phi_max)``."""
-        return np.array([self.a_v_max_mps2, self.alpha_phi_max_radps2])
+        return np.array([self.limits.a_v_max_mps2, self.limits.alpha_phi_max_radps2])
 
 
 def clip_action(action: np.ndarray, p: ModelParams) -> np.ndarray:
@@ -70,41 +61,15 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
     act = clip_action(np.asarray(action, dtype=dtype), p)
     h = dtype.type(p.dt_s / p.substeps)
     # Contiguous per-component arrays: strided views of the last axis are several times slower.
-    comp = np.ascontiguousarray(np.moveaxis(state, -1, 0), dtype=dtype)
-    x, y, psi, phi, v, w = comp
-    dv, dw = np.ascontiguousarray(np.moveaxis(act, -1, 0)) * h
-    ex, ey, epsi, ephi = np.ascontiguousarray(np.moveaxis(np.asarray(eta, dtype=dtype), -1, 0)) * h
-    gh = dtype.type(p.g_mps2) * h
-    tmp = np.empty_like(x)
-    vh = np.empty_like(x)
+    s = KinState(*np.ascontiguousarray(np.moveaxis(state, -1, 0), dtype=dtype))
+    a_v, alpha = np.ascontiguousarray(np.moveaxis(act, -1, 0))
+    ex, ey, epsi, ephi = np.ascontiguousarray(np.moveaxis(np.asarray(eta, dtype=dtype), -1, 0))
     for _ in range(p.substeps):
-        np.clip(v + dv, p.v_min_mps, p.v_max_mps, out=v)
-        np.clip(w + dw, -p.w_max_radps, p.w_max_radps, out=w)
-        np.multiply(w, h, out=tmp)
-        tmp += phi
-        tmp += ephi
-        np.clip(tmp, -p.phi_max_rad, p.phi_max_rad, out=phi)
-        # Roll stops at its limit, and the rate that pushed it there stops too.
-        if (tmp != phi).any():
-            w[(tmp != phi) & (w * tmp > 0)] = 0.0
-        np.tan(phi, out=tmp)
-        tmp *= gh
-        tmp /= v
-        psi -= tmp
-        psi += epsi
-        np.multiply(v, h, out=vh)
-        np.cos(psi, out=tmp)
-        tmp *= vh
-        x += tmp
-        np.sin(psi, out=tmp)
-        tmp *= vh
-        y += tmp
+        s = substep(s, a_v, alpha, h, p.limits, epsi, ephi)
     # The drift rates are constant over the step, so they integrate exactly outside the loop.
-    x += ex * p.substeps
-    y += ey * p.substeps
-    comp[PSI] = wrap_angle(psi)
-    # The rows as a sequence, as np.stack iterates them anyway (its stubs take no ndarray).
-    return np.stack(tuple(comp), axis=-1)
+    x = s.x_m + ex * h * p.substeps
+    y = s.y_m + ey * h * p.substeps
+    return np.stack((x, y, wrap_angle(s.psi_rad), s.phi_rad, s.speed_mps, s.w_radps), axis=-1)
 
 
 class NoiseParams(NamedTuple):

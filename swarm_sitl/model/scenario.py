@@ -131,7 +131,5 @@ def firmware_params(sc: Scenario) -> FirmwareParams:
     """The firmware parameters that a scenario implies (limits, range, decision step)."""
     m = sc.model
     return FirmwareParams.for_swarm(
-        d_com_m=sc.comm.d_com_m, dt_s=m.dt_s, a_v_max_mps2=m.a_v_max_mps2,
-        alpha_phi_max_radps2=m.alpha_phi_max_radps2, w_max_radps=m.w_max_radps,
-        phi_max_rad=m.phi_max_rad, v_cruise_mps=sc.formation.speed_mps,
-        substep_s=m.dt_s / m.substeps)
+        limits=m.limits, d_com_m=sc.comm.d_com_m, dt_s=m.dt_s,
+        v_cruise_mps=sc.formation.speed_mps, substep_s=m.dt_s / m.substeps)

@@ -49,8 +49,9 @@ class AutopilotLink:
         sc = cfg.load_scenario()
         self.params = ModelParams.from_config(sc.model)
         self.reply_timeout_s = cfg.reply_timeout_s
+        lim = self.params.limits
         self.adapter = make_adapter(cfg.autopilot, self.sysid, fw_params, AdapterConfig(
-            v_min_mps=sc.model.v_min_mps, v_max_mps=sc.model.v_max_mps))
+            v_min_mps=lim.v_min_mps, v_max_mps=lim.v_max_mps))
         self.estimate = TelemetryEstimate(cfg.load_episode().setup.state[0, node])
         self.codec = MavCodec(self.sysid, COMPANION_COMPID, signing=None if signing_key is None
                               else Signing(signing_key, COMPANION_LINK_ID))
