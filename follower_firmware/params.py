@@ -22,8 +22,6 @@ from dataclasses import dataclass
 
 from follower_firmware.kinematics import FlightLimits
 
-_LIMITS = FlightLimits()
-
 NBR_TIMEOUT_STEPS = 1.5
 """decision steps after which a silent neighbour is forgotten (:meth:`FirmwareParams.for_swarm`)"""
 EARTH_RADIUS_M = 6378137.0
@@ -88,10 +86,10 @@ class FirmwareParams:
     # The swarm's flight limits the firmware clips setpoints to, each its own MAVLink
     # parameter (a ground station reads and sets them one by one); the values are a
     # FlightLimits' (:meth:`for_swarm`), the defaults the default one's.
-    a_v_max_mps2: float = _LIMITS.a_v_max_mps2
-    alpha_phi_max_radps2: float = _LIMITS.alpha_phi_max_radps2
-    w_max_radps: float = _LIMITS.w_max_radps
-    phi_max_rad: float = _LIMITS.phi_max_rad
+    a_v_max_mps2: float = FlightLimits.a_v_max_mps2
+    alpha_phi_max_radps2: float = FlightLimits.alpha_phi_max_radps2
+    w_max_radps: float = FlightLimits.w_max_radps
+    phi_max_rad: float = FlightLimits.phi_max_rad
     v_cruise_mps: float = 15.0
     loiter_bank_rad: float = math.radians(20.0)
     k_rate_hz: float = 4.0

@@ -8,7 +8,7 @@ import numpy as np
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.view import Limits, predict
 from swarm_sitl.model.config import load_scenario
-from swarm_sitl.model.dynamics import PHI, W, ModelParams, step
+from swarm_sitl.model.dynamics import PHI, ModelParams, W, step
 
 
 def test_prediction_equals_the_world_step_under_a_saturating_roll() -> None:

@@ -31,9 +31,6 @@ def _require(cond: bool, name: str, message: str) -> None:
         raise ConfigError(f"{name}: {message}")
 
 
-_LIMITS = FlightLimits()
-
-
 @dataclass(frozen=True)
 class ModelConfig:
     """Kinematic model limits and integration (DESIGN.md section 3)."""
@@ -44,13 +41,13 @@ class ModelConfig:
     """semi-implicit Euler substeps per decision step"""
     # The TOML keys of the flight limits (degrees where a person writes them); the
     # defaults are FlightLimits', the one record of them.
-    g_mps2: float = _LIMITS.g_mps2
-    v_min_mps: float = _LIMITS.v_min_mps
-    v_max_mps: float = _LIMITS.v_max_mps
-    phi_max_deg: float = math.degrees(_LIMITS.phi_max_rad)
-    w_max_degps: float = math.degrees(_LIMITS.w_max_radps)
-    a_v_max_mps2: float = _LIMITS.a_v_max_mps2
-    alpha_phi_max_radps2: float = _LIMITS.alpha_phi_max_radps2
+    g_mps2: float = FlightLimits.g_mps2
+    v_min_mps: float = FlightLimits.v_min_mps
+    v_max_mps: float = FlightLimits.v_max_mps
+    phi_max_deg: float = math.degrees(FlightLimits.phi_max_rad)
+    w_max_degps: float = math.degrees(FlightLimits.w_max_radps)
+    a_v_max_mps2: float = FlightLimits.a_v_max_mps2
+    alpha_phi_max_radps2: float = FlightLimits.alpha_phi_max_radps2
     dtype: str = "float64"
 
     def __post_init__(self) -> None:
