@@ -1,10 +1,15 @@
-"""What the firmware answers a ground station, beyond telemetry: the pieces the node composes.
+"""What the firmware answers a ground station, beyond telemetry.
+
+* :class:`GroundStation`: one node's handling of ground-station (and companion) messages,
+  from the checks (target ids, signed or read-only) to the answer; it reaches the node only
+  through :class:`Vehicle` (the node's parameters, counters, telemetry and setpoints).
 
 * Which requests only read (answered even unsigned, DESIGN.md section 9): parameter reads
   and lists, mission downloads (there is no mission: count 0), heartbeats, TIMESYNC, MAVLink
   FTP (always a NAK: nothing to read or write), and the commands that ask for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
-  ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed.
+  ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed, also
+  ``REQUEST_DATA_STREAM``: it sets stream rates.
 * :class:`Speaker`: STATUSTEXT with the whole text (chunked past 50 characters), and a
   refusal said once: the same reason again within :data:`REFUSAL_QUIET_S` is answered (ack,
   PARAM_VALUE) but not repeated, so a ground station's retries (MAVProxy sends a PARAM_SET
@@ -12,7 +17,9 @@
 * :class:`MessageRates`: ``MAV_CMD_SET_MESSAGE_INTERVAL`` for the streamed messages
   (HEARTBEAT and :data:`~follower_firmware.telemetry.FAST_IDS` /
   :data:`~follower_firmware.telemetry.SLOW_IDS`): an interval in us, 0 for the default
-  (HEARTBEAT 1 Hz, ``TELEM_HZ``, ``STATUS_HZ``), -1 to stop it.
+  (HEARTBEAT 1 Hz, ``TELEM_HZ``, ``STATUS_HZ``), -1 to stop it; and the older
+  ``REQUEST_DATA_STREAM`` for the groups of :data:`DATA_STREAMS` (a rate in Hz, 0 or
+  ``start_stop`` 0 to stop them).
 * :func:`mission_write_ack`: a mission, fence or rally upload is refused at once with a
   ``MISSION_ACK`` (``MAV_MISSION_UNSUPPORTED``) rather than left to time out: the follower
   flies the leader's setpoints and stores no mission. Clearing (``MISSION_CLEAR_ALL`` or a
@@ -22,17 +29,28 @@
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
-from follower_firmware.link import mavlink
-from follower_firmware.telemetry import FAST_IDS, SLOW_IDS, statustexts
+from follower_firmware.link import is_signed, mavlink
+from follower_firmware.messages import VEHICLE_COMPID
+from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.telemetry import (
+    FAST_IDS,
+    SLOW_IDS,
+    NodeCounters,
+    autopilot_version,
+    ftp_nak,
+    home_position,
+    param_value,
+    statustexts,
+)
 
 REFUSAL_QUIET_S = 5.0
 """simulation seconds within which the same refusal is not said again"""
 HEARTBEAT_PERIOD_S = 1.0
 READ_ONLY = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
                        "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "HEARTBEAT",
-                       "SYSTEM_TIME", "REQUEST_DATA_STREAM", "TIMESYNC",
-                       "FILE_TRANSFER_PROTOCOL"})
+                       "SYSTEM_TIME", "TIMESYNC", "FILE_TRANSFER_PROTOCOL"})
 """ground-station messages that change nothing on the vehicle (COMMAND_* is checked by
 command)"""
 READ_COMMANDS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE,
@@ -43,6 +61,17 @@ MISSION_WRITES = frozenset({"MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT",
                             "MISSION_CLEAR_ALL", "MISSION_WRITE_PARTIAL_LIST"})
 STREAMED = (mavlink.MAVLINK_MSG_ID_HEARTBEAT, *FAST_IDS, *SLOW_IDS)
 """messages sent periodically, whose interval a ground station may set"""
+DATA_STREAMS = {
+    mavlink.MAV_DATA_STREAM_ALL: (*FAST_IDS, *SLOW_IDS),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+                                              mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                              mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
+}
+"""REQUEST_DATA_STREAM's stream id -> the streamed messages it sets, grouped as ArduPilot
+groups them (HEARTBEAT is in none: a ground station needs it to see the vehicle)"""
 NO_MISSION = "refused mission upload: this firmware flies the leader's setpoints and " \
              "stores no mission"
 SETPOINT_STEERED = "the leader's setpoints steer this vehicle in GUIDED; without them the " \
@@ -114,6 +143,13 @@ class MessageRates:
             self._period_s[msgid] = max(interval_us, 0.0) / 1e6
         return int(mavlink.MAV_RESULT_ACCEPTED)
 
+    def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
+        """Apply a REQUEST_DATA_STREAM (no answer: the message has no ack); unknown streams
+        change nothing."""
+        period_s = 1.0 / rate_hz if start and rate_hz > 0 else 0.0
+        for msgid in DATA_STREAMS.get(stream_id, ()):
+            self._period_s[msgid] = period_s
+
     def interval_us(self, msgid: int, default_s: float) -> int:
         """MESSAGE_INTERVAL's value for ``msgid``: us, -1 when stopped."""
         period = self.period_s(msgid, default_s)
@@ -138,3 +174,180 @@ def mission_write_ack(msg: mavlink.MAVLink_message, src: tuple[int, int], signed
         target_system=src[0], target_component=src[1], type=result,
         mission_type=getattr(msg, "mission_type", 0))
     return ack, reason
+
+
+class Vehicle(Protocol):
+    """What :class:`GroundStation` needs of the firmware node it answers for."""
+
+    sysid: int
+    params: FirmwareParams
+    home: Home
+    counters: NodeCounters
+
+    def set_params(self, params: FirmwareParams) -> None:
+        """Put ``params`` in force."""
+
+    def send_gcs(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue ``msg`` for the ground station."""
+
+    def message_now(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
+        """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""
+
+    def default_period_s(self, msgid: int) -> float:
+        """The period a streamed message has unless a ground station set another."""
+
+    def from_leader(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether ``msg`` comes from the leader process's ids (counted when not)."""
+
+    def apply_setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Fly the setpoint ``msg`` (unless stale, duplicate or invalid)."""
+
+
+class GroundStation:
+    """One node's answers to ground-station messages: reads, checked writes, refusals said
+    once, and the stream rates a ground station set."""
+
+    def __init__(self, vehicle: Vehicle, signing: bool) -> None:
+        self._v = vehicle
+        self._signing = signing
+        """whether unsigned writes are refused (a node without a key takes them all)"""
+        self.rates = MessageRates()
+        self.speaker = Speaker()
+
+    def say(self, msgs: list[mavlink.MAVLink_message]) -> None:
+        """Queue STATUSTEXT frames (from :attr:`speaker`) for the ground station."""
+        for msg in msgs:
+            self._v.send_gcs(msg)
+
+    def _refuse(self, reason: str, now_s: float) -> None:
+        self.say(self.speaker.refuse(reason, now_s))
+
+    def _may_change(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
+                    now_s: float) -> bool:
+        """Whether a GCS message may be acted on; refuses (ack and reason) unsigned writes."""
+        if not self._signing or is_signed(msg) or is_read_only(msg):
+            return True
+        self._v.counters.refused_unsigned += 1
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._ack(msg, src, mavlink.MAV_RESULT_DENIED)
+        elif kind in MISSION_WRITES:
+            self._v.send_gcs(mission_write_ack(msg, src, signed=False)[0])
+        elif kind == "PARAM_SET" and msg.param_id in PARAM_ORDER:
+            self._v.send_gcs(param_value(self._v.params, msg.param_id))
+        self._refuse(f"refused {describe(msg)}: unsigned", now_s)
+        return False
+
+    def receive(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Act on one ground-station (or companion) message; answers go to ``send_gcs``."""
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self._v.sysid):
+            self._v.counters.dropped_wrong_sysid += 1
+            return
+        if getattr(msg, "target_component", 0) not in (0, VEHICLE_COMPID):
+            self._v.counters.ignored += 1  # for another component of this system
+            return
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if not self._may_change(msg, src, now_s):
+            return
+        if kind == "PARAM_REQUEST_LIST":
+            for pid in PARAM_ORDER:
+                self._v.send_gcs(param_value(self._v.params, pid))
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(msg)
+        elif kind == "PARAM_SET":
+            self._param_set(msg, now_s)
+        elif kind == "MISSION_REQUEST_LIST":
+            self._v.send_gcs(mavlink.MAVLink_mission_count_message(
+                target_system=src[0], target_component=src[1], count=0,
+                mission_type=msg.mission_type))
+        elif kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+            self._v.send_gcs(mavlink.MAVLink_mission_ack_message(  # there is no item to send
+                target_system=src[0], target_component=src[1],
+                type=mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type=msg.mission_type))
+        elif kind in MISSION_WRITES:
+            ack, reason = mission_write_ack(msg, src, signed=True)
+            self._v.send_gcs(ack)
+            if reason is not None:
+                self._refuse(reason, now_s)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command_in(msg, src, now_s)
+        elif kind == "REQUEST_DATA_STREAM":
+            self.rates.request_data_stream(msg.req_stream_id, msg.req_message_rate,
+                                            bool(msg.start_stop))
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request (a reply carries the answerer's time in tc1)
+                self._v.send_gcs(mavlink.MAVLink_timesync_message(tc1=round(now_s * 1e9),
+                                                              ts1=msg.ts1))
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._v.send_gcs(ftp_nak(msg, src))
+        elif kind == "SET_MODE":
+            self._refuse(f"refused SET_MODE: {SETPOINT_STEERED}", now_s)
+        elif kind == "SET_ATTITUDE_TARGET":
+            if target == self._v.sysid and self._v.from_leader(msg):
+                self._v.apply_setpoint(msg, now_s)
+            elif target == self._v.sysid:
+                self._refuse("refused setpoint: not from the leader", now_s)
+            else:
+                self._v.counters.dropped_wrong_sysid += 1
+        else:
+            self._v.counters.ignored += 1
+
+    def _param_read(self, msg: mavlink.MAVLink_message) -> None:
+        if 0 <= msg.param_index < len(PARAM_ORDER):
+            pid = PARAM_ORDER[msg.param_index]
+        elif msg.param_id in PARAM_ORDER:
+            pid = msg.param_id
+        else:
+            self._v.counters.ignored += 1
+            return
+        self._v.send_gcs(param_value(self._v.params, pid))
+
+    def _param_set(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        pid = msg.param_id
+        if pid not in PARAM_ORDER:
+            self._refuse(f"PARAM_SET: unknown parameter {pid}", now_s)
+            return
+        try:
+            # The wire carries float32: take the decimal a user typed (7 significant digits)
+            # rather than its binary neighbour, in the value and in any reason quoting it.
+            self._v.set_params(self._v.params.with_param(pid, float(f"{msg.param_value:.7g}")))
+        except ValueError as err:
+            self._refuse(f"PARAM_SET {pid} rejected: {err}", now_s)
+        # The answer carries the value now in force, whether or not the set was accepted.
+        self._v.send_gcs(param_value(self._v.params, pid))
+
+    def _ack(self, msg: mavlink.MAVLink_message, src: tuple[int, int], result: int) -> None:
+        self._v.send_gcs(mavlink.MAVLink_command_ack_message(
+            command=msg.command, result=result, progress=0, result_param2=0,
+            target_system=src[0], target_component=src[1]))
+
+    def _command_in(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
+                    now_s: float) -> None:
+        cmd = msg.command
+        # param1 is a float on the wire: NaN or inf must not reach int()
+        msgid = int(msg.param1) if math.isfinite(msg.param1) else -1
+        reply: mavlink.MAVLink_message | None = None
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            reply = self._v.message_now(msgid, now_s)
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            reply = autopilot_version(self._v.sysid)
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            reply = home_position(self._v.home, now_s)
+        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL and msgid in STREAMED:
+            reply = mavlink.MAVLink_message_interval_message(
+                message_id=msgid, interval_us=self.rates.interval_us(msgid,
+                                                                      self._v.default_period_s(msgid)))
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self.rates.set_interval(msgid, float(msg.param2))
+        elif cmd in (mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE):
+            result = mavlink.MAV_RESULT_DENIED
+            name = "DO_REPOSITION" if cmd == mavlink.MAV_CMD_DO_REPOSITION else "DO_SET_MODE"
+            self._refuse(f"refused {name}: {SETPOINT_STEERED}", now_s)
+        if reply is not None:
+            result = mavlink.MAV_RESULT_ACCEPTED
+        self._ack(msg, src, result)
+        if reply is not None:
+            self._v.send_gcs(reply)

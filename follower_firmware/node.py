@@ -31,11 +31,12 @@ The root broadcasts its own ODOMETRY as a beacon only when it sent nothing for 1
 (at boot, or when the leader process is silent), so followers can find it before any
 setpoint flows.
 
-Ground station (:mod:`follower_firmware.gcs` for the rules): parameters (list, read, set;
-a refused set is answered with the value in force and its reason), mission download (count
-0) and upload (refused at once with a MISSION_ACK), MAVLink FTP (a NAK, so parameters come
-by the PARAM protocol at once), TIMESYNC, and the commands REQUEST_MESSAGE (HEARTBEAT, the
-streamed telemetry, HOME_POSITION, AUTOPILOT_VERSION), GET_HOME_POSITION,
+Ground station (:class:`follower_firmware.gcs.GroundStation` answers it, by the rules of
+:mod:`follower_firmware.gcs`): parameters (list, read, set; a refused set is answered with
+the value in force and its reason), mission download (count 0) and upload (refused at once
+with a MISSION_ACK), MAVLink FTP (a NAK, so parameters come by the PARAM protocol at once),
+TIMESYNC, REQUEST_DATA_STREAM, and the commands REQUEST_MESSAGE (HEARTBEAT, the streamed
+telemetry, HOME_POSITION, AUTOPILOT_VERSION), GET_HOME_POSITION,
 REQUEST_AUTOPILOT_CAPABILITIES, SET/GET_MESSAGE_INTERVAL; DO_REPOSITION, DO_SET_MODE and
 SET_MODE are denied with the reason (setpoints and the failsafe timeline set the mode), any
 other command is UNSUPPORTED. Every answer goes to the ground-station link with its own
@@ -51,8 +52,9 @@ instant (``swarm_sitl.model.radio_model``).
 Signing (a node built with a :class:`~follower_firmware.link.Signing`): every frame it sends
 is signed; the air and companion links take signed frames only; the ground-station link also
 takes unsigned frames, but answers them only when they read. An unsigned write (PARAM_SET,
-a setpoint, a command, a mission upload or mode change) is refused with its ack (DENIED),
-a STATUSTEXT that says why, and counted in ``refused_unsigned``. Setpoints are flown or
+a setpoint, a command, a stream rate, a mission upload or mode change) is refused with its
+ack (DENIED) where it has one, a STATUSTEXT that says why, and counted in
+``refused_unsigned``. Setpoints are flown or
 relayed only from the leader process's ids (sysid 1, ``LEADER_COMPID``); others count in
 ``refused_source``. One codec checks all three links, so a frame recorded on one link is a
 replay on every other.
@@ -68,7 +70,7 @@ import numpy as np
 
 from follower_firmware import gcs, telemetry
 from follower_firmware.failsafe import Failsafe, Mode
-from follower_firmware.link import GCS_LINK, MavCodec, Signing, is_signed, mavlink
+from follower_firmware.link import GCS_LINK, MavCodec, Signing, mavlink
 from follower_firmware.messages import (
     LEADER_COMPID,
     VEHICLE_COMPID,
@@ -79,7 +81,7 @@ from follower_firmware.messages import (
     state_message,
     unpack_air,
 )
-from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
+from follower_firmware.params import FirmwareParams, Home
 from follower_firmware.protocol import UNREACHABLE, NodeProtocol
 from follower_firmware.setpoint import inner_loop
 from follower_firmware.swarm import LEADER, NUM_UAVS
@@ -151,8 +153,7 @@ class FirmwareNode:
         self._last_air: telemetry.AirData | None = None
         self._sched: dict[int | str, _Schedule] = {
             k: _Schedule() for k in (*gcs.STREAMED, "uplink")}
-        self._rates = gcs.MessageRates()
-        self._speaker = gcs.Speaker()
+        self._ground = gcs.GroundStation(self, signing=signing is not None)
         self._setpoint_ms = -1
         """the held setpoint's time_boot_ms: an older one is never flown"""
         if report_lead_s > 0 and not self.is_root:
@@ -208,7 +209,7 @@ class FirmwareNode:
     def receive_gcs(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from a ground station; answers are queued for the GCS."""
         for msg in self._codec.parse(data, allow_unsigned=True):
-            self._gcs_in(msg, now_s)
+            self._ground.receive(msg, now_s)
 
     def receive_companion(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from the onboard companion (the leader process on sysid 1)."""
@@ -216,7 +217,7 @@ class FirmwareNode:
             if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system != self.sysid:
                 self._downlink_in(msg, None, now_s)
             else:
-                self._gcs_in(msg, now_s)
+                self._ground.receive(msg, now_s)
 
     # ---------------------------------------------------------------- outputs
     def update(self, now_s: float, state: np.ndarray,
@@ -233,15 +234,16 @@ class FirmwareNode:
         if changed is not None:
             self._announce(changed)
         self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, state, p)
-        if self._sched[_HB].due(now_s, self._rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
-            self._to_gcs(telemetry.heartbeat(self.mode))
+        if self._sched[_HB].due(now_s, self._ground.rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
+            self.send_gcs(telemetry.heartbeat(self.mode))
+        rates = self._ground.rates
         for ids in (telemetry.FAST_IDS, telemetry.SLOW_IDS):
             due = {mid for mid in ids
-                   if self._sched[mid].due(now_s, self._rates.period_s(mid, self._default_s(mid)))}
+                   if self._sched[mid].due(now_s, rates.period_s(mid, self.default_period_s(mid)))}
             if due:  # build only what is due: update runs at every physics substep
                 for msg in self._telemetry(ids, now_s, state, air):
                     if msg.get_msgId() in due:
-                        self._to_gcs(msg)
+                        self.send_gcs(msg)
         if self._sched["uplink"].due(now_s, p.uplink_period_s):
             self._send_own_state(now_s, state)
         return self.flush(now_s)
@@ -263,17 +265,16 @@ class FirmwareNode:
     def _send_air(self, next_hop: int | None, frame: bytes) -> None:
         self._air_out.append(AirPacket(self.index, next_hop, self.protocol.hop, frame))
 
-    def _to_gcs(self, msg: mavlink.MAVLink_message) -> None:
+    def send_gcs(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue ``msg`` for the ground station, on the ground-station link's codec."""
         self._gcs_out.append(self._gcs_codec.encode(msg))
 
-    def _say(self, msgs: list[mavlink.MAVLink_message]) -> None:
-        for msg in msgs:
-            self._to_gcs(msg)
+    def set_params(self, params: FirmwareParams) -> None:
+        """Put ``params`` in force (a ground station's PARAM_SET)."""
+        self.params = params
+        self.protocol.neighbour_timeout_s = params.nbr_timeout_s
 
-    def _refuse(self, reason: str, now_s: float) -> None:
-        self._say(self._speaker.refuse(reason, now_s))
-
-    def _default_s(self, msgid: int) -> float:
+    def default_period_s(self, msgid: int) -> float:
         """The period a streamed message has unless a ground station set another."""
         if msgid == _HB:
             return HEARTBEAT_PERIOD_S
@@ -288,7 +289,7 @@ class FirmwareNode:
         return telemetry.slow_telemetry(now_s, state, self.counters, self.params, self.home,
                                         self.protocol.hop, air)
 
-    def _current(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
+    def message_now(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
         """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""
         if msgid == _HB:
             return telemetry.heartbeat(self.mode)
@@ -311,8 +312,8 @@ class FirmwareNode:
                 else self.params.fs_long_s
             text = f"mode {mode.name}: no setpoint for {limit:g} s"
             sev = mavlink.MAV_SEVERITY_WARNING
-        self._say(self._speaker.say(text, sev))
-        self._to_gcs(telemetry.heartbeat(mode))
+        self._ground.say(self._ground.speaker.say(text, sev))
+        self.send_gcs(telemetry.heartbeat(mode))
 
     def _send_own_state(self, now_s: float, state: np.ndarray) -> None:
         frame = self._codec.encode(state_message(state, now_s, self.params.alt_rel_m))
@@ -356,33 +357,18 @@ class FirmwareNode:
             self._send_air(parent, bytes(msg.get_msgbuf()))
             self.counters.relayed_up += 1
 
-    def _may_change(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
-                    now_s: float) -> bool:
-        """Whether a GCS message may be acted on; refuses (ack and reason) unsigned writes."""
-        if not self._codec.signing or is_signed(msg) or gcs.is_read_only(msg):
-            return True
-        self.counters.refused_unsigned += 1
-        kind = msg.get_type()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._ack(msg, src, mavlink.MAV_RESULT_DENIED)
-        elif kind in gcs.MISSION_WRITES:
-            self._to_gcs(gcs.mission_write_ack(msg, src, signed=False)[0])
-        elif kind == "PARAM_SET" and msg.param_id in PARAM_ORDER:
-            self._to_gcs(telemetry.param_value(self.params, msg.param_id))
-        self._refuse(f"refused {gcs.describe(msg)}: unsigned", now_s)
-        return False
-
-    def _from_leader(self, msg: mavlink.MAVLink_message) -> bool:
+    def from_leader(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether ``msg`` comes from the leader process's ids; others count as refused."""
         if (msg.get_srcSystem(), msg.get_srcComponent()) == (LEADER + 1, LEADER_COMPID):
             return True
         self.counters.refused_source += 1
         return False
 
     def _downlink_in(self, msg: mavlink.MAVLink_message, via: int | None, now_s: float) -> None:
-        if not self._from_leader(msg):
+        if not self.from_leader(msg):
             return
         if msg.target_system == self.sysid:
-            self._apply_setpoint(msg, now_s)
+            self.apply_setpoint(msg, now_s)
             return
         target = msg.target_system - 1
         if not 0 <= target < NUM_UAVS or target == LEADER:
@@ -397,7 +383,8 @@ class FirmwareNode:
             self._send_air(nxt, bytes(msg.get_msgbuf()))
             self.counters.relayed_down += 1
 
-    def _apply_setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+    def apply_setpoint(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
+        """Fly the setpoint ``msg`` unless it is invalid, stale or the held one again."""
         sp = setpoint_from_message(msg, self.params)
         if sp is None:
             self.counters.rejected_setpoints += 1
@@ -416,114 +403,3 @@ class FirmwareNode:
         changed = self.failsafe.on_setpoint(now_s)
         if changed is not None:
             self._announce(changed)
-
-    def _gcs_in(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
-        target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, self.sysid):
-            self.counters.dropped_wrong_sysid += 1
-            return
-        if getattr(msg, "target_component", 0) not in (0, VEHICLE_COMPID):
-            self.counters.ignored += 1  # for another component of this system
-            return
-        kind = msg.get_type()
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if not self._may_change(msg, src, now_s):
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            for pid in PARAM_ORDER:
-                self._to_gcs(telemetry.param_value(self.params, pid))
-        elif kind == "PARAM_REQUEST_READ":
-            self._param_read(msg)
-        elif kind == "PARAM_SET":
-            self._param_set(msg, now_s)
-        elif kind == "MISSION_REQUEST_LIST":
-            self._to_gcs(mavlink.MAVLink_mission_count_message(
-                target_system=src[0], target_component=src[1], count=0,
-                mission_type=msg.mission_type))
-        elif kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
-            self._to_gcs(mavlink.MAVLink_mission_ack_message(  # there is no item to send
-                target_system=src[0], target_component=src[1],
-                type=mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type=msg.mission_type))
-        elif kind in gcs.MISSION_WRITES:
-            ack, reason = gcs.mission_write_ack(msg, src, signed=True)
-            self._to_gcs(ack)
-            if reason is not None:
-                self._refuse(reason, now_s)
-        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._command_in(msg, src, now_s)
-        elif kind == "TIMESYNC":
-            if msg.tc1 == 0:  # a request (a reply carries the answerer's time in tc1)
-                self._to_gcs(mavlink.MAVLink_timesync_message(tc1=round(now_s * 1e9),
-                                                              ts1=msg.ts1))
-        elif kind == "FILE_TRANSFER_PROTOCOL":
-            self._to_gcs(telemetry.ftp_nak(msg, src))
-        elif kind == "SET_MODE":
-            self._refuse(f"refused SET_MODE: {gcs.SETPOINT_STEERED}", now_s)
-        elif kind == "SET_ATTITUDE_TARGET":
-            if target == self.sysid and self._from_leader(msg):
-                self._apply_setpoint(msg, now_s)
-            elif target == self.sysid:
-                self._refuse("refused setpoint: not from the leader", now_s)
-            else:
-                self.counters.dropped_wrong_sysid += 1
-        else:
-            self.counters.ignored += 1
-
-    def _param_read(self, msg: mavlink.MAVLink_message) -> None:
-        if 0 <= msg.param_index < len(PARAM_ORDER):
-            pid = PARAM_ORDER[msg.param_index]
-        elif msg.param_id in PARAM_ORDER:
-            pid = msg.param_id
-        else:
-            self.counters.ignored += 1
-            return
-        self._to_gcs(telemetry.param_value(self.params, pid))
-
-    def _param_set(self, msg: mavlink.MAVLink_message, now_s: float) -> None:
-        pid = msg.param_id
-        if pid not in PARAM_ORDER:
-            self._refuse(f"PARAM_SET: unknown parameter {pid}", now_s)
-            return
-        try:
-            # The wire carries float32: take the decimal a user typed (7 significant digits)
-            # rather than its binary neighbour, in the value and in any reason quoting it.
-            self.params = self.params.with_param(pid, float(f"{msg.param_value:.7g}"))
-        except ValueError as err:
-            self._refuse(f"PARAM_SET {pid} rejected: {err}", now_s)
-        self.protocol.neighbour_timeout_s = self.params.nbr_timeout_s
-        # The answer carries the value now in force, whether or not the set was accepted.
-        self._to_gcs(telemetry.param_value(self.params, pid))
-
-    def _ack(self, msg: mavlink.MAVLink_message, src: tuple[int, int], result: int) -> None:
-        self._to_gcs(mavlink.MAVLink_command_ack_message(
-            command=msg.command, result=result, progress=0, result_param2=0,
-            target_system=src[0], target_component=src[1]))
-
-    def _command_in(self, msg: mavlink.MAVLink_message, src: tuple[int, int],
-                    now_s: float) -> None:
-        cmd = msg.command
-        # param1 is a float on the wire: NaN or inf must not reach int()
-        msgid = int(msg.param1) if math.isfinite(msg.param1) else -1
-        reply: mavlink.MAVLink_message | None = None
-        result = mavlink.MAV_RESULT_UNSUPPORTED
-        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            reply = self._current(msgid, now_s)
-        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            reply = telemetry.autopilot_version(self.sysid)
-        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
-            reply = telemetry.home_position(self.home, now_s)
-        elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL and msgid in gcs.STREAMED:
-            reply = mavlink.MAVLink_message_interval_message(
-                message_id=msgid, interval_us=self._rates.interval_us(msgid,
-                                                                      self._default_s(msgid)))
-        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._rates.set_interval(msgid, float(msg.param2))
-        elif cmd in (mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE):
-            result = mavlink.MAV_RESULT_DENIED
-            name = "DO_REPOSITION" if cmd == mavlink.MAV_CMD_DO_REPOSITION else "DO_SET_MODE"
-            self._refuse(f"refused {name}: {gcs.SETPOINT_STEERED}", now_s)
-        if reply is not None:
-            result = mavlink.MAV_RESULT_ACCEPTED
-        self._ack(msg, src, result)
-        if reply is not None:
-            self._to_gcs(reply)

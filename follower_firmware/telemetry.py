@@ -108,7 +108,7 @@ class NodeCounters:
     failsafe_events: int = 0
     ignored: int = 0
     """valid GCS/companion frames this firmware does not act on (HEARTBEAT, SYSTEM_TIME,
-    REQUEST_DATA_STREAM, unknown parameters, other components...): not errors"""
+    unknown parameters, other components...): not errors"""
 
     @property
     def packets_ok(self) -> int:

@@ -258,3 +258,31 @@ def test_a_stock_pymavlink_ground_station_with_the_passphrase_can_write(tmp_path
         finally:
             gcs.close()
     assert node.params.fs_short_s == 2.5, node.counters.summary()
+
+
+def _stream_rates(node: FirmwareNode, gcs: MavCodec, seconds: float) -> dict[str, int]:
+    """How many of each streamed message the node sends a ground station in ``seconds``."""
+    counts: dict[str, int] = {}
+    for k in range(round(seconds * 100)):
+        for msg in gcs.parse(b"".join(node.update(k / 100, STATE).gcs)):
+            counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    return counts
+
+
+def test_unsigned_request_data_stream_is_refused_and_a_signed_one_sets_the_rate() -> None:
+    request = mavlink.MAVLink_request_data_stream_message(3, 1, mavlink.MAV_DATA_STREAM_EXTRA1,
+                                                          20, 1)
+    default = _stream_rates(_node(), MavCodec(255, 190), 2.0)
+    node, plain = _node(), MavCodec(255, 190)
+    node.receive_gcs(plain.encode(request), 0.0)
+    said = [m.text for m in plain.parse(b"".join(node.flush(0.0).gcs))]
+    assert said == ["refused REQUEST_DATA_STREAM: unsigned"]
+    assert node.counters.refused_unsigned == 1
+    assert _stream_rates(node, plain, 2.0) == default  # still the default telemetry
+    node, signed = _node(), MavCodec(255, 190, signing=Signing(KEY, GCS_LINK))
+    node.receive_gcs(signed.encode(request), 0.0)
+    assert node.flush(0.0).gcs == []  # REQUEST_DATA_STREAM has no answer
+    rates = _stream_rates(node, signed, 2.0)
+    assert rates["ATTITUDE"] == 40 != default["ATTITUDE"]
+    assert {k: v for k, v in rates.items() if k != "ATTITUDE"} == {
+        k: v for k, v in default.items() if k != "ATTITUDE"}
