@@ -1,4 +1,7 @@
-"""Whole MAVLink frames out of a byte stream (serial, TCP).
+"""MAVLink frame geometry, and whole frames out of a byte stream (serial, TCP).
+
+:func:`frame_length` reads a frame's length from its first bytes (MAVLink 1 or 2, signed or
+not), without decoding it.
 
 :meth:`follower_firmware.link.MavCodec.parse` takes one datagram and counts bytes left at its
 end as a truncated frame. A stream has no datagrams: a frame may arrive in pieces over
@@ -11,7 +14,27 @@ from __future__ import annotations
 
 import time
 
-from follower_firmware.link import MAGIC_V1, MAGIC_V2, MAX_FRAME_BYTES, Link, frame_length
+from follower_firmware.transport import MAX_FRAME_BYTES, Link
+
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+IFLAG_SIGNED = 0x01
+"""MAVLink 2's incompat flag of a signed frame (pymavlink's MAVLINK_IFLAG_SIGNED)"""
+SIGNATURE_LEN = 13
+_V2_MIN = 12  # header 10 + CRC 2
+_V1_MIN = 8  # header 6 + CRC 2
+
+
+def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
+    """Total length of the frame whose magic byte is at ``start``; None if no header fits."""
+    avail = len(data) - start
+    magic = data[start]
+    if magic == MAGIC_V2 and avail >= 3:
+        sig = SIGNATURE_LEN if data[start + 2] & IFLAG_SIGNED else 0
+        return _V2_MIN + data[start + 1] + sig
+    if magic == MAGIC_V1 and avail >= 2:
+        return _V1_MIN + data[start + 1]
+    return None
 
 
 def split_stream(data: bytes) -> tuple[bytes, bytes]:

@@ -1,4 +1,4 @@
-"""The one place that touches pymavlink: MAVLink 2 codec, transports chosen by URL, tlog files.
+"""The one place that touches pymavlink: the MAVLink 2 codec and signing; links by URL.
 
 * :class:`MavCodec` encodes messages for one (system, component) with its own sequence
   counter, and :meth:`MavCodec.parse` splits a datagram into frames without ever raising on
@@ -25,8 +25,9 @@
   ``PATH.tlog``               read-only replay of a telemetry log
   ==========================  ========================================================
 
-  No socket sets SO_REUSEADDR, so no second process can bind a port a peer depends on. A
-  udpout link binds the loopback when its peer is on the loopback, any address otherwise.
+  The transports are in :mod:`follower_firmware.transport` (UDP, serial, TCP) and
+  :mod:`follower_firmware.tlog` (replay, and :class:`TlogWriter` for pymavlink's log
+  format); their names are importable from here too.
 
 * Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
   signs every frame it encodes and accepts only frames signed with the same key, with a
@@ -39,56 +40,45 @@
   pymavlink records a stream's timestamp before it checks the signature, so one forged frame
   with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
   stream's previous timestamp back when the signature fails.
-* ``.tlog`` (pymavlink's format, readable by ``mavlogdump.py`` and MAVExplorer): each record
-  is an 8-byte big-endian unsigned timestamp in microseconds since the Unix epoch followed
-  by one raw MAVLink frame. :class:`TlogWriter` stamps ``epoch_s`` (the SITL passes the run's
-  start time) plus the caller's time (simulation seconds), never earlier than the record
-  before it: a log is in the order it was sent, as a reader counting sequence numbers
-  (``mavloss.py``, MAVProxy) needs it, even when a host's clock reads differ by a hair.
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
-import os
-import select
-import socket
 import struct
-import termios
 import time
-import tty
-from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter, itemgetter
-from pathlib import Path
-from types import MappingProxyType, TracebackType
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from follower_firmware.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, frame_length
+from follower_firmware.tlog import TlogLink, TlogWriter
+from follower_firmware.transport import (
+    MAX_DATAGRAM_BYTES,
+    MAX_FRAME_BYTES,
+    Link,
+    LinkError,
+    LinkTimeout,
+    SerialLink,
+    TcpLink,
+    UdpLink,
+)
+
 __all__ = [
-    "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "Link", "LinkError",
-    "LinkTimeout", "MavCodec", "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink",
-    "TlogWriter", "frame_length",
-    "is_signed", "mavlink", "open_link",
+    "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "MAGIC_V1", "MAGIC_V2",
+    "MAX_DATAGRAM_BYTES", "MAX_FRAME_BYTES", "Link", "LinkError", "LinkTimeout", "MavCodec",
+    "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink", "TlogWriter", "UdpLink",
+    "frame_length", "is_signed", "mavlink", "open_link",
 ]
 
-MAGIC_V2 = 0xFD
-MAGIC_V1 = 0xFE
-_V2_MIN = 12  # header 10 + CRC 2
-_V1_MIN = 8  # header 6 + CRC 2
-_SIGNATURE_LEN = 13
 _SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
 AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
 """signing link ids this stack sends with (the firmware on the air, the leader process, a
 ground station, a vehicle host's own frames to its companion)"""
-MAX_FRAME_BYTES = 280
-"""the longest MAVLink 2 frame: 10 header + 255 payload + 2 CRC + 13 signature"""
-MAX_DATAGRAM_BYTES = 8 * MAX_FRAME_BYTES
-"""the longest datagram a link takes (the leader sends six setpoints in one)"""
-_TLOG_STAMP = struct.Struct(">Q")
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGN_HEAD = struct.Struct("<BQ")
@@ -165,13 +155,6 @@ def _crc(buf: bytearray, crc_extra: int) -> int:
     return int(mavlink.x25crc(buf).crc)
 
 
-class LinkError(OSError):
-    """A link cannot do what was asked (bad URL, read-only link, no peer yet, corrupt log)."""
-
-
-class LinkTimeout(TimeoutError):
-    """Nothing arrived within the requested timeout."""
-
 
 @dataclass
 class ParseStats:
@@ -201,17 +184,6 @@ class ParseStats:
         """Everything dropped, of any kind."""
         return sum(getattr(self, f.name) for f in fields(self) if f.name != "frames_ok")
 
-
-def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
-    """Total length of the frame whose magic byte is at ``start``; None if no header fits."""
-    avail = len(data) - start
-    magic = data[start]
-    if magic == MAGIC_V2 and avail >= 3:
-        sig = _SIGNATURE_LEN if data[start + 2] & mavlink.MAVLINK_IFLAG_SIGNED else 0
-        return _V2_MIN + data[start + 1] + sig
-    if magic == MAGIC_V1 and avail >= 2:
-        return _V1_MIN + data[start + 1]
-    return None
 
 
 @dataclass(frozen=True)
@@ -405,7 +377,7 @@ class MavCodec:
         lay = _LAYOUTS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
         if lay is None:
             return None
-        end = len(frame) - 2 - (_SIGNATURE_LEN if signed else 0)
+        end = len(frame) - 2 - (SIGNATURE_LEN if signed else 0)
         crc = frame[end] | frame[end + 1] << 8
         if _crc(frame[1:end], lay.crc_extra) != crc:
             return None
@@ -485,262 +457,6 @@ class MavCodec:
 
 _REFUSED = mavlink.MAVLink_message(0, "REFUSED")
 """marker returned by MavCodec._decode for an intact frame that signing refused"""
-
-
-class Link(ABC):
-    """A bidirectional byte-datagram transport. Socket errors propagate unchanged."""
-
-    url: str
-    oversize: int = 0
-    """datagrams dropped unread for being longer than MAX_DATAGRAM_BYTES"""
-
-    @abstractmethod
-    def send(self, data: bytes) -> None:
-        """Transmit ``data`` as one datagram (or write it to the stream)."""
-
-    @abstractmethod
-    def recv(self, timeout_s: float) -> bytes:
-        """The next datagram; raises :class:`LinkTimeout` if none arrives in ``timeout_s``."""
-
-    @abstractmethod
-    def close(self) -> None:
-        """Release the transport; safe to call twice."""
-
-    def __enter__(self) -> Link:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
-
-def _wait_readable(fd: int | socket.socket, timeout_s: float) -> None:
-    if timeout_s < 0:
-        raise ValueError(f"timeout_s must be >= 0, got {timeout_s}")
-    ready, _, _ = select.select([fd], [], [], timeout_s)
-    if not ready:
-        raise LinkTimeout(f"nothing received within {timeout_s} s")
-
-
-class UdpLink(Link):
-    """UDP either bound to a listening address (udpin) or aimed at a remote one (udpout).
-
-    A link with a fixed peer (udpout, or udpin given ``peer``) is a connected socket: the
-    kernel delivers it nothing from anyone else, and a reply never goes to a stranger.
-    """
-
-    def __init__(self, url: str, host: str, port: int, listen: bool,
-                 peer: tuple[str, int] | None = None, bind_port: int = 0) -> None:
-        self.url = url
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._peer: tuple[str, int] | None = None
-        try:
-            if listen:
-                self._sock.bind((host, port))
-                if peer is not None:
-                    self._peer = (socket.gethostbyname(peer[0]), peer[1])
-            else:
-                self._peer = (socket.gethostbyname(host), port)
-                local = "127.0.0.1" if self._peer[0].startswith("127.") else "0.0.0.0"
-                self._sock.bind((local, bind_port))
-            if self._peer is not None:
-                self._sock.connect(self._peer)
-        except OSError:
-            self._sock.close()
-            raise
-        self._listen = listen and peer is None
-        self._buf = bytearray(MAX_DATAGRAM_BYTES)
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        """(host, port) this link's socket is bound to."""
-        host, port = self._sock.getsockname()[:2]
-        return str(host), int(port)
-
-    @property
-    def peer(self) -> tuple[str, int] | None:
-        """Where :meth:`send` goes: the fixed peer, or a plain udpin's last sender."""
-        return self._peer
-
-    def fileno(self) -> int:
-        """The socket's descriptor, for selectors."""
-        return self._sock.fileno()
-
-    def send(self, data: bytes) -> None:
-        """Send one datagram to :attr:`peer`."""
-        if self._peer is None:
-            raise LinkError(f"{self.url}: nothing received yet, so there is no peer to reply to")
-        self._sock.sendto(data, self._peer)
-
-    def recv(self, timeout_s: float) -> bytes:
-        """Next datagram; a plain udpin link remembers its sender as the reply peer.
-
-        A datagram longer than MAX_DATAGRAM_BYTES is dropped unread (counted in
-        :attr:`oversize`): the kernel copies at most the buffer and reports the true length.
-        """
-        deadline = time.monotonic() + timeout_s
-        while True:
-            _wait_readable(self._sock, max(0.0, deadline - time.monotonic()))
-            size, addr = self._sock.recvfrom_into(self._buf, len(self._buf), socket.MSG_TRUNC)
-            if size <= len(self._buf):
-                break
-            self.oversize += 1
-        if self._listen:
-            self._peer = (str(addr[0]), int(addr[1]))
-        return bytes(self._buf[:size])
-
-    def close(self) -> None:
-        """Close the socket."""
-        self._sock.close()
-
-
-_BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400,
-                                                   460800, 921600) if hasattr(termios, f"B{b}")}
-
-
-class SerialLink(Link):
-    """A raw tty (8N1, no flow control) through termios; recv returns what is available."""
-
-    def __init__(self, url: str, device: str, baud: int) -> None:
-        if baud not in _BAUDS:
-            raise LinkError(f"{url}: unsupported baud {baud}; use one of {sorted(_BAUDS)}")
-        self.url = url
-        self._fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
-        try:
-            tty.setraw(self._fd)
-            attrs = termios.tcgetattr(self._fd)
-            attrs[4] = attrs[5] = _BAUDS[baud]
-            termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
-        except termios.error:
-            os.close(self._fd)
-            raise
-        self._closed = False
-
-    def fileno(self) -> int:
-        """The tty's descriptor, for selectors."""
-        return self._fd
-
-    def send(self, data: bytes) -> None:
-        """Write all of ``data``."""
-        view = memoryview(data)
-        while view:
-            view = view[os.write(self._fd, view):]
-
-    def recv(self, timeout_s: float) -> bytes:
-        """Whatever bytes are available (a stream: frames may span calls)."""
-        _wait_readable(self._fd, timeout_s)
-        return os.read(self._fd, 4096)
-
-    def close(self) -> None:
-        """Close the tty."""
-        if not self._closed:
-            self._closed = True
-            os.close(self._fd)
-
-
-class TcpLink(Link):
-    """A TCP client: a byte stream, so frames may span :meth:`recv` calls."""
-
-    def __init__(self, url: str, host: str, port: int, connect_timeout_s: float = 5.0) -> None:
-        self.url = url
-        self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
-        self._sock.settimeout(None)
-
-    def fileno(self) -> int:
-        """The socket's descriptor, for selectors."""
-        return self._sock.fileno()
-
-    def send(self, data: bytes) -> None:
-        """Write all of ``data``."""
-        self._sock.sendall(data)
-
-    def recv(self, timeout_s: float) -> bytes:
-        """Whatever bytes are available; LinkError once the peer has closed the stream."""
-        _wait_readable(self._sock, timeout_s)
-        data = self._sock.recv(4096)
-        if not data:
-            raise LinkError(f"{self.url}: the peer closed the connection")
-        return data
-
-    def close(self) -> None:
-        """Close the socket."""
-        self._sock.close()
-
-
-class TlogLink(Link):
-    """Read-only replay of a ``.tlog``: :meth:`recv` returns one frame per call."""
-
-    def __init__(self, path: str | Path) -> None:
-        self.url = str(path)
-        self._file = open(path, "rb")  # noqa: SIM115 - closed by close()
-        self.last_time_s = 0.0
-        """timestamp of the last record returned, in the log's seconds"""
-
-    def send(self, data: bytes) -> None:
-        """Always fails: a log cannot be written through a replay link."""
-        raise LinkError(f"{self.url}: a .tlog replay link is read-only")
-
-    def recv_record(self) -> tuple[float, bytes]:
-        """(timestamp_s, frame) of the next record; EOFError at the end of the log."""
-        stamp = self._file.read(_TLOG_STAMP.size)
-        if not stamp:
-            raise EOFError(f"{self.url}: end of log")
-        head = self._file.read(3)
-        if len(stamp) < _TLOG_STAMP.size or len(head) < 2:
-            raise LinkError(f"{self.url}: truncated record at the end of the log")
-        total = frame_length(head)
-        if total is None:
-            raise LinkError(f"{self.url}: corrupt record near byte {self._file.tell() - 3}")
-        rest = self._file.read(total - len(head))
-        if len(rest) < total - len(head):
-            raise LinkError(f"{self.url}: truncated record at the end of the log")
-        self.last_time_s = _TLOG_STAMP.unpack(stamp)[0] / 1e6
-        return self.last_time_s, head + rest
-
-    def recv(self, timeout_s: float) -> bytes:
-        """The next frame (replay never waits; ``timeout_s`` is accepted for the interface)."""
-        return self.recv_record()[1]
-
-    def close(self) -> None:
-        """Close the file."""
-        self._file.close()
-
-
-class TlogWriter:
-    """Append (timestamp, frame) records to a ``.tlog``; context manager.
-
-    Records are stamped ``epoch_s + time_s`` (Unix seconds), never before the previous one.
-    """
-
-    def __init__(self, path: str | Path, epoch_s: float = 0.0) -> None:
-        if not (math.isfinite(epoch_s) and epoch_s >= 0):
-            raise ValueError(f"tlog epoch must be a Unix time >= 0 s, got {epoch_s}")
-        self.path = Path(path)
-        self.epoch_s = epoch_s
-        self._last_us = 0
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
-
-    def write(self, frame: bytes, time_s: float) -> None:
-        """Record one MAVLink frame at ``time_s`` seconds (>= 0) after the epoch."""
-        if not time_s >= 0:
-            raise ValueError(f"tlog timestamps must be >= 0 s, got {time_s}")
-        self._last_us = max(self._last_us, round((self.epoch_s + time_s) * 1e6))
-        self._file.write(_TLOG_STAMP.pack(self._last_us) + frame)
-
-    def flush(self) -> None:
-        """Push buffered records to the file."""
-        self._file.flush()
-
-    def close(self) -> None:
-        """Flush and close."""
-        self._file.close()
-
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
 
 def _host_port(url: str, rest: str) -> tuple[str, int]:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from follower_firmware.link import MavCodec, Signing, mavlink
+from follower_firmware.link import MavCodec, Signing, frame_length, mavlink
 from follower_firmware.messages import state_message
 
 KEY = bytes(range(32))
@@ -80,8 +80,10 @@ def test_every_message_encodes_to_pymavlinks_bytes(signed: bool) -> None:
             stock = _stock(7, 191, KEY if signed else None, 2, stamp)
             stock.seq = seq
             msg = random_message(rng, cls)
-            assert ours.encode(msg) == bytes(msg.pack(stock)), cls.msgname
+            frame = ours.encode(msg)
+            assert frame == bytes(msg.pack(stock)), cls.msgname
             assert ours.replay_state()[0] == stock.signing.timestamp
+            assert frame_length(frame) == len(frame)  # what streams and logs split frames by
 
 
 @pytest.mark.parametrize("signed", [False, True])
