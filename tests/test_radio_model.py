@@ -13,8 +13,8 @@ from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.delivery import Paths, RadioDelivery
+from leader_brain.runtime.brain import LeaderBrain
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.leader_process import LeaderBrain
 from leader_brain.runtime.view import Limits, predict
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.model import radio_model

@@ -9,8 +9,9 @@ import numpy as np
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.policy_file import save_policy_arrays
+from leader_brain.runtime.brain import UNHEARD_AGE_S, LeaderBrain
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.leader_process import UNHEARD_AGE_S, LeaderBrain, LeaderConfig, make_act
+from leader_brain.runtime.leader_process import LeaderConfig, make_act
 from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.policy import load_policy
 from swarm_sitl.model.config import load_scenario

@@ -34,6 +34,7 @@ from follower_firmware.link import (
     open_link,
 )
 from leader_brain.errors import UserError
+from leader_brain.runtime.brain import Decision
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.fly import (
     FlightPlan,
@@ -41,7 +42,7 @@ from leader_brain.runtime.fly import (
     expected_sysids,
     startup_check,
 )
-from leader_brain.runtime.leader_process import ROLE, Decision, LeaderConfig, LeaderProcess
+from leader_brain.runtime.leader_process import ROLE, LeaderConfig, LeaderProcess
 from leader_brain.runtime.policy import (
     ONNX_SUFFIX,
     PolicyFileError,

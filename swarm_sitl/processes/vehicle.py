@@ -26,7 +26,6 @@ every decision step, and on SIGTERM the vehicle closes (flushes) everything and 
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import select
 import signal
@@ -35,7 +34,6 @@ import time
 import zlib
 from collections.abc import Iterable
 from pathlib import Path
-from types import FrameType
 
 from follower_firmware.failsafe import Mode
 from follower_firmware.keys import persist_replay, read_key, signing_for
@@ -54,7 +52,7 @@ from follower_firmware.link import (
 from follower_firmware.messages import VEHICLE_COMPID, pack_air, state_message, unpack_air
 from follower_firmware.node import FirmwareNode, NodeOutput
 from follower_firmware.params import Home
-from follower_firmware.swarm import NUM_UAVS
+from follower_firmware.process import process_main
 from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.model.radio_model import report_lead_s
 from swarm_sitl.model.scenario import firmware_params
@@ -150,6 +148,24 @@ class Vehicle:
             return None
         got = self.chan.receive()
         return None if got is None else got[0]
+
+    @property
+    def label(self) -> str:
+        """Who speaks in this process's error lines."""
+        return f"vehicle {self.sysid}"
+
+    def run(self) -> None:
+        """Meet the leader process (on the leader's vehicle) and the radio, then fly the run
+        on its clock."""
+        if self.companion is not None:
+            self.wait_for_companion()
+        first = self.hello()
+        if self.cfg.clock == "lockstep" or first.kind == wire.FINISH:
+            self.run_lockstep(first)  # a FINISH before any START: stopped at the start
+        else:
+            if first.kind != wire.START:
+                raise VehicleError(f"expected the radio's START, got {first.kind!r}")
+            self.run_realtime(first)
 
     def wait_for_companion(self) -> None:
         """The leader's vehicle: wait until the leader process has said hello."""
@@ -457,38 +473,16 @@ class Vehicle:
             self.companion_errors += 1  # the leader process is not (yet, or any more) there
 
 
-def _stop(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(128 + signum)  # the launcher stops us: unwind through close()
-
-
 def main(argv: Iterable[str] | None = None) -> int:
     """Entry point: ``python -m swarm_sitl.processes.vehicle --config run.json --node I``."""
-    parser = argparse.ArgumentParser(description="one SITL UAV: vehicle backend + firmware")
-    parser.add_argument("--config", required=True)
-    parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))
-    args = parser.parse_args(list(argv) if argv is not None else None)
-    cfg = RunConfig.read(args.config)
-    signal.signal(signal.SIGTERM, _stop)
-    vehicle = Vehicle(cfg, args.node)
-    # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
-    # out of the cyclic collector's scans, which otherwise stall the realtime loop.
-    gc.freeze()
-    try:
-        if vehicle.companion is not None:
-            vehicle.wait_for_companion()
-        first = vehicle.hello()
-        if cfg.clock == "lockstep" or first.kind == wire.FINISH:
-            vehicle.run_lockstep(first)  # a FINISH before any START: stopped at the start
-        else:
-            if first.kind != wire.START:
-                raise VehicleError(f"expected the radio's START, got {first.kind!r}")
-            vehicle.run_realtime(first)
-    except (VehicleError, BackendError) as exc:
-        print(f"vehicle {vehicle.sysid}: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        vehicle.close()
-    return 0
+
+    def build(args: argparse.Namespace) -> Vehicle:
+        return Vehicle(RunConfig.read(args.config), args.node)
+
+    # The launcher stops us with SIGTERM: exit 128 + 15, as a shell reports it.
+    return process_main("one SITL UAV: vehicle backend + firmware", argv, build,
+                        errors=(VehicleError, BackendError), node=True,
+                        stopped_code=128 + signal.SIGTERM)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,191 @@
+"""The leader's brain: the last delivered state of every UAV, and the decision on it. No I/O.
+
+:class:`LeaderBrain` takes state samples (ODOMETRY from the uplink, decoded), refuses those
+that cannot be flights (counted by kind in :attr:`LeaderBrain.rejected`), builds the env's
+:class:`~leader_brain.runtime.view.LeaderView` from what it holds (followers predicted to
+when the setpoints take effect), asks the decision function, and turns its actions into
+one SET_ATTITUDE_TARGET per UAV heard. :mod:`leader_brain.runtime.leader_process` runs it
+on a link.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+
+import numpy as np
+
+from follower_firmware.link import mavlink
+from follower_firmware.messages import setpoint_message
+from follower_firmware.params import FirmwareParams
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.runtime.mission import Mission
+from leader_brain.runtime.view import (
+    MAX_PREDICTION_S,
+    LeaderView,
+    Limits,
+    align_to_leader,
+    predict,
+    track_drift,
+)
+
+POSITION_LIMIT_M = 1e5
+ENVELOPE_MARGIN = 1.5
+"""states beyond the limits times this (or below v_min divided by it) are not flights"""
+FUTURE_SLACK_STEPS = 2
+"""a follower's state may be stamped at most this many decision steps after the leader's"""
+REJECT_KINDS = ("unknown_sysid", "non_finite", "out_of_envelope", "future")
+UNHEARD_AGE_S = 1e3
+"""age reported for a follower never heard (the observation clips it)"""
+SENT_KEPT = 2 + int(math.ceil(MAX_PREDICTION_S / 0.1))
+"""decisions remembered for the prediction (enough for its horizon at any dt >= 0.1 s)"""
+Act = Callable[[LeaderView], np.ndarray]
+Decision = list[tuple[int, mavlink.MAVLink_message]]
+"""(sysid, SET_ATTITUDE_TARGET) per UAV commanded in one decision"""
+
+
+
+def firmware_params_of(mission: Mission) -> FirmwareParams:
+    """The setpoint mapping's parameters, as the followers' firmware has them."""
+    return FirmwareParams.for_swarm(
+        d_com_m=mission.d_com_m, dt_s=mission.dt_s, a_v_max_mps2=mission.a_v_max_mps2,
+        alpha_phi_max_radps2=mission.alpha_phi_max_radps2, w_max_radps=mission.w_max_radps,
+        phi_max_rad=mission.phi_max_rad, v_cruise_mps=mission.cruise_speed_mps,
+        substep_s=mission.dt_s / mission.substeps)
+
+
+class LeaderBrain:
+    """The last delivered state of every UAV and the decision on it. No I/O."""
+
+    def __init__(self, mission: Mission, target: Iterable[float], obstacle: Iterable[float],
+                 ref_heading_rad: float, act: Act) -> None:
+        self.mission = mission
+        self.act = act
+        self.target = np.asarray(tuple(target), dtype=float)[None, :]
+        self.obstacle = np.asarray(tuple(obstacle), dtype=float)[None, :]
+        self.ref_heading_rad = float(ref_heading_rad)
+        self.states = np.zeros((NUM_UAVS, 6))
+        self.stamp_s = np.full(NUM_UAVS, np.nan)
+        """sample time of each UAV's last delivered state; NaN = never heard"""
+        self.params = firmware_params_of(mission)
+        self.decisions = 0
+        self.sent = np.zeros((1, SENT_KEPT, NUM_UAVS - 1, 2))
+        self.sent_s = np.full((1, SENT_KEPT), -np.inf)
+        """the followers' setpoints of the last decisions and their times, for the prediction"""
+        self.limits = Limits.of(mission)
+        self.drift = np.zeros((1, 2))
+        """the drift estimate from the own track (``view.track_drift``), as the env keeps it"""
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
+        """state samples refused, by kind (see :meth:`on_state`)"""
+
+    def _rejects(self, sysid: int, values: list[float], time_s: float) -> str | None:
+        """Why a state sample (as floats) must not be used (a ``rejected`` key), or None."""
+        m = self.mission
+        if not 1 <= sysid <= NUM_UAVS:
+            return "unknown_sysid"
+        if not (all(map(math.isfinite, values)) and math.isfinite(time_s)):
+            return "non_finite"
+        x, y, _, phi, v, w = values
+        if (max(abs(x), abs(y)) > POSITION_LIMIT_M
+                or not ENVELOPE_MARGIN ** -1 * m.v_min_mps <= v <= ENVELOPE_MARGIN * m.v_max_mps
+                or abs(phi) > ENVELOPE_MARGIN * m.phi_max_rad
+                or abs(w) > ENVELOPE_MARGIN * m.w_max_radps):
+            return "out_of_envelope"
+        if sysid != 1 and time_s > self.stamp_s[0] + FUTURE_SLACK_STEPS * m.dt_s:
+            return "future"  # also when no own state yet: NaN compares false, so it is kept
+        return None
+
+    def on_state(self, sysid: int, state: np.ndarray, time_s: float) -> None:
+        """A state sample of UAV ``sysid`` arrived (older samples than held are ignored).
+
+        Samples that are not finite, outside the flight envelope, or stamped more than two
+        steps after the leader's own latest state are rejected and counted in
+        :attr:`rejected`; a follower state held from before the leader's first own state
+        that turns out to be stamped in its future is dropped the same way.
+        """
+        # checked as Python floats: numpy's cost per call on six numbers is most of the time
+        values = np.asarray(state, dtype=float).tolist()
+        why = self._rejects(sysid, values, time_s)
+        if why is not None:
+            self.rejected[why] += 1
+            return
+        i = sysid - 1
+        held = float(self.stamp_s[i])
+        # A sample that repeats the last one carries no track: so is the SITL vehicle's
+        # state while its physics waits out the warm-up, whose clock runs meanwhile.
+        if i == 0 and time_s > held and values != self.states[0].tolist():
+            self.drift = track_drift(self.drift, self.states[None, 0], state[None],
+                                     time_s - held)
+        if not time_s < held:  # also when never heard (NaN)
+            self.states[i] = state
+            self.stamp_s[i] = time_s
+        if i == 0:
+            future = self.stamp_s[1:] > time_s + FUTURE_SLACK_STEPS * self.mission.dt_s
+            if future.any():
+                self.rejected["future"] += int(future.sum())
+                self.stamp_s[1:][future] = np.nan
+
+    def fresh_since(self, time_s: float) -> bool:
+        """Whether every follower heard within two steps has a state newer than ``time_s``."""
+        own = self.stamp_s[0]
+        if np.isnan(own):
+            return False
+        recent = self.stamp_s[1:] >= own - 2 * self.mission.dt_s
+        return bool(recent.any() and np.all(self.stamp_s[1:][recent] > time_s))
+
+    def view(self) -> LeaderView:
+        """The env's LeaderView from what has been delivered; requires the own state.
+
+        Followers are predicted from their samples (or from the first decision, if later) to
+        ``command_delay_s`` past now under the setpoints sent since
+        (``leader_brain.runtime.view.predict``), then placed relative to the leader at that
+        instant (``align_to_leader``), as the env does.
+        """
+        now_s = self.stamp_s[0]
+        heard = ~np.isnan(self.stamp_s[1:])
+        stamp = np.where(heard, self.stamp_s[1:], now_s)
+        age = np.where(heard, now_s - stamp, UNHEARD_AGE_S)
+        followers = np.where(heard[:, None], self.states[1:], self.states[0])
+        delay = self.mission.command_delay_s
+        # Only over the time it has been commanding: before its first setpoint it does not
+        # know how they flew (in SITL their physics waits out the warm-up).
+        first = self.sent_s[0, np.isfinite(self.sent_s[0])].min(initial=now_s)
+        guess = predict(followers[None], np.maximum(stamp, first)[None],
+                        np.array([now_s + delay]), self.sent, self.sent_s, self.limits,
+                        delay)[0]
+        followers = np.where(heard[:, None], guess, followers)
+        followers = align_to_leader(followers, self.states[0], delay)
+        heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
+                   else self.ref_heading_rad)
+        return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
+                          np.array([heading]), self.target, self.obstacle, self.drift.copy())
+
+    def decide(self) -> Decision:
+        """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""
+        if np.isnan(self.stamp_s[0]):
+            return []
+        view = self.view()
+        return self.setpoints(self.act(view), view)
+
+    def setpoints(self, actions: np.ndarray, view: LeaderView) -> Decision:
+        """One decision's messages from physical actions ``(1, 6, 2)`` decided on ``view``
+        (counted, and their targets kept for the followers' prediction).
+
+        Each carries its targets (``follower_firmware.messages``) from what the leader believes
+        of the vehicle when the setpoint takes effect: its own state now, each follower as
+        the view predicts it (speed and roll rate do not depend on the alignment).
+        """
+        actions = np.asarray(actions, dtype=float).reshape(NUM_UAVS, 2)
+        believed = np.concatenate([self.states[:1], view.followers[0]], axis=0)
+        targets = self.limits.targets(believed, actions)
+        slot = self.decisions % SENT_KEPT
+        self.sent[0, slot], self.sent_s[0, slot] = targets[1:], self.stamp_s[0]
+        self.decisions += 1
+        time_ms = int(round(self.stamp_s[0] * 1000))
+        # as Python floats at once: numpy's per-element access costs more than the messages
+        heard = (~np.isnan(self.stamp_s)).tolist()
+        w_now, v_end = believed[:, 5].tolist(), targets[:, 0].tolist()
+        return [(i + 1, setpoint_message(i + 1, a_v, alpha, w_now[i], self.params, time_ms,
+                                         v_end_mps=v_end[i]))
+                for i, (a_v, alpha) in enumerate(actions.tolist()) if heard[i]]
+
