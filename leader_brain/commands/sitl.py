@@ -128,6 +128,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=policy,
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
+        pilot_name=None if args.policy in (None, "default") else f"policy {args.policy}",
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
         key_file=args.key_file, autopilot=args.autopilot,
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+TITLE_CHARS_PER_IN = 11
+"""characters of a 12 pt title that fit in an inch of figure, with a margin"""
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -48,7 +52,8 @@ def plot_tracks(tracks_m: np.ndarray, lengths: np.ndarray, target: np.ndarray,
         ax.set_title(f"episode {e}: {outcomes[e]}")
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(title)
+    # a title wider than the figure would be cut at both edges: wrap it to the width
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(TITLE_CHARS_PER_IN * 4.2 * k))))
     return _save(fig, path)
 
 

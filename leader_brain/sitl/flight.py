@@ -50,6 +50,9 @@ class FlightSpec:
     """None: the scenario's max_steps"""
     policy: str | None = None
     controller: str | None = None
+    pilot_name: str | None = None
+    """how the summary and the plots name the pilot, as the user gave it (``policy
+    runs/x``); None: :func:`pilot_name` of the policy or controller flown"""
     gcs_url: str = DEFAULT_GCS
     log_dir: Path | None = None
     summary_path: Path | None = None
@@ -108,6 +111,15 @@ def default_pilot(policy: str | None, controller: str | None,
             return str(shipped), None
         return None, DEFAULT_CONTROLLER
     return policy, controller
+
+
+def pilot_name(policy: str | None, controller: str | None, task: str = "keep") -> str:
+    """The pilot in a line or a plot title: the shipped policy by its task, not its path."""
+    if policy is None:
+        return f"controller {controller}"
+    if Path(policy) == shipped_policy_dir(task):
+        return f"shipped {task} policy"
+    return f"policy {policy}"
 
 
 def new_log_dir(root: Path = Path("runs")) -> Path:
@@ -191,7 +203,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
     merge_tlogs(parts, tlog)
-    pilot = f"policy {policy}" if policy is not None else f"controller {controller}"
+    pilot = spec.pilot_name or pilot_name(policy, controller, sc.task)
     if not summary_path.exists():
         # The radio (the judge) died before writing one: say so, with what is known.
         end = RunEnd.INTERRUPTED if result.interrupted else RunEnd.RADIO_LOST
