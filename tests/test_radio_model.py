@@ -21,7 +21,7 @@ from swarm_sitl.model import radio_model
 from swarm_sitl.model.config import ConfigError, load_scenario
 from swarm_sitl.model.dynamics import ModelParams, step
 from swarm_sitl.model.radio_model import RadioParams
-from swarm_sitl.processes.radio import Medium
+from swarm_sitl.processes.medium import Medium
 
 GE = RadioParams(loss_model="gilbert_elliott", ge_good_loss_prob=0.0, ge_bad_loss_prob=1.0,
                  ge_good_mean_s=4.5, ge_bad_mean_s=0.5)

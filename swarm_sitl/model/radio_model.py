@@ -1,10 +1,10 @@
 """The radio model: what one air transmission suffers on its way, as pure seeded numpy.
 
-One module serves both the SITL radio medium (``swarm_sitl.processes.radio.Medium``, one packet at a
-time) and the training env (``leader_brain.learning.core``, batched over envs and hops), so a
-policy meets in training the radio it meets in flight. Every function takes its random
-numbers from a generator it is given; nothing here holds state between calls except
-:class:`LinkStates`, the Gilbert-Elliott state of each directed link.
+One module serves both the SITL radio medium (``swarm_sitl.processes.medium.Medium``, one
+packet at a time) and the training env (``leader_brain.learning.core``, batched over envs
+and hops), so a policy meets in training the radio it meets in flight. Every function takes
+its random numbers from a generator it is given; nothing here holds state between calls
+except :class:`LinkStates`, the Gilbert-Elliott state of each directed link.
 
 Effects, with the parameter names of ``[comm]`` (``swarm_sitl.model.config.CommConfig``):
 

@@ -1,28 +1,27 @@
 """The radio medium process: range-limited, lossy air link between the six vehicles.
 
-Every air packet a vehicle transmits comes here (one transmission). It is delivered to
-each other UAV closer than ``d_com`` to the sender *at that moment*, by true positions the
-vehicles report over the simulator's side channel, minus configured random loss. A unicast
-packet whose next hop is out of range or lost counts as dropped. The radio also judges the
-flight (``swarm_sitl.processes.summary``) and writes the summary and the tracks.
+Every air packet a vehicle transmits comes here (one transmission). Who hears it, and
+when, is the medium's (``swarm_sitl.processes.medium``): each other UAV closer than
+``d_com`` to the sender *at that moment*, by true positions the vehicles report over the
+simulator's side channel, minus the radio model's losses (``swarm_sitl.model.radio_model``,
+on the radio's own seeded stream; the Gilbert-Elliott link states run on simulation time).
+A unicast packet whose next hop is out of range or lost counts as dropped. The radio also
+judges the flight (``swarm_sitl.processes.summary``) and writes the summary and the tracks.
 
 Clocks (``swarm_sitl.processes.clock``):
 
-* ``lockstep``: the radio is the clock. Per decision step k it sends every vehicle ``STEP``
-  (physics to t_k, then telemetry and uplink), then delivers air traffic in rounds at the
-  same simulation time until no packet is in flight, then asks the leader's vehicle to
-  consult the leader process (``decide``) and delivers the downlink the same way. Nothing
-  advances until every addressed process has answered, so the flight depends only on the
-  seed. Without radio delay messages take no simulation time. With delay (``comm.latency_s``,
-  ``comm.jitter_s``) the radio runs the vehicles substep by substep and delivers each copy
-  at its own simulation time in between (:meth:`Radio.run_lockstep_delayed`), the timing
-  the env models (``swarm_sitl.model.radio_model``).
+* ``lockstep``: the radio is the clock (:meth:`Radio.run_lockstep`). Per decision step k it
+  runs every vehicle's physics to t_k (one ``STEP``; with radio delay, ``comm.latency_s``
+  and ``comm.jitter_s``, a ``SUB`` per physics substep), delivering each copy in the air at
+  its own simulation time in between, judges the flight, then delivers what is due by t_k
+  and asks the leader's vehicle to consult the leader process (``decide``), whose downlink
+  goes the same way. Without delay every copy is due the instant it is sent: the traffic
+  goes round at t_k until no packet is in flight. With delay this is the timing the env
+  models. Nothing advances until every addressed process has answered, so the flight
+  depends only on the seed.
 * ``realtime``: packets are forwarded as they arrive, each transmission after its delay of
   wall time scaled by the speed-up, and the flight is judged at each decision instant from
   the latest reported positions.
-
-Loss, delay and duplication are ``swarm_sitl.model.radio_model``'s, on the radio's own seeded
-stream; the Gilbert-Elliott link states run on simulation time.
 
 Faults (``swarm_sitl.processes.faults``): a process reported LOST (by the launcher: it died; by the
 leader's vehicle: the leader process went silent), or a vehicle that stops answering
@@ -38,23 +37,20 @@ from __future__ import annotations
 
 import argparse
 import gc
-import heapq
 import math
 import select
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from types import FrameType
+from typing import TypeAlias
 
 import numpy as np
 
-from follower_firmware.messages import unpack_air
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
-from swarm_sitl.model import radio_model
 from swarm_sitl.model.outcome import Outcome
-from swarm_sitl.model.radio_model import RadioParams
 from swarm_sitl.processes import wire
 from swarm_sitl.processes.clock import RealtimeClock
 from swarm_sitl.processes.faults import (
@@ -64,22 +60,25 @@ from swarm_sitl.processes.faults import (
     process_name,
     run_end,
 )
+from swarm_sitl.processes.medium import SAME_INSTANT_S, Medium, Schedule
 from swarm_sitl.processes.run_config import HOST, RunConfig
 from swarm_sitl.processes.summary import (
     FlightJudge,
     FlightSummary,
-    MediumStats,
     RadioStats,
     write_summary,
     write_tracks,
 )
 
 MAX_ROUNDS = 32
-"""air-traffic rounds per step before the radio declares a relay loop"""
+"""air-traffic rounds at one instant before the radio declares a relay loop"""
 FINISH_WAIT_S = 2.0
 READY_TIMEOUT_S = 60.0
 """wall seconds the vehicles (and through vehicle 1, the leader process) may take to start"""
 START_DELAY_S = 0.1
+
+Copy: TypeAlias = tuple[int, int, bytes]
+"""lockstep: one copy in the air, (receiver, sender, air packet)"""
 
 
 class RadioError(RuntimeError):
@@ -96,87 +95,6 @@ class Interrupted(Exception):
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise Interrupted(signal.Signals(signum).name)
-
-
-class Medium:
-    """Who hears a transmission, and when: range at the sender's instant, then the radio
-    model (``swarm_sitl.model.radio_model``: loss per link, one delay per transmission, duplicates).
-    """
-
-    def __init__(self, d_com_m: float, radio: RadioParams, seed: int) -> None:
-        self.d_com_m = d_com_m
-        self.radio = radio
-        self.loss_prob = radio_model.mean_loss_prob(radio)
-        # A stream of its own, so loss never shifts the vehicles' noise draws.
-        self.rng = np.random.default_rng([seed, 0x5AD10])
-        self.links = radio_model.LinkStates(radio, (NUM_UAVS, NUM_UAVS))
-        self.transmissions = 0
-        self.deliveries = 0
-        self.losses = 0
-        self.duplicates = 0
-        self.packets_dropped = 0
-        self.bad_packets = 0
-
-    def in_range(self, sender: int, pos_m: np.ndarray) -> list[int]:
-        """Nodes closer than d_com to ``sender`` (positions ``(6, 2)``), in index order."""
-        # Plain floats: for six nodes this is several times faster than numpy, and every
-        # microsecond here is on the realtime transit path.
-        sx, sy = float(pos_m[sender, 0]), float(pos_m[sender, 1])
-        return [n for n in range(NUM_UAVS) if n != sender
-                and math.hypot(float(pos_m[n, 0]) - sx, float(pos_m[n, 1]) - sy) < self.d_com_m]
-
-    def receivers(self, sender: int, packet: bytes, reach: list[int]) -> list[int]:
-        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses
-        (each once; delays and duplicates are :meth:`transmit`'s)."""
-        return sorted({n for n, _, _ in self.transmit(sender, [packet], reach, 0.0)})
-
-    def transmit(self, sender: int, packets: list[bytes], reach: list[int],
-                 now_s: float) -> list[tuple[int, float, bytes]]:
-        """(receiver, delay_s, packet) of every copy that arrives of what ``sender`` sends
-        at simulation ``now_s``: each packet is one transmission, heard by ``reach`` minus
-        the lost. The burst takes one delay (a radio sends it in order, and MAVLink signing
-        drops a frame older than one already heard from its stream); a duplicate arrives
-        one more delay later."""
-        if not packets:
-            return []
-        delay = float(radio_model.delays_s(self.rng, (1,), self.radio)[0])
-        out: list[tuple[int, float, bytes]] = []
-        for packet in packets:
-            heard = self._hear(sender, packet, reach, now_s)
-            twice = radio_model.duplicated(self.rng, (len(heard),), self.radio)
-            again = radio_model.delays_s(self.rng, (int(twice.sum()),), self.radio)
-            self.duplicates += int(twice.sum())
-            out += [(n, delay, packet) for n in heard]
-            out += [(n, delay + float(d), packet)
-                    for n, d in zip([n for n, t in zip(heard, twice, strict=True) if t], again,
-                                    strict=True)]
-        return out
-
-    def _hear(self, sender: int, packet: bytes, reach: list[int], now_s: float) -> list[int]:
-        """One transmission: who of ``reach`` hears it (the counters follow)."""
-        self.transmissions += 1
-        try:
-            next_hop = unpack_air(packet).next_hop
-        except ValueError:
-            self.bad_packets += 1
-            next_hop = None
-        out = reach
-        if self.radio.lossy and reach:
-            idx = np.array(reach)
-            bad = self.links.at(self.rng, (np.full(idx.size, sender), idx), now_s)
-            lost = radio_model.lost(self.rng, bad, (idx.size,), self.radio)
-            out = [n for n, gone in zip(reach, lost, strict=True) if not gone]
-            self.losses += len(reach) - len(out)
-        self.deliveries += len(out)
-        if next_hop is not None and next_hop not in out:
-            self.packets_dropped += 1
-        return out
-
-    def stats(self) -> MediumStats:
-        """Counters for the summary."""
-        return {"transmissions": self.transmissions, "deliveries": self.deliveries,
-                "losses": self.losses, "duplicates": self.duplicates,
-                "packets_dropped": self.packets_dropped, "bad_packets": self.bad_packets}
 
 
 class Radio:
@@ -233,9 +151,6 @@ class Radio:
             self.counters[msg.node] = msg.counters or {}
         elif msg.kind == wire.LOST:
             self.note_lost(msg.subject, msg.text)
-        self.clock_now_s: Callable[[], float] = lambda: 0.0
-        """realtime: simulation time now (the Gilbert-Elliott links run on it)"""
-        self._seq = 0
 
     def wait_ready(self) -> None:
         """Wait for a HELLO from every vehicle (they repeat it until answered)."""
@@ -310,31 +225,60 @@ class Radio:
                 self.states[node] = msg.state
         self.pos_m = self.states[:, :2].copy()
 
-    def _exchange(self, pending: list[tuple[int, bytes]], tick: int, now_s: float) -> None:
-        """Deliver air traffic in rounds until nothing is in flight."""
-        rounds = 0
-        while pending:
-            rounds += 1
+    def _strides(self, tick: int) -> list[tuple[float, bytes]]:
+        """The physics requests that take every vehicle to tick ``tick``, each with the
+        simulation time it ends at: one STEP without radio delay (and at tick 0, which holds
+        the initial state), else a SUB per model substep, so that each copy in the air is
+        delivered at its own time between them."""
+        now_s, dt = tick * self.cfg.dt_s, self.cfg.dt_s
+        if tick == 0 or not self.medium.radio.delayed:
+            return [(now_s, wire.step_msg(tick, now_s))]
+        n = int(self.scenario.model.substeps)
+        ends = [now_s if j == n else (tick - 1) * dt + j * dt / n for j in range(1, n + 1)]
+        return [(b, wire.sub_msg(tick, b, j == 0)) for j, b in enumerate(ends)]
+
+    def _send(self, replies: dict[int, wire.Message], now_s: float,
+              air: Schedule[Copy]) -> None:
+        """Put what each replying node transmits at simulation ``now_s`` in the air."""
+        for sender in sorted(replies):
+            packets = [p for _, p in replies[sender].packets]
+            reach = self.medium.in_range(sender, self.pos_m)
+            for node, delay, packet in self.medium.transmit(sender, packets, reach, now_s):
+                air.put(now_s + delay, (node, sender, packet))
+
+    def _deliver_until(self, until_s: float, tick: int, air: Schedule[Copy]) -> None:
+        """Deliver, in time order, every copy due by ``until_s``: each receiver hears it at
+        its due time, and what it sends then goes into the air from that instant (without
+        delay it is due at once: the next round, at the same instant)."""
+        rounds, last_s = 0, -math.inf
+        while (due := air.pop_instant(until_s)) is not None:
+            due_s, copies = due
+            rounds = rounds + 1 if due_s <= last_s + SAME_INSTANT_S else 1
+            last_s = due_s
             if rounds > MAX_ROUNDS:
                 raise RadioError(f"air traffic did not settle within {MAX_ROUNDS} rounds "
                                  f"at step {tick}")
             inbox: dict[int, list[tuple[int, bytes]]] = {}
-            for sender, packet in pending:
-                reach = self.medium.in_range(sender, self.pos_m)
-                for node, _, _ in self.medium.transmit(sender, [packet], reach, now_s):
-                    inbox.setdefault(node, []).append((sender, packet))
-            requests = {n: wire.round_msg(tick, now_s, False, pk) for n, pk in inbox.items()}
-            replies = self._rpc(requests, tick)
-            pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
+            for node, sender, packet in copies:
+                inbox.setdefault(node, []).append((sender, packet))
+            replies = self._rpc({n: wire.round_msg(tick, due_s, False, pk)
+                                 for n, pk in inbox.items()}, tick)
+            self._send(replies, due_s, air)
 
     def run_lockstep(self) -> int:
         """Fly the whole run as the lockstep clock; returns the number of steps flown.
 
-        Tick j runs at firmware time ``j * dt``; the flight's step k is ``j - warmup_ticks``.
+        Tick j runs at firmware time ``t_j = j * dt``; the flight's step k is
+        ``j - warmup_ticks``. Per tick: each physics stride (:meth:`_strides`) starts once
+        the copies due by its start are delivered, and what the vehicles send at its end
+        goes into the air; at ``t_j`` the flight is judged, then what is due by ``t_j`` is
+        delivered, the leader decides, and its downlink is delivered the same way. Without
+        radio delay everything is due the instant it is sent, so the traffic of ``t_j``
+        goes round at ``t_j`` until nothing is in flight. Everything waits for every
+        answer, so the flight depends only on the seed.
         """
-        if self.medium.radio.delayed:
-            return self.run_lockstep_delayed()
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
+        air: Schedule[Copy] = Schedule()
         for tick in range(warmup + self.cfg.max_ticks + 1):
             now_s, k = tick * dt, tick - warmup
             self.now_s = now_s
@@ -342,19 +286,25 @@ class Radio:
                 self.flight_start_wall = time.monotonic()
             if self.leader_grace_over():
                 break
-            replies = self._rpc({n: wire.step_msg(tick, now_s) for n in range(NUM_UAVS)}, tick)
-            self._note_states(replies)
+            replies: dict[int, wire.Message] = {}
+            sent_s = now_s
+            for end_s, request in self._strides(tick):
+                self._send(replies, sent_s, air)
+                self._deliver_until(end_s, tick, air)
+                replies = self._rpc({n: request for n in range(NUM_UAVS)}, tick)
+                self._note_states(replies)
+                sent_s = end_s
             if k > 0 and self.judge.observe(self.states, self._alive_mask()) != Outcome.RUNNING:
                 break
             if k == self.cfg.max_ticks:
                 self.judge.time_out()
                 break
-            pending = [(n, p) for n in sorted(replies) for _, p in replies[n].packets]
-            self._exchange(pending, tick, now_s)
+            self._send(replies, now_s, air)
+            self._deliver_until(now_s, tick, air)
             if k >= 0 and leader_gone(self.lost) is None:
                 replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
-                self._exchange([(0, p) for _, p in replies[0].packets] if 0 in replies
-                               else [], tick, now_s)
+                self._send(replies, now_s, air)
+                self._deliver_until(now_s, tick, air)
         return self.judge.steps
 
     def _alive_mask(self, stale: Iterable[int] = ()) -> np.ndarray | None:
@@ -365,101 +315,23 @@ class Radio:
             return None
         return np.array([n not in out for n in range(NUM_UAVS)])
 
-    # ------------------------------------------------------ lockstep with delay
-    def _schedule(self, sender: int, packets: Iterable[bytes], now_s: float,
-                  air: list[tuple[float, int, int, int, bytes]]) -> None:
-        """Put one node's transmissions at simulation ``now_s`` in the air."""
-        reach = self.medium.in_range(sender, self.pos_m)
-        for node, delay, packet in self.medium.transmit(sender, list(packets), reach, now_s):
-            heapq.heappush(air, (now_s + delay, self._seq, node, sender, packet))
-            self._seq += 1
-
-    def _schedule_replies(self, replies: dict[int, wire.Message], now_s: float,
-                          air: list[tuple[float, int, int, int, bytes]]) -> None:
-        for node in sorted(replies):
-            self._schedule(node, (p for _, p in replies[node].packets), now_s, air)
-
-    def _deliver_until(self, until_s: float, tick: int,
-                       air: list[tuple[float, int, int, int, bytes]]) -> None:
-        """Deliver, in time order, every copy due by ``until_s``; each receiver hears it at
-        its own due time, and what it sends then goes into the air from that instant."""
-        rounds = 0
-        while air and air[0][0] <= until_s + 1e-9:
-            rounds += 1
-            if rounds > MAX_ROUNDS * NUM_UAVS * 4:
-                raise RadioError(f"air traffic did not settle at step {tick}")
-            due = air[0][0]
-            inbox: dict[int, list[tuple[int, bytes]]] = {}
-            while air and air[0][0] <= due + 1e-9:
-                _, _, node, sender, packet = heapq.heappop(air)
-                inbox.setdefault(node, []).append((sender, packet))
-            replies = self._rpc({n: wire.round_msg(tick, due, False, pk)
-                                 for n, pk in inbox.items()}, tick)
-            self._schedule_replies(replies, due, air)
-
-    def run_lockstep_delayed(self) -> int:
-        """Lockstep with radio delay (``swarm_sitl.model.radio_model``): physics in substeps, and
-        each copy delivered at its own simulation time between them.
-
-        Per substep boundary b: the copies due by b are delivered, then every vehicle
-        advances one substep to b under the command latched at the previous boundary and
-        does its periodic work at b (reporting ``report_lead_s`` before each decision); at a
-        decision instant the flight is judged and the leader decides. Everything waits for
-        every answer, so the flight still depends only on the seed.
-        """
-        dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
-        substeps = int(self.scenario.model.substeps)
-        air: list[tuple[float, int, int, int, bytes]] = []
-        self._seq = 0
-        for tick in range(warmup + self.cfg.max_ticks + 1):
-            now_s, k = tick * dt, tick - warmup
-            self.now_s = now_s
-            if k == 0:
-                self.flight_start_wall = time.monotonic()
-            if self.leader_grace_over():
-                break
-            if tick == 0:
-                replies = self._rpc({n: wire.step_msg(0, 0.0) for n in range(NUM_UAVS)}, 0)
-                self._note_states(replies)
-                self._schedule_replies(replies, 0.0, air)
-            for j in range(1, substeps + 1 if tick > 0 else 0):
-                b = now_s if j == substeps else (tick - 1) * dt + j * dt / substeps
-                self._deliver_until(b, tick, air)
-                replies = self._rpc({n: wire.sub_msg(tick, b, j == 1)
-                                     for n in range(NUM_UAVS)}, tick)
-                self._note_states(replies)
-                self._schedule_replies(replies, b, air)
-            self._deliver_until(now_s, tick, air)
-            if k > 0 and self.judge.observe(self.states, self._alive_mask()) != Outcome.RUNNING:
-                break
-            if k == self.cfg.max_ticks:
-                self.judge.time_out()
-                break
-            if k >= 0 and leader_gone(self.lost) is None:
-                replies = self._rpc({0: wire.round_msg(tick, now_s, True, [])}, tick)
-                self._schedule_replies(replies, now_s, air)
-                self._deliver_until(now_s, tick, air)
-        return self.judge.steps
-
     # ---------------------------------------------------------------- realtime
     def run_realtime(self, epoch_s: float) -> int:
         """Forward packets as they come and judge at each decision instant."""
         clock = RealtimeClock(epoch_s, self.cfg.speedup)
-        self.clock_now_s = clock.now_s
         dt, warmup_s = self.cfg.dt_s, self.cfg.warmup_s
         self.flight_start_wall = epoch_s + warmup_s / self.cfg.speedup
-        late: list[tuple[float, int, int, bytes]] = []
-        seq = 0
+        late: Schedule[tuple[int, bytes]] = Schedule()
+        """(receiver, datagram) due on wall time (``time.monotonic()``)"""
         tick = 1
         heard = [Watchdog() for _ in range(NUM_UAVS)]
         while True:
             self.now_s = max(0.0, clock.now_s())
             wake = clock.wall_until(warmup_s + tick * dt)
             if late:
-                wake = min(wake, max(0.0, late[0][0] - time.monotonic()))
+                wake = min(wake, max(0.0, late.next_due_s() - time.monotonic()))
             ready, _, _ = select.select([self.chan], [], [], wake)
-            while late and late[0][0] <= time.monotonic():
-                _, _, node, datagram = heapq.heappop(late)
+            for node, datagram in late.pop_until(time.monotonic()):
                 self.chan.send(datagram, self.addr[node])
             if ready:
                 msg = self._recv()
@@ -468,7 +340,7 @@ class Radio:
                 if msg.kind in (wire.AIR, wire.TRUTH) and msg.node in self.lost:
                     continue  # a lost vehicle is out of the run, even if it comes back
                 if msg.kind == wire.AIR:
-                    seq = self._forward(msg, late, seq)
+                    self._forward(msg, clock.now_s(), late)
                 elif msg.kind == wire.TRUTH:
                     self.states[msg.node] = msg.state
                     self.pos_m[msg.node] = msg.state[:2]
@@ -495,12 +367,12 @@ class Radio:
                 tick += 1
         return self.judge.steps
 
-    def _forward(self, msg: wire.Message, late: list[tuple[float, int, int, bytes]],
-                 seq: int) -> int:
-        """Realtime: deliver one node's simultaneous packets, one datagram per receiver."""
+    def _forward(self, msg: wire.Message, now_s: float,
+                 late: Schedule[tuple[int, bytes]]) -> None:
+        """Realtime: deliver one node's packets sent at simulation ``now_s``, one datagram
+        per receiver (those delayed go ``late``)."""
         inbox: dict[tuple[int, float], list[bytes]] = {}
         reach = self.medium.in_range(msg.node, self.pos_m)
-        now_s = self.clock_now_s()
         for node, delay, packet in self.medium.transmit(msg.node, [p for _, p in msg.packets],
                                                         reach, now_s):
             inbox.setdefault((node, delay), []).append(packet)
@@ -509,12 +381,9 @@ class Radio:
                 continue
             out = wire.air_msg(msg.node, packets)
             if delay > 0:
-                due = time.monotonic() + delay / self.cfg.speedup
-                heapq.heappush(late, (due, seq, node, out))
-                seq += 1
+                late.put(time.monotonic() + delay / self.cfg.speedup, (node, out))
             else:
                 self.chan.send(out, self.addr[node])
-        return seq
 
     # ---------------------------------------------------------------- end of run
     def finish(self) -> None:

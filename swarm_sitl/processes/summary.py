@@ -25,7 +25,7 @@ SUMMARY_KEYS = ("reached_target", "outcome", "steps", "sim_time_s", "wall_time_s
 
 
 class MediumStats(TypedDict):
-    """The radio medium's counters (``swarm_sitl.processes.radio.Medium.stats``)."""
+    """The radio medium's counters (``swarm_sitl.processes.medium.Medium.stats``)."""
 
     transmissions: int
     deliveries: int
