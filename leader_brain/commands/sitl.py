@@ -26,7 +26,7 @@ from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
-from swarm_sitl.processes.run_config import CLOCKS, RunConfigError, check_latency
+from swarm_sitl.processes.run_config import CLOCKS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -120,10 +120,6 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
             load_policy(policy)
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
-    try:
-        check_latency(scenario.comm.latency_s, args.clock)
-    except RunConfigError as exc:
-        raise UserError(str(exc)) from exc
     return FlightSpec(
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=policy,

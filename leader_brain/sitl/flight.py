@@ -164,7 +164,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
         leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        latency_s=sc.comm.latency_s, transit_log=spec.transit_log, backend=spec.backend,
+        transit_log=spec.transit_log, backend=spec.backend,
         key_file=key_file, token=new_token(), autopilot=spec.autopilot,
     )
     run_json = log_dir / "run.json"

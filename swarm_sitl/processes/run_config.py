@@ -38,12 +38,6 @@ def new_token() -> str:
     return secrets.token_hex(TOKEN_BYTES)
 
 
-def check_latency(latency_s: float, clock: str) -> None:
-    """Radio latency must be >= 0 (both clocks model it); RunConfigError otherwise."""
-    if latency_s < 0:
-        raise RunConfigError(f"comm.latency_s must be >= 0, got {latency_s}")
-
-
 @dataclass(frozen=True)
 class RunConfig:
     """Everything the radio and vehicle processes of one run need."""
@@ -67,9 +61,6 @@ class RunConfig:
     gcs_url: str
     log_dir: str
     summary_path: str
-    latency_s: float = 0.0
-    """radio latency per air packet (the radio reads the scenario's ``[comm]``; kept for
-    the summary's readers)"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
     warmup_ticks: int = 2
@@ -107,7 +98,6 @@ class RunConfig:
         if self.warmup_ticks < 0 or self.warmup_ticks * self.dt_s >= 1.5:
             raise RunConfigError("warmup_ticks * dt_s must be in [0, 1.5 s) so the firmware's "
                                  "setpoint failsafe does not trip before the first decision")
-        check_latency(self.latency_s, self.clock)
         if not (math.isfinite(self.start_epoch_s) and self.start_epoch_s >= 0):
             raise RunConfigError(f"start_epoch_s must be a Unix time >= 0, "
                                  f"got {self.start_epoch_s}")
