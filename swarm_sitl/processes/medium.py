@@ -62,11 +62,6 @@ class Medium:
         return [n for n in range(NUM_UAVS) if n != sender
                 and math.hypot(float(pos_m[n, 0]) - sx, float(pos_m[n, 1]) - sy) < self.d_com_m]
 
-    def receivers(self, sender: int, packet: bytes, reach: list[int]) -> list[int]:
-        """Nodes that hear ``packet`` sent by ``sender``: those in ``reach``, minus losses
-        (each once; delays and duplicates are :meth:`transmit`'s)."""
-        return sorted({n for n, _, _ in self.transmit(sender, [packet], reach, 0.0)})
-
     def transmit(self, sender: int, packets: list[bytes], reach: list[int],
                  now_s: float) -> list[tuple[int, float, bytes]]:
         """(receiver, delay_s, packet) of every copy that arrives of what ``sender`` sends

@@ -271,11 +271,12 @@ class Radio:
         Tick j runs at firmware time ``t_j = j * dt``; the flight's step k is
         ``j - warmup_ticks``. Per tick: each physics stride (:meth:`_strides`) starts once
         the copies due by its start are delivered, and what the vehicles send at its end
-        goes into the air; at ``t_j`` the flight is judged, then what is due by ``t_j`` is
-        delivered, the leader decides, and its downlink is delivered the same way. Without
-        radio delay everything is due the instant it is sent, so the traffic of ``t_j``
-        goes round at ``t_j`` until nothing is in flight. Everything waits for every
-        answer, so the flight depends only on the seed.
+        goes into the air. At ``t_j`` the flight is judged first (so a flight's last
+        instant sends nothing), then what the vehicles sent at ``t_j`` goes into the air,
+        what is due by ``t_j`` is delivered, the leader decides, and its downlink goes the
+        same way. Without radio delay everything is due the instant it is sent, so the
+        traffic of ``t_j`` goes round at ``t_j`` until nothing is in flight. Everything
+        waits for every answer, so the flight depends only on the seed.
         """
         dt, warmup = self.cfg.dt_s, self.cfg.warmup_ticks
         air: Schedule[Copy] = Schedule()
@@ -286,7 +287,7 @@ class Radio:
                 self.flight_start_wall = time.monotonic()
             if self.leader_grace_over():
                 break
-            replies: dict[int, wire.Message] = {}
+            replies: dict[int, wire.Message] = {}  # nothing sent before the first stride
             sent_s = now_s
             for end_s, request in self._strides(tick):
                 self._send(replies, sent_s, air)
