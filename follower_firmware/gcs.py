@@ -4,8 +4,8 @@
   from the checks (target ids, signed or read-only) to the answer; it reaches the node only
   through :class:`Vehicle` (the node's parameters, counters, telemetry and setpoints).
 
-* Which requests only read (answered even unsigned, DESIGN.md section 9): parameter reads
-  and lists, mission downloads (there is no mission: count 0), heartbeats, TIMESYNC, MAVLink
+* Which requests only read (answered even unsigned; docs/design.md, "The threat model"):
+  parameter reads and lists, mission downloads (there is no mission: count 0), heartbeats, TIMESYNC, MAVLink
   FTP (always a NAK: nothing to read or write), and the commands that ask for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
   ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed, also

@@ -1,5 +1,5 @@
-"""The swarm's flight limits and one substep of the reduced kinematic model (DESIGN.md
-section 3), as pure functions over arrays.
+"""The swarm's flight limits and one substep of the reduced kinematic model
+(docs/design.md, "The model"), as pure functions over arrays.
 
 State ``(x_m, y_m, psi_rad, phi_rad, speed_mps, w_radps)``, command ``(a_v_mps2,
 alpha_phi_radps2)``: ``dv/dt = a_v``, ``dw/dt = alpha_phi``, ``dphi/dt = w``,

@@ -1,4 +1,4 @@
-"""The communication protocol of DESIGN.md section 5, written twice with the same rules.
+"""The communication protocol of docs/design.md, "The protocol", written twice with the same rules.
 
 * Batched pure functions over arrays ``(..., 6, ...)`` for the env: adjacency, connected
   components, hop counts, parents, and what each relay variant delivers and costs.

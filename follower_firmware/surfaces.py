@@ -61,7 +61,7 @@ class SurfaceGains:
     rudder_k_per_rad: float = 0.0
     """rudder per rad of sideslip; 0: a sideslip loop turns the nose into every gust, a
     heading change the kinematic model (which only drifts) does not make, and the
-    formation's links broke under the env's drift noise flown as gusts (issue 12 notes)"""
+    formation's links broke under the env's drift noise flown as gusts (the JSBSim gust runs)"""
     rudder_kr_per_radps: float = 2.0
     """rudder per rad/s of yaw rate off the coordinated turn's"""
     bank_protect_hz: float = 2.0

@@ -37,6 +37,6 @@ def wrap_angle(angle_rad: float | np.ndarray) -> float | np.ndarray:
 def yaw_rate_ned_radps(speed_mps: float, roll_rad: float, g_mps2: float = G_MPS2) -> float:
     """Clockwise heading rate ``(g / v) tan(phi)`` of a coordinated turn; 0 at rest.
 
-    The model's counter-clockwise ``dpsi/dt`` is its negative (DESIGN.md section 3).
+    The model's counter-clockwise ``dpsi/dt`` is its negative (docs/design.md, "The model").
     """
     return g_mps2 / speed_mps * math.tan(roll_rad) if speed_mps > 0 else 0.0

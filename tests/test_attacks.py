@@ -1,4 +1,4 @@
-"""The attacks of issue 8, replayed by an outsider against a live lockstep flight.
+"""The attacks an outsider on the link can try, replayed against a live lockstep flight.
 
 The outsider is another process on the machine: it holds the ground-station port (as an
 unkeyed MAVProxy would), knows every port of the run (it reads no secret: not the key, not

@@ -1,5 +1,5 @@
 """Internal channels nobody outside the run can use and sockets nobody can steal
-(DESIGN.md section 9; the leader's refusals are in test_sitl_leader.py)."""
+(docs/design.md, "The threat model"; the leader's refusals are in test_sitl_leader.py)."""
 
 from __future__ import annotations
 

@@ -57,7 +57,7 @@ def test_speed_roll_and_rate_saturate() -> None:
 
 
 def test_acceleration_integrates_within_the_step() -> None:
-    # DESIGN.md section 8, Eq. 5: dv/dt = a_v acts during the step, not as a v*cos term.
+    # docs/paper.md, "Corrections", Eq. 5: dv/dt = a_v acts during the step, not as a v*cos term.
     s = _state(psi=0.0)
     out = step(s, np.tile([1.0, 0.0], (1, 6, 1)), np.zeros((1, 6, 4)), P)
     assert out[0, 0, V] == pytest.approx(15.5)

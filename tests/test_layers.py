@@ -1,4 +1,4 @@
-"""The import rules of DESIGN.md section 2: imports point down only, the runtime stays
+"""The import rules of docs/design.md, "The layers": imports point down only, the runtime stays
 deployable, and the CLI loads heavy modules only in the subcommands that need them."""
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ def test_default_policy_keeps_formation_on_held_out_seeds() -> None:
     assert policy.meta["residual"] == "slot"
     act, _ = policy_act_fn("default", keep)
     stats = evaluate(act, keep, 200, seed=31_337).stats
-    # The shipped bar (issue 10) is 99.5 % success, 0.2 % failures and 2.0 m formation error
+    # The shipped bar is 99.5 % success, 0.2 % failures and 2.0 m formation error
     # on 1000 episodes; 200 episodes leave room for sampling noise.
     assert stats["success_rate"] >= 0.985
     assert stats["collision_rate"] + stats["comm_failure_rate"] <= 0.015

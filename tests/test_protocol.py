@@ -34,7 +34,7 @@ def test_default_initial_adjacency_is_paper_eq8(keep) -> None:
 
 
 def test_link_is_lost_above_d_com_not_below() -> None:
-    # DESIGN.md section 8, Eq. 15: communication is lost when the distance exceeds d_com.
+    # docs/paper.md, "Corrections", Eq. 15: communication is lost when the distance exceeds d_com.
     pos = np.array([[0.0, 0.0], [29.9, 0.0], [80.0, 0.0], [0, 100], [0, 200], [0, 300]])
     adj = protocol.adjacency(pos, 30.0)
     assert adj[0, 1] and not adj[1, 2]
@@ -137,7 +137,7 @@ def test_downlink_routes_toward_the_subtree() -> None:
 
 
 def test_downlink_retraces_the_uplink_not_a_target_merely_overheard() -> None:
-    """Realtime flicker (issue 9): follower 2 near the edge of the leader's range. The
+    """Realtime flicker: follower 2 near the edge of the leader's range. The
     leader overhears its uplink to follower 1 (so it hears 2), but 2 does not hear the
     leader (it advertises hop 2). Its setpoints must go through follower 1, the way its
     uplink came, not straight to it: every one of those was lost until the failsafe."""

@@ -1,4 +1,5 @@
-"""Each reward term against a hand-computed value, and the corrections of DESIGN.md section 8."""
+"""Each reward term against a hand-computed value, and the paper's corrections
+(docs/paper.md, "Corrections")."""
 
 from __future__ import annotations
 
@@ -58,7 +59,7 @@ def test_obstacle_exploration_term() -> None:
 
 
 def test_obstacle_hit_only_inside_the_circle() -> None:
-    # DESIGN.md section 8, Eq. 45: -10000 inside the obstacle, not outside.
+    # docs/paper.md, "Corrections", Eq. 45: -10000 inside the obstacle, not outside.
     inside = outcome.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.5]]))
     outside = outcome.inside_obstacle(SIX, np.array([[200.0, 9.0, 5.0]]))
     none = outcome.inside_obstacle(SIX, np.array([[12.0, 9.0, 0.0]]))
@@ -72,13 +73,13 @@ def test_obstacle_hit_only_inside_the_circle() -> None:
 
 
 def test_change_task_formation_term_is_a_cost() -> None:
-    # DESIGN.md section 8, Eq. 41-42: -|x0 - xi|, not +.
+    # docs/paper.md, "Corrections", Eq. 41-42: -|x0 - xi|, not +.
     r = rewards.column_terms(SIX)
     assert r.tolist() == [[-10.0, -30.0, -12.0, -40.0, -1.0]]
 
 
 def test_paper_reward_sums_and_destination_bonus_on_entering() -> None:
-    # DESIGN.md section 8, Eq. 13: +10000 when the leader enters the target.
+    # docs/paper.md, "Corrections", Eq. 13: +10000 when the leader enters the target.
     err = np.array([[1.0, 2.0, 3.0, 4.0, 5.0]])
     no = np.array([False])
     base = rewards.paper_reward("keep", SIX, err, TARGET, np.zeros((1, 3)), no, no, no, 1e4, 1e4)

@@ -1,4 +1,4 @@
-"""Faults in a SITL run (DESIGN.md section 7): a dead follower leaves the others flying, a
+"""Faults in a SITL run (docs/sitl.md): a dead follower leaves the others flying, a
 dead or hung leader puts every vehicle in failsafe, and any stop writes the summary and
 flushes every tlog, with no process left behind."""
 

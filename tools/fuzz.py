@@ -14,7 +14,7 @@ Usage:
   python tools/fuzz.py atheris PATH --runs N [CORPUS_DIR...] [-libfuzzer_flag=V...]
   python tools/fuzz.py corpus DIR                # write the seed corpus (valid inputs)
 
-The long run of the issue is ``--runs 1000000`` for each path in both modes (see README).
+The long run is ``--runs 1000000`` for each path in both modes (docs/security.md, "Fuzzing").
 """
 
 from __future__ import annotations

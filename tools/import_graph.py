@@ -6,7 +6,7 @@ modules, including those inside functions, and prints:
 
 * files and lines per (sub-)package;
 * import circles (strongly connected components of more than one module);
-* upward imports: an import from a lower layer to a higher one (DESIGN.md section 2);
+* upward imports: an import from a lower layer to a higher one (docs/design.md, "The layers");
 * what the leader runtime imports from outside the standard library.
 """
 

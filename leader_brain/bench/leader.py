@@ -16,7 +16,7 @@ process runs them (``leader_brain.runtime.leader_process``):
 
 The peer of each runtime is the other, on the same states in the same run; the ratio is
 onnxruntime over numpy. A separate loop times the inference call alone many more times for
-a steady figure. Targets (issue 13): p99 <= 1 ms per whole decision, inference <= 10 us.
+a steady figure. Targets: p99 <= 1 ms per whole decision, inference <= 10 us.
 """
 
 from __future__ import annotations

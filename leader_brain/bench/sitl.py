@@ -41,7 +41,7 @@ from swarm_sitl.model.config import Scenario, load_scenario
 
 LOCKSTEP_TARGET_X = 50.0
 JSBSIM_TARGET_X = 30.0
-"""lockstep target with one JSBSim FDM per vehicle (issue 12)"""
+"""lockstep target with one JSBSim FDM per vehicle"""
 MEDIAN_TARGET_MS = 1.0
 P99_TARGET_MS = 5.0
 

@@ -385,7 +385,8 @@ def format_bench_train(r: dict[str, Any]) -> str:
 
 
 def run_bench_train(args: argparse.Namespace) -> dict[str, Any]:
-    """The comparisons and the profile; keys documented in the module docstring and README."""
+    """The comparisons and the profile; keys documented in the module docstring and
+    docs/benchmarks.md."""
     steps, cap_s = _check(args)
     torch.set_num_threads(1)
     out: dict[str, Any] = {"full": bool(args.full)}

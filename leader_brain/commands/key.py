@@ -1,7 +1,7 @@
 """``swarm key new|show-id|rotate``: the swarm's MAVLink 2 signing key file.
 
 The key itself is never printed; ``show-id`` prints a fingerprint that identifies it (see
-``follower_firmware.keys``). The README describes the rotation procedure.
+``follower_firmware.keys``). docs/security.md describes the rotation procedure.
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ class EvalResult(NamedTuple):
 def evaluate(act: ActFn, scenario: Scenario, episodes: int, seed: int,
              record_tracks: bool = False,
              make_core: Callable[[Scenario, int], FormationCore] = FormationCore) -> EvalResult:
-    """Run ``episodes`` episodes and summarize them (keys documented in the README).
+    """Run ``episodes`` episodes and summarize them (keys documented in docs/learning.md).
 
     ``make_core`` builds the batched core: the kinematic one, or another physics over the
     same episodes (``leader_brain.learning.jsbsim_core``).

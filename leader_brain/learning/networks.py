@@ -2,7 +2,7 @@
 
 The actor maps a normalized observation ``(N, OBS_DIM)`` to the mean of a Gaussian over the
 normalized action ``(N, 12)`` (six UAVs times ``(a_v, alpha_phi)`` in [-1, 1]; the env scales
-to physical units). Two architectures (DESIGN.md section 6):
+to physical units). Two architectures (docs/design.md, "The algorithm"):
 
 * ``mlp``: one flat MLP on the whole observation.
 * ``structured``: a leader head on the whole observation plus one head shared by the five

@@ -4,7 +4,7 @@ One core, read top to bottom:
 
 1. :class:`PPOConfig` -- every hyperparameter, with its doc (the CLI's ``--help``).
 2. :func:`compute_gae` -- generalized advantage estimation over a ``(T, N)`` rollout.
-3. :func:`adapt_eps` -- PPO-Exp's clip rule (DESIGN.md section 6, paper Algorithm 1).
+3. :func:`adapt_eps` -- PPO-Exp's clip rule (docs/design.md, "The algorithm", paper Algorithm 1).
 4. :class:`PPO` -- collect a rollout into storage allocated up front, then update:
    the clipped surrogate with the current epsilon (``ppo-clip``, ``ppo-exp``) or the
    surrogate with an adaptive KL penalty (``ppo-kl``). ``ppo-exp`` adds a second critic on

@@ -25,7 +25,7 @@ COMM_VARIANTS = (
 """the envelope's radio range and loss, which the env fixes per scenario: one share of the
 training envs each (``TrainSpec.variants``). Two more shares of heavy loss (26 m with 20 %,
 30 m with 30 %) gained nothing over three seeds, and latency shares gained nothing at latency
-and lost the lead at 20 % loss (README, "Robustness of the keep pilots")"""
+and lost the lead at 20 % loss (docs/results.md, "Ablations of the keep recipe")"""
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class Preset:
 PRESETS = {
     # The keep task: PPO-Exp learns corrections to the followers' slot-controller commands
     # over the whole robustness envelope; alone it lost to slot in wind, noise and short
-    # range, and correcting the leader too cost timeouts in crosswind (README, "Results").
+    # range, and correcting the leader too cost timeouts in crosswind (docs/results.md).
     "default-policy": Preset(
         algo="ppo-exp", task="keep", steps=1_000_000, overrides=TRAIN_RANDOMIZATION,
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
@@ -55,13 +55,13 @@ PRESETS = {
     ),
     # The change and obstacle tasks: PPO-Exp learns corrections on top of the task's classical
     # baseline (--controller slot), which flies the task; alone it did not learn either task
-    # within the budget (README, "Results").
+    # within the budget (docs/results.md).
     "change-policy": Preset(
         algo="ppo-exp", task="change", steps=1_000_000, overrides=(),
         # A tenth of the limits, not 0.3: while the column forms, links cross d_com and the
         # firmware needs about 1.5 s to re-learn a downlink route (setpoint failsafe), which the
         # env does not model; 0.3's corrections moved links across d_com and back on 2 of 10
-        # SITL seeds and broke the chain there (README, "Change and obstacle").
+        # SITL seeds and broke the chain there (docs/results.md, "Change and obstacle").
         ppo=(("num_envs", 128), ("n_steps", 64), ("minibatch_size", 2048), ("epochs", 8),
              ("lr_actor", 3e-4), ("residual", "slot"), ("residual_scale", 0.1)),
     ),

@@ -1,10 +1,10 @@
-"""Rewards and termination tests (DESIGN.md section 4) as pure functions over arrays.
+"""Rewards and termination tests (docs/design.md, "Rewards") as pure functions over arrays.
 
 Positions are ``(N, 6, 2)`` with index 0 the leader. The formation error, the termination
 tests and the outcome come from the world's rules (``swarm_sitl.model.outcome``). Two modes:
 
-* ``paper``: Eq. 9-16 (and 41-48 for the other tasks) with the corrections of DESIGN.md
-  section 8. Its scale lets an early crash pay better than a long flight to the target.
+* ``paper``: Eq. 9-16 (and 41-48 for the other tasks) with the corrections in docs/paper.md.
+  Its scale lets an early crash pay better than a long flight to the target.
 * ``default``: sound. Progress is the decrease of the leader's distance to the target
   (potential-based, so it telescopes), formation cost is capped per step, success adds a
   bonus and a crash costs more than all the reward any episode can collect. The bounds are

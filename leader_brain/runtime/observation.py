@@ -1,7 +1,7 @@
 """The observation builder: one function, used unchanged by the env and the leader process.
 
-Features follow DESIGN.md section 6: raw world coordinates learn poorly, so everything is
-relative and in a body frame, then scaled to order one and clipped to +-OBS_CLIP.
+Features follow docs/design.md, "The algorithm": raw world coordinates learn poorly, so
+everything is relative and in a body frame, then scaled to order one and clipped to +-OBS_CLIP.
 
 Layout (``OBS_DIM`` = 9 + 5 * 10):
 

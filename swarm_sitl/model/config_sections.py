@@ -33,7 +33,7 @@ def _require(cond: bool, name: str, message: str) -> None:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Kinematic model limits and integration (DESIGN.md section 3)."""
+    """Kinematic model limits and integration (docs/design.md, "The model")."""
 
     dt_s: float = 0.5
     """decision step in seconds (paper: 0.5)"""
@@ -170,7 +170,7 @@ class CommConfig:
     d_com_m: float = 30.0
     d_cra_m: float = 3.0
     variant: str = "protocol"
-    """'protocol' (DESIGN.md section 5), 'flooding', or 'direct' (no relays)"""
+    """'protocol' (docs/design.md, "The protocol"), 'flooding', or 'direct' (no relays)"""
     loss_model: str = "bernoulli"
     """'bernoulli' (each packet lost with loss_prob) or 'gilbert_elliott' (bursts: each
     directed link good or bad on simulation time, the ge_* fields); swarm_sitl.model.radio_model"""
@@ -258,7 +258,7 @@ class RandomizationConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward mode and the weights of the default (sound) mode, DESIGN.md section 4."""
+    """Reward mode and the weights of the default (sound) mode, docs/design.md, "Rewards"."""
 
     mode: str = "default"
     """'default' (success best, crashes worst) or 'paper' (Eq. 9-16 as printed, corrected)"""

@@ -1,4 +1,4 @@
-"""The batched reduced kinematic model (DESIGN.md section 3) as pure functions over arrays.
+"""The batched reduced kinematic model (docs/design.md, "The model") as pure functions over arrays.
 
 State arrays are shaped ``(..., 6)`` with the last axis ``(x_m, y_m, psi_rad, phi_rad,
 speed_mps, w_radps)``; the env uses ``(num_envs, 6 uavs, 6)``. Actions are ``(..., 2)``:
