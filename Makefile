@@ -14,10 +14,22 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/swarm demo
 
+# The numeric parity tests (numpy vs torch vs onnxruntime, bit-equal numpy paths) again with
+# torch on its portable kernels and numpy's BLAS on its AVX2 ones (where the CPU has AVX2),
+# then torch and numpy's ufuncs on AVX2 (as on an AMD EPYC) and numpy's BLAS portable, then on
+# one thread: each sums in another order, so a tolerance measured on one CPU fails there
+# (tests/float32_bound.py derives them).
+PARITY = $(BIN)/python -m pytest -q -x -p no:cacheprovider -m parity
+NUMPY_AVX2 = $(if $(shell grep -qw avx2 /proc/cpuinfo 2>/dev/null && echo y),OPENBLAS_CORETYPE=Haswell)
+
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -x
+	ATEN_CPU_CAPABILITY=default MKL_ENABLE_INSTRUCTIONS=SSE4_2 $(NUMPY_AVX2) $(PARITY)
+	ATEN_CPU_CAPABILITY=avx2 MKL_ENABLE_INSTRUCTIONS=AVX2 NPY_DISABLE_CPU_FEATURES=X86_V4 \
+	    OPENBLAS_CORETYPE=Prescott $(PARITY)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PARITY)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -9,6 +10,11 @@ import pytest
 
 from follower_firmware.keys import KEY_ENV
 from swarm_sitl.model.config import Scenario, load_scenario
+
+PARITY_ENV = ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS", "OPENBLAS_CORETYPE",
+              "NPY_DISABLE_CPU_FEATURES", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+              "OPENBLAS_NUM_THREADS")
+"""what the Makefile's parity reruns set to pick kernels and threads"""
 
 
 @pytest.fixture
@@ -27,3 +33,16 @@ def swarm_key_file(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(KEY_ENV, str(path))
         yield path
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter,
+                            config: pytest.Config) -> None:
+    """After a parity rerun (``-m parity``, see the Makefile): which kernels and threads ran
+    (shown under -q too, unlike the report header)."""
+    if "parity" not in str(config.getoption("markexpr")):
+        return
+    import torch
+
+    env = " ".join(f"{k}={os.environ.get(k, '-')}" for k in PARITY_ENV)
+    terminalreporter.write_line(f"parity run: torch {torch.backends.cpu.get_cpu_capability()} "
+                                f"kernels, {torch.get_num_threads()} thread(s); {env}")

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from leader_brain.cli import main
+from swarm_sitl.model.config import load_scenario
 
 EVAL_KEYS = {"episodes", "success_rate", "collision_rate", "comm_failure_rate",
              "obstacle_hit_rate", "timeout_rate", "return_mean", "return_std",
@@ -20,6 +21,13 @@ def test_eval_json_has_the_documented_keys(capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert EVAL_KEYS <= set(out)
     assert out["episodes"] == 5
+    # every episode ends one way: the outcome rates are counts of 5 and add up to one
+    rates = [out[k] for k in ("success_rate", "collision_rate", "comm_failure_rate",
+                              "obstacle_hit_rate", "timeout_rate")]
+    assert all(r * 5 == round(r * 5) for r in rates) and sum(rates) == pytest.approx(1.0)
+    assert out["formation_error_mean_m"] >= 0.0 and out["return_std"] >= 0.0
+    keep = load_scenario("keep")
+    assert 0.0 < out["episode_time_s_mean"] <= keep.max_steps * keep.model.dt_s
 
 
 def test_eval_table_and_plot(tmp_path, capsys) -> None:
@@ -55,8 +63,12 @@ def test_bench_env_json_prints_both_figures(capsys) -> None:
     assert main(["bench", "env", "--num-envs", "16", "--steps", "5", "--peer-steps", "2",
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["native_env_steps_per_s"] > 0 and out["sync_env_steps_per_s"] > 0
-    assert out["ratio"] > 0 and out["num_envs"] == 16
+    assert out["num_envs"] == 16 and out["task"] == "keep"
+    native, sync = out["native_env_steps_per_s"], out["sync_env_steps_per_s"]
+    assert 0 < native < float("inf") and 0 < sync < float("inf")
+    # the derived figures are those of the two measured rates
+    assert out["ratio"] == pytest.approx(native / sync)
+    assert out["native_uav_steps_per_s"] == pytest.approx(6 * native)
 
 
 def test_bench_env_figures_from_known_timings(monkeypatch, capsys) -> None:

@@ -10,13 +10,21 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+from float32_bound import physical_bound
 from random_policy import random_policy_dir
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.cli import main
 from leader_brain.learning.onnx_export import export_onnx
-from leader_brain.learning.parity import TOLERANCE, parity, random_observations, worst
-from leader_brain.runtime.observation import OBS_DIM
+from leader_brain.learning.parity import (
+    TOLERANCE,
+    parity,
+    random_observations,
+    recorded_observations,
+    torch_physical,
+    worst,
+)
+from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.onnx_policy import META_KEY
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import (
@@ -31,25 +39,38 @@ from leader_brain.runtime.view import LeaderView
 from swarm_sitl.model.config import load_scenario
 
 
+@pytest.mark.parity
 @pytest.mark.parametrize(("arch", "output"), [("mlp", "clip"), ("structured", "clip"),
                                               ("structured", "tanh")])
-def test_numpy_onnxruntime_and_torch_agree_on_random_and_recorded(tmp_path: Path, arch: str,
-                                                                  output: str) -> None:
+def test_numpy_onnxruntime_and_torch_agree_on_random_and_recorded(
+        tmp_path: Path, arch: str, output: str, monkeypatch: pytest.MonkeyPatch) -> None:
     policy = load_npz_policy(random_policy_dir(tmp_path, arch, output))
     onnx_path = export_onnx(policy, tmp_path / "p.onnx")
+    recorded = recorded_observations(policy)  # flown once: the flight is most of the time
+    monkeypatch.setattr("leader_brain.learning.parity.recorded_observations",
+                        lambda p: recorded)
     result = parity(policy, onnx_path)
-    for name in ("random", "recorded"):
-        assert result[name]["onnxruntime"] is not None and result[name]["torch"] is not None
-        assert result[name]["observations"] >= 800
-    assert worst(result) <= TOLERANCE
+    onnx_policy = load_policy(onnx_path)
+    for name, obs in (("random", random_observations()), ("recorded", recorded)):
+        assert result[name]["observations"] == len(obs) >= 800
+        want = policy.act_physical(obs)
+        # each runtime sums in its own order, by CPU: within the float32 bound of every action
+        bound = physical_bound(policy.arrays, policy.meta, obs)
+        for runtime, got in (("onnxruntime", onnx_policy.act_physical(obs)),
+                             ("torch", torch_physical(policy, obs))):
+            assert got is not None and np.all(np.abs(got - want) <= bound), runtime
+            assert result[name][runtime] == float(np.max(np.abs(got - want)))  # what it reports
     # the clip inside the graph is exercised, not only the linear part
-    unit = load_policy(onnx_path).act(random_observations())
+    unit = onnx_policy.act(random_observations())
     assert np.any(np.abs(unit) < 1.0)
     assert np.any(np.abs(unit) == 1.0) == (output == "clip")
 
 
+@pytest.mark.parity
 @pytest.mark.parametrize("task", ["keep", "obstacle"])
 def test_shipped_policies_export_with_parity(tmp_path: Path, task: str) -> None:
+    # What a user relies on: `swarm export` accepts the shipped policies (its check is
+    # TOLERANCE, 1e-5). They differ by ~3e-7 across runtimes and kernels, 30 times less.
     policy = load_npz_policy(shipped_policy_dir(task))
     assert worst(parity(policy, export_onnx(policy, tmp_path / f"{task}.onnx"))) <= TOLERANCE
 
@@ -99,6 +120,7 @@ def test_a_mismatched_or_foreign_onnx_file_is_refused_in_one_line(tmp_path: Path
         assert "\n" not in str(err.value)
 
 
+@pytest.mark.parity
 def test_a_residual_export_keeps_its_controller_outside_the_graph(tmp_path: Path) -> None:
     npz = load_npz_policy(shipped_policy_dir("obstacle"))
     onnx_policy = load_policy(export_onnx(npz, tmp_path / "obstacle.onnx"))
@@ -111,7 +133,10 @@ def test_a_residual_export_keeps_its_controller_outside_the_graph(tmp_path: Path
                       np.array([[200.0, 0.0, 30.0]]), np.array([[1.0, -2.0]]))
     a = make_policy_pilot(npz, mission)(view)
     b = make_policy_pilot(onnx_policy, mission)(view)
-    np.testing.assert_allclose(b, a, atol=TOLERANCE)
+    # the same float64 controller in both; the graph's correction, scaled by residual_scale,
+    # within the float32 bound (the clip to the limits is 1-Lipschitz)
+    bound = 0.3 * physical_bound(npz.arrays, npz.meta, build_observation(view, mission))
+    assert np.all(np.abs(b - a) <= bound + 1e-12)
     # the graph alone is the correction, not the flown action
     assert np.max(np.abs(onnx_policy.act_physical(
         np.zeros((1, OBS_DIM), np.float32)))) <= 1.5
@@ -150,6 +175,8 @@ def test_bench_leader_times_every_phase_for_both_runtimes(capsys) -> None:
         for phase in ("gather", "observation", "inference", "send", "total", "inference_alone"):
             f = r[runtime][phase]
             assert 0 < f["p50_us"] <= f["p99_us"] <= f["p999_us"] <= f["max_us"]
-        assert r[runtime]["gc_collections"] >= 0
+        # the decision loop leaves no garbage for the cyclic collector (the leader freezes its
+        # start-up heap); a leak of ~10 containers a decision would cost a collection per 70
+        assert r[runtime]["gc_collections"] <= 1
     assert r["ratio_onnx_over_numpy"]["inference"] > 0
     assert main(["bench", "leader", "--passes", "0"]) == 2

@@ -3,6 +3,8 @@
 The env builds observations of many envs on arrays; the leader process builds one per
 decision through ``build_observation``'s one-env path. The lockstep SITL flight matches the
 env only if both give the same float32 bits, so these tests compare bits, not closeness.
+Which math library numpy calls depends on the CPU (its AVX-512 loops for tan, exp or arctan2
+differ from libm in the last bit), so these run in ``make test``'s parity reruns too.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
 from leader_brain.runtime.view import LeaderView
 from swarm_sitl.model.config import load_scenario
+
+pytestmark = pytest.mark.parity
 
 
 def _views(rng: np.random.Generator, count: int) -> LeaderView:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from float32_bound import act_bound
 
 from leader_brain.learning.networks import GaussianActor
 from leader_brain.learning.policy_file import save_policy, save_policy_arrays
@@ -33,6 +34,7 @@ def _obs(n: int = 256) -> np.ndarray:
     return np.random.default_rng(1).normal(0.0, 2.0, (n, OBS_DIM)).astype(np.float32)
 
 
+@pytest.mark.parity
 @pytest.mark.parametrize("arch", ["mlp", "structured"])
 def test_numpy_runtime_matches_torch_actor(tmp_path: Path, arch: str) -> None:
     actor = _trained_looking_actor(arch)
@@ -42,7 +44,9 @@ def test_numpy_runtime_matches_torch_actor(tmp_path: Path, arch: str) -> None:
     want = actor.act_deterministic(torch.from_numpy(obs)).numpy()
     got = policy.act(obs)
     assert got.shape == (len(obs), 12) and got.dtype == np.float32
-    assert np.max(np.abs(got - want)) <= 1e-6
+    # numpy's BLAS and torch's sum in orders of their own, chosen by CPU: the float32 bound
+    # (tests/float32_bound.py), not a figure measured on one CPU (1e-6 failed on an AVX2 EPYC)
+    assert np.all(np.abs(got - want) <= act_bound(policy.arrays, policy.meta, obs))
     assert np.all(np.abs(got) <= 1.0)
     assert np.any(np.abs(got) == 1.0) and np.any(np.abs(got) < 1.0)  # clip exercised
     np.testing.assert_allclose(policy.act_physical(obs), got.reshape(-1, 6, 2) * [1.5, 0.5],
@@ -62,6 +66,7 @@ def test_round_trip_keeps_metadata_and_weights(tmp_path: Path) -> None:
     np.testing.assert_allclose(pol.folded.mean[0], actor.norm.mean.float().numpy())
 
 
+@pytest.mark.parity
 def test_tanh_output_actor(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     arrays = {"norm.mean": np.zeros(OBS_DIM, np.float32), "norm.var": np.ones(OBS_DIM, np.float32),
@@ -74,7 +79,9 @@ def test_tanh_output_actor(tmp_path: Path) -> None:
     z = obs / np.sqrt(np.float32(1 + 1e-8))
     want = np.tanh(np.tanh(z @ arrays["body.0.w"].T + arrays["body.0.b"]) @ arrays["body.1.w"].T
                    + arrays["body.1.b"])
-    np.testing.assert_allclose(load_policy(tmp_path / "p").act(obs), want, atol=1e-6)
+    policy = load_policy(tmp_path / "p")
+    # the folded product and this one sum in different orders (and BLAS kernels)
+    assert np.all(np.abs(policy.act(obs) - want) <= act_bound(arrays, policy.meta, obs))
 
 
 def test_bad_policy_folders_raise_clear_errors(tmp_path: Path) -> None:
