@@ -19,7 +19,9 @@ demo: $(STAMP)
 # then torch and numpy's ufuncs on AVX2 (as on an AMD EPYC) and numpy's BLAS portable, then on
 # one thread: each sums in another order, so a tolerance measured on one CPU fails there
 # (tests/float32_bound.py derives them).
-PARITY = $(BIN)/python -m pytest -q -x -p no:cacheprovider -m parity
+# (only the files holding parity tests: collecting the whole suite would double the time)
+PARITY = $(BIN)/python -m pytest -q -x -p no:cacheprovider -m parity \
+    $(shell grep -l 'mark.parity' tests/test_*.py)
 NUMPY_AVX2 = $(if $(shell grep -qw avx2 /proc/cpuinfo 2>/dev/null && echo y),OPENBLAS_CORETYPE=Haswell)
 
 test: $(STAMP)
