@@ -23,6 +23,8 @@ def _openblas() -> ctypes.CDLL | None:
 
 
 def test_torch_runs_the_requested_kernels_and_threads() -> None:
+    if not {"OMP_NUM_THREADS", "ATEN_CPU_CAPABILITY"} & set(os.environ):
+        pytest.skip("not a parity rerun: nothing requested")
     import torch
 
     threads = os.environ.get("OMP_NUM_THREADS")
@@ -39,5 +41,6 @@ def test_numpy_blas_runs_the_requested_threads() -> None:
     if lib is None:
         pytest.skip("numpy without its bundled OpenBLAS")
     threads = os.environ.get("OPENBLAS_NUM_THREADS")
-    if threads is not None:
-        assert lib.scipy_openblas_get_num_threads64_() == int(threads)
+    if threads is None:
+        pytest.skip("not the single-thread rerun")
+    assert lib.scipy_openblas_get_num_threads64_() == int(threads)
