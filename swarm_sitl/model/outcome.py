@@ -6,8 +6,8 @@ The env core (``leader_brain.learning.core``), the SITL radio's judge
 each decision step, in this order: a pair closer than ``d_cra`` is a collision
 (docs/paper.md, "Corrections": ``<``, not ``<=``); more than one connected component of
 the range graph (a link where the distance is below ``d_com``) is a communication failure;
-any UAV inside or on the obstacle circle is a hit; the leader inside or on the target circle with none of those is
-success. An episode still flying at its step limit times out.
+any UAV inside or on the obstacle circle is a hit; the leader inside or on the target circle
+with none of those is success. An episode still flying at its step limit times out.
 """
 
 from __future__ import annotations
