@@ -6,7 +6,8 @@
 
 * Which requests only read (answered even unsigned; docs/design.md, "The threat model"):
   parameter reads and lists, mission downloads (there is no mission: count 0), heartbeats,
-  TIMESYNC, MAVLink FTP (always a NAK: nothing to read or write), and the commands that ask for a message
+  TIMESYNC, MAVLink FTP (always a NAK: nothing to read or write), and the commands that ask
+  for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
   ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed, also
   ``REQUEST_DATA_STREAM``: it sets stream rates.
