@@ -2,8 +2,10 @@
 
 ``gymnasium.make("swarm/FormationKeeping-v0")`` gives the single env and
 ``gymnasium.make_vec(id, num_envs=1024, vectorization_mode="vector_entry_point")`` the
-native batched one. Extra keyword arguments (``overrides=["noise.sigma_xy_mps=1.5"]``,
-``scenario=...``) are passed to both.
+native batched one, with Gymnasium's default ``autoreset_mode`` (NEXT_STEP; pass
+``autoreset_mode=AutoresetMode.SAME_STEP`` for the trainers' mode). Extra keyword arguments
+(``overrides=["noise.sigma_xy_mps=1.5"]``, ``scenario=...``, ``render_mode="rgb_array"``) are
+passed to both.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ for _task, _env_id in ENV_IDS.items():
         register(
             id=_env_id,
             entry_point="leader_brain.learning.envs.single:FormationEnv",
-            vector_entry_point="leader_brain.learning.envs.vector:FormationVectorEnv",
+            vector_entry_point="leader_brain.learning.envs.vector:make_vector_env",
             max_episode_steps=None,
             kwargs={"task": _task},
         )

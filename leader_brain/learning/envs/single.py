@@ -4,7 +4,8 @@ It shares the batched core with :class:`FormationVectorEnv`, so for the same see
 actions both give identical trajectories. Actions outside [-1, 1] are clipped; NaN or
 infinite actions raise ``ValueError``. ``info`` carries ``outcome`` (a name from
 ``swarm_sitl.model.outcome.OUTCOME_NAMES``), ``formation_error_m``, ``transmissions``
-and ``reward_exp``.
+and ``reward_exp``. With ``render_mode="rgb_array"``, ``render()`` returns a top-down frame of
+the formation (``leader_brain.learning.envs.render``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,12 @@ import gymnasium as gym
 import numpy as np
 
 from leader_brain.learning.core import FormationCore, scale_actions
+from leader_brain.learning.envs.render import (
+    RENDER_FPS,
+    RENDER_MODES,
+    check_render_mode,
+    render_core,
+)
 from leader_brain.learning.envs.vector import action_space, observation_space
 from leader_brain.runtime.observation import build_observation
 from swarm_sitl.model.config import Scenario, load_scenario
@@ -25,10 +32,11 @@ from swarm_sitl.model.outcome import OUTCOME_NAMES
 class FormationEnv(gym.Env):
     """One formation episode: six UAVs, the leader's centralized decision every 0.5 s."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(self, task: str = "keep", overrides: Sequence[str] = (),
-                 scenario: Scenario | None = None) -> None:
+                 scenario: Scenario | None = None, render_mode: str | None = None) -> None:
+        self.render_mode = check_render_mode(render_mode)
         self.scenario = scenario if scenario is not None else load_scenario(task, overrides)
         self.core = FormationCore(self.scenario, 1)
         self.observation_space = observation_space()
@@ -60,3 +68,9 @@ class FormationEnv(gym.Env):
         }
         return (self._obs(), float(res.reward[0]), bool(res.terminated[0]),
                 bool(res.truncated[0]), info)
+
+    def render(self) -> np.ndarray | None:
+        """The formation now, top-down, ``(H, W, 3)`` uint8; None without a render mode."""
+        if self.render_mode is None:
+            return None
+        return render_core(self.core, 0)
