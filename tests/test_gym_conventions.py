@@ -265,3 +265,13 @@ def test_the_mixture_env_takes_the_modes_seed_lists_and_masks() -> None:
     assert info["_final_info"].tolist() == [False, False, True, True]
     assert info["final_info"]["_outcome"].tolist() == [False, False, True, True]
     assert info["_episode_return"].tolist() == [False, False, True, True]
+
+
+def test_the_trainers_refuse_an_env_that_does_not_autoreset_in_the_same_step(
+        vecs: dict[AutoresetMode, FormationVectorEnv]) -> None:
+    from leader_brain.learning.config import PPOConfig
+    from leader_brain.learning.ppo import PPO  # torch: the train extra
+
+    with pytest.raises(ValueError, match="PPO needs a vector env with autoreset_mode SAME_STEP, "
+                                         "got NEXT_STEP"):
+        PPO(PPOConfig(num_envs=4, n_steps=16, minibatch_size=64), vecs[AutoresetMode.NEXT_STEP], 0)

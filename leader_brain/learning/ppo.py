@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from leader_brain.learning.config import PPOConfig
+from leader_brain.learning.envs.conventions import require_same_step
 from leader_brain.learning.envs.mixture import TrainEnv
 from leader_brain.learning.networks import ACT_DIM, Critic, GaussianActor
 from leader_brain.runtime.observation import OBS_DIM
@@ -128,6 +129,7 @@ class PPO:
     """A PPO-family learner bound to one vector env; its state is checkpointable."""
 
     def __init__(self, cfg: PPOConfig, env: TrainEnv, seed: int) -> None:
+        require_same_step(env, "PPO")
         self.cfg = cfg
         self.env = env
         # The actor is built first so every variant gets the same actor for a seed.

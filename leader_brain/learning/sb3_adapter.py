@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from leader_brain.errors import UserError
 from leader_brain.learning.config import SB3Config
 from leader_brain.learning.envs import FormationVectorEnv
+from leader_brain.learning.envs.conventions import require_same_step
 from leader_brain.learning.policy_file import save_policy_arrays
 from leader_brain.learning.run_folder import (
     MetricsLog,
@@ -43,6 +44,7 @@ class SB3VecEnv(VecEnv):
     """Our batched env behind SB3's VecEnv interface (no Python loop over sub-envs)."""
 
     def __init__(self, env: FormationVectorEnv, reward_scale: float = 1.0) -> None:
+        require_same_step(env, "SB3VecEnv")
         self.env = env
         self.reward_scale = reward_scale
         self.render_mode = None

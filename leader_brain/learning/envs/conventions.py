@@ -87,3 +87,13 @@ def with_masks(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
         out[key] = value
         out[f"_{key}"] = mask.copy()
     return out
+
+
+def require_same_step(env: Any, who: str) -> None:
+    """Refuse an env that does not autoreset in the same step (``who`` reads ``final_obs``
+    to bootstrap truncations, which only SAME_STEP gives)."""
+    mode = getattr(env, "metadata", {}).get("autoreset_mode")
+    if mode is not AutoresetMode.SAME_STEP:
+        raise ValueError(f"{who} needs a vector env with autoreset_mode SAME_STEP, got "
+                         f"{getattr(mode, 'name', mode)}; build it with "
+                         "autoreset_mode=AutoresetMode.SAME_STEP")
