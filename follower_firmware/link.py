@@ -15,7 +15,8 @@
   module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
 
   ==========================  ========================================================
-  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard, or,
+  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard (with
+                              ``vouched=``, the last one its owner vouched for), or,
                               with ``peer=``, the socket talks to that peer only
   ``udp:HOST:PORT``           same as ``udpin`` (mavutil's meaning)
   ``udpout:HOST:PORT``        send to HOST:PORT from ``bind_port`` (default ephemeral) and
@@ -467,16 +468,19 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0) -> Link:
+def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0,
+              vouched: bool = False) -> Link:
     """Open the transport ``url`` names (see the module docstring for the forms).
 
-    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port.
+    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port;
+    ``vouched`` makes a plain udpin link reply only to a sender its owner vouched for
+    (:meth:`UdpLink.adopt`).
     """
     scheme, sep, rest = url.partition(":")
     if url.endswith(".tlog"):
         return TlogLink(url)
     if sep and scheme in ("udpin", "udp"):
-        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer)
+        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer, vouched=vouched)
     if sep and scheme == "udpout":
         return UdpLink(url, *_host_port(url, rest), listen=False, bind_port=bind_port)
     if sep and scheme == "serial":

@@ -73,10 +73,16 @@ class UdpLink(Link):
 
     A link with a fixed peer (udpout, or udpin given ``peer``) is a connected socket: the
     kernel delivers it nothing from anyone else, and a reply never goes to a stranger.
+
+    A plain udpin link replies to the last sender heard, unless it was opened with
+    ``vouched=True``: then it only remembers who sent last (:attr:`last_sender`), and sends
+    nowhere until its owner, having checked that sender's frames (their signature), calls
+    :meth:`adopt`. One datagram from a stranger then cannot redirect the replies.
     """
 
     def __init__(self, url: str, host: str, port: int, listen: bool,
-                 peer: tuple[str, int] | None = None, bind_port: int = 0) -> None:
+                 peer: tuple[str, int] | None = None, bind_port: int = 0,
+                 vouched: bool = False) -> None:
         self.url = url
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._peer: tuple[str, int] | None = None
@@ -95,6 +101,9 @@ class UdpLink(Link):
             self._sock.close()
             raise
         self._listen = listen and peer is None
+        self._vouched = vouched
+        self.last_sender: tuple[str, int] | None = None
+        """who sent the latest datagram (a plain udpin link)"""
         self._buf = bytearray(MAX_DATAGRAM_BYTES)
 
     @property
@@ -105,7 +114,8 @@ class UdpLink(Link):
 
     @property
     def peer(self) -> tuple[str, int] | None:
-        """Where :meth:`send` goes: the fixed peer, or a plain udpin's last sender."""
+        """Where :meth:`send` goes: the fixed peer, or a plain udpin's last (or last vouched
+        for) sender."""
         return self._peer
 
     def fileno(self) -> int:
@@ -132,8 +142,18 @@ class UdpLink(Link):
                 break
             self.oversize += 1
         if self._listen:
-            self._peer = (str(addr[0]), int(addr[1]))
+            self.last_sender = (str(addr[0]), int(addr[1]))
+            if not self._vouched:
+                self._peer = self.last_sender
         return bytes(self._buf[:size])
+
+    def adopt(self) -> bool:
+        """Make :attr:`last_sender` the peer replies go to (a vouched udpin link, once its
+        owner checked that sender's datagram); whether the peer changed."""
+        if not (self._listen and self._vouched) or self.last_sender in (None, self._peer):
+            return False
+        self._peer = self.last_sender
+        return True
 
     def close(self) -> None:
         """Close the socket."""

@@ -36,13 +36,21 @@ class Peer:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.received = b""
+        self.sent: list[bytes] = []
+        """every datagram this peer sent, in order"""
 
     def tick(self, port: int, t_s: float) -> None:
         dx, dy = OFFSETS[self.sysid - 1]
         hb = mavlink.MAVLink_heartbeat_message(self.mav_type, mavlink.MAV_AUTOPILOT_GENERIC,
                                                0, 0, mavlink.MAV_STATE_ACTIVE, 3)
         state = state_message(START + [dx, dy + 7.5 * t_s, 0, 0, 0, 0], t_s, 100.0)
-        self.sock.sendto(self.codec.encode(hb) + self.codec.encode(state), ("127.0.0.1", port))
+        data = self.codec.encode(hb) + self.codec.encode(state)
+        self.sent.append(data)
+        self.sock.sendto(data, ("127.0.0.1", port))
+        self.drain()
+
+    def drain(self) -> None:
+        """Take in what arrived for this peer."""
         try:
             while True:
                 self.received += self.sock.recv(4096)

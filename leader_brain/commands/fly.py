@@ -10,7 +10,10 @@ then listens: a silent link, expected sysids not heard, a sysid clash, or an uns
 wrongly signed swarm member each stop it with one line and exit code 2. ``--dry-run`` does
 everything but send setpoints: it prints each decision's SET_ATTITUDE_TARGET frames instead.
 An ``.onnx`` policy needs onnxruntime (the ``[deploy]`` extra); an npz folder only numpy.
-A SITL run's ``leader.json`` is also a plan. Details: docs/deployment.md.
+A SITL run's ``leader.json`` is also a plan. A ``udpin:`` link replies only to the sender
+of a frame correctly signed by the leader's vehicle (system 1, component 1), never to a
+stranger's datagram or a replayed frame; ``--peer HOST:PORT`` fixes the peer instead (and
+is required with ``--unsigned``). Details: docs/deployment.md.
 """
 
 from __future__ import annotations
@@ -69,6 +72,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "tcp:HOST:PORT: the leader vehicle's companion link")
     p.add_argument("--bind-port", type=int, default=0,
                    help="local port of a udpout link (default: any)")
+    p.add_argument("--peer", default=None, metavar="HOST:PORT",
+                   help="a udpin link's only peer (default: the sender of the first frame "
+                   "correctly signed by the leader's vehicle; needed when --unsigned)")
     pilot = p.add_mutually_exclusive_group()
     pilot.add_argument("--policy", help="policy folder (npz), .onnx file, or default")
     pilot.add_argument("--controller", choices=CONTROLLERS, help="a scripted controller")
@@ -167,9 +173,27 @@ def _key(args: argparse.Namespace) -> Path | None:
     return path
 
 
+def _peer(args: argparse.Namespace) -> tuple[str, int] | None:
+    """--peer as (host, port); None when not given. A udpin link without it adopts only a
+    sender whose frames pass the signature check, which an unsigned leader cannot do."""
+    listens = args.link.partition(":")[0] in ("udpin", "udp")
+    if args.peer is None:
+        if listens and args.unsigned:
+            raise UserError(f"--link {args.link} --unsigned: give --peer HOST:PORT (without "
+                            "signing, the link cannot tell its vehicle from a stranger)")
+        return None
+    host, _, port = args.peer.rpartition(":")
+    if not listens:
+        raise UserError(f"--peer {args.peer}: only a udpin link takes --peer")
+    if not host or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise UserError(f"--peer {args.peer}: expected HOST:PORT, e.g. 127.0.0.1:14560")
+    return host, int(port)
+
+
 def _open(args: argparse.Namespace) -> Link:
+    peer = _peer(args)
     try:
-        link = open_link(args.link, bind_port=args.bind_port)
+        link = open_link(args.link, bind_port=args.bind_port, peer=peer, vouched=peer is None)
     except OSError as exc:  # LinkError for a bad URL; the OS's reason for a device or port
         raise UserError(f"--link {args.link}: {exc}") from exc
     return FramedLink(link) if isinstance(link, SerialLink | TcpLink) else link

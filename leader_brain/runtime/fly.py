@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,6 +119,9 @@ class _Stream:
     last_seq: int
     transitions: int = 0
     backward: int = 0
+    recent: deque[bytes] = field(default_factory=lambda: deque(maxlen=STREAM_SEQ_WINDOW))
+    """the stream's latest frames: a copy of one (a replay, a radio's duplicate) is neither
+    forward nor back, so a stranger replaying frames cannot fake a clash"""
 
 
 @dataclass
@@ -147,7 +151,7 @@ class PeerWatch:
             buf = bytes(msg.get_msgbuf())
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
             signed = bool(buf[2] & _SIGNED)
-            self._sequence((sysid, compid, buf[-13] if signed else -1), msg.get_seq())
+            self._sequence((sysid, compid, buf[-13] if signed else -1), msg.get_seq(), buf)
             if (sysid, compid) == (LEADER_SYSID, LEADER_COMPID) and self._leader_like(msg, buf):
                 raise SysidClash(f"another component {LEADER_COMPID} of system {LEADER_SYSID} "
                                  "is on the link (a second leader? this one must be alone)")
@@ -183,11 +187,15 @@ class PeerWatch:
             self.bad_key[sysid] = self.bad_key.get(sysid, 0) + 1
         # a correctly signed frame refused as a replay says nothing about the sender's set-up
 
-    def _sequence(self, key: tuple[int, int, int], seq: int) -> None:
+    def _sequence(self, key: tuple[int, int, int], seq: int, buf: bytes) -> None:
         st = self.streams.get(key)
         if st is None:
-            self.streams[key] = _Stream(seq)
+            self.streams[key] = st = _Stream(seq)
+            st.recent.append(buf)
             return
+        if buf in st.recent:
+            return
+        st.recent.append(buf)
         back = (st.last_seq - seq) % 256
         if back == 0:
             return  # a duplicate (radios duplicate): neither forward nor back

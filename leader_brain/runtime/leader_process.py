@@ -36,8 +36,17 @@ from typing import Any
 import numpy as np
 
 from follower_firmware.keys import persist_replay, signing_for
-from follower_firmware.link import COMPANION_LINK, Link, LinkTimeout, MavCodec, mavlink, open_link
-from follower_firmware.messages import LEADER_COMPID, state_from_message
+from follower_firmware.link import (
+    COMPANION_LINK,
+    Link,
+    LinkTimeout,
+    MavCodec,
+    UdpLink,
+    is_signed,
+    mavlink,
+    open_link,
+)
+from follower_firmware.messages import LEADER_COMPID, VEHICLE_COMPID, state_from_message
 from follower_firmware.process import process_main
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.brain import Act, Decision, LeaderBrain
@@ -131,6 +140,8 @@ class LeaderProcess:
         """messages that arrived with the vehicle's first answer"""
         self.extra_markers = 0
         self.link_errors = 0
+        self.peer_changes = 0
+        """times a listening link moved to a new peer (after a frame that vouched for it)"""
         self.lost_now: set[int] = set()
         """sysids of followers silent for FOLLOWER_LOST_S now"""
         self.lost_ever: set[int] = set()
@@ -171,9 +182,12 @@ class LeaderProcess:
 
     def take_messages(self, msgs: Iterable[mavlink.MAVLink_message]
                       ) -> list[mavlink.MAVLink_message]:
-        """Keep the states among parsed messages; return the other messages."""
+        """Keep the states among parsed messages (of the datagram just received); return the
+        other messages."""
         rest = []
+        vouched = False
         for msg in msgs:
+            vouched = vouched or self._vouches(msg)
             if msg.get_type() == "ODOMETRY":
                 try:
                     sysid, state, time_s = state_from_message(msg)
@@ -183,7 +197,21 @@ class LeaderProcess:
                 self.brain.on_state(sysid, state, time_s)
             else:
                 rest.append(msg)
+        if vouched and isinstance(self.link, UdpLink):
+            before = self.link.peer
+            if self.link.adopt() and before is not None:
+                # the vehicle came back from another address: worth a line, the first is not
+                self.peer_changes += 1
+                print(f"leader: replying to {self.link.peer} now (was {before}): its frames "
+                      "are signed by the leader's vehicle", file=sys.stderr, flush=True)
         return rest
+
+    def _vouches(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether ``msg`` proves its sender is the leader's vehicle: correctly signed, fresh
+        (the codec refused replays already) and from the vehicle's own ids. Only such a frame
+        lets a listening link adopt its sender as the peer."""
+        return (self.codec.signing and is_signed(msg)
+                and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, VEHICLE_COMPID))
 
     def send_setpoints(self) -> None:
         """Decide and send every setpoint in one datagram (one frame per UAV).
@@ -300,7 +328,7 @@ class LeaderProcess:
         bad = self.codec.stats.bad_packets + sum(self.brain.rejected.values()) + oversize
         return {**parse, **{f"rejected_{k}": v for k, v in self.brain.rejected.items()},
                 "link_oversize": oversize, "extra_markers": self.extra_markers,
-                "link_errors": self.link_errors,
+                "link_errors": self.link_errors, "peer_changes": self.peer_changes,
                 "decisions": self.brain.decisions, "bad_packets": bad,
                 "lost_followers": sorted(self.lost_ever)}
 
