@@ -22,10 +22,14 @@ pymavlink's :class:`MAVLinkSigning` fields; this module only stores them.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
 import secrets
+import stat
+import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 from follower_firmware.link import Signing
@@ -33,6 +37,12 @@ from follower_firmware.link import Signing
 KEY_BYTES = 32
 PASSPHRASE_CHARS = 43
 KEY_ENV = "SWARM_KEY_FILE"
+KEY_FILE_MAX_BYTES = 4096
+"""a key file is one line: anything longer is not one (and is never read whole)"""
+REPLAY_FILE_MAX_BYTES = 1 << 20
+RESERVE_S = 1.0
+"""how far ahead of an accepted timestamp the replay state on disk reaches (one write per
+this much signing time, per process)"""
 _ID_LABEL = b"swarm-sitl key id v1"
 
 StreamStamps = dict[tuple[int, int, int], int]
@@ -53,32 +63,108 @@ def default_key_path() -> Path:
 
 
 def write_private(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically; the file is 0600 from its first byte."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    """Write ``data`` to ``path`` atomically and durably; the file is 0600 from its first byte.
+
+    The temporary file has a unique random name and is opened ``O_EXCL | O_NOFOLLOW``, so two
+    processes writing one path at once (or a planted symlink) never share or redirect it; the
+    last rename wins whole. KeyFileError (one line) when the folder cannot be written.
+    """
+    _publish(Path(path), data, replace=True)
+
+
+def _publish(path: Path, data: bytes, replace: bool) -> bool:
+    """Write a private temporary file next to ``path`` and move it there: over what is there
+    (``replace``), or only if nothing is (a hard link fails on an existing name: no
+    check-then-write); whether it was written."""
     try:
-        os.write(fd, data)
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    except OSError as exc:
+        raise KeyFileError(f"cannot write {path}: {exc.strerror} (in {path.parent})") from exc
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if replace:
+            os.replace(tmp, path)
+        else:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                return False
+        _sync_dir(path.parent)
+        return True
+    except OSError as exc:
+        raise KeyFileError(f"cannot write {path}: {exc.strerror}") from exc
+    finally:
+        tmp.unlink(missing_ok=True)  # gone after a rename; left after a link or a failure
+
+
+def _sync_dir(folder: Path) -> None:
+    """fsync a folder, so a rename in it survives a power cut."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
         os.fsync(fd)
     finally:
         os.close(fd)
-    os.replace(tmp, path)
 
 
 def _key_of(passphrase: bytes) -> bytes:
     return hashlib.sha256(passphrase).digest()
 
 
-def _read_passphrase(path: Path) -> bytes:
+def read_private(path: Path, what: str, limit: int) -> bytes:
+    """The bytes of ``path``, refused (KeyFileError, one line) unless it is a regular file of
+    at most ``limit`` bytes readable by its owner only: judged on the opened descriptor before
+    reading, so a FIFO, a device such as /dev/zero, a dangling or looping symlink or a swap
+    between check and read cannot hang, flood or fool the reader."""
     try:
-        mode = path.stat().st_mode
-        data = path.read_bytes().strip()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
     except OSError as exc:
-        raise KeyFileError(f"cannot read the swarm key {path}: {exc.strerror}") from exc
-    if mode & 0o077:
-        raise KeyFileError(f"the swarm key {path} is readable by others "
-                           f"(mode {mode & 0o777:o}); chmod 600 {path}")
+        why = exc.strerror
+        if os.path.islink(path):
+            why = ("a symlink that loops (too many levels of symbolic links)"
+                   if exc.errno == errno.ELOOP else "a symlink that points nowhere")
+        raise KeyFileError(f"cannot read {what} {path}: {why}") from exc
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise KeyFileError(f"{what} {path} is not a regular file "
+                               f"({_kind(st.st_mode)}); refusing to read it")
+        if st.st_mode & 0o077:
+            raise KeyFileError(f"{what} {path} is readable by others "
+                               f"(mode {st.st_mode & 0o777:o}); chmod 600 {path}")
+        if st.st_size > limit:
+            raise KeyFileError(f"{what} {path} is {st.st_size} bytes, more than {limit}: "
+                               "not one")
+        data = os.read(fd, limit + 1)
+    except KeyFileError:
+        raise
+    except OSError as exc:
+        raise KeyFileError(f"cannot read {what} {path}: {exc.strerror}") from exc
+    finally:
+        os.close(fd)
+    if len(data) > limit:  # it grew since fstat
+        raise KeyFileError(f"{what} {path} is more than {limit} bytes: not one")
+    return data
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISDIR, "a folder"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a file"
+
+
+def _read_passphrase(path: Path) -> bytes:
+    data = read_private(path, "the swarm key", KEY_FILE_MAX_BYTES).strip()
     if len(data) < PASSPHRASE_CHARS or not data.isascii():
         raise KeyFileError(f"the swarm key {path} is not a key file "
                            f"(expected {PASSPHRASE_CHARS} ASCII characters or more)")
@@ -90,17 +176,24 @@ def read_key(path: Path) -> bytes:
     return _key_of(_read_passphrase(path))
 
 
-def new_key(path: Path) -> bytes:
-    """Write a fresh random key file to ``path`` (replacing any) and return the key."""
+def new_key(path: Path, replace: bool = True) -> bytes:
+    """Write a fresh random key file to ``path`` and return the key; with ``replace=False``
+    KeyFileError if anything is at ``path`` already (decided by the filesystem, atomically)."""
     passphrase = secrets.token_urlsafe(KEY_BYTES).encode()
-    write_private(path, passphrase + b"\n")
+    if not _publish(Path(path), passphrase + b"\n", replace):
+        raise KeyFileError(f"{path} exists; use 'swarm key rotate' to replace it")
     return _key_of(passphrase)
 
 
 def load_or_create_key(path: Path) -> bytes:
-    """The key in ``path``, created on first use."""
-    if not path.exists():
-        return new_key(path)
+    """The key in ``path``, created on first use. Only a name that holds nothing at all is
+    created (a dangling symlink is refused, not replaced); of several processes creating it
+    at once one wins, and the others read its key."""
+    path = Path(path)
+    if not os.path.lexists(path):
+        passphrase = secrets.token_urlsafe(KEY_BYTES).encode()
+        if _publish(path, passphrase + b"\n", replace=False):
+            return _key_of(passphrase)
     return read_key(path)
 
 
@@ -126,13 +219,14 @@ def load_replay(path: Path) -> tuple[int, StreamStamps]:
 
     A corrupt file is an error, not a fresh start: a fresh start would reopen every replay.
     """
-    if not path.exists():
+    if not os.path.lexists(path):
         return 0, {}
+    raw = read_private(path, "the replay state", REPLAY_FILE_MAX_BYTES)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(raw)
         streams = {(int(k[0]), int(k[1]), int(k[2])): int(v) for k, v in data["streams"]}
         return int(data["sent"]), streams
-    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise KeyFileError(f"corrupt replay state {path} ({exc}); delete it only if no "
                         "recorded traffic can reach this process") from exc
 
@@ -143,12 +237,50 @@ def save_replay(path: Path, sent: int, streams: StreamStamps) -> None:
     write_private(path, json.dumps(body).encode())
 
 
+class ReplayStore:
+    """A process's replay state on disk while it runs (``Signing.store``): before a codec
+    accepts a timestamp beyond what the file holds, the file is rewritten, durably, with
+    every stream reserved RESERVE_S ahead. However the process ends (``kill -9`` too), the
+    next start refuses every frame it accepted. A write that fails is said once on stderr
+    and counted (``failures``); the flight goes on, and the start floor of
+    ``follower_firmware.link`` still refuses anything older than START_SLACK_S."""
+
+    reserve_s = RESERVE_S
+
+    def __init__(self, path: Path, sent: int) -> None:
+        self.path = path
+        self.sent = sent
+        self.failures = 0
+        self.writes = 0
+
+    def reserve(self, streams: Mapping[tuple[int, int, int], int]) -> None:
+        """Write ``streams`` as the accepted timestamps (see the class doc)."""
+        try:
+            save_replay(self.path, self.sent, dict(streams))
+            self.writes += 1
+        except KeyFileError as exc:
+            self.failures += 1
+            if self.failures == 1:
+                print(f"{exc}; flying on without durable replay state", file=sys.stderr,
+                      flush=True)
+
+
 def signing_for(key_path: Path, role: str, link_id: int) -> Signing:
-    """Signing for process ``role`` with the key of ``key_path`` and its saved replay state."""
-    sent, streams = load_replay(replay_path(key_path, role))
-    return Signing(read_key(key_path), link_id, sent, streams)
+    """Signing for process ``role`` with the key of ``key_path``, its saved replay state, and
+    a :class:`ReplayStore` that keeps that state on disk while it runs."""
+    path = replay_path(key_path, role)
+    sent, streams = load_replay(path)
+    return Signing(read_key(key_path), link_id, sent, streams, store=ReplayStore(path, sent))
 
 
-def persist_replay(key_path: Path, role: str, state: tuple[int, StreamStamps]) -> None:
-    """Save a codec's ``replay_state()`` for the next start of ``role``."""
-    save_replay(replay_path(key_path, role), *state)
+def persist_replay(key_path: Path, role: str, state: tuple[int, StreamStamps]) -> bool:
+    """Save a codec's ``replay_state()`` for the next start of ``role``; whether it was
+    saved. A folder that cannot be written is one line on stderr at a process's exit, not a
+    traceback: the state written while it ran (:class:`ReplayStore`) is what protects."""
+    try:
+        save_replay(replay_path(key_path, role), *state)
+    except KeyFileError as exc:
+        print(f"{role}: {exc}: the replay state is the one last written", file=sys.stderr,
+              flush=True)
+        return False
+    return True

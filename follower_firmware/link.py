@@ -52,7 +52,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter, itemgetter
 from types import MappingProxyType
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -86,6 +86,23 @@ _SIGN_HEAD = struct.Struct("<BQ")
 _SIGN_STAMP = struct.Struct("<IH")
 _NEW_STREAM_MAX_AGE = 6000 * 1000
 """pymavlink's limit on how far behind our clock a new signing stream may start (1 min)"""
+STAMP_UNITS_PER_S = 100_000
+"""signing timestamps count 10 us units"""
+FUTURE_LIMIT_S = 10.0
+"""how far ahead of this machine's clock a frame's signing timestamp may be: a key holder
+whose clock is a day ahead could otherwise move every stream, and the clock each codec signs
+with, a day ahead (pymavlink takes any timestamp, and the specification bounds none)"""
+RESYNC_S = 1.0
+"""a sender's signing clock is put back on the wall clock once it lags it by this: pymavlink
+only adds 1 per frame, so a long-running sender's timestamps would fall behind real time,
+below the floor a restarted receiver sets (``follower_firmware.keys``)"""
+START_SLACK_S = 2.0
+"""a receiver accepts nothing stamped more than this before its own start: frames recorded
+in an earlier run are refused however that run ended and whatever replay state it left;
+the slack covers a sender's lag (RESYNC_S) and the clocks' disagreement"""
+_START_SLACK = int(START_SLACK_S * STAMP_UNITS_PER_S)
+_RESYNC = int(RESYNC_S * STAMP_UNITS_PER_S)
+_FUTURE = int(FUTURE_LIMIT_S * STAMP_UNITS_PER_S)
 
 
 class _Layout(NamedTuple):
@@ -179,6 +196,8 @@ class ParseStats:
     """signed with another key, or altered after signing"""
     replayed: int = 0
     """correctly signed, but not newer than its stream (a replay) or a stale new stream"""
+    future_stamp: int = 0
+    """correctly signed, but stamped more than FUTURE_LIMIT_S ahead of our clock"""
 
     @property
     def bad_packets(self) -> int:
@@ -197,12 +216,27 @@ class Signing:
     """the last signing timestamp this sender used before a restart (0: none)"""
     streams: dict[tuple[int, int, int], int] | None = None
     """accepted timestamps per (link id, sysid, compid) before a restart"""
+    store: StampStore | None = None
+    """where the codec reserves the timestamps it is about to accept, durably, before it
+    accepts them (``follower_firmware.keys.ReplayStore``); None keeps them in memory only"""
 
     def __post_init__(self) -> None:
         if len(self.key) != 32:
             raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(self.key)}")
         if not 0 <= self.link_id <= 255:
             raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
+
+
+class StampStore(Protocol):
+    """Durable storage of the timestamps a codec may accept up to (see ``Signing.store``)."""
+
+    reserve_s: float
+    """how far beyond an accepted timestamp one reservation reaches (seconds)"""
+
+    def reserve(self, streams: Mapping[tuple[int, int, int], int]) -> None:
+        """Store, durably, that no frame of these streams up to these timestamps may be
+        accepted again after a restart; returns once it is on disk (or the failure is
+        counted: the flight goes on)."""
 
 
 def is_signed(msg: mavlink.MAVLink_message) -> bool:
@@ -212,7 +246,7 @@ def is_signed(msg: mavlink.MAVLink_message) -> bool:
 
 def _signing_stamp_now() -> int:
     """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - _SIGN_EPOCH_S) * 100_000)
+    return int((time.time() - _SIGN_EPOCH_S) * STAMP_UNITS_PER_S)
 
 
 class MavCodec:
@@ -229,6 +263,9 @@ class MavCodec:
         self._frame_signed = False
         self._keyed: Any = None
         """sha256 already fed the key: a signature is a copy of it fed the frame"""
+        self._store: StampStore | None = None
+        self._floor = 0
+        """no stream accepts a timestamp at or below this (our start, less START_SLACK_S)"""
         if signing is not None:
             self._keyed = hashlib.sha256(signing.key)
             sg = self._mav.signing
@@ -237,8 +274,16 @@ class MavCodec:
             sg.sign_outgoing = True
             # Never reuse a timestamp, even when the wall clock went back since the restart.
             sg.timestamp = max(_signing_stamp_now(), signing.sent_stamp + 1)
-            sg.stream_timestamps = dict(signing.streams or {})
+            # Nothing recorded before this start passes: every stream starts at least at
+            # the floor, whatever replay state survived (or did not) the last run.
+            self._floor = _signing_stamp_now() - _START_SLACK
+            sg.stream_timestamps = {k: max(v, self._floor)
+                                    for k, v in (signing.streams or {}).items()}
             sg.allow_unsigned_callback = self._unsigned_ok
+            self._store = signing.store
+        self._reserved: dict[tuple[int, int, int], int] = {}
+        """per stream: the timestamp the store holds as accepted (frames up to it may pass
+        without another write)"""
 
     @property
     def signing(self) -> bool:
@@ -288,6 +333,9 @@ class MavCodec:
         frame += payload[:size]
         frame += _CRC.pack(_crc(frame[1:], lay.crc_extra))
         if sg.sign_outgoing:
+            now = _signing_stamp_now()
+            if now - sg.timestamp > _RESYNC:
+                sg.timestamp = now
             frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
             h = self._keyed.copy()
             h.update(frame)
@@ -352,17 +400,18 @@ class MavCodec:
         self._frame_signed = signed
         if v2:
             good = self._accept(frame, signed)
+            if isinstance(good, str):  # an intact frame signing refused: counted by kind
+                setattr(self.stats, good, getattr(self.stats, good) + 1)
+                return _REFUSED
             if good is not None:
                 return good
-        stream, before = None, None
-        if signed and self.signing:
-            stream = (frame[-13], frame[5], frame[6])
-            before = self._mav.signing.stream_timestamps.get(stream)
+        # Only frames the layouts cannot judge come here: MAVLink 1, unknown ids and bad
+        # CRCs, which pymavlink's decode judges before it would look at a signature.
         try:
             msg: mavlink.MAVLink_message = self._mav.decode(frame)
         except mavlink.MAVError as err:
-            if err.message == "Invalid signature":
-                self._refused(frame, v2, stream, before)
+            if err.message == "Invalid signature":  # a MAVLink 1 frame where signing is on
+                self.stats.mavlink1 += 1
                 return _REFUSED
             return "bad_crc" if "CRC" in err.message else "bad_header"
         except (struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError):
@@ -370,11 +419,11 @@ class MavCodec:
             return "bad_header"
         return msg
 
-    def _accept(self, frame: bytearray, signed: bool) -> mavlink.MAVLink_message | None:
-        """pymavlink's decode of a MAVLink 2 frame it would accept, from the type's layout:
-        the message, with the signing streams updated as pymavlink does; None for any other
-        frame (an unknown id, a bad CRC, an unsigned frame or a refused signature where
-        signing is on), which pymavlink's own decode then judges and counts unchanged."""
+    def _accept(self, frame: bytearray, signed: bool) -> mavlink.MAVLink_message | str | None:
+        """pymavlink's decode of a MAVLink 2 frame from the type's layout: the message, with
+        the signing streams updated; the ParseStats field of a refusal when signing refuses
+        the intact frame; None for an unknown id or a bad CRC, which pymavlink's own decode
+        then judges and counts unchanged."""
         lay = _LAYOUTS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
         if lay is None:
             return None
@@ -383,8 +432,14 @@ class MavCodec:
         if _crc(frame[1:end], lay.crc_extra) != crc:
             return None
         sg = self._mav.signing
-        if sg.secret_key is not None and not (signed and self._signature_ok(frame)):
-            return None
+        keyed = self._keyed is not None
+        if keyed:
+            if signed:
+                verdict = self._check(frame)
+                if verdict is not None:
+                    return verdict
+            elif not self._allow_unsigned:
+                return "unsigned"
         if signed:
             sg.sig_count += 1
         short = lay.unpacker.size - (end - 10)
@@ -398,7 +453,7 @@ class MavCodec:
         for arg in lay.chars:
             args[arg] = args[arg].rstrip(b"\0")
         msg = lay.msgtype(*args)
-        msg._signed = signed and sg.secret_key is not None
+        msg._signed = signed and keyed
         if msg._signed:
             sg.goodsig_count += 1
             msg._link_id = frame[-13]
@@ -409,51 +464,48 @@ class MavCodec:
                                              frame[4], frame[5], frame[6])
         return msg
 
-    def _signature_ok(self, frame: bytearray) -> bool:
-        """pymavlink's check of a signed frame (stream timestamp newer than the stream's,
-        or a new stream at most a minute old; the key's signature); on success the stream
-        and our clock advance as pymavlink advances them. No state changes on failure."""
+    def _check(self, frame: bytearray) -> str | None:
+        """Judge a signed frame: None when accepted (its stream and our clock advance as
+        pymavlink advances them), else the refusal's ParseStats field; no state changes on
+        a refusal. pymavlink's rules (``MAVLink.check_signature``: a timestamp newer than its
+        stream's, or a new stream at most a minute behind our clock, and the key's
+        signature) and three of ours: nothing older than our start's floor, nothing more than
+        FUTURE_LIMIT_S ahead of our clock, and with a store, no timestamp accepted before it
+        is reserved on disk."""
         sg = self._mav.signing
-        low, high = _SIGN_STAMP.unpack_from(frame, len(frame) - 12)
-        stamp = low + (high << 32)
-        stream = (frame[-13], frame[5], frame[6])
-        last = sg.stream_timestamps.get(stream)
-        if (stamp <= last) if last is not None else (stamp + _NEW_STREAM_MAX_AGE
-                                                      < sg.timestamp):
-            return False
         h = self._keyed.copy()
         h.update(memoryview(frame)[:-6])
         if h.digest()[:6] != frame[-6:]:
-            return False
+            return "bad_signature"
+        low, high = _SIGN_STAMP.unpack_from(frame, len(frame) - 12)
+        stamp = low + (high << 32)
+        if stamp > _signing_stamp_now() + _FUTURE:
+            return "future_stamp"
+        stream = (frame[-13], frame[5], frame[6])
+        last = sg.stream_timestamps.get(stream)
+        if last is not None:
+            if stamp <= last:
+                return "replayed"
+        elif stamp + _NEW_STREAM_MAX_AGE < sg.timestamp or stamp <= self._floor:
+            return "replayed"
+        if self._store is not None and stamp > self._reserved.get(stream, -1):
+            self._reserve(stream, stamp)
         sg.stream_timestamps[stream] = stamp
         sg.timestamp = max(sg.timestamp, stamp)
-        return True
+        return None
 
-    def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
-                 before: int | None) -> None:
-        """Count a frame signing refused, and undo pymavlink's early stream update."""
-        st = self.stats
-        if not v2:
-            st.mavlink1 += 1
-            return
-        if stream is None:
-            st.unsigned += 1
-            return
-        sg = self._mav.signing
-        # Was it genuinely signed, only too old? Ask pymavlink's own check with the stream's
-        # history and the new-stream age limit out of the way, then put both back.
-        sg.stream_timestamps.pop(stream, None)
-        now_stamp, sg.timestamp = sg.timestamp, 0
-        genuine = self._mav.check_signature(frame, frame[5], frame[6])
-        sg.timestamp = now_stamp
-        if before is None:
-            sg.stream_timestamps.pop(stream, None)
-        else:
-            sg.stream_timestamps[stream] = before
-        if genuine:
-            st.replayed += 1
-        else:
-            st.bad_signature += 1
+    def _reserve(self, stream: tuple[int, int, int], stamp: int) -> None:
+        """Reserve every stream reserve_s ahead of our clock (or of its latest timestamp, if
+        later), this one from ``stamp``, before the frame is accepted: one write then covers
+        the next reserve_s of every stream whose sender keeps time."""
+        assert self._store is not None
+        ahead = int(self._store.reserve_s * STAMP_UNITS_PER_S)
+        now = _signing_stamp_now()
+        streams = dict(self._mav.signing.stream_timestamps)
+        streams[stream] = stamp
+        reserved = {k: max(v, now) + ahead for k, v in streams.items()}
+        self._store.reserve(reserved)
+        self._reserved = reserved
 
 
 _REFUSED = mavlink.MAVLink_message(0, "REFUSED")

@@ -137,7 +137,8 @@ class FirmwareNode:
         # Telemetry is signed on a link id of its own, so a ground station's copy of it,
         # replayed, can never overtake the air frames of the same stream.
         self._gcs_codec = MavCodec(sysid, VEHICLE_COMPID, signing=None if signing is None
-                                   else dataclasses.replace(signing, link_id=GCS_LINK))
+                                   else dataclasses.replace(signing, link_id=GCS_LINK,
+                                                                store=None))
         self.counters.parse = self._codec.stats
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s)
         self.failsafe = Failsafe()

@@ -39,9 +39,7 @@ def run(args: argparse.Namespace) -> int:
     path = args.key_file if args.key_file is not None else default_key_path()
     try:
         if args.action == "new":
-            if path.exists():
-                raise UserError(f"{path} exists; use 'swarm key rotate' to replace it")
-            print(f"new key {key_id(new_key(path))} in {path}")
+            print(f"new key {key_id(new_key(path, replace=False))} in {path}")
         elif args.action == "show-id":
             print(f"{key_id(read_key(path))} {path}")
         else:
