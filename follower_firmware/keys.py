@@ -33,6 +33,8 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from follower_firmware.link import Signing
+from follower_firmware.messages import LEADER_COMPID, VEHICLE_COMPID
+from follower_firmware.swarm import NUM_UAVS
 
 KEY_BYTES = 32
 PASSPHRASE_CHARS = 43
@@ -265,12 +267,78 @@ class ReplayStore:
                       flush=True)
 
 
+def links_dir(key_path: Path) -> Path:
+    """The folder of the link keys that go with the ground key ``key_path``."""
+    return key_path.with_name(key_path.name + ".links")
+
+
+def link_key_path(key_path: Path, sysid: int) -> Path:
+    """The file of the key UAV ``sysid`` shares with the leader alone."""
+    if not 1 <= sysid <= NUM_UAVS:
+        raise ValueError(f"sysid must be 1..{NUM_UAVS}, got {sysid}")
+    return links_dir(key_path) / f"uav{sysid}.key"
+
+
+def has_link_keys(key_path: Path) -> bool:
+    """Whether ``key_path`` is a key set (keys per link) rather than one swarm key."""
+    return os.path.lexists(links_dir(key_path))
+
+
+def load_or_create_set(key_path: Path) -> bytes:
+    """The ground key of the set at ``key_path``, the set (ground key and one link key per
+    UAV) created on first use; each file is created race-free (see load_or_create_key)."""
+    ground = load_or_create_key(key_path)
+    for sysid in range(1, NUM_UAVS + 1):
+        load_or_create_key(link_key_path(key_path, sysid))
+    return ground
+
+
+def set_names(key_path: Path) -> dict[str, Path]:
+    """Every key file of the set at ``key_path`` by name: ``ground``, ``uav1`` .. ``uav6``."""
+    return {"ground": key_path,
+            **{f"uav{n}": link_key_path(key_path, n) for n in range(1, NUM_UAVS + 1)}}
+
+
+def vehicle_key(key_path: Path, sysid: int) -> bytes:
+    """The key UAV ``sysid`` signs with: its link key, or the one swarm key."""
+    return read_key(link_key_path(key_path, sysid) if has_link_keys(key_path) else key_path)
+
+
+def _holder(role: str) -> int | None:
+    """The sysid whose keys process ``role`` holds (``vehicle3``, ``vehicle3-host``), None
+    for the leader (every link key)."""
+    if role == "leader":
+        return None
+    digits = role.removeprefix("vehicle").split("-")[0]
+    if not role.startswith("vehicle") or not digits.isdigit():
+        raise ValueError(f"unknown signing role {role!r}: expected leader or vehicleN")
+    return int(digits)
+
+
 def signing_for(key_path: Path, role: str, link_id: int) -> Signing:
-    """Signing for process ``role`` with the key of ``key_path``, its saved replay state, and
-    a :class:`ReplayStore` that keeps that state on disk while it runs."""
+    """Signing for process ``role`` with the keys it may hold, its saved replay state, and
+    a :class:`ReplayStore` that keeps that state on disk while it runs.
+
+    One swarm key (no ``.links`` folder): that key for everything. A key set: the leader
+    holds every link key, signs what it sends to UAV n with n's and checks frames from n
+    with n's; UAV n holds its own link key (its frames and the leader's to it) and the
+    ground key (a ground station's writes, and its telemetry), and relays the rest
+    unchecked.
+    """
     path = replay_path(key_path, role)
     sent, streams = load_replay(path)
-    return Signing(read_key(key_path), link_id, sent, streams, store=ReplayStore(path, sent))
+    store = ReplayStore(path, sent)
+    if not has_link_keys(key_path):
+        return Signing(read_key(key_path), link_id, sent, streams, store=store)
+    holder = _holder(role)
+    if holder is None:
+        keys = {n: read_key(link_key_path(key_path, n)) for n in range(1, NUM_UAVS + 1)}
+        return Signing(keys[1], link_id, sent, streams, store=store,
+                       peers={(n, VEHICLE_COMPID): k for n, k in keys.items()},
+                       outgoing=keys)
+    own = read_key(link_key_path(key_path, holder))
+    return Signing(own, link_id, sent, streams, store=store,
+                   peers={(1, LEADER_COMPID): own}, ground=read_key(key_path))
 
 
 def persist_replay(key_path: Path, role: str, state: tuple[int, StreamStamps]) -> bool:

@@ -57,6 +57,7 @@ from typing import Any, NamedTuple, Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from follower_firmware.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, frame_length
+from follower_firmware.swarm import NUM_UAVS
 from follower_firmware.tlog import TlogLink, TlogWriter
 from follower_firmware.transport import (
     MAX_DATAGRAM_BYTES,
@@ -73,7 +74,7 @@ __all__ = [
     "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "MAGIC_V1", "MAGIC_V2",
     "MAX_DATAGRAM_BYTES", "MAX_FRAME_BYTES", "Link", "LinkError", "LinkTimeout", "MavCodec",
     "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink", "TlogWriter", "UdpLink",
-    "frame_length", "is_signed", "mavlink", "open_link",
+    "frame_length", "is_relay_only", "is_signed", "mavlink", "open_link",
 ]
 
 _SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
@@ -102,6 +103,7 @@ in an earlier run are refused however that run ended and whatever replay state i
 the slack covers a sender's lag (RESYNC_S) and the clocks' disagreement"""
 _START_SLACK = int(START_SLACK_S * STAMP_UNITS_PER_S)
 _RESYNC = int(RESYNC_S * STAMP_UNITS_PER_S)
+
 _FUTURE = int(FUTURE_LIMIT_S * STAMP_UNITS_PER_S)
 
 
@@ -208,9 +210,16 @@ class ParseStats:
 
 @dataclass(frozen=True)
 class Signing:
-    """MAVLink 2 signing for one codec: the swarm key and the link id it sends with."""
+    """MAVLink 2 signing for one codec: its keys and the link id it sends with.
+
+    With one key (``peers`` None) every frame is signed and checked with ``key``. With keys
+    per link, a frame is checked with the key of its source: ``peers[(sysid, compid)]``, or
+    ``ground`` for a source outside the swarm (a ground station); a frame whose source has
+    no key here cannot be checked, and passes only to be relayed (``parse(relay=True)``).
+    """
 
     key: bytes
+    """the key frames are signed with (unless ``outgoing`` names another for the target)"""
     link_id: int = AIR_LINK
     sent_stamp: int = 0
     """the last signing timestamp this sender used before a restart (0: none)"""
@@ -219,6 +228,12 @@ class Signing:
     store: StampStore | None = None
     """where the codec reserves the timestamps it is about to accept, durably, before it
     accepts them (``follower_firmware.keys.ReplayStore``); None keeps them in memory only"""
+    peers: Mapping[tuple[int, int], bytes] | None = None
+    """(sysid, compid) of a source -> the key its frames are checked with (keys per link)"""
+    ground: bytes | None = None
+    """the key of frames from outside the swarm (a ground station's); with ``peers``"""
+    outgoing: Mapping[int, bytes] | None = None
+    """target sysid -> the key a frame for it is signed with (the leader's, per follower)"""
 
     def __post_init__(self) -> None:
         if len(self.key) != 32:
@@ -244,6 +259,11 @@ def is_signed(msg: mavlink.MAVLink_message) -> bool:
     return bool(msg.get_signed())
 
 
+def is_relay_only(msg: mavlink.MAVLink_message) -> bool:
+    """Whether ``msg`` passed unchecked, only to be relayed (see ``MavCodec.parse``)."""
+    return bool(getattr(msg, "_relay_only", False))
+
+
 def _signing_stamp_now() -> int:
     """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
     return int((time.time() - _SIGN_EPOCH_S) * STAMP_UNITS_PER_S)
@@ -264,10 +284,20 @@ class MavCodec:
         self._keyed: Any = None
         """sha256 already fed the key: a signature is a copy of it fed the frame"""
         self._store: StampStore | None = None
+        self._peers: dict[tuple[int, int], Any] | None = None
+        self._ground: Any = None
+        self._to: dict[int, Any] = {}
+        self._relay = False
+        self.relay_only = 0
+        """frames passed unchecked, to be relayed: their source's key is not held here"""
         self._floor = 0
         """no stream accepts a timestamp at or below this (our start, less START_SLACK_S)"""
         if signing is not None:
             self._keyed = hashlib.sha256(signing.key)
+            if signing.peers is not None:
+                self._peers = {src: hashlib.sha256(k) for src, k in signing.peers.items()}
+                self._ground = None if signing.ground is None else hashlib.sha256(signing.ground)
+            self._to = {t: hashlib.sha256(k) for t, k in (signing.outgoing or {}).items()}
             sg = self._mav.signing
             sg.secret_key = signing.key
             sg.link_id = signing.link_id
@@ -304,8 +334,9 @@ class MavCodec:
         """System id stamped on encoded frames."""
         return int(self._mav.srcSystem)
 
-    def encode(self, msg: mavlink.MAVLink_message) -> bytes:
-        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number.
+    def encode(self, msg: mavlink.MAVLink_message, to: int | None = None) -> bytes:
+        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number; signed with
+        the key of target sysid ``to`` where keys are per link (``Signing.outgoing``).
 
         The bytes are exactly those of pymavlink's ``msg.pack`` (trailing zeros of the
         payload cut, CRC with the type's extra byte, signature of the key and the frame),
@@ -337,22 +368,26 @@ class MavCodec:
             if now - sg.timestamp > _RESYNC:
                 sg.timestamp = now
             frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
-            h = self._keyed.copy()
+            h = self._to.get(to, self._keyed).copy() if to is not None else self._keyed.copy()
             h.update(frame)
             frame += h.digest()[:6]
             sg.timestamp += 1
         mav.seq = (mav.seq + 1) % 256
         return bytes(frame)
 
-    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False
-              ) -> list[mavlink.MAVLink_message]:
+    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False,
+              relay: bool = False) -> list[mavlink.MAVLink_message]:
         """Every good MAVLink 2 message in one datagram, in order; the rest is counted.
 
         ``msg.get_msgbuf()`` of each result is the exact frame as received (for relays).
         With signing, ``allow_unsigned`` lets unsigned MAVLink 2 frames through (the caller
         must then check :func:`is_signed` before acting on one); badly signed ones never pass.
+        With keys per link, ``relay`` also lets through signed frames whose source's key is
+        not held here, unchecked and marked (:func:`is_relay_only`): the caller may forward
+        them, never act on them.
         """
         self._allow_unsigned = allow_unsigned
+        self._relay = relay
         out: list[mavlink.MAVLink_message] = []
         st = self.stats
         if len(data) > MAX_DATAGRAM_BYTES:
@@ -433,11 +468,23 @@ class MavCodec:
             return None
         sg = self._mav.signing
         keyed = self._keyed is not None
+        relay_only = False
         if keyed:
             if signed:
-                verdict = self._check(frame)
-                if verdict is not None:
-                    return verdict
+                hasher = self._key_of_source(frame)
+                if hasher is None:
+                    if not self._relay:
+                        return "bad_signature"  # nobody we hold a key for signed it
+                    relay_only = True
+                    self.relay_only += 1
+                else:
+                    verdict = self._check(frame, hasher)
+                    if verdict == "bad_signature" and self._relay and self._peers is not None:
+                        # keys per link: the leader's frames for another UAV carry its key
+                        relay_only = True
+                        self.relay_only += 1
+                    elif verdict is not None:
+                        return verdict
             elif not self._allow_unsigned:
                 return "unsigned"
         if signed:
@@ -453,7 +500,9 @@ class MavCodec:
         for arg in lay.chars:
             args[arg] = args[arg].rstrip(b"\0")
         msg = lay.msgtype(*args)
-        msg._signed = signed and keyed
+        msg._signed = signed and keyed and not relay_only
+        if relay_only:  # only then: otherwise the message is pymavlink's, to the attribute
+            msg._relay_only = True
         if msg._signed:
             sg.goodsig_count += 1
             msg._link_id = frame[-13]
@@ -464,7 +513,18 @@ class MavCodec:
                                              frame[4], frame[5], frame[6])
         return msg
 
-    def _check(self, frame: bytearray) -> str | None:
+    def _key_of_source(self, frame: bytearray) -> Any:
+        """The (pre-keyed) hash a signed frame is checked with: the one key, or with keys per
+        link its source's, or the ground key for a source outside the swarm; None if no key
+        here can check it."""
+        if self._peers is None:
+            return self._keyed
+        got = self._peers.get((frame[5], frame[6]))
+        if got is None and not 1 <= frame[5] <= NUM_UAVS:
+            return self._ground
+        return got
+
+    def _check(self, frame: bytearray, hasher: Any) -> str | None:
         """Judge a signed frame: None when accepted (its stream and our clock advance as
         pymavlink advances them), else the refusal's ParseStats field; no state changes on
         a refusal. pymavlink's rules (``MAVLink.check_signature``: a timestamp newer than its
@@ -473,7 +533,7 @@ class MavCodec:
         FUTURE_LIMIT_S ahead of our clock, and with a store, no timestamp accepted before it
         is reserved on disk."""
         sg = self._mav.signing
-        h = self._keyed.copy()
+        h = hasher.copy()
         h.update(memoryview(frame)[:-6])
         if h.digest()[:6] != frame[-6:]:
             return "bad_signature"

@@ -70,7 +70,7 @@ import numpy as np
 
 from follower_firmware import gcs, telemetry
 from follower_firmware.failsafe import Failsafe, Mode
-from follower_firmware.link import GCS_LINK, MavCodec, Signing, mavlink
+from follower_firmware.link import GCS_LINK, MavCodec, Signing, is_relay_only, mavlink
 from follower_firmware.messages import (
     LEADER_COMPID,
     VEHICLE_COMPID,
@@ -136,9 +136,12 @@ class FirmwareNode:
         self._codec = MavCodec(sysid, VEHICLE_COMPID, signing=signing)
         # Telemetry is signed on a link id of its own, so a ground station's copy of it,
         # replayed, can never overtake the air frames of the same stream.
+        # With keys per link it is signed with the ground key: a ground station holds that
+        # one only.
         self._gcs_codec = MavCodec(sysid, VEHICLE_COMPID, signing=None if signing is None
-                                   else dataclasses.replace(signing, link_id=GCS_LINK,
-                                                                store=None))
+                                   else dataclasses.replace(
+                                       signing, key=signing.ground or signing.key,
+                                       link_id=GCS_LINK, store=None))
         self.counters.parse = self._codec.stats
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s)
         self.failsafe = Failsafe()
@@ -198,7 +201,7 @@ class FirmwareNode:
         if pkt.next_hop is not None and pkt.next_hop != self.index:
             self.counters.overheard += 1
             return
-        for msg in self._codec.parse(pkt.payload):
+        for msg in self._codec.parse(pkt.payload, relay=True):
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 self._uplink_in(msg, sender_node, pkt.next_hop is None, now_s)
@@ -214,11 +217,19 @@ class FirmwareNode:
 
     def receive_companion(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from the onboard companion (the leader process on sysid 1)."""
-        for msg in self._codec.parse(data):
+        for msg in self._codec.parse(data, relay=True):
             if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system != self.sysid:
                 self._downlink_in(msg, None, now_s)
-            else:
+            elif not self._unchecked(msg):
                 self._ground.receive(msg, now_s)
+
+    def _unchecked(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether ``msg`` passed only to be relayed (keys per link: its signer's key is not
+        ours), where it would be acted on here: then it is refused as badly signed."""
+        if is_relay_only(msg):
+            self.counters.parse.bad_signature += 1
+            return True
+        return False
 
     # ---------------------------------------------------------------- outputs
     def update(self, now_s: float, state: np.ndarray,
@@ -369,7 +380,8 @@ class FirmwareNode:
         if not self.from_leader(msg):
             return
         if msg.target_system == self.sysid:
-            self.apply_setpoint(msg, now_s)
+            if not self._unchecked(msg):  # ours: signed with our own link key, or refused
+                self.apply_setpoint(msg, now_s)
             return
         target = msg.target_system - 1
         if not 0 <= target < NUM_UAVS or target == LEADER:

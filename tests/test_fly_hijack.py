@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from fake_peers import Peer, swarm
 
-from follower_firmware.keys import new_key
+from follower_firmware.keys import link_key_path, load_or_create_set, new_key, read_key
 from follower_firmware.link import MavCodec, mavlink
 from swarm_sitl.processes.launcher import free_udp_ports
 
@@ -96,3 +96,22 @@ def test_peer_fixes_the_only_peer(setup: tuple[Path, bytes, Path, int]) -> None:
     assert res.returncode == 0, res.stdout + res.stderr
     assert "HEARTBEAT" in _types(vehicle.received)
     assert all(p.received == b"" for p in peers if p is not vehicle)
+
+
+def test_a_follower_key_posing_as_the_leaders_vehicle_is_not_adopted(tmp_path: Path) -> None:
+    """Keys per link: UAV 3's captured key signs frames as system 1 (the leader's vehicle).
+    The leader checks frames from system 1 with UAV 1's key only."""
+    key_file = tmp_path / "swarm.key"
+    load_or_create_set(key_file)
+    plan = tmp_path / "plan.json"
+    subprocess.run([sys.executable, "-m", "leader_brain.cli", "fly", "--write-plan", str(plan)],
+                   check=True, capture_output=True, timeout=120)
+    port = free_udp_ports(1)[0]
+    keys = {n: read_key(link_key_path(key_file, n)) for n in range(1, 7)}
+    peers = [Peer(n, keys[n]) for n in range(1, 7)]
+    posing = Peer(1, keys[3])  # signs as sysid 1 with a follower's key
+    with swarm([*peers, posing], port):
+        res = _fly(key_file, plan, port)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert posing.received == b"", _types(posing.received)
+    assert "HEARTBEAT" in _types(peers[0].received)

@@ -92,7 +92,10 @@ def test_key_new_never_overwrites_even_when_racing(tmp_path: Path) -> None:
     assert made[0].split()[2] in subprocess.run(
         [sys.executable, "-m", "leader_brain.cli", "key", "show-id", "--key-file", str(path)],
         capture_output=True, text=True, timeout=60, check=True).stdout
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["swarm.key"]  # no temp left
+    # no temp file left anywhere, and the whole set issued once
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["swarm.key", "swarm.key.links"]
+    assert sorted(p.name for p in (tmp_path / "swarm.key.links").iterdir()) == [
+        f"uav{n}.key" for n in range(1, 7)]
 
 
 def _writer(key_path: str, n: int) -> bytes:

@@ -27,7 +27,7 @@ from pathlib import Path
 from types import FrameType
 
 from follower_firmware.framing import FramedLink
-from follower_firmware.keys import KeyFileError, default_key_path, key_id, read_key, signing_for
+from follower_firmware.keys import KeyFileError, default_key_path, key_id, signing_for
 from follower_firmware.link import (
     COMPANION_LINK,
     Link,
@@ -166,7 +166,7 @@ def _key(args: argparse.Namespace) -> Path | None:
         return None
     path: Path = args.key_file if args.key_file is not None else default_key_path()
     try:
-        read_key(path)
+        signing_for(path, ROLE, COMPANION_LINK)  # a key set's link keys, or the one key
     except KeyFileError as exc:
         hint = "" if path.exists() else " (copy the swarm's key here, or point --key-file at it)"
         raise UserError(f"{exc}{hint}") from exc
@@ -244,10 +244,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--policy {args.policy}: {exc}") from exc
     signal.signal(signal.SIGTERM, _stop)
     gc.freeze()  # as the SITL leader: keep start-up objects out of the collector's scans
-    key = None if key_path is None else signing_for(key_path, ROLE, COMPANION_LINK).key
+    sg = None if key_path is None else signing_for(key_path, ROLE, COMPANION_LINK)
+    key = None if sg is None else sg.key
     try:
         watch = startup_check(proc, expect, args.silent_s, args.heard_s, args.listen_s,
-                              args.clock == "lockstep", key)
+                              args.clock == "lockstep", key,
+                              None if sg is None else sg.outgoing)
         for stranger in watch.strangers():
             print(f"swarm fly: ignoring refused frames from sysid {stranger} (not in the swarm)",
                   file=sys.stderr)

@@ -33,7 +33,7 @@ import hashlib
 import json
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,6 +130,8 @@ class PeerWatch:
 
     key: bytes | None
     expect: frozenset[int]
+    keys: Mapping[int, bytes] | None = None
+    """with keys per link: sysid -> the key its frames must be signed with"""
     heard: set[int] = field(default_factory=set)
     kinds: dict[tuple[int, int], set[tuple[int, int]]] = field(default_factory=dict)
     """(sysid, compid) -> the (MAV_TYPE, MAV_AUTOPILOT) pairs its heartbeats announced"""
@@ -151,12 +153,18 @@ class PeerWatch:
             buf = bytes(msg.get_msgbuf())
             sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
             signed = bool(buf[2] & _SIGNED)
-            self._sequence((sysid, compid, buf[-13] if signed else -1), msg.get_seq(), buf)
-            if (sysid, compid) == (LEADER_SYSID, LEADER_COMPID) and self._leader_like(msg, buf):
-                raise SysidClash(f"another component {LEADER_COMPID} of system {LEADER_SYSID} "
-                                 "is on the link (a second leader? this one must be alone)")
-            if self.key is not None and buf not in ok:
-                self._refused(sysid, buf, signed)
+            refused = self.key is not None and buf not in ok
+            # Only what the key vouches for (accepted, or a genuine frame refused as a replay)
+            # can show a clash: a stranger's unsigned or wrongly signed frames cannot.
+            if not refused or self._refused(sysid, buf, signed):
+                self._sequence((sysid, compid, buf[-13] if signed else -1), msg.get_seq(),
+                               buf)
+                if (sysid, compid) == (LEADER_SYSID, LEADER_COMPID) \
+                        and self._leader_like(msg, buf):
+                    raise SysidClash(f"another component {LEADER_COMPID} of system "
+                                     f"{LEADER_SYSID} is on the link (a second leader? this "
+                                     "one must be alone)")
+            if refused:
                 continue
             kind = msg.get_type()
             if kind == "HEARTBEAT":
@@ -179,12 +187,17 @@ class PeerWatch:
                 and (msg.type, msg.autopilot) == (mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                                   mavlink.MAV_AUTOPILOT_INVALID))
 
-    def _refused(self, sysid: int, buf: bytes, signed: bool) -> None:
+    def _refused(self, sysid: int, buf: bytes, signed: bool) -> bool:
+        """Count a refused frame by why; whether it was genuinely signed (a replay)."""
         assert self.key is not None
         if not signed:
             self.unsigned[sysid] = self.unsigned.get(sysid, 0) + 1
-        elif hashlib.sha256(self.key + buf[:-6]).digest()[:6] != buf[-6:]:
+            return False
+        key = self.key if self.keys is None else self.keys.get(sysid, b"")
+        if hashlib.sha256(key + buf[:-6]).digest()[:6] != buf[-6:]:
             self.bad_key[sysid] = self.bad_key.get(sysid, 0) + 1
+            return False
+        return True
         # a correctly signed frame refused as a replay says nothing about the sender's set-up
 
     def _sequence(self, key: tuple[int, int, int], seq: int, buf: bytes) -> None:
@@ -209,8 +222,9 @@ class PeerWatch:
                              "senders share the id")
 
     def check_signing(self) -> None:
-        """SigningRefused if a swarm member's frames were refused for their signature."""
-        ours = self.expect | {LEADER_SYSID}
+        """SigningRefused if a swarm member's frames were refused for their signature, and
+        none of its own passed (then the refused ones are a stranger's, not its set-up)."""
+        ours = (self.expect | {LEADER_SYSID}) - self.heard
         for sysid in sorted(ours & set(self.unsigned)):
             raise SigningRefused(f"sysid {sysid} sends unsigned frames ({self.unsigned[sysid]} "
                                  "refused): give it the swarm key (docs/deployment.md, keys)")
@@ -234,8 +248,8 @@ def _ranges(ids: Iterable[int]) -> str:
 
 
 def startup_check(proc: LeaderProcess, expect: frozenset[int], silent_s: float,
-                  heard_s: float, listen_s: float, lockstep: bool, key: bytes | None
-                  ) -> PeerWatch:
+                  heard_s: float, listen_s: float, lockstep: bool, key: bytes | None,
+                  keys: Mapping[int, bytes] | None = None) -> PeerWatch:
     """Listen until every expected sysid is heard and nothing is wrong (module doc), for at
     least ``listen_s`` after the first word (a clash shows only over several frames).
 
@@ -244,7 +258,7 @@ def startup_check(proc: LeaderProcess, expect: frozenset[int], silent_s: float,
     between any two datagrams. Heartbeats go out every HELLO_PERIOD_S until the first word,
     then at 1 Hz; the states heard are kept by ``proc``'s brain.
     """
-    watch = PeerWatch(key, expect)
+    watch = PeerWatch(key, expect, keys)
     link = proc.link
     last_rx = time.monotonic()
     next_hello = last_rx

@@ -224,7 +224,8 @@ class LeaderProcess:
             if decision:
                 self.sink(float(self.brain.stamp_s[0]), decision)
             return
-        frames = [(sysid, self.codec.encode(msg)) for sysid, msg in decision]
+        # each signed with the key of the UAV it is for, where keys are per link
+        frames = [(sysid, self.codec.encode(msg, to=sysid)) for sysid, msg in decision]
         if not frames:
             return
         sent_ns = time.monotonic_ns()

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from follower_firmware.keys import default_key_path, load_or_create_key
+from follower_firmware.keys import default_key_path, load_or_create_set
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
@@ -167,7 +167,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     key_file = None
     if spec.signed:
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
-        load_or_create_key(key_path)
+        load_or_create_set(key_path)  # the ground key and one link key per UAV
         key_file = str(key_path)
     ports = free_udp_ports(10)
     cfg = RunConfig(

@@ -36,7 +36,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from follower_firmware.failsafe import Mode
-from follower_firmware.keys import persist_replay, read_key, signing_for
+from follower_firmware.keys import persist_replay, signing_for, vehicle_key
 from follower_firmware.link import (
     AIR_LINK,
     HOST_LINK,
@@ -129,7 +129,7 @@ class Vehicle:
         if cfg.autopilot != "native":
             # after binding the run's ports (they were free when the launcher picked them):
             # this waits for the airframe process to come up
-            key = None if self.key_path is None else read_key(self.key_path)
+            key = None if self.key_path is None else vehicle_key(self.key_path, self.sysid)
             self.autopilot = AutopilotLink(cfg, node, firmware_params(sc), key)
             self.model = self.autopilot
 
