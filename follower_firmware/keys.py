@@ -1,23 +1,29 @@
-"""The swarm's MAVLink 2 signing key on disk, and the replay state that outlives a process.
+"""The swarm's MAVLink 2 signing keys on disk, and the replay state that outlives a process.
 
-One 32-byte key per swarm. Its file (mode 0600, never inside the repository) holds a random
-passphrase of 256 bits (43 base64url characters), and the key is the SHA-256 of that
-passphrase: MAVProxy's ``signing key PASSPHRASE`` derives its key the same way, so a ground
-station can be given the very same key. The file is looked for at
+A key file (mode 0600, never inside the repository) holds a random passphrase of 256 bits
+(43 base64url characters), and the key is the SHA-256 of that passphrase: MAVProxy's
+``signing key PASSPHRASE`` derives its key the same way. A key set is the ground key's file
+and, in ``<file>.links/``, one link key per UAV (``uav1.key`` .. ``uav6.key``), which that UAV
+shares with the leader alone (:func:`signing_for` says who holds what); a ground key without
+a ``.links`` folder is the older one-key set-up. The ground key's file is looked for at
 
 * ``--key-file PATH`` where a command offers it, else
 * ``$SWARM_KEY_FILE``, else
 * ``$XDG_CONFIG_HOME/swarm-sitl/swarm.key``, else ``~/.config/swarm-sitl/swarm.key``.
 
-:func:`load_or_create_key` makes the key on first use. The key's bytes are never printed or
-logged; :func:`key_id` is a non-secret fingerprint (a SHA-256 of a fixed label and the key:
-it identifies the key without helping to guess it) so two machines can check they hold the
-same key.
+:func:`load_or_create_set` makes the set on first use. Only a private regular file of
+bounded size is ever read (:func:`read_private`); every write is a unique temporary file
+opened ``O_EXCL | O_NOFOLLOW``, flushed and renamed (:func:`write_private`). The keys' bytes
+are never printed or logged; :func:`key_id` is a non-secret fingerprint (a SHA-256 of a
+fixed label and the key: it identifies the key without helping to guess it) so two machines
+can check they hold the same key.
 
-Replay state (``<key file>.replay/<role>.json``): the last signing timestamp each process
-accepted per (link id, system id, component id) stream and the last one it sent, so a restart
-neither accepts frames recorded before it nor reuses its own timestamps. The values are
-pymavlink's :class:`MAVLinkSigning` fields; this module only stores them.
+Replay state (``<key file>.replay/<role>.json``): the signing timestamp each process may have
+accepted up to per (link id, system id, component id) stream, and the last one it sent.
+:class:`ReplayStore` rewrites it before a codec accepts a timestamp beyond it, so the state
+holds however the process ended. The MAVLink signing guide (mavlink.io, "Message Signing",
+timestamp handling) asks for the timestamp to be stored at least once a minute; this stores
+it ahead of what is accepted, since a minute of traffic stored late is a minute of replays.
 """
 
 from __future__ import annotations

@@ -30,17 +30,22 @@
   :mod:`follower_firmware.tlog` (replay, and :class:`TlogWriter` for pymavlink's log
   format); their names are importable from here too.
 
-* Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
-  signs every frame it encodes and accepts only frames signed with the same key, with a
-  timestamp newer than the last one it accepted from that (link id, system id, component
-  id) stream. Unsigned frames pass only where the caller allows them (``parse(...,
-  allow_unsigned=True)``, the ground-station link's read-only requests); the caller tells
-  signed from unsigned messages with :func:`is_signed`. Refused frames are counted by kind:
+* Signing (MAVLink 2, the frame format and signature of pymavlink and the specification):
+  a codec given a :class:`Signing` signs every frame it encodes and accepts only frames
+  signed with the key of their source (one key, or keys per link: see :class:`Signing`),
+  with a timestamp newer than the last one it accepted from that (link id, system id,
+  component id) stream. Unsigned frames pass only where the caller allows them
+  (``parse(..., allow_unsigned=True)``, the ground-station link's read-only requests); the
+  caller tells signed from unsigned messages with :func:`is_signed`, and frames passed only
+  to be relayed with :func:`is_relay_only`. Refused frames are counted by kind:
   ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (correctly signed,
-  but with a timestamp not newer than the stream's, or a new stream over a minute old).
-  pymavlink records a stream's timestamp before it checks the signature, so one forged frame
-  with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
-  stream's previous timestamp back when the signature fails.
+  but with a timestamp not newer than the stream's, or a new stream over a minute old, or
+  older than this codec's start), ``future_stamp`` (more than FUTURE_LIMIT_S ahead).
+  pymavlink's ``check_signature`` (``pymavlink/dialects/v20/common.py``) records a stream's
+  timestamp before it checks the signature, and moves its own clock to any timestamp it
+  accepts; this codec changes no state on a refusal, and bounds the future. With a
+  ``Signing.store``, a timestamp is reserved on disk before it is accepted, so no restart,
+  however the last run ended, accepts it again.
 """
 
 from __future__ import annotations
