@@ -50,19 +50,23 @@
 
 from __future__ import annotations
 
-import hashlib
 import struct
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter, itemgetter
 from types import MappingProxyType
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from follower_firmware.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, frame_length
-from follower_firmware.swarm import NUM_UAVS
+from follower_firmware.signing import (
+    FUTURE_LIMIT_S,
+    STAMP_UNITS_PER_S,
+    Signing,
+    SigningKeys,
+    StampStore,
+)
 from follower_firmware.tlog import TlogLink, TlogWriter
 from follower_firmware.transport import (
     MAX_DATAGRAM_BYTES,
@@ -79,37 +83,16 @@ __all__ = [
     "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "MAGIC_V1", "MAGIC_V2",
     "MAX_DATAGRAM_BYTES", "MAX_FRAME_BYTES", "Link", "LinkError", "LinkTimeout", "MavCodec",
     "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink", "TlogWriter", "UdpLink",
-    "frame_length", "is_relay_only", "is_signed", "mavlink", "open_link",
+    "FUTURE_LIMIT_S", "STAMP_UNITS_PER_S", "StampStore", "frame_length", "is_relay_only",
+    "is_signed", "mavlink", "open_link",
 ]
 
-_SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
 AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
 """signing link ids this stack sends with (the firmware on the air, the leader process, a
 ground station, a vehicle host's own frames to its companion)"""
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGN_HEAD = struct.Struct("<BQ")
-_SIGN_STAMP = struct.Struct("<IH")
-_NEW_STREAM_MAX_AGE = 6000 * 1000
-"""pymavlink's limit on how far behind our clock a new signing stream may start (1 min)"""
-STAMP_UNITS_PER_S = 100_000
-"""signing timestamps count 10 us units"""
-FUTURE_LIMIT_S = 10.0
-"""how far ahead of this machine's clock a frame's signing timestamp may be: a key holder
-whose clock is a day ahead could otherwise move every stream, and the clock each codec signs
-with, a day ahead (pymavlink takes any timestamp, and the specification bounds none)"""
-RESYNC_S = 1.0
-"""a sender's signing clock is put back on the wall clock once it lags it by this: pymavlink
-only adds 1 per frame, so a long-running sender's timestamps would fall behind real time,
-below the floor a restarted receiver sets (``follower_firmware.keys``)"""
-START_SLACK_S = 2.0
-"""a receiver accepts nothing stamped more than this before its own start: frames recorded
-in an earlier run are refused however that run ended and whatever replay state it left;
-the slack covers a sender's lag (RESYNC_S) and the clocks' disagreement"""
-_START_SLACK = int(START_SLACK_S * STAMP_UNITS_PER_S)
-_RESYNC = int(RESYNC_S * STAMP_UNITS_PER_S)
-
-_FUTURE = int(FUTURE_LIMIT_S * STAMP_UNITS_PER_S)
 
 
 class _Layout(NamedTuple):
@@ -213,52 +196,6 @@ class ParseStats:
 
 
 
-@dataclass(frozen=True)
-class Signing:
-    """MAVLink 2 signing for one codec: its keys and the link id it sends with.
-
-    With one key (``peers`` None) every frame is signed and checked with ``key``. With keys
-    per link, a frame is checked with the key of its source: ``peers[(sysid, compid)]``, or
-    ``ground`` for a source outside the swarm (a ground station); a frame whose source has
-    no key here cannot be checked, and passes only to be relayed (``parse(relay=True)``).
-    """
-
-    key: bytes
-    """the key frames are signed with (unless ``outgoing`` names another for the target)"""
-    link_id: int = AIR_LINK
-    sent_stamp: int = 0
-    """the last signing timestamp this sender used before a restart (0: none)"""
-    streams: dict[tuple[int, int, int], int] | None = None
-    """accepted timestamps per (link id, sysid, compid) before a restart"""
-    store: StampStore | None = None
-    """where the codec reserves the timestamps it is about to accept, durably, before it
-    accepts them (``follower_firmware.keys.ReplayStore``); None keeps them in memory only"""
-    peers: Mapping[tuple[int, int], bytes] | None = None
-    """(sysid, compid) of a source -> the key its frames are checked with (keys per link)"""
-    ground: bytes | None = None
-    """the key of frames from outside the swarm (a ground station's); with ``peers``"""
-    outgoing: Mapping[int, bytes] | None = None
-    """target sysid -> the key a frame for it is signed with (the leader's, per follower)"""
-
-    def __post_init__(self) -> None:
-        if len(self.key) != 32:
-            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(self.key)}")
-        if not 0 <= self.link_id <= 255:
-            raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
-
-
-class StampStore(Protocol):
-    """Durable storage of the timestamps a codec may accept up to (see ``Signing.store``)."""
-
-    reserve_s: float
-    """how far beyond an accepted timestamp one reservation reaches (seconds)"""
-
-    def reserve(self, streams: Mapping[tuple[int, int, int], int]) -> None:
-        """Store, durably, that no frame of these streams up to these timestamps may be
-        accepted again after a restart; returns once it is on disk (or the failure is
-        counted: the flight goes on)."""
-
-
 def is_signed(msg: mavlink.MAVLink_message) -> bool:
     """Whether ``msg`` arrived with a signature that checked out."""
     return bool(msg.get_signed())
@@ -267,11 +204,6 @@ def is_signed(msg: mavlink.MAVLink_message) -> bool:
 def is_relay_only(msg: mavlink.MAVLink_message) -> bool:
     """Whether ``msg`` passed unchecked, only to be relayed (see ``MavCodec.parse``)."""
     return bool(getattr(msg, "_relay_only", False))
-
-
-def _signing_stamp_now() -> int:
-    """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - _SIGN_EPOCH_S) * STAMP_UNITS_PER_S)
 
 
 class MavCodec:
@@ -286,39 +218,13 @@ class MavCodec:
         self.stats = ParseStats()
         self._allow_unsigned = False
         self._frame_signed = False
-        self._keyed: Any = None
-        """sha256 already fed the key: a signature is a copy of it fed the frame"""
-        self._store: StampStore | None = None
-        self._peers: dict[tuple[int, int], Any] | None = None
-        self._ground: Any = None
-        self._to: dict[int, Any] = {}
+        self._keys: SigningKeys | None = None
         self._relay = False
         self.relay_only = 0
         """frames passed unchecked, to be relayed: their source's key is not held here"""
-        self._floor = 0
-        """no stream accepts a timestamp at or below this (our start, less START_SLACK_S)"""
         if signing is not None:
-            self._keyed = hashlib.sha256(signing.key)
-            if signing.peers is not None:
-                self._peers = {src: hashlib.sha256(k) for src, k in signing.peers.items()}
-                self._ground = None if signing.ground is None else hashlib.sha256(signing.ground)
-            self._to = {t: hashlib.sha256(k) for t, k in (signing.outgoing or {}).items()}
-            sg = self._mav.signing
-            sg.secret_key = signing.key
-            sg.link_id = signing.link_id
-            sg.sign_outgoing = True
-            # Never reuse a timestamp, even when the wall clock went back since the restart.
-            sg.timestamp = max(_signing_stamp_now(), signing.sent_stamp + 1)
-            # Nothing recorded before this start passes: every stream starts at least at
-            # the floor, whatever replay state survived (or did not) the last run.
-            self._floor = _signing_stamp_now() - _START_SLACK
-            sg.stream_timestamps = {k: max(v, self._floor)
-                                    for k, v in (signing.streams or {}).items()}
-            sg.allow_unsigned_callback = self._unsigned_ok
-            self._store = signing.store
-        self._reserved: dict[tuple[int, int, int], int] = {}
-        """per stream: the timestamp the store holds as accepted (frames up to it may pass
-        without another write)"""
+            self._keys = SigningKeys(signing, self._mav.signing)
+            self._mav.signing.allow_unsigned_callback = self._unsigned_ok
 
     @property
     def signing(self) -> bool:
@@ -364,16 +270,13 @@ class MavCodec:
         sg = mav.signing
         msg_id = lay.msgtype.id
         frame = bytearray(_HEADER_V2.pack(
-            MAGIC_V2, size, mavlink.MAVLINK_IFLAG_SIGNED if sg.sign_outgoing else 0, 0,
+            MAGIC_V2, size, mavlink.MAVLINK_IFLAG_SIGNED if self._keys is not None else 0, 0,
             mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16))
         frame += payload[:size]
         frame += _CRC.pack(_crc(frame[1:], lay.crc_extra))
-        if sg.sign_outgoing:
-            now = _signing_stamp_now()
-            if now - sg.timestamp > _RESYNC:
-                sg.timestamp = now
+        if self._keys is not None:
+            h = self._keys.signer(to).copy()
             frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
-            h = self._to.get(to, self._keyed).copy() if to is not None else self._keyed.copy()
             h.update(frame)
             frame += h.digest()[:6]
             sg.timestamp += 1
@@ -472,19 +375,20 @@ class MavCodec:
         if _crc(frame[1:end], lay.crc_extra) != crc:
             return None
         sg = self._mav.signing
-        keyed = self._keyed is not None
+        keys = self._keys
+        keyed = keys is not None
         relay_only = False
-        if keyed:
+        if keys is not None:
             if signed:
-                hasher = self._key_of_source(frame)
+                hasher = keys.source_key(frame)
                 if hasher is None:
                     if not self._relay:
                         return "bad_signature"  # nobody we hold a key for signed it
                     relay_only = True
                     self.relay_only += 1
                 else:
-                    verdict = self._check(frame, hasher)
-                    if verdict == "bad_signature" and self._relay and self._peers is not None:
+                    verdict = keys.check(frame, hasher)
+                    if verdict == "bad_signature" and self._relay and keys.per_link:
                         # keys per link: the leader's frames for another UAV carry its key
                         relay_only = True
                         self.relay_only += 1
@@ -517,60 +421,6 @@ class MavCodec:
         msg._header = mavlink.MAVLink_header(lay.msgtype.id, frame[2], frame[3], frame[1],
                                              frame[4], frame[5], frame[6])
         return msg
-
-    def _key_of_source(self, frame: bytearray) -> Any:
-        """The (pre-keyed) hash a signed frame is checked with: the one key, or with keys per
-        link its source's, or the ground key for a source outside the swarm; None if no key
-        here can check it."""
-        if self._peers is None:
-            return self._keyed
-        got = self._peers.get((frame[5], frame[6]))
-        if got is None and not 1 <= frame[5] <= NUM_UAVS:
-            return self._ground
-        return got
-
-    def _check(self, frame: bytearray, hasher: Any) -> str | None:
-        """Judge a signed frame: None when accepted (its stream and our clock advance as
-        pymavlink advances them), else the refusal's ParseStats field; no state changes on
-        a refusal. pymavlink's rules (``MAVLink.check_signature``: a timestamp newer than its
-        stream's, or a new stream at most a minute behind our clock, and the key's
-        signature) and three of ours: nothing older than our start's floor, nothing more than
-        FUTURE_LIMIT_S ahead of our clock, and with a store, no timestamp accepted before it
-        is reserved on disk."""
-        sg = self._mav.signing
-        h = hasher.copy()
-        h.update(memoryview(frame)[:-6])
-        if h.digest()[:6] != frame[-6:]:
-            return "bad_signature"
-        low, high = _SIGN_STAMP.unpack_from(frame, len(frame) - 12)
-        stamp = low + (high << 32)
-        if stamp > _signing_stamp_now() + _FUTURE:
-            return "future_stamp"
-        stream = (frame[-13], frame[5], frame[6])
-        last = sg.stream_timestamps.get(stream)
-        if last is not None:
-            if stamp <= last:
-                return "replayed"
-        elif stamp + _NEW_STREAM_MAX_AGE < sg.timestamp or stamp <= self._floor:
-            return "replayed"
-        if self._store is not None and stamp > self._reserved.get(stream, -1):
-            self._reserve(stream, stamp)
-        sg.stream_timestamps[stream] = stamp
-        sg.timestamp = max(sg.timestamp, stamp)
-        return None
-
-    def _reserve(self, stream: tuple[int, int, int], stamp: int) -> None:
-        """Reserve every stream reserve_s ahead of our clock (or of its latest timestamp, if
-        later), this one from ``stamp``, before the frame is accepted: one write then covers
-        the next reserve_s of every stream whose sender keeps time."""
-        assert self._store is not None
-        ahead = int(self._store.reserve_s * STAMP_UNITS_PER_S)
-        now = _signing_stamp_now()
-        streams = dict(self._mav.signing.stream_timestamps)
-        streams[stream] = stamp
-        reserved = {k: max(v, now) + ahead for k, v in streams.items()}
-        self._store.reserve(reserved)
-        self._reserved = reserved
 
 
 _REFUSED = mavlink.MAVLink_message(0, "REFUSED")

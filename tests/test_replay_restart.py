@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follower_firmware import link
+from follower_firmware import signing
 from follower_firmware.keys import load_or_create_key, persist_replay, signing_for
 from follower_firmware.link import (
     AIR_LINK,
@@ -130,7 +130,7 @@ def test_a_receiver_refuses_frames_recorded_before_it_started(
     key = load_or_create_key(tmp_path / "swarm.key")
     then = _now_stamp() - 30 * STAMP_UNITS_PER_S
     with monkeypatch.context() as m:  # recorded 30 s ago, on a clock that said so
-        m.setattr(link, "_signing_stamp_now", lambda: then)
+        m.setattr(signing, "stamp_now", lambda: then)
         recorded = _setpoints(_leader(key, ahead_s=-30.0), 3, 1000)
     node = FirmwareNode(3, FirmwareParams(), Home(), Signing(key, AIR_LINK))
     for frame in recorded:
