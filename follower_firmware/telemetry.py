@@ -134,7 +134,8 @@ class NodeCounters:
                    packets_dropped=self.packets_dropped, mavlink1=self.parse.mavlink1,
                    bad_crc=self.parse.bad_crc, truncated=self.parse.truncated,
                    garbage_runs=self.parse.garbage_runs, unsigned=self.parse.unsigned,
-                   bad_signature=self.parse.bad_signature, replayed=self.parse.replayed)
+                   bad_signature=self.parse.bad_signature, replayed=self.parse.replayed,
+                   future_stamp=self.parse.future_stamp)
         return out
 
 
