@@ -15,7 +15,8 @@
   module globals, no swallowed socket errors and a typed :class:`LinkTimeout`:
 
   ==========================  ========================================================
-  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard, or,
+  ``udpin:HOST:PORT``         bind and listen; replies go to the last peer heard (with
+                              ``vouched=``, the last one its owner vouched for), or,
                               with ``peer=``, the socket talks to that peer only
   ``udp:HOST:PORT``           same as ``udpin`` (mavutil's meaning)
   ``udpout:HOST:PORT``        send to HOST:PORT from ``bind_port`` (default ephemeral) and
@@ -29,24 +30,27 @@
   :mod:`follower_firmware.tlog` (replay, and :class:`TlogWriter` for pymavlink's log
   format); their names are importable from here too.
 
-* Signing (MAVLink 2, pymavlink's own implementation): a codec given a :class:`Signing`
-  signs every frame it encodes and accepts only frames signed with the same key, with a
-  timestamp newer than the last one it accepted from that (link id, system id, component
-  id) stream. Unsigned frames pass only where the caller allows them (``parse(...,
-  allow_unsigned=True)``, the ground-station link's read-only requests); the caller tells
-  signed from unsigned messages with :func:`is_signed`. Refused frames are counted by kind:
+* Signing (MAVLink 2, the frame format and signature of pymavlink and the specification):
+  a codec given a :class:`Signing` signs every frame it encodes and accepts only frames
+  signed with the key of their source (one key, or keys per link: see :class:`Signing`),
+  with a timestamp newer than the last one it accepted from that (link id, system id,
+  component id) stream. Unsigned frames pass only where the caller allows them
+  (``parse(..., allow_unsigned=True)``, the ground-station link's read-only requests); the
+  caller tells signed from unsigned messages with :func:`is_signed`, and frames passed only
+  to be relayed with :func:`is_relay_only`. Refused frames are counted by kind:
   ``unsigned``, ``bad_signature`` (wrong key or tampered), ``replayed`` (correctly signed,
-  but with a timestamp not newer than the stream's, or a new stream over a minute old).
-  pymavlink records a stream's timestamp before it checks the signature, so one forged frame
-  with a far-future timestamp would lock the real sender out; :class:`MavCodec` puts the
-  stream's previous timestamp back when the signature fails.
+  but with a timestamp not newer than the stream's, or a new stream over a minute old, or
+  older than this codec's start), ``future_stamp`` (more than FUTURE_LIMIT_S ahead).
+  pymavlink's ``check_signature`` (``pymavlink/dialects/v20/common.py``) records a stream's
+  timestamp before it checks the signature, and moves its own clock to any timestamp it
+  accepts; this codec changes no state on a refusal, and bounds the future. With a
+  ``Signing.store``, a timestamp is reserved on disk before it is accepted, so no restart,
+  however the last run ended, accepts it again.
 """
 
 from __future__ import annotations
 
-import hashlib
 import struct
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from operator import attrgetter, itemgetter
@@ -56,6 +60,13 @@ from typing import Any, NamedTuple
 from pymavlink.dialects.v20 import common as mavlink
 
 from follower_firmware.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, frame_length
+from follower_firmware.signing import (
+    FUTURE_LIMIT_S,
+    STAMP_UNITS_PER_S,
+    Signing,
+    SigningKeys,
+    StampStore,
+)
 from follower_firmware.tlog import TlogLink, TlogWriter
 from follower_firmware.transport import (
     MAX_DATAGRAM_BYTES,
@@ -72,19 +83,16 @@ __all__ = [
     "AIR_LINK", "COMPANION_LINK", "GCS_LINK", "HOST_LINK", "MAGIC_V1", "MAGIC_V2",
     "MAX_DATAGRAM_BYTES", "MAX_FRAME_BYTES", "Link", "LinkError", "LinkTimeout", "MavCodec",
     "ParseStats", "SerialLink", "Signing", "TcpLink", "TlogLink", "TlogWriter", "UdpLink",
-    "frame_length", "is_signed", "mavlink", "open_link",
+    "FUTURE_LIMIT_S", "STAMP_UNITS_PER_S", "StampStore", "frame_length", "is_relay_only",
+    "is_signed", "mavlink", "open_link",
 ]
 
-_SIGN_EPOCH_S = 1420070400  # 2015-01-01 UTC, the MAVLink signing epoch
 AIR_LINK, COMPANION_LINK, GCS_LINK, HOST_LINK = 0, 1, 2, 3
 """signing link ids this stack sends with (the firmware on the air, the leader process, a
 ground station, a vehicle host's own frames to its companion)"""
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGN_HEAD = struct.Struct("<BQ")
-_SIGN_STAMP = struct.Struct("<IH")
-_NEW_STREAM_MAX_AGE = 6000 * 1000
-"""pymavlink's limit on how far behind our clock a new signing stream may start (1 min)"""
 
 
 class _Layout(NamedTuple):
@@ -178,6 +186,8 @@ class ParseStats:
     """signed with another key, or altered after signing"""
     replayed: int = 0
     """correctly signed, but not newer than its stream (a replay) or a stale new stream"""
+    future_stamp: int = 0
+    """correctly signed, but stamped more than FUTURE_LIMIT_S ahead of our clock"""
 
     @property
     def bad_packets(self) -> int:
@@ -186,32 +196,14 @@ class ParseStats:
 
 
 
-@dataclass(frozen=True)
-class Signing:
-    """MAVLink 2 signing for one codec: the swarm key and the link id it sends with."""
-
-    key: bytes
-    link_id: int = AIR_LINK
-    sent_stamp: int = 0
-    """the last signing timestamp this sender used before a restart (0: none)"""
-    streams: dict[tuple[int, int, int], int] | None = None
-    """accepted timestamps per (link id, sysid, compid) before a restart"""
-
-    def __post_init__(self) -> None:
-        if len(self.key) != 32:
-            raise ValueError(f"a MAVLink 2 signing key is 32 bytes, got {len(self.key)}")
-        if not 0 <= self.link_id <= 255:
-            raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
-
-
 def is_signed(msg: mavlink.MAVLink_message) -> bool:
     """Whether ``msg`` arrived with a signature that checked out."""
     return bool(msg.get_signed())
 
 
-def _signing_stamp_now() -> int:
-    """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - _SIGN_EPOCH_S) * 100_000)
+def is_relay_only(msg: mavlink.MAVLink_message) -> bool:
+    """Whether ``msg`` passed unchecked, only to be relayed (see ``MavCodec.parse``)."""
+    return bool(getattr(msg, "_relay_only", False))
 
 
 class MavCodec:
@@ -226,18 +218,13 @@ class MavCodec:
         self.stats = ParseStats()
         self._allow_unsigned = False
         self._frame_signed = False
-        self._keyed: Any = None
-        """sha256 already fed the key: a signature is a copy of it fed the frame"""
+        self._keys: SigningKeys | None = None
+        self._relay = False
+        self.relay_only = 0
+        """frames passed unchecked, to be relayed: their source's key is not held here"""
         if signing is not None:
-            self._keyed = hashlib.sha256(signing.key)
-            sg = self._mav.signing
-            sg.secret_key = signing.key
-            sg.link_id = signing.link_id
-            sg.sign_outgoing = True
-            # Never reuse a timestamp, even when the wall clock went back since the restart.
-            sg.timestamp = max(_signing_stamp_now(), signing.sent_stamp + 1)
-            sg.stream_timestamps = dict(signing.streams or {})
-            sg.allow_unsigned_callback = self._unsigned_ok
+            self._keys = SigningKeys(signing, self._mav.signing)
+            self._mav.signing.allow_unsigned_callback = self._unsigned_ok
 
     @property
     def signing(self) -> bool:
@@ -258,8 +245,9 @@ class MavCodec:
         """System id stamped on encoded frames."""
         return int(self._mav.srcSystem)
 
-    def encode(self, msg: mavlink.MAVLink_message) -> bytes:
-        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number.
+    def encode(self, msg: mavlink.MAVLink_message, to: int | None = None) -> bytes:
+        """Pack ``msg`` as one MAVLink 2 frame and advance the sequence number; signed with
+        the key of target sysid ``to`` where keys are per link (``Signing.outgoing``).
 
         The bytes are exactly those of pymavlink's ``msg.pack`` (trailing zeros of the
         payload cut, CRC with the type's extra byte, signature of the key and the frame),
@@ -282,28 +270,32 @@ class MavCodec:
         sg = mav.signing
         msg_id = lay.msgtype.id
         frame = bytearray(_HEADER_V2.pack(
-            MAGIC_V2, size, mavlink.MAVLINK_IFLAG_SIGNED if sg.sign_outgoing else 0, 0,
+            MAGIC_V2, size, mavlink.MAVLINK_IFLAG_SIGNED if self._keys is not None else 0, 0,
             mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16))
         frame += payload[:size]
         frame += _CRC.pack(_crc(frame[1:], lay.crc_extra))
-        if sg.sign_outgoing:
+        if self._keys is not None:
+            h = self._keys.signer(to).copy()
             frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
-            h = self._keyed.copy()
             h.update(frame)
             frame += h.digest()[:6]
             sg.timestamp += 1
         mav.seq = (mav.seq + 1) % 256
         return bytes(frame)
 
-    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False
-              ) -> list[mavlink.MAVLink_message]:
+    def parse(self, data: bytes | bytearray, allow_unsigned: bool = False,
+              relay: bool = False) -> list[mavlink.MAVLink_message]:
         """Every good MAVLink 2 message in one datagram, in order; the rest is counted.
 
         ``msg.get_msgbuf()`` of each result is the exact frame as received (for relays).
         With signing, ``allow_unsigned`` lets unsigned MAVLink 2 frames through (the caller
         must then check :func:`is_signed` before acting on one); badly signed ones never pass.
+        With keys per link, ``relay`` also lets through signed frames whose source's key is
+        not held here, unchecked and marked (:func:`is_relay_only`): the caller may forward
+        them, never act on them.
         """
         self._allow_unsigned = allow_unsigned
+        self._relay = relay
         out: list[mavlink.MAVLink_message] = []
         st = self.stats
         if len(data) > MAX_DATAGRAM_BYTES:
@@ -351,17 +343,18 @@ class MavCodec:
         self._frame_signed = signed
         if v2:
             good = self._accept(frame, signed)
+            if isinstance(good, str):  # an intact frame signing refused: counted by kind
+                setattr(self.stats, good, getattr(self.stats, good) + 1)
+                return _REFUSED
             if good is not None:
                 return good
-        stream, before = None, None
-        if signed and self.signing:
-            stream = (frame[-13], frame[5], frame[6])
-            before = self._mav.signing.stream_timestamps.get(stream)
+        # Only frames the layouts cannot judge come here: MAVLink 1, unknown ids and bad
+        # CRCs, which pymavlink's decode judges before it would look at a signature.
         try:
             msg: mavlink.MAVLink_message = self._mav.decode(frame)
         except mavlink.MAVError as err:
-            if err.message == "Invalid signature":
-                self._refused(frame, v2, stream, before)
+            if err.message == "Invalid signature":  # a MAVLink 1 frame where signing is on
+                self.stats.mavlink1 += 1
                 return _REFUSED
             return "bad_crc" if "CRC" in err.message else "bad_header"
         except (struct.error, IndexError, ValueError, TypeError, UnicodeDecodeError):
@@ -369,11 +362,11 @@ class MavCodec:
             return "bad_header"
         return msg
 
-    def _accept(self, frame: bytearray, signed: bool) -> mavlink.MAVLink_message | None:
-        """pymavlink's decode of a MAVLink 2 frame it would accept, from the type's layout:
-        the message, with the signing streams updated as pymavlink does; None for any other
-        frame (an unknown id, a bad CRC, an unsigned frame or a refused signature where
-        signing is on), which pymavlink's own decode then judges and counts unchanged."""
+    def _accept(self, frame: bytearray, signed: bool) -> mavlink.MAVLink_message | str | None:
+        """pymavlink's decode of a MAVLink 2 frame from the type's layout: the message, with
+        the signing streams updated; the ParseStats field of a refusal when signing refuses
+        the intact frame; None for an unknown id or a bad CRC, which pymavlink's own decode
+        then judges and counts unchanged."""
         lay = _LAYOUTS.get(frame[7] | frame[8] << 8 | frame[9] << 16)
         if lay is None:
             return None
@@ -382,8 +375,27 @@ class MavCodec:
         if _crc(frame[1:end], lay.crc_extra) != crc:
             return None
         sg = self._mav.signing
-        if sg.secret_key is not None and not (signed and self._signature_ok(frame)):
-            return None
+        keys = self._keys
+        keyed = keys is not None
+        relay_only = False
+        if keys is not None:
+            if signed:
+                hasher = keys.source_key(frame)
+                if hasher is None:
+                    if not self._relay:
+                        return "bad_signature"  # nobody we hold a key for signed it
+                    relay_only = True
+                    self.relay_only += 1
+                else:
+                    verdict = keys.check(frame, hasher)
+                    if verdict == "bad_signature" and self._relay and keys.per_link:
+                        # keys per link: the leader's frames for another UAV carry its key
+                        relay_only = True
+                        self.relay_only += 1
+                    elif verdict is not None:
+                        return verdict
+            elif not self._allow_unsigned:
+                return "unsigned"
         if signed:
             sg.sig_count += 1
         short = lay.unpacker.size - (end - 10)
@@ -397,7 +409,9 @@ class MavCodec:
         for arg in lay.chars:
             args[arg] = args[arg].rstrip(b"\0")
         msg = lay.msgtype(*args)
-        msg._signed = signed and sg.secret_key is not None
+        msg._signed = signed and keyed and not relay_only
+        if relay_only:  # only then: otherwise the message is pymavlink's, to the attribute
+            msg._relay_only = True
         if msg._signed:
             sg.goodsig_count += 1
             msg._link_id = frame[-13]
@@ -407,52 +421,6 @@ class MavCodec:
         msg._header = mavlink.MAVLink_header(lay.msgtype.id, frame[2], frame[3], frame[1],
                                              frame[4], frame[5], frame[6])
         return msg
-
-    def _signature_ok(self, frame: bytearray) -> bool:
-        """pymavlink's check of a signed frame (stream timestamp newer than the stream's,
-        or a new stream at most a minute old; the key's signature); on success the stream
-        and our clock advance as pymavlink advances them. No state changes on failure."""
-        sg = self._mav.signing
-        low, high = _SIGN_STAMP.unpack_from(frame, len(frame) - 12)
-        stamp = low + (high << 32)
-        stream = (frame[-13], frame[5], frame[6])
-        last = sg.stream_timestamps.get(stream)
-        if (stamp <= last) if last is not None else (stamp + _NEW_STREAM_MAX_AGE
-                                                      < sg.timestamp):
-            return False
-        h = self._keyed.copy()
-        h.update(memoryview(frame)[:-6])
-        if h.digest()[:6] != frame[-6:]:
-            return False
-        sg.stream_timestamps[stream] = stamp
-        sg.timestamp = max(sg.timestamp, stamp)
-        return True
-
-    def _refused(self, frame: bytearray, v2: bool, stream: tuple[int, int, int] | None,
-                 before: int | None) -> None:
-        """Count a frame signing refused, and undo pymavlink's early stream update."""
-        st = self.stats
-        if not v2:
-            st.mavlink1 += 1
-            return
-        if stream is None:
-            st.unsigned += 1
-            return
-        sg = self._mav.signing
-        # Was it genuinely signed, only too old? Ask pymavlink's own check with the stream's
-        # history and the new-stream age limit out of the way, then put both back.
-        sg.stream_timestamps.pop(stream, None)
-        now_stamp, sg.timestamp = sg.timestamp, 0
-        genuine = self._mav.check_signature(frame, frame[5], frame[6])
-        sg.timestamp = now_stamp
-        if before is None:
-            sg.stream_timestamps.pop(stream, None)
-        else:
-            sg.stream_timestamps[stream] = before
-        if genuine:
-            st.replayed += 1
-        else:
-            st.bad_signature += 1
 
 
 _REFUSED = mavlink.MAVLink_message(0, "REFUSED")
@@ -467,16 +435,19 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0) -> Link:
+def open_link(url: str, *, peer: tuple[str, int] | None = None, bind_port: int = 0,
+              vouched: bool = False) -> Link:
     """Open the transport ``url`` names (see the module docstring for the forms).
 
-    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port.
+    ``peer`` fixes a udpin link's only peer; ``bind_port`` is a udpout link's local port;
+    ``vouched`` makes a plain udpin link reply only to a sender its owner vouched for
+    (:meth:`UdpLink.adopt`).
     """
     scheme, sep, rest = url.partition(":")
     if url.endswith(".tlog"):
         return TlogLink(url)
     if sep and scheme in ("udpin", "udp"):
-        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer)
+        return UdpLink(url, *_host_port(url, rest), listen=True, peer=peer, vouched=vouched)
     if sep and scheme == "udpout":
         return UdpLink(url, *_host_port(url, rest), listen=False, bind_port=bind_port)
     if sep and scheme == "serial":
