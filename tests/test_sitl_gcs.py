@@ -18,11 +18,33 @@ from swarm_sitl.model.config import load_scenario
 from swarm_sitl.processes.launcher import free_udp_ports
 
 
-def _fly_in_background(tmp_path, port: int, duration_s: float) -> tuple[threading.Thread, list]:
+def free_endpoint_base(stride: int, kind: int = socket.SOCK_DGRAM) -> int:
+    """A base port whose six per-vehicle ports (base + stride * k, k = 1..6) are free now."""
+    rng = np.random.default_rng()
+    for _ in range(100):
+        base = int(rng.integers(20000, 60000))
+        socks = []
+        try:
+            for k in range(1, 7):
+                s = socket.socket(socket.AF_INET, kind)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + stride * k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free run of six ports")
+
+
+def _fly_in_background(tmp_path, port: int, duration_s: float, udp_base: int = 0
+                       ) -> tuple[threading.Thread, list]:
     out: list[Flight] = []
     spec = FlightSpec(scenario=load_scenario("keep"), seed=2, controller="slot",
                       clock="realtime", speedup=4.0, duration_s=duration_s,
-                      gcs_url=f"udpout:127.0.0.1:{port}", log_dir=tmp_path)
+                      gcs_url=f"udpout:127.0.0.1:{port}", log_dir=tmp_path,
+                      gcs_udp_base=udp_base)
     thread = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
     thread.start()
     return thread, out
@@ -100,17 +122,25 @@ def test_flooded_node_keeps_flying_and_counts_everything(tmp_path) -> None:
     sock.bind(("127.0.0.1", port))
     sock.settimeout(0.5)
     parser = MavCodec(255, 190)
-    thread, out = _fly_in_background(tmp_path, port, 24.0)
+    udp_base = free_endpoint_base(1)
+    thread, out = _fly_in_background(tmp_path, port, 24.0, udp_base)
     garbage = _garbage(victim)
+    # the victim's own endpoint: what is sent there reaches it whole, whatever it says
+    endpoint = ("127.0.0.1", udp_base + victim)
+    hello = parser.encode(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
     addr = None
     flooded_at = None
     after: list[tuple[int, int]] = []
     deadline = time.monotonic() + 40.0
     while time.monotonic() < deadline and thread.is_alive():
+        if addr is None:
+            sock.sendto(hello, endpoint)  # a udpin endpoint streams to whoever spoke last
         try:
             data, src = sock.recvfrom(65535)
         except TimeoutError:
             continue
+        if src != endpoint:
+            continue  # the aggregate: all six from one address
         for msg in parser.parse(data):
             if msg.get_srcSystem() != victim:
                 continue

@@ -6,12 +6,14 @@ import argparse
 import json
 import math
 import os
+import socket
 import sys
 from pathlib import Path
 
 from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
+from follower_firmware.swarm import NUM_UAVS
 from leader_brain.commands import (
     add_backend_arg,
     add_force_arg,
@@ -26,7 +28,13 @@ from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
-from swarm_sitl.processes.run_config import CLOCKS
+from swarm_sitl.processes.gcs_router import tcp_port, udp_port
+from swarm_sitl.processes.run_config import CLOCKS, HOST
+
+DEFAULT_TCP_BASE = 5760
+"""ArduPilot SITL's SERIAL0 of instance 0 (instance i: 5760 + 10 i)"""
+DEFAULT_UDP_BASE = 14560
+"""vehicle sysid N on UDP 14560 + N (14561 ... 14566)"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,7 +60,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="scripted controller instead of a policy")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
     p.add_argument("--gcs", default=DEFAULT_GCS, metavar="URL",
-                   help=f"where every vehicle's telemetry goes (default: {DEFAULT_GCS})")
+                   help="the aggregate ground station: all six vehicles send to it from one "
+                   "address, and what it sends back is routed by target system (default: "
+                   f"{DEFAULT_GCS})")
+    p.add_argument("--gcs-tcp", type=int, default=DEFAULT_TCP_BASE, metavar="PORT",
+                   help="vehicle sysid N's own TCP endpoint is PORT + 10 (N - 1), as ArduPilot's "
+                   f"multi-vehicle SITL (default: {DEFAULT_TCP_BASE}; 0: none)")
+    p.add_argument("--gcs-udp", type=int, default=DEFAULT_UDP_BASE, metavar="PORT",
+                   help="vehicle sysid N's own UDP endpoint is PORT + N, a udpin server that "
+                   f"streams to whoever sent to it last (default: {DEFAULT_UDP_BASE}; 0: none)")
     p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
                    help="the swarm's signing key, created on first use (default: "
                    "$SWARM_KEY_FILE or ~/.config/swarm-sitl/swarm.key)")
@@ -89,6 +105,27 @@ def _check_log_dir(log_dir: Path) -> None:
         raise UserError(f"--log-dir {log_dir}: {existing} is not writable")
 
 
+def _check_endpoints(tcp_base: int, udp_base: int) -> None:
+    """UserError unless every per-vehicle endpoint port is in range and free now."""
+    for flag, base, last in (("--gcs-tcp", tcp_base, tcp_port(tcp_base, NUM_UAVS)),
+                             ("--gcs-udp", udp_base, udp_port(udp_base, NUM_UAVS))):
+        if base and not (1024 <= base and last <= 65535):
+            raise UserError(f"{flag} {base}: the six ports must lie in 1024..65535 "
+                            f"(the last would be {last}); 0 turns them off")
+    kinds = [(socket.SOCK_STREAM, tcp_port(tcp_base, n), "--gcs-tcp", tcp_base)
+             for n in range(1, NUM_UAVS + 1) if tcp_base]
+    kinds += [(socket.SOCK_DGRAM, udp_port(udp_base, n), "--gcs-udp", udp_base)
+              for n in range(1, NUM_UAVS + 1) if udp_base]
+    for kind, port, flag, base in kinds:
+        with socket.socket(socket.AF_INET, kind) as sock:
+            try:
+                sock.bind((HOST, port))
+            except OSError as exc:
+                raise UserError(f"{flag} {base}: port {port} is taken ({exc.strerror}; "
+                                f"another swarm sitl or ArduPilot SITL?): give {flag} "
+                                "another PORT, or 0") from exc
+
+
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
     check_seed(args.seed)
@@ -102,12 +139,13 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
-        raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (each of the six "
-                        "vehicles sends to it from its own port)")
+        raise UserError(f"--gcs {args.gcs}: expected udpout:HOST:PORT (the six "
+                        "vehicles' aggregate is sent there)")
     try:
         open_link(args.gcs).close()
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
+    _check_endpoints(args.gcs_tcp, args.gcs_udp)
     check_backend(args.backend)
     if args.autopilot != "native" and args.clock != "lockstep":
         raise UserError(f"--autopilot {args.autopilot} needs --clock lockstep (the autopilot "
@@ -126,7 +164,8 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         pilot_name=None if args.policy in (None, "default") else f"policy {args.policy}",
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
-        key_file=args.key_file, autopilot=args.autopilot,
+        key_file=args.key_file, autopilot=args.autopilot, gcs_tcp_base=args.gcs_tcp,
+        gcs_udp_base=args.gcs_udp,
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
     )
 

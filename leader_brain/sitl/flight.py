@@ -69,6 +69,11 @@ class FlightSpec:
     """``follower_firmware.autopilot.AUTOPILOTS``: what each vehicle's firmware flies through"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
+    gcs_tcp_base: int = 0
+    """vehicle sysid N's own TCP endpoint is this + 10 (N - 1) (``swarm sitl``: 5760, as
+    ArduPilot SITL); 0: none"""
+    gcs_udp_base: int = 0
+    """vehicle sysid N's own UDP endpoint is this + N (``swarm sitl``: 14560); 0: none"""
     leader: str = "process"
     """``process``: the leader process module; ``fly``: ``swarm fly`` on the companion link,
     with its start-up checks (every sysid heard before the first decision)"""
@@ -169,7 +174,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
         load_or_create_key(key_path)
         key_file = str(key_path)
-    ports = free_udp_ports(10)
+    ports = free_udp_ports(17)
     cfg = RunConfig(
         scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
         clock=spec.clock, speedup=spec.speedup, duration_s=duration,
@@ -178,6 +183,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         transit_log=spec.transit_log, backend=spec.backend,
         key_file=key_file, token=new_token(), autopilot=spec.autopilot,
+        router_port=ports[10], gcs_ports=tuple(ports[11:17]), gcs_tcp_base=spec.gcs_tcp_base,
+        gcs_udp_base=spec.gcs_udp_base,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

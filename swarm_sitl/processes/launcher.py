@@ -173,6 +173,11 @@ class Launcher:
             log_dir / f"autopilot{node + 1}.log") for node in range(len(cfg.vehicle_ports))]
         """with --autopilot: each airframe behind its autopilot, its own process, started
         first (kept out of ``children``, whose order gives the radio's node indices)"""
+        self.helpers = [Child(
+            "gcs router", [py, "-m", "swarm_sitl.processes.gcs_router", "--config", conf],
+            log_dir / "gcs_router.log")] if cfg.router_port else []
+        """the ground-station router (``swarm_sitl.processes.gcs_router``), started first and
+        stopped with the rest; its death loses the station's view, not the flight"""
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",
@@ -195,7 +200,7 @@ class Launcher:
         chan = wire.Channel(self.cfg.token_bytes, (HOST, self.cfg.launcher_port), 1 << 16,
                             peer=(HOST, self.cfg.radio_port))
         try:
-            for child in [*self.airframes, *self.children]:
+            for child in [*self.helpers, *self.airframes, *self.children]:
                 child.start(env)
             try:
                 result = self._supervise(on_tick, chan)
@@ -211,7 +216,7 @@ class Launcher:
 
     def _supervise(self, on_tick: Callable[[Launcher], None] | None,
                    chan: wire.Channel) -> LaunchResult:
-        pids = {c.name: c.pid for c in [*self.airframes, *self.children]}
+        pids = {c.name: c.pid for c in [*self.helpers, *self.airframes, *self.children]}
         next_report = 0.0
         while True:
             code = self.radio.poll()
@@ -294,7 +299,7 @@ class Launcher:
 
         SIGCONT follows the SIGTERM, so a stopped (hung) child handles it and flushes too.
         """
-        every = [*self.airframes, *self.children]
+        every = [*self.helpers, *self.airframes, *self.children]
         running = [c.proc for c in every if c.proc is not None and c.poll() is None]
         for proc in running:
             proc.terminate()

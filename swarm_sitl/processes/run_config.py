@@ -82,6 +82,17 @@ class RunConfig:
     token: str = ""
     """the run's secret (hex, ``swarm_sitl.processes.wire.TOKEN_BYTES``) that every internal
     datagram carries; :meth:`write` keeps the file private"""
+    router_port: int = 0
+    """the ground-station router's port on HOST, which every vehicle sends its ground-station
+    frames to (``swarm_sitl.processes.gcs_router``); 0: no router, each vehicle sends to
+    :attr:`gcs_url` from its own socket"""
+    gcs_ports: tuple[int, ...] = ()
+    """with a router: each vehicle's own ground-station port on HOST (the router talks to
+    these only)"""
+    gcs_tcp_base: int = 0
+    """with a router: vehicle sysid N's TCP endpoint is this + 10 (N - 1); 0: none"""
+    gcs_udp_base: int = 0
+    """with a router: vehicle sysid N's UDP endpoint is this + N; 0: none"""
     start_epoch_s: float = dataclasses.field(default_factory=time.time)
     """Unix time the run was configured: every ``.tlog`` record is stamped this plus its
     simulation time, so log tools show the flight's real date"""
@@ -109,6 +120,9 @@ class RunConfig:
         if self.autopilot != "native" and self.clock != "lockstep":
             raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
                                  "autopilot's serial port is exchanged on simulation time)")
+        if self.router_port and len(self.gcs_ports) != NUM_UAVS:
+            raise RunConfigError(f"a ground-station router needs {NUM_UAVS} vehicle ground-"
+                                 f"station ports, got {len(self.gcs_ports)}")
         try:
             ok = len(bytes.fromhex(self.token)) == TOKEN_BYTES
         except ValueError:
@@ -154,5 +168,6 @@ class RunConfig:
         """Read a file written by :meth:`write`."""
         data = json.loads(Path(path).read_text())
         data["vehicle_ports"] = tuple(data["vehicle_ports"])
+        data["gcs_ports"] = tuple(data.get("gcs_ports", ()))
         return cls(**data)
 

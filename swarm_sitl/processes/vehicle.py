@@ -104,7 +104,10 @@ class Vehicle:
         """lockstep with radio delay: the time the physics has reached"""
         self.chan = wire.Channel(cfg.token_bytes, (HOST, cfg.vehicle_ports[node]), 1 << 21,
                                  peer=(HOST, cfg.radio_port))
-        self.gcs: Link = open_link(cfg.gcs_url)
+        # with a router, all six reach the station from its one address (gcs_router)
+        self.gcs: Link = (open_link(f"udpout:{HOST}:{cfg.router_port}",
+                                    bind_port=cfg.gcs_ports[node]) if cfg.router_port
+                          else open_link(cfg.gcs_url))
         self.tlog = TlogWriter(Path(cfg.log_dir) / f"vehicle{self.sysid}.tlog",
                                cfg.start_epoch_s)
         self.companion: Link | None = None
