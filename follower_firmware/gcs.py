@@ -5,7 +5,8 @@
   through :class:`Vehicle` (the node's parameters, counters, telemetry and setpoints).
 
 * Which requests only read (answered even unsigned; docs/design.md, "The threat model"):
-  parameter reads and lists, mission downloads (there is no mission: count 0), heartbeats,
+  parameter reads and lists, mission downloads (home alone: ``follower_firmware.mission``),
+  heartbeats,
   TIMESYNC, MAVLink FTP (always a NAK: nothing to read or write), and the commands that ask
   for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
@@ -34,6 +35,7 @@ from typing import Protocol
 
 from follower_firmware.link import is_signed, mavlink
 from follower_firmware.messages import VEHICLE_COMPID
+from follower_firmware.mission import mission_count, mission_item
 from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
 from follower_firmware.telemetry import (
     FAST_IDS,
@@ -260,13 +262,10 @@ class GroundStation:
         elif kind == "PARAM_SET":
             self._param_set(msg, now_s)
         elif kind == "MISSION_REQUEST_LIST":
-            self._v.send_gcs(mavlink.MAVLink_mission_count_message(
-                target_system=src[0], target_component=src[1], count=0,
-                mission_type=msg.mission_type))
+            self._v.send_gcs(mission_count(msg, src))
         elif kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
-            self._v.send_gcs(mavlink.MAVLink_mission_ack_message(  # there is no item to send
-                target_system=src[0], target_component=src[1],
-                type=mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type=msg.mission_type))
+            for answer in mission_item(msg, src, self._v.home):
+                self._v.send_gcs(answer)
         elif kind in MISSION_WRITES:
             ack, reason = mission_write_ack(msg, src, signed=True)
             self._v.send_gcs(ack)

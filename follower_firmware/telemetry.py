@@ -70,7 +70,16 @@ _FTP_NAK = 129
 _FTP_ERR_INVALID_SESSION, _FTP_ERR_FILE_NOT_FOUND = 4, 10
 _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                  | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+"""what AUTOPILOT_VERSION advertises, each one answered: MAVLink 2, float parameters, the
+leader's attitude targets, mission downloads as int and float items (home), COMMAND_INT as
+COMMAND_LONG, fence and rally downloads (empty). Not FTP: no file is served
+(:func:`ftp_nak`)."""
 
 
 @dataclass

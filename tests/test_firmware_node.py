@@ -100,14 +100,35 @@ def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
 def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
     node = FirmwareNode(2, FirmwareParams(), Home())
     count = _ask(node, gcs, mavlink.MAVLink_mission_request_list_message(2, 1, 0))
-    assert _types(count) == ["MISSION_COUNT"] and count[0].count == 0
+    # ArduPilot's mission always holds home as item 0
+    assert _types(count) == ["MISSION_COUNT"] and count[0].count == 1
     assert count[0].target_system == 255
+    home = _ask(node, gcs, mavlink.MAVLink_mission_request_int_message(2, 1, 0, 0))
+    assert _types(home) == ["MISSION_ITEM_INT"] and home[0].seq == 0
+    assert home[0].command == mavlink.MAV_CMD_NAV_WAYPOINT
+    assert home[0].frame == mavlink.MAV_FRAME_GLOBAL
+    assert (home[0].x, home[0].y) == (round(Home().lat_deg * 1e7), round(Home().lon_deg * 1e7))
+    assert home[0].z == pytest.approx(Home().alt_m)
+    as_float = _ask(node, gcs, mavlink.MAVLink_mission_request_message(2, 1, 0, 0))
+    assert _types(as_float) == ["MISSION_ITEM"]
+    assert as_float[0].x == pytest.approx(Home().lat_deg)
+    past = _ask(node, gcs, mavlink.MAVLink_mission_request_int_message(2, 1, 1, 0))
+    assert _types(past) == ["MISSION_COUNT", "MISSION_ACK"]
+    assert past[1].type == mavlink.MAV_MISSION_ERROR
+    for kind in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+        empty = _ask(node, gcs, mavlink.MAVLink_mission_request_list_message(2, 1, kind))
+        assert _types(empty) == ["MISSION_COUNT"] and empty[0].count == 0
+        assert empty[0].mission_type == kind
     ver = _ask(node, gcs, mavlink.MAVLink_command_long_message(
         2, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
         mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
     assert _types(ver) == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
     assert ver[0].result == mavlink.MAV_RESULT_ACCEPTED
-    assert ver[1].capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    caps = ver[1].capabilities
+    for answered in ("MAVLINK2", "PARAM_FLOAT", "MISSION_INT", "MISSION_FLOAT", "COMMAND_INT",
+                     "MISSION_FENCE", "MISSION_RALLY", "SET_ATTITUDE_TARGET"):
+        assert caps & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{answered}"), answered
+    assert not caps & mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # no file is served
     other = _ask(node, gcs, mavlink.MAVLink_command_long_message(
         2, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0))
     assert _types(other) == ["COMMAND_ACK"]
