@@ -6,9 +6,8 @@
 
 * Which requests only read (answered even unsigned; docs/design.md, "The threat model"):
   parameter reads and lists, mission downloads (home alone: ``follower_firmware.mission``),
-  heartbeats,
-  TIMESYNC, MAVLink FTP (always a NAK: nothing to read or write), and the commands that ask
-  for a message
+  heartbeats, TIMESYNC, MAVLink FTP (the parameter file only: ``follower_firmware.ftp``),
+  and the commands that ask for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
   ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed, also
   ``REQUEST_DATA_STREAM``: it sets stream rates.
@@ -33,6 +32,7 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+from follower_firmware.ftp import ParamFtp
 from follower_firmware.link import is_signed, mavlink
 from follower_firmware.messages import VEHICLE_COMPID
 from follower_firmware.mission import mission_count, mission_item
@@ -42,7 +42,6 @@ from follower_firmware.telemetry import (
     SLOW_IDS,
     NodeCounters,
     autopilot_version,
-    ftp_nak,
     home_position,
     param_value,
     statustexts,
@@ -216,6 +215,7 @@ class GroundStation:
         """whether unsigned writes are refused (a node without a key takes them all)"""
         self.rates = MessageRates()
         self.speaker = Speaker()
+        self.ftp = ParamFtp()
 
     def say(self, msgs: list[mavlink.MAVLink_message]) -> None:
         """Queue STATUSTEXT frames (from :attr:`speaker`) for the ground station."""
@@ -281,7 +281,8 @@ class GroundStation:
                 self._v.send_gcs(mavlink.MAVLink_timesync_message(tc1=round(now_s * 1e9),
                                                               ts1=msg.ts1))
         elif kind == "FILE_TRANSFER_PROTOCOL":
-            self._v.send_gcs(ftp_nak(msg, src))
+            for answer in self.ftp.answer(msg, src, self._v.params):
+                self._v.send_gcs(answer)
         elif kind == "SET_MODE":
             self._refuse(f"refused SET_MODE: {SETPOINT_STEERED}", now_s)
         elif kind == "SET_ATTITUDE_TARGET":

@@ -32,9 +32,9 @@ Field mapping (world x east, y north, math heading psi counter-clockwise from ea
 * STATUSTEXT: a text longer than the 50-character field goes in chunks of 50 with one
   nonzero ``id`` and ``chunk_seq`` 0, 1, ... (MAVLink 2); a text of exactly a multiple of 50
   ends with an empty chunk, so a receiver knows it is whole.
-* FILE_TRANSFER_PROTOCOL: every request is answered with a NAK (there is no file system):
-  ``FileNotFound`` for an operation on a path, ``InvalidSession`` for one on a session, so
-  a ground station falls back from FTP to the PARAM protocol at once.
+* FILE_TRANSFER_PROTOCOL: ``follower_firmware.ftp`` serves the parameter file; every other
+  request is answered with a NAK (:func:`ftp_nak`): ``FileNotFound`` for an operation on a
+  path, ``InvalidSession`` for one on a session.
 """
 
 from __future__ import annotations
@@ -75,11 +75,12 @@ _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                  | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                  | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                 | mavlink.MAV_PROTOCOL_CAPABILITY_FTP)
 """what AUTOPILOT_VERSION advertises, each one answered: MAVLink 2, float parameters, the
 leader's attitude targets, mission downloads as int and float items (home), COMMAND_INT as
-COMMAND_LONG, fence and rally downloads (empty). Not FTP: no file is served
-(:func:`ftp_nak`)."""
+COMMAND_LONG, fence and rally downloads (empty), and FTP: the parameter file is served
+(``follower_firmware.ftp``)."""
 
 
 @dataclass

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
+from MAVProxy.modules.lib import param_ftp
 from pymavlink import mavutil
 
 from follower_firmware import telemetry
@@ -126,9 +128,8 @@ def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
     assert ver[0].result == mavlink.MAV_RESULT_ACCEPTED
     caps = ver[1].capabilities
     for answered in ("MAVLINK2", "PARAM_FLOAT", "MISSION_INT", "MISSION_FLOAT", "COMMAND_INT",
-                     "MISSION_FENCE", "MISSION_RALLY", "SET_ATTITUDE_TARGET"):
+                     "MISSION_FENCE", "MISSION_RALLY", "SET_ATTITUDE_TARGET", "FTP"):
         assert caps & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{answered}"), answered
-    assert not caps & mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # no file is served
     other = _ask(node, gcs, mavlink.MAVLink_command_long_message(
         2, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0))
     assert _types(other) == ["COMMAND_ACK"]
@@ -393,19 +394,47 @@ def test_set_message_interval_changes_the_stream(gcs: MavCodec) -> None:
         mavlink.MAV_RESULT_UNSUPPORTED
 
 
-def test_ftp_gets_a_nak_and_mission_upload_a_mission_ack(gcs: MavCodec) -> None:
+def _ftp(node: FirmwareNode, gcs: MavCodec, seq: int, session: int, opcode: int, size: int,
+         offset: int = 0, data: bytes = b"") -> list[mavlink.MAVLink_message]:
+    request = struct.pack("<HBBBBBBI", seq, session, opcode, size, 0, 0, 0, offset) + data
+    return _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
+        0, 2, 0, list(request.ljust(251, b"\0"))))
+
+
+def test_ftp_serves_the_param_file_as_mavproxy_reads_it_and_naks_the_rest(
+        gcs: MavCodec) -> None:
     node = FirmwareNode(2, FirmwareParams(), Home())
-    path = b"@PARAM/param.pck?withdefaults=1"
-    # seq 7, session 3, OpenFileRO, size, then the path at offset 12
-    request = bytes([7, 0, 3, 4, len(path), 0, 0, 0, 0, 0, 0, 0]) + path
-    nak = _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
-        0, 0, 0, list(request.ljust(251, b"\0"))))
-    assert _types(nak) == ["FILE_TRANSFER_PROTOCOL"]
-    reply = bytes(nak[0].payload)
-    assert (nak[0].target_system, nak[0].target_component) == (255,
-                                                               mavlink.MAV_COMP_ID_MISSIONPLANNER)
-    # seq + 1, the same session, NAK (129), one byte of data, for OpenFileRO: FileNotFound
-    assert list(reply[:6]) == [8, 0, 3, 129, 1, 4] and reply[12] == 10
+    node.set_params(FirmwareParams(fs_short_s=0.75))
+    path = b"@PARAM/param.pck?withdefaults=1"  # what MAVProxy asks for
+    opened = _ftp(node, gcs, 7, 3, 4, len(path), data=path)
+    assert _types(opened) == ["FILE_TRANSFER_PROTOCOL"]
+    assert (opened[0].target_system, opened[0].target_component) == (
+        255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    reply = bytes(opened[0].payload)
+    # seq + 1, the station's session, ACK (128), 4 bytes: the file's size
+    assert list(reply[:6]) == [8, 0, 3, 128, 4, 4]
+    size = struct.unpack_from("<I", reply, 12)[0]
+    wrong = _ftp(node, gcs, 8, 5, 15, 239)  # another session: InvalidSession (4)
+    assert bytes(wrong[0].payload)[3] == 129 and bytes(wrong[0].payload)[12] == 4
+    burst = _ftp(node, gcs, 8, 3, 15, 239)  # BurstReadFile from offset 0
+    assert burst and all(bytes(m.payload)[3] == 128 for m in burst)
+    assert bytes(burst[-1].payload)[6] == 1  # the last packet completes the burst
+    data = b"".join(bytes(m.payload)[12:12 + bytes(m.payload)[4]] for m in burst)
+    assert len(data) == size
+    decoded = param_ftp.ftp_param_decode(data)  # MAVProxy's own decoder
+    assert decoded is not None
+    got = {name.decode(): value for name, value, _ in decoded.params}
+    assert list(got) == list(PARAM_ORDER)
+    assert got == pytest.approx({pid: node.params.value_of(pid) for pid in PARAM_ORDER})
+    assert got["FS_SHORT_S"] == pytest.approx(0.75)
+    eof = _ftp(node, gcs, 9, 3, 15, 239, offset=size)
+    assert list(bytes(eof[0].payload)[3:6]) == [129, 1, 15] and bytes(eof[0].payload)[12] == 6
+    # any other file: FileNotFound (10) at once; a write: refused
+    other = b"@SYS/threads.txt"
+    nak = _ftp(node, gcs, 10, 0, 4, len(other), data=other)
+    assert bytes(nak[0].payload)[3] == 129 and bytes(nak[0].payload)[12] == 10
+    create = _ftp(node, gcs, 11, 0, 6, len(other), data=other)
+    assert bytes(create[0].payload)[3] == 129
     upload = _ask(node, gcs, mavlink.MAVLink_mission_count_message(2, 1, 3, 0))
     assert _types(upload)[0] == "MISSION_ACK"
     assert upload[0].type == mavlink.MAV_MISSION_UNSUPPORTED and upload[0].target_system == 255

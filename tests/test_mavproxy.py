@@ -115,10 +115,12 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     try:
         seen_s, _ = mp.expect(r"Detected vehicle \d+:1", 30.0)
         mp.expect(r"Mode GUIDED", 5.0)
-        params_s, got = mp.expect(r"Received (\d+) parameters", 10.0)
+        params_s, got = mp.expect(r"Received (\d+) parameters \(ftp\)", 10.0)
         assert int(got.group(1)) == len(PARAM_ORDER)
         print(f"parameters {params_s - seen_s:.1f} s after the first vehicle")
-        assert params_s - seen_s < 4.0  # FTP gets a NAK at once; its timeouts took 10 s
+        # the parameter file over FTP in one round trip; MAVProxy itself first asks 1 s after
+        # it sees a vehicle (its parameter check runs at 1 Hz per system)
+        assert params_s - seen_s < 2.0
         mp.send(f"signing key {key_path.read_text().strip()}")  # MAVProxy's writes are signed
         mp.expect(r"Setup signing key", 5.0)
         mp.send(f"wp load {tmp_path / 'wp.txt'}")
