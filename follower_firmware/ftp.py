@@ -17,11 +17,11 @@ Operations (the MAVLink FTP payload: seq u16, session, opcode, size, req_opcode,
 burst_complete, padding, offset u32, data; every reply carries the request's session and its
 seq plus one): ``OpenFileRO`` of the file opens the one session, with the id the station chose
 (a new open replaces it: a station that went away without closing cannot lock the next one
-out) and answers its size; ``ReadFile`` and ``BurstReadFile`` of that session answer with the bytes at the
-offset, a burst in packets of up to 239 bytes, the last one marked complete; past the end,
-``EndOfFile``. ``TerminateSession`` and ``ResetSessions`` close it. Anything else is refused
-at once with :func:`follower_firmware.telemetry.ftp_nak` (there is nothing else to read, and
-nothing may be written).
+out) and answers its size; ``ReadFile`` and ``BurstReadFile`` of that session answer with
+the bytes at the offset, a burst in packets of up to 239 bytes, the last one marked complete;
+past the end, ``EndOfFile``. ``TerminateSession`` and ``ResetSessions`` close it. Anything
+else is refused at once with :func:`follower_firmware.telemetry.ftp_nak` (there is nothing
+else to read, and nothing may be written).
 """
 
 from __future__ import annotations
