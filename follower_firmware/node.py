@@ -79,6 +79,7 @@ from follower_firmware.messages import (
     setpoint_from_message,
     state_from_message,
     state_message,
+    thrust_of,
     unpack_air,
 )
 from follower_firmware.params import FirmwareParams, Home
@@ -287,7 +288,8 @@ class FirmwareNode:
             return telemetry.fast_telemetry(now_s, state, self._command, self.params,
                                             self.home, air)
         return telemetry.slow_telemetry(now_s, state, self.counters, self.params, self.home,
-                                        self.protocol.hop, air)
+                                        self.protocol.hop, air,
+                                        thrust_of(self._command[0], self.params))
 
     def message_now(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
         """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""

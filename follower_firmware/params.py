@@ -76,7 +76,8 @@ class FirmwareParams:
     d_com_m: float = 30.0
     """radio range the swarm is configured for (read-only: the radio medium enforces it)"""
     telem_hz: float = 4.0
-    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD rate; 0 disables them"""
+    """GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, LOCAL_POSITION_NED rate; 0 disables them; at
+    most 1 / steer_floor_s"""
     status_hz: float = 1.0
     """SYS_STATUS and GPS_RAW_INT rate; 0 disables them (HEARTBEAT stays at 1 Hz)"""
     uplink_period_s: float = 0.5
@@ -122,6 +123,14 @@ class FirmwareParams:
                              f"({self.fs_short_s}): loiter follows wings-level")
         if self.telem_hz < 0 or self.status_hz < 0:
             raise ValueError("params telem_hz and status_hz must be >= 0 (0 disables)")
+        # Telemetry is built on the firmware's update, which runs every steer_floor_s (the
+        # physics substep): a faster rate could be set but never sent.
+        most_hz = 1.0 / self.steer_floor_s
+        for name in ("telem_hz", "status_hz"):
+            if getattr(self, name) > most_hz * (1 + 1e-9):
+                raise ValueError(f"param {name} must be at most {most_hz:g} Hz (the firmware "
+                                 f"runs every {self.steer_floor_s:g} s), got "
+                                 f"{getattr(self, name):g}")
         if not 0 <= self.loiter_bank_rad < self.phi_max_rad:
             raise ValueError(f"param loiter_bank_rad must be in [0, phi_max_rad="
                              f"{self.phi_max_rad:.3f}), got {self.loiter_bank_rad}")

@@ -1,10 +1,11 @@
 """Ground-station messages built from the vehicle's state, mode, counters and params.
 
 Rates (simulation time), scheduled by the node: HEARTBEAT 1 Hz; GLOBAL_POSITION_INT,
-ATTITUDE and VFR_HUD at ``TELEM_HZ`` (default 4); SYS_STATUS, GPS_RAW_INT, HOME_POSITION and
-EXTENDED_SYS_STATE at ``STATUS_HZ`` (default 1), with NAMED_VALUE_INT "HOP" (this node's
-protocol hop count to the leader, 99 when it has none); STATUSTEXT on every mode change and
-every refusal. A signed ``MAV_CMD_SET_MESSAGE_INTERVAL`` overrides one message's rate.
+ATTITUDE, VFR_HUD and LOCAL_POSITION_NED at ``TELEM_HZ`` (default 4); SYS_STATUS, GPS_RAW_INT,
+HOME_POSITION, EXTENDED_SYS_STATE and SYSTEM_TIME at ``STATUS_HZ`` (default 1), with
+NAMED_VALUE_INT "HOP" (this node's protocol hop count to the leader, 99 when it has none);
+STATUSTEXT on every mode change and every refusal. A signed
+``MAV_CMD_SET_MESSAGE_INTERVAL`` overrides one message's rate.
 
 Field mapping (world x east, y north, math heading psi counter-clockwise from east):
 
@@ -24,8 +25,9 @@ Field mapping (world x east, y north, math heading psi counter-clockwise from ea
   packets (all kinds, see :class:`NodeCounters`); errors_count1 = packets dropped (valid but
   not deliverable: no route, wrong system id, loop, unexpected type); errors_count2 =
   rejected setpoints (NaN/inf/huge); errors_count3 = MAVLink 1 frames; errors_count4 =
-  failsafe events. Battery fields are "not sent". The geofence health bit is set (no
-  fence, so never breached), as ArduPilot sets it, so a ground station reports no breach.
+  failsafe events. The battery is simulated (``follower_firmware.ground_extras``). The
+  geofence health bit is set (no fence, so never breached), as ArduPilot sets it, so a
+  ground station reports no breach.
 * GPS_RAW_INT: 3D fix, 12 satellites, eph/epv 100 (1.0), vel and cog from v and heading.
 * HOME_POSITION: the :class:`Home` (local origin x = y = z = 0, ground altitude), no
   approach vector. EXTENDED_SYS_STATE: not a VTOL, in air (the SITL starts airborne).
@@ -45,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from follower_firmware import ground_extras
 from follower_firmware.failsafe import Mode
 from follower_firmware.link import ParseStats, mavlink
 from follower_firmware.messages import thrust_of
@@ -54,15 +57,20 @@ from follower_firmware.swarm import wrap_angle, yaw_rate_ned_radps
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 official
 _U16 = 65535
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+            | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+"""what the simulated vehicle has, each healthy: its inertial sensors, compass and GPS (the
+simulation's truth), its state estimate (AHRS), the simulated battery, and pre-arm checks
+passed (it flies from the start)"""
 _HEALTH = _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE
 STATUSTEXT_LEN = 50
 FAST_IDS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE,
-            mavlink.MAVLINK_MSG_ID_VFR_HUD)
+            mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 """what :func:`fast_telemetry` builds, in order (default rate ``TELEM_HZ``)"""
 SLOW_IDS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
             mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
 """what :func:`slow_telemetry` builds, in order (default rate ``STATUS_HZ``)"""
 _FTP_PATH_OPS = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})
 """FTP opcodes that name a path (list, open, create, remove, rename, CRC...)"""
@@ -230,22 +238,30 @@ def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float]
         mavlink.MAVLink_vfr_hud_message(
             airspeed=v, groundspeed=a.groundspeed_mps, heading=hdg // 100,
             throttle=round(100 * a.throttle), alt=a.alt_msl_m, climb=a.climb_mps),
+        ground_extras.local_position_ned(now_s, x, y, a.alt_msl_m - home.alt_m,
+                                         a.v_north_mps, a.v_east_mps, a.climb_mps),
     ]
 
 
 def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
                    params: FirmwareParams, home: Home, hop: int,
-                   air: AirData | None = None) -> list[mavlink.MAVLink_message]:
-    """SYS_STATUS, GPS_RAW_INT and the protocol hop count as NAMED_VALUE_INT "HOP"."""
+                   air: AirData | None = None, throttle: float = 0.0
+                   ) -> list[mavlink.MAVLink_message]:
+    """SYS_STATUS (with the simulated battery at ``throttle``, or the airframe's), GPS_RAW_INT,
+    the protocol hop count as NAMED_VALUE_INT "HOP", HOME_POSITION, EXTENDED_SYS_STATE and
+    SYSTEM_TIME."""
     good, bad = counters.packets_ok, counters.bad_packets
+    volts_mv, amps_ca, left_pct = ground_extras.battery(
+        now_s, air.throttle if air is not None else throttle)
     drop_cpct = round(10000 * bad / (good + bad)) if good + bad else 0
     x, y, psi, v = float(state[0]), float(state[1]), float(state[2]), float(state[4])
     lat, lon = home.to_geodetic(x, y)
     return [
         mavlink.MAVLink_sys_status_message(
             onboard_control_sensors_present=_SENSORS, onboard_control_sensors_enabled=_SENSORS,
-            onboard_control_sensors_health=_HEALTH, load=0, voltage_battery=_U16,
-            current_battery=-1, battery_remaining=-1, drop_rate_comm=min(drop_cpct, 10000),
+            onboard_control_sensors_health=_HEALTH, load=0, voltage_battery=volts_mv,
+            current_battery=amps_ca, battery_remaining=left_pct,
+            drop_rate_comm=min(drop_cpct, 10000),
             errors_comm=min(bad, _U16), errors_count1=min(counters.packets_dropped, _U16),
             errors_count2=min(counters.rejected_setpoints, _U16),
             errors_count3=min(counters.parse.mavlink1, _U16),
@@ -262,6 +278,7 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
         mavlink.MAVLink_extended_sys_state_message(
             vtol_state=mavlink.MAV_VTOL_STATE_UNDEFINED,
             landed_state=mavlink.MAV_LANDED_STATE_IN_AIR),
+        ground_extras.system_time(now_s),
     ]
 
 

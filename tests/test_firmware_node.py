@@ -459,3 +459,38 @@ def test_read_only_params_refuse_writes_and_say_why(gcs: MavCodec) -> None:
         assert node.params.value_of(pid) == before
     writable = set(PARAM_ORDER) - set(READ_ONLY)
     assert len(writable) == len(PARAM_ORDER) - 3
+
+
+def test_ardupilot_telemetry_local_position_time_battery_and_honest_rates(
+        gcs: MavCodec) -> None:
+    node = FirmwareNode(3, FirmwareParams(), Home())
+    got: list[mavlink.MAVLink_message] = []
+    for k in range(21):  # 2 s at the 0.1 s update step
+        got += gcs.parse(b"".join(node.update(k * 0.1, STATE).gcs))
+    by_type = {m.get_type(): m for m in got}
+    local, glob = by_type["LOCAL_POSITION_NED"], by_type["GLOBAL_POSITION_INT"]
+    assert (local.x, local.y) == pytest.approx((STATE[1], STATE[0]))  # north, east of home
+    assert local.z == pytest.approx(-glob.relative_alt / 1000)
+    assert local.vx == pytest.approx(glob.vx / 100, abs=0.01)
+    assert "SYSTEM_TIME" in by_type and by_type["SYSTEM_TIME"].time_boot_ms == 2000
+    status = by_type["SYS_STATUS"]
+    assert status.voltage_battery != 65535 and 10500 <= status.voltage_battery <= 12600
+    assert 0 <= status.battery_remaining <= 100
+    for bit in ("SENSOR_3D_MAG", "AHRS", "SENSOR_BATTERY", "PREARM_CHECK"):
+        flag = getattr(mavlink, f"MAV_SYS_STATUS_{bit}")
+        assert status.onboard_control_sensors_present & flag
+        assert status.onboard_control_sensors_health & flag
+    # TELEM_HZ above what the 0.1 s update can send is refused with its range...
+    refused = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"TELEM_HZ", 100.0, mavlink.MAV_PARAM_TYPE_REAL32), now_s=2.0)
+    assert _texts(refused) == ["PARAM_SET TELEM_HZ rejected: param telem_hz must be at most "
+                               "10 Hz (the firmware runs every 0.1 s), got 100"]
+    assert node.params.telem_hz == 4.0
+    # ...and the highest accepted rate is the rate sent
+    _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"TELEM_HZ", 10.0, mavlink.MAV_PARAM_TYPE_REAL32), now_s=2.0)
+    sent = []
+    for k in range(21, 46):  # the 4 Hz schedule's pending slot, then 2 s at the new rate
+        frames = gcs.parse(b"".join(node.update(k * 0.1, STATE).gcs))
+        sent += frames if k >= 26 else []
+    assert sum(m.get_type() == "ATTITUDE" for m in sent) == 20
