@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+from endpoints import free_endpoint_base
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as mavlink1
 
@@ -16,26 +17,6 @@ from follower_firmware.params import PARAM_ORDER
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
 from swarm_sitl.model.config import load_scenario
 from swarm_sitl.processes.launcher import free_udp_ports
-
-
-def free_endpoint_base(stride: int, kind: int = socket.SOCK_DGRAM) -> int:
-    """A base port whose six per-vehicle ports (base + stride * k, k = 1..6) are free now."""
-    rng = np.random.default_rng()
-    for _ in range(100):
-        base = int(rng.integers(20000, 60000))
-        socks = []
-        try:
-            for k in range(1, 7):
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + stride * k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free run of six ports")
 
 
 def _fly_in_background(tmp_path, port: int, duration_s: float, udp_base: int = 0
