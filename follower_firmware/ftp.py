@@ -1,13 +1,13 @@
 """MAVLink FTP, read-only, serving one file: the parameter list ``@PARAM/param.pck``.
 
 ArduPilot serves its parameters as this virtual file (``libraries/AP_Filesystem/
-AP_Filesystem_Param.cpp``), and MAVProxy and QGroundControl fetch it before, or instead of,
-the PARAM protocol: MAVProxy asks for it first and falls back to ``PARAM_REQUEST_LIST`` only
-on its next parameter check a second later, so serving the file is what makes the list
-arrive in one round trip.
+AP_Filesystem_Param.cpp``; the session handling follows ``libraries/GCS_MAVLink/GCS_FTP.cpp``),
+and MAVProxy fetches it before the PARAM protocol: it asks for the file first and falls back
+to ``PARAM_REQUEST_LIST`` only on its next parameter check a second later, so serving the file
+is what makes the list arrive in one round trip.
 
-The file (the layout MAVProxy's ``param_ftp.py`` and QGroundControl's ``ParameterManager``
-decode): a header of three little-endian u16, magic ``0x671b``, the number of parameters in
+The file (the layout MAVProxy's ``modules/lib/param_ftp.py`` decodes; a test holds it to that
+decoder): a header of three little-endian u16, magic ``0x671b``, the number of parameters in
 the file and the total; then per parameter one type byte (4: float), one byte holding the
 length of the name's new part less one (high nibble) and the length of the part shared with
 the previous name (low nibble), the new part, and the value. A query after the path (MAVProxy

@@ -15,6 +15,11 @@ What a ground station that trusts the ArduPilot identity relies on (ArduPilot's
   or rally item (there are none) with ``MAV_MISSION_INVALID_SEQUENCE``.
 * The station's closing ``MISSION_ACK`` needs no answer.
 
+QGroundControl downloads as its ``src/MissionManager/PlanManager.cc`` says:
+``MISSION_REQUEST_LIST``, then ``MISSION_REQUEST_INT`` for each item to component 1, a count of
+0 ending the transaction at once, and item 0 of an ArduPilot mission taken as home. dronekit
+asks with ``MISSION_REQUEST`` and MAVSDK with ``MISSION_REQUEST_INT`` (``mission_raw``).
+
 Uploads are refused elsewhere (:func:`follower_firmware.gcs.mission_write_ack`), at once and
 with the reason: the follower flies the leader's setpoints and stores no mission.
 """
