@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 
@@ -161,3 +162,14 @@ def test_a_damaged_policy_file_is_refused_before_any_process_starts(tmp_path) ->
         assert proc.returncode == 2 and "not a readable .npz archive" in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_sitl_says_which_endpoint_port_is_taken(capsys) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        base = port - 10  # vehicle 2's endpoint is the taken one
+        assert main(["sitl", "--gcs-tcp", str(base), "--gcs-udp", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--gcs-tcp {base}: port {port} is taken" in err[0], err

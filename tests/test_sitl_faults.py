@@ -203,7 +203,7 @@ def test_a_signal_stops_the_run_and_writes_everything(tmp_path: Path, sig: signa
         time.sleep(0.1)
     with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as fh:
         children = [int(p) for p in fh.read().split()]
-    assert len(children) == 8
+    assert len(children) == 9  # radio, six vehicles, leader, ground-station router
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig

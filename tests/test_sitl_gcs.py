@@ -151,3 +151,33 @@ def test_flooded_node_keeps_flying_and_counts_everything(tmp_path) -> None:
     assert counters["dropped_wrong_sysid"] >= len(garbage["wrong_sysid"])
     assert summary["bad_packets"] >= counters["bad_packets"] > 200
     assert summary["collisions"] == 0 and summary["comm_failures"] == 0
+
+
+def test_plain_udpin_station_gets_every_vehicles_parameters_in_lockstep(tmp_path) -> None:
+    """A station that answers whoever sent last reaches each vehicle it asks, in lockstep."""
+    port = free_udp_ports(1)[0]
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    out: list[Flight] = []
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=2, controller="slot",
+                      clock="lockstep", duration_s=30.0, gcs_url=f"udpout:127.0.0.1:{port}",
+                      log_dir=tmp_path)
+    thread = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
+    thread.start()
+    asked: set[int] = set()
+    params: dict[int, set[str]] = {}
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and thread.is_alive():
+        msg = gcs.recv_match(blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        sysid = msg.get_srcSystem()
+        if msg.get_type() == "HEARTBEAT" and sysid not in asked:
+            gcs.mav.param_request_list_send(sysid, 1)  # to the vehicle just heard
+            asked.add(sysid)
+        elif msg.get_type() == "PARAM_VALUE":
+            params.setdefault(sysid, set()).add(msg.param_id)
+    thread.join(60)
+    gcs.close()
+    assert out and out[0].result.ok, out and out[0].result.message
+    assert sorted(params) == [1, 2, 3, 4, 5, 6]
+    assert all(p == set(PARAM_ORDER) for p in params.values()), params

@@ -54,11 +54,11 @@ def test_children_die_with_a_killed_launcher(tmp_path) -> None:
          "--log-dir", str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     children: list[int] = []
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and len(children) < 8:
+    while time.monotonic() < deadline and len(children) < 9:
         time.sleep(0.2)
         with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as fh:
             children = [int(p) for p in fh.read().split()]
-    assert len(children) == 8
+    assert len(children) == 9  # radio, six vehicles, leader, ground-station router
     time.sleep(1.0)
     proc.kill()
     proc.wait()

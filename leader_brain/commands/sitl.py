@@ -145,7 +145,6 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         open_link(args.gcs).close()
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
-    _check_endpoints(args.gcs_tcp, args.gcs_udp)
     check_backend(args.backend)
     if args.autopilot != "native" and args.clock != "lockstep":
         raise UserError(f"--autopilot {args.autopilot} needs --clock lockstep (the autopilot "
@@ -158,6 +157,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
             load_policy(policy)
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
+    _check_endpoints(args.gcs_tcp, args.gcs_udp)  # last: the ports must be free at launch
     return FlightSpec(
         scenario=scenario, seed=args.seed,
         clock=args.clock, speedup=args.speedup, duration_s=args.duration, policy=policy,
