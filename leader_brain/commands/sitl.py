@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import shlex
 import socket
 import sys
 from pathlib import Path
@@ -27,7 +28,7 @@ from leader_brain.commands import (
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
-from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
+from leader_brain.sitl.flight import DEFAULT_GCS, EXTERNAL_WAIT_S, LEADERS, FlightSpec, fly
 from swarm_sitl.processes.gcs_router import tcp_port, udp_port
 from swarm_sitl.processes.run_config import CLOCKS, HOST
 
@@ -87,8 +88,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "(component 191); lockstep only (default: native)")
     p.add_argument("--leader", choices=LEADERS, default=None,
                    help="process: the SITL leader process; fly: `swarm fly` on the leader's "
-                   "companion link with its start-up checks, the deployed path (default: fly "
-                   "behind an arduplane / px4 autopilot, process otherwise)")
+                   "companion link with its start-up checks, the deployed path; external: the "
+                   "run prints the `swarm fly` command and waits for you to start it (with "
+                   "--dry-run, say) (default: fly behind an arduplane / px4 autopilot, process "
+                   "otherwise)")
     add_scenario_args(p)
     add_force_arg(p)
     p.set_defaults(func=run)
@@ -170,6 +173,13 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     )
 
 
+def _announce(words: list[str]) -> None:
+    """Tell the user the external leader's command (--leader external)."""
+    print(f"swarm sitl: waiting for the leader; within {EXTERNAL_WAIT_S:.0f} s, in another "
+          f"terminal, run (add --dry-run to print its setpoints instead of sending them):\n"
+          f"  {shlex.join(words)}", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Fly once; print the summary and where the outputs are.
 
@@ -178,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     one-line reason; the summary and the tlog are written in every case.
     """
     try:
-        flight = fly(spec_from_args(args))
+        flight = fly(spec_from_args(args), announce=_announce)
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
     if flight.summary is not None and flight.summary.get("steps") is not None:

@@ -32,8 +32,12 @@ from swarm_sitl.processes.run_config import HOST, RunConfig, new_token
 from swarm_sitl.processes.summary import merge_tlogs, stub_summary
 
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
-LEADERS = ("process", "fly")
-"""what runs the SITL leader: the leader process module, or ``swarm fly``"""
+LEADERS = ("process", "fly", "external")
+"""what runs the SITL leader: the leader process module, ``swarm fly`` started by the run, or
+``swarm fly`` that the user starts (the run waits for it on the companion link it prints)"""
+EXTERNAL_WAIT_S = 45.0
+"""how soon an external leader must be started (the radio waits a minute for the vehicles,
+and the leader's vehicle says hello only once its leader has)"""
 DEFAULT_CONTROLLER = "slot"
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 
@@ -76,7 +80,8 @@ class FlightSpec:
     """vehicle sysid N's own UDP endpoint is this + N (``swarm sitl``: 14560); 0: none"""
     leader: str = "process"
     """``process``: the leader process module; ``fly``: ``swarm fly`` on the companion link,
-    with its start-up checks (every sysid heard before the first decision)"""
+    with its start-up checks (every sysid heard before the first decision); ``external``: no
+    leader is started, ``fly``'s ``announce`` is told the ``swarm fly`` command to run"""
 
 
 @dataclass(frozen=True)
@@ -153,10 +158,13 @@ def fly_argv(leader: LeaderConfig, plan: Path) -> list[str]:
     return argv
 
 
-def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> Flight:
+def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
+        announce: Callable[[list[str]], None] | None = None) -> Flight:
     """Prepare, launch and supervise one flight; returns its outputs.
 
-    ``on_tick(launcher)`` runs every supervision interval (live views, tests).
+    ``on_tick(launcher)`` runs every supervision interval (live views, tests); with
+    ``spec.leader == "external"``, ``announce(words)`` gets the ``swarm fly`` command the user
+    must start, before the run starts waiting for it.
     """
     sc = spec.scenario
     policy, controller = default_pilot(spec.policy, spec.controller, sc.task)
@@ -203,9 +211,14 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
     )
     leader_json = log_dir / "leader.json"
     leader.write(leader_json)
-    argv = ([sys.executable, "-m", "leader_brain.runtime.leader_process",
-             "--config", str(leader_json)] if spec.leader == "process"
-            else fly_argv(leader, leader_json))
+    argv: list[str] | None = [sys.executable, "-m", "leader_brain.runtime.leader_process",
+                              "--config", str(leader_json)]
+    if spec.leader != "process":
+        argv = fly_argv(leader, leader_json)
+    if spec.leader == "external":
+        if announce is not None:
+            announce(["swarm", *argv[3:]])  # what follows ``python -m leader_brain.cli``
+        argv = None
     result = Launcher(cfg, run_json, argv).run(on_tick)
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"

@@ -159,7 +159,8 @@ def _raise_stop(signum: int, frame: object) -> None:
 class Launcher:
     """Starts the radio, the six vehicles and the leader; supervises them to the end."""
 
-    def __init__(self, cfg: RunConfig, config_path: Path, leader_argv: Sequence[str]) -> None:
+    def __init__(self, cfg: RunConfig, config_path: Path,
+                 leader_argv: Sequence[str] | None) -> None:
         self.cfg = cfg
         log_dir = Path(cfg.log_dir)
         py = sys.executable
@@ -183,7 +184,8 @@ class Launcher:
                 f"vehicle {node + 1}",
                 [py, "-m", "swarm_sitl.processes.vehicle", "--config", conf, "--node", str(node)],
                 log_dir / f"vehicle{node + 1}.log"))
-        self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
+        if leader_argv is not None:  # None: a leader the user starts (swarm sitl --leader external)
+            self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
         self.reported: dict[str, bytes] = {}
         """children reported LOST to the radio, and the report"""
         self.refused_reports = 0
@@ -263,7 +265,7 @@ class Launcher:
         After that, a vehicle's exit is the run's end, and so is the leader process's (its
         link to its vehicle is refused once that vehicle has gone), not a fault.
         """
-        return any(c.poll() == 0 for c in self.children[1:-1])
+        return any(c.poll() == 0 for c in self.children if c.name.startswith("vehicle"))
 
     def _interrupt(self, signame: str) -> LaunchResult:
         """Have the radio stop the run and write the summary, then let the vehicles go."""
