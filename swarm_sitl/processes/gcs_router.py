@@ -3,11 +3,14 @@ of each vehicle's own, as multi-vehicle ArduPilot SITL and mavlink-router give t
 
 Every vehicle sends its ground-station frames to this process (UDP on HOST, from the port
 the run gave it, :attr:`RunConfig.gcs_ports`; datagrams from any other address are dropped
-and counted). The router hands each datagram on, unchanged:
+and counted). The router hands the frames on, unchanged:
 
 * **aggregate**: to ``--gcs`` (``udpout:HOST:PORT``, by default 127.0.0.1:14550), all six
-  vehicles from one socket, so a plain ``udpin`` station (pymavlink, dronekit, MAVProxy,
-  QGroundControl) that answers whoever sent last still reaches every vehicle. What the
+  vehicles from one socket (what arrived together joined into datagrams of at most
+  :data:`AGGREGATE_DATAGRAM_BYTES`: a station's socket buffer holds far fewer small
+  datagrams than bytes, and a lockstep flight sends in bursts), so a plain ``udpin``
+  station (pymavlink, dronekit, MAVProxy, QGroundControl) that answers whoever sent last
+  still reaches every vehicle. What the
   station sends there is routed by each frame's ``target_system``, as mavlink-router and
   MAVProxy's outputs route: a frame for system N goes to vehicle N only, a frame with no
   target or target 0 to all six. A datagram is passed on whole to every vehicle one of its
@@ -32,6 +35,7 @@ import json
 import select
 import signal
 import socket
+import struct
 import sys
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
@@ -79,8 +83,26 @@ class HasFileno(Protocol):
         """The descriptor to wait on."""
 
 
-_PARSER = mavlink.MAVLink(None)
-"""decodes without a key: a signed frame is read, its signature left to the vehicle"""
+def _target_offsets() -> dict[int, int]:
+    """Message id -> byte offset of ``target_system`` in its payload (wire order), for every
+    message of the dialect that has one."""
+    out: dict[int, int] = {}
+    for msgid, cls in mavlink.mavlink_map.items():
+        if "target_system" not in cls.ordered_fieldnames:
+            continue
+        at = 0
+        for k, name in enumerate(cls.ordered_fieldnames):
+            if name == "target_system":
+                out[msgid] = at
+                break
+            size = struct.calcsize("<" + chr(cls.native_format[k + 1]))
+            at += size * max(1, cls.array_lengths[k])
+    return out
+
+
+_TARGET_AT = _target_offsets()
+"""read from the frame's bytes, not a decode: the router looks at every frame a station
+sends, and a flood must cost it little (the vehicle checks CRC and signature itself)"""
 
 
 def targets_of(data: bytes, count: int) -> set[int]:
@@ -93,11 +115,14 @@ def targets_of(data: bytes, count: int) -> set[int]:
         total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
         if total is None or i + total > n:
             return every  # garbage or a torn frame: every vehicle counts it
-        try:
-            msg = _PARSER.decode(bytearray(data[i:i + total]))
-        except (mavlink.MAVError, ValueError, TypeError, IndexError, UnicodeDecodeError):
-            return every
-        target = getattr(msg, "target_system", 0)
+        if data[i] == MAGIC_V2:
+            msgid, payload, size = int.from_bytes(data[i + 7:i + 10], "little"), i + 10, \
+                data[i + 1]
+        else:
+            msgid, payload, size = data[i + 5], i + 6, data[i + 1]
+        at = _TARGET_AT.get(msgid)
+        # MAVLink 2 cuts a payload's trailing zeros: a target past the end is 0
+        target = data[payload + at] if at is not None and at < size else 0
         if target == 0:
             return every
         if 1 <= target <= count:
