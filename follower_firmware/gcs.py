@@ -135,11 +135,15 @@ class MessageRates:
         """The period to stream ``msgid`` at (0 or less: not streamed)."""
         return self._period_s.get(msgid, default_s)
 
-    def set_interval(self, msgid: int, interval_us: float) -> int:
-        """Apply a SET_MESSAGE_INTERVAL; returns the MAV_RESULT."""
+    def set_interval(self, msgid: int, interval_us: float, step_s: float = 0.0) -> int:
+        """Apply a SET_MESSAGE_INTERVAL; returns the MAV_RESULT. An interval shorter than
+        ``step_s`` (the firmware's update step, the fastest it can send) is denied rather
+        than accepted and not honoured."""
         if msgid not in STREAMED:
             return int(mavlink.MAV_RESULT_UNSUPPORTED)
         if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return int(mavlink.MAV_RESULT_DENIED)
+        if 0 < interval_us < step_s * 1e6 * (1 - 1e-9):
             return int(mavlink.MAV_RESULT_DENIED)
         if interval_us == 0:
             self._period_s.pop(msgid, None)
@@ -344,7 +348,8 @@ class GroundStation:
                 message_id=msgid, interval_us=self.rates.interval_us(msgid,
                                                                       self._v.default_period_s(msgid)))
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self.rates.set_interval(msgid, float(msg.param2))
+            result = self.rates.set_interval(msgid, float(msg.param2),
+                                             self._v.params.steer_floor_s)
         elif cmd in (mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE):
             result = mavlink.MAV_RESULT_DENIED
             name = "DO_REPOSITION" if cmd == mavlink.MAV_CMD_DO_REPOSITION else "DO_SET_MODE"

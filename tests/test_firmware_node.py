@@ -390,6 +390,9 @@ def test_set_message_interval_changes_the_stream(gcs: MavCodec) -> None:
     assert counted(2.0, 2.0)["GLOBAL_POSITION_INT"] == 8
     for bad in (math.nan, -5.0):
         assert interval(gpi, bad)[0].result == mavlink.MAV_RESULT_DENIED
+    # 100 Hz: faster than the firmware's 0.1 s update can send, so refused, not pretended
+    assert interval(gpi, 10_000)[0].result == mavlink.MAV_RESULT_DENIED
+    assert interval(gpi, 0, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL)[1].interval_us == 250_000
     assert interval(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1e6)[0].result == \
         mavlink.MAV_RESULT_UNSUPPORTED
 
