@@ -5,9 +5,9 @@
   through :class:`Vehicle` (the node's parameters, counters, telemetry and setpoints).
 
 * Which requests only read (answered even unsigned; docs/design.md, "The threat model"):
-  parameter reads and lists, mission downloads (there is no mission: count 0), heartbeats,
-  TIMESYNC, MAVLink FTP (always a NAK: nothing to read or write), and the commands that ask
-  for a message
+  parameter reads and lists, mission downloads (home alone: ``follower_firmware.mission``),
+  heartbeats, TIMESYNC, MAVLink FTP (the parameter file only: ``follower_firmware.ftp``),
+  and the commands that ask for a message
   (``MAV_CMD_REQUEST_MESSAGE``, ``GET_HOME_POSITION``, ``GET_MESSAGE_INTERVAL``,
   ``REQUEST_AUTOPILOT_CAPABILITIES``). Everything else writes and must be signed, also
   ``REQUEST_DATA_STREAM``: it sets stream rates.
@@ -32,15 +32,16 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
+from follower_firmware.ftp import ParamFtp
 from follower_firmware.link import is_signed, mavlink
 from follower_firmware.messages import VEHICLE_COMPID
+from follower_firmware.mission import mission_count, mission_item
 from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
 from follower_firmware.telemetry import (
     FAST_IDS,
     SLOW_IDS,
     NodeCounters,
     autopilot_version,
-    ftp_nak,
     home_position,
     param_value,
     statustexts,
@@ -67,7 +68,9 @@ DATA_STREAMS = {
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink.MAVLINK_MSG_ID_SYS_STATUS,
                                               mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
                                               mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
-    mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                       mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,),
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
     mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
 }
@@ -132,11 +135,15 @@ class MessageRates:
         """The period to stream ``msgid`` at (0 or less: not streamed)."""
         return self._period_s.get(msgid, default_s)
 
-    def set_interval(self, msgid: int, interval_us: float) -> int:
-        """Apply a SET_MESSAGE_INTERVAL; returns the MAV_RESULT."""
+    def set_interval(self, msgid: int, interval_us: float, step_s: float = 0.0) -> int:
+        """Apply a SET_MESSAGE_INTERVAL; returns the MAV_RESULT. An interval shorter than
+        ``step_s`` (the firmware's update step, the fastest it can send) is denied rather
+        than accepted and not honoured."""
         if msgid not in STREAMED:
             return int(mavlink.MAV_RESULT_UNSUPPORTED)
         if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return int(mavlink.MAV_RESULT_DENIED)
+        if 0 < interval_us < step_s * 1e6 * (1 - 1e-9):
             return int(mavlink.MAV_RESULT_DENIED)
         if interval_us == 0:
             self._period_s.pop(msgid, None)
@@ -214,6 +221,7 @@ class GroundStation:
         """whether unsigned writes are refused (a node without a key takes them all)"""
         self.rates = MessageRates()
         self.speaker = Speaker()
+        self.ftp = ParamFtp()
 
     def say(self, msgs: list[mavlink.MAVLink_message]) -> None:
         """Queue STATUSTEXT frames (from :attr:`speaker`) for the ground station."""
@@ -260,13 +268,10 @@ class GroundStation:
         elif kind == "PARAM_SET":
             self._param_set(msg, now_s)
         elif kind == "MISSION_REQUEST_LIST":
-            self._v.send_gcs(mavlink.MAVLink_mission_count_message(
-                target_system=src[0], target_component=src[1], count=0,
-                mission_type=msg.mission_type))
+            self._v.send_gcs(mission_count(msg, src))
         elif kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
-            self._v.send_gcs(mavlink.MAVLink_mission_ack_message(  # there is no item to send
-                target_system=src[0], target_component=src[1],
-                type=mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type=msg.mission_type))
+            for answer in mission_item(msg, src, self._v.home):
+                self._v.send_gcs(answer)
         elif kind in MISSION_WRITES:
             ack, reason = mission_write_ack(msg, src, signed=True)
             self._v.send_gcs(ack)
@@ -282,7 +287,8 @@ class GroundStation:
                 self._v.send_gcs(mavlink.MAVLink_timesync_message(tc1=round(now_s * 1e9),
                                                               ts1=msg.ts1))
         elif kind == "FILE_TRANSFER_PROTOCOL":
-            self._v.send_gcs(ftp_nak(msg, src))
+            for answer in self.ftp.answer(msg, src, self._v.params):
+                self._v.send_gcs(answer)
         elif kind == "SET_MODE":
             self._refuse(f"refused SET_MODE: {SETPOINT_STEERED}", now_s)
         elif kind == "SET_ATTITUDE_TARGET":
@@ -342,7 +348,8 @@ class GroundStation:
                 message_id=msgid, interval_us=self.rates.interval_us(msgid,
                                                                       self._v.default_period_s(msgid)))
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self.rates.set_interval(msgid, float(msg.param2))
+            result = self.rates.set_interval(msgid, float(msg.param2),
+                                             self._v.params.steer_floor_s)
         elif cmd in (mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_MODE):
             result = mavlink.MAV_RESULT_DENIED
             name = "DO_REPOSITION" if cmd == mavlink.MAV_CMD_DO_REPOSITION else "DO_SET_MODE"

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
+from MAVProxy.modules.lib import param_ftp
 from pymavlink import mavutil
 
 from follower_firmware import telemetry
@@ -100,14 +102,34 @@ def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
 def test_mission_count_autopilot_version_and_command_ack(gcs: MavCodec) -> None:
     node = FirmwareNode(2, FirmwareParams(), Home())
     count = _ask(node, gcs, mavlink.MAVLink_mission_request_list_message(2, 1, 0))
-    assert _types(count) == ["MISSION_COUNT"] and count[0].count == 0
+    # ArduPilot's mission always holds home as item 0
+    assert _types(count) == ["MISSION_COUNT"] and count[0].count == 1
     assert count[0].target_system == 255
+    home = _ask(node, gcs, mavlink.MAVLink_mission_request_int_message(2, 1, 0, 0))
+    assert _types(home) == ["MISSION_ITEM_INT"] and home[0].seq == 0
+    assert home[0].command == mavlink.MAV_CMD_NAV_WAYPOINT
+    assert home[0].frame == mavlink.MAV_FRAME_GLOBAL
+    assert (home[0].x, home[0].y) == (round(Home().lat_deg * 1e7), round(Home().lon_deg * 1e7))
+    assert home[0].z == pytest.approx(Home().alt_m)
+    as_float = _ask(node, gcs, mavlink.MAVLink_mission_request_message(2, 1, 0, 0))
+    assert _types(as_float) == ["MISSION_ITEM"]
+    assert as_float[0].x == pytest.approx(Home().lat_deg)
+    past = _ask(node, gcs, mavlink.MAVLink_mission_request_int_message(2, 1, 1, 0))
+    assert _types(past) == ["MISSION_COUNT", "MISSION_ACK"]
+    assert past[1].type == mavlink.MAV_MISSION_ERROR
+    for kind in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
+        empty = _ask(node, gcs, mavlink.MAVLink_mission_request_list_message(2, 1, kind))
+        assert _types(empty) == ["MISSION_COUNT"] and empty[0].count == 0
+        assert empty[0].mission_type == kind
     ver = _ask(node, gcs, mavlink.MAVLink_command_long_message(
         2, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
         mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
     assert _types(ver) == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
     assert ver[0].result == mavlink.MAV_RESULT_ACCEPTED
-    assert ver[1].capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    caps = ver[1].capabilities
+    for answered in ("MAVLINK2", "PARAM_FLOAT", "MISSION_INT", "MISSION_FLOAT", "COMMAND_INT",
+                     "MISSION_FENCE", "MISSION_RALLY", "SET_ATTITUDE_TARGET", "FTP"):
+        assert caps & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{answered}"), answered
     other = _ask(node, gcs, mavlink.MAVLink_command_long_message(
         2, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0))
     assert _types(other) == ["COMMAND_ACK"]
@@ -368,23 +390,54 @@ def test_set_message_interval_changes_the_stream(gcs: MavCodec) -> None:
     assert counted(2.0, 2.0)["GLOBAL_POSITION_INT"] == 8
     for bad in (math.nan, -5.0):
         assert interval(gpi, bad)[0].result == mavlink.MAV_RESULT_DENIED
+    # 100 Hz: faster than the firmware's 0.1 s update can send, so refused, not pretended
+    assert interval(gpi, 10_000)[0].result == mavlink.MAV_RESULT_DENIED
+    assert interval(gpi, 0, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL)[1].interval_us == 250_000
     assert interval(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1e6)[0].result == \
         mavlink.MAV_RESULT_UNSUPPORTED
 
 
-def test_ftp_gets_a_nak_and_mission_upload_a_mission_ack(gcs: MavCodec) -> None:
+def _ftp(node: FirmwareNode, gcs: MavCodec, seq: int, session: int, opcode: int, size: int,
+         offset: int = 0, data: bytes = b"") -> list[mavlink.MAVLink_message]:
+    request = struct.pack("<HBBBBBBI", seq, session, opcode, size, 0, 0, 0, offset) + data
+    return _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
+        0, 2, 0, list(request.ljust(251, b"\0"))))
+
+
+def test_ftp_serves_the_param_file_as_mavproxy_reads_it_and_naks_the_rest(
+        gcs: MavCodec) -> None:
     node = FirmwareNode(2, FirmwareParams(), Home())
-    path = b"@PARAM/param.pck?withdefaults=1"
-    # seq 7, session 3, OpenFileRO, size, then the path at offset 12
-    request = bytes([7, 0, 3, 4, len(path), 0, 0, 0, 0, 0, 0, 0]) + path
-    nak = _ask(node, gcs, mavlink.MAVLink_file_transfer_protocol_message(
-        0, 0, 0, list(request.ljust(251, b"\0"))))
-    assert _types(nak) == ["FILE_TRANSFER_PROTOCOL"]
-    reply = bytes(nak[0].payload)
-    assert (nak[0].target_system, nak[0].target_component) == (255,
-                                                               mavlink.MAV_COMP_ID_MISSIONPLANNER)
-    # seq + 1, the same session, NAK (129), one byte of data, for OpenFileRO: FileNotFound
-    assert list(reply[:6]) == [8, 0, 3, 129, 1, 4] and reply[12] == 10
+    node.set_params(FirmwareParams(fs_short_s=0.75))
+    path = b"@PARAM/param.pck?withdefaults=1"  # what MAVProxy asks for
+    opened = _ftp(node, gcs, 7, 3, 4, len(path), data=path)
+    assert _types(opened) == ["FILE_TRANSFER_PROTOCOL"]
+    assert (opened[0].target_system, opened[0].target_component) == (
+        255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    reply = bytes(opened[0].payload)
+    # seq + 1, the station's session, ACK (128), 4 bytes: the file's size
+    assert list(reply[:6]) == [8, 0, 3, 128, 4, 4]
+    size = struct.unpack_from("<I", reply, 12)[0]
+    wrong = _ftp(node, gcs, 8, 5, 15, 239)  # another session: InvalidSession (4)
+    assert bytes(wrong[0].payload)[3] == 129 and bytes(wrong[0].payload)[12] == 4
+    burst = _ftp(node, gcs, 8, 3, 15, 239)  # BurstReadFile from offset 0
+    assert burst and all(bytes(m.payload)[3] == 128 for m in burst)
+    assert bytes(burst[-1].payload)[6] == 1  # the last packet completes the burst
+    data = b"".join(bytes(m.payload)[12:12 + bytes(m.payload)[4]] for m in burst)
+    assert len(data) == size
+    decoded = param_ftp.ftp_param_decode(data)  # MAVProxy's own decoder
+    assert decoded is not None
+    got = {name.decode(): value for name, value, _ in decoded.params}
+    assert list(got) == list(PARAM_ORDER)
+    assert got == pytest.approx({pid: node.params.value_of(pid) for pid in PARAM_ORDER})
+    assert got["FS_SHORT_S"] == pytest.approx(0.75)
+    eof = _ftp(node, gcs, 9, 3, 15, 239, offset=size)
+    assert list(bytes(eof[0].payload)[3:6]) == [129, 1, 15] and bytes(eof[0].payload)[12] == 6
+    # any other file: FileNotFound (10) at once; a write: refused
+    other = b"@SYS/threads.txt"
+    nak = _ftp(node, gcs, 10, 0, 4, len(other), data=other)
+    assert bytes(nak[0].payload)[3] == 129 and bytes(nak[0].payload)[12] == 10
+    create = _ftp(node, gcs, 11, 0, 6, len(other), data=other)
+    assert bytes(create[0].payload)[3] == 129
     upload = _ask(node, gcs, mavlink.MAVLink_mission_count_message(2, 1, 3, 0))
     assert _types(upload)[0] == "MISSION_ACK"
     assert upload[0].type == mavlink.MAV_MISSION_UNSUPPORTED and upload[0].target_system == 255
@@ -409,3 +462,38 @@ def test_read_only_params_refuse_writes_and_say_why(gcs: MavCodec) -> None:
         assert node.params.value_of(pid) == before
     writable = set(PARAM_ORDER) - set(READ_ONLY)
     assert len(writable) == len(PARAM_ORDER) - 3
+
+
+def test_ardupilot_telemetry_local_position_time_battery_and_honest_rates(
+        gcs: MavCodec) -> None:
+    node = FirmwareNode(3, FirmwareParams(), Home())
+    got: list[mavlink.MAVLink_message] = []
+    for k in range(21):  # 2 s at the 0.1 s update step
+        got += gcs.parse(b"".join(node.update(k * 0.1, STATE).gcs))
+    by_type = {m.get_type(): m for m in got}
+    local, glob = by_type["LOCAL_POSITION_NED"], by_type["GLOBAL_POSITION_INT"]
+    assert (local.x, local.y) == pytest.approx((STATE[1], STATE[0]))  # north, east of home
+    assert local.z == pytest.approx(-glob.relative_alt / 1000)
+    assert local.vx == pytest.approx(glob.vx / 100, abs=0.01)
+    assert "SYSTEM_TIME" in by_type and by_type["SYSTEM_TIME"].time_boot_ms == 2000
+    status = by_type["SYS_STATUS"]
+    assert status.voltage_battery != 65535 and 10500 <= status.voltage_battery <= 12600
+    assert 0 <= status.battery_remaining <= 100
+    for bit in ("SENSOR_3D_MAG", "AHRS", "SENSOR_BATTERY", "PREARM_CHECK"):
+        flag = getattr(mavlink, f"MAV_SYS_STATUS_{bit}")
+        assert status.onboard_control_sensors_present & flag
+        assert status.onboard_control_sensors_health & flag
+    # TELEM_HZ above what the 0.1 s update can send is refused with its range...
+    refused = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"TELEM_HZ", 100.0, mavlink.MAV_PARAM_TYPE_REAL32), now_s=2.0)
+    assert _texts(refused) == ["PARAM_SET TELEM_HZ rejected: param telem_hz must be at most "
+                               "10 Hz (the firmware runs every 0.1 s), got 100"]
+    assert node.params.telem_hz == 4.0
+    # ...and the highest accepted rate is the rate sent
+    _ask(node, gcs, mavlink.MAVLink_param_set_message(
+        3, 1, b"TELEM_HZ", 10.0, mavlink.MAV_PARAM_TYPE_REAL32), now_s=2.0)
+    sent = []
+    for k in range(21, 46):  # the 4 Hz schedule's pending slot, then 2 s at the new rate
+        frames = gcs.parse(b"".join(node.update(k * 0.1, STATE).gcs))
+        sent += frames if k >= 26 else []
+    assert sum(m.get_type() == "ATTITUDE" for m in sent) == 20

@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+from endpoints import free_endpoint_base
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as mavlink1
 
@@ -18,11 +19,13 @@ from swarm_sitl.model.config import load_scenario
 from swarm_sitl.processes.launcher import free_udp_ports
 
 
-def _fly_in_background(tmp_path, port: int, duration_s: float) -> tuple[threading.Thread, list]:
+def _fly_in_background(tmp_path, port: int, duration_s: float, udp_base: int = 0
+                       ) -> tuple[threading.Thread, list]:
     out: list[Flight] = []
     spec = FlightSpec(scenario=load_scenario("keep"), seed=2, controller="slot",
                       clock="realtime", speedup=4.0, duration_s=duration_s,
-                      gcs_url=f"udpout:127.0.0.1:{port}", log_dir=tmp_path)
+                      gcs_url=f"udpout:127.0.0.1:{port}", log_dir=tmp_path,
+                      gcs_udp_base=udp_base)
     thread = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
     thread.start()
     return thread, out
@@ -100,17 +103,25 @@ def test_flooded_node_keeps_flying_and_counts_everything(tmp_path) -> None:
     sock.bind(("127.0.0.1", port))
     sock.settimeout(0.5)
     parser = MavCodec(255, 190)
-    thread, out = _fly_in_background(tmp_path, port, 24.0)
+    udp_base = free_endpoint_base(1)
+    thread, out = _fly_in_background(tmp_path, port, 24.0, udp_base)
     garbage = _garbage(victim)
+    # the victim's own endpoint: what is sent there reaches it whole, whatever it says
+    endpoint = ("127.0.0.1", udp_base + victim)
+    hello = parser.encode(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
     addr = None
     flooded_at = None
     after: list[tuple[int, int]] = []
     deadline = time.monotonic() + 40.0
     while time.monotonic() < deadline and thread.is_alive():
+        if addr is None:
+            sock.sendto(hello, endpoint)  # a udpin endpoint streams to whoever spoke last
         try:
             data, src = sock.recvfrom(65535)
         except TimeoutError:
             continue
+        if src != endpoint:
+            continue  # the aggregate: all six from one address
         for msg in parser.parse(data):
             if msg.get_srcSystem() != victim:
                 continue
@@ -140,3 +151,33 @@ def test_flooded_node_keeps_flying_and_counts_everything(tmp_path) -> None:
     assert counters["dropped_wrong_sysid"] >= len(garbage["wrong_sysid"])
     assert summary["bad_packets"] >= counters["bad_packets"] > 200
     assert summary["collisions"] == 0 and summary["comm_failures"] == 0
+
+
+def test_plain_udpin_station_gets_every_vehicles_parameters_in_lockstep(tmp_path) -> None:
+    """A station that answers whoever sent last reaches each vehicle it asks, in lockstep."""
+    port = free_udp_ports(1)[0]
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    out: list[Flight] = []
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=2, controller="slot",
+                      clock="lockstep", duration_s=30.0, gcs_url=f"udpout:127.0.0.1:{port}",
+                      log_dir=tmp_path)
+    thread = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
+    thread.start()
+    asked: set[int] = set()
+    params: dict[int, set[str]] = {}
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and thread.is_alive():
+        msg = gcs.recv_match(blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        sysid = msg.get_srcSystem()
+        if msg.get_type() == "HEARTBEAT" and sysid not in asked:
+            gcs.mav.param_request_list_send(sysid, 1)  # to the vehicle just heard
+            asked.add(sysid)
+        elif msg.get_type() == "PARAM_VALUE":
+            params.setdefault(sysid, set()).add(msg.param_id)
+    thread.join(60)
+    gcs.close()
+    assert out and out[0].result.ok, out and out[0].result.message
+    assert sorted(params) == [1, 2, 3, 4, 5, 6]
+    assert all(p == set(PARAM_ORDER) for p in params.values()), params

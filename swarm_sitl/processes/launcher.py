@@ -159,7 +159,8 @@ def _raise_stop(signum: int, frame: object) -> None:
 class Launcher:
     """Starts the radio, the six vehicles and the leader; supervises them to the end."""
 
-    def __init__(self, cfg: RunConfig, config_path: Path, leader_argv: Sequence[str]) -> None:
+    def __init__(self, cfg: RunConfig, config_path: Path,
+                 leader_argv: Sequence[str] | None) -> None:
         self.cfg = cfg
         log_dir = Path(cfg.log_dir)
         py = sys.executable
@@ -173,12 +174,18 @@ class Launcher:
             log_dir / f"autopilot{node + 1}.log") for node in range(len(cfg.vehicle_ports))]
         """with --autopilot: each airframe behind its autopilot, its own process, started
         first (kept out of ``children``, whose order gives the radio's node indices)"""
+        self.helpers = [Child(
+            "gcs router", [py, "-m", "swarm_sitl.processes.gcs_router", "--config", conf],
+            log_dir / "gcs_router.log")] if cfg.router_port else []
+        """the ground-station router (``swarm_sitl.processes.gcs_router``), started first and
+        stopped with the rest; its death loses the station's view, not the flight"""
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",
                 [py, "-m", "swarm_sitl.processes.vehicle", "--config", conf, "--node", str(node)],
                 log_dir / f"vehicle{node + 1}.log"))
-        self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
+        if leader_argv is not None:  # None: a leader the user starts (swarm sitl --leader external)
+            self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
         self.reported: dict[str, bytes] = {}
         """children reported LOST to the radio, and the report"""
         self.refused_reports = 0
@@ -195,7 +202,7 @@ class Launcher:
         chan = wire.Channel(self.cfg.token_bytes, (HOST, self.cfg.launcher_port), 1 << 16,
                             peer=(HOST, self.cfg.radio_port))
         try:
-            for child in [*self.airframes, *self.children]:
+            for child in [*self.helpers, *self.airframes, *self.children]:
                 child.start(env)
             try:
                 result = self._supervise(on_tick, chan)
@@ -211,7 +218,7 @@ class Launcher:
 
     def _supervise(self, on_tick: Callable[[Launcher], None] | None,
                    chan: wire.Channel) -> LaunchResult:
-        pids = {c.name: c.pid for c in [*self.airframes, *self.children]}
+        pids = {c.name: c.pid for c in [*self.helpers, *self.airframes, *self.children]}
         next_report = 0.0
         while True:
             code = self.radio.poll()
@@ -258,7 +265,7 @@ class Launcher:
         After that, a vehicle's exit is the run's end, and so is the leader process's (its
         link to its vehicle is refused once that vehicle has gone), not a fault.
         """
-        return any(c.poll() == 0 for c in self.children[1:-1])
+        return any(c.poll() == 0 for c in self.children if c.name.startswith("vehicle"))
 
     def _interrupt(self, signame: str) -> LaunchResult:
         """Have the radio stop the run and write the summary, then let the vehicles go."""
@@ -294,7 +301,7 @@ class Launcher:
 
         SIGCONT follows the SIGTERM, so a stopped (hung) child handles it and flushes too.
         """
-        every = [*self.airframes, *self.children]
+        every = [*self.helpers, *self.airframes, *self.children]
         running = [c.proc for c in every if c.proc is not None and c.poll() is None]
         for proc in running:
             proc.terminate()
