@@ -92,6 +92,9 @@ class FormationCore:
         residual's controller, then the observation) and the prediction is the step's cost"""
         lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
         self._lead_steps = int(round(lead * self.params.substeps / self.params.dt_s))
+        self.local_actions = False
+        """every UAV decides for itself (``multiagent.MultiAgentBatch``): its own action is
+        flown whether or not the leader's downlink reached it"""
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
         """Start new episodes in the envs selected by ``mask`` (all by default).
@@ -181,8 +184,8 @@ class FormationCore:
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
                              self.steps)
-            self.state = self.advance(np.where(self.downlink[..., None], action, self._level()),
-                                      eta)
+            flown = self.downlink[..., None] | self.local_actions
+            self.state = self.advance(np.where(flown, action, self._level()), eta)
             reported = self.state
         else:
             self.state, reported = self._fly_radio(action, eta)
