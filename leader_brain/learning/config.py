@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 from leader_brain.runtime.controllers import CONTROLLERS
 
-PPO_ALGOS = ("ppo-exp", "ppo-clip", "ppo-kl")
+MA_ALGOS = ("ppo-exp-dec", "ippo")
+"""six learning UAVs (``leader_brain.learning.mappo``): a centralized critic, or local ones"""
+PPO_ALGOS = ("ppo-exp", "ppo-clip", "ppo-kl", *MA_ALGOS)
 SB3_ALGOS = ("td3", "ddpg")
 ALGOS = (*PPO_ALGOS, *SB3_ALGOS)
 ARCHS = ("mlp", "structured")
@@ -37,7 +39,8 @@ class PPOConfig:
     """Hyperparameters of the PPO family (defaults: the shipped PPO-Exp recipe)."""
 
     algo: str = "ppo-exp"
-    """one of ppo-exp, ppo-clip, ppo-kl"""
+    """one of ppo-exp, ppo-clip, ppo-kl, ppo-exp-dec (six UAV actors, a centralized critic),
+    ippo (six UAV actors, local critics)"""
     num_envs: int = 64
     """parallel episodes in the native vector env"""
     n_steps: int = 32
@@ -89,6 +92,12 @@ class PPOConfig:
     """with residual: the policy's share of the action limits"""
     residual_leader: bool = True
     """with residual: the policy corrects the leader too (false: the followers only)"""
+    shared_actor: bool = True
+    """ppo-exp-dec, ippo: one actor for the six UAVs, told apart by an agent id (false: six
+    separate actors)"""
+    value_norm: bool = True
+    """ppo-exp-dec, ippo: learn the critics on normalized returns (MAPPO's value
+    normalization)"""
 
     def __post_init__(self) -> None:
         def need(cond: bool, name: str, msg: str) -> None:
@@ -117,6 +126,8 @@ class PPOConfig:
         need(self.residual in ("", *CONTROLLERS), "residual",
              f"must be '' or one of {CONTROLLERS}, got {self.residual!r}")
         need(0 < self.residual_scale <= 1, "residual_scale", "must be in (0, 1]")
+        need(not (self.algo in MA_ALGOS and self.residual), "residual",
+             f"{self.algo} trains the UAVs' own actions; residual must be ''")
 
     @property
     def rollout_size(self) -> int:

@@ -48,7 +48,6 @@ def save_policy_arrays(
     ``tanh`` (deterministic actors of TD3/DDPG).
     """
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "format_version": FORMAT_VERSION, **info, "arch": arch, "output": output,
         "obs_dim": OBS_DIM, "act_dim": ACT_DIM, "leader_features": LEADER_FEATURES,
@@ -56,6 +55,14 @@ def save_policy_arrays(
         "action_layout": ACTION_LAYOUT, "action_scale": [float(a) for a in action_scale],
         "activation": "tanh",
     }
+    return write_policy_folder(out, arrays, meta)
+
+
+def write_policy_folder(path: str | Path, arrays: dict[str, np.ndarray],
+                        meta: dict[str, Any]) -> Path:
+    """Write ``weights.npz`` + ``policy.json`` into folder ``path``, replaced atomically."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".policy-", dir=out.parent))
     np.savez(tmp / WEIGHTS_FILE, **arrays)
     (tmp / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")

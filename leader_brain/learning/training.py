@@ -20,9 +20,12 @@ from tqdm import tqdm
 
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
-from leader_brain.learning.config import PPO_ALGOS
+from leader_brain.learning.config import MA_ALGOS, PPO_ALGOS
 from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import evaluate
+from leader_brain.learning.ma_eval import evaluate_dec, save_dec_policy, torch_act
+from leader_brain.learning.mappo import MultiAgentPPO
+from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.learning.networks import GaussianActor
 from leader_brain.learning.policy_file import save_policy
 from leader_brain.learning.ppo import PPO
@@ -41,7 +44,7 @@ from leader_brain.runtime.pilot import combine_residual, residual_scales
 from leader_brain.runtime.view import LeaderView
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
-OnUpdate = Callable[[PPO, dict[str, Any]], None]
+OnUpdate = Callable[[PPO | MultiAgentPPO, dict[str, Any]], None]
 """called after each PPO update with the agent and that update's metrics row"""
 VAL_SEED = 90_000
 """validation seeds for picking the best policy: apart from training seeds (small) and from
@@ -99,9 +102,38 @@ def validate(actor: GaussianActor, spec: TrainSpec) -> tuple[float, float]:
             float(np.mean([s["return_mean"] for s in scores])))
 
 
+def _make_agent(spec: TrainSpec) -> PPO | MultiAgentPPO:
+    """The PPO-family learner of ``spec.algo``: the leader's, or six UAVs' (``mappo``)."""
+    if spec.algo not in MA_ALGOS:
+        return PPO(spec.ppo, make_vector_env(spec, spec.ppo.num_envs), spec.seed)
+    if spec.variants:
+        raise UserError(f"--variant is not supported by {spec.algo}; train one scenario")
+    try:
+        batch = MultiAgentBatch(spec.scenario, spec.ppo.num_envs)
+    except ValueError as exc:
+        raise UserError(f"{spec.algo}: {exc}") from exc
+    return MultiAgentPPO(spec.ppo, batch, spec.seed)
+
+
+def _validate(agent: PPO | MultiAgentPPO, spec: TrainSpec) -> tuple[float, float]:
+    if isinstance(agent, MultiAgentPPO):
+        stats = evaluate_dec(torch_act(agent.actor), spec.scenario, spec.val_episodes,
+                             VAL_SEED)
+        return stats["success_rate"], stats["return_mean"]
+    return validate(agent.actor, spec)
+
+
+def _save(agent: PPO | MultiAgentPPO, path: Path, spec: TrainSpec,
+          info: dict[str, Any]) -> None:
+    if isinstance(agent, MultiAgentPPO):
+        save_dec_policy(path, agent.actor, _action_scale(spec), info)
+    else:
+        save_policy(path, agent.actor, _action_scale(spec), info)
+
+
 def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int:
     ckpt_path = spec.out / CHECKPOINT
-    agent = PPO(spec.ppo, make_vector_env(spec, spec.ppo.num_envs), spec.seed)
+    agent = _make_agent(spec)
     wall_offset = 0.0
     best: tuple[float, float] | None = None
     if resume:
@@ -124,13 +156,13 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int
     def keep_if_best(row: dict[str, Any]) -> None:
         # The deployed policy is the best on validation seeds, not merely the last.
         nonlocal best
-        score = validate(agent.actor, spec)
+        score = _validate(agent, spec)
         row["val_success"], row["val_return"] = score
         if best is None or score > best:
             best = score
-            save_policy(spec.out / "policy", agent.actor, _action_scale(spec),
-                        {**policy_info(spec), "env_steps": agent.env_steps,
-                         "val_success": score[0], "val_return": score[1]})
+            _save(agent, spec.out / "policy", spec,
+                  {**policy_info(spec), "env_steps": agent.env_steps,
+                   "val_success": score[0], "val_return": score[1]})
 
     code = 0
     try:
@@ -170,8 +202,7 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int
                 keep_if_best({})
             checkpoint()
             info = {**policy_info(spec), "env_steps": agent.env_steps}
-            save_policy(spec.out / ("policy_last" if spec.val_every else "policy"), agent.actor,
-                        _action_scale(spec), info)
+            _save(agent, spec.out / ("policy_last" if spec.val_every else "policy"), spec, info)
     finally:
         log.close()
         if bar is not None:

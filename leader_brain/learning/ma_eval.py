@@ -1,0 +1,111 @@
+"""Evaluating and saving the decentralized rows (``ppo-exp-dec``, ``ippo``).
+
+:func:`evaluate_dec` runs six actors over the same episodes ``swarm eval`` runs for a seed
+(one :class:`~leader_brain.learning.multiagent.MultiAgentBatch` core, reset with that seed,
+every episode followed to its own end), so its per-episode outcomes pair with a centralized
+pilot's on the same seed. Its statistics carry the keys of
+:func:`leader_brain.learning.evaluate.evaluate` that the paper's table needs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from leader_brain.learning.mappo import DecActor
+from leader_brain.learning.multiagent import MultiAgentBatch
+from leader_brain.learning.policy_file import write_policy_folder
+from leader_brain.runtime.dec_policy import dec_meta
+from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.outcome import Outcome
+
+DecActFn = Callable[[np.ndarray], np.ndarray]
+"""observations ``(N, 6, LOCAL_OBS_DIM)`` -> normalized actions ``(N, 6, 2)``"""
+
+
+def evaluate_dec(act: DecActFn, scenario: Scenario, episodes: int,
+                 seed: int) -> dict[str, Any]:
+    """``episodes`` episodes from ``seed``; stats plus ``outcome`` and ``returns`` per episode."""
+    batch = MultiAgentBatch(scenario, episodes, autoreset=False)
+    obs, _ = batch.reset(seed=seed)
+    n = episodes
+    done = np.zeros(n, dtype=bool)
+    outcome = np.zeros(n, dtype=np.int64)
+    ret, form, tx = np.zeros(n), np.zeros(n), np.zeros(n)
+    unreached = np.zeros(n)
+    length = np.zeros(n, dtype=np.int64)
+    decide_s = 0.0
+    for _ in range(scenario.max_steps):
+        t0 = time.perf_counter()
+        action = act(obs)
+        decide_s += time.perf_counter() - t0
+        res = batch.step(action)
+        live = ~done
+        ret += np.where(live, res.reward, 0.0)
+        form += np.where(live, res.info["formation_error_m"], 0.0)
+        tx += np.where(live, res.info["transmissions"], 0)
+        unreached += np.where(live, (~batch.core.downlink[:, 1:]).sum(axis=1), 0)
+        length += live
+        ended = (res.terminated | res.truncated) & live
+        outcome[ended] = res.info["outcome"][ended]
+        done |= ended
+        obs = res.obs
+        if done.all():
+            break
+    return summarize(scenario, outcome, ret, form, tx, unreached, length,
+                     decide_s / max(int(length.max()), 1) / n)
+
+
+def summarize(scenario: Scenario, outcome: np.ndarray, ret: np.ndarray, form: np.ndarray,
+              tx: np.ndarray, unreached: np.ndarray, length: np.ndarray,
+              decide_s_per_env_step: float) -> dict[str, Any]:
+    """The table's statistics of finished episodes (both eval paths share it)."""
+    def rate(k: int) -> float:
+        return float(np.mean(outcome == k))
+    return {
+        "episodes": int(outcome.size), "success_rate": rate(Outcome.SUCCESS),
+        "collision_rate": rate(Outcome.COLLISION),
+        "comm_failure_rate": rate(Outcome.COMM_FAILURE),
+        "timeout_rate": rate(Outcome.TIMEOUT), "return_mean": float(ret.mean()),
+        "return_std": float(ret.std()), "reward_mode": scenario.reward.mode,
+        "formation_error_mean_m": float((form / np.maximum(length, 1)).mean()),
+        "transmissions_per_step": float(tx.sum() / max(length.sum(), 1)),
+        "unreached_share": float(unreached.sum() / max(5 * length.sum(), 1)),
+        "decision_time_us_mean": 1e6 * decide_s_per_env_step,
+        "comm_variant": scenario.comm.variant,
+        "outcome": outcome.tolist(), "returns": ret.tolist(),
+    }
+
+
+def torch_act(actor: DecActor) -> DecActFn:
+    """The deterministic torch actor as an act function."""
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out: np.ndarray = actor.act_deterministic(
+                torch.from_numpy(np.asarray(obs, np.float32))).numpy()
+        return out
+    return act
+
+
+def dec_arrays(actor: DecActor) -> dict[str, np.ndarray]:
+    """Every array the numpy runtime (``leader_brain.runtime.dec_policy``) needs."""
+    out = {"norm.mean": actor.norm.mean.float().numpy().copy(),
+           "norm.var": actor.norm.var.float().numpy().copy(),
+           "log_std": actor.log_std.detach().numpy().copy()}
+    for k, body in enumerate(actor.bodies):
+        for i, lin in enumerate(m for m in body if isinstance(m, torch.nn.Linear)):
+            out[f"actor.{k}.{i}.w"] = lin.weight.detach().numpy().copy()
+            out[f"actor.{k}.{i}.b"] = lin.bias.detach().numpy().copy()
+    return out
+
+
+def save_dec_policy(path: Path, actor: DecActor, action_scale: tuple[float, float],
+                    info: dict[str, Any]) -> Path:
+    """Write a dec actor as a policy folder (``"kind": "dec"``), replaced atomically."""
+    return write_policy_folder(path, dec_arrays(actor),
+                               dec_meta(info, actor.shared, action_scale))

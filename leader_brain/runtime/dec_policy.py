@@ -1,0 +1,123 @@
+"""The torch-free runtime of a decentralized policy (``ppo-exp-dec``, ``ippo``): numpy only.
+
+A dec policy folder holds ``weights.npz`` and ``policy.json`` like a centralized one, with
+``"kind": "dec"``: one tanh MLP per actor (``actor.<k>.<i>.{w,b}``; one actor shared by the
+six UAVs, or six), the local observation's normalizer and the action scale. Each UAV runs
+its own actor on its own observation (``leader_brain.runtime.local_observation``), so a
+vehicle can fly its part alone (:meth:`DecPolicy.act_agent`). :func:`load_dec_policy` is the
+one place a dec policy file is read and checked.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from follower_firmware.swarm import NUM_UAVS
+from leader_brain.runtime.folded import NORM_CLIP, NORM_EPS
+from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
+from leader_brain.runtime.policy_meta import FORMAT_VERSION, PolicyFileError, check_format
+
+DEC_KIND = "dec"
+WEIGHTS_FILE = "weights.npz"
+META_FILE = "policy.json"
+
+
+def is_dec_policy(path: str | Path) -> bool:
+    """Whether ``path`` (a policy or run folder) holds a decentralized policy."""
+    d = _folder(Path(path))
+    try:
+        return bool(json.loads((d / META_FILE).read_text()).get("kind") == DEC_KIND)
+    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+        return False
+
+
+def _folder(p: Path) -> Path:
+    return p / "policy" if (p / "policy" / META_FILE).exists() else p
+
+
+class DecPolicy:
+    """Six deterministic actors: ``act(obs (N, 6, LOCAL_OBS_DIM)) -> (N, 6, 2)`` in [-1, 1]."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.meta = meta
+        self.shared = bool(meta["shared_actor"])
+        count = 1 if self.shared else NUM_UAVS
+        self.layers: list[list[tuple[NDArray[np.float32], NDArray[np.float32]]]] = []
+        for k in range(count):
+            n = sum(1 for key in arrays if key.startswith(f"actor.{k}.") and key.endswith(".w"))
+            self.layers.append([(np.asarray(arrays[f"actor.{k}.{i}.w"], np.float32).T.copy(),
+                                 np.asarray(arrays[f"actor.{k}.{i}.b"], np.float32))
+                                for i in range(n)])
+        self.mean = np.asarray(arrays["norm.mean"], np.float32)
+        self.std = np.sqrt(np.asarray(arrays["norm.var"], np.float32) + np.float32(NORM_EPS))
+        self.action_scale = np.asarray(meta["action_scale"], dtype=np.float64)
+
+    def act_agent(self, agent: int, obs: np.ndarray) -> NDArray[np.float32]:
+        """UAV ``agent``'s normalized actions ``(N, 2)`` for its observations ``(N, D)``."""
+        x = np.asarray(obs, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] != LOCAL_OBS_DIM:
+            raise ValueError(f"observation must be (N, {LOCAL_OBS_DIM}), got {x.shape}")
+        lim = np.float32(NORM_CLIP)
+        x = np.minimum(np.maximum((x - self.mean) / self.std, -lim), lim)
+        layers = self.layers[0 if self.shared else agent]
+        for w, b in layers[:-1]:
+            x = np.tanh(x @ w + b)
+        w, b = layers[-1]
+        out: NDArray[np.float32] = np.clip(x @ w + b, -1.0, 1.0)
+        return out
+
+    def act(self, obs: np.ndarray) -> NDArray[np.float32]:
+        """Every UAV's normalized actions ``(N, 6, 2)`` for observations ``(N, 6, D)``."""
+        o = np.asarray(obs, dtype=np.float32)
+        if o.ndim != 3 or o.shape[1:] != (NUM_UAVS, LOCAL_OBS_DIM):
+            raise ValueError(f"observations must be (N, {NUM_UAVS}, {LOCAL_OBS_DIM}), "
+                             f"got {o.shape}")
+        if self.shared:
+            n = o.shape[0]
+            return self.act_agent(0, o.reshape(n * NUM_UAVS, -1)).reshape(n, NUM_UAVS, 2)
+        return np.stack([self.act_agent(i, o[:, i]) for i in range(NUM_UAVS)], axis=1)
+
+
+def load_dec_policy(path: str | Path) -> DecPolicy:
+    """Load and check a dec policy folder (or a run folder holding ``policy/``)."""
+    d = _folder(Path(path))
+    try:
+        meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
+    except FileNotFoundError as exc:
+        raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
+    except json.JSONDecodeError as exc:
+        raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
+    check_format(meta, d)
+    if meta.get("kind") != DEC_KIND:
+        raise PolicyFileError(f"{d}: not a decentralized policy (kind {meta.get('kind')!r})")
+    if meta.get("obs_dim") != LOCAL_OBS_DIM:
+        raise PolicyFileError(f"{d}: observes {meta.get('obs_dim')} floats, this build's "
+                              f"local observation has {LOCAL_OBS_DIM}")
+    try:
+        with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError as exc:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: no weights file") from exc
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: not a readable .npz archive "
+                              f"({type(exc).__name__})") from exc
+    missing = {"norm.mean", "norm.var", "actor.0.0.w"} - set(arrays)
+    if missing:
+        raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
+    return DecPolicy(arrays, meta)
+
+
+def dec_meta(info: dict[str, Any], shared_actor: bool,
+             action_scale: tuple[float, float]) -> dict[str, Any]:
+    """``policy.json`` of a dec policy: ``info`` (algo, task, seed...) plus its layout."""
+    return {"format_version": FORMAT_VERSION, **info, "kind": DEC_KIND,
+            "shared_actor": shared_actor, "obs_dim": LOCAL_OBS_DIM, "act_dim": 2,
+            "num_agents": NUM_UAVS, "obs_layout": "leader_brain.runtime.local_observation",
+            "action_layout": "per UAV (a_v, alpha_phi), normalized to [-1, 1]",
+            "action_scale": [float(a) for a in action_scale], "activation": "tanh"}
