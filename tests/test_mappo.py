@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from leader_brain.learning.config import PPOConfig
-from leader_brain.learning.mappo import DecActor, MultiAgentPPO, ValueNorm
 from leader_brain.learning.ma_eval import evaluate_dec, save_dec_policy, torch_act
+from leader_brain.learning.mappo import DecActor, MultiAgentPPO, ValueNorm
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.learning.ppo import adapt_eps
 from leader_brain.learning.run_folder import TrainSpec, prepare_run_folder
@@ -115,7 +115,7 @@ def test_dec_run_resumes_exactly_and_saves_a_dec_policy(tmp_path: Path) -> None:
     prepare_run_folder(cut, force=False)
 
     def die(agent: object, row: object) -> None:
-        if getattr(agent, "updates") == 3:  # after the checkpoint at update 2
+        if agent.updates == 3:  # after the checkpoint at update 2
             raise _Killed
 
     with pytest.raises(_Killed):
