@@ -81,3 +81,19 @@ def test_own_action_flies_without_the_downlink() -> None:
     batch.step(act)
     assert not batch.core.downlink[:, 2].any()
     assert np.all(batch.core.state[:, 2, 4] > before + 0.1)
+
+
+def test_one_vehicle_builds_its_own_row() -> None:
+    """A vehicle computing only its own observation gets the row the batch computes."""
+    from leader_brain.runtime.local_observation import local_observations
+
+    batch = MultiAgentBatch(load_scenario("keep", ["comm.variant=direct"]), 4)
+    batch.reset(seed=9)
+    for _ in range(5):
+        batch.step(np.random.default_rng(1).uniform(-0.3, 0.3, (4, 6, 2)))
+    c = batch.core
+    full = batch.observations()
+    for i in range(6):
+        one = local_observations(batch.known, batch.known_age_s, c.target, c.obstacle,
+                                 c.ref_heading, c.mission, agents=np.array([i]))
+        np.testing.assert_array_equal(one[:, 0], full[:, i])

@@ -48,18 +48,20 @@ def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
 
 def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
                        obstacle: np.ndarray, ref_heading_rad: np.ndarray,
-                       mission: Mission) -> np.ndarray:
-    """Every agent's observation ``(N, 6, LOCAL_OBS_DIM)`` float32.
+                       mission: Mission, agents: np.ndarray | None = None) -> np.ndarray:
+    """The observations ``(N, A, LOCAL_OBS_DIM)`` float32 of ``agents`` (all six by default).
 
     ``known[n, i, j]`` is UAV j's state ``(x, y, psi, phi, v, w)`` as agent i knows it (its
     own on the diagonal) and ``age_s[n, i, j]`` its age; ``target`` and ``obstacle`` are
     ``(N, 3)`` (x, y, radius), ``ref_heading_rad`` ``(N,)`` the slot frame's heading when
-    the mission's slots are not in the leader's frame.
+    the mission's slots are not in the leader's frame. One vehicle computes its own row
+    only (``agents=np.array([i])``); the rows do not depend on each other.
     """
     n = known.shape[0]
-    idx = np.arange(NUM_UAVS)
-    own = known[:, idx, idx]  # (N, 6, 6)
-    out = np.zeros((n, NUM_UAVS, LOCAL_OBS_DIM), dtype=np.float32)
+    idx = np.arange(NUM_UAVS) if agents is None else np.asarray(agents)
+    a = idx.size
+    own = known[:, idx, idx]  # (N, A, 6)
+    out = np.zeros((n, a, LOCAL_OBS_DIM), dtype=np.float32)
     x, y, psi, phi, v, w = (own[..., k] for k in range(6))
     c, s = np.cos(psi), np.sin(psi)
     lim = mission.limits
@@ -74,27 +76,28 @@ def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
     out[..., 5] = (v - mission.cruise_speed_mps) / _VEL_SCALE_MPS
     out[..., 6] = np.where(has_obs, of / _OBS_SCALE_M, 0.0)
     out[..., 7] = np.where(has_obs, ol / _OBS_SCALE_M, 0.0)
-    out[..., 8] = np.broadcast_to(obstacle[:, None, 2] / _OBS_SCALE_M, (n, NUM_UAVS))
+    out[..., 8] = np.broadcast_to(obstacle[:, None, 2] / _OBS_SCALE_M, (n, a))
 
     # A follower's slot hangs off the leader as that follower knows the leader.
-    lead = known[:, 1:, 0]  # (N, 5, 6)
-    ref = lead[..., 2] if mission.slot_frame == "leader" else ref_heading_rad[:, None]
-    ang = ref + np.asarray(mission.slot_bearing_rad)[None, :]
-    length = np.asarray(mission.slot_length_m)[None, :]
-    sx, sy = lead[..., 0] + np.cos(ang) * length, lead[..., 1] + np.sin(ang) * length
-    ef, el = _to_frame(sx - x[:, 1:], sy - y[:, 1:], c[:, 1:], s[:, 1:])
-    out[:, 1:, OWN_FEATURES] = ef / _POS_SCALE_M
-    out[:, 1:, OWN_FEATURES + 1] = el / _POS_SCALE_M
+    fol = np.flatnonzero(idx > 0)
+    if fol.size:
+        lead = known[:, idx[fol], 0]  # (N, F, 6)
+        ref = lead[..., 2] if mission.slot_frame == "leader" else ref_heading_rad[:, None]
+        ang = ref + np.asarray(mission.slot_bearing_rad)[idx[fol] - 1][None, :]
+        length = np.asarray(mission.slot_length_m)[idx[fol] - 1][None, :]
+        sx, sy = lead[..., 0] + np.cos(ang) * length, lead[..., 1] + np.sin(ang) * length
+        ef, el = _to_frame(sx - x[:, fol], sy - y[:, fol], c[:, fol], s[:, fol])
+        out[:, fol, OWN_FEATURES] = ef / _POS_SCALE_M
+        out[:, fol, OWN_FEATURES + 1] = el / _POS_SCALE_M
 
-    other = known[:, idx[:, None], _OTHERS]  # (N, 6, 5, 6)
-    other_age = age_s[:, idx[:, None], _OTHERS]
+    other = known[:, idx[:, None], _OTHERS[idx]]  # (N, A, 5, 6)
+    other_age = age_s[:, idx[:, None], _OTHERS[idx]]
     ox, oy, opsi, ophi, ov, ow = (other[..., k] for k in range(6))
     cc, ss = c[..., None], s[..., None]
     pf, pl = _to_frame(ox - x[..., None], oy - y[..., None], cc, ss)
     vf, vl = _to_frame(ov * np.cos(opsi) - (v * c)[..., None],
                        ov * np.sin(opsi) - (v * s)[..., None], cc, ss)
-    per = out[..., OWN_FEATURES + SLOT_FEATURES:-NUM_UAVS].reshape(
-        n, NUM_UAVS, NUM_UAVS - 1, OTHER_FEATURES)
+    per = np.empty((n, a, NUM_UAVS - 1, OTHER_FEATURES))
     per[..., 0] = pf / _POS_SCALE_M
     per[..., 1] = pl / _POS_SCALE_M
     per[..., 2] = vf / _VEL_SCALE_MPS
@@ -104,6 +107,6 @@ def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
     per[..., 6] = (ov - v[..., None]) / _VEL_SCALE_MPS
     per[..., 7] = wrap_angle(opsi - psi[..., None]) / np.pi
     per[..., 8] = other_age
-    out[..., OWN_FEATURES + SLOT_FEATURES:-NUM_UAVS] = per.reshape(n, NUM_UAVS, -1)
-    out[..., -NUM_UAVS:] = np.eye(NUM_UAVS, dtype=np.float32)
+    out[..., OWN_FEATURES + SLOT_FEATURES:-NUM_UAVS] = per.reshape(n, a, -1)
+    out[..., -NUM_UAVS:] = np.eye(NUM_UAVS, dtype=np.float32)[idx]
     return np.clip(out, -OBS_CLIP, OBS_CLIP, out=out)
