@@ -179,9 +179,10 @@ def main(argv: list[str] | None = None) -> int:
             sc = _scenario(run, args.overrides)
             base_sc = base_sc or _with(sc, ["comm.variant=protocol"])
             pol = load(run)
-            stats = {m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes,
-                                   args.seed) for m in MODES}
-            stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)  # type: ignore
+            stats: dict[str, Any] = {
+                m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes, args.seed)
+                for m in MODES}
+            stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)
             stats["run"] = str(run)  # type: ignore[assignment]
             per_seed.append(stats)
             print(f"{run.name}: success {stats['default']['success_rate']:.3f} comm "
@@ -189,9 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         out["rows"][row] = per_seed
     assert base_sc is not None, "no runs found"
     for ref in ("greedy", "slot"):
-        stats = {m: eval_pilot(ref, _with(base_sc, [f"reward.mode={m}"]), args.episodes,
-                               args.seed) for m in MODES}
-        out["rows"][ref] = [stats]
+        out["rows"][ref] = [{m: eval_pilot(ref, _with(base_sc, [f"reward.mode={m}"]),
+                                           args.episodes, args.seed) for m in MODES}]
     out["pairs"] = _pairs(out["rows"])
     if args.json is not None:
         args.json.write_text(json.dumps(out) + "\n")
