@@ -183,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                 m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes, args.seed)
                 for m in MODES}
             stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)
-            stats["run"] = str(run)  # type: ignore[assignment]
+            stats["run"] = str(run)
             per_seed.append(stats)
             print(f"{run.name}: success {stats['default']['success_rate']:.3f} comm "
                   f"{stats['default']['comm_failure_rate']:.3f}", file=sys.stderr)
