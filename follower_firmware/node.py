@@ -125,7 +125,9 @@ class FirmwareNode:
     """One UAV's firmware; ``sysid`` = node index + 1, component 1."""
 
     def __init__(self, sysid: int, params: FirmwareParams, home: Home,
-                 signing: Signing | None = None, report_lead_s: float = 0.0) -> None:
+                 signing: Signing | None = None, report_lead_s: float = 0.0,
+                 relay: bool = True) -> None:
+        """``relay`` false flies the ``direct`` comm variant: no relaying for others."""
         if not 1 <= sysid <= NUM_UAVS:
             raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
@@ -139,7 +141,7 @@ class FirmwareNode:
         self._gcs_codec = MavCodec(sysid, VEHICLE_COMPID, signing=None if signing is None
                                    else dataclasses.replace(signing, link_id=GCS_LINK))
         self.counters.parse = self._codec.stats
-        self.protocol = NodeProtocol(self.index, params.nbr_timeout_s)
+        self.protocol = NodeProtocol(self.index, params.nbr_timeout_s, relay=relay)
         self.failsafe = Failsafe()
         self.uplink_inbox: list[bytes] = []
         self._air_out: list[AirPacket] = []

@@ -150,6 +150,9 @@ class NodeProtocol:
     """sender -> (advertised hop, time heard)"""
     routes: dict[int, tuple[int, float]] = field(default_factory=dict)
     """downlink routing: origin -> (child it came through, time)"""
+    relay: bool = True
+    """false: the ``direct`` variant, no relays: a follower talks to the leader only while
+    it hears the leader itself (hop 1), else it has no parent and no hop count"""
 
     def hear(self, sender: int, sender_hop: int, now_s: float) -> None:
         """Record that ``sender`` was heard advertising ``sender_hop``."""
@@ -172,6 +175,8 @@ class NodeProtocol:
         """This node's hop count to the leader."""
         if self.node_id == LEADER:
             return 0
+        if not self.relay:
+            return 1 if LEADER in self.neighbours else UNREACHABLE
         heard = [h for h, _ in self.neighbours.values() if h < UNREACHABLE]
         return min(min(heard) + 1, UNREACHABLE) if heard else UNREACHABLE
 
@@ -180,6 +185,8 @@ class NodeProtocol:
         """The neighbour uplink traffic goes to, or None (leader, or no path)."""
         if self.node_id == LEADER or self.hop >= UNREACHABLE:
             return None
+        if not self.relay:
+            return LEADER
         cands = [(h, int(_RANK_OF[s]), s) for s, (h, _) in self.neighbours.items()
                  if h < UNREACHABLE]
         return min(cands)[2]

@@ -17,6 +17,7 @@ from follower_firmware.messages import (
 )
 from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.protocol import UNREACHABLE
 
 # A chain leader(0) - node 1 - node 2: node 2 is out of the leader's range.
 CHAIN = {0: (1,), 1: (0, 2), 2: (1,)}
@@ -73,6 +74,23 @@ def test_chain_relays_uplink_and_downlink_unchanged() -> None:
     assert cmds[2] == (float(np.float32(0.9)), float(np.float32(-0.2)))
     assert cmds[1] == (0.0, 0.0) and nodes[1].counters.setpoints_applied == 0
     assert nodes[1].counters.relayed_down == 1
+
+
+def test_direct_variant_relays_nothing() -> None:
+    """Without relays (comm.variant = "direct") the chain's far node never reaches the
+    leader: no parent, no hop count, its state never relayed, no setpoint routed to it."""
+    nodes = [FirmwareNode(k + 1, FirmwareParams(), Home(), relay=False) for k in range(3)]
+    radio = Radio(nodes)
+    for k in range(3):
+        radio.step(0.5 * k)
+    assert [n.protocol.hop for n in nodes][1:] == [1, UNREACHABLE]
+    assert nodes[1].protocol.parent == 0 and nodes[2].protocol.parent is None
+    assert nodes[1].counters.relayed_up == 0
+    assert {decode_state(f)[0] for f in nodes[0].take_uplink()} == {1, 2}
+    nodes[0].receive_companion(encode_setpoint(3, 0.9, -0.2, 0.0, nodes[0].params), 1.1)
+    radio.run(nodes[0].flush(1.1).air, 1.1)
+    assert nodes[1].counters.relayed_down == 0
+    assert nodes[2].counters.setpoints_applied == 0
 
 
 def test_unknown_route_is_dropped_and_counted() -> None:

@@ -96,7 +96,8 @@ class Vehicle:
         self.fw = FirmwareNode(self.sysid, firmware_params(sc), Home(),
                                self._signing(self.role, AIR_LINK),
                                report_lead_s(sc.comm.radio, m.dt_s, m.substeps)
-                               if cfg.clock == "lockstep" else 0.0)
+                               if cfg.clock == "lockstep" else 0.0,
+                               relay=sc.comm.variant != "direct")
         self.command: tuple[float, float] = (0.0, 0.0)
         self.flown: tuple[float, float] = (0.0, 0.0)
         """lockstep with radio delay: the command latched at the last substep boundary"""
