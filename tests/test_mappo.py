@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from leader_brain.learning.config import PPOConfig
-from leader_brain.learning.ma_eval import evaluate_dec, save_dec_policy, torch_act
+from leader_brain.learning.dec_policy_file import save_dec_policy, torch_act
+from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.learning.mappo import DecActor, MultiAgentPPO, ValueNorm
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.learning.ppo import adapt_eps
@@ -147,3 +148,32 @@ def test_torch_act_is_deterministic() -> None:
     actor = DecActor(True, (16,), -1.0)
     obs = np.random.default_rng(0).normal(size=(3, 6, 62)).astype(np.float32)
     np.testing.assert_array_equal(torch_act(actor)(obs), torch_act(actor)(obs))
+
+
+def _dec_run(tmp_path: Path) -> Path:
+    actor = DecActor(True, (16, 16), -1.0)
+    return save_dec_policy(tmp_path / "run" / "policy", actor, (1.5, 0.5),
+                           {"algo": "ppo-exp-dec", "task": "keep", "comm_variant": "protocol"})
+
+
+def test_export_eval_and_sitl_of_a_dec_policy(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """swarm export copies a dec policy and checks it against torch; swarm eval flies it
+    on each UAV's own observation; swarm sitl refuses it in one line."""
+    import json
+
+    from leader_brain.cli import main
+
+    _dec_run(tmp_path)
+    dest = tmp_path / "exported"
+    assert main(["export", str(tmp_path / "run"), "--to", str(dest), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["kind"] == "dec" and out["parity_torch"] < 1e-5
+    assert load_dec_policy(dest).meta["kind"] == "dec"
+    assert main(["export", str(tmp_path / "run"), "--to", str(tmp_path / "p.onnx")]) == 2
+    assert "npz folder only" in capsys.readouterr().err
+    assert main(["eval", "--policy", str(dest), "--episodes", "4", "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats["episodes"] == 4 and "unreached_share" in stats
+    assert main(["sitl", "--policy", str(dest), "--seed", "0"]) == 2
+    assert "does not fly in SITL" in capsys.readouterr().err

@@ -1,18 +1,18 @@
 #!/usr/bin/env bash
 # Trains every learned row of the paper's Table 3 at one budget and recipe, one run at a time
-# (nice, torch on one thread), and logs each run's wall time. Usage:
+# (nice, torch on one thread), logging each run's wall time and the load; a run folder that
+# already holds its final policy is kept. Usage:
 #   tools/paper_table_train.sh OUT_DIR STEPS "SEEDS"
 set -euo pipefail
 out=${1:-runs/table}; steps=${2:-49152}; seeds=${3:-"1 2 3"}
 read -r -a swarm <<< "${SWARM:-swarm}"
 export OMP_NUM_THREADS=1
-inrange='formation.slot_length_m=[20.0,28.0,20.0,28.0,18.0]'
 mkdir -p "$out"
 for seed in $seeds; do
-  for row in ppo-exp ppo-exp-dec ippo ppo-clip ppo-exp-pro ppo-exp-pro-inrange; do
+  for row in ppo-exp ppo-exp-dec ippo ppo-clip ppo-exp-pro; do
+    if [ -f "$out/$row-s$seed/policy_last/policy.json" ]; then continue; fi
     case $row in
       ppo-exp-pro) args=(--algo ppo-exp --set comm.variant=direct) ;;
-      ppo-exp-pro-inrange) args=(--algo ppo-exp --set comm.variant=direct --set "$inrange") ;;
       *) args=(--algo "$row") ;;
     esac
     start=$(date +%s.%N)

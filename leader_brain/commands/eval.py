@@ -30,9 +30,11 @@ from leader_brain.commands import (
 from leader_brain.errors import UserError
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
+from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
+from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import load_policy
+from leader_brain.runtime.policy import load_policy, resolve_policy_dir
 from swarm_sitl.model.config import ConfigError, Scenario
 
 DEFAULT_EVAL_SEED = 20_000
@@ -159,6 +161,26 @@ def run_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_dec(args: argparse.Namespace, scenario: Scenario) -> int:
+    """A decentralized policy: each UAV's actor on its own observation (kinematic only)."""
+    if args.backend != "kinematic" or args.plot is not None or args.plot_states is not None:
+        raise UserError(f"--policy {args.policy}: a decentralized policy evaluates on the "
+                        "kinematic backend without plots")
+    path = policy_for_scenario(args.policy, scenario, args.force)
+    try:
+        policy = load_dec_policy(path)
+        stats = evaluate_dec(policy.act, scenario, args.episodes, args.seed)
+    except ValueError as exc:
+        raise UserError(f"--policy {args.policy}: {exc}") from exc
+    summary = {k: v for k, v in stats.items() if k not in ("outcome", "returns")}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"decentralized policy {args.policy} on task {args.task}, seed {args.seed}")
+        print("\n".join(f"  {k:<24}  {v}" for k, v in summary.items()))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the statistics."""
     check_seed(args.seed)
@@ -175,6 +197,8 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None or args.plot_states is not None:
         # before the episodes, so a missing matplotlib fails at once
         from leader_brain.learning.plots import plot_states, plot_tracks
+    if args.policy and is_dec_policy(resolve_policy_dir(args.policy, args.task)):
+        return _run_dec(args, scenario)
     if args.policy:
         act, label = policy_act_fn(args.policy, scenario, args.force)
     else:

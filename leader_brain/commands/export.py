@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from leader_brain.errors import UserError
+from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.policy import (
     META_FILE,
     NORM_CLIP,
@@ -70,6 +71,41 @@ def _write_npz(src: Path, policy: NumpyPolicy, dest: Path) -> None:
     (dest / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
 
 
+def _export_dec(args: argparse.Namespace, src: Path, fmt: str) -> int:
+    """A decentralized policy (six actors): an npz folder, checked against the torch actor."""
+    if fmt == "onnx":
+        raise UserError(f"{src}: a decentralized policy exports as an npz folder only")
+    try:
+        policy = load_dec_policy(src)
+    except PolicyFileError as exc:
+        raise UserError(str(exc)) from exc
+    dest = Path(args.to)
+    if dest.exists():
+        shutil.rmtree(dest)
+    shutil.copytree(src, dest)
+    result: dict[str, Any] = {"source": str(src), "to": str(dest), "format": fmt,
+                              "kind": "dec", "task": policy.meta.get("task"),
+                              "comm_variant": policy.meta.get("comm_variant")}
+    if not args.no_check:
+        try:
+            from leader_brain.learning.dec_policy_file import dec_parity
+        except ImportError:  # the core install has no torch to compare with
+            bad = None
+        else:
+            bad = dec_parity(load_dec_policy(dest))
+        result["parity_torch"] = bad
+        if bad is not None and bad > 1e-5:
+            raise UserError(f"{dest}: the export differs from the torch actor by {bad:.2e} "
+                            "(> 1e-05); not fit to fly")
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"exported {src} -> {dest} (npz, decentralized: six actors; task {result['task']}, "
+          f"comm {result['comm_variant']}); max |action difference| from the torch actor: "
+          f"{result.get('parity_torch', 'not checked')}")
+    return 0
+
+
 def _describe(result: dict[str, Any]) -> list[str]:
     lines = [f"parity, max |action difference| from the numpy runtime "
              f"(tolerance {result['tolerance']:g}):"]
@@ -86,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     """Validate the source policy by loading it, write the export, check its parity."""
     fmt = _format_of(args)
     src = resolve_policy_dir(args.run)
+    if is_dec_policy(src):
+        return _export_dec(args, src, fmt)
     try:
         policy = load_npz_policy(src)
     except PolicyFileError as exc:

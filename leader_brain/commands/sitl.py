@@ -24,6 +24,7 @@ from leader_brain.commands import (
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
+from leader_brain.runtime.dec_policy import is_dec_policy
 from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
 from swarm_sitl.processes.run_config import CLOCKS
@@ -116,6 +117,10 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     policy = None
     if args.policy is not None:
         policy = str(policy_for_scenario(args.policy, scenario, args.force))
+        if is_dec_policy(policy):
+            raise UserError(f"--policy {args.policy}: a decentralized policy (six actors) does "
+                            "not fly in SITL yet: the followers' firmware runs no actor; "
+                            "evaluate it with swarm eval")
         try:  # the leader process loads it again; a damaged file should fail here, not there
             load_policy(policy)
         except PolicyFileError as exc:

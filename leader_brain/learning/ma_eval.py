@@ -4,23 +4,20 @@
 (one :class:`~leader_brain.learning.multiagent.MultiAgentBatch` core, reset with that seed,
 every episode followed to its own end), so its per-episode outcomes pair with a centralized
 pilot's on the same seed. Its statistics carry the keys of
-:func:`leader_brain.learning.evaluate.evaluate` that the paper's table needs.
+:func:`leader_brain.learning.evaluate.evaluate` that the paper's table needs. numpy only, like
+``swarm eval``; writing and checking dec policy files with torch is
+``leader_brain.learning.dec_policy_file``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from leader_brain.learning.mappo import DecActor
 from leader_brain.learning.multiagent import MultiAgentBatch
-from leader_brain.learning.policy_file import write_policy_folder
-from leader_brain.runtime.dec_policy import dec_meta
 from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.outcome import Outcome
 
@@ -80,32 +77,3 @@ def summarize(scenario: Scenario, outcome: np.ndarray, ret: np.ndarray, form: np
         "comm_variant": scenario.comm.variant,
         "outcome": outcome.tolist(), "returns": ret.tolist(),
     }
-
-
-def torch_act(actor: DecActor) -> DecActFn:
-    """The deterministic torch actor as an act function."""
-    def act(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            out: np.ndarray = actor.act_deterministic(
-                torch.from_numpy(np.asarray(obs, np.float32))).numpy()
-        return out
-    return act
-
-
-def dec_arrays(actor: DecActor) -> dict[str, np.ndarray]:
-    """Every array the numpy runtime (``leader_brain.runtime.dec_policy``) needs."""
-    out = {"norm.mean": actor.norm.mean.float().numpy().copy(),
-           "norm.var": actor.norm.var.float().numpy().copy(),
-           "log_std": actor.log_std.detach().numpy().copy()}
-    for k, body in enumerate(actor.bodies):
-        for i, lin in enumerate(m for m in body if isinstance(m, torch.nn.Linear)):
-            out[f"actor.{k}.{i}.w"] = lin.weight.detach().numpy().copy()
-            out[f"actor.{k}.{i}.b"] = lin.bias.detach().numpy().copy()
-    return out
-
-
-def save_dec_policy(path: Path, actor: DecActor, action_scale: tuple[float, float],
-                    info: dict[str, Any]) -> Path:
-    """Write a dec actor as a policy folder (``"kind": "dec"``), replaced atomically."""
-    return write_policy_folder(path, dec_arrays(actor),
-                               dec_meta(info, actor.shared, action_scale))

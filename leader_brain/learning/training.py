@@ -22,8 +22,9 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
 from leader_brain.learning.config import MA_ALGOS, PPO_ALGOS
 from leader_brain.learning.core import FormationCore, scale_actions
+from leader_brain.learning.dec_policy_file import save_dec_policy, torch_act
 from leader_brain.learning.evaluate import evaluate
-from leader_brain.learning.ma_eval import evaluate_dec, save_dec_policy, torch_act
+from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.learning.mappo import MultiAgentPPO
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.learning.networks import GaussianActor
