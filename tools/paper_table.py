@@ -14,6 +14,7 @@ to every row's scenario (e.g. an in-range formation). Decentralized rows (``poli
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     base_sc: Scenario | None = None
     for row in args.rows.split(","):
         runs = sorted(args.runs.glob(f"{row}-s*"))
-        runs = [r for r in runs if (r / "policy" / "policy.json").exists()]
+        # only finished runs: policy_last/ is written at the end of training
+        runs = [r for r in runs if (r / "policy_last" / "policy.json").exists()]
         if not runs:
             print(f"{row}: no finished runs under {args.runs}", file=sys.stderr)
             continue
@@ -178,12 +180,19 @@ def main(argv: list[str] | None = None) -> int:
         for run in runs:
             sc = _scenario(run, args.overrides)
             base_sc = base_sc or _with(sc, ["comm.variant=protocol"])
-            pol = load(run)
-            stats: dict[str, Any] = {
-                m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes, args.seed)
-                for m in MODES}
-            stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)
-            stats["run"] = str(run)
+            # one evaluation per run and settings, kept beside the run (rows finish apart)
+            tag = "_".join([str(args.episodes), str(args.seed), str(args.timing_episodes),
+                            *args.overrides]).replace("/", "_")
+            cache = run / f"table-{hashlib.sha256(tag.encode()).hexdigest()[:12]}.json"
+            if cache.exists() and json.loads(cache.read_text()).get("tag") == tag:
+                stats: dict[str, Any] = json.loads(cache.read_text())
+            else:
+                pol = load(run)
+                stats = {m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes,
+                                       args.seed) for m in MODES}
+                stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)
+                stats["run"], stats["tag"] = str(run), tag
+                cache.write_text(json.dumps(stats) + "\n")
             per_seed.append(stats)
             print(f"{run.name}: success {stats['default']['success_rate']:.3f} comm "
                   f"{stats['default']['comm_failure_rate']:.3f}", file=sys.stderr)
