@@ -80,22 +80,33 @@ def eval_pilot(pilot: NumpyPolicy | DecPolicy | str, sc: Scenario, episodes: int
     """One pilot's statistics and per-episode outcomes on ``episodes`` from ``seed``."""
     if isinstance(pilot, DecPolicy):
         return evaluate_dec(pilot.act, sc, episodes, seed)
+    missed: list[np.ndarray] = []
     if isinstance(pilot, str):
         ctrl = make_controller(pilot, mission_from_scenario(sc))
-        res = evaluate(lambda view, core: ctrl(view), sc, episodes, seed)
+
+        def act(view: Any, core: FormationCore) -> np.ndarray:
+            missed.append((~core.downlink[:, 1:]).sum(axis=1))
+            return ctrl(view)
     else:
         pol = pilot
-        res = evaluate(lambda view, core: pol.act_physical(build_observation(view,
-                                                                             core.mission)),
-                       sc, episodes, seed)
-    return {**res.stats, "outcome": res.outcome.tolist(), "returns": res.returns.tolist()}
+
+        def act(view: Any, core: FormationCore) -> np.ndarray:
+            missed.append((~core.downlink[:, 1:]).sum(axis=1))
+            return pol.act_physical(build_observation(view, core.mission))
+    res = evaluate(act, sc, episodes, seed)
+    # the leader's downlink at each decision of each episode's own steps
+    live = np.arange(len(missed))[:, None] < res.lengths[None, :]
+    unreached = float(np.sum(np.asarray(missed) * live) / max(5 * res.lengths.sum(), 1))
+    return {**res.stats, "unreached_share": unreached, "outcome": res.outcome.tolist(),
+            "returns": res.returns.tolist()}
 
 
 def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
            seed: int) -> dict[str, float]:
-    """T per 200-step episode on one env, in ms: every decision's compute summed
-    (``all_decisions``), the deployed per-step latency summed (the slowest of six hosts for
-    a dec policy), and the forward passes alone (``inference``)."""
+    """T per 200-step episode on one env, in ms of this thread's CPU time (a loaded machine
+    preempts wall time): every decision's compute summed (``all_decisions``), the deployed
+    per-step latency summed (the slowest of six hosts for a dec policy), and the forward
+    passes alone (``inference``)."""
     tot = lat = inf = 0.0
     steps = 0
     for e in range(episodes):
@@ -107,13 +118,13 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
                 acts = np.zeros((1, 6, 2))
                 per = []
                 for i in range(6):
-                    t0 = time.perf_counter()
+                    t0 = time.thread_time()
                     o = local_observations(batch.known, batch.known_age_s, c.target,
                                            c.obstacle, c.ref_heading, c.mission,
                                            agents=np.array([i]))[:, 0]
-                    t1 = time.perf_counter()
+                    t1 = time.thread_time()
                     acts[:, i] = pilot.act_agent(i, o)
-                    t2 = time.perf_counter()
+                    t2 = time.thread_time()
                     per.append(t2 - t0)
                     inf += t2 - t1
                 tot += sum(per)
@@ -126,11 +137,11 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
             core = FormationCore(sc, 1)
             core.reset(seed=seed + e)
             for _ in range(sc.max_steps):
-                t0 = time.perf_counter()
+                t0 = time.thread_time()
                 obs = build_observation(core.view(), core.mission)
-                t1 = time.perf_counter()
+                t1 = time.thread_time()
                 a = pilot.act_physical(obs)
-                t2 = time.perf_counter()
+                t2 = time.thread_time()
                 tot += t2 - t0
                 lat += t2 - t0
                 inf += t2 - t1
@@ -181,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             sc = _scenario(run, args.overrides)
             base_sc = base_sc or _with(sc, ["comm.variant=protocol"])
             # one evaluation per run and settings, kept beside the run (rows finish apart)
-            tag = "_".join([str(args.episodes), str(args.seed), str(args.timing_episodes),
+            tag = "_".join([str(args.episodes), str(args.seed), "unreached",
                             *args.overrides]).replace("/", "_")
             cache = run / f"table-{hashlib.sha256(tag.encode()).hexdigest()[:12]}.json"
             if cache.exists() and json.loads(cache.read_text()).get("tag") == tag:
@@ -190,9 +201,14 @@ def main(argv: list[str] | None = None) -> int:
                 pol = load(run)
                 stats = {m: eval_pilot(pol, _with(sc, [f"reward.mode={m}"]), args.episodes,
                                        args.seed) for m in MODES}
-                stats["timing"] = timing(pol, sc, args.timing_episodes, args.seed)
                 stats["run"], stats["tag"] = str(run), tag
                 cache.write_text(json.dumps(stats) + "\n")
+            t_cache = run / f"timing-cpu-{args.timing_episodes}.json"
+            if t_cache.exists():
+                stats["timing"] = json.loads(t_cache.read_text())
+            else:
+                stats["timing"] = timing(load(run), sc, args.timing_episodes, args.seed)
+                t_cache.write_text(json.dumps(stats["timing"]) + "\n")
             per_seed.append(stats)
             print(f"{run.name}: success {stats['default']['success_rate']:.3f} comm "
                   f"{stats['default']['comm_failure_rate']:.3f}", file=sys.stderr)
