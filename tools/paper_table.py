@@ -241,9 +241,9 @@ def _pairs(rows: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
             a: list[int] = []
             b: list[int] = []
             for k, r in enumerate(ref):
-                other = runs[k if len(runs) > 1 else 0]
-                if k >= len(runs) and len(runs) > 1:
+                if len(runs) > 1 and k >= len(runs):
                     break
+                other = runs[k if len(runs) > 1 else 0]
                 a += other["default"]["outcome"]
                 b += r["default"]["outcome"]
             bb, cc, pv = paired(a, b, int(code))
