@@ -1,0 +1,42 @@
+"""Lockstep SITL without relays (comm.variant = "direct"): the protocol-free system the
+paper's PPO-Exp-Pro row flies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.controllers import make_controller
+from leader_brain.sitl.flight import FlightSpec, fly
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.outcome import OUTCOME_NAMES
+
+SEED = 3
+DIRECT = ["comm.variant=direct"]
+
+
+def _env_outcome(seed: int) -> str:
+    sc = load_scenario("keep", DIRECT)
+    core = FormationCore(sc, 1)
+    core.reset(seed=seed)
+    ctl = make_controller("slot", core.mission)
+    for _ in range(sc.max_steps):
+        res = core.step(ctl(core.view()))
+        if res.terminated[0] or res.truncated[0]:
+            break
+    return OUTCOME_NAMES[int(res.outcome[0])]
+
+
+def test_followers_out_of_direct_range_get_nothing(tmp_path: Path) -> None:
+    """Followers 2 and 4 start 40 m from the leader (d_com 30 m): without relays no
+    setpoint reaches them, no follower relays anything, and the flight ends as the env's."""
+    spec = FlightSpec(scenario=load_scenario("keep", DIRECT), seed=SEED, controller="slot",
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path)
+    flight = fly(spec)
+    assert flight.result.ok, flight.result.message
+    vehicles = flight.summary["vehicles"]
+    assert vehicles["2"]["setpoints_applied"] == 0 and vehicles["4"]["setpoints_applied"] == 0
+    assert vehicles["1"]["setpoints_applied"] > 0
+    for k in ("1", "2", "3", "4", "5"):
+        assert vehicles[k]["relayed_up"] == 0 and vehicles[k]["relayed_down"] == 0
+    assert flight.summary["outcome"] == _env_outcome(SEED)
