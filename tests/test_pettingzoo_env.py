@@ -3,20 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
+from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_test, state_test
 
-pytest.importorskip("pettingzoo")
-
-from pettingzoo.test import (  # noqa: E402
-    max_cycles_test,
-    parallel_api_test,
-    parallel_seed_test,
-    state_test,
-)
-
-from leader_brain.learning.envs import pettingzoo as pz_env  # noqa: E402
-from leader_brain.learning.multiagent import MultiAgentBatch  # noqa: E402
-from swarm_sitl.model.config import load_scenario  # noqa: E402
+from leader_brain.learning.envs import pettingzoo as pz_env
+from leader_brain.learning.multiagent import MultiAgentBatch
+from swarm_sitl.model.config import load_scenario
 
 
 def test_parallel_api() -> None:
