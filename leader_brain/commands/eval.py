@@ -34,7 +34,7 @@ from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import load_policy, resolve_policy_dir
+from leader_brain.runtime.policy import PolicyFileError, load_policy, resolve_policy_dir
 from swarm_sitl.model.config import ConfigError, Scenario
 
 DEFAULT_EVAL_SEED = 20_000
@@ -161,6 +161,15 @@ def run_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _names_dec_policy(spec: str, task: str) -> bool:
+    """Whether ``--policy spec`` is a decentralized policy (an unresolvable one is not: the
+    centralized path says what is wrong with it)."""
+    try:
+        return is_dec_policy(resolve_policy_dir(spec, task))
+    except PolicyFileError:
+        return False
+
+
 def _run_dec(args: argparse.Namespace, scenario: Scenario) -> int:
     """A decentralized policy: each UAV's actor on its own observation (kinematic only)."""
     if args.backend != "kinematic" or args.plot is not None or args.plot_states is not None:
@@ -197,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None or args.plot_states is not None:
         # before the episodes, so a missing matplotlib fails at once
         from leader_brain.learning.plots import plot_states, plot_tracks
-    if args.policy and is_dec_policy(resolve_policy_dir(args.policy, args.task)):
+    if args.policy and _names_dec_policy(args.policy, args.task):
         return _run_dec(args, scenario)
     if args.policy:
         act, label = policy_act_fn(args.policy, scenario, args.force)
