@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from leader_brain.bench.update_speed import update_speed
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import evaluate
@@ -49,6 +50,8 @@ EVAL_SEED = 50_000
 TARGET_SUCCESS = 0.95
 PROFILE_UPDATES = 5
 """updates timed (and profiled) per phase"""
+UPDATE_REPEATS = 7
+"""updates timed per side for the update-per-sample comparison (the median is taken)"""
 
 
 def _check(args: argparse.Namespace) -> tuple[int, float]:
@@ -278,21 +281,20 @@ def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
 
 def _profile_parts() -> dict[str, dict[str, tuple[Callable[..., Any], ...]]]:
     """Profile part -> the functions whose cumulative time it is, per phase."""
-    from torch.distributions import Normal
-
     from leader_brain.learning import ppo
     from leader_brain.learning.envs import FormationVectorEnv
     from leader_brain.learning.networks import Critic
+    from leader_brain.learning.optim import GroupedClip
 
     return {
         "rollout": {"env step": (FormationVectorEnv.step,),
-                    "policy forward": (GaussianActor.dist,), "value forward": (PPO._values,),
+                    "policy forward": (GaussianActor.mean,), "value forward": (PPO._values,),
                     "GAE": (ppo.compute_gae,)},
-        "update": {"actor forward": (GaussianActor.dist,), "critic forward": (Critic.forward,),
-                   "log_prob and entropy": (Normal.log_prob, Normal.entropy),
+        "update": {"actor forward": (GaussianActor.head,), "critic forward": (Critic.forward,),
+                   "log_prob and entropy": (ppo.gaussian_log_prob, ppo.gaussian_entropy),
                    "backward": (torch.Tensor.backward,),
                    "optimizer step": (torch.optim.Adam.step,),
-                   "grad-norm clip": (torch.nn.utils.clip_grad_norm_,),
+                   "grad-norm clip": (GroupedClip.__call__,),
                    "zero_grad": (torch.optim.Optimizer.zero_grad,),
                    "minibatch slicing": (PPO._minibatches,),
                    "normaliser update": (RunningNorm.update,)},
@@ -375,6 +377,12 @@ def format_bench_train(r: dict[str, Any]) -> str:
         f"  ours (PPO-Exp defaults)     {secs(r['ours_time_to_95_s'], cap)}",
         f"  SB3 PPO with our recipe     {secs(r['sb3_recipe_time_to_95_s'], cap)}   ratio {recipe}",
         f"  SB3 PPO defaults            {secs(r['sb3_time_to_95_s'], cap)}   ratio {defaults}",
+        *([f"update per sample, same recipe and networks: ours PPO-Exp "
+           f"{1e6 * r['ours_exp_update_s_per_sample']:.1f} us, PPO-Clip "
+           f"{1e6 * r['ours_clip_update_s_per_sample']:.1f} us, SB3 "
+           f"{1e6 * r['sb3_update_s_per_sample']:.1f} us; ratio "
+           f"{r['update_per_sample_ratio']:.2f} (PPO-Clip {r['update_per_sample_ratio_clip']:.2f})"]
+          if "update_per_sample_ratio" in r else []),
         f"profile of our PPO-Exp ({r['profile_updates']} updates): update "
         f"{100 * r['profile_update_share']:.0f} % of training time",
     ]
@@ -392,5 +400,6 @@ def run_bench_train(args: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {"full": bool(args.full)}
     out.update(like_for_like(steps, args.seed))
     out.update(time_to_quality(cap_s, args.eval_episodes, args.seed))
+    out.update(update_speed(PPOConfig(), UPDATE_REPEATS, args.seed))
     out.update(profile_updates(PROFILE_UPDATES, args.seed))
     return out

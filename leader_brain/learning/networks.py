@@ -102,7 +102,11 @@ class GaussianActor(nn.Module):
 
     def mean(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean normalized action ``(N, 12)`` for raw observations."""
-        z = self.norm(obs)
+        return self.head(self.norm(obs))
+
+    def head(self, z: torch.Tensor) -> torch.Tensor:
+        """Mean normalized action ``(N, 12)`` for observations already normalized by
+        :attr:`norm` (a PPO update normalizes its rollout once, not per minibatch)."""
         if self.arch == "mlp":
             return self.body(z)
         lead = self.leader(z)

@@ -27,10 +27,30 @@ import torch
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.envs.mixture import TrainEnv
 from leader_brain.learning.networks import ACT_DIM, Critic, GaussianActor
+from leader_brain.learning.optim import GroupedClip, make_adam
 from leader_brain.runtime.observation import OBS_DIM
 from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 
 EPS_TINY = 1e-8
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+STAT_NAMES = ("policy_loss", "value_loss", "value_exp_loss", "entropy", "approx_kl", "clip_frac")
+"""what each gradient step adds to the update's statistics (:class:`UpdateStats` order)"""
+
+
+def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor,
+                      action: torch.Tensor) -> torch.Tensor:
+    """Log density ``(N,)`` of ``action`` under independent Gaussians ``N(mean, exp(log_std))``.
+
+    The sum over components of ``torch.distributions.Normal.log_prob``, written out so the
+    update builds no distribution object per minibatch (and reads ``log std`` directly).
+    """
+    z = (action - mean) * torch.exp(-log_std)
+    return -(0.5 * z.square() + log_std + LOG_SQRT_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of the independent Gaussians, summed over components (state-independent)."""
+    return (0.5 + LOG_SQRT_2PI + log_std).sum()
 
 
 def compute_gae(
@@ -135,8 +155,14 @@ class PPO:
         self.actor = GaussianActor(cfg.arch, cfg.hidden, cfg.log_std_init)
         self.critic = Critic(cfg.hidden)
         self.critic_exp = Critic(cfg.hidden) if cfg.algo == "ppo-exp" else None
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, eps=1e-5)
-        self.opt_critic = torch.optim.Adam(self._critic_params(), lr=cfg.lr_critic, eps=1e-5)
+        # One Adam and one clip over every network: each loss still trains only its own
+        # network, each clipped on its own (leader_brain.learning.optim).
+        self.opt = make_adam([(list(self.actor.parameters()), cfg.lr_actor),
+                              (self._critic_params(), cfg.lr_critic)])
+        self.clip = GroupedClip([list(self.actor.parameters()), list(self.critic.parameters()),
+                                 *([list(self.critic_exp.parameters())]
+                                   if self.critic_exp is not None else [])],
+                                cfg.max_grad_norm)
         self.gen = torch.Generator().manual_seed(seed)
         self.buf = Rollout(cfg)
         self.adv = self.ret = self.adv_exp = self.ret_exp = torch.zeros(0)
@@ -171,9 +197,9 @@ class PPO:
         form_err: list[float] = []
         for t in range(cfg.n_steps):
             obs_t = torch.from_numpy(self.obs)
-            dist = self.actor.dist(obs_t)
-            noise = torch.randn(dist.loc.shape, generator=self.gen)
-            action = dist.loc + dist.scale * noise
+            mean = self.actor.mean(obs_t)
+            noise = torch.randn(mean.shape, generator=self.gen)
+            action = mean + self.actor.log_std.exp() * noise
             v, v_exp = self._values(obs_t)
             obs, reward, term, trunc, info = self.env.step(action.numpy().astype(np.float64))
             reward = np.asarray(reward, dtype=np.float64)
@@ -190,7 +216,7 @@ class PPO:
                 r_exp = r_exp + cfg.gamma * (fv_exp * mask).numpy()
             buf.obs[t] = obs_t
             buf.actions[t] = action
-            buf.logp[t] = dist.log_prob(action).sum(-1)
+            buf.logp[t] = gaussian_log_prob(mean, self.actor.log_std, action)
             buf.rewards[t] = torch.from_numpy(r).float()
             buf.rewards_exp[t] = torch.from_numpy(r_exp).float()
             buf.dones[t] = torch.from_numpy(done).float()
@@ -223,9 +249,12 @@ class PPO:
 
     # ---- update ----------------------------------------------------------------------
     def _minibatches(self) -> list[Minibatch]:
+        """One epoch's shuffled minibatches; ``obs`` holds the *normalized* observations (the
+        normaliser is fixed during an update, so the rollout is normalized once)."""
         cfg, buf = self.cfg, self.buf
         flat = Minibatch(
-            buf.obs.reshape(-1, OBS_DIM), buf.actions.reshape(-1, ACT_DIM), buf.logp.reshape(-1),
+            self.actor.norm(buf.obs.reshape(-1, OBS_DIM)), buf.actions.reshape(-1, ACT_DIM),
+            buf.logp.reshape(-1),
             self.adv.reshape(-1), self.ret.reshape(-1), buf.values.reshape(-1),
             self.ret_exp.reshape(-1), buf.values_exp.reshape(-1),
         )
@@ -243,9 +272,9 @@ class PPO:
 
     def set_lr_fraction(self, frac: float) -> None:
         """Scale both learning rates to ``frac`` of their configured values."""
-        for opt, lr in ((self.opt_actor, self.cfg.lr_actor), (self.opt_critic, self.cfg.lr_critic)):
-            for group in opt.param_groups:
-                group["lr"] = lr * frac
+        for group, lr in zip(self.opt.param_groups, (self.cfg.lr_actor, self.cfg.lr_critic),
+                             strict=True):
+            group["lr"] = lr * frac
 
     def update(self) -> UpdateStats:
         """PPO epochs over the collected rollout; then adapt epsilon or the KL penalty."""
@@ -254,12 +283,16 @@ class PPO:
             s_now = float(self.adv_exp.mean())
             self.eps = adapt_eps(self.eps, self.s_prev, s_now, cfg.eps_min, cfg.eps_max)
             self.s_prev = s_now
-        sums = np.zeros(6)
-        n = 0
+        n_mb = cfg.rollout_size // cfg.minibatch_size
+        # The statistics stay on the tensor side until the update ends: one read, not six
+        # per minibatch (each .item() is a synchronisation and a Python round trip).
+        stats = torch.zeros(cfg.epochs * n_mb, len(STAT_NAMES))
+        zero = torch.zeros(())
+        i = 0
         for _ in range(cfg.epochs):
             for mb in self._minibatches():
-                dist = self.actor.dist(mb.obs)
-                logp = dist.log_prob(mb.actions).sum(-1)
+                z = mb.obs
+                logp = gaussian_log_prob(self.actor.head(z), self.actor.log_std, mb.actions)
                 log_ratio = logp - mb.logp_old
                 ratio = log_ratio.exp()
                 adv = (mb.adv - mb.adv.mean()) / (mb.adv.std() + 1e-8)
@@ -269,30 +302,22 @@ class PPO:
                 else:
                     clipped = ratio.clamp(1 - self.eps, 1 + self.eps)
                     pg_loss = -torch.minimum(ratio * adv, clipped * adv).mean()
-                entropy = dist.entropy().sum(-1).mean()
-                self.opt_actor.zero_grad()
-                (pg_loss - cfg.entropy_coef * entropy).backward()
-                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
-                self.opt_actor.step()
-
-                z = self.actor.norm(mb.obs)
+                entropy = gaussian_entropy(self.actor.log_std)
                 v_loss = self._value_loss(self.critic(z), mb.value_old, mb.ret)
-                ve_loss = torch.zeros(())
+                ve_loss = zero
                 if self.critic_exp is not None:
                     ve_loss = self._value_loss(self.critic_exp(z), mb.value_exp_old, mb.ret_exp)
-                self.opt_critic.zero_grad()
-                (v_loss + ve_loss).backward()
-                # Each critic is clipped on its own so V's update never depends on V_exp.
-                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
-                if self.critic_exp is not None:
-                    torch.nn.utils.clip_grad_norm_(self.critic_exp.parameters(),
-                                                   cfg.max_grad_norm)
-                self.opt_critic.step()
-                clip_frac = ((ratio - 1).abs() > self.eps).float().mean()
-                sums += [pg_loss.item(), v_loss.item(), ve_loss.item(), entropy.item(),
-                         kl.item(), clip_frac.item()]
-                n += 1
-        means = sums / max(n, 1)
+                # One backward over the sum: the networks share no parameter, so each gets
+                # exactly its own loss's gradient (leader_brain.learning.optim).
+                self.opt.zero_grad(set_to_none=False)
+                (pg_loss - cfg.entropy_coef * entropy + v_loss + ve_loss).backward()
+                self.clip()
+                self.opt.step()
+                with torch.no_grad():
+                    clip_frac = ((ratio - 1).abs() > self.eps).float().mean()
+                    stats[i] = torch.stack([pg_loss, v_loss, ve_loss, entropy, kl, clip_frac])
+                i += 1
+        means = stats[:i].double().mean(0).numpy() if i else np.zeros(len(STAT_NAMES))
         if cfg.algo == "ppo-kl":
             # Adaptive KL penalty (Schulman et al. 2017, section 4).
             if means[4] > 1.5 * cfg.target_kl:
@@ -310,7 +335,7 @@ class PPO:
             "config": dataclasses.asdict(self.cfg),
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_exp": self.critic_exp.state_dict() if self.critic_exp is not None else None,
-            "opt_actor": self.opt_actor.state_dict(), "opt_critic": self.opt_critic.state_dict(),
+            "opt": self.opt.state_dict(),
             "gen": self.gen.get_state(), "eps": self.eps, "s_prev": self.s_prev,
             "kl_beta": self.kl_beta, "updates": self.updates, "env_steps": self.env_steps,
             "obs": self.obs, "ep_return": self.ep_return, "env": pickle.dumps(self.env),
@@ -322,8 +347,7 @@ class PPO:
         self.critic.load_state_dict(state["critic"])
         if self.critic_exp is not None:
             self.critic_exp.load_state_dict(state["critic_exp"])
-        self.opt_actor.load_state_dict(state["opt_actor"])
-        self.opt_critic.load_state_dict(state["opt_critic"])
+        self.opt.load_state_dict(state["opt"])
         self.gen.set_state(state["gen"])
         self.eps, self.s_prev, self.kl_beta = state["eps"], state["s_prev"], state["kl_beta"]
         self.updates, self.env_steps = state["updates"], state["env_steps"]

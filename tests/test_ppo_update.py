@@ -1,0 +1,51 @@
+"""The one-pass PPO update: one Adam and one clip over every network give each network what
+its own loss, its own clip and its own Adam would have."""
+
+from __future__ import annotations
+
+import torch
+
+from leader_brain.learning.optim import GroupedClip, make_adam
+
+
+def _nets(seed: int) -> list[torch.nn.Module]:
+    torch.manual_seed(seed)
+    return [torch.nn.Sequential(torch.nn.Linear(5, 8), torch.nn.Tanh(), torch.nn.Linear(8, 1))
+            for _ in range(3)]
+
+
+def _losses(nets: list[torch.nn.Module], x: torch.Tensor) -> list[torch.Tensor]:
+    # Scales far apart, so a shared global norm would clip the small ones differently.
+    return [(k * net(x)).square().mean() for k, net in zip((100.0, 1.0, 0.01), nets,
+                                                          strict=True)]
+
+
+def test_grouped_clip_and_one_adam_equal_one_clip_and_adam_per_network() -> None:
+    x = torch.randn(64, 5)
+    apart, together = _nets(0), _nets(0)
+    opts = [torch.optim.Adam(n.parameters(), lr=1e-2, eps=1e-5) for n in apart]
+    one = make_adam([(list(n.parameters()), 1e-2) for n in together])
+    clip = GroupedClip([list(n.parameters()) for n in together], 0.5)
+    for _ in range(5):
+        for net, opt, loss in zip(apart, opts, _losses(apart, x), strict=True):
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 0.5)
+            opt.step()
+        one.zero_grad()
+        sum(_losses(together, x)).backward()
+        norms = clip()
+        one.step()
+        assert norms.shape == (3,)
+    for a, b in zip(apart, together, strict=True):
+        for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+            torch.testing.assert_close(pa, pb, rtol=1e-5, atol=1e-6)
+
+
+def test_grouped_clip_scales_each_group_by_its_own_norm() -> None:
+    big, small = torch.nn.Parameter(torch.zeros(4)), torch.nn.Parameter(torch.zeros(4))
+    big.grad, small.grad = torch.full((4,), 10.0), torch.full((4,), 0.01)
+    norms = GroupedClip([[big], [small]], 1.0)()
+    torch.testing.assert_close(norms, torch.tensor([20.0, 0.02]))
+    torch.testing.assert_close(big.grad.norm(), torch.tensor(1.0), rtol=1e-5, atol=0)
+    torch.testing.assert_close(small.grad, torch.full((4,), 0.01))  # under the bound: kept
