@@ -74,9 +74,12 @@ def advance_rates(speed_mps: np.ndarray | float, w_radps: np.ndarray | float,
                   lim: FlightLimits) -> tuple[np.ndarray, np.ndarray]:
     """Speed and roll rate after ``h_s`` under the command, each saturated at its limit (a
     substep's first half; the JSBSim reference model flies it alone)."""
-    speed: np.ndarray = np.clip(speed_mps + a_v_mps2 * h_s, lim.v_min_mps, lim.v_max_mps)
-    w: np.ndarray = np.clip(w_radps + alpha_phi_radps2 * h_s, -lim.w_max_radps,
-                            lim.w_max_radps)
+    # minimum(maximum()) is np.clip's arithmetic (NaN stays NaN) without its argument
+    # handling, which costs more than the arithmetic on the env's and prediction's arrays
+    speed: np.ndarray = np.minimum(np.maximum(speed_mps + a_v_mps2 * h_s, lim.v_min_mps),
+                                   lim.v_max_mps)
+    w: np.ndarray = np.minimum(np.maximum(w_radps + alpha_phi_radps2 * h_s, -lim.w_max_radps),
+                               lim.w_max_radps)
     return speed, w
 
 
@@ -90,7 +93,7 @@ def substep(s: KinState, a_v_mps2: np.ndarray, alpha_phi_radps2: np.ndarray,
     would = w * h_s + s.phi_rad
     if eta_phi_radps is not None:
         would = would + eta_phi_radps * h_s
-    phi = np.clip(would, -lim.phi_max_rad, lim.phi_max_rad)
+    phi = np.minimum(np.maximum(would, -lim.phi_max_rad), lim.phi_max_rad)
     # Roll stops at its limit, and the rate that pushed it there stops too.
     beyond = would != phi
     if beyond.any():

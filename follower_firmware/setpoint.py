@@ -36,6 +36,21 @@ def _clip(value: float, limit: float) -> float:
     return min(max(value, -limit), limit)
 
 
+def _bound(value: np.ndarray, limit: float) -> np.ndarray:
+    """``np.clip(value, -limit, limit)``'s arithmetic (NaN stays NaN) without its argument
+    handling, which costs more than the arithmetic on the env's and prediction's arrays."""
+    out: np.ndarray = np.minimum(np.maximum(value, -limit), limit)
+    return out
+
+
+def _pair(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """``np.stack([first, second], axis=-1)``, written into one array (the same values)."""
+    out = np.empty((*np.broadcast_shapes(np.shape(first), np.shape(second)), 2),
+                   dtype=np.result_type(first, second))
+    out[..., 0], out[..., 1] = first, second
+    return out
+
+
 def _track_rate(rate_radps: float, w_radps: float, p: FirmwareParams) -> float:
     return _clip(p.k_rate_hz * (rate_radps - w_radps), p.alpha_phi_max_radps2)
 
@@ -62,9 +77,9 @@ def steer(v_mps: np.ndarray, w_radps: np.ndarray, targets: np.ndarray, time_left
     """Accelerations ``(..., 2)`` that bring ``(v, w)`` to ``targets`` ``(..., 2)`` in the time
     left (at least ``floor_s``, the inner loop's step, so the last step does not overshoot)."""
     t = np.maximum(np.asarray(time_left_s, dtype=float), floor_s)
-    a_v = np.clip((targets[..., 0] - v_mps) / t, -a_v_max_mps2, a_v_max_mps2)
-    alpha = np.clip((targets[..., 1] - w_radps) / t, -alpha_max_radps2, alpha_max_radps2)
-    return np.stack([a_v, alpha], axis=-1)
+    a_v = _bound((targets[..., 0] - v_mps) / t, a_v_max_mps2)
+    alpha = _bound((targets[..., 1] - w_radps) / t, alpha_max_radps2)
+    return _pair(a_v, alpha)
 
 
 def _roll_to(bank_rad: float | np.ndarray, phi_rad: np.ndarray, w_radps: np.ndarray,
@@ -72,10 +87,8 @@ def _roll_to(bank_rad: float | np.ndarray, phi_rad: np.ndarray, w_radps: np.ndar
              alpha_max_radps2: float) -> np.ndarray:
     """FBWB's and CIRCLE's roll law: a roll-rate target ``k_bank_hz * (bank - phi)`` (within
     +-w_max) tracked at ``k_rate_hz``; the roll acceleration."""
-    rate = np.clip(k_bank_hz * (bank_rad - np.asarray(phi_rad)), -w_max_radps, w_max_radps)
-    alpha: np.ndarray = np.clip(k_rate_hz * (rate - np.asarray(w_radps)), -alpha_max_radps2,
-                                alpha_max_radps2)
-    return alpha
+    rate = _bound(k_bank_hz * (bank_rad - np.asarray(phi_rad)), w_max_radps)
+    return _bound(k_rate_hz * (rate - np.asarray(w_radps)), alpha_max_radps2)
 
 
 def _cruise(v_mps: np.ndarray, p: FirmwareParams) -> np.ndarray:
@@ -94,7 +107,7 @@ def level_command(phi_rad: np.ndarray, w_radps: np.ndarray, k_bank_hz: float, k_
     (:func:`inner_loop`) and the leader's prediction all use it."""
     alpha = _roll_to(0.0, phi_rad, w_radps, k_bank_hz, k_rate_hz, w_max_radps,
                      alpha_max_radps2)
-    return np.stack([np.zeros_like(alpha), alpha], axis=-1)
+    return _pair(np.zeros_like(alpha), alpha)
 
 
 def failsafe_law(bank_rad: float | np.ndarray, phi_rad: np.ndarray, v_mps: np.ndarray,

@@ -27,6 +27,8 @@ def _env_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=300, help="native vector steps (default 300)")
     p.add_argument("--peer-steps", type=int, default=10,
                    help="SyncVectorEnv steps (default 10; it is much slower)")
+    p.add_argument("--scaling", action="store_true",
+                   help="also time the native env at 1, 4, 16, ... 16384 envs")
     add_scenario_args(p)
 
 

@@ -128,7 +128,15 @@ class FormationCore:
                    else setup.ref_heading_rad)
         self._form_err[idx] = rules.formation_errors(setup.state[..., :2], heading,
                                                      self._bearing, self._length).mean(axis=-1)
-        self._view = None
+        prev, self._view = self._view, None
+        if prev is not None and mask is not None:
+            # An autoreset asks for the view of the whole batch just before (the finished
+            # episodes' last observations) and just after: the envs that did not start over
+            # keep theirs, so only the new episodes' rows are computed (the prediction is
+            # per sample, so the rows are the bits a full recomputation gives).
+            fresh = self._view_rows(idx)
+            self._view = LeaderView(*(_splice(old, idx, new)
+                                      for old, new in zip(prev, fresh, strict=True)))
 
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """The physics of one decision step: the kinematic model (subclasses fly others)."""
@@ -143,18 +151,21 @@ class FormationCore:
 
     def view(self) -> LeaderView:
         """What the leader knows now (the same object until the next step or reset)."""
-        if self._view is not None:
-            return self._view
-        now = self.steps * self.params.dt_s
-        delay = self.mission.command_delay_s
-        followers = predict(self.delivered, now[:, None] - self.age_s, now + delay,
-                            self._air.target[:, :, 1:], self._air.cmd_stamp[:, :, 0],
-                            self._limits, delay)
-        self._view = LeaderView(self.state[:, 0],
-                                align_to_leader(followers, self.state[:, 0], delay),
-                                self.age_s, self._ref_heading(), self.target, self.obstacle,
-                                self.drift)
+        if self._view is None:
+            self._view = self._view_rows(slice(None))
         return self._view
+
+    def _view_rows(self, idx: np.ndarray | slice) -> LeaderView:
+        """What the leader knows now in the envs ``idx``."""
+        now = self.steps[idx] * self.params.dt_s
+        delay = self.mission.command_delay_s
+        own = self.state[idx, 0]
+        followers = predict(self.delivered[idx], now[:, None] - self.age_s[idx], now + delay,
+                            self._air.target[idx][:, :, 1:], self._air.cmd_stamp[idx][:, :, 0],
+                            self._limits, delay)
+        return LeaderView(own, align_to_leader(followers, own, delay), self.age_s[idx],
+                          self._ref_heading()[idx], self.target[idx], self.obstacle[idx],
+                          self.drift[idx])
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
         """The targets ``(N, 6, 2)`` the leader puts in this step's setpoints: from what it
@@ -301,6 +312,13 @@ class FormationCore:
         self.delivered = np.where(newer[..., None], state, self.delivered)
         self._stamp_s = np.where(newer, stamp, self._stamp_s)
         self.age_s = now[:, None] - self._stamp_s
+
+
+def _splice(old: np.ndarray, idx: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """A copy of ``old`` with the rows ``idx`` replaced by ``rows``."""
+    out = np.array(old, copy=True)
+    out[idx] = rows
+    return out
 
 
 def scale_actions(action: np.ndarray, core: FormationCore) -> np.ndarray:

@@ -157,33 +157,46 @@ def _fly(out: np.ndarray, env: np.ndarray, col: np.ndarray, stamp_s: np.ndarray,
          now_s: np.ndarray, targets: np.ndarray, cmd_s: np.ndarray, lim: Limits,
          delay_s: float, steps: int) -> None:
     """:func:`predict`'s substeps for the samples ``out[env, col]`` ``(M,)``, in place: their
-    stamps and ends ``(M,)``, their setpoints' targets ``(M, K, 2)`` and decisions ``(M, K)``."""
+    stamps and ends ``(M,)``, their setpoints' targets ``(M, K, 2)`` and decisions ``(M, K)``.
+
+    A sample flies substep ``j`` while ``stamp + j * h < now``: the first ``n`` substeps, ``n``
+    its own. Sorted by ``n`` (longest first), the samples still flying at substep ``j`` are a
+    prefix, so each substep works on views of the sorted arrays instead of gathering and
+    scattering the live ones; the arithmetic per sample is the same, so are the bits.
+    """
     h = lim.dt_s / lim.substeps
     f = lim.flight
+    offsets = np.arange(steps) * h
+    flies = stamp_s[:, None] + offsets[None, :] < now_s[:, None] - _EPS_S
+    n = flies.sum(axis=1)
+    order = np.argsort(-n, kind="stable")
+    n = n[order]
+    # live[j]: how many (a prefix of the sorted samples) fly substep j
+    live = np.searchsorted(-n, -np.arange(steps), side="left")
+    env, col = env[order], col[order]
+    stamp_s, now_s = stamp_s[order], now_s[order]
+    arrive = (cmd_s + delay_s)[order]
+    targets = targets[order]
     x, y, psi, phi, v, w = (out[env, col, k] for k in range(6))
-    arrive = cmd_s + delay_s
-    live = np.arange(env.size)
     for j in range(steps):
-        tau = stamp_s[live] + j * h
-        run = tau < now_s[live] - _EPS_S
-        if not run.all():
-            live, tau = live[run], tau[run]
-        if live.size == 0:
+        k = int(live[j])
+        if k == 0:
             break
+        tau = stamp_s[:k] + j * h
         # the newest setpoint arrived by tau, if less than one period before it
-        when = np.where(arrive[live] <= tau[:, None] + _EPS_S, arrive[live], -np.inf)
+        when = np.where(arrive[:k] <= tau[:, None] + _EPS_S, arrive[:k], -np.inf)
         pick = when.argmax(axis=1)
-        rows = np.arange(live.size)
+        rows = np.arange(k)
         left = when[rows, pick] + lim.dt_s - tau
-        vl, wl, phil = v[live], w[live], phi[live]
+        vl, wl, phil = v[:k], w[:k], phi[:k]
         act = np.where((left > _EPS_S)[:, None],
-                       steer(vl, wl, targets[live, pick], left, h, f.a_v_max_mps2,
+                       steer(vl, wl, targets[rows, pick], left, h, f.a_v_max_mps2,
                              f.alpha_phi_max_radps2),
                        level_command(phil, wl, lim.k_bank_hz, lim.k_rate_hz, f.w_max_radps,
                                      f.alpha_phi_max_radps2))
-        step = np.minimum(h, np.maximum(now_s[live] - tau, 0.0))
-        s = substep(KinState(x[live], y[live], psi[live], phil, vl, wl), act[:, 0], act[:, 1],
+        step = np.minimum(h, np.maximum(now_s[:k] - tau, 0.0))
+        s = substep(KinState(x[:k], y[:k], psi[:k], phil, vl, wl), act[:, 0], act[:, 1],
                     step, f)
-        x[live], y[live], psi[live], phi[live], v[live], w[live] = s
+        x[:k], y[:k], psi[:k], phi[:k], v[:k], w[:k] = s
     for k, arr in enumerate((x, y, psi, phi, v, w)):
         out[env, col, k] = arr
