@@ -35,7 +35,9 @@ from swarm_sitl.model.config import Scenario
 SCALING_ENVS = tuple(4 ** k for k in range(8))
 """env counts of ``--scaling``: 1 ... 16384"""
 SCALING_WORK = 1 << 18
-"""env-steps per ``--scaling`` point (at least 20 vector steps)"""
+"""env-steps per ``--scaling`` point, within ``SCALING_STEPS`` vector steps"""
+SCALING_STEPS = (20, 1000)
+"""the fewest and the most vector steps of one ``--scaling`` point"""
 
 
 Stepper = Callable[[int], object]
@@ -126,7 +128,9 @@ def run_bench_env(args: argparse.Namespace, scenario: Scenario) -> dict[str, Any
         ideal_sps = n * args.steps / spent[2]
         out.update(ideal_radio_env_steps_per_s=ideal_sps, radio_ratio=native_sps / ideal_sps)
     if getattr(args, "scaling", False):
-        out["scaling"] = {str(n): _native_sps(scenario, n, max(SCALING_WORK // n, 20), rng)
+        lo, hi = SCALING_STEPS
+        out["scaling"] = {str(n): _native_sps(scenario, n, min(max(SCALING_WORK // n, lo), hi),
+                                              rng)
                           for n in SCALING_ENVS}
     return out
 
