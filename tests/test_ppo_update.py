@@ -49,3 +49,15 @@ def test_grouped_clip_scales_each_group_by_its_own_norm() -> None:
     torch.testing.assert_close(norms, torch.tensor([20.0, 0.02]))
     torch.testing.assert_close(big.grad.norm(), torch.tensor(1.0), rtol=1e-5, atol=0)
     torch.testing.assert_close(small.grad, torch.full((4,), 0.01))  # under the bound: kept
+
+
+def test_written_out_log_prob_and_entropy_match_torch_normal() -> None:
+    from leader_brain.learning.ppo import gaussian_entropy, gaussian_log_prob
+
+    torch.manual_seed(1)
+    mean, log_std = torch.randn(32, 12), torch.randn(12) * 0.5 - 1.0
+    action = mean + torch.randn(32, 12)
+    dist = torch.distributions.Normal(mean, log_std.exp())
+    torch.testing.assert_close(gaussian_log_prob(mean, log_std, action),
+                               dist.log_prob(action).sum(-1))
+    torch.testing.assert_close(gaussian_entropy(log_std), dist.entropy().sum(-1)[0])
