@@ -76,7 +76,7 @@ class FormationVectorEnv(gym.vector.VectorEnv):
                  scenario: Scenario | None = None, residual: str = "",
                  residual_scale: float = 0.3, residual_leader: bool = True,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
-                 render_mode: str | None = None, **_ignored: Any) -> None:
+                 render_mode: str | None = None) -> None:
         self.autoreset_mode = autoreset_mode_of(autoreset_mode)
         self.render_mode = check_render_mode(render_mode)
         # Per instance, as SyncVectorEnv does: the wrappers read the mode from here.
