@@ -26,7 +26,7 @@ from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError, load_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
-from swarm_sitl.processes.run_config import CLOCKS
+from swarm_sitl.processes.run_config import CLOCKS, END_ON
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -63,6 +63,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="summary JSON path (default: LOG_DIR/summary.json)")
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                    help="run directory (default: runs/sitl-DATE-TIME)")
+    p.add_argument("--end-on", default="none", choices=END_ON,
+                   help="comm_failure: end the flight when the swarm splits, as the env does "
+                   "(parity runs); none: a split is an event, the swarm flies on and may "
+                   "heal (default: none)")
+    p.add_argument("--kill", dest="kills", action="append", default=[], metavar="SYSID@T",
+                   help="fault drill: SIGKILL vehicle SYSID at T s of flight time "
+                   "(repeatable)")
     add_backend_arg(p)
     p.add_argument("--autopilot", default="native", choices=AUTOPILOTS,
                    help="native: the firmware drives the simulated vehicle; arduplane / px4: "
@@ -87,6 +94,19 @@ def _check_log_dir(log_dir: Path) -> None:
         raise UserError(f"--log-dir {log_dir}: {existing} is a file, not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UserError(f"--log-dir {log_dir}: {existing} is not writable")
+
+
+def parse_kill(text: str) -> tuple[int, float]:
+    """``4@15`` -> (4, 15.0); UserError naming what was written otherwise."""
+    sysid, sep, t_s = text.partition("@")
+    try:
+        out = (int(sysid), float(t_s))
+    except ValueError:
+        out = (0, math.nan)
+    if not sep or not (1 <= out[0] <= 6 and math.isfinite(out[1]) and out[1] >= 0):
+        raise UserError(f"--kill {text[:80]}: expected SYSID@SECONDS with SYSID 1..6 and "
+                        "SECONDS >= 0, e.g. --kill 4@15")
+    return out
 
 
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
@@ -128,6 +148,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
         key_file=args.key_file, autopilot=args.autopilot,
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
+        end_on=args.end_on, kill_at=tuple(parse_kill(k) for k in args.kills),
     )
 
 

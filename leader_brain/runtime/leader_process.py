@@ -42,6 +42,7 @@ from follower_firmware.process import process_main
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.brain import Act, Decision, LeaderBrain
 from leader_brain.runtime.controllers import make_controller
+from leader_brain.runtime.heal import Healer
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import load_policy
@@ -99,9 +100,12 @@ class LeaderConfig:
 def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
     """The decision function: view -> physical actions ``(N, 6, 2)``."""
     if cfg.controller is not None:
-        return make_controller(cfg.controller, mission)
+        name = cfg.controller
+        return Healer(lambda m: make_controller(name, m), mission)
     assert cfg.policy is not None  # __post_init__: exactly one of policy and controller
-    return make_policy_pilot(load_policy(cfg.policy), mission)
+    policy = load_policy(cfg.policy)
+    # the formation heals around a follower it no longer hears (leader_brain.runtime.heal)
+    return Healer(lambda m: make_policy_pilot(policy, m), mission)
 
 
 class LeaderProcess:

@@ -72,6 +72,11 @@ class FlightSpec:
     leader: str = "process"
     """``process``: the leader process module; ``fly``: ``swarm fly`` on the companion link,
     with its start-up checks (every sysid heard before the first decision)"""
+    end_on: str = "none"
+    """``swarm_sitl.processes.run_config.END_ON``: ``comm_failure`` ends the flight on a
+    split swarm, as the env does"""
+    kill_at: tuple[tuple[int, float], ...] = ()
+    """fault drill: (sysid, flight time s) of each vehicle killed then"""
 
 
 @dataclass(frozen=True)
@@ -178,6 +183,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         transit_log=spec.transit_log, backend=spec.backend,
         key_file=key_file, token=new_token(), autopilot=spec.autopilot,
+        end_on=spec.end_on, kill_at=spec.kill_at,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

@@ -106,7 +106,8 @@ class Radio:
         setup = cfg.load_episode().setup
         self.pos_m = setup.state[0, :, :2].astype(float).copy()
         self.states = setup.state[0].astype(float).copy()
-        self.judge = FlightJudge(self.scenario, setup)
+        self.judge = FlightJudge(self.scenario, setup, cfg.end_on == "comm_failure",
+                                 cfg.warmup_s)
         self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.radio, cfg.seed)
         self.addr = [(HOST, p) for p in cfg.vehicle_ports]
         self.node_of = {addr: node for node, addr in enumerate(self.addr)}

@@ -26,6 +26,9 @@ from swarm_sitl.model.scenario import SitlEpisode, episode_from_dict
 from swarm_sitl.processes.wire import TOKEN_BYTES
 
 CLOCKS = ("lockstep", "realtime")
+END_ON = ("none", "comm_failure")
+"""what else ends a flight besides target, collision, obstacle and time: ``comm_failure`` is
+the env's rule (for parity runs); ``none`` leaves a split swarm flying (it may heal)"""
 HOST = "127.0.0.1"
 
 
@@ -86,7 +89,18 @@ class RunConfig:
     """Unix time the run was configured: every ``.tlog`` record is stamped this plus its
     simulation time, so log tools show the flight's real date"""
 
+    end_on: str = "none"
+    """:data:`END_ON`"""
+    kill_at: tuple[tuple[int, float], ...] = ()
+    """fault drill: (sysid, flight time s) of each vehicle that SIGKILLs itself then"""
+
     def __post_init__(self) -> None:
+        if self.end_on not in END_ON:
+            raise RunConfigError(f"--end-on must be one of {END_ON}, got {self.end_on!r}")
+        for sysid, t_s in self.kill_at:
+            if not (1 <= sysid <= NUM_UAVS and math.isfinite(t_s) and t_s >= 0):
+                raise RunConfigError(f"--kill {sysid}@{t_s}: needs a sysid 1..{NUM_UAVS} and "
+                                     "a flight time >= 0 s")
         if self.clock not in CLOCKS:
             raise RunConfigError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
         if not (math.isfinite(self.speedup) and self.speedup > 0):
@@ -154,5 +168,6 @@ class RunConfig:
         """Read a file written by :meth:`write`."""
         data = json.loads(Path(path).read_text())
         data["vehicle_ports"] = tuple(data["vehicle_ports"])
+        data["kill_at"] = tuple((int(n), float(t)) for n, t in data.get("kill_at", ()))
         return cls(**data)
 

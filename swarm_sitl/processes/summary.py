@@ -13,6 +13,7 @@ from typing import NotRequired, TypedDict
 
 import numpy as np
 
+from follower_firmware import protocol
 from follower_firmware.link import LinkError, TlogLink, TlogWriter
 from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.outcome import Outcome, formation_errors, judge_states
@@ -47,6 +48,17 @@ class RadioStats(MediumStats):
     """the long-run loss per link (``swarm_sitl.model.radio_model.mean_loss_prob``)"""
 
 
+class ContactGap(TypedDict):
+    """One spell a follower was out of contact with the leader (no path in range)."""
+
+    sysid: int
+    from_t_s: float
+    """simulation (firmware) time the spell began"""
+    to_t_s: float | None
+    """when it was back in contact; None if it never was before the end"""
+    duration_s: float
+
+
 class FlightSummary(TypedDict):
     """The JSON run summary: :data:`SUMMARY_KEYS` first, then details."""
 
@@ -67,6 +79,8 @@ class FlightSummary(TypedDict):
     radio: RadioStats
     vehicles: dict[str, Counters]
     """each reporting vehicle's counters by node index"""
+    out_of_contact: list[ContactGap]
+    """every spell a follower was out of contact (:class:`FlightJudge`)"""
     # The radio process adds these, which the judge does not know.
     clock: NotRequired[str]
     speedup: NotRequired[float | None]
@@ -85,10 +99,24 @@ class FlightSummary(TypedDict):
 
 
 class FlightJudge:
-    """Accumulates one flight's truth, decision step by decision step."""
+    """Accumulates one flight's truth, decision step by decision step.
 
-    def __init__(self, scenario: Scenario, setup: EpisodeSetup) -> None:
+    With ``end_on_comm_failure`` (the env's rule) a split range graph ends the flight.
+    Without, it is an event: each follower out of contact (not in the leader's component of
+    the range graph) is recorded with when and for how long (:attr:`contact`), and the
+    flight ends on target (the leader there, no collision or obstacle hit, and every
+    follower still in the run in contact), collision, obstacle or time.
+    """
+
+    def __init__(self, scenario: Scenario, setup: EpisodeSetup,
+                 end_on_comm_failure: bool = True, t0_s: float = 0.0) -> None:
         self.scenario = scenario
+        self.end_on_comm_failure = end_on_comm_failure
+        self.t0_s = t0_s
+        """simulation (firmware) time of flight step 0, for the contact records"""
+        self.contact: list[ContactGap] = []
+        """every spell a follower was out of contact (the last ones maybe still open)"""
+        self._open: dict[int, ContactGap] = {}
         self.target = setup.target[0]
         self.obstacle = setup.obstacle[0]
         self.ref_heading_rad = float(setup.ref_heading_rad[0])
@@ -121,13 +149,46 @@ class FlightJudge:
                                None if alive is None else alive[None])
         self.collisions += int(verdict.collision[0])
         self.comm_failures += int(verdict.comm_failure[0])
+        cut = self._note_contact(states, alive)
         err = formation_errors(states[None, :, :2], np.array([self._ref_heading(states)]),
                                self._bearing, self._length)[0]
         if alive is not None and alive[1:].any():
             err = err[alive[1:]]
         self._form_err_sum += float(err.mean())
         self.outcome = Outcome(int(verdict.outcome[0]))
+        if not self.end_on_comm_failure and self.outcome == Outcome.COMM_FAILURE:
+            # an event, not the end: judged again without it, and no success while a
+            # follower in the run is out of contact
+            hit = bool(verdict.obstacle_hit[0])
+            at_target = verdict.target_distance_m[0] <= self.target[2]
+            self.outcome = (Outcome.OBSTACLE if hit else Outcome.SUCCESS
+                            if at_target and not cut else Outcome.RUNNING)
         return self.outcome
+
+    def _note_contact(self, states: np.ndarray, alive: np.ndarray | None) -> bool:
+        """Open and close the out-of-contact spells; whether a follower is out now."""
+        sc = self.scenario
+        pos = states[:, :2]
+        up = np.ones(states.shape[0], dtype=bool) if alive is None else alive
+        adj = protocol.adjacency(pos, sc.comm.d_com_m) & up[:, None] & up[None, :]
+        labels = protocol.component_labels(adj)
+        t_s = round(self.t0_s + self.steps * sc.model.dt_s, 3)
+        out = False
+        for node in range(1, states.shape[0]):
+            cut = bool(up[node] and labels[node] != labels[0])
+            out |= cut
+            gap = self._open.get(node)
+            if gap is None and cut:
+                gap = {"sysid": node + 1, "from_t_s": t_s, "to_t_s": None, "duration_s": 0.0}
+                self._open[node] = gap
+                self.contact.append(gap)
+            elif gap is not None:
+                gap["duration_s"] = round(t_s - gap["from_t_s"], 3)
+                if not cut:
+                    # back in contact, or out of the run (then the spell stays open)
+                    gap["to_t_s"] = t_s if up[node] else None
+                    del self._open[node]
+        return out
 
     def time_out(self) -> None:
         """The run ended by its step or duration limit while still flying."""
@@ -161,6 +222,7 @@ class FlightJudge:
             "transmissions_per_step": radio["transmissions"] / max(1, self.steps),
             "radio": radio,
             "vehicles": {str(k): counters[k] for k in sorted(counters)},
+            "out_of_contact": self.contact,
         }
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import select
 import signal
 import sys
@@ -120,6 +121,8 @@ class Vehicle:
         self.companion_heartbeats = 0
         self.leader_gone = False
         """the leader process was reported lost; no more decide exchanges"""
+        self.kill_s = min((t for n, t in cfg.kill_at if n == self.sysid), default=None)
+        """fault drill: the flight time at which this process SIGKILLs itself"""
         self.mode = self.fw.mode
         self.mode_entered_ms: dict[Mode, int] = {}
         """simulation ms of the latest entry into each mode, for the summary"""
@@ -222,6 +225,12 @@ class Vehicle:
         air = self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
         self._note_mode(now_s)
         return air
+
+    def drill(self, now_s: float) -> None:
+        """Fault drill (``RunConfig.kill_at``): die as a crash would, at the set time."""
+        if self.kill_s is not None and now_s - self.cfg.warmup_s >= self.kill_s - 1e-9:
+            self.tlog.flush()
+            os.kill(os.getpid(), signal.SIGKILL)
 
     def _note_mode(self, now_s: float) -> None:
         if self.fw.mode != self.mode:
@@ -344,6 +353,8 @@ class Vehicle:
             if msg.kind == wire.FINISH:
                 self.finish()
                 return
+            if msg.kind in (wire.STEP, wire.SUB):
+                self.drill(msg.now_s)
             if msg.kind == wire.STEP:
                 if self.autopilot is not None:
                     # the autopilot's clock, mode handshake and stream run through the
@@ -435,6 +446,7 @@ class Vehicle:
             if clock.now_s() < next_s:
                 continue
             tick += 1
+            self.drill(tick * fine.dt_s)
             flight_tick = tick - warm_ticks
             if flight_tick > 0:
                 if (flight_tick - 1) % p.substeps == 0:
