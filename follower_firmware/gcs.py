@@ -46,6 +46,12 @@ from follower_firmware.telemetry import (
     statustexts,
 )
 
+READ_FRAMES_PER_S = 200.0
+"""answers to reads a node sends per second of simulation time at most (a parameter list is
+19 frames): reads are answered unsigned, so a flood of them must cost bounded work and
+telemetry; a read beyond the budget is dropped and counted (``reads_throttled``)"""
+READ_BURST_FRAMES = 40.0
+"""...after a burst of this many (two parameter lists at once)"""
 REFUSAL_QUIET_S = 5.0
 """simulation seconds within which the same refusal is not said again"""
 HEARTBEAT_PERIOD_S = 1.0
@@ -54,6 +60,8 @@ READ_ONLY = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQU
                        "SYSTEM_TIME", "TIMESYNC", "FILE_TRANSFER_PROTOCOL"})
 """ground-station messages that change nothing on the vehicle (COMMAND_* is checked by
 command)"""
+ANSWERED_READS = READ_ONLY - {"HEARTBEAT", "SYSTEM_TIME", "MISSION_ACK"}
+"""reads that get an answer: what :class:`ReadBudget` bounds"""
 READ_COMMANDS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE,
                            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                            mavlink.MAV_CMD_GET_HOME_POSITION,
@@ -204,6 +212,25 @@ class Vehicle(Protocol):
         """Fly the setpoint ``msg`` (unless stale, duplicate or invalid)."""
 
 
+class ReadBudget:
+    """A token bucket of answer frames on simulation time (:data:`READ_FRAMES_PER_S`)."""
+
+    def __init__(self) -> None:
+        self.frames = READ_BURST_FRAMES
+        self.at_s: float | None = None
+
+    def take(self, frames: int, now_s: float) -> bool:
+        """Spend ``frames`` if the budget holds them now; whether it did."""
+        if self.at_s is not None and now_s > self.at_s:
+            self.frames = min(READ_BURST_FRAMES,
+                              self.frames + (now_s - self.at_s) * READ_FRAMES_PER_S)
+        self.at_s = now_s if self.at_s is None else max(self.at_s, now_s)
+        if frames > self.frames:
+            return False
+        self.frames -= frames
+        return True
+
+
 class GroundStation:
     """One node's answers to ground-station messages: reads, checked writes, refusals said
     once, and the stream rates a ground station set."""
@@ -214,6 +241,7 @@ class GroundStation:
         """whether unsigned writes are refused (a node without a key takes them all)"""
         self.rates = MessageRates()
         self.speaker = Speaker()
+        self.reads = ReadBudget()
 
     def say(self, msgs: list[mavlink.MAVLink_message]) -> None:
         """Queue STATUSTEXT frames (from :attr:`speaker`) for the ground station."""
@@ -251,6 +279,10 @@ class GroundStation:
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if not self._may_change(msg, src, now_s):
+            return
+        if kind in ANSWERED_READS and not self.reads.take(
+                len(PARAM_ORDER) if kind == "PARAM_REQUEST_LIST" else 1, now_s):
+            self._v.counters.reads_throttled += 1
             return
         if kind == "PARAM_REQUEST_LIST":
             for pid in PARAM_ORDER:

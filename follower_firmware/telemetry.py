@@ -109,6 +109,8 @@ class NodeCounters:
     ignored: int = 0
     """valid GCS/companion frames this firmware does not act on (HEARTBEAT, SYSTEM_TIME,
     unknown parameters, other components...): not errors"""
+    reads_throttled: int = 0
+    """ground-station reads left unanswered: asked faster than ``gcs.READ_FRAMES_PER_S``"""
 
     @property
     def packets_ok(self) -> int:
@@ -134,7 +136,8 @@ class NodeCounters:
                    packets_dropped=self.packets_dropped, mavlink1=self.parse.mavlink1,
                    bad_crc=self.parse.bad_crc, truncated=self.parse.truncated,
                    garbage_runs=self.parse.garbage_runs, unsigned=self.parse.unsigned,
-                   bad_signature=self.parse.bad_signature, replayed=self.parse.replayed)
+                   bad_signature=self.parse.bad_signature, replayed=self.parse.replayed,
+                   bad_header=self.parse.bad_header, unknown_msgid=self.parse.unknown_msgid)
         return out
 
 

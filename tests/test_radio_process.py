@@ -196,11 +196,12 @@ def test_delayed_lockstep_delivers_copies_due_together_in_send_order(tmp_path: P
         if msg.kind in (wire.STEP, wire.SUB):
             if node == 0:
                 fleet.report_dead()  # arrives while the radio waits for the substep
-            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], transmit(node)))
+            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], transmit(node),
+                                             msg.seq))
         elif msg.kind == wire.ROUND:
             rounds.append([sent_as(p) for _, p in msg.packets])
             out = transmit(node) if msg.packets else []
-            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], out))
+            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], out, msg.seq))
 
     fleet.start(serve, lambda: None)
     try:
@@ -233,7 +234,7 @@ def test_lockstep_flies_on_without_a_vehicle_reported_dead(tmp_path: Path,
         if node == 0 and msg.kind in (wire.STEP, wire.SUB) and msg.tick == 1:
             fleet.report_dead()
         if msg.kind in (wire.STEP, wire.SUB, wire.ROUND):
-            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], []))
+            fleet.send(node, wire.reply_msg(msg.tick, node, states[node], [], msg.seq))
 
     fleet.start(serve, lambda: None)
     try:

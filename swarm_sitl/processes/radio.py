@@ -76,6 +76,8 @@ FINISH_WAIT_S = 2.0
 READY_TIMEOUT_S = 60.0
 """wall seconds the vehicles (and through vehicle 1, the leader process) may take to start"""
 START_DELAY_S = 0.1
+RESEND_S = 0.2
+"""lockstep: wall seconds before a request not answered is asked again"""
 
 Copy: TypeAlias = tuple[int, int, bytes]
 """lockstep: one copy in the air, (receiver, sender, air packet)"""
@@ -122,6 +124,10 @@ class Radio:
         """simulation (firmware) time, for the fault records"""
         self.interrupted: str | None = None
         self.failure: str | None = None
+        self.seq = 0
+        """the latest lockstep request's number (``wire``)"""
+        self.resent = 0
+        """lockstep requests asked again (not answered within RESEND_S)"""
         # fs_long_s is the firmware's own, not the scenario's (firmware_params keeps it)
         self.leader_grace_s = FirmwareParams().fs_long_s + cfg.dt_s
         """simulation seconds the run goes on after the leader is lost (module doc)"""
@@ -181,32 +187,52 @@ class Radio:
     def _rpc(self, requests: dict[int, bytes], tick: int) -> dict[int, wire.Message]:
         """Send each live vehicle its request and wait until all of them have answered.
 
-        One that does not answer within ``reply_timeout_s`` of wall time (simulation time
-        stands still meanwhile), or is reported lost while we wait, is dropped.
+        Each call numbers its requests afresh (``wire`` module doc); one not answered within
+        :data:`RESEND_S` is asked again, so a request or reply lost (a flood filling the
+        socket's buffer) costs a repeat, not the vehicle. One that does not answer within
+        ``reply_timeout_s`` of wall time (simulation time stands still meanwhile), or is
+        reported lost while we wait, is dropped.
         """
-        requests = {n: r for n, r in requests.items() if n not in self.lost}
+        self.seq += 1
+        seq = self.seq
+        requests = {n: wire.with_seq(r, seq) for n, r in requests.items() if n not in self.lost}
         for node in sorted(requests):
             self.chan.send(requests[node], self.addr[node])
         replies: dict[int, wire.Message] = {}
-        deadline = time.monotonic() + self.cfg.reply_timeout_s
+        now = time.monotonic()
+        deadline, resend_at = now + self.cfg.reply_timeout_s, now + RESEND_S
         while missing := sorted(set(requests) - set(replies) - set(self.lost)):
-            left = deadline - time.monotonic()
-            if left <= 0:
+            now = time.monotonic()
+            if deadline - now <= 0:
                 for node in missing:
                     self.note_lost(node, f"did not answer step {tick} within "
                                          f"{self.cfg.reply_timeout_s:g} s of wall time (hung)")
                 break
-            ready, _, _ = select.select([self.chan], [], [], left)
-            if not ready:
+            if now >= resend_at:
+                for node in missing:
+                    self.chan.send(requests[node], self.addr[node])
+                self.resent += len(missing)
+                resend_at = now + RESEND_S
+            if not select.select([self.chan], [], [], min(deadline, resend_at) - now)[0]:
                 continue
-            msg = self._recv()
-            if msg is None:
-                continue
-            if msg.kind == wire.REPLY and msg.tick == tick and msg.node in requests:
-                replies[msg.node] = msg
-            else:
-                self._take(msg)
+            for msg in self._recv_all():
+                if msg.kind == wire.REPLY and msg.seq == seq and msg.node in requests:
+                    replies[msg.node] = msg
+                elif msg.kind != wire.REPLY:
+                    self._take(msg)  # a REPLY to an earlier request, asked again: late
         return {n: m for n, m in replies.items() if n not in self.lost}
+
+    def _recv_all(self) -> list[wire.Message]:
+        """Every datagram waiting, from the run's processes about themselves (the rest
+        counted, as :meth:`_recv`)."""
+        out = []
+        for msg, addr in self.chan.drain():
+            sender = wire.LAUNCHER if addr == self.launcher_addr else self.node_of.get(addr)
+            if sender != msg.node:
+                self.chan.stats.foreign += 1
+                continue
+            out.append(msg)
+        return out
 
     def _recv(self) -> wire.Message | None:
         """The next datagram from a vehicle of this run, about itself; None (counted) else."""
@@ -335,10 +361,9 @@ class Radio:
             ready, _, _ = select.select([self.chan], [], [], wake)
             for node, datagram in late.pop_until(time.monotonic()):
                 self.chan.send(datagram, self.addr[node])
-            if ready:
-                msg = self._recv()
-                if msg is None:
-                    continue
+            # everything waiting at once: junk is dropped at O(1) each, and a flood of it
+            # never keeps the flight from being judged below
+            for msg in self._recv_all() if ready else []:
                 if msg.kind in (wire.AIR, wire.TRUTH) and msg.node in self.lost:
                     continue  # a lost vehicle is out of the run, even if it comes back
                 if msg.kind == wire.AIR:
@@ -405,6 +430,7 @@ class Radio:
         """Write the summary and tracks; return the summary."""
         radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.chan.stats.total,
                              "foreign_datagrams": self.chan.stats.foreign,
+                             "requests_resent": self.resent,
                              "latency_s": self.medium.radio.latency_s,
                              "jitter_s": self.medium.radio.jitter_s,
                              "loss_model": self.medium.radio.loss_model,

@@ -41,6 +41,8 @@ class RadioStats(MediumStats):
 
     bad_datagrams: int
     foreign_datagrams: int
+    requests_resent: int
+    """lockstep requests asked again because no answer came in time (``radio.RESEND_S``)"""
     latency_s: float
     jitter_s: float
     loss_model: str

@@ -64,6 +64,8 @@ from swarm_sitl.processes.faults import Watchdog
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
 HELLO_PERIOD_S = 0.2
+GCS_POLL_LIMIT = 64
+"""ground-station datagrams one poll takes at most (a MAVProxy start sends about 30)"""
 IDLE_LIMIT_S = 60.0
 """wall seconds without any word from the radio before the vehicle gives up"""
 
@@ -119,6 +121,8 @@ class Vehicle:
         self.companion_errors = 0
         """socket errors on the companion link (the leader process not listening)"""
         self.companion_heartbeats = 0
+        self.repeats = 0
+        """lockstep requests the radio asked again, answered with the same reply"""
         self.leader_gone = False
         """the leader process was reported lost; no more decide exchanges"""
         self.kill_s = min((t for n, t in cfg.kill_at if n == self.sysid), default=None)
@@ -196,8 +200,10 @@ class Vehicle:
         raise VehicleError(f"no word from the radio within {IDLE_LIMIT_S:.0f} s")
 
     def poll_gcs(self, now_s: float) -> None:
-        """Feed everything the ground station sent since the last poll to the firmware."""
-        while True:
+        """Feed what the ground station sent since the last poll to the firmware, at most
+        :data:`GCS_POLL_LIMIT` datagrams: a flood waits (or overflows the socket's buffer,
+        and is dropped by the kernel) instead of holding the vehicle here."""
+        for _ in range(GCS_POLL_LIMIT):
             try:
                 data = self.gcs.recv(0.0)
             except LinkTimeout:
@@ -277,6 +283,7 @@ class Vehicle:
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
+                "sim_repeated_requests": self.repeats,
                 "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 
     def close(self) -> None:
@@ -343,13 +350,24 @@ class Vehicle:
         self.fw.receive_companion(data, now_s)
 
     def run_lockstep(self, first: wire.Message) -> None:
-        """Serve the radio's STEP / ROUND / FINISH requests until FINISH."""
+        """Serve the radio's STEP / ROUND / FINISH requests until FINISH.
+
+        A request asked again (its reply was lost, ``wire``) is answered with the same reply
+        again, never acted on twice.
+        """
         msg: wire.Message | None = first
+        answered: tuple[int, bytes] | None = None
+        """the latest request's seq and its reply"""
         while True:
             if msg is None:
                 msg = self._recv_radio(IDLE_LIMIT_S)
                 if msg is None:
                     raise VehicleError(f"no word from the radio for {IDLE_LIMIT_S:.0f} s")
+            if answered is not None and msg.seq == answered[0] and msg.kind != wire.FINISH:
+                self.chan.send(answered[1])
+                self.repeats += 1
+                msg = None
+                continue
             if msg.kind == wire.FINISH:
                 self.finish()
                 return
@@ -379,7 +397,10 @@ class Vehicle:
                 # What arrives between boundaries is flown from the next one (causal, and
                 # the env's rule); a boundary's own update decides the next substep.
                 self.flown = self.command
-            self.chan.send(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air))
+            reply = wire.reply_msg(msg.tick, self.node_index, self.model.truth, air, msg.seq)
+            self.chan.send(reply)
+            if msg.seq:
+                answered = (msg.seq, reply)
             msg = None
 
     def _substep(self, msg: wire.Message) -> None:

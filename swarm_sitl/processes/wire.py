@@ -4,15 +4,18 @@ These never reach a ground station: they carry the air link (each air packet is 
 firmware's ``pack_air`` envelope, unchanged) and, in lockstep, the clock. All integers are
 little-endian. Layout, after a one-byte kind:
 
-* ``STEP``   radio -> vehicle: tick u32, now_s f64. Advance physics to ``now_s`` (lockstep).
-* ``SUB``    radio -> vehicle: tick u32, now_s f64, first u8. Lockstep with radio delay:
+* ``STEP``   radio -> vehicle: seq u32, tick u32, now_s f64. Advance physics to ``now_s``
+  (lockstep).
+* ``SUB``    radio -> vehicle: seq u32, tick u32, now_s f64, first u8. Lockstep with radio delay:
   advance physics one substep to ``now_s`` (``first``: the step's first, draw its noise),
   then the firmware's periodic work; the command is latched for the next substep.
-* ``ROUND``  radio -> vehicle: tick u32, now_s f64, decide u8, then packets. Hear packets.
+* ``ROUND``  radio -> vehicle: seq u32, tick u32, now_s f64, decide u8, then packets. Hear
+  packets.
 * ``FINISH`` radio -> vehicle: no body. Reply with counters, then exit.
 * ``AIR``    either way (realtime): node u8, then packets: what ``node`` transmitted at one
   instant (to the radio), or what a vehicle hears of one such transmission burst.
-* ``REPLY``  vehicle -> radio: tick u32, node u8, state 6 x f64, then packets it transmits.
+* ``REPLY``  vehicle -> radio: seq u32, tick u32, node u8, state 6 x f64, then packets it
+  transmits.
 * ``TRUTH``  vehicle -> radio (realtime): node u8, now_s f64, state 6 x f64.
 * ``COUNTERS`` vehicle -> radio: node u8, then a JSON object of firmware counters.
 * ``HELLO``  vehicle -> radio: node u8. Sent until the radio's first message arrives.
@@ -20,6 +23,12 @@ little-endian. Layout, after a one-byte kind:
 * ``LOST``   launcher or vehicle -> radio: reporter u8, subject u8, then the reason (UTF-8):
   the process ``subject`` (a node index, or :data:`LEADER_PROCESS`) died or hung. The
   launcher reports as :data:`LAUNCHER`; the leader's vehicle reports a silent leader process.
+
+``seq`` numbers the radio's lockstep requests: a request not answered in time is asked again
+with the same ``seq`` (a datagram lost to a full socket buffer, under a flood), the vehicle
+answers a repeat with its reply again instead of acting twice, and the radio takes a reply
+only for the ``seq`` it awaits, so a late answer to an earlier request is never taken for
+a later one.
 
 "Packets" are a u16 count then, per packet, sender u8, length u16 and the bytes.
 Malformed datagrams raise :class:`WireError`; the receiver counts and drops them.
@@ -53,10 +62,12 @@ LAUNCHER = 255
 MAX_REASON_BYTES = 512
 MAX_DATAGRAM = 65507
 TOKEN_BYTES = 16
+DRAIN_LIMIT = 4096
+"""datagrams one :meth:`Channel.drain` takes at most, so a flood cannot hold it forever"""
 
-_TICK = struct.Struct("<Id")
-_ROUND = struct.Struct("<IdB")
-_REPLY = struct.Struct("<IB6d")
+_TICK = struct.Struct("<IId")
+_ROUND = struct.Struct("<IIdB")
+_REPLY = struct.Struct("<IIB6d")
 _TRUTH = struct.Struct("<Bd6d")
 _COUNT = struct.Struct("<H")
 _EPOCH = struct.Struct("<d")
@@ -89,6 +100,8 @@ class Message(NamedTuple):
     """LOST: the process that is gone"""
     text: str = ""
     """LOST: why"""
+    seq: int = 0
+    """STEP, SUB, ROUND and REPLY: the radio's request number (module doc)"""
 
 
 def _pack_packets(packets: list[tuple[int, bytes]]) -> bytes:
@@ -119,19 +132,25 @@ def _unpack_packets(buf: bytes, offset: int) -> tuple[tuple[int, bytes], ...]:
     return tuple(out)
 
 
-def step_msg(tick: int, now_s: float) -> bytes:
+def step_msg(tick: int, now_s: float, seq: int = 0) -> bytes:
     """Lockstep: advance the vehicle to ``now_s``."""
-    return STEP + _TICK.pack(tick, now_s)
+    return STEP + _TICK.pack(seq, tick, now_s)
 
 
-def sub_msg(tick: int, now_s: float, first: bool) -> bytes:
+def sub_msg(tick: int, now_s: float, first: bool, seq: int = 0) -> bytes:
     """Lockstep with radio delay: advance the vehicle one substep to ``now_s``."""
-    return SUB + _ROUND.pack(tick, now_s, int(first))
+    return SUB + _ROUND.pack(seq, tick, now_s, int(first))
 
 
-def round_msg(tick: int, now_s: float, decide: bool, packets: list[tuple[int, bytes]]) -> bytes:
+def round_msg(tick: int, now_s: float, decide: bool, packets: list[tuple[int, bytes]],
+              seq: int = 0) -> bytes:
     """Lockstep: the air packets heard this round (``decide``: consult the leader process)."""
-    return ROUND + _ROUND.pack(tick, now_s, int(decide)) + _pack_packets(packets)
+    return ROUND + _ROUND.pack(seq, tick, now_s, int(decide)) + _pack_packets(packets)
+
+
+def with_seq(request: bytes, seq: int) -> bytes:
+    """A STEP, SUB or ROUND request (as built above) renumbered ``seq``."""
+    return request[:1] + struct.pack("<I", seq) + request[5:]
 
 
 def finish_msg() -> bytes:
@@ -144,9 +163,11 @@ def air_msg(node: int, packets: list[bytes]) -> bytes:
     return AIR + bytes([node]) + _pack_packets([(node, p) for p in packets])
 
 
-def reply_msg(tick: int, node: int, state: np.ndarray, packets: list[bytes]) -> bytes:
-    """Lockstep: a vehicle's answer to STEP or ROUND with what it transmits."""
-    return (REPLY + _REPLY.pack(tick, node, *(float(v) for v in state))
+def reply_msg(tick: int, node: int, state: np.ndarray, packets: list[bytes],
+              seq: int = 0) -> bytes:
+    """Lockstep: a vehicle's answer to request ``seq`` (STEP, SUB or ROUND) with what it
+    transmits."""
+    return (REPLY + _REPLY.pack(seq, tick, node, *(float(v) for v in state))
             + _pack_packets([(node, p) for p in packets]))
 
 
@@ -182,15 +203,15 @@ def decode(buf: bytes) -> Message:
     kind, body = buf[:1], buf[1:]
     try:
         if kind == STEP:
-            tick, now_s = _TICK.unpack(body)
-            return Message(kind, tick, now_s)
+            seq, tick, now_s = _TICK.unpack(body)
+            return Message(kind, tick, now_s, seq=seq)
         if kind == SUB:
-            tick, now_s, first = _ROUND.unpack(body)
-            return Message(kind, tick, now_s, decide=bool(first))
+            seq, tick, now_s, first = _ROUND.unpack(body)
+            return Message(kind, tick, now_s, decide=bool(first), seq=seq)
         if kind == ROUND:
-            tick, now_s, decide = _ROUND.unpack_from(body)
+            seq, tick, now_s, decide = _ROUND.unpack_from(body)
             return Message(kind, tick, now_s, decide=bool(decide),
-                           packets=_unpack_packets(body, _ROUND.size))
+                           packets=_unpack_packets(body, _ROUND.size), seq=seq)
         if kind == FINISH:
             return Message(kind)
         if kind == HELLO:
@@ -204,9 +225,9 @@ def decode(buf: bytes) -> Message:
                 raise WireError("air message without packets, or with mixed senders")
             return Message(kind, node=body[0], packets=packets)
         if kind == REPLY:
-            tick, node, *state = _REPLY.unpack_from(body)
+            seq, tick, node, *state = _REPLY.unpack_from(body)
             return Message(kind, tick, node=node, state=tuple(state),
-                           packets=_unpack_packets(body, _REPLY.size))
+                           packets=_unpack_packets(body, _REPLY.size), seq=seq)
         if kind == TRUTH:
             node, now_s, *state = _TRUTH.unpack(body)
             return Message(kind, now_s=now_s, node=node, state=tuple(state))
@@ -285,6 +306,27 @@ class Channel:
         except ConnectionRefusedError:
             self.stats.socket_errors += 1
             return None
+        return self._check(data, addr)
+
+    def drain(self, limit: int = DRAIN_LIMIT) -> list[tuple[Message, tuple[str, int]]]:
+        """Every datagram waiting now (at most ``limit``), without blocking: the run's,
+        decoded with their senders; the rest counted and dropped at O(1) each, so that a
+        flood of junk costs a receive and a compare per datagram and no wake-up."""
+        out = []
+        for _ in range(limit):
+            try:
+                data, addr = self.sock.recvfrom(TOKEN_BYTES + MAX_DATAGRAM, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                break
+            except ConnectionRefusedError:
+                self.stats.socket_errors += 1
+                continue
+            got = self._check(data, addr)
+            if got is not None:
+                out.append(got)
+        return out
+
+    def _check(self, data: bytes, addr: tuple[str, int]) -> tuple[Message, tuple[str, int]] | None:
         if not hmac.compare_digest(data[:TOKEN_BYTES], self._token):
             self.stats.foreign += 1
             return None
