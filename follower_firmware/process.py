@@ -4,13 +4,15 @@
 ``--node I``), builds the process from them, and runs it: SIGTERM (the launcher stopping
 it) exits with ``stopped_code`` through the process's ``close``, everything built before the
 run is frozen out of the cyclic garbage collector, and an expected failure is one line on
-stderr (the process's :attr:`~Process.label`, then the error) and exit code 1. ``close``
-runs however the run ends.
+stderr (the process's :attr:`~Process.label`, then the error) and exit code 1, and a port
+taken before the process could bind it is :data:`PORT_TAKEN_EXIT`. ``close`` runs however
+the run ends.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import gc
 import signal
 import sys
@@ -19,6 +21,10 @@ from types import FrameType
 from typing import Protocol, TypeVar
 
 from follower_firmware.swarm import NUM_UAVS
+
+PORT_TAKEN_EXIT = 75
+"""the exit code when a port chosen for the process was taken before it could bind
+(EX_TEMPFAIL): its launcher starts the run again on fresh ports"""
 
 
 class Process(Protocol):
@@ -57,7 +63,14 @@ def process_main(description: str, argv: Iterable[str] | None,
         raise SystemExit(stopped_code)  # unwind through close()
 
     signal.signal(signal.SIGTERM, stop)
-    proc = build(args)
+    try:
+        proc = build(args)
+    except OSError as exc:
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        print(f"a port chosen for this process was taken before it could bind: {exc}",
+              file=sys.stderr)
+        return PORT_TAKEN_EXIT
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
     gc.freeze()

@@ -13,6 +13,7 @@ run ended.
 
 from __future__ import annotations
 
+import errno
 import json
 import sys
 import time
@@ -36,6 +37,8 @@ LEADERS = ("process", "fly")
 """what runs the SITL leader: the leader process module, or ``swarm fly``"""
 DEFAULT_CONTROLLER = "slot"
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
+PORT_ATTEMPTS = 3
+"""runs started on fresh ports when a chosen one was taken before its child bound it"""
 
 
 @dataclass(frozen=True)
@@ -174,38 +177,49 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
         load_or_create_key(key_path)
         key_file = str(key_path)
-    ports = free_udp_ports(10)
-    cfg = RunConfig(
-        scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
-        clock=spec.clock, speedup=spec.speedup, duration_s=duration,
-        radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
-        leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
-        gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        transit_log=spec.transit_log, backend=spec.backend,
-        key_file=key_file, token=new_token(), autopilot=spec.autopilot,
-        end_on=spec.end_on, kill_at=spec.kill_at,
-    )
-    run_json = log_dir / "run.json"
-    cfg.write(run_json)
     (log_dir / "scenario.toml").write_text(scenario_to_toml(sc))
-    setup = episode.setup
-    leader = LeaderConfig(
-        mission=json.loads(mission_from_scenario(sc).to_json()),
-        target=tuple(float(v) for v in setup.target[0]),
-        obstacle=tuple(float(v) for v in setup.obstacle[0]),
-        ref_heading_rad=float(setup.ref_heading_rad[0]),
-        companion_url=f"udpout:{HOST}:{cfg.companion_port}", companion_bind_port=cfg.leader_port,
-        clock=spec.clock,
-        speedup=spec.speedup, policy=policy, controller=controller,
-        transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
-        key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
-    )
-    leader_json = log_dir / "leader.json"
-    leader.write(leader_json)
-    argv = ([sys.executable, "-m", "leader_brain.runtime.leader_process",
-             "--config", str(leader_json)] if spec.leader == "process"
-            else fly_argv(leader, leader_json))
-    result = Launcher(cfg, run_json, argv).run(on_tick)
+    for attempt in range(1, PORT_ATTEMPTS + 1):
+        # Ports free a moment ago may be taken before a child binds them (another run
+        # starting at once): that child exits PORT_TAKEN_EXIT before anything flew, and the
+        # run starts again on fresh ports.
+        ports = free_udp_ports(10)
+        cfg = RunConfig(
+            scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
+            clock=spec.clock, speedup=spec.speedup, duration_s=duration,
+            radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
+            leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
+            gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
+            transit_log=spec.transit_log, backend=spec.backend,
+            key_file=key_file, token=new_token(), autopilot=spec.autopilot,
+            end_on=spec.end_on, kill_at=spec.kill_at,
+        )
+        run_json = log_dir / "run.json"
+        cfg.write(run_json)
+        setup = episode.setup
+        leader = LeaderConfig(
+            mission=json.loads(mission_from_scenario(sc).to_json()),
+            target=tuple(float(v) for v in setup.target[0]),
+            obstacle=tuple(float(v) for v in setup.obstacle[0]),
+            ref_heading_rad=float(setup.ref_heading_rad[0]),
+            companion_url=f"udpout:{HOST}:{cfg.companion_port}",
+            companion_bind_port=cfg.leader_port, clock=spec.clock,
+            speedup=spec.speedup, policy=policy, controller=controller,
+            transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
+            key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
+        )
+        leader_json = log_dir / "leader.json"
+        leader.write(leader_json)
+        argv = ([sys.executable, "-m", "leader_brain.runtime.leader_process",
+                 "--config", str(leader_json)] if spec.leader == "process"
+                else fly_argv(leader, leader_json))
+        try:
+            result = Launcher(cfg, run_json, argv).run(on_tick)
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE or attempt == PORT_ATTEMPTS:
+                raise
+            continue  # the launcher's own port was taken
+        if not result.port_taken or attempt == PORT_ATTEMPTS:
+            break
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
     merge_tlogs(parts, tlog)
@@ -217,7 +231,10 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
             stub_summary(end.value, result.message.splitlines()[0]), indent=2) + "\n")
     summary = json.loads(summary_path.read_text())
     summary["pilot"] = pilot
-    if result.interrupted is not None and summary["outcome"] == RunEnd.INTERRUPTED:
+    if result.failed == "radio" and summary["outcome"] == RunEnd.INTERRUPTED:
+        # the launcher woke a stopped (hung) radio to write this: the run's end is the radio's
+        summary["outcome"], summary["reason"] = RunEnd.RADIO_LOST.value, result.message
+    elif result.interrupted is not None and summary["outcome"] == RunEnd.INTERRUPTED:
         # The radio saw the launcher's SIGTERM; the user's signal is the one to name.
         summary["reason"] = str(summary["reason"]).replace("SIGTERM", result.interrupted)
     try:

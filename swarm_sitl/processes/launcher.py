@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
+from follower_firmware.process import PORT_TAKEN_EXIT
 from swarm_sitl.processes import wire
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
@@ -49,6 +50,9 @@ REPORT_PERIOD_S = 0.5
 INTERRUPT_WAIT_S = 8.0
 """seconds the radio may take to stop the run and write the summary after SIGTERM"""
 LOG_TAIL_LINES = 8
+STOPPED_LIMIT_S = 2.0
+"""wall seconds the radio may sit stopped (SIGSTOP, a debugger) before the run ends"""
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _PR_SET_PDEATHSIG = 1
 
 
@@ -75,11 +79,24 @@ def _die_with_parent() -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the launcher's own handler is not theirs
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # held only while it starts us
     libc_name = ctypes.util.find_library("c")
     if libc_name is None:
         return
     libc = ctypes.CDLL(libc_name, use_errno=True)
     libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+def _stopped_since(pid: int, since: float | None) -> float | None:
+    """When a process was first seen stopped (state T or t in /proc), or None if it runs."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None  # gone (its exit is polled), or no /proc
+    state = stat[stat.rfind(")") + 2:][:1]
+    if state not in ("T", "t"):
+        return None
+    return time.monotonic() if since is None else since
 
 
 def describe_exit(code: int) -> str:
@@ -146,6 +163,8 @@ class LaunchResult:
     pids: dict[str, int] = field(default_factory=dict)
     interrupted: str | None = None
     """the signal that stopped the run (SIGINT, SIGTERM), if one did"""
+    port_taken: bool = False
+    """a child could not bind a port chosen for it: nothing flew, retry on fresh ports"""
 
 
 class Stop(Exception):
@@ -194,15 +213,23 @@ class Launcher:
         old_term = signal.signal(signal.SIGTERM, _raise_stop) if main_thread else None
         chan = wire.Channel(self.cfg.token_bytes, (HOST, self.cfg.launcher_port), 1 << 16,
                             peer=(HOST, self.cfg.radio_port))
+        # Held while the children start (each unblocks them for itself): a stop that comes
+        # meanwhile is delivered below, where it is handled, never inside Popen.
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS) if main_thread else None
         try:
-            for child in [*self.airframes, *self.children]:
-                child.start(env)
             try:
+                for child in [*self.airframes, *self.children]:
+                    child.start(env)
+                if held is not None:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, held)
+                    held = None
                 result = self._supervise(on_tick, chan)
             except (KeyboardInterrupt, Stop) as exc:
                 signame = str(exc) if isinstance(exc, Stop) else "SIGINT"
                 result = self._interrupt(signame)
         finally:
+            if held is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             if main_thread:
                 signal.signal(signal.SIGTERM, old_term)
             chan.close()
@@ -213,6 +240,7 @@ class Launcher:
                    chan: wire.Channel) -> LaunchResult:
         pids = {c.name: c.pid for c in [*self.airframes, *self.children]}
         next_report = 0.0
+        stopped_since: float | None = None
         while True:
             code = self.radio.poll()
             if code is not None:
@@ -220,6 +248,13 @@ class Launcher:
                     self._settle()
                     return LaunchResult(True, "run finished", pids=pids)
                 return self._death(self.radio, code, pids)
+            taken = [c for c in [*self.airframes, *self.children] if c.poll() == PORT_TAKEN_EXIT]
+            if taken:
+                return LaunchResult(False, f"{taken[0].name}: a port chosen for it was taken",
+                                    failed=taken[0].name, pids=pids, port_taken=True)
+            stopped_since = _stopped_since(self.radio.pid, stopped_since)
+            if stopped_since is not None and time.monotonic() - stopped_since > STOPPED_LIMIT_S:
+                return self._radio_stopped(pids)
             for node, child in enumerate(self.children[1:]):
                 code = child.poll()
                 if code is None or child.name in self.reported or self._finishing():
@@ -273,6 +308,21 @@ class Launcher:
                 pass  # stop_all() kills it; the caller writes a summary of its own
         return LaunchResult(False, f"interrupted by {signame}", pids=pids,
                             interrupted=signame)
+
+    def _radio_stopped(self, pids: dict[str, int]) -> LaunchResult:
+        """The radio sat stopped: wake it to stop the run and write its summary."""
+        radio = self.radio.proc
+        assert radio is not None
+        radio.terminate()
+        radio.send_signal(signal.SIGCONT)
+        try:
+            radio.wait(INTERRUPT_WAIT_S)
+            self._settle()
+        except subprocess.TimeoutExpired:
+            pass  # stop_all() kills it; the caller writes a summary of its own
+        return LaunchResult(False, f"radio (pid {self.radio.pid}) was stopped for more than "
+                            f"{STOPPED_LIMIT_S:g} s of wall time (hung)", failed="radio",
+                            pids=pids)
 
     def _settle(self) -> None:
         """After the radio's FINISH the vehicles exit by themselves; give them a moment."""

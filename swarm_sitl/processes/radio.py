@@ -36,19 +36,23 @@ run where it is. Every ending collects the vehicles' counters and writes the sum
 from __future__ import annotations
 
 import argparse
+import errno
 import gc
 import math
+import os
 import select
 import signal
 import sys
 import time
 from collections.abc import Iterable
+from pathlib import Path
 from types import FrameType
 from typing import TypeAlias
 
 import numpy as np
 
 from follower_firmware.params import FirmwareParams
+from follower_firmware.process import PORT_TAKEN_EXIT
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.model.outcome import Outcome
 from swarm_sitl.processes import wire
@@ -66,6 +70,7 @@ from swarm_sitl.processes.summary import (
     FlightJudge,
     FlightSummary,
     RadioStats,
+    merge_tlogs,
     write_summary,
     write_tracks,
 )
@@ -458,11 +463,18 @@ def main(argv: Iterable[str] | None = None) -> int:
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
-    radio = Radio(cfg)
+    try:
+        radio = Radio(cfg)
+    except OSError as exc:
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        print(f"radio: its port was taken before it could bind: {exc}", file=sys.stderr)
+        return PORT_TAKEN_EXIT
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
     gc.freeze()
     signal.signal(signal.SIGTERM, _interrupt)
+    launcher = os.getppid()
     try:
         radio.wait_ready()
         if cfg.clock == "lockstep":
@@ -471,6 +483,9 @@ def main(argv: Iterable[str] | None = None) -> int:
             radio.run_realtime(radio.start_realtime())
     except Interrupted as exc:
         radio.interrupted = exc.signame
+        if os.getppid() != launcher:
+            # the kernel's SIGTERM (PR_SET_PDEATHSIG): the launcher itself was killed
+            radio.interrupted = f"the death of swarm sitl (pid {launcher})"
     except RadioError as exc:
         print(f"radio: {exc}", file=sys.stderr)
         radio.failure = str(exc)
@@ -480,6 +495,11 @@ def main(argv: Iterable[str] | None = None) -> int:
     wall = time.monotonic() - radio.flight_start_wall
     radio.finish()
     summary = radio.write_outputs(wall)
+    if os.getppid() != launcher:
+        # nobody is left to merge the vehicles' tlogs (they have flushed and gone by now,
+        # after the counters' wait): do it here, keeping the parts
+        merge_tlogs([Path(cfg.log_dir) / f"vehicle{n + 1}.tlog" for n in range(NUM_UAVS)],
+                    Path(cfg.log_dir) / "run.tlog")
     print(f"radio: {summary['outcome']} after {summary['steps']} steps"
           + (f": {summary['reason']}" if summary.get("reason") else ""), file=sys.stderr)
     return 1 if radio.failure is not None else 0
