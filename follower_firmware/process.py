@@ -18,7 +18,7 @@ import signal
 import sys
 from collections.abc import Callable, Iterable
 from types import FrameType
-from typing import Protocol, TypeVar
+from typing import Protocol, TextIO, TypeVar
 
 from follower_firmware.swarm import NUM_UAVS
 
@@ -44,6 +44,42 @@ class Process(Protocol):
 P = TypeVar("P", bound=Process)
 
 
+class GuardedStream:
+    """A process's stderr that survives its file failing (a full disk): the first failed
+    write is remembered and everything after it is dropped and counted, instead of every
+    error line becoming a traceback of its own."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream = stream
+        self.error: OSError | None = None
+        self.dropped = 0
+
+    def write(self, text: str) -> int:
+        """Write ``text`` unless the stream already failed; its length either way."""
+        if self.error is None:
+            try:
+                self.stream.write(text)
+                self.stream.flush()
+            except OSError as exc:
+                self.error = exc
+        if self.error is not None:
+            self.dropped += 1
+        return len(text)
+
+    def flush(self) -> None:
+        """Everything is flushed on write."""
+
+    def fileno(self) -> int:
+        """The underlying descriptor."""
+        return self.stream.fileno()
+
+
+def guard_stderr() -> None:
+    """Make ``sys.stderr`` a :class:`GuardedStream` (once)."""
+    if not isinstance(sys.stderr, GuardedStream):
+        sys.stderr = GuardedStream(sys.stderr)
+
+
 def process_main(description: str, argv: Iterable[str] | None,
                  build: Callable[[argparse.Namespace], P], *,
                  errors: tuple[type[Exception], ...], node: bool = False,
@@ -63,6 +99,7 @@ def process_main(description: str, argv: Iterable[str] | None,
         raise SystemExit(stopped_code)  # unwind through close()
 
     signal.signal(signal.SIGTERM, stop)
+    guard_stderr()
     try:
         proc = build(args)
     except OSError as exc:

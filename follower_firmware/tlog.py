@@ -64,6 +64,9 @@ class TlogWriter:
     """Append (timestamp, frame) records to a ``.tlog``; context manager.
 
     Records are stamped ``epoch_s + time_s`` (Unix seconds), never before the previous one.
+    A write that fails (a full disk) keeps the file as flushed so far, records the error in
+    :attr:`error` and drops every later record (counted in :attr:`dropped`): a vehicle flies
+    on when its log cannot.
     """
 
     def __init__(self, path: str | Path, epoch_s: float = 0.0) -> None:
@@ -73,21 +76,39 @@ class TlogWriter:
         self.epoch_s = epoch_s
         self._last_us = 0
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed by close()
+        self.error: OSError | None = None
+        """the first failed write (then nothing more is written)"""
+        self.dropped = 0
+        """records not written after :attr:`error`"""
 
     def write(self, frame: bytes, time_s: float) -> None:
         """Record one MAVLink frame at ``time_s`` seconds (>= 0) after the epoch."""
         if not time_s >= 0:
             raise ValueError(f"tlog timestamps must be >= 0 s, got {time_s}")
+        if self.error is not None:
+            self.dropped += 1
+            return
         self._last_us = max(self._last_us, round((self.epoch_s + time_s) * 1e6))
-        self._file.write(_TLOG_STAMP.pack(self._last_us) + frame)
+        try:
+            self._file.write(_TLOG_STAMP.pack(self._last_us) + frame)
+        except OSError as exc:
+            self.error = exc
+            self.dropped += 1
 
     def flush(self) -> None:
         """Push buffered records to the file."""
-        self._file.flush()
+        if self.error is None:
+            try:
+                self._file.flush()
+            except OSError as exc:
+                self.error = exc
 
     def close(self) -> None:
         """Flush and close."""
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError as exc:  # the last flush: what was flushed before stays
+            self.error = self.error or exc
 
     def __enter__(self) -> TlogWriter:
         return self

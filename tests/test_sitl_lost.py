@@ -129,3 +129,32 @@ def test_swarm_sitl_killed_leaves_merged_tlogs_and_the_true_reason(tmp_path: Pat
     assert f"death of swarm sitl (pid {proc.pid})" in s["reason"]
     assert (tmp_path / "run.tlog").stat().st_size >= tlog.stat().st_size
     assert all((tmp_path / f"vehicle{n}.tlog").exists() for n in range(1, 7))
+
+
+def _can_mount_tmpfs(tmp_path: Path) -> bool:
+    probe = tmp_path / "probe"
+    probe.mkdir()
+    return subprocess.run(["unshare", "-rm", "sh", "-c", f"mount -t tmpfs tmpfs {probe}"],
+                          capture_output=True).returncode == 0
+
+
+def test_a_full_disk_gives_one_line_the_summary_on_stdout_and_flushed_tlogs(
+        tmp_path: Path) -> None:
+    """A 120 kB log disk (a tmpfs in a private mount namespace) fills mid-flight."""
+    if not _can_mount_tmpfs(tmp_path):
+        pytest.skip("no unprivileged mount namespaces here to make a tiny disk")
+    disk = tmp_path / "tiny"
+    disk.mkdir()
+    run = disk / "run"
+    script = (f"mount -t tmpfs -o size=120k tmpfs {disk} && exec {' '.join(SWARM)} sitl "
+              f"--unsigned --controller slot --gcs {GCS} --log-dir {run} --duration 30")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    out = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True,
+                         text=True, env=env, timeout=600)
+    assert out.returncode == 1
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+    assert f"mounted on {disk}" in lines[0] and "No space left" in lines[0]
+    assert "kept vehicle1.tlog" in lines[0]
+    summary = json.loads(out.stdout)
+    assert summary["steps"] == 60 and summary["vehicles_reporting"] == 6

@@ -159,10 +159,19 @@ def run(args: argparse.Namespace) -> int:
     the radio failed; 130 (SIGINT) or 143 (SIGTERM) when stopped. Faults end with a
     one-line reason; the summary and the tlog are written in every case.
     """
+    spec = spec_from_args(args)
     try:
-        flight = fly(spec_from_args(args))
+        flight = fly(spec)
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
+    except OSError as exc:  # the run directory could not even be prepared (a full disk)
+        raise UserError(f"--log-dir {spec.log_dir or 'runs/'}: {exc.strerror or exc} "
+                        f"({exc.filename})") from exc
+    if flight.disk_error is not None:
+        # the file could not be written: the whole summary goes to the user instead
+        print(json.dumps(flight.summary, indent=2, sort_keys=True))
+        print(f"swarm sitl: {flight.disk_error}", file=sys.stderr)
+        return 1
     if flight.summary is not None and flight.summary.get("steps") is not None:
         print(json.dumps({k: flight.summary[k] for k in flight.summary
                           if k not in ("vehicles", "radio", "leader", "lost")}, indent=2))

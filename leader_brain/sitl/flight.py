@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -93,6 +94,9 @@ class Flight:
     tlog_path: Path
     tracks_path: Path
     pilot: str
+    disk_error: str | None = None
+    """one line when the log directory's disk failed (full): what it is and what was kept;
+    the summary was then not written (:attr:`summary` holds it)"""
 
     @property
     def reason(self) -> str | None:
@@ -128,6 +132,16 @@ def pilot_name(policy: str | None, controller: str | None, task: str = "keep") -
     if Path(policy) == shipped_policy_dir(task):
         return f"shipped {task} policy"
     return f"policy {policy}"
+
+
+def disk_line(exc: OSError, log_dir: Path) -> str:
+    """One line on a failed log disk: its mount point, the error, and the logs kept."""
+    mount = log_dir.absolute()
+    while not os.path.ismount(mount) and mount != mount.parent:
+        mount = mount.parent
+    kept = sorted(p.name for p in log_dir.glob("*.tlog") if p.stat().st_size > 0)
+    return (f"the disk of {log_dir} (mounted on {mount}) failed: {exc.strerror or exc}; kept "
+            f"{', '.join(kept) or 'no tlog'} as flushed so far, the summary was not written")
 
 
 def new_log_dir(root: Path = Path("runs")) -> Path:
@@ -212,8 +226,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         argv = ([sys.executable, "-m", "leader_brain.runtime.leader_process",
                  "--config", str(leader_json)] if spec.leader == "process"
                 else fly_argv(leader, leader_json))
+        launcher = Launcher(cfg, run_json, argv)
         try:
-            result = Launcher(cfg, run_json, argv).run(on_tick)
+            result = launcher.run(on_tick)
         except OSError as exc:
             if exc.errno != errno.EADDRINUSE or attempt == PORT_ATTEMPTS:
                 raise
@@ -222,14 +237,20 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
             break
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
-    merge_tlogs(parts, tlog)
+    disk: OSError | None = None
+    try:
+        merge_tlogs(parts, tlog)
+    except OSError as exc:
+        disk = exc  # a full disk: the per-vehicle tlogs stay, as flushed
     pilot = spec.pilot_name or pilot_name(policy, controller, sc.task)
-    if not summary_path.exists():
+    if launcher.summary_text is None and summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+    elif launcher.summary_text is not None:
+        summary = json.loads(launcher.summary_text)  # the radio could not write it
+    else:
         # The radio (the judge) died before writing one: say so, with what is known.
         end = RunEnd.INTERRUPTED if result.interrupted else RunEnd.RADIO_LOST
-        summary_path.write_text(json.dumps(
-            stub_summary(end.value, result.message.splitlines()[0]), indent=2) + "\n")
-    summary = json.loads(summary_path.read_text())
+        summary = stub_summary(end.value, result.message.splitlines()[0])
     summary["pilot"] = pilot
     if result.failed == "radio" and summary["outcome"] == RunEnd.INTERRUPTED:
         # the launcher woke a stopped (hung) radio to write this: the run's end is the radio's
@@ -243,5 +264,12 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         summary["leader"] = None  # the leader wrote no counters (killed before its end)
     if isinstance(summary["leader"], dict) and isinstance(summary["bad_packets"], int):
         summary["bad_packets"] += int(summary["leader"].get("bad_packets", 0))
-    summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    try:
+        summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    except OSError as exc:
+        disk = disk or exc
+        summary_path.unlink(missing_ok=True)  # no half a summary
+    if disk is not None:
+        return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy",
+                      pilot, disk_error=disk_line(disk, log_dir))
     return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)

@@ -202,6 +202,8 @@ class Launcher:
         """children reported LOST to the radio, and the report"""
         self.refused_reports = 0
         """report rounds the radio's port refused"""
+        self.summary_text: str | None = None
+        """the summary the radio sent because it could not write it (a full disk)"""
 
     def run(self, on_tick: Callable[[Launcher], None] | None = None) -> LaunchResult:
         """Start everything, wait for the radio to finish, stop the rest. Ctrl-C stops all.
@@ -244,6 +246,8 @@ class Launcher:
         while True:
             code = self.radio.poll()
             if code is not None:
+                self.summary_text = next((m.text for m, _ in chan.drain()
+                                          if m.kind == wire.SUMMARY), None)
                 if code == 0:
                     self._settle()
                     return LaunchResult(True, "run finished", pids=pids)

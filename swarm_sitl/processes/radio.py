@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import errno
 import gc
+import json
 import math
 import os
 import select
@@ -52,7 +53,7 @@ from typing import TypeAlias
 import numpy as np
 
 from follower_firmware.params import FirmwareParams
-from follower_firmware.process import PORT_TAKEN_EXIT
+from follower_firmware.process import PORT_TAKEN_EXIT, guard_stderr
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.model.outcome import Outcome
 from swarm_sitl.processes import wire
@@ -452,8 +453,16 @@ class Radio:
                                           if p.subject < NUM_UAVS)
         summary["end_t_s"] = round(self.now_s, 3)
         summary["lost"] = [p.to_json() for p in sorted(self.lost.values(), key=lambda p: p.t_s)]
-        write_summary(self.cfg.summary_path, summary)
-        write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
+        try:
+            write_summary(self.cfg.summary_path, summary)
+            write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
+        except OSError as exc:
+            # a full disk: the launcher's caller gets the summary and tells the user
+            print(f"radio: could not write the summary or tracks: {exc}", file=sys.stderr)
+            Path(self.cfg.summary_path).unlink(missing_ok=True)  # no half a summary
+            text = json.dumps(summary, sort_keys=True)
+            if len(text) <= wire.MAX_DATAGRAM - 1:
+                self.chan.send(wire.summary_msg(text), self.launcher_addr)
         return summary
 
 
@@ -463,6 +472,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
+    guard_stderr()
     try:
         radio = Radio(cfg)
     except OSError as exc:

@@ -123,6 +123,7 @@ class Vehicle:
         self.companion_heartbeats = 0
         self.repeats = 0
         """lockstep requests the radio asked again, answered with the same reply"""
+        self.tlog_failed = False
         self.leader_gone = False
         """the leader process was reported lost; no more decide exchanges"""
         self.kill_s = min((t for n, t in cfg.kill_at if n == self.sysid), default=None)
@@ -238,6 +239,15 @@ class Vehicle:
             self.tlog.flush()
             os.kill(os.getpid(), signal.SIGKILL)
 
+    def flush_tlog(self) -> None:
+        """Flush the tlog; say once, in one line, when it could not be written (full disk):
+        the vehicle flies on, its tlog kept as flushed so far."""
+        self.tlog.flush()
+        if self.tlog.error is not None and not self.tlog_failed:
+            self.tlog_failed = True
+            print(f"vehicle {self.sysid}: tlog {self.tlog.path} kept up to here, no more "
+                  f"written: {self.tlog.error.strerror or self.tlog.error}", file=sys.stderr)
+
     def _note_mode(self, now_s: float) -> None:
         if self.fw.mode != self.mode:
             self.mode = self.fw.mode
@@ -283,7 +293,7 @@ class Vehicle:
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
-                "sim_repeated_requests": self.repeats,
+                "sim_repeated_requests": self.repeats, "tlog_dropped": self.tlog.dropped,
                 "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 
     def close(self) -> None:
@@ -382,7 +392,7 @@ class Vehicle:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
-                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
+                self.flush_tlog()  # a SIGKILL loses at most one step of telemetry
             elif msg.kind == wire.SUB:
                 self._substep(msg)
             elif msg.kind == wire.ROUND:
@@ -484,7 +494,7 @@ class Vehicle:
                     self.report_leader_lost(f"silent for {quiet:.1f} s of simulation time "
                                             "(hung)")
             if tick % p.substeps == 0:
-                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
+                self.flush_tlog()  # a SIGKILL loses at most one step of telemetry
 
     def _transmit(self, air: list[bytes]) -> None:
         """Realtime: what the firmware sends at one instant goes to the radio in one datagram."""

@@ -30,6 +30,9 @@ answers a repeat with its reply again instead of acting twice, and the radio tak
 only for the ``seq`` it awaits, so a late answer to an earlier request is never taken for
 a later one.
 
+* ``SUMMARY`` radio -> launcher: the run summary as JSON (UTF-8), sent only when the radio
+  could not write it (a full disk), so that the user still gets it.
+
 "Packets" are a u16 count then, per packet, sender u8, length u16 and the bytes.
 Malformed datagrams raise :class:`WireError`; the receiver counts and drops them.
 
@@ -55,6 +58,7 @@ import numpy as np
 
 STEP, ROUND, FINISH, AIR, START, SUB = b"S", b"R", b"F", b"A", b"G", b"s"
 REPLY, TRUTH, COUNTERS, HELLO, LOST = b"r", b"t", b"c", b"h", b"l"
+SUMMARY = b"j"
 LEADER_PROCESS = 6
 """a LOST subject: the leader process (subjects 0..5 are the vehicles' node indices)"""
 LAUNCHER = 255
@@ -196,6 +200,11 @@ def lost_msg(reporter: int, subject: int, reason: str) -> bytes:
     return LOST + _LOST.pack(reporter, subject) + reason.encode()[:MAX_REASON_BYTES]
 
 
+def summary_msg(text: str) -> bytes:
+    """The radio's summary for the launcher, when no file could hold it."""
+    return SUMMARY + text.encode()
+
+
 def decode(buf: bytes) -> Message:
     """Decode one datagram; raises WireError when it is malformed."""
     if not buf:
@@ -214,6 +223,8 @@ def decode(buf: bytes) -> Message:
                            packets=_unpack_packets(body, _ROUND.size), seq=seq)
         if kind == FINISH:
             return Message(kind)
+        if kind == SUMMARY:
+            return Message(kind, text=body.decode())
         if kind == HELLO:
             return Message(kind, node=body[0])
         if kind == START:
