@@ -32,7 +32,8 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import load_policy
+from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy_check import load_checked_policy
 from swarm_sitl.model.config import ConfigError, Scenario
 
 DEFAULT_EVAL_SEED = 20_000
@@ -72,10 +73,11 @@ def policy_act_fn(spec: str, scenario: Scenario, force: bool = False) -> tuple[A
     """An ActFn running a policy file through the numpy runtime (checked against the
     scenario's task and comm variant unless ``force``)."""
     path = policy_for_scenario(spec, scenario, force)
+    mission = mission_from_scenario(scenario)
     try:
-        pilot = make_policy_pilot(load_policy(path), mission_from_scenario(scenario))
-    except (FileNotFoundError, ValueError, KeyError, OSError) as exc:
-        raise UserError(f"cannot load policy {spec!r}: {exc}") from exc
+        pilot = make_policy_pilot(load_checked_policy(path, mission), mission)
+    except PolicyFileError as exc:
+        raise UserError(f"--policy {spec}: {exc}") from exc
     return (lambda view, core: pilot(view)), f"policy {spec}"
 
 

@@ -21,6 +21,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
 from leader_brain.runtime.policy import (
     META_FILE,
@@ -30,8 +31,11 @@ from leader_brain.runtime.policy import (
     NumpyPolicy,
     PolicyFileError,
     load_npz_policy,
+    read_meta,
     resolve_policy_dir,
 )
+from leader_brain.runtime.policy_check import load_checked_policy
+from swarm_sitl.model.config import TASKS, load_scenario
 
 FORMATS = ("npz", "onnx")
 
@@ -87,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
     fmt = _format_of(args)
     src = resolve_policy_dir(args.run)
     try:
+        # the check every command runs (limits: those of the task it was trained for)
+        task = str(read_meta(src).get("task") or "keep")
+        mission = mission_from_scenario(load_scenario(task)) if task in TASKS else None
+        load_checked_policy(src, mission, task)
         policy = load_npz_policy(src)
     except PolicyFileError as exc:
         raise UserError(str(exc)) from exc

@@ -51,6 +51,7 @@ from leader_brain.runtime.policy import (
     read_meta,
     resolve_policy_dir,
 )
+from leader_brain.runtime.policy_check import load_checked_policy
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -132,6 +133,7 @@ def _policy(args: argparse.Namespace, plan: FlightPlan) -> str | None:
         meta = read_meta(path)
         check_fits(meta, m.task, plan.comm_variant)
         check_limits(meta, m.limits)
+        load_checked_policy(path, m, m.task)
         if args.config_hash is not None and meta.get("config_hash") != args.config_hash:
             raise PolicyFileError(f"its config hash is {meta.get('config_hash')!r}, not "
                                   f"{args.config_hash!r}: not the policy you exported")

@@ -12,6 +12,7 @@ from pathlib import Path
 from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands import (
     add_backend_arg,
     add_force_arg,
@@ -24,7 +25,8 @@ from leader_brain.commands import (
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
-from leader_brain.runtime.policy import PolicyFileError, load_policy
+from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
 from swarm_sitl.processes.run_config import CLOCKS, END_ON
 
@@ -137,7 +139,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     if args.policy is not None:
         policy = str(policy_for_scenario(args.policy, scenario, args.force))
         try:  # the leader process loads it again; a damaged file should fail here, not there
-            load_policy(policy)
+            load_checked_policy(policy, mission_from_scenario(scenario))
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
     return FlightSpec(

@@ -45,7 +45,8 @@ from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.heal import Healer
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import load_policy
+from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy_check import load_checked_policy
 
 HELLO_PERIOD_S = 0.2
 FOLLOWER_LOST_S = 2.0
@@ -103,7 +104,7 @@ def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
         name = cfg.controller
         return Healer(lambda m: make_controller(name, m), mission)
     assert cfg.policy is not None  # __post_init__: exactly one of policy and controller
-    policy = load_policy(cfg.policy)
+    policy = load_checked_policy(cfg.policy, mission, mission.task)
     # the formation heals around a follower it no longer hears (leader_brain.runtime.heal)
     return Healer(lambda m: make_policy_pilot(policy, m), mission)
 
@@ -332,7 +333,7 @@ def main(argv: Iterable[str] | None = None) -> int:
         return LeaderProcess(cfg, open_link(cfg.companion_url, bind_port=cfg.companion_bind_port))
 
     return process_main("the swarm's leader process", argv, build,
-                        errors=(LinkTimeout, ConnectionRefusedError))
+                        errors=(LinkTimeout, ConnectionRefusedError, PolicyFileError))
 
 
 if __name__ == "__main__":

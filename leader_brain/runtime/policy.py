@@ -161,6 +161,11 @@ def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
         raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
     except json.JSONDecodeError as exc:
         raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
+    except (OSError, UnicodeDecodeError) as exc:  # a directory, unreadable, not UTF-8
+        raise PolicyFileError(f"{d / META_FILE}: cannot be read ({type(exc).__name__})") from exc
+    if not isinstance(meta, dict):
+        raise PolicyFileError(f"{d / META_FILE}: must be a JSON object, got "
+                              f"{type(meta).__name__}")
     check_format(meta, d)
     return meta
 
