@@ -16,6 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from swarm_sitl.model.config_domains import domain_error, show
 from swarm_sitl.model.config_sections import (
     COMM_VARIANTS,
     DTYPES,
@@ -67,7 +68,8 @@ def _build(cls: type[_D], data: Mapping[str, Any], prefix: str) -> _D:
     for key, value in data.items():
         name = f"{prefix}{key}"
         if key not in fields:
-            raise ConfigError(f"{name}: unknown key; allowed: {', '.join(sorted(fields))}")
+            raise ConfigError(f"{show(name)}: unknown key; allowed: "
+                              f"{', '.join(sorted(fields))}")
         sub = _dataclass_type(fields[key])
         if sub is not None:
             if not isinstance(value, Mapping):
@@ -89,43 +91,54 @@ def _dataclass_type(f: dataclasses.Field[Any]) -> type[DataclassInstance] | None
 def _coerce(value: object, f: dataclasses.Field[Any],
             name: str) -> bool | int | float | str | tuple[float, ...]:
     default = f.default
+    shown = show(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ConfigError(f"{name}: must be true or false, got {value!r}")
+            raise ConfigError(f"{name}: must be true or false, got {shown}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: must be an integer, got {value!r}")
+            raise ConfigError(f"{name}: must be an integer, got {shown}")
+        _in_domain(name, value)
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}: must be a number, got {value!r}")
+            raise ConfigError(f"{name}: must be a number, got {shown}")
         if not math.isfinite(value):
-            raise ConfigError(f"{name}: must be finite, got {value!r}")
+            raise ConfigError(f"{name}: must be finite, got {shown}")
+        _in_domain(name, value)
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ConfigError(f"{name}: must be a string, got {value!r}")
+            raise ConfigError(f"{name}: must be a string, got {shown}")
         return value
     if isinstance(default, tuple):
         if not isinstance(value, list | tuple) or not all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
-            raise ConfigError(f"{name}: must be a list of numbers, got {value!r}")
+            raise ConfigError(f"{name}: must be a list of numbers, got {shown}")
         if not all(math.isfinite(v) for v in value):
-            raise ConfigError(f"{name}: every value must be finite, got {value!r}")
+            raise ConfigError(f"{name}: every value must be finite, got {shown}")
+        for v in value:
+            _in_domain(name, v)
         return tuple(float(v) for v in value)
     raise ConfigError(f"{name}: unsupported field type")
+
+
+def _in_domain(name: str, value: float) -> None:
+    why = domain_error(name, value)
+    if why is not None:
+        raise ConfigError(why)
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Split ``a.b=value`` into its key path and a TOML-parsed value (bare words are strings)."""
     if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected section.field=value")
+        raise ConfigError(f"--set {show(text)}: expected section.field=value")
     key, raw = text.split("=", 1)
     path = [p.strip() for p in key.strip().split(".")]
     if not all(path):
-        raise ConfigError(f"--set {text!r}: empty key")
+        raise ConfigError(f"--set {show(text)}: empty key")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -142,7 +155,7 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
         for part in path[:-1]:
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise ConfigError(f"--set {text!r}: {part} is not a section")
+                raise ConfigError(f"--set {show(text)}: {show(part)} is not a section")
             node = child
         node[path[-1]] = value
     return out
@@ -176,6 +189,13 @@ def load_scenario(
         raise ConfigError(f"scenario file not found: {src}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{src}: not valid TOML ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{src}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at "
+                          f"offset {exc.start})") from exc
+    if path is None and data.get("task", task) != task:
+        # the shipped file of one task must not fly another in its place
+        raise ConfigError(f"{src}: says task = {show(data['task'])}, but task {task!r} was "
+                          "asked for")
     data.setdefault("task", task)
     return scenario_from_dict(apply_overrides(data, overrides))
 

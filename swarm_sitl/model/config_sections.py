@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from follower_firmware.kinematics import FlightLimits
 from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.model.config_domains import show
 from swarm_sitl.model.radio_model import LOSS_MODELS, RadioParams
 
 TASKS = ("keep", "change", "obstacle")
@@ -63,7 +64,7 @@ class ModelConfig:
         for name in ("w_max_degps", "a_v_max_mps2", "alpha_phi_max_radps2", "g_mps2"):
             _require(getattr(self, name) > 0, f"model.{name}", "must be > 0")
         _require(self.dtype in DTYPES, "model.dtype",
-                 f"must be one of {DTYPES}, got {self.dtype!r}")
+                 f"must be one of {DTYPES}, got {show(self.dtype)}")
 
     @property
     def limits(self) -> FlightLimits:
@@ -126,7 +127,7 @@ class FormationConfig:
         _require(
             self.slot_frame in SLOT_FRAMES,
             "formation.slot_frame",
-            f"must be one of {SLOT_FRAMES}, got {self.slot_frame!r}",
+            f"must be one of {SLOT_FRAMES}, got {show(self.slot_frame)}",
         )
         _require(self.speed_mps > 0, "formation.speed_mps", "must be > 0")
 
@@ -198,10 +199,10 @@ class CommConfig:
         _require(
             self.variant in COMM_VARIANTS,
             "comm.variant",
-            f"must be one of {COMM_VARIANTS}, got {self.variant!r}",
+            f"must be one of {COMM_VARIANTS}, got {show(self.variant)}",
         )
         _require(self.loss_model in LOSS_MODELS, "comm.loss_model",
-                 f"must be one of {LOSS_MODELS}, got {self.loss_model!r}")
+                 f"must be one of {LOSS_MODELS}, got {show(self.loss_model)}")
         _require(0.0 <= self.loss_prob < 1.0, "comm.loss_prob", "must be in [0, 1)")
         _require(self.loss_model == "bernoulli" or self.loss_prob == 0, "comm.loss_prob",
                  "is the bernoulli model's; with comm.loss_model=gilbert_elliott set "
@@ -280,7 +281,7 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         _require(self.mode in REWARD_MODES, "reward.mode",
-                 f"must be one of {REWARD_MODES}, got {self.mode!r}")
+                 f"must be one of {REWARD_MODES}, got {show(self.mode)}")
         for name in ("progress_per_m", "formation_weight", "formation_scale_m",
                      "formation_progress_per_m", "success_bonus", "crash_penalty",
                      "paper_bonus", "paper_penalty"):
@@ -304,7 +305,7 @@ class Scenario:
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def __post_init__(self) -> None:
-        _require(self.task in TASKS, "task", f"must be one of {TASKS}, got {self.task!r}")
+        _require(self.task in TASKS, "task", f"must be one of {TASKS}, got {show(self.task)}")
         _require(self.max_steps >= 1, "max_steps", f"must be >= 1, got {self.max_steps}")
         m = self.model
         _require(m.v_min_mps <= self.formation.speed_mps <= m.v_max_mps, "formation.speed_mps",
