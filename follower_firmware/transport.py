@@ -154,11 +154,16 @@ class SerialLink(Link):
         self.url = url
         self._fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
         try:
+            if not os.isatty(self._fd):
+                raise LinkError(f"{url}: {device} is not a terminal (a serial port or pty)")
             tty.setraw(self._fd)
             attrs = termios.tcgetattr(self._fd)
             attrs[4] = attrs[5] = _BAUDS[baud]
             termios.tcsetattr(self._fd, termios.TCSANOW, attrs)
-        except termios.error:
+        except termios.error as exc:
+            os.close(self._fd)
+            raise LinkError(f"{url}: {device} refused the serial settings ({exc})") from exc
+        except LinkError:
             os.close(self._fd)
             raise
         self._closed = False

@@ -28,6 +28,7 @@ from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.policy import PolicyFileError
 from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, LEADERS, FlightSpec, fly
+from swarm_sitl.model.config_domains import show
 from swarm_sitl.processes.run_config import CLOCKS, END_ON
 
 
@@ -111,16 +112,35 @@ def parse_kill(text: str) -> tuple[int, float]:
     return out
 
 
+def _check_summary(path: Path) -> None:
+    """UserError unless the summary can be written there: checked before the flight, not
+    found out after it."""
+    if not path.parent.is_dir():
+        raise UserError(f"--summary {show(str(path))}: no such directory "
+                        f"{show(str(path.parent))}")
+    if path.is_dir():
+        raise UserError(f"--summary {show(str(path))}: is a directory (give a file name)")
+    existed = path.exists()
+    try:  # opened as the radio will open it (the permission bits say nothing to root)
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644))
+    except OSError as exc:
+        raise UserError(f"--summary {show(str(path))}: cannot be written "
+                        f"({exc.strerror or exc})") from exc
+    if not existed:
+        path.unlink()
+
+
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
     check_seed(args.seed)
     check_speedup(args.speedup)
-    if args.log_dir is not None:
-        _check_log_dir(args.log_dir)
-    if args.summary is not None and not args.summary.parent.is_dir():
-        raise UserError(f"--summary {args.summary}: no such directory {args.summary.parent}")
-    if args.summary is not None and args.summary.is_dir():
-        raise UserError(f"--summary {args.summary}: is a directory (give a file name)")
+    try:
+        if args.log_dir is not None:
+            _check_log_dir(args.log_dir)
+        if args.summary is not None:
+            _check_summary(args.summary)
+    except OSError as exc:  # a name too long, a loop of links: the path itself is bad
+        raise UserError(f"{show(str(exc.filename or ''))}: {exc.strerror or exc}") from exc
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
