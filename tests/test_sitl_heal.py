@@ -13,7 +13,7 @@ from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands.sitl import parse_kill
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.heal import UNHEARD_S, Healer
+from leader_brain.runtime.heal import GONE_S, Healer
 from leader_brain.runtime.view import LeaderView
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.model.config import load_scenario
@@ -84,13 +84,20 @@ def test_the_healer_closes_the_slots_and_turns_the_leader_to_the_orphan() -> Non
     view = _view(0.0)
     view.followers[0, 0, 0] = -20.0  # sysid 2 in its slot
     healer(view)  # all heard: remembered where they were
-    steps = int(np.ceil(UNHEARD_S / mission.dt_s))
-    for k in range(1, steps + 1):
-        out = healer(view._replace(age_s=np.array([[k * mission.dt_s] * 2 + [0.0] * 3])))
+    dt = mission.dt_s
+    for k in range(1, int(np.ceil(GONE_S / dt)) + 2):  # everyone flies north at 15 m/s
+        moved = view._replace(own=view.own.copy(), followers=view.followers.copy(),
+                              age_s=np.array([[k * dt] * 2 + [0.0] * 3]))
+        moved.own[0, 1] += 15.0 * dt * k
+        moved.followers[0, :, 1] += 15.0 * dt * k
+        out = healer(moved)
+        if k * dt < GONE_S - dt:  # late, not yet gone: no slot is given away
+            assert healer._closed_lengths() == mission.slot_length_m
     # sysid 2 would be heard where it must be (20 m from the leader): gone; sysid 3 must be
     # 40 m out, beyond everyone's 30 m: an orphan, fetched
     assert healer.gone == {0} and healer.orphans == {1}
     assert healer._closed_lengths() == (20.0, 20.0, 20.0, 40.0, 18.0)  # 3 moves in
+    view = moved
     slot = make_controller("slot", mission)
     assert slot(view)[0, 0, 1] == pytest.approx(0.0, abs=1e-9)  # the target: straight on
     to_the_left = slot(view._replace(target=np.array([[-20.0, 75.0, 10.0]])))[0, 0, 1]

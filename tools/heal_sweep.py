@@ -28,12 +28,13 @@ def main() -> None:
     p.add_argument("--at", type=float, default=15.0, help="flight time of the kill (s)")
     p.add_argument("--pilots", default="slot,policy",
                    help="comma-separated: slot (controller) and/or policy (the shipped one)")
+    p.add_argument("--victims", default="2,3,4,5,6", help="comma-separated sysids to kill")
     p.add_argument("--json", type=Path, default=None, help="also write every flight here")
     args = p.parse_args()
     sc = load_scenario("keep")
     rows: list[dict[str, object]] = []
     for pilot in args.pilots.split(","):
-        for victim in range(2, 7):
+        for victim in (int(v) for v in args.victims.split(",")):
             outcomes: Counter[str] = Counter()
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 with tempfile.TemporaryDirectory() as tmp:

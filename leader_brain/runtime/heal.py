@@ -14,7 +14,8 @@ unheard for :data:`UNHEARD_S`:
 
 * closes the formation: on each slot baseline, the followers not gone take the innermost
   slots of that baseline in their order, so that no survivor is left holding a slot that
-  needs a relay no longer there;
+  needs a relay no longer there (a follower that would be in range is called gone only
+  after :data:`GONE_S`);
 * flies the leader (and so the formation, which holds its slots around it) to bring the
   nearest orphan back into range: toward the point where the leader must be for the orphan
   to sit in its slot, :data:`LEAD_S` ahead on the orphan's predicted track, turning faster
@@ -47,6 +48,9 @@ UNHEARD_S = 1.0
 """a follower silent this long (two decision steps of 0.5 s) is gone or cut off: soon, as
 an orphan flies straight (wings level) only until its loiter, ``fs_long_s`` after its last
 setpoint"""
+GONE_S = 3.0
+"""...and one that would be in range is called gone only after this long: a follower whose
+reports are merely late (a loaded machine, in realtime) must not have its slot given away"""
 RANGE_MARGIN = 0.9
 """an unheard follower predicted within this fraction of d_com of a heard node is gone"""
 LEAD_S = 4.0
@@ -88,6 +92,8 @@ class Healer:
         """each follower's latest fresh state and when"""
         self.unheard: dict[int, _Unheard] = {}
         self.gone: set[int] = set()
+        self.missing: set[int] = set()
+        """unheard, would be in range, not yet for GONE_S"""
         self.orphans: set[int] = set()
         self.rejoined = 0
         """orphans heard again"""
@@ -153,26 +159,31 @@ class Healer:
         heard = [view.own[0, :2]] + [view.followers[0, i, :2] for i in range(_FOLLOWERS)
                                      if i not in self.unheard]
         reach = RANGE_MARGIN * self.mission.d_com_m
-        self.orphans = set()
+        self.orphans, self.missing = set(), set()
         for i, u in self.unheard.items():
             if i in self.gone:
                 continue  # gone stays gone until heard again: its belief drifts off
             u.state, u.at_s = self._fly(u, self.t_s, drift), self.t_s
             near = min(float(np.hypot(*(u.state[:2] - xy))) for xy in heard)
-            if near < reach or self.t_s - u.since_s > ORPHAN_GIVE_UP_S:
+            silent_s = self.t_s - u.since_s
+            if (near < reach and silent_s >= GONE_S) or silent_s > ORPHAN_GIVE_UP_S:
                 self.gone.add(i)
+            elif near < reach:
+                self.missing.add(i)
             else:
                 self.orphans.add(i)
 
     # ------------------------------------------------------------------ healing
-    def _closed_lengths(self) -> tuple[float, ...]:
-        """Slot lengths with the gone followers' slots closed up on each baseline."""
+    def _closed_lengths(self, out: set[int] | None = None) -> tuple[float, ...]:
+        """Slot lengths with the slots of ``out`` (default: the gone) closed up on each
+        baseline."""
+        gone = self.gone if out is None else out
         bearing = np.round(np.degrees(self.mission.slot_bearing_rad), 3)
         length = list(self.mission.slot_length_m)
         out = list(length)
         for b in set(bearing.tolist()):
             line = [i for i in range(_FOLLOWERS) if bearing[i] == b]
-            keep = sorted((i for i in line if i not in self.gone), key=lambda i: length[i])
+            keep = sorted((i for i in line if i not in gone), key=lambda i: length[i])
             for i, slot in zip(keep, sorted(length[i] for i in line), strict=False):
                 out[i] = slot
         return tuple(out)
@@ -212,6 +223,9 @@ class Healer:
             followers[0, i, 2:] = view.own[0, 2:]
         target, meet = view.target, None
         if self.orphans:
+            # an orphan is fetched to the slot it will hold once a missing relay is gone
+            slots = slot_positions(view, bearing, np.asarray(
+                self._closed_lengths(self.gone | self.missing)))[0]
             own = view.own[0, :2]
             i = min(self.orphans,
                     key=lambda j: float(np.hypot(*(self.unheard[j].state[:2] - own))))
