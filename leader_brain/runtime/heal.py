@@ -172,6 +172,12 @@ class Healer:
                 self.missing.add(i)
             else:
                 self.orphans.add(i)
+        if len(self.unheard) < 2:
+            # Cut off means through a relay that is silent too. One follower silent alone
+            # (stalled, its reports late) is waited for, not fetched: the fetch's fast turns
+            # would shake the formation it is about to rejoin.
+            self.missing |= self.orphans
+            self.orphans = set()
 
     # ------------------------------------------------------------------ healing
     def _closed_lengths(self, out: set[int] | None = None) -> tuple[float, ...]:
