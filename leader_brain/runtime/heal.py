@@ -180,10 +180,10 @@ class Healer:
             self.orphans = set()
 
     # ------------------------------------------------------------------ healing
-    def _closed_lengths(self, out: set[int] | None = None) -> tuple[float, ...]:
-        """Slot lengths with the slots of ``out`` (default: the gone) closed up on each
+    def _closed_lengths(self, without: set[int] | None = None) -> tuple[float, ...]:
+        """Slot lengths with the slots of ``without`` (default: the gone) closed up on each
         baseline."""
-        gone = self.gone if out is None else out
+        gone = self.gone if without is None else without
         bearing = np.round(np.degrees(self.mission.slot_bearing_rad), 3)
         length = list(self.mission.slot_length_m)
         out = list(length)
