@@ -15,6 +15,7 @@ from follower_firmware.autopilot import AUTOPILOTS
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
 from follower_firmware.swarm import NUM_UAVS
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands import (
     add_backend_arg,
     add_force_arg,
@@ -28,10 +29,12 @@ from leader_brain.commands import (
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
 from leader_brain.runtime.dec_policy import is_dec_policy
-from leader_brain.runtime.policy import PolicyFileError, load_policy
+from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, EXTERNAL_WAIT_S, LEADERS, FlightSpec, fly
+from swarm_sitl.model.config_domains import show
 from swarm_sitl.processes.gcs_router import tcp_port, udp_port
-from swarm_sitl.processes.run_config import CLOCKS, HOST
+from swarm_sitl.processes.run_config import CLOCKS, END_ON, HOST
 
 DEFAULT_TCP_BASE = 5760
 """ArduPilot SITL's SERIAL0 of instance 0 (instance i: 5760 + 10 i)"""
@@ -81,6 +84,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="summary JSON path (default: LOG_DIR/summary.json)")
     p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                    help="run directory (default: runs/sitl-DATE-TIME)")
+    p.add_argument("--end-on", default="none", choices=END_ON,
+                   help="comm_failure: end the flight when the swarm splits, as the env does "
+                   "(parity runs); none: a split is an event, the swarm flies on and may "
+                   "heal (default: none)")
+    p.add_argument("--kill", dest="kills", action="append", default=[], metavar="SYSID@T",
+                   help="fault drill: SIGKILL vehicle SYSID at T s of flight time "
+                   "(repeatable)")
     add_backend_arg(p)
     p.add_argument("--autopilot", default="native", choices=AUTOPILOTS,
                    help="native: the firmware drives the simulated vehicle; arduplane / px4: "
@@ -130,16 +140,48 @@ def _check_endpoints(tcp_base: int, udp_base: int) -> None:
                                 "another PORT, or 0") from exc
 
 
+def parse_kill(text: str) -> tuple[int, float]:
+    """``4@15`` -> (4, 15.0); UserError naming what was written otherwise."""
+    sysid, sep, t_s = text.partition("@")
+    try:
+        out = (int(sysid), float(t_s))
+    except ValueError:
+        out = (0, math.nan)
+    if not sep or not (1 <= out[0] <= 6 and math.isfinite(out[1]) and out[1] >= 0):
+        raise UserError(f"--kill {text[:80]}: expected SYSID@SECONDS with SYSID 1..6 and "
+                        "SECONDS >= 0, e.g. --kill 4@15")
+    return out
+
+
+def _check_summary(path: Path) -> None:
+    """UserError unless the summary can be written there: checked before the flight, not
+    found out after it."""
+    if not path.parent.is_dir():
+        raise UserError(f"--summary {show(str(path))}: no such directory "
+                        f"{show(str(path.parent))}")
+    if path.is_dir():
+        raise UserError(f"--summary {show(str(path))}: is a directory (give a file name)")
+    existed = path.exists()
+    try:  # opened as the radio will open it (the permission bits say nothing to root)
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644))
+    except OSError as exc:
+        raise UserError(f"--summary {show(str(path))}: cannot be written "
+                        f"({exc.strerror or exc})") from exc
+    if not existed:
+        path.unlink()
+
+
 def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     """Validate the arguments into a FlightSpec (UserError on bad input)."""
     check_seed(args.seed)
     check_speedup(args.speedup)
-    if args.log_dir is not None:
-        _check_log_dir(args.log_dir)
-    if args.summary is not None and not args.summary.parent.is_dir():
-        raise UserError(f"--summary {args.summary}: no such directory {args.summary.parent}")
-    if args.summary is not None and args.summary.is_dir():
-        raise UserError(f"--summary {args.summary}: is a directory (give a file name)")
+    try:
+        if args.log_dir is not None:
+            _check_log_dir(args.log_dir)
+        if args.summary is not None:
+            _check_summary(args.summary)
+    except OSError as exc:  # a name too long, a loop of links: the path itself is bad
+        raise UserError(f"{show(str(exc.filename or ''))}: {exc.strerror or exc}") from exc
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}")
     if not args.gcs.startswith("udpout:"):
@@ -162,7 +204,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
                             "not fly in SITL yet: the followers' firmware runs no actor; "
                             "evaluate it with swarm eval")
         try:  # the leader process loads it again; a damaged file should fail here, not there
-            load_policy(policy)
+            load_checked_policy(policy, mission_from_scenario(scenario))
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
     _check_endpoints(args.gcs_tcp, args.gcs_udp)  # last: the ports must be free at launch
@@ -175,6 +217,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         key_file=args.key_file, autopilot=args.autopilot, gcs_tcp_base=args.gcs_tcp,
         gcs_udp_base=args.gcs_udp,
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
+        end_on=args.end_on, kill_at=tuple(parse_kill(k) for k in args.kills),
     )
 
 
@@ -192,10 +235,19 @@ def run(args: argparse.Namespace) -> int:
     the radio failed; 130 (SIGINT) or 143 (SIGTERM) when stopped. Faults end with a
     one-line reason; the summary and the tlog are written in every case.
     """
+    spec = spec_from_args(args)
     try:
-        flight = fly(spec_from_args(args), announce=_announce)
+        flight = fly(spec, announce=_announce)
     except KeyFileError as exc:
         raise UserError(str(exc)) from exc
+    except OSError as exc:  # the run directory could not even be prepared (a full disk)
+        raise UserError(f"--log-dir {spec.log_dir or 'runs/'}: {exc.strerror or exc} "
+                        f"({exc.filename})") from exc
+    if flight.disk_error is not None:
+        # the file could not be written: the whole summary goes to the user instead
+        print(json.dumps(flight.summary, indent=2, sort_keys=True))
+        print(f"swarm sitl: {flight.disk_error}", file=sys.stderr)
+        return 1
     if flight.summary is not None and flight.summary.get("steps") is not None:
         print(json.dumps({k: flight.summary[k] for k in flight.summary
                           if k not in ("vehicles", "radio", "leader", "lost")}, indent=2))

@@ -13,7 +13,9 @@ run ended.
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -40,6 +42,8 @@ EXTERNAL_WAIT_S = 45.0
 and the leader's vehicle says hello only once its leader has)"""
 DEFAULT_CONTROLLER = "slot"
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
+PORT_ATTEMPTS = 3
+"""runs started on fresh ports when a chosen one was taken before its child bound it"""
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,11 @@ class FlightSpec:
     """``process``: the leader process module; ``fly``: ``swarm fly`` on the companion link,
     with its start-up checks (every sysid heard before the first decision); ``external``: no
     leader is started, ``fly``'s ``announce`` is told the ``swarm fly`` command to run"""
+    end_on: str = "none"
+    """``swarm_sitl.processes.run_config.END_ON``: ``comm_failure`` ends the flight on a
+    split swarm, as the env does"""
+    kill_at: tuple[tuple[int, float], ...] = ()
+    """fault drill: (sysid, flight time s) of each vehicle killed then"""
 
 
 @dataclass(frozen=True)
@@ -95,6 +104,9 @@ class Flight:
     tlog_path: Path
     tracks_path: Path
     pilot: str
+    disk_error: str | None = None
+    """one line when the log directory's disk failed (full): what it is and what was kept;
+    the summary was then not written (:attr:`summary` holds it)"""
 
     @property
     def reason(self) -> str | None:
@@ -130,6 +142,16 @@ def pilot_name(policy: str | None, controller: str | None, task: str = "keep") -
     if Path(policy) == shipped_policy_dir(task):
         return f"shipped {task} policy"
     return f"policy {policy}"
+
+
+def disk_line(exc: OSError, log_dir: Path) -> str:
+    """One line on a failed log disk: its mount point, the error, and the logs kept."""
+    mount = log_dir.absolute()
+    while not os.path.ismount(mount) and mount != mount.parent:
+        mount = mount.parent
+    kept = sorted(p.name for p in log_dir.glob("*.tlog") if p.stat().st_size > 0)
+    return (f"the disk of {log_dir} (mounted on {mount}) failed: {exc.strerror or exc}; kept "
+            f"{', '.join(kept) or 'no tlog'} as flushed so far, the summary was not written")
 
 
 def new_log_dir(root: Path = Path("runs")) -> Path:
@@ -182,56 +204,78 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         key_path = spec.key_file if spec.key_file is not None else default_key_path()
         load_or_create_set(key_path)  # the ground key and one link key per UAV
         key_file = str(key_path)
-    ports = free_udp_ports(17)
-    cfg = RunConfig(
-        scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
-        clock=spec.clock, speedup=spec.speedup, duration_s=duration,
-        radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
-        leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
-        gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
-        transit_log=spec.transit_log, backend=spec.backend,
-        key_file=key_file, token=new_token(), autopilot=spec.autopilot,
-        router_port=ports[10], gcs_ports=tuple(ports[11:17]), gcs_tcp_base=spec.gcs_tcp_base,
-        gcs_udp_base=spec.gcs_udp_base,
-    )
-    run_json = log_dir / "run.json"
-    cfg.write(run_json)
     (log_dir / "scenario.toml").write_text(scenario_to_toml(sc))
-    setup = episode.setup
-    leader = LeaderConfig(
-        mission=json.loads(mission_from_scenario(sc).to_json()),
-        target=tuple(float(v) for v in setup.target[0]),
-        obstacle=tuple(float(v) for v in setup.obstacle[0]),
-        ref_heading_rad=float(setup.ref_heading_rad[0]),
-        companion_url=f"udpout:{HOST}:{cfg.companion_port}", companion_bind_port=cfg.leader_port,
-        clock=spec.clock,
-        speedup=spec.speedup, policy=policy, controller=controller,
-        transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
-        key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
-    )
-    leader_json = log_dir / "leader.json"
-    leader.write(leader_json)
-    argv: list[str] | None = [sys.executable, "-m", "leader_brain.runtime.leader_process",
-                              "--config", str(leader_json)]
-    if spec.leader != "process":
-        argv = fly_argv(leader, leader_json)
-    if spec.leader == "external":
-        if announce is not None:
-            announce(["swarm", *argv[3:]])  # what follows ``python -m leader_brain.cli``
-        argv = None
-    result = Launcher(cfg, run_json, argv).run(on_tick)
+    for attempt in range(1, PORT_ATTEMPTS + 1):
+        # Ports free a moment ago may be taken before a child binds them (another run
+        # starting at once): that child exits PORT_TAKEN_EXIT before anything flew, and the
+        # run starts again on fresh ports.
+        ports = free_udp_ports(17)
+        cfg = RunConfig(
+            scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
+            clock=spec.clock, speedup=spec.speedup, duration_s=duration,
+            radio_port=ports[0], vehicle_ports=tuple(ports[1:7]), companion_port=ports[7],
+            leader_port=ports[8], launcher_port=ports[9], reply_timeout_s=spec.reply_timeout_s,
+            gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
+            transit_log=spec.transit_log, backend=spec.backend,
+            key_file=key_file, token=new_token(), autopilot=spec.autopilot,
+            router_port=ports[10], gcs_ports=tuple(ports[11:17]),
+            gcs_tcp_base=spec.gcs_tcp_base, gcs_udp_base=spec.gcs_udp_base,
+            end_on=spec.end_on, kill_at=spec.kill_at,
+        )
+        run_json = log_dir / "run.json"
+        cfg.write(run_json)
+        setup = episode.setup
+        leader = LeaderConfig(
+            mission=json.loads(mission_from_scenario(sc).to_json()),
+            target=tuple(float(v) for v in setup.target[0]),
+            obstacle=tuple(float(v) for v in setup.obstacle[0]),
+            ref_heading_rad=float(setup.ref_heading_rad[0]),
+            companion_url=f"udpout:{HOST}:{cfg.companion_port}",
+            companion_bind_port=cfg.leader_port, clock=spec.clock,
+            speedup=spec.speedup, policy=policy, controller=controller,
+            transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
+            key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
+        )
+        leader_json = log_dir / "leader.json"
+        leader.write(leader_json)
+        argv: list[str] | None = [sys.executable, "-m", "leader_brain.runtime.leader_process",
+                                  "--config", str(leader_json)]
+        if spec.leader != "process":
+            argv = fly_argv(leader, leader_json)
+        if spec.leader == "external":
+            if announce is not None:
+                announce(["swarm", *argv[3:]])  # what follows ``python -m leader_brain.cli``
+            argv = None
+        launcher = Launcher(cfg, run_json, argv)
+        try:
+            result = launcher.run(on_tick)
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE or attempt == PORT_ATTEMPTS:
+                raise
+            continue  # the launcher's own port was taken
+        if not result.port_taken or attempt == PORT_ATTEMPTS:
+            break
     parts = [log_dir / f"vehicle{i + 1}.tlog" for i in range(len(cfg.vehicle_ports))]
     tlog = log_dir / "run.tlog"
-    merge_tlogs(parts, tlog)
+    disk: OSError | None = None
+    try:
+        merge_tlogs(parts, tlog)
+    except OSError as exc:
+        disk = exc  # a full disk: the per-vehicle tlogs stay, as flushed
     pilot = spec.pilot_name or pilot_name(policy, controller, sc.task)
-    if not summary_path.exists():
+    if launcher.summary_text is None and summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+    elif launcher.summary_text is not None:
+        summary = json.loads(launcher.summary_text)  # the radio could not write it
+    else:
         # The radio (the judge) died before writing one: say so, with what is known.
         end = RunEnd.INTERRUPTED if result.interrupted else RunEnd.RADIO_LOST
-        summary_path.write_text(json.dumps(
-            stub_summary(end.value, result.message.splitlines()[0]), indent=2) + "\n")
-    summary = json.loads(summary_path.read_text())
+        summary = stub_summary(end.value, result.message.splitlines()[0])
     summary["pilot"] = pilot
-    if result.interrupted is not None and summary["outcome"] == RunEnd.INTERRUPTED:
+    if result.failed == "radio" and summary["outcome"] == RunEnd.INTERRUPTED:
+        # the launcher woke a stopped (hung) radio to write this: the run's end is the radio's
+        summary["outcome"], summary["reason"] = RunEnd.RADIO_LOST.value, result.message
+    elif result.interrupted is not None and summary["outcome"] == RunEnd.INTERRUPTED:
         # The radio saw the launcher's SIGTERM; the user's signal is the one to name.
         summary["reason"] = str(summary["reason"]).replace("SIGTERM", result.interrupted)
     try:
@@ -240,5 +284,12 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         summary["leader"] = None  # the leader wrote no counters (killed before its end)
     if isinstance(summary["leader"], dict) and isinstance(summary["bad_packets"], int):
         summary["bad_packets"] += int(summary["leader"].get("bad_packets", 0))
-    summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    try:
+        summary_path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    except OSError as exc:
+        disk = disk or exc
+        summary_path.unlink(missing_ok=True)  # no half a summary
+    if disk is not None:
+        return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy",
+                      pilot, disk_error=disk_line(disk, log_dir))
     return Flight(result, log_dir, summary, summary_path, tlog, log_dir / "tracks.npy", pilot)

@@ -36,19 +36,24 @@ run where it is. Every ending collects the vehicles' counters and writes the sum
 from __future__ import annotations
 
 import argparse
+import errno
 import gc
+import json
 import math
+import os
 import select
 import signal
 import sys
 import time
 from collections.abc import Iterable
+from pathlib import Path
 from types import FrameType
 from typing import TypeAlias
 
 import numpy as np
 
 from follower_firmware.params import FirmwareParams
+from follower_firmware.process import PORT_TAKEN_EXIT, guard_stderr
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.model.outcome import Outcome
 from swarm_sitl.processes import wire
@@ -66,6 +71,7 @@ from swarm_sitl.processes.summary import (
     FlightJudge,
     FlightSummary,
     RadioStats,
+    merge_tlogs,
     write_summary,
     write_tracks,
 )
@@ -76,6 +82,8 @@ FINISH_WAIT_S = 2.0
 READY_TIMEOUT_S = 60.0
 """wall seconds the vehicles (and through vehicle 1, the leader process) may take to start"""
 START_DELAY_S = 0.1
+RESEND_S = 0.2
+"""lockstep: wall seconds before a request not answered is asked again"""
 
 Copy: TypeAlias = tuple[int, int, bytes]
 """lockstep: one copy in the air, (receiver, sender, air packet)"""
@@ -106,7 +114,8 @@ class Radio:
         setup = cfg.load_episode().setup
         self.pos_m = setup.state[0, :, :2].astype(float).copy()
         self.states = setup.state[0].astype(float).copy()
-        self.judge = FlightJudge(self.scenario, setup)
+        self.judge = FlightJudge(self.scenario, setup, cfg.end_on == "comm_failure",
+                                 cfg.warmup_s)
         self.medium = Medium(self.scenario.comm.d_com_m, self.scenario.comm.radio, cfg.seed)
         self.addr = [(HOST, p) for p in cfg.vehicle_ports]
         self.node_of = {addr: node for node, addr in enumerate(self.addr)}
@@ -121,6 +130,10 @@ class Radio:
         """simulation (firmware) time, for the fault records"""
         self.interrupted: str | None = None
         self.failure: str | None = None
+        self.seq = 0
+        """the latest lockstep request's number (``wire``)"""
+        self.resent = 0
+        """lockstep requests asked again (not answered within RESEND_S)"""
         # fs_long_s is the firmware's own, not the scenario's (firmware_params keeps it)
         self.leader_grace_s = FirmwareParams().fs_long_s + cfg.dt_s
         """simulation seconds the run goes on after the leader is lost (module doc)"""
@@ -180,32 +193,52 @@ class Radio:
     def _rpc(self, requests: dict[int, bytes], tick: int) -> dict[int, wire.Message]:
         """Send each live vehicle its request and wait until all of them have answered.
 
-        One that does not answer within ``reply_timeout_s`` of wall time (simulation time
-        stands still meanwhile), or is reported lost while we wait, is dropped.
+        Each call numbers its requests afresh (``wire`` module doc); one not answered within
+        :data:`RESEND_S` is asked again, so a request or reply lost (a flood filling the
+        socket's buffer) costs a repeat, not the vehicle. One that does not answer within
+        ``reply_timeout_s`` of wall time (simulation time stands still meanwhile), or is
+        reported lost while we wait, is dropped.
         """
-        requests = {n: r for n, r in requests.items() if n not in self.lost}
+        self.seq += 1
+        seq = self.seq
+        requests = {n: wire.with_seq(r, seq) for n, r in requests.items() if n not in self.lost}
         for node in sorted(requests):
             self.chan.send(requests[node], self.addr[node])
         replies: dict[int, wire.Message] = {}
-        deadline = time.monotonic() + self.cfg.reply_timeout_s
+        now = time.monotonic()
+        deadline, resend_at = now + self.cfg.reply_timeout_s, now + RESEND_S
         while missing := sorted(set(requests) - set(replies) - set(self.lost)):
-            left = deadline - time.monotonic()
-            if left <= 0:
+            now = time.monotonic()
+            if deadline - now <= 0:
                 for node in missing:
                     self.note_lost(node, f"did not answer step {tick} within "
                                          f"{self.cfg.reply_timeout_s:g} s of wall time (hung)")
                 break
-            ready, _, _ = select.select([self.chan], [], [], left)
-            if not ready:
+            if now >= resend_at:
+                for node in missing:
+                    self.chan.send(requests[node], self.addr[node])
+                self.resent += len(missing)
+                resend_at = now + RESEND_S
+            if not select.select([self.chan], [], [], min(deadline, resend_at) - now)[0]:
                 continue
-            msg = self._recv()
-            if msg is None:
-                continue
-            if msg.kind == wire.REPLY and msg.tick == tick and msg.node in requests:
-                replies[msg.node] = msg
-            else:
-                self._take(msg)
+            for msg in self._recv_all():
+                if msg.kind == wire.REPLY and msg.seq == seq and msg.node in requests:
+                    replies[msg.node] = msg
+                elif msg.kind != wire.REPLY:
+                    self._take(msg)  # a REPLY to an earlier request, asked again: late
         return {n: m for n, m in replies.items() if n not in self.lost}
+
+    def _recv_all(self) -> list[wire.Message]:
+        """Every datagram waiting, from the run's processes about themselves (the rest
+        counted, as :meth:`_recv`)."""
+        out = []
+        for msg, addr in self.chan.drain():
+            sender = wire.LAUNCHER if addr == self.launcher_addr else self.node_of.get(addr)
+            if sender != msg.node:
+                self.chan.stats.foreign += 1
+                continue
+            out.append(msg)
+        return out
 
     def _recv(self) -> wire.Message | None:
         """The next datagram from a vehicle of this run, about itself; None (counted) else."""
@@ -334,10 +367,9 @@ class Radio:
             ready, _, _ = select.select([self.chan], [], [], wake)
             for node, datagram in late.pop_until(time.monotonic()):
                 self.chan.send(datagram, self.addr[node])
-            if ready:
-                msg = self._recv()
-                if msg is None:
-                    continue
+            # everything waiting at once: junk is dropped at O(1) each, and a flood of it
+            # never keeps the flight from being judged below
+            for msg in self._recv_all() if ready else []:
                 if msg.kind in (wire.AIR, wire.TRUTH) and msg.node in self.lost:
                     continue  # a lost vehicle is out of the run, even if it comes back
                 if msg.kind == wire.AIR:
@@ -404,6 +436,7 @@ class Radio:
         """Write the summary and tracks; return the summary."""
         radio: RadioStats = {**self.medium.stats(), "bad_datagrams": self.chan.stats.total,
                              "foreign_datagrams": self.chan.stats.foreign,
+                             "requests_resent": self.resent,
                              "latency_s": self.medium.radio.latency_s,
                              "jitter_s": self.medium.radio.jitter_s,
                              "loss_model": self.medium.radio.loss_model,
@@ -420,8 +453,16 @@ class Radio:
                                           if p.subject < NUM_UAVS)
         summary["end_t_s"] = round(self.now_s, 3)
         summary["lost"] = [p.to_json() for p in sorted(self.lost.values(), key=lambda p: p.t_s)]
-        write_summary(self.cfg.summary_path, summary)
-        write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
+        try:
+            write_summary(self.cfg.summary_path, summary)
+            write_tracks(f"{self.cfg.log_dir}/tracks.npy", self.judge.tracks)
+        except OSError as exc:
+            # a full disk: the launcher's caller gets the summary and tells the user
+            print(f"radio: could not write the summary or tracks: {exc}", file=sys.stderr)
+            Path(self.cfg.summary_path).unlink(missing_ok=True)  # no half a summary
+            text = json.dumps(summary, sort_keys=True)
+            if len(text) <= wire.MAX_DATAGRAM - 1:
+                self.chan.send(wire.summary_msg(text), self.launcher_addr)
         return summary
 
 
@@ -431,11 +472,19 @@ def main(argv: Iterable[str] | None = None) -> int:
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
-    radio = Radio(cfg)
+    guard_stderr()
+    try:
+        radio = Radio(cfg)
+    except OSError as exc:
+        if exc.errno != errno.EADDRINUSE:
+            raise
+        print(f"radio: its port was taken before it could bind: {exc}", file=sys.stderr)
+        return PORT_TAKEN_EXIT
     # Everything built so far (pymavlink's tables, numpy) lives for the whole run: keep it
     # out of the cyclic collector's scans, which otherwise stall the realtime loop.
     gc.freeze()
     signal.signal(signal.SIGTERM, _interrupt)
+    launcher = os.getppid()
     try:
         radio.wait_ready()
         if cfg.clock == "lockstep":
@@ -444,6 +493,9 @@ def main(argv: Iterable[str] | None = None) -> int:
             radio.run_realtime(radio.start_realtime())
     except Interrupted as exc:
         radio.interrupted = exc.signame
+        if os.getppid() != launcher:
+            # the kernel's SIGTERM (PR_SET_PDEATHSIG): the launcher itself was killed
+            radio.interrupted = f"the death of swarm sitl (pid {launcher})"
     except RadioError as exc:
         print(f"radio: {exc}", file=sys.stderr)
         radio.failure = str(exc)
@@ -453,6 +505,11 @@ def main(argv: Iterable[str] | None = None) -> int:
     wall = time.monotonic() - radio.flight_start_wall
     radio.finish()
     summary = radio.write_outputs(wall)
+    if os.getppid() != launcher:
+        # nobody is left to merge the vehicles' tlogs (they have flushed and gone by now,
+        # after the counters' wait): do it here, keeping the parts
+        merge_tlogs([Path(cfg.log_dir) / f"vehicle{n + 1}.tlog" for n in range(NUM_UAVS)],
+                    Path(cfg.log_dir) / "run.tlog")
     print(f"radio: {summary['outcome']} after {summary['steps']} steps"
           + (f": {summary['reason']}" if summary.get("reason") else ""), file=sys.stderr)
     return 1 if radio.failure is not None else 0

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import select
 import signal
 import sys
@@ -63,6 +64,8 @@ from swarm_sitl.processes.faults import Watchdog
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
 HELLO_PERIOD_S = 0.2
+GCS_POLL_LIMIT = 64
+"""ground-station datagrams one poll takes at most (a MAVProxy start sends about 30)"""
 IDLE_LIMIT_S = 60.0
 """wall seconds without any word from the radio before the vehicle gives up"""
 
@@ -122,8 +125,13 @@ class Vehicle:
         self.companion_errors = 0
         """socket errors on the companion link (the leader process not listening)"""
         self.companion_heartbeats = 0
+        self.repeats = 0
+        """lockstep requests the radio asked again, answered with the same reply"""
+        self.tlog_failed = False
         self.leader_gone = False
         """the leader process was reported lost; no more decide exchanges"""
+        self.kill_s = min((t for n, t in cfg.kill_at if n == self.sysid), default=None)
+        """fault drill: the flight time at which this process SIGKILLs itself"""
         self.mode = self.fw.mode
         self.mode_entered_ms: dict[Mode, int] = {}
         """simulation ms of the latest entry into each mode, for the summary"""
@@ -197,8 +205,10 @@ class Vehicle:
         raise VehicleError(f"no word from the radio within {IDLE_LIMIT_S:.0f} s")
 
     def poll_gcs(self, now_s: float) -> None:
-        """Feed everything the ground station sent since the last poll to the firmware."""
-        while True:
+        """Feed what the ground station sent since the last poll to the firmware, at most
+        :data:`GCS_POLL_LIMIT` datagrams: a flood waits (or overflows the socket's buffer,
+        and is dropped by the kernel) instead of holding the vehicle here."""
+        for _ in range(GCS_POLL_LIMIT):
             try:
                 data = self.gcs.recv(0.0)
             except LinkTimeout:
@@ -226,6 +236,21 @@ class Vehicle:
         air = self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
         self._note_mode(now_s)
         return air
+
+    def drill(self, now_s: float) -> None:
+        """Fault drill (``RunConfig.kill_at``): die as a crash would, at the set time."""
+        if self.kill_s is not None and now_s - self.cfg.warmup_s >= self.kill_s - 1e-9:
+            self.tlog.flush()
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    def flush_tlog(self) -> None:
+        """Flush the tlog; say once, in one line, when it could not be written (full disk):
+        the vehicle flies on, its tlog kept as flushed so far."""
+        self.tlog.flush()
+        if self.tlog.error is not None and not self.tlog_failed:
+            self.tlog_failed = True
+            print(f"vehicle {self.sysid}: tlog {self.tlog.path} kept up to here, no more "
+                  f"written: {self.tlog.error.strerror or self.tlog.error}", file=sys.stderr)
 
     def _note_mode(self, now_s: float) -> None:
         if self.fw.mode != self.mode:
@@ -272,6 +297,7 @@ class Vehicle:
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
+                "sim_repeated_requests": self.repeats, "tlog_dropped": self.tlog.dropped,
                 "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 
     def close(self) -> None:
@@ -338,16 +364,29 @@ class Vehicle:
         self.fw.receive_companion(data, now_s)
 
     def run_lockstep(self, first: wire.Message) -> None:
-        """Serve the radio's STEP / ROUND / FINISH requests until FINISH."""
+        """Serve the radio's STEP / ROUND / FINISH requests until FINISH.
+
+        A request asked again (its reply was lost, ``wire``) is answered with the same reply
+        again, never acted on twice.
+        """
         msg: wire.Message | None = first
+        answered: tuple[int, bytes] | None = None
+        """the latest request's seq and its reply"""
         while True:
             if msg is None:
                 msg = self._recv_radio(IDLE_LIMIT_S)
                 if msg is None:
                     raise VehicleError(f"no word from the radio for {IDLE_LIMIT_S:.0f} s")
+            if answered is not None and msg.seq == answered[0] and msg.kind != wire.FINISH:
+                self.chan.send(answered[1])
+                self.repeats += 1
+                msg = None
+                continue
             if msg.kind == wire.FINISH:
                 self.finish()
                 return
+            if msg.kind in (wire.STEP, wire.SUB):
+                self.drill(msg.now_s)
             if msg.kind == wire.STEP:
                 if self.autopilot is not None:
                     # the autopilot's clock, mode handshake and stream run through the
@@ -357,7 +396,7 @@ class Vehicle:
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
-                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
+                self.flush_tlog()  # a SIGKILL loses at most one step of telemetry
             elif msg.kind == wire.SUB:
                 self._substep(msg)
             elif msg.kind == wire.ROUND:
@@ -372,7 +411,10 @@ class Vehicle:
                 # What arrives between boundaries is flown from the next one (causal, and
                 # the env's rule); a boundary's own update decides the next substep.
                 self.flown = self.command
-            self.chan.send(wire.reply_msg(msg.tick, self.node_index, self.model.truth, air))
+            reply = wire.reply_msg(msg.tick, self.node_index, self.model.truth, air, msg.seq)
+            self.chan.send(reply)
+            if msg.seq:
+                answered = (msg.seq, reply)
             msg = None
 
     def _substep(self, msg: wire.Message) -> None:
@@ -439,6 +481,7 @@ class Vehicle:
             if clock.now_s() < next_s:
                 continue
             tick += 1
+            self.drill(tick * fine.dt_s)
             flight_tick = tick - warm_ticks
             if flight_tick > 0:
                 if (flight_tick - 1) % p.substeps == 0:
@@ -455,7 +498,7 @@ class Vehicle:
                     self.report_leader_lost(f"silent for {quiet:.1f} s of simulation time "
                                             "(hung)")
             if tick % p.substeps == 0:
-                self.tlog.flush()  # a SIGKILL loses at most one step of telemetry
+                self.flush_tlog()  # a SIGKILL loses at most one step of telemetry
 
     def _transmit(self, air: list[bytes]) -> None:
         """Realtime: what the firmware sends at one instant goes to the radio in one datagram."""
