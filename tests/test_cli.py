@@ -75,9 +75,10 @@ def test_bench_env_json_prints_both_figures(capsys) -> None:
 def test_bench_env_figures_from_known_timings(monkeypatch, capsys) -> None:
     import leader_brain.bench.env as bench_env
 
-    # native: 16 envs x 5 steps in 0.5 s = 160/s; SyncVectorEnv: 16 x 2 in 2.0 s = 16/s
-    timings = iter([0.5, 2.0])
-    monkeypatch.setattr(bench_env, "_time_steps", lambda env, steps, rng: next(timings))
+    # native: 16 envs x 5 steps in 0.5 s = 160/s, the dynamics alone in 0.25 s = 320/s;
+    # SyncVectorEnv: 16 x 2 in 2.0 s = 16/s
+    timings = iter([[0.5, 0.25], [2.0]])
+    monkeypatch.setattr(bench_env, "_interleaved", lambda steppers, steps: next(timings))
     assert main(["bench", "env", "--num-envs", "16", "--steps", "5", "--peer-steps", "2",
                  "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -85,6 +86,8 @@ def test_bench_env_figures_from_known_timings(monkeypatch, capsys) -> None:
     assert out["sync_env_steps_per_s"] == pytest.approx(16.0)
     assert out["ratio"] == pytest.approx(10.0)
     assert out["native_uav_steps_per_s"] == pytest.approx(960.0)
+    assert out["dynamics_uav_steps_per_s"] == pytest.approx(1920.0)
+    assert out["ceiling_ratio"] == pytest.approx(0.5)
 
 
 def test_a_command_whose_extra_is_missing_says_which_to_install(tmp_path) -> None:

@@ -76,7 +76,7 @@ def test_a_stop_while_the_children_start_stops_the_run_cleanly(
     assert flight.result.interrupted == sig.name
     assert flight.exit_code == {signal.SIGTERM: 143, signal.SIGINT: 130}[sig]
     assert flight.summary is not None and flight.summary["outcome"] == "interrupted"
-    assert len(started) == 8  # every child was started, and every one was stopped
+    assert len(started) == 9  # every child (the router too) was started, and every one stopped
     for pid in flight.result.pids.values():
         assert not Path(f"/proc/{pid}").exists()
 

@@ -32,9 +32,10 @@ def is_dec_policy(path: str | Path) -> bool:
     """Whether ``path`` (a policy or run folder) holds a decentralized policy."""
     d = _folder(Path(path))
     try:
-        return bool(json.loads((d / META_FILE).read_text()).get("kind") == DEC_KIND)
-    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
-        return False
+        meta = json.loads((d / META_FILE).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False  # not readable as one: the centralized check says what is wrong with it
+    return isinstance(meta, dict) and meta.get("kind") == DEC_KIND
 
 
 def _folder(p: Path) -> Path:
