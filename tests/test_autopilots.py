@@ -83,23 +83,30 @@ def guided_arduplane() -> ArduPlaneAdapter:
     return adapter
 
 
-def test_arduplane_attitude_target_is_roll_angle_plus_thrust() -> None:
-    """GCS_MAVLINK_Plane::handle_set_attitude_target: with the body-rate bits set the
-    inverted mask's angle bits are 0b10000000 (all angles: roll, pitch from q) and the
-    throttle bit clear (thrust * 100 is the throttle)."""
+def test_arduplane_attitude_target_forces_roll_only() -> None:
+    """GCS_MAVLINK_Plane::handle_set_attitude_target inverts type_mask; ``used & 0b10000111``
+    picks the forced angles (roll with the attitude or roll-rate bit, pitch with the
+    attitude or pitch-rate bit) and ``used & 0x40`` the throttle. The adapter's mask must
+    leave only roll: pitch and throttle stay with TECS (ModeGuided::update)."""
     cfg = AdapterConfig()
     (msg,) = of_type(guided_arduplane().step(0.0, (0.6, 0.3), STATE), "SET_ATTITUDE_TARGET")
+    assert msg.type_mask == 198
     used = msg.type_mask ^ 0xFF
-    assert used & 0b10000111 == 0b10000000 and used & 0x40
+    angles = used & 0b10000111
+    assert angles & 0b10000001  # roll forced
+    assert not angles & 0b10000010 and angles != 0b10000000  # pitch not
+    assert not used & 0x40  # throttle not
     assert (msg.target_system, msg.target_component) == (SYSID, 1)
-    roll, pitch = ap.euler_roll_pitch(msg.q)
+    roll, _ = ap.euler_roll_pitch(msg.q)
     rate = STATE[5] + 0.3 * cfg.rate_tc_s
     assert roll == pytest.approx(STATE[3] + cfg.roll_tc_s * rate, abs=1e-6)
-    assert pitch == pytest.approx(0.0, abs=1e-9)
-    assert msg.thrust == pytest.approx(thrust_of(0.6, PARAMS))
     (steep,) = of_type(guided_arduplane().step(0.0, (0.0, 0.5), np.array(
         [0, 0, 0, PARAMS.phi_max_rad, 15.0, PARAMS.w_max_radps])), "SET_ATTITUDE_TARGET")
     assert ap.euler_roll_pitch(steep.q)[0] == pytest.approx(PARAMS.phi_max_rad, abs=1e-6)
+    pers = arduplane()  # and the personality reads it so: roll forced, nothing else
+    pers.receive(set_mode(GUIDED), 0.0, STATE)
+    pers.receive(companion(msg), 0.0, STATE)
+    assert pers.roll_held(0.0) and not pers.pitch_held(0.0) and not pers.throttle_held(0.0)
 
 
 def test_arduplane_resends_well_inside_the_3_s_hold() -> None:
@@ -159,38 +166,54 @@ def test_px4_adapter_streams_rates_at_10_hz_from_before_the_mode_switch() -> Non
     assert of_type([m for _, m in run(adapter, 6.0, 6.1)], "COMMAND_LONG")
 
 
-def test_px4_setpoint_is_body_rates_plus_thrust() -> None:
-    """PX4 fixed-wing offboard (FixedwingAttitudeControl): with ATTITUDE_IGNORE set the body
-    rates and thrust are flown; the roll rate is the one whose tracking gives the command."""
+@pytest.mark.parametrize("bank_deg", [5.0, 35.0, -35.0])
+def test_px4_setpoint_is_the_coordinated_turns_body_rates(bank_deg: float) -> None:
+    """PX4 fixed-wing offboard with ATTITUDE_IGNORE (FixedwingRateControl takes the body
+    rates as they come, FixedwingAttitudeControl is bypassed): the setpoint must carry the
+    level coordinated turn's body rates, r = g sin(phi) / v and q = g sin(phi) tan(phi) / v
+    (the yaw rate of the Euler heading rate g tan(phi) / v resolved into the body axes, as
+    tests/test_surfaces.py flies it), and the roll rate whose tracking gives the command."""
     cfg = AdapterConfig()
-    (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (-0.9, -0.4), STATE),
+    state = STATE.copy()
+    state[3] = math.radians(bank_deg)
+    (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (-0.9, -0.4), state),
                      "SET_ATTITUDE_TARGET")
     assert msg.type_mask == mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-    gain_s = cfg.period_s / -math.expm1(-cfg.period_s / cfg.rate_tc_s)
-    assert msg.body_roll_rate == pytest.approx(STATE[5] - 0.4 * gain_s, abs=1e-6)
-    assert msg.body_pitch_rate == 0.0
-    assert msg.body_yaw_rate == pytest.approx(9.81 / 15.0 * math.tan(STATE[3]), rel=1e-5)
+    n = round(cfg.period_s * cfg.rate_loop_hz)
+    gain_s = cfg.period_s / (1 - (1 - 1 / (cfg.rate_loop_hz * cfg.rate_tc_s)) ** n)
+    assert msg.body_roll_rate == pytest.approx(state[5] - 0.4 * gain_s, abs=1e-6)
+    phi, v = state[3], state[4]
+    assert msg.body_yaw_rate == pytest.approx(9.81 * math.sin(phi) / v, rel=1e-5)
+    assert msg.body_pitch_rate == pytest.approx(9.81 * math.sin(phi) * math.tan(phi) / v,
+                                                rel=1e-5)
+    assert msg.body_pitch_rate >= 0  # nose up in a turn either way
+    if abs(bank_deg) == 35.0:  # the figures of the mistake the old rule made
+        assert 9.81 * math.tan(phi) / v / msg.body_yaw_rate == pytest.approx(1.22, abs=0.01)
+        assert msg.body_pitch_rate == pytest.approx(0.26, abs=0.01)
     assert msg.thrust == pytest.approx(thrust_of(-0.9, PARAMS))
     (sat,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (0.0, 5.0), STATE),
                      "SET_ATTITUDE_TARGET")
     assert sat.body_roll_rate == pytest.approx(PARAMS.w_max_radps, abs=1e-6)
 
 
-@pytest.mark.parametrize("alpha", [-0.3, 0.1, 0.3])
-def test_px4_rate_held_one_period_gives_the_commanded_roll_acceleration(alpha: float) -> None:
-    """The personality's rate loop (FixedwingAttitudeControl's, first order) flown for one
-    stream period on the adapter's roll rate changes the roll rate by alpha * period: the
-    adapter makes up for the loop closing only part of the error between two setpoints (at
-    10 Hz it fell a third short, and the formation broke in every PX4 flight)."""
-    cfg = AdapterConfig()
-    (msg,) = of_type(make_adapter("px4", SYSID, PARAMS).step(0.0, (0.0, alpha), STATE),
-                     "SET_ATTITUDE_TARGET")
+@pytest.mark.parametrize("alpha", [-0.2, 0.1, 0.2])  # inside the loop's alpha_max
+@pytest.mark.parametrize("host_dt", [0.1, 0.2])
+def test_px4_rate_held_one_period_gives_the_commanded_roll_acceleration(
+        alpha: float, host_dt: float) -> None:
+    """The planar personality's rate loop (first order, discrete at LOOP_HZ) flown for the
+    hold on the adapter's roll rate changes the roll rate by alpha * hold: the adapter makes
+    up for the loop closing only part of the error between two setpoints, for the discrete
+    loop it really is (a continuous-loop gain overshot by 8 % at 40 Hz) and for the interval
+    the setpoints really go out at (a host stepping at 5 Hz holds each for 0.2 s)."""
+    adapter = make_adapter("px4", SYSID, PARAMS)
+    for k in range(3):  # the stream the hold is measured from
+        adapter.step(k * host_dt, (0.0, 0.0), STATE)
+    (msg,) = of_type(adapter.step(3 * host_dt, (0.0, alpha), STATE), "SET_ATTITUDE_TARGET")
     pers = px4_in_offboard(rate=msg.body_roll_rate)
     state = STATE.copy()
-    fine_s = cfg.period_s / 1000
-    for k in range(1000):
-        state[5] += pers.control(1.2 + k * fine_s, state)[1] * fine_s
-    assert state[5] - STATE[5] == pytest.approx(alpha * cfg.period_s, rel=2e-3)
+    for k in range(round(host_dt * LOOP_HZ)):
+        state[5] += pers.control(1.2 + k / LOOP_HZ, state)[1] / LOOP_HZ
+    assert state[5] - STATE[5] == pytest.approx(alpha * host_dt, rel=1e-6)
 
 
 def test_native_adapter_sends_nothing_and_drives_directly() -> None:

@@ -1,16 +1,24 @@
-"""The ``arduplane`` adapter: GUIDED mode, roll angle + thrust, speed by GUIDED_CHANGE_SPEED.
+"""The ``arduplane`` adapter: GUIDED mode, roll angle only, speed by GUIDED_CHANGE_SPEED.
 
 What ArduPlane does with it (``ArduPlane/GCS_Mavlink.cpp``,
 ``GCS_MAVLINK_Plane::handle_set_attitude_target`` and
 ``handle_command_int_guided_slew_commands``; ``ArduPlane/mode_guided.cpp``,
 ``ModeGuided::update``):
 
-* ``SET_ATTITUDE_TARGET`` is taken only in GUIDED. With the body-rate bits set in
-  ``type_mask`` (rates ignored) and the attitude and throttle bits clear, it takes the
-  quaternion's Euler roll and pitch as its navigation roll and pitch (clamped to LIM_ROLL_CD
-  and the pitch limits) and ``thrust * 100`` as the throttle in percent. Each holds for
-  3000 ms after the last message; then GUIDED flies its own navigation again: a loiter round
-  the point where GUIDED was entered, at its own airspeed target.
+* ``SET_ATTITUDE_TARGET`` is taken only in GUIDED. ``type_mask`` is inverted (bits set
+  = fields used); the angle bits ``used & 0b10000111`` pick what is forced, from the
+  quaternion's Euler angles: roll when the attitude bit or the roll-rate bit is used, pitch
+  when the attitude bit or the pitch-rate bit is (so all three whenever the attitude is
+  used); the throttle (``thrust * 100``) unless ``THROTTLE_IGNORE`` is set.
+  ``ModeGuided::update`` then flies each forced value for 3000 ms after the last message,
+  in place of its own: a forced roll instead of the loiter's, a forced pitch instead of
+  ``calc_nav_pitch`` (TECS's pitch demand), a forced throttle instead of ``calc_throttle``
+  (TECS's throttle demand).
+* So the body-rate mask 7 forces roll, pitch (0 here) *and* throttle: re-sent every 0.1 s,
+  TECS never flies and the plane holds 0 deg pitch, below its trim angle of attack, and
+  sinks. The roll-only mask ``ATTITUDE_IGNORE | PITCH_RATE_IGNORE | YAW_RATE_IGNORE |
+  THROTTLE_IGNORE`` (128 + 4 + 2 + 64 = 198) leaves ``used & 0b10000111 = 0b00000001``:
+  roll alone is forced, height and airspeed stay with TECS.
 * ``MAV_CMD_GUIDED_CHANGE_SPEED`` (43000) goes in ``COMMAND_INT``, GUIDED only
   (``MAV_RESULT_FAILED`` otherwise), ``param1 = SPEED_TYPE_AIRSPEED``, ``param2`` the
   airspeed (denied outside ARSPD_FBW_MIN..MAX), ``param3`` the acceleration for the change.
@@ -19,17 +27,20 @@ So this adapter asks for GUIDED (``MAV_CMD_DO_SET_MODE``, custom mode 15) and se
 else until the autopilot reports it; then every ``period_s`` (0.1 s, well inside the 3 s
 hold) one ``SET_ATTITUDE_TARGET``:
 
-    type_mask = BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE | BODY_YAW_RATE_IGNORE  (= 7)
-    q         = quaternion(roll = roll_cmd, pitch = 0, yaw = 0)   (ArduPlane flies no yaw)
+    type_mask = ATTITUDE_IGNORE | THROTTLE_IGNORE | BODY_PITCH_RATE_IGNORE
+                | BODY_YAW_RATE_IGNORE                                    (= 198)
+    q         = quaternion(roll = roll_cmd, pitch = 0, yaw = 0)   (only its roll is read)
     roll_cmd  = clip(phi + roll_tc_s * rate_cmd, ±phi_max)
     rate_cmd  = clip(w + alpha_phi * rate_tc_s, ±w_max)
-    thrust    = 0.5 + a_v / (2 a_v_max)          (``messages.thrust_of``)
+    rates, thrust = 0                             (not read)
 
 ``roll_cmd`` is the roll-rate command integrated over the autopilot's roll time constant: an
 autopilot that turns a roll error into a rate ``error / roll_tc_s`` then flies ``rate_cmd``.
 Speed: the firmware's speed at the end of the decision step, ``v + a_v * uplink_period_s``
 within the airspeed envelope, goes out as ``GUIDED_CHANGE_SPEED`` when it moved by
 ``speed_step_mps`` or ``speed_resend_s`` passed, so a lapsed hold loiters at the last speed.
+TECS flies that airspeed at the height GUIDED was entered at (``guided_WP_loc``'s
+altitude); the firmware's acceleration reaches the aircraft only through that speed target.
 """
 
 from __future__ import annotations
@@ -40,14 +51,15 @@ import numpy as np
 
 from follower_firmware.autopilot.base import AUTOPILOT_COMPID, Adapter, AdapterConfig, Due
 from follower_firmware.link import mavlink
-from follower_firmware.messages import thrust_of
 from follower_firmware.params import FirmwareParams
 
 GUIDED = 15
 """ArduPlane's ``Mode::Number::GUIDED``"""
-TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+             | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
              | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
              | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+"""198: roll forced, pitch and throttle left to TECS (module doc)"""
 
 
 class ArduPlaneAdapter(Adapter):
@@ -100,7 +112,7 @@ class ArduPlaneAdapter(Adapter):
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK,
             q=[math.cos(half), math.sin(half), 0.0, 0.0], body_roll_rate=0.0,
-            body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=thrust_of(command[0], self.params))
+            body_pitch_rate=0.0, body_yaw_rate=0.0, thrust=0.0)
 
     def change_speed(self, speed_mps: float) -> mavlink.MAVLink_command_int_message:
         """MAV_CMD_GUIDED_CHANGE_SPEED to ``speed_mps`` at up to a_v_max."""

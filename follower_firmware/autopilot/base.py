@@ -34,6 +34,11 @@ class AdapterConfig:
     """the autopilot's roll-angle time constant (ArduPlane RLL2SRV_TCONST): rate = error / tc"""
     rate_tc_s: float = 0.1
     """the autopilot's roll-rate loop time constant: roll acceleration = rate error / tc"""
+    rate_loop_hz: float = 40.0
+    """the rate at which the autopilot's rate loop samples a held setpoint (a discrete loop
+    closes ``1 - (1 - 1 / (rate_loop_hz tc))^n`` of the error in n steps, not the continuous
+    ``1 - exp(-t / tc)``): 40 Hz is the SITL personality's loop; on an aircraft, the rate
+    controller's rate (PX4 runs it on every gyro sample, where the two agree within 1 %)"""
     mode_retry_s: float = 1.0
     """a mode request not confirmed is repeated after this long"""
     stream_before_switch_s: float = 1.2
@@ -48,8 +53,8 @@ class AdapterConfig:
     setting, the swarm's flight limits' speeds when a scenario drives it"""
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "roll_tc_s", "rate_tc_s", "mode_retry_s", "speed_resend_s",
-                     "speed_step_mps", "v_min_mps"):
+        for name in ("period_s", "roll_tc_s", "rate_tc_s", "rate_loop_hz", "mode_retry_s",
+                     "speed_resend_s", "speed_step_mps", "v_min_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"adapter {name} must be a positive number, got {value}")

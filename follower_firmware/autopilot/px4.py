@@ -2,21 +2,39 @@
 
 What PX4 does with it (``docs/en/flight_modes/offboard.md``;
 ``src/modules/commander/Commander.cpp``, the offboard checks and ``COM_OF_LOSS_T`` /
-``COM_OBL_RC_ACT``; ``src/modules/fw_att_control`` / ``FixedwingAttitudeControl``, the rate
-setpoint in offboard): a fixed-wing in offboard flies ``SET_ATTITUDE_TARGET`` as attitude +
-thrust or, with ``ATTITUDE_IGNORE`` set, body rates + thrust. Offboard is entered only while
-a setpoint stream of at least 2 Hz has been arriving for more than a second; when the stream
-stops for ``COM_OF_LOSS_T`` (1 s) the commander leaves offboard for ``COM_OBL_RC_ACT``.
+``COM_OBL_RC_ACT``; ``src/modules/fw_rate_control/FixedwingRateControl.cpp``, which in
+offboard with ``ATTITUDE_IGNORE`` takes ``vehicle_rates_setpoint`` (roll, pitch and yaw body
+rates) straight from the MAVLink receiver and bypasses ``FixedwingAttitudeControl``): a
+fixed-wing in offboard flies ``SET_ATTITUDE_TARGET`` as attitude + thrust or, with
+``ATTITUDE_IGNORE`` set, body rates + thrust. Offboard is entered only while a setpoint
+stream of at least 2 Hz has been arriving for more than a second; when the stream stops for
+``COM_OF_LOSS_T`` (1 s) the commander leaves offboard for ``COM_OBL_RC_ACT``.
+
+Because the attitude controller is bypassed, nothing in PX4 adds the pitch and yaw rates a
+turn needs: the setpoint must carry them. ``FixedwingAttitudeControl``'s own yaw and pitch
+controllers (``fw_att_control/ecl_yaw_controller.cpp``, ``ecl_pitch_controller.cpp``) turn the
+coordinated turn's Euler yaw rate ``psi_dot = g tan(phi) / v`` into body rates by the
+kinematic relation ``q = sin(phi) cos(theta) psi_dot``, ``r = cos(phi) cos(theta) psi_dot``;
+level (theta = 0) that is ``q = g sin(phi) tan(phi) / v`` and ``r = g sin(phi) / v``. Sending
+``psi_dot`` itself as the body yaw rate, and 0 as the pitch rate, over-yaws by ``1/cos(phi)``
+(22 % at 35 deg) and leaves the nose to drop.
 
 So this adapter streams from its first step, every ``period_s`` (0.1 s: 10 Hz), in any mode:
 
     type_mask       = ATTITUDE_IGNORE  (= 128: rates and thrust used)
-    body_roll_rate  = clip(w + alpha_phi * T / (1 - exp(-T / rate_tc_s)), ±w_max), T = period_s
-    body_pitch_rate = 0, body_yaw_rate = (g / v) tan(phi)  (the coordinated turn's)
+    body_roll_rate  = clip(w + alpha_phi * G, ±w_max)
+    body_pitch_rate = g sin(phi) tan(phi) / v
+    body_yaw_rate   = g sin(phi) / v
     thrust          = 0.5 + a_v / (2 a_v_max)
     q               = (1, 0, 0, 0)  (ignored)
 
-and asks for offboard (``MAV_CMD_DO_SET_MODE``, main mode 6) once it has streamed for
+``G`` is the held-period gain: the autopilot's rate loop (a first-order loop of ``rate_tc_s``
+sampled at ``rate_loop_hz``) closes ``c = 1 - (1 - 1 / (rate_loop_hz rate_tc_s))^n`` of the
+rate error in the ``n`` loop steps one setpoint is held, so ``G = T / c`` makes the roll rate
+change by ``alpha_phi T`` over the hold ``T``. ``T`` is the interval at which the setpoints
+really go out (the last one measured, at least ``period_s``), not the nominal period.
+
+It asks for offboard (``MAV_CMD_DO_SET_MODE``, main mode 6) once it has streamed for
 ``stream_before_switch_s`` (1.2 s), again each ``mode_retry_s`` while the autopilot reports
 another mode (after a loss action PX4 does not return to offboard by itself).
 """
@@ -31,13 +49,35 @@ from follower_firmware.autopilot.base import AUTOPILOT_COMPID, Adapter, AdapterC
 from follower_firmware.link import mavlink
 from follower_firmware.messages import thrust_of
 from follower_firmware.params import FirmwareParams
-from follower_firmware.swarm import yaw_rate_ned_radps
+from follower_firmware.swarm import G_MPS2
 
 MAIN_OFFBOARD = 6
 """``PX4_CUSTOM_MAIN_MODE_OFFBOARD``"""
 OFFBOARD_CODE = MAIN_OFFBOARD << 16
 """HEARTBEAT.custom_mode of offboard (main mode in bits 16-23, sub mode in 24-31)"""
 TYPE_MASK = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+MAX_HOLD_S = 0.5
+"""longest hold the gain is computed for: PX4 drops offboard under 2 Hz anyway"""
+
+
+def coordinated_turn_rates(speed_mps: float, roll_rad: float, pitch_rad: float = 0.0,
+                           g_mps2: float = G_MPS2) -> tuple[float, float]:
+    """Body (pitch, yaw) rates in rad/s of a coordinated turn at bank ``roll_rad``: the
+    Euler yaw rate ``g tan(phi) / v`` resolved into the body axes (module doc)."""
+    if speed_mps <= 0:
+        return 0.0, 0.0
+    psi_dot = g_mps2 * math.tan(roll_rad) / speed_mps
+    c = math.cos(pitch_rad) * psi_dot
+    return math.sin(roll_rad) * c, math.cos(roll_rad) * c
+
+
+def held_gain_s(hold_s: float, rate_tc_s: float, loop_hz: float) -> float:
+    """Rate error per roll acceleration (s) that changes the rate by ``alpha * hold_s``
+    while a discrete first-order loop at ``loop_hz`` tracks it for ``hold_s`` (module doc)."""
+    steps = max(1, round(hold_s * loop_hz))
+    per_step = min(1.0, 1.0 / (loop_hz * rate_tc_s))
+    closed = 1.0 - (1.0 - per_step) ** steps
+    return hold_s / closed
 
 
 class Px4Adapter(Adapter):
@@ -50,13 +90,9 @@ class Px4Adapter(Adapter):
         super().__init__(sysid, params, cfg)
         self._stream = Due()
         self._stream_since_s: float | None = None
-        hold_s = cfg.period_s
-        self._held_gain_s = hold_s / -math.expm1(-hold_s / cfg.rate_tc_s)
-        """rate error per roll acceleration for a setpoint held one stream period: PX4's
-        first-order rate loop closes ``1 - exp(-period / tc)`` of the error in that time
-        (63 % at 10 Hz and 0.1 s), so the instantaneous ``tc`` fell a third short each
-        period, a lag the leader's prediction does not fly, which grew into a roll
-        oscillation that broke the formation on every seed"""
+        self._last_sent_s: float | None = None
+        self.hold_s = cfg.period_s
+        """the interval the setpoints last went out at (the hold the gain is made for)"""
 
     def mode_code(self) -> int:
         """Offboard's custom_mode."""
@@ -68,6 +104,10 @@ class Px4Adapter(Adapter):
         if self._stream(now_s, self.cfg.period_s):
             if self._stream_since_s is None:
                 self._stream_since_s = now_s
+            if self._last_sent_s is not None:
+                self.hold_s = min(max(now_s - self._last_sent_s, self.cfg.period_s),
+                                  MAX_HOLD_S)
+            self._last_sent_s = now_s
             out.append(self.rates_target(now_s, command, state))
         streamed_s = 0.0 if self._stream_since_s is None else now_s - self._stream_since_s
         if not self.in_wanted_mode() and streamed_s >= self.cfg.stream_before_switch_s:
@@ -77,10 +117,11 @@ class Px4Adapter(Adapter):
     def rates_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
                      ) -> mavlink.MAVLink_set_attitude_target_message:
         """The SET_ATTITUDE_TARGET of the module doc."""
+        gain = held_gain_s(self.hold_s, self.cfg.rate_tc_s, self.cfg.rate_loop_hz)
+        q_radps, r_radps = coordinated_turn_rates(float(state[4]), float(state[3]))
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK, q=[1.0, 0.0, 0.0, 0.0],
-            body_roll_rate=self.roll_rate_for(command, state, self._held_gain_s),
-            body_pitch_rate=0.0,
-            body_yaw_rate=yaw_rate_ned_radps(float(state[4]), float(state[3])),
+            body_roll_rate=self.roll_rate_for(command, state, gain),
+            body_pitch_rate=q_radps, body_yaw_rate=r_radps,
             thrust=thrust_of(command[0], self.params))

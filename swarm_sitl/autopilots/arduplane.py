@@ -118,6 +118,10 @@ class ArduPlanePersonality(Personality):
         """Whether GUIDED still flies the forced roll (younger than 3000 ms)."""
         return self.mode == GUIDED and _ms(now_s - self.forced_roll_s) < GUIDED_HOLD_MS
 
+    def pitch_held(self, now_s: float) -> bool:
+        """Whether GUIDED still flies the forced pitch (younger than 3000 ms)."""
+        return self.mode == GUIDED and _ms(now_s - self.forced_pitch_s) < GUIDED_HOLD_MS
+
     def throttle_held(self, now_s: float) -> bool:
         """Whether GUIDED still flies the forced throttle (younger than 3000 ms)."""
         return self.mode == GUIDED and _ms(now_s - self.forced_throttle_s) < GUIDED_HOLD_MS
