@@ -98,8 +98,10 @@ def test_arduplane_attitude_target_forces_roll_only() -> None:
     assert not used & 0x40  # throttle not
     assert (msg.target_system, msg.target_component) == (SYSID, 1)
     roll, _ = ap.euler_roll_pitch(msg.q)
-    rate = STATE[5] + 0.3 * cfg.rate_tc_s
-    assert roll == pytest.approx(STATE[3] + cfg.roll_tc_s * rate, abs=1e-6)
+    half = cfg.period_s / 2  # the reference half a period ahead, plus its rate's lead
+    phi_m = STATE[3] + STATE[5] * half + 0.5 * 0.3 * half ** 2
+    w_m = STATE[5] + 0.3 * half
+    assert roll == pytest.approx(phi_m + cfg.roll_tc_s * (w_m + 0.3 * cfg.rate_tc_s), abs=1e-6)
     (steep,) = of_type(guided_arduplane().step(0.0, (0.0, 0.5), np.array(
         [0, 0, 0, PARAMS.phi_max_rad, 15.0, PARAMS.w_max_radps])), "SET_ATTITUDE_TARGET")
     assert ap.euler_roll_pitch(steep.q)[0] == pytest.approx(PARAMS.phi_max_rad, abs=1e-6)
@@ -124,21 +126,29 @@ def test_arduplane_resends_well_inside_the_3_s_hold() -> None:
 def test_arduplane_speed_goes_by_guided_change_speed() -> None:
     """GCS_MAVLINK_Plane::handle_command_int_guided_slew_commands: MAV_CMD_GUIDED_CHANGE_SPEED
     in COMMAND_INT, param1 SPEED_TYPE_AIRSPEED, param2 within ARSPD_FBW_MIN..MAX, param3 the
-    acceleration. Sent on a change of 0.5 m/s or every 2 s."""
+    acceleration. TECS closes an airspeed error over TECS_TIME_CONST, so the target leads the
+    airspeed by a_v * TECS_TIME_CONST. Sent on a change of 0.2 m/s or every 2 s."""
     adapter = guided_arduplane()
-    sent = [(t, m) for t, m in run(adapter, 0.0, 5.0, command=(1.0, 0.0))
+    sent = [(t, m) for t, m in run(adapter, 0.0, 5.0, command=(0.0, 0.0))
             if m.get_type() == "COMMAND_INT"]
     assert [t for t, _ in sent] == pytest.approx([0.0, 2.0, 4.0])
+    assert all(m.param2 == pytest.approx(STATE[4]) for _, m in sent)
     t, m = sent[0]
     assert (m.command, m.target_system, m.target_component) == \
         (mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, SYSID, 1)
     assert int(m.param1) == mavlink.SPEED_TYPE_AIRSPEED
-    assert m.param2 == pytest.approx(STATE[4] + 1.0 * PARAMS.uplink_period_s)
     assert m.param3 == pytest.approx(PARAMS.a_v_max_mps2)
+    # an acceleration: the target leads the airspeed reference by a_v * speed_tc_s
+    (lead,) = of_type(guided_arduplane().step(0.0, (0.2, 0.0), STATE), "COMMAND_INT")
+    assert lead.param2 == pytest.approx(STATE[4] + 0.2 * AdapterConfig().speed_tc_s)
+    adapter = guided_arduplane()
+    accel = run(adapter, 0.0, 5.0, command=(1.0, 0.0))  # the reference runs ahead ...
+    assert len(of_type([m for _, m in accel], "COMMAND_INT")) > 3
     faster = STATE.copy()
-    faster[4] = 16.0
-    (change,) = of_type(adapter.step(5.0, (1.0, 0.0), faster), "COMMAND_INT")
-    assert change.param2 == pytest.approx(16.5)
+    faster[4] = 16.0  # ... by 2 m/s at most (its leash on 15 m/s), one more step, the lead
+    (change,) = of_type(adapter.step(5.0, (0.1, 0.0), faster), "COMMAND_INT")
+    assert change.param2 == pytest.approx(15.0 + 2.0 + 1.0 * 0.1
+                                          + 0.1 * AdapterConfig().speed_tc_s)
     fast = STATE.copy()
     fast[4] = 40.0
     (capped,) = of_type(adapter.step(9.0, (1.0, 0.0), fast), "COMMAND_INT")
@@ -206,11 +216,12 @@ def test_px4_rate_held_one_period_gives_the_commanded_roll_acceleration(
     loop it really is (a continuous-loop gain overshot by 8 % at 40 Hz) and for the interval
     the setpoints really go out at (a host stepping at 5 Hz holds each for 0.2 s)."""
     adapter = make_adapter("px4", SYSID, PARAMS)
-    for k in range(3):  # the stream the hold is measured from
-        adapter.step(k * host_dt, (0.0, 0.0), STATE)
-    (msg,) = of_type(adapter.step(3 * host_dt, (0.0, alpha), STATE), "SET_ATTITUDE_TARGET")
-    pers = px4_in_offboard(rate=msg.body_roll_rate)
     state = STATE.copy()
+    for k in range(3):  # the stream the hold is measured from, the bank on its reference
+        adapter.step(k * host_dt, (0.0, 0.0), state)
+        state[3] += state[5] * host_dt
+    (msg,) = of_type(adapter.step(3 * host_dt, (0.0, alpha), state), "SET_ATTITUDE_TARGET")
+    pers = px4_in_offboard(rate=msg.body_roll_rate)
     for k in range(round(host_dt * LOOP_HZ)):
         state[5] += pers.control(1.2 + k / LOOP_HZ, state)[1] / LOOP_HZ
     assert state[5] - STATE[5] == pytest.approx(alpha * host_dt, rel=1e-6)

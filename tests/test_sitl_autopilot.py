@@ -87,7 +87,9 @@ def test_companion_flies_arduplane_over_a_pty_as_component_191_signed(pair, keep
         thrust=0.0))
     link.port.send(forged)
     link._exchange([], 0.1)
-    assert airframe.codec.stats.unsigned == 1 and pers.forced_throttle_pct > 40
+    # (taken, its mask 7 would force wings level, pitch and throttle)
+    assert airframe.codec.stats.unsigned == 1 and pers.forced_roll_rad > math.radians(10)
+    assert not pers.pitch_held(link.now_s) and not pers.throttle_held(link.now_s)
 
 
 def test_stream_loss_over_the_pty_holds_3_s_then_loiters(pair) -> None:

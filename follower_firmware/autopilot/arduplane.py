@@ -30,17 +30,24 @@ hold) one ``SET_ATTITUDE_TARGET``:
     type_mask = ATTITUDE_IGNORE | THROTTLE_IGNORE | BODY_PITCH_RATE_IGNORE
                 | BODY_YAW_RATE_IGNORE                                    (= 198)
     q         = quaternion(roll = roll_cmd, pitch = 0, yaw = 0)   (only its roll is read)
-    roll_cmd  = clip(phi + roll_tc_s * rate_cmd, ±phi_max)
-    rate_cmd  = clip(w + alpha_phi * rate_tc_s, ±w_max)
+    roll_cmd  = clip(phi_m + roll_tc_s * (w_m + alpha_phi * rate_tc_s), ±phi_max)
     rates, thrust = 0                             (not read)
 
-``roll_cmd`` is the roll-rate command integrated over the autopilot's roll time constant: an
-autopilot that turns a roll error into a rate ``error / roll_tc_s`` then flies ``rate_cmd``.
-Speed: the firmware's speed at the end of the decision step, ``v + a_v * uplink_period_s``
-within the airspeed envelope, goes out as ``GUIDED_CHANGE_SPEED`` when it moved by
-``speed_step_mps`` or ``speed_resend_s`` passed, so a lapsed hold loiters at the last speed.
-TECS flies that airspeed at the height GUIDED was entered at (``guided_WP_loc``'s
-altitude); the firmware's acceleration reaches the aircraft only through that speed target.
+with ``(phi_m, w_m)`` the roll reference (``follower_firmware.autopilot.base``) half a
+period ahead, the middle of the time the target is held. ArduPlane's roll controller
+(``libraries/APM_Control/AP_RollController.cpp``) turns a roll error into a rate demand
+``error / RLL2SRV_TCONST``; the target leads the reference by ``roll_tc_s`` times its rate
+(plus what the rate loop's lag ``rate_tc_s`` needs for the acceleration), so the rate
+demanded where the aircraft is on the reference is the reference's own rate, and any
+drift off it is closed over ``roll_tc_s``.
+Speed: TECS flies the airspeed target at the height GUIDED was entered at
+(``guided_WP_loc``'s altitude), closing an airspeed error over ``TECS_TIME_CONST``; the
+firmware's acceleration reaches the aircraft only through that target. So the target leads
+the airspeed reference (``follower_firmware.autopilot.base``) as the roll leads the bank,
+``v_ref + a_v * speed_tc_s`` (2.5 s: throttle and pitch each close the kinetic-energy error
+over TECS_TIME_CONST, 5 s by default) within the airspeed envelope, and goes out as
+``GUIDED_CHANGE_SPEED`` when it moved by ``speed_step_mps`` or ``speed_resend_s`` passed,
+so a lapsed hold loiters at the last speed.
 """
 
 from __future__ import annotations
@@ -96,12 +103,14 @@ class ArduPlaneAdapter(Adapter):
 
     def roll_command(self, command: tuple[float, float], state: np.ndarray) -> float:
         """The roll angle (rad) to ask for (the module doc's ``roll_cmd``)."""
-        roll = float(state[3]) + self.cfg.roll_tc_s * self.roll_rate_for(command, state)
+        phi_m, w_m = self.reference_ahead(command, self.cfg.period_s / 2)
+        roll = phi_m + self.cfg.roll_tc_s * (w_m + command[1] * self.cfg.rate_tc_s)
         return min(max(roll, -self.params.phi_max_rad), self.params.phi_max_rad)
 
     def speed_target(self, command: tuple[float, float], state: np.ndarray) -> float:
         """The airspeed (m/s) for GUIDED_CHANGE_SPEED, within the autopilot's envelope."""
-        speed = float(state[4]) + command[0] * self.params.uplink_period_s
+        v_ref = float(state[4]) if self.v_ref is None else self.v_ref
+        speed = v_ref + command[0] * self.cfg.speed_tc_s
         return min(max(speed, self.cfg.v_min_mps), self.cfg.v_max_mps)
 
     def attitude_target(self, now_s: float, command: tuple[float, float], state: np.ndarray

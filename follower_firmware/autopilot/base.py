@@ -1,10 +1,22 @@
-"""What every autopilot adapter shares: its settings, the mode handshake, the heartbeat.
+"""What every autopilot adapter shares: its settings, the mode handshake, the heartbeat, and
+the roll reference.
 
 An adapter learns the autopilot's mode from its ``HEARTBEAT`` (``custom_mode``) and from the
 ``COMMAND_ACK`` of its own mode request, asks for the mode it needs with
 ``MAV_CMD_DO_SET_MODE`` (``param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``, ``param2``/``param3``
 the autopilot's own mode numbers) at most once per ``mode_retry_s``, and sends its own
 ``HEARTBEAT`` (``MAV_TYPE_ONBOARD_CONTROLLER``) once a second, as a companion computer does.
+
+The roll reference: the firmware's command is a roll *acceleration*, which the kinematic
+model (and the leader's prediction) integrate into a roll rate and a bank that then hold.
+An airframe does not hold its bank by itself (a flying wing rolls back toward level or
+away from it), and an autopilot asked only for "the rate it has now plus a little" lets it.
+So each adapter integrates the kinematic model's bank and roll rate ``(phi_ref, w_ref)``
+under the commands it was given (the one in force since its last step, within the bank
+and rate limits), starting from the reported state and kept within ``BANK_LEASH_RAD`` and
+``RATE_LEASH_RADPS`` of it (re-anchored when the aircraft cannot follow), and asks the
+autopilot to fly that reference. The airspeed likewise: ``v_ref`` integrates the commanded
+acceleration within the airspeed envelope and ``SPEED_LEASH_MPS`` of the airspeed.
 """
 
 from __future__ import annotations
@@ -17,11 +29,15 @@ import numpy as np
 from follower_firmware.kinematics import FlightLimits
 from follower_firmware.link import mavlink
 from follower_firmware.params import FirmwareParams
+from follower_firmware.telemetry import AirData
 
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 """191: the component id a companion computer uses inside its autopilot's system"""
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 _SLACK_S = 1e-6
+BANK_LEASH_RAD = 0.15
+RATE_LEASH_RADPS = 0.3
+SPEED_LEASH_MPS = 2.0
 
 
 @dataclass(frozen=True)
@@ -34,6 +50,10 @@ class AdapterConfig:
     """the autopilot's roll-angle time constant (ArduPlane RLL2SRV_TCONST): rate = error / tc"""
     rate_tc_s: float = 0.1
     """the autopilot's roll-rate loop time constant: roll acceleration = rate error / tc"""
+    thrust_trim: float = 0.5
+    """PX4: the throttle of level flight at cruise (its FW_THR_TRIM, set per airframe): 0.5
+    on the planar airframe, whose throttle model is centred there; the adapter's speed loop
+    integrates what this misses"""
     rate_loop_hz: float = 40.0
     """the rate at which the autopilot's rate loop samples a held setpoint (a discrete loop
     closes ``1 - (1 - 1 / (rate_loop_hz tc))^n`` of the error in n steps, not the continuous
@@ -45,8 +65,13 @@ class AdapterConfig:
     """PX4: seconds of setpoint stream before asking for offboard (PX4 wants more than 1 s)"""
     speed_resend_s: float = 2.0
     """ArduPlane: the target airspeed is re-sent at least this often"""
-    speed_step_mps: float = 0.5
+    speed_step_mps: float = 0.2
     """ArduPlane: ... and whenever it moved by this much"""
+    speed_tc_s: float = 2.5
+    """ArduPlane: the time constant its TECS closes an airspeed error in: half of
+    TECS_TIME_CONST (5 s), as the throttle (total energy) and the pitch (energy balance)
+    each close the kinetic-energy error over it; the target leads the airspeed reference
+    by the commanded acceleration times this"""
     v_min_mps: float = FlightLimits.v_min_mps
     v_max_mps: float = FlightLimits.v_max_mps
     """the autopilot's airspeed envelope (ArduPlane ARSPD_FBW_MIN / ARSPD_FBW_MAX): its own
@@ -54,10 +79,12 @@ class AdapterConfig:
 
     def __post_init__(self) -> None:
         for name in ("period_s", "roll_tc_s", "rate_tc_s", "rate_loop_hz", "mode_retry_s",
-                     "speed_resend_s", "speed_step_mps", "v_min_mps"):
+                     "speed_resend_s", "speed_step_mps", "speed_tc_s", "v_min_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"adapter {name} must be a positive number, got {value}")
+        if not 0.0 <= self.thrust_trim <= 1.0:
+            raise ValueError(f"adapter thrust_trim must be in [0, 1], got {self.thrust_trim}")
         if not self.period_s < 0.5:
             raise ValueError(f"adapter period_s must be below 0.5 s (PX4 drops offboard under "
                              f"2 Hz), got {self.period_s}")
@@ -99,6 +126,15 @@ class Adapter:
         """the autopilot's custom_mode as last reported"""
         self._heartbeat = Due()
         self._mode_request = Due()
+        self.air: AirData | None = None
+        """what the autopilot last reported beyond the planar state (the step's ``air``)"""
+        self.ref: tuple[float, float] | None = None
+        """(phi_ref_rad, w_ref_radps): the roll reference (module doc), None before a step"""
+        self.v_ref: float | None = None
+        """the airspeed reference (m/s, module doc), None before a step"""
+        self._ref_s = 0.0
+        self._ref_alpha = 0.0
+        self._ref_a_v = 0.0
 
     @property
     def drives_directly(self) -> bool:
@@ -125,10 +161,13 @@ class Adapter:
                 and msg.result == mavlink.MAV_RESULT_ACCEPTED:
             self.autopilot_mode = self.mode_code()
 
-    def step(self, now_s: float, command: tuple[float, float], state: np.ndarray
-             ) -> list[mavlink.MAVLink_message]:
+    def step(self, now_s: float, command: tuple[float, float], state: np.ndarray,
+             air: AirData | None = None) -> list[mavlink.MAVLink_message]:
         """Messages for the autopilot at ``now_s``: the firmware's ``command`` (a_v_mps2,
-        alpha_phi_radps2) for a vehicle in ``state`` (6,), as the companion estimates it."""
+        alpha_phi_radps2) for a vehicle in ``state`` (6,), as the companion estimates it;
+        ``air`` the height, pitch and climb the autopilot reports (None: not known)."""
+        self.air = air
+        self._advance_reference(now_s, command, state)
         out: list[mavlink.MAVLink_message] = []
         if self._heartbeat(now_s, 1.0):
             out.append(mavlink.MAVLink_heartbeat_message(
@@ -153,11 +192,35 @@ class Adapter:
             param1=float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), param2=float(main),
             param3=float(sub), param4=0.0, param5=0.0, param6=0.0, param7=0.0)]
 
-    def roll_rate_for(self, command: tuple[float, float], state: np.ndarray,
-                      gain_s: float | None = None) -> float:
-        """The roll rate whose tracking by the autopilot's rate loop (time constant
-        ``rate_tc_s``, or the rate error per roll acceleration ``gain_s``) gives the
-        commanded roll acceleration, within ±w_max."""
-        w = float(state[5])
-        rate = w + command[1] * (self.cfg.rate_tc_s if gain_s is None else gain_s)
-        return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
+    def _advance_reference(self, now_s: float, command: tuple[float, float],
+                           state: np.ndarray) -> None:
+        """Integrate the roll reference to ``now_s`` (module doc)."""
+        lim = self.params
+        phi, w, v = float(state[3]), float(state[5]), float(state[4])
+        if self.ref is None or self.v_ref is None:
+            phi_ref, w_ref, v_ref = phi, w, v
+        else:
+            dt = max(0.0, now_s - self._ref_s)
+            v_ref = self.v_ref + self._ref_a_v * dt
+            phi_ref, w_ref = self.ref
+            w_new = min(max(w_ref + self._ref_alpha * dt, -lim.w_max_radps), lim.w_max_radps)
+            phi_ref += 0.5 * (w_ref + w_new) * dt
+            w_ref = w_new
+            if abs(phi_ref) >= lim.phi_max_rad:  # the model stops its roll at the limit
+                phi_ref = math.copysign(lim.phi_max_rad, phi_ref)
+                w_ref = 0.0 if w_ref * phi_ref > 0 else w_ref
+            phi_ref = min(max(phi_ref, phi - BANK_LEASH_RAD), phi + BANK_LEASH_RAD)
+            w_ref = min(max(w_ref, w - RATE_LEASH_RADPS), w + RATE_LEASH_RADPS)
+        self.ref = (phi_ref, w_ref)
+        self.v_ref = min(max(v_ref, v - SPEED_LEASH_MPS, self.cfg.v_min_mps),
+                         v + SPEED_LEASH_MPS, self.cfg.v_max_mps)
+        self._ref_s, self._ref_a_v, self._ref_alpha = now_s, command[0], command[1]
+
+    def reference_ahead(self, command: tuple[float, float], ahead_s: float
+                        ) -> tuple[float, float]:
+        """(bank, roll rate) of the reference ``ahead_s`` from now under ``command``."""
+        phi_ref, w_ref = self.ref if self.ref is not None else (0.0, 0.0)
+        alpha = command[1]
+        w_new = min(max(w_ref + alpha * ahead_s, -self.params.w_max_radps),
+                    self.params.w_max_radps)
+        return phi_ref + 0.5 * (w_ref + w_new) * ahead_s, w_new

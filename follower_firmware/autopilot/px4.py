@@ -19,20 +19,41 @@ level (theta = 0) that is ``q = g sin(phi) tan(phi) / v`` and ``r = g sin(phi) /
 ``psi_dot`` itself as the body yaw rate, and 0 as the pitch rate, over-yaws by ``1/cos(phi)``
 (22 % at 35 deg) and leaves the nose to drop.
 
-So this adapter streams from its first step, every ``period_s`` (0.1 s: 10 Hz), in any mode:
+For the same reason nothing in PX4 holds height or airspeed in this mode (TECS runs only
+in PX4's own position modes): the companion closes both. The height loop turns the height
+error into a pitch target and that into an Euler pitch rate, which joins the turn's rates:
+
+    theta_cmd = clip(kh (h_ref - h) - kd climb + I_h, ±PITCH_MAX)   I_h += ki (h_ref - h) T
+    theta_dot = (theta_cmd - theta) / PITCH_TC_S
+
+with ``h_ref`` the first height the autopilot reported and ``I_h`` starting at its pitch
+then (the trim). The speed loop tracks the airspeed reference ``v_ref`` (the commanded
+acceleration integrated, ``follower_firmware.autopilot.base``):
+
+    thrust = clip(thrust_trim + a_v / (2 a_v_max) + kv (v_ref - v) + I_v, 0, 1)
+    I_v += kvi (v_ref - v) T
+
+Without a height report (``air`` None) the pitch terms are 0. So this adapter streams from
+its first step, every ``period_s`` (0.1 s: 10 Hz), in any mode:
 
     type_mask       = ATTITUDE_IGNORE  (= 128: rates and thrust used)
-    body_roll_rate  = clip(w + alpha_phi * G, ±w_max)
-    body_pitch_rate = g sin(phi) tan(phi) / v
-    body_yaw_rate   = g sin(phi) / v
-    thrust          = 0.5 + a_v / (2 a_v_max)
+    body_roll_rate  = clip(w + (w_end + (phi_ref - phi) / roll_tc_s - w) G / T, ±w_max)
+    body_pitch_rate = cos(phi) theta_dot + sin(phi) cos(theta) g tan(phi) / v
+    body_yaw_rate   = -sin(phi) theta_dot + cos(phi) cos(theta) g tan(phi) / v
+    thrust          = the speed loop's
     q               = (1, 0, 0, 0)  (ignored)
 
-``G`` is the held-period gain: the autopilot's rate loop (a first-order loop of ``rate_tc_s``
-sampled at ``rate_loop_hz``) closes ``c = 1 - (1 - 1 / (rate_loop_hz rate_tc_s))^n`` of the
-rate error in the ``n`` loop steps one setpoint is held, so ``G = T / c`` makes the roll rate
-change by ``alpha_phi T`` over the hold ``T``. ``T`` is the interval at which the setpoints
-really go out (the last one measured, at least ``period_s``), not the nominal period.
+level and at the height (theta_dot = 0) the rates are ``q = g sin(phi) tan(phi) / v`` and
+``r = g sin(phi) / v``.
+
+with ``w_end`` the roll reference's rate (``follower_firmware.autopilot.base``) at the end
+of the hold and ``phi_ref - phi`` its bank error now, closed over ``roll_tc_s``: on the
+reference that is ``w + alpha_phi G``. ``G`` is the held-period gain: the autopilot's rate
+loop (a first-order loop of ``rate_tc_s`` sampled at ``rate_loop_hz``) closes ``c = 1 - (1 -
+1 / (rate_loop_hz rate_tc_s))^n`` of the rate error in the ``n`` loop steps one setpoint is
+held, so ``G = T / c`` makes the roll rate change by ``alpha_phi T`` over the hold ``T``.
+``T`` is the interval at which the setpoints really go out (the last one measured, at least
+``period_s``), not the nominal period.
 
 It asks for offboard (``MAV_CMD_DO_SET_MODE``, main mode 6) once it has streamed for
 ``stream_before_switch_s`` (1.2 s), again each ``mode_retry_s`` while the autopilot reports
@@ -58,17 +79,27 @@ OFFBOARD_CODE = MAIN_OFFBOARD << 16
 TYPE_MASK = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 MAX_HOLD_S = 0.5
 """longest hold the gain is computed for: PX4 drops offboard under 2 Hz anyway"""
+HEIGHT_KP_RAD_PER_M = 0.05
+HEIGHT_KD_RAD_PER_MPS = 0.05
+HEIGHT_KI_RAD_PER_M_S = 0.005
+PITCH_MAX_RAD = 0.3
+PITCH_TC_S = 0.5
+"""the companion's height loop (module doc): gentler than the airframe's own pitch loop"""
+SPEED_KP_PER_MPS = 0.1
+SPEED_KI_PER_M = 0.05
 
 
 def coordinated_turn_rates(speed_mps: float, roll_rad: float, pitch_rad: float = 0.0,
-                           g_mps2: float = G_MPS2) -> tuple[float, float]:
-    """Body (pitch, yaw) rates in rad/s of a coordinated turn at bank ``roll_rad``: the
-    Euler yaw rate ``g tan(phi) / v`` resolved into the body axes (module doc)."""
-    if speed_mps <= 0:
-        return 0.0, 0.0
-    psi_dot = g_mps2 * math.tan(roll_rad) / speed_mps
+                           theta_dot_radps: float = 0.0, g_mps2: float = G_MPS2
+                           ) -> tuple[float, float]:
+    """Body (pitch, yaw) rates in rad/s of a coordinated turn at bank ``roll_rad`` with the
+    Euler pitch rate ``theta_dot_radps``: the Euler rates (theta_dot, g tan(phi) / v)
+    resolved into the body axes (module doc)."""
+    psi_dot = g_mps2 * math.tan(roll_rad) / speed_mps if speed_mps > 0 else 0.0
     c = math.cos(pitch_rad) * psi_dot
-    return math.sin(roll_rad) * c, math.cos(roll_rad) * c
+    sin_phi, cos_phi = math.sin(roll_rad), math.cos(roll_rad)
+    return (cos_phi * theta_dot_radps + sin_phi * c,
+            -sin_phi * theta_dot_radps + cos_phi * c)
 
 
 def held_gain_s(hold_s: float, rate_tc_s: float, loop_hz: float) -> float:
@@ -93,6 +124,10 @@ class Px4Adapter(Adapter):
         self._last_sent_s: float | None = None
         self.hold_s = cfg.period_s
         """the interval the setpoints last went out at (the hold the gain is made for)"""
+        self.h_ref_m: float | None = None
+        """the height the companion holds (module doc); None until one was reported"""
+        self._i_height = 0.0
+        self._i_speed = 0.0
 
     def mode_code(self) -> int:
         """Offboard's custom_mode."""
@@ -118,10 +153,48 @@ class Px4Adapter(Adapter):
                      ) -> mavlink.MAVLink_set_attitude_target_message:
         """The SET_ATTITUDE_TARGET of the module doc."""
         gain = held_gain_s(self.hold_s, self.cfg.rate_tc_s, self.cfg.rate_loop_hz)
-        q_radps, r_radps = coordinated_turn_rates(float(state[4]), float(state[3]))
+        pitch, theta_dot = self.height_loop()
+        q_radps, r_radps = coordinated_turn_rates(float(state[4]), float(state[3]), pitch,
+                                                  theta_dot)
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK, q=[1.0, 0.0, 0.0, 0.0],
-            body_roll_rate=self.roll_rate_for(command, state, gain),
+            body_roll_rate=self.roll_rate(command, state, gain),
             body_pitch_rate=q_radps, body_yaw_rate=r_radps,
-            thrust=thrust_of(command[0], self.params))
+            thrust=self.speed_loop(command, state))
+
+    def roll_rate(self, command: tuple[float, float], state: np.ndarray, gain_s: float
+                  ) -> float:
+        """The body roll rate of the module doc, within ±w_max."""
+        phi, w = float(state[3]), float(state[5])
+        phi_ref = self.ref[0] if self.ref is not None else phi
+        w_end = self.reference_ahead(command, self.hold_s)[1]
+        wanted = w_end + (phi_ref - phi) / self.cfg.roll_tc_s
+        rate = w + (wanted - w) * gain_s / self.hold_s
+        return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
+
+    def height_loop(self) -> tuple[float, float]:
+        """(pitch, Euler pitch rate) in rad, rad/s of the module doc's height loop, for one
+        hold; (0, 0) while no height was reported."""
+        air = self.air
+        if air is None:
+            return 0.0, 0.0
+        if self.h_ref_m is None:
+            self.h_ref_m, self._i_height = air.alt_msl_m, air.pitch_rad
+        err = self.h_ref_m - air.alt_msl_m
+        raw = HEIGHT_KP_RAD_PER_M * err - HEIGHT_KD_RAD_PER_MPS * air.climb_mps + self._i_height
+        cmd = min(max(raw, -PITCH_MAX_RAD), PITCH_MAX_RAD)
+        if cmd == raw:  # no wind-up while saturated
+            self._i_height += HEIGHT_KI_RAD_PER_M_S * err * self.hold_s
+        return air.pitch_rad, (cmd - air.pitch_rad) / PITCH_TC_S
+
+    def speed_loop(self, command: tuple[float, float], state: np.ndarray) -> float:
+        """The thrust of the module doc's speed loop, for one hold."""
+        v = float(state[4])
+        err = (v if self.v_ref is None else self.v_ref) - v
+        raw = self.cfg.thrust_trim + thrust_of(command[0], self.params) - 0.5 \
+            + SPEED_KP_PER_MPS * err + self._i_speed
+        out = min(max(raw, 0.0), 1.0)
+        if out == raw or err * (raw - out) < 0:
+            self._i_speed += SPEED_KI_PER_M * err * self.hold_s
+        return out

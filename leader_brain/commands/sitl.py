@@ -69,6 +69,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "each vehicle sits behind that autopilot's personality in its own process "
                    "and the firmware talks MAVLink to it over a pty as a companion computer "
                    "(component 191); lockstep only (default: native)")
+    p.add_argument("--autopilot-tc-scale", type=float, default=1.0, metavar="X",
+                   help="the autopilot personalities' attitude loops X times slower than "
+                   "their defaults, which the adapters assume (0.5: twice as fast); "
+                   "default 1")
     p.add_argument("--leader", choices=LEADERS, default=None,
                    help="process: the SITL leader process; fly: `swarm fly` on the leader's "
                    "companion link with its start-up checks, the deployed path (default: fly "
@@ -112,6 +116,11 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     if args.autopilot != "native" and args.clock != "lockstep":
         raise UserError(f"--autopilot {args.autopilot} needs --clock lockstep (the autopilot "
                         "link is exchanged on simulation time)")
+    tc_scale = args.autopilot_tc_scale
+    if not (math.isfinite(tc_scale) and 0.1 <= tc_scale <= 10):
+        raise UserError(f"--autopilot-tc-scale must be a number in [0.1, 10], got {tc_scale}")
+    if tc_scale != 1.0 and args.autopilot == "native":
+        raise UserError("--autopilot-tc-scale needs --autopilot arduplane or px4")
     scenario = scenario_from_args(args.task, args.overrides)
     policy = None
     if args.policy is not None:
@@ -126,7 +135,7 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         controller=args.controller, gcs_url=args.gcs, log_dir=args.log_dir,
         pilot_name=None if args.policy in (None, "default") else f"policy {args.policy}",
         summary_path=args.summary, backend=args.backend, signed=not args.unsigned,
-        key_file=args.key_file, autopilot=args.autopilot,
+        key_file=args.key_file, autopilot=args.autopilot, autopilot_tc_scale=tc_scale,
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
     )
 

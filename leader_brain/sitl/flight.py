@@ -67,6 +67,8 @@ class FlightSpec:
     """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
     autopilot: str = "native"
     """``follower_firmware.autopilot.AUTOPILOTS``: what each vehicle's firmware flies through"""
+    autopilot_tc_scale: float = 1.0
+    """the personalities' attitude loops this many times slower than their defaults"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
     leader: str = "process"
@@ -178,6 +180,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None) -> 
         gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
         transit_log=spec.transit_log, backend=spec.backend,
         key_file=key_file, token=new_token(), autopilot=spec.autopilot,
+        autopilot_tc_scale=spec.autopilot_tc_scale,
     )
     run_json = log_dir / "run.json"
     cfg.write(run_json)

@@ -15,16 +15,17 @@ from swarm_sitl.model.config import Scenario
 PERSONALITIES = ("arduplane", "px4")
 
 
-def make_personality(name: str, sysid: int, sc: Scenario, state_xy: tuple[float, float]
-                     ) -> Personality:
-    """The personality called ``name`` for UAV ``sysid`` starting at ``state_xy`` (x, y m)."""
+def make_personality(name: str, sysid: int, sc: Scenario, state_xy: tuple[float, float],
+                     tc_scale: float = 1.0) -> Personality:
+    """The personality called ``name`` for UAV ``sysid`` starting at ``state_xy`` (x, y m),
+    its attitude loops ``tc_scale`` times slower than its defaults."""
     limits = AirframeLimits.from_scenario(sc)
     if name == "arduplane":
         from swarm_sitl.autopilots.arduplane import ArduPlanePersonality
-        return ArduPlanePersonality(sysid, limits, state_xy)
+        return ArduPlanePersonality(sysid, limits, state_xy, tc_scale=tc_scale)
     if name == "px4":
         from swarm_sitl.autopilots.px4 import Px4Personality
-        return Px4Personality(sysid, limits, state_xy)
+        return Px4Personality(sysid, limits, state_xy, tc_scale=tc_scale)
     raise ValueError(f"personality must be one of {PERSONALITIES}, got {name!r}")
 
 

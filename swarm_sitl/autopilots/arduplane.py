@@ -16,8 +16,16 @@
 * The GCS failsafe (``FS_GCS_ENABL``) is off by default, as in ArduPlane, and not modelled;
   its ``FS_LONG_TIMEOUT`` (5 s) would count ground-station heartbeats, not the companion's.
 
-The attitude loop is the one of :mod:`swarm_sitl.autopilots.base` with ``RLL2SRV_TCONST``
-0.5 s; ``LIM_ROLL_CD`` is the airframe's bank limit.
+On the planar model the attitude loop is the one of :mod:`swarm_sitl.autopilots.base` with
+``RLL2SRV_TCONST`` 0.5 s; ``LIM_ROLL_CD`` is the airframe's bank limit. On an airframe with
+height (:meth:`ArduPlanePersonality.control_air`, ``swarm_sitl.autopilots.air``) it flies
+what ``ModeGuided::update`` picks: the roll rate ``(nav_roll - phi) / RLL2SRV_TCONST``
+(``libraries/APM_Control/AP_RollController.cpp``: the angle error over the time constant
+is the rate demand); as pitch the forced pitch while it holds, else TECS's pitch demand;
+as throttle the forced throttle while it holds, else TECS's; TECS toward the height the
+mode was entered at (``guided_WP_loc``'s altitude in GUIDED) and the airspeed target. The
+pitch controller adds the turn's body pitch rate (``AP_PitchController.cpp``'s
+coordination offset) and the yaw damper holds the turn's body yaw rate.
 """
 
 from __future__ import annotations
@@ -27,6 +35,8 @@ import math
 import numpy as np
 
 from follower_firmware.link import mavlink
+from follower_firmware.surfaces import AirState
+from swarm_sitl.autopilots.air import AirDemand, Tecs, TecsParams, turn_rates
 from swarm_sitl.autopilots.base import AirframeLimits, Personality, euler_roll_pitch
 
 FBWA, CRUISE, LOITER, GUIDED = 5, 7, 12, 15
@@ -49,9 +59,12 @@ class ArduPlanePersonality(Personality):
     name = "arduplane"
     autopilot_type = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
-    def __init__(self, sysid: int, limits: AirframeLimits, start_xy: tuple[float, float]
-                 ) -> None:
-        super().__init__(sysid, limits, CRUISE)
+    def __init__(self, sysid: int, limits: AirframeLimits, start_xy: tuple[float, float],
+                 tc_scale: float = 1.0, tecs: TecsParams | None = None) -> None:
+        super().__init__(sysid, limits, CRUISE, tc_scale)
+        self.tecs = Tecs(tecs)
+        self.h_dem_m: float | None = None
+        """TECS's height demand: where the current mode was entered (None: not yet known)"""
         self.lim_roll_cd = math.degrees(limits.flight.phi_max_rad) * 100
         self.forced_roll_rad = 0.0
         self.forced_pitch_rad = 0.0
@@ -66,6 +79,7 @@ class ArduPlanePersonality(Personality):
     def entered(self, mode: int, now_s: float, state: np.ndarray) -> None:
         """GUIDED and LOITER circle where the plane is when they start."""
         here = (float(state[0]), float(state[1]))
+        self.h_dem_m = None  # the next loop step takes the height flown now
         if mode == GUIDED:
             self.guided_wp = here
         elif mode == LOITER:
@@ -149,3 +163,21 @@ class ArduPlanePersonality(Personality):
                 self.limits.v_cruise_mps
             a_v = self.speed_hold(speed, state)
         return a_v, alpha
+
+    def control_air(self, now_s: float, state: np.ndarray, air: AirState, dt_s: float
+                    ) -> AirDemand:
+        """One loop step on an airframe with height (module doc)."""
+        lim = self.limits.flight
+        roll_err = self.nav_roll(now_s, state) - air.phi_rad
+        p = min(max(roll_err / self.roll_tc_s, -lim.w_max_radps), lim.w_max_radps)
+        if self.h_dem_m is None:
+            self.h_dem_m = air.alt_m
+        speed = self.target_airspeed_mps if self.mode == GUIDED else self.limits.v_cruise_mps
+        tecs = self.tecs.update(self.h_dem_m, speed, air, dt_s)
+        tp = self.tecs.p
+        pitch = min(max(self.forced_pitch_rad, tp.pitch_min_rad), tp.pitch_max_rad) \
+            if self.pitch_held(now_s) else tecs.pitch_rad
+        throttle = self.forced_throttle_pct / 100 if self.throttle_held(now_s) \
+            else tecs.throttle
+        q_turn, r_turn = turn_rates(air)
+        return AirDemand(p, pitch, q_turn, r_turn, throttle)

@@ -11,8 +11,10 @@ holds the speed (the trim throttle). The loops every autopilot here runs, at ``L
 * loiter: a clockwise circle of ``radius_m`` round a centre, the course turned toward the
   circle by ``atan(2 (d - R) / R)``, the bank of the circle's turn rate plus the course error.
 
-Telemetry each exchange: ``ATTITUDE``, ``LOCAL_POSITION_NED``, ``VFR_HUD``; ``HEARTBEAT``
-once a second and on every mode change.
+Telemetry each exchange: ``ATTITUDE``, ``LOCAL_POSITION_NED``, ``VFR_HUD`` (height, climb,
+pitch, ground velocity and throttle as the airframe computes them where it has them, level
+at ``alt_rel_m`` above home on the planar model); ``HEARTBEAT`` once a second and on every
+mode change.
 """
 
 from __future__ import annotations
@@ -24,7 +26,11 @@ import numpy as np
 
 from follower_firmware.kinematics import FlightLimits
 from follower_firmware.link import mavlink
+from follower_firmware.params import Home
+from follower_firmware.surfaces import AirState
 from follower_firmware.swarm import G_MPS2, wrap_angle, yaw_rate_ned_radps
+from follower_firmware.telemetry import AirData
+from swarm_sitl.autopilots.air import AirDemand, ServoLoops
 from swarm_sitl.model.config import Scenario
 
 LOOP_HZ = 40.0
@@ -68,7 +74,17 @@ class Personality:
     rate_tc_s = 0.1
     speed_tc_s = 2.0
 
-    def __init__(self, sysid: int, limits: AirframeLimits, mode: int) -> None:
+    def __init__(self, sysid: int, limits: AirframeLimits, mode: int,
+                 tc_scale: float = 1.0) -> None:
+        if not (math.isfinite(tc_scale) and tc_scale > 0):
+            raise ValueError(f"personality tc_scale must be a positive number, got {tc_scale}")
+        self.tc_scale = tc_scale
+        """how much slower than its defaults this autopilot's attitude loops are (a
+        mismatch with what the adapter assumes)"""
+        self.roll_tc_s = type(self).roll_tc_s * tc_scale
+        self.rate_tc_s = type(self).rate_tc_s * tc_scale
+        self.servo = ServoLoops()
+        """the airframe's servo loops the demands of :meth:`control_air` are flown by"""
         self.sysid = sysid
         self.limits = limits
         self.mode = mode
@@ -103,7 +119,8 @@ class Personality:
         """
         kind = msg.get_type()
         if kind == "SET_ATTITUDE_TARGET":
-            if all(math.isfinite(v) for v in (*msg.q, msg.body_roll_rate, msg.thrust)):
+            if all(math.isfinite(v) for v in (*msg.q, msg.body_roll_rate, msg.body_pitch_rate,
+                                              msg.body_yaw_rate, msg.thrust)):
                 self.setpoint(msg, now_s)
             else:
                 self.ignored += 1
@@ -133,6 +150,12 @@ class Personality:
     # ------------------------------------------------------------------ loops
     def control(self, now_s: float, state: np.ndarray) -> tuple[float, float]:
         """One loop step: the backend's command (a_v_mps2, alpha_phi_radps2) now."""
+        raise NotImplementedError
+
+    def control_air(self, now_s: float, state: np.ndarray, air: AirState, dt_s: float
+                    ) -> AirDemand:
+        """One loop step of ``dt_s`` on an airframe with height: what the attitude
+        controllers demand (``swarm_sitl.autopilots.air``)."""
         raise NotImplementedError
 
     def roll_loop(self, roll_cmd_rad: float, state: np.ndarray) -> float:
@@ -179,9 +202,11 @@ class Personality:
             type=mavlink.MAV_TYPE_FIXED_WING, autopilot=self.autopilot_type, base_mode=base,
             custom_mode=self.mode, system_status=mavlink.MAV_STATE_ACTIVE, mavlink_version=3)
 
-    def telemetry(self, now_s: float, state: np.ndarray, throttle: float
-                  ) -> list[mavlink.MAVLink_message]:
-        """The stream to the companion at ``now_s`` (module doc)."""
+    def telemetry(self, now_s: float, state: np.ndarray, throttle: float,
+                  air: AirData | None = None) -> list[mavlink.MAVLink_message]:
+        """The stream to the companion at ``now_s`` (module doc): ``air`` as the airframe
+        computes it (height, pitch, climb, ground velocity), or the planar model's level
+        flight at ``alt_rel_m`` above home."""
         x, y, psi, phi, v, w = (float(s) for s in state)
         ms = int(round(now_s * 1000)) & 0xFFFFFFFF
         yaw = float(wrap_angle(math.pi / 2 - psi))
@@ -189,17 +214,22 @@ class Personality:
         if self._mode_changed or now_s - self._heartbeat_s >= 1.0 - _SLACK_S:
             self._heartbeat_s, self._mode_changed = now_s, False
             out.append(self.heartbeat())
-        alt = self.limits.alt_rel_m
+        home_alt = Home().alt_m
+        a = air if air is not None else AirData(
+            home_alt + self.limits.alt_rel_m, 0.0, 0.0, yaw_rate_ned_radps(v, phi), 0.0, v,
+            v * math.sin(psi), v * math.cos(psi), throttle)
         out += [
-            mavlink.MAVLink_attitude_message(time_boot_ms=ms, roll=phi, pitch=0.0, yaw=yaw,
-                                             rollspeed=w, pitchspeed=0.0,
-                                             yawspeed=yaw_rate_ned_radps(v, phi)),
+            mavlink.MAVLink_attitude_message(time_boot_ms=ms, roll=phi, pitch=a.pitch_rad,
+                                             yaw=yaw, rollspeed=w,
+                                             pitchspeed=a.pitchspeed_radps,
+                                             yawspeed=a.yawspeed_radps),
             mavlink.MAVLink_local_position_ned_message(
-                time_boot_ms=ms, x=y, y=x, z=-alt, vx=v * math.sin(psi), vy=v * math.cos(psi),
-                vz=0.0),
+                time_boot_ms=ms, x=y, y=x, z=-(a.alt_msl_m - home_alt), vx=a.v_north_mps,
+                vy=a.v_east_mps, vz=-a.climb_mps),
             mavlink.MAVLink_vfr_hud_message(
-                airspeed=v, groundspeed=v, heading=int(math.degrees(yaw) % 360),
-                throttle=int(round(100 * min(max(throttle, 0.0), 1.0))), alt=alt, climb=0.0),
+                airspeed=v, groundspeed=a.groundspeed_mps, heading=int(math.degrees(yaw) % 360),
+                throttle=int(round(100 * min(max(a.throttle, 0.0), 1.0))), alt=a.alt_msl_m,
+                climb=a.climb_mps),
         ]
         return out
 

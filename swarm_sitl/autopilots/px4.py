@@ -16,15 +16,32 @@
   start mode here), Hold (4 / 3, AUTO_LOITER), Offboard (6). ``custom_mode`` carries the main
   mode in bits 16-23 and the sub mode in 24-31. Offboard without a signal is
   ``MAV_RESULT_TEMPORARILY_REJECTED``.
+
+On an airframe with height (:meth:`Px4Personality.control_air`, ``swarm_sitl.autopilots.air``)
+offboard with ``ATTITUDE_IGNORE`` flies the three body rates it receives through its rate
+loop, sampled at the personality's loop rate (``LOOP_HZ``) and held between samples, as
+``src/modules/fw_rate_control/FixedwingRateControl.cpp`` does with ``vehicle_rates_setpoint``:
+roll rate to aileron, yaw rate to rudder, and the pitch rate to elevator through the pitch
+attitude it integrates (the Euler pitch rate ``q cos(phi) - r sin(phi)`` of the body rates
+received, within ``RATE_LEASH_RAD`` of the pitch flown, as a rate integrator's limit), and
+``thrust`` to the motor. Nothing holds the height or the airspeed in this mode: a rate
+setpoint without the turn's pitch rate lets the nose fall in every turn. Its rate
+controller's gains are the airframe's servo gains scaled by ``1 / tc_scale`` (``FW_RR_FF``,
+``FW_RR_P``, ``FW_RR_I`` slower or faster than tuned). Outside offboard (Position, Hold) it
+flies its attitude loop (``FW_R_TC`` 0.4 s) wings level or on the loiter, with a TECS toward
+the height and trim airspeed of the moment the mode began.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from follower_firmware.link import mavlink
+from follower_firmware.surfaces import AirState, SurfaceGains
+from swarm_sitl.autopilots.air import AirDemand, ServoLoops, Tecs, turn_rates
 from swarm_sitl.autopilots.base import AirframeLimits, Personality, euler_roll_pitch
 
 MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD, SUB_LOITER = 3, 4, 6, 3
@@ -40,6 +57,8 @@ STREAM_GAP_S = 0.5
 NAV_LOITER_RAD_M = 80.0
 LOSS_ACTIONS = {0: POSCTL, 5: HOLD}
 """COM_OBL_RC_ACT values modelled: 0 Position, 5 Hold"""
+RATE_LEASH_RAD = 0.15
+"""how far the pitch integrated from the rate setpoints may run ahead of the pitch flown"""
 
 
 def _us(elapsed_s: float) -> float:
@@ -55,8 +74,20 @@ class Px4Personality(Personality):
     roll_tc_s = 0.4  # FW_R_TC
 
     def __init__(self, sysid: int, limits: AirframeLimits, start_xy: tuple[float, float],
-                 com_obl_rc_act: int = 0) -> None:
-        super().__init__(sysid, limits, POSCTL)
+                 com_obl_rc_act: int = 0, tc_scale: float = 1.0) -> None:
+        super().__init__(sysid, limits, POSCTL, tc_scale)
+        g = SurfaceGains()
+        self.servo = ServoLoops(dataclasses.replace(
+            g, roll_ff_per_radps=g.roll_ff_per_radps / tc_scale,
+            roll_kp_per_radps=g.roll_kp_per_radps / tc_scale,
+            roll_ki_per_rad=g.roll_ki_per_rad / tc_scale))
+        self.tecs = Tecs()
+        self.h_dem_m: float | None = None
+        self.pitch_rate_sp_radps = 0.0
+        self.yaw_rate_sp_radps = 0.0
+        self.pitch_sp_rad = 0.0
+        self.pitch_ref_rad: float | None = None
+        """the pitch the rate loop integrates from the received rates (module doc)"""
         if com_obl_rc_act not in LOSS_ACTIONS:
             raise ValueError(f"COM_OBL_RC_ACT must be one of {sorted(LOSS_ACTIONS)} "
                              f"(Position, Hold), got {com_obl_rc_act}")
@@ -72,7 +103,9 @@ class Px4Personality(Personality):
         """times offboard was left for the loss action"""
 
     def entered(self, mode: int, now_s: float, state: np.ndarray) -> None:
-        """Hold circles where the plane is when it starts."""
+        """Hold circles where the plane is when it starts; every mode starts its own height."""
+        self.h_dem_m = None
+        self.pitch_ref_rad = None
         if mode == HOLD:
             self.loiter_centre = (float(state[0]), float(state[1]))
 
@@ -99,8 +132,10 @@ class Px4Personality(Personality):
         self.rates_mode = bool(msg.type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE)
         if self.rates_mode:
             self.rate_sp_radps = float(msg.body_roll_rate)
+            self.pitch_rate_sp_radps = float(msg.body_pitch_rate)
+            self.yaw_rate_sp_radps = float(msg.body_yaw_rate)
         else:
-            self.roll_sp_rad = euler_roll_pitch(msg.q)[0]
+            self.roll_sp_rad, self.pitch_sp_rad = euler_roll_pitch(msg.q)
         if not msg.type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
             self.thrust_sp = float(msg.thrust)
 
@@ -129,3 +164,35 @@ class Px4Personality(Personality):
         roll = self.loiter_roll(self.loiter_centre, NAV_LOITER_RAD_M, state) \
             if self.mode == HOLD else 0.0
         return self.speed_hold(self.limits.v_cruise_mps, state), self.roll_loop(roll, state)
+
+    def control_air(self, now_s: float, state: np.ndarray, air: AirState, dt_s: float
+                    ) -> AirDemand:
+        """One loop step on an airframe with height (module doc)."""
+        if self.mode == OFFBOARD and self.lost(now_s):
+            self.losses.append(now_s)
+            self.set_mode(self.loss_mode, now_s, state)
+        lim = self.limits.flight
+        q_turn, r_turn = turn_rates(air)
+        if self.mode == OFFBOARD and self.rates_mode:
+            if self.pitch_ref_rad is None:
+                self.pitch_ref_rad = air.theta_rad
+            q, r = self.pitch_rate_sp_radps, self.yaw_rate_sp_radps
+            theta_dot = q * math.cos(air.phi_rad) - r * math.sin(air.phi_rad)
+            ref = self.pitch_ref_rad + theta_dot * dt_s
+            self.pitch_ref_rad = min(max(ref, air.theta_rad - RATE_LEASH_RAD),
+                                     air.theta_rad + RATE_LEASH_RAD)
+            p = min(max(self.rate_sp_radps, -lim.w_max_radps), lim.w_max_radps)
+            return AirDemand(p, self.pitch_ref_rad, q, r,
+                             min(max(self.thrust_sp, 0.0), 1.0))
+        if self.mode == OFFBOARD:
+            roll, pitch, thr = self.roll_sp_rad, self.pitch_sp_rad, self.thrust_sp
+        else:
+            roll = self.loiter_roll(self.loiter_centre, NAV_LOITER_RAD_M, state) \
+                if self.mode == HOLD else 0.0
+            if self.h_dem_m is None:
+                self.h_dem_m = air.alt_m
+            tecs = self.tecs.update(self.h_dem_m, self.limits.v_cruise_mps, air, dt_s)
+            pitch, thr = tecs.pitch_rad, tecs.throttle
+        roll = min(max(roll, -lim.phi_max_rad), lim.phi_max_rad)
+        p = min(max((roll - air.phi_rad) / self.roll_tc_s, -lim.w_max_radps), lim.w_max_radps)
+        return AirDemand(p, pitch, q_turn, r_turn, min(max(thr, 0.0), 1.0))

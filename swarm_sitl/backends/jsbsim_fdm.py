@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -29,7 +30,7 @@ import jsbsim
 import numpy as np
 
 from follower_firmware.params import FirmwareParams, Home
-from follower_firmware.surfaces import AirState, Reference, SurfaceGains, SurfaceLoops
+from follower_firmware.surfaces import AirState, Reference, SurfaceGains, SurfaceLoops, Surfaces
 from follower_firmware.swarm import wrap_angle
 from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
@@ -206,9 +207,21 @@ class JsbsimBackend:
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
         """Fly ``params.dt_s`` of FDM time under ``command``; BackendError on divergence."""
-        for _ in range(max(1, round(params.dt_s * self.cfg.rate_hz))):
+        self.advance_with(lambda air, dt_s: self.loops.step(command, air, dt_s), params.dt_s)
+
+    @property
+    def air_state(self) -> AirState:
+        """What an autopilot's loops measure, now."""
+        return air_state(self.fdm)
+
+    def advance_with(self, surfaces_of: Callable[[AirState, float], Surfaces],
+                     dt_s: float) -> None:
+        """Fly ``dt_s`` of FDM time on the surfaces ``surfaces_of(air, step_s)`` sets at
+        each FDM step (an autopilot's own loops in place of the firmware's);
+        BackendError on divergence."""
+        for _ in range(max(1, round(dt_s * self.cfg.rate_hz))):
             air = air_state(self.fdm)
-            s = self.loops.step(command, air, self.dt_s)
+            s = surfaces_of(air, self.dt_s)
             authority = min(1.0, self.time_s / self.cfg.spinup_s)
             self.fdm["fcs/aileron-cmd-norm"] = s.aileron
             self.fdm["fcs/elevator-cmd-norm"] = s.elevator

@@ -12,7 +12,10 @@ Lockstep on simulation time: every exchange the companion writes its messages, t
 messages at its current time, flies its loop at ``LOOP_HZ`` to that time (physics held
 through the run's warm-up, noise drawn at each decision step as the vehicle process does),
 and answers with its acks and telemetry, then ``SYSTEM_TIME`` of the new time. So the
-personality's hold times and failsafes run on simulation time.
+personality's hold times and failsafes run on simulation time. On JSBSim the personality
+flies the airframe's surfaces itself (its attitude controllers, TECS or rate loop and servo
+loops, ``swarm_sitl.autopilots.air``) and its telemetry reports the FDM's height, climb
+and pitch; on the planar model its loops end in the model's ``(a_v, alpha_phi)``.
 
 Signing: the personality starts without a key and accepts every frame, like a fresh
 autopilot; a ``SETUP_SIGNING`` for its system installs the key, after which it signs every
@@ -28,6 +31,7 @@ import sys
 import tty
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from follower_firmware.autopilot.base import COMPANION_COMPID
 from follower_firmware.autopilot.stream import FrameStream
@@ -43,6 +47,9 @@ IDLE_LIMIT_S = 60.0
 AIRFRAME_LINK_ID = 4
 """the signing link id of the autopilot's frames"""
 _EPS = 1e-9
+
+if TYPE_CHECKING:  # jsbsim is imported only by runs that choose it
+    from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend
 
 
 class AirframeError(RuntimeError):
@@ -64,7 +71,12 @@ class Airframe:
         self.model = make_backend(cfg.backend, sc, cfg.load_episode(), node)
         truth = self.model.truth
         self.personality = make_personality(cfg.autopilot, self.sysid, sc,
-                                            (float(truth[0]), float(truth[1])))
+                                            (float(truth[0]), float(truth[1])),
+                                            tc_scale=cfg.autopilot_tc_scale)
+        self.fdm: JsbsimBackend | None = cast("JsbsimBackend", self.model) \
+            if cfg.backend == "jsbsim" else None
+        """an airframe with pitch and height: the personality flies its own surfaces there"""
+        self.throttle = 0.0
         self.codec = MavCodec(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.stream = FrameStream()
         self.now_s = 0.0
@@ -86,15 +98,33 @@ class Airframe:
         steps = int(round((end_s - self.now_s) * LOOP_HZ))
         per_decision = int(round(self.cfg.dt_s * LOOP_HZ))
         for _ in range(max(0, steps)):
-            truth = self.model.truth
-            self.command = self.personality.control(self.now_s, truth)
-            if self.now_s >= self.cfg.warmup_s - _EPS:
-                if self.loop_steps % per_decision == 0:
-                    self.model.draw()
-                self.model.advance(self.command, self.fine)
-                self.loop_steps += 1
+            if self.fdm is not None:
+                self._air_step(self.fdm)
+            else:
+                truth = self.model.truth
+                self.command = self.personality.control(self.now_s, truth)
+                self.throttle = self.personality.throttle_of(self.command[0])
+                if self.now_s >= self.cfg.warmup_s - _EPS:
+                    if self.loop_steps % per_decision == 0:
+                        self.model.draw()
+                    self.model.advance(self.command, self.fine)
+                    self.loop_steps += 1
             self.now_s += self.loop_dt_s
         self.now_s = end_s
+
+    def _air_step(self, model: JsbsimBackend) -> None:
+        """One loop step on the FDM: the personality's demand flown by its servo loops."""
+        per_decision = int(round(self.cfg.dt_s * LOOP_HZ))
+        demand = self.personality.control_air(self.now_s, model.truth, model.air_state,
+                                              self.loop_dt_s)
+        self.throttle = demand.throttle
+        if self.now_s >= self.cfg.warmup_s - _EPS:
+            if self.loop_steps % per_decision == 0:
+                model.draw()
+            servo = self.personality.servo
+            model.advance_with(lambda air, dt_s: servo.step(demand, air, dt_s),
+                               self.loop_dt_s)
+            self.loop_steps += 1
 
     def handle(self, msg: mavlink.MAVLink_message) -> list[bytes]:
         """One message from the companion; the frames to answer with."""
@@ -105,9 +135,8 @@ class Airframe:
             return []
         if kind == "SYSTEM_TIME" and msg.get_srcComponent() == COMPANION_COMPID:
             self.fly_to(msg.time_boot_ms / 1000)
-            a_v = self.command[0]
-            out = self.personality.telemetry(self.now_s, self.model.truth,
-                                             self.personality.throttle_of(a_v))
+            out = self.personality.telemetry(self.now_s, self.model.truth, self.throttle,
+                                             self.model.air_data)
             out.append(mavlink.MAVLink_system_time_message(0, msg.time_boot_ms))
             return [self.codec.encode(m) for m in out]
         target = getattr(msg, "target_system", 0)

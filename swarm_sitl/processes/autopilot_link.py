@@ -9,7 +9,9 @@ signed, then ``SYSTEM_TIME`` with the end of the substep; it reads the autopilot
 and telemetry up to the autopilot's own ``SYSTEM_TIME``
 (``swarm_sitl.processes.airframe``). The state
 the firmware flies on, reports in its uplink and the radio places the UAV by is the
-autopilot's telemetry (:class:`~follower_firmware.autopilot.estimate.TelemetryEstimate`).
+autopilot's telemetry (:class:`~follower_firmware.autopilot.estimate.TelemetryEstimate`),
+and so is what its telemetry tells the ground station: height, climb, pitch and throttle as
+the autopilot reports them.
 
 Before the first exchange the link sends ``SETUP_SIGNING`` with the swarm key (the wired
 port is the secure link the message needs); every later frame is signed.
@@ -27,7 +29,9 @@ from follower_firmware.autopilot.estimate import TelemetryEstimate
 from follower_firmware.autopilot.stream import FrameStream
 from follower_firmware.link import Link, LinkTimeout, MavCodec, Signing, mavlink, open_link
 from follower_firmware.params import FirmwareParams
+from follower_firmware.surfaces import SurfaceGains
 from follower_firmware.telemetry import AirData
+from swarm_sitl.autopilots.base import LOOP_HZ
 from swarm_sitl.backends import BackendError
 from swarm_sitl.model.dynamics import ModelParams
 from swarm_sitl.processes.airframe import pty_path_file
@@ -50,8 +54,12 @@ class AutopilotLink:
         self.params = ModelParams.from_config(sc.model)
         self.reply_timeout_s = cfg.reply_timeout_s
         lim = self.params.limits
+        # the airframe's cruise throttle (PX4's FW_THR_TRIM as set for it) and the rate
+        # the personality's loop samples setpoints at, as an integrator would set them
+        trim = SurfaceGains().throttle_trim if cfg.backend == "jsbsim" else 0.5
         self.adapter = make_adapter(cfg.autopilot, self.sysid, fw_params, AdapterConfig(
-            v_min_mps=lim.v_min_mps, v_max_mps=lim.v_max_mps))
+            v_min_mps=lim.v_min_mps, v_max_mps=lim.v_max_mps, thrust_trim=trim,
+            rate_loop_hz=LOOP_HZ))
         self.estimate = TelemetryEstimate(cfg.load_episode().setup.state[0, node])
         self.codec = MavCodec(self.sysid, COMPANION_COMPID, signing=None if signing_key is None
                               else Signing(signing_key, COMPANION_LINK_ID))
@@ -81,8 +89,9 @@ class AutopilotLink:
 
     @property
     def air_data(self) -> AirData | None:
-        """None: telemetry derives altitude and climb from the planar state."""
-        return None
+        """Height, climb, pitch, ground velocity and throttle as the autopilot reports them
+        (None until it has): what the companion forwards to the ground station."""
+        return self.estimate.air_data
 
     def draw(self) -> None:
         """Nothing: the airframe process draws its own noise."""
@@ -96,7 +105,8 @@ class AutopilotLink:
         substep (the adapter's stream rate); nothing if the link is there already."""
         dt = self.params.dt_s / self.params.substeps
         while self.now_s < end_s - 1e-6:
-            msgs = self.adapter.step(self.now_s, command, self.estimate.state)
+            msgs = self.adapter.step(self.now_s, command, self.estimate.state,
+                                     self.estimate.air_data)
             self._exchange([self.codec.encode(m) for m in msgs], min(dt, end_s - self.now_s))
 
     def _exchange(self, frames: list[bytes], dt_s: float) -> None:

@@ -77,6 +77,9 @@ class RunConfig:
     autopilot: str = "native"
     """``native``: the firmware drives the backend; ``arduplane`` / ``px4``: the backend sits
     behind that autopilot personality in its own process (``swarm_sitl.processes.airframe``)"""
+    autopilot_tc_scale: float = 1.0
+    """the personalities' attitude loops this many times slower than their defaults (what the
+    adapters assume): a mismatch to fly the swarm through"""
     launcher_port: int = 0
     """the launcher's own port on HOST, from which it reports dead processes to the radio"""
     token: str = ""
@@ -109,6 +112,9 @@ class RunConfig:
         if self.autopilot != "native" and self.clock != "lockstep":
             raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
                                  "autopilot's serial port is exchanged on simulation time)")
+        if not (math.isfinite(self.autopilot_tc_scale) and self.autopilot_tc_scale > 0):
+            raise RunConfigError(f"--autopilot-tc-scale must be a positive number, got "
+                                 f"{self.autopilot_tc_scale}")
         try:
             ok = len(bytes.fromhex(self.token)) == TOKEN_BYTES
         except ValueError:
