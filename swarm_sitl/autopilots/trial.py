@@ -34,6 +34,7 @@ from follower_firmware.swarm import G_MPS2
 from swarm_sitl.autopilots import make_personality
 from swarm_sitl.autopilots.air import AirDemand, ServoLoops
 from swarm_sitl.autopilots.base import LOOP_HZ
+from swarm_sitl.backends import BackendError
 from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend
 from swarm_sitl.model.config import Scenario, load_scenario
 
@@ -117,15 +118,21 @@ class Trace:
     """height above the start (m)"""
     bank_deg: np.ndarray
     speed_mps: np.ndarray
+    diverged: str | None = None
+    """why the FDM gave up before the end (its BackendError), or None"""
 
     @property
     def worst_loss_m(self) -> float:
-        """The largest height lost below the start (m, >= 0)."""
+        """The largest height lost below the start (m, >= 0); infinite if the FDM gave up."""
+        if self.diverged is not None:
+            return math.inf
         return float(max(0.0, -self.height_m.min()))
 
     @property
     def worst_error_m(self) -> float:
-        """The largest height error either way (m)."""
+        """The largest height error either way (m); infinite if the FDM gave up."""
+        if self.diverged is not None:
+            return math.inf
         return float(np.abs(self.height_m).max())
 
 
@@ -151,6 +158,7 @@ def fly_trial(autopilot: str, rules: str, command: Command, duration_s: float,
     rows: list[tuple[float, float, float, float]] = []
     demand_dt = 1.0 / LOOP_HZ
     throttle = 0.0
+    diverged: str | None = None
     for k in range(round(duration_s / EXCHANGE_S)):
         now = k * EXCHANGE_S
         cmd = command(now, estimate.state)
@@ -159,11 +167,15 @@ def fly_trial(autopilot: str, rules: str, command: Command, duration_s: float,
                 for ack in pers.receive(got, now, backend.truth):
                     for back in reader.parse(autopilot_codec.encode(ack)):
                         adapter.receive(back, now)
-        for j in range(per_exchange):
-            t = now + j * demand_dt
-            demand = pers.control_air(t, backend.truth, backend.air_state, demand_dt)
-            throttle = demand.throttle
-            backend.advance_with(partial(_servo_step, pers.servo, demand), demand_dt)
+        try:
+            for j in range(per_exchange):
+                t = now + j * demand_dt
+                demand = pers.control_air(t, backend.truth, backend.air_state, demand_dt)
+                throttle = demand.throttle
+                backend.advance_with(partial(_servo_step, pers.servo, demand), demand_dt)
+        except BackendError as exc:
+            diverged = str(exc)
+            break
         end = now + EXCHANGE_S
         for msg in pers.telemetry(end, backend.truth, throttle, backend.air_data):
             for got in reader.parse(autopilot_codec.encode(msg)):
@@ -173,4 +185,4 @@ def fly_trial(autopilot: str, rules: str, command: Command, duration_s: float,
         rows.append((end, backend.air_state.alt_m - h0, math.degrees(float(truth[3])),
                      float(truth[4])))
     arr = np.array(rows)
-    return Trace(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
+    return Trace(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], diverged)
