@@ -1,6 +1,7 @@
 """The adapters against the personalities on JSBSim, where height exists: the rules the
-adapters used to send lose height, the ones they send now hold it; and the companion
-forwards the height the autopilot reports, not a constant."""
+adapters used to send lose height, the ones they send now hold it; the companion forwards
+the height the autopilot reports, not a constant, and places itself in the swarm's frame
+from GPS and the shared home."""
 
 from __future__ import annotations
 
@@ -11,8 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follower_firmware.params import FirmwareParams, Home
-from follower_firmware.telemetry import fast_telemetry
+from follower_firmware.autopilot.estimate import TelemetryEstimate
+from follower_firmware.link import MavCodec
+from follower_firmware.params import EARTH_RADIUS_M, FirmwareParams, Home
+from follower_firmware.telemetry import AirData, fast_telemetry
+from swarm_sitl.autopilots import make_personality
 from swarm_sitl.autopilots.trial import bank_command, fly_trial
 from swarm_sitl.model.config import Scenario, scenario_to_dict
 from swarm_sitl.model.scenario import episode_to_dict, firmware_params, sitl_episode
@@ -128,3 +132,32 @@ def test_the_ground_station_sees_the_height_the_autopilot_reports(keep, tmp_path
         server.join(5.0)
     assert len(set(rel_alts)) > 5 and not all(a == 100.0 for a in rel_alts)
     assert max(abs(p) for p in pitches) > math.radians(1)
+
+
+def test_gps_position_maps_to_the_swarms_frame_from_the_shared_home(keep) -> None:
+    """A real autopilot's LOCAL_POSITION_NED is from its own EKF origin; with the swarm's
+    home the companion places itself by GLOBAL_POSITION_INT (flat earth round the home), so
+    an autopilot whose origin is 250 m away still puts the vehicle where it is."""
+    state = np.array([120.0, -340.0, 0.7, math.radians(12), 15.5, 0.05])
+    pers = make_personality("arduplane", 3, keep, (0.0, 0.0))
+    pers.origin_offset_m = (250.0, -80.0)
+    air = AirData(Home().alt_m + 97.5, 0.06, 0.01, 0.2, -0.8, 16.0, 4.0, 15.0, 0.3)
+    local, gps = TelemetryEstimate(np.zeros(6)), TelemetryEstimate(np.zeros(6), Home())
+    for msg in pers.telemetry(5.0, state, 0.3, air):
+        (got,) = MavCodec(0, 0).parse(MavCodec(3, 1).encode(msg))
+        local.update(got)
+        gps.update(got)
+    assert gps.complete and local.complete
+    np.testing.assert_allclose(gps.state[:2], state[:2], atol=0.02)  # 1e-7 deg: about 1 cm
+    np.testing.assert_allclose(gps.state[2:], state[2:], atol=1e-5)
+    assert local.state[0] == pytest.approx(state[0] - 250.0, abs=1e-3)  # the EKF's frame
+    assert gps.air_data is not None
+    assert gps.air_data.alt_msl_m == pytest.approx(air.alt_msl_m, abs=1e-3)
+    assert gps.air_data.climb_mps == pytest.approx(air.climb_mps, abs=0.01)
+    assert (gps.air_data.v_north_mps, gps.air_data.v_east_mps) == pytest.approx((4.0, 15.0))
+    far = Home(lat_deg=Home().lat_deg + 0.01)  # another home: 1.1 km further south
+    other = TelemetryEstimate(np.zeros(6), far)
+    for msg in pers.telemetry(5.0, state, 0.3, air):
+        (got,) = MavCodec(0, 0).parse(MavCodec(3, 1).encode(msg))
+        other.update(got)
+    assert other.state[1] == pytest.approx(state[1] - math.radians(0.01) * EARTH_RADIUS_M, rel=1e-3)

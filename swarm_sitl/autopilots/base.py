@@ -11,7 +11,8 @@ holds the speed (the trim throttle). The loops every autopilot here runs, at ``L
 * loiter: a clockwise circle of ``radius_m`` round a centre, the course turned toward the
   circle by ``atan(2 (d - R) / R)``, the bank of the circle's turn rate plus the course error.
 
-Telemetry each exchange: ``ATTITUDE``, ``LOCAL_POSITION_NED``, ``VFR_HUD`` (height, climb,
+Telemetry each exchange: ``ATTITUDE``, ``LOCAL_POSITION_NED``, ``VFR_HUD``,
+``GLOBAL_POSITION_INT`` (height, climb,
 pitch, ground velocity and throttle as the airframe computes them where it has them, level
 at ``alt_rel_m`` above home on the planar model); ``HEARTBEAT`` once a second and on every
 mode change.
@@ -85,6 +86,9 @@ class Personality:
         self.rate_tc_s = type(self).rate_tc_s * tc_scale
         self.servo = ServoLoops()
         """the airframe's servo loops the demands of :meth:`control_air` are flown by"""
+        self.origin_offset_m = (0.0, 0.0)
+        """where this autopilot's EKF origin is from the swarm's home (x east, y north, m):
+        LOCAL_POSITION_NED is reported from it, GLOBAL_POSITION_INT is not moved by it"""
         self.sysid = sysid
         self.limits = limits
         self.mode = mode
@@ -214,7 +218,8 @@ class Personality:
         if self._mode_changed or now_s - self._heartbeat_s >= 1.0 - _SLACK_S:
             self._heartbeat_s, self._mode_changed = now_s, False
             out.append(self.heartbeat())
-        home_alt = Home().alt_m
+        home = Home()
+        home_alt = home.alt_m
         a = air if air is not None else AirData(
             home_alt + self.limits.alt_rel_m, 0.0, 0.0, yaw_rate_ned_radps(v, phi), 0.0, v,
             v * math.sin(psi), v * math.cos(psi), throttle)
@@ -224,14 +229,26 @@ class Personality:
                                              pitchspeed=a.pitchspeed_radps,
                                              yawspeed=a.yawspeed_radps),
             mavlink.MAVLink_local_position_ned_message(
-                time_boot_ms=ms, x=y, y=x, z=-(a.alt_msl_m - home_alt), vx=a.v_north_mps,
+                time_boot_ms=ms, x=y - self.origin_offset_m[1], y=x - self.origin_offset_m[0],
+                z=-(a.alt_msl_m - home_alt), vx=a.v_north_mps,
                 vy=a.v_east_mps, vz=-a.climb_mps),
             mavlink.MAVLink_vfr_hud_message(
                 airspeed=v, groundspeed=a.groundspeed_mps, heading=int(math.degrees(yaw) % 360),
                 throttle=int(round(100 * min(max(a.throttle, 0.0), 1.0))), alt=a.alt_msl_m,
                 climb=a.climb_mps),
+            self.global_position(ms, x, y, yaw, a, home),
         ]
         return out
+
+    def global_position(self, ms: int, x: float, y: float, yaw: float, a: AirData,
+                        home: Home) -> mavlink.MAVLink_global_position_int_message:
+        """GLOBAL_POSITION_INT of local (x, y) round ``home`` (the flat-earth mapping)."""
+        lat, lon = home.to_geodetic(x, y)
+        return mavlink.MAVLink_global_position_int_message(
+            time_boot_ms=ms, lat=round(lat * 1e7), lon=round(lon * 1e7),
+            alt=round(a.alt_msl_m * 1000), relative_alt=round((a.alt_msl_m - home.alt_m) * 1000),
+            vx=round(a.v_north_mps * 100), vy=round(a.v_east_mps * 100),
+            vz=round(-a.climb_mps * 100), hdg=round(math.degrees(yaw) % 360 * 100) % 36000)
 
     def throttle_of(self, a_v_mps2: float) -> float:
         """The throttle (0..1) the airframe needs for ``a_v_mps2`` (telemetry only)."""
