@@ -13,10 +13,13 @@ An airframe does not hold its bank by itself (a flying wing rolls back toward le
 away from it), and an autopilot asked only for "the rate it has now plus a little" lets it.
 So each adapter integrates the kinematic model's bank and roll rate ``(phi_ref, w_ref)``
 under the commands it was given (the one in force since its last step, within the bank
-and rate limits), starting from the reported state and kept within ``BANK_LEASH_RAD`` and
-``RATE_LEASH_RADPS`` of it (re-anchored when the aircraft cannot follow), and asks the
-autopilot to fly that reference. The airspeed likewise: ``v_ref`` integrates the commanded
-acceleration within the airspeed envelope and ``SPEED_LEASH_MPS`` of the airspeed.
+and rate limits), starting from the reported state, pulled toward it (the rate over
+``RATE_ANCHOR_S``, 0.5 s, so the firmware, which steers on the reported rate, and the
+reference never integrate against each other; the bank over ``BANK_ANCHOR_S``, 3 s, long
+enough to hold a bank the airframe leaves) and kept within ``BANK_LEASH_RAD`` and
+``RATE_LEASH_RADPS`` of it, and asks the autopilot to fly that reference. The airspeed
+likewise: ``v_ref`` integrates the commanded acceleration within the airspeed envelope and
+``SPEED_LEASH_MPS`` of the airspeed.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ _SLACK_S = 1e-6
 BANK_LEASH_RAD = 0.15
 RATE_LEASH_RADPS = 0.3
 SPEED_LEASH_MPS = 2.0
+BANK_ANCHOR_S = 3.0
+RATE_ANCHOR_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -209,6 +214,9 @@ class Adapter:
             if abs(phi_ref) >= lim.phi_max_rad:  # the model stops its roll at the limit
                 phi_ref = math.copysign(lim.phi_max_rad, phi_ref)
                 w_ref = 0.0 if w_ref * phi_ref > 0 else w_ref
+            # pulled toward the reported state, so it never runs far on its own
+            phi_ref += (phi - phi_ref) * min(1.0, dt / BANK_ANCHOR_S)
+            w_ref += (w - w_ref) * min(1.0, dt / RATE_ANCHOR_S)
             phi_ref = min(max(phi_ref, phi - BANK_LEASH_RAD), phi + BANK_LEASH_RAD)
             w_ref = min(max(w_ref, w - RATE_LEASH_RADPS), w + RATE_LEASH_RADPS)
         self.ref = (phi_ref, w_ref)
