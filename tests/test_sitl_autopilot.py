@@ -161,6 +161,27 @@ def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
     assert len(lines) == 1 and "needs --clock lockstep" in lines[0]
 
 
+def test_autopilot_tc_scale_is_checked(keep, tmp_path) -> None:
+    """--autopilot-tc-scale: a positive factor for a run behind an autopilot, refused in
+    one line otherwise."""
+    from leader_brain.cli import build_parser
+    from leader_brain.commands.sitl import spec_from_args
+    from leader_brain.errors import UserError
+
+    def spec(*argv: str):
+        return spec_from_args(build_parser().parse_args(["sitl", *argv]))
+
+    assert spec("--autopilot", "px4", "--autopilot-tc-scale", "2").autopilot_tc_scale == 2.0
+    for bad in ("0", "-1", "nan", "50"):
+        with pytest.raises(UserError, match="--autopilot-tc-scale must be a number"):
+            spec("--autopilot", "px4", "--autopilot-tc-scale", bad)
+    with pytest.raises(UserError, match="needs --autopilot arduplane or px4"):
+        spec("--autopilot-tc-scale", "2")
+    with pytest.raises(RunConfigError, match="--autopilot-tc-scale must be a positive"):
+        RunConfig(**{**run_config(keep, tmp_path, "px4", None).__dict__,
+                     "autopilot_tc_scale": 0.0})
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("autopilot", "mode", "switch_s"),
                          [("arduplane", ap.GUIDED, 0.0), ("px4", px4.OFFBOARD, 1.2)])
