@@ -477,3 +477,22 @@ def test_personalities_take_any_values_without_raising(name) -> None:
     pers.receive(rates_target(1e30, 1e30), 1.6, STATE)
     pers.receive(attitude_target(0.0, -1e30, q=[1e30, 1e30, 0.0, 0.0]), 1.6, STATE)
     assert all(math.isfinite(c) for c in pers.control(1.6, STATE))
+
+
+@pytest.mark.parametrize("name", ["arduplane", "px4"])
+def test_adapters_hold_the_bank_the_commands_gave(name: str) -> None:
+    """The firmware's roll acceleration 0 means "hold this bank" (the kinematic model, and
+    the leader's prediction, keep it). An airframe rolling off by itself is asked back:
+    each adapter flies its roll reference, not "the bank and rate it has now"."""
+    adapter = make_adapter(name, SYSID, PARAMS)
+    adapter.receive(heartbeat(GUIDED if name == "arduplane" else OFFBOARD_CODE), 0.0)
+    level = np.array([0.0, 0.0, 0.0, math.radians(20), 15.0, 0.0])
+    for k in range(10):  # a second on the reference: 20 deg, no roll rate
+        adapter.step(0.1 * k, (0.0, 0.0), level)
+    drifting = level.copy()
+    drifting[3], drifting[5] = math.radians(24), math.radians(8)  # rolling on by itself
+    (msg,) = of_type(adapter.step(1.0, (0.0, 0.0), drifting), "SET_ATTITUDE_TARGET")
+    if name == "arduplane":
+        assert ap.euler_roll_pitch(msg.q)[0] < drifting[3]  # back toward 20 deg
+    else:
+        assert msg.body_roll_rate < 0.0  # roll back, against the drift
