@@ -87,7 +87,9 @@ def test_companion_flies_arduplane_over_a_pty_as_component_191_signed(pair, keep
         thrust=0.0))
     link.port.send(forged)
     link._exchange([], 0.1)
-    assert airframe.codec.stats.unsigned == 1 and pers.forced_throttle_pct > 40
+    # (taken, its mask 7 would force wings level, pitch and throttle)
+    assert airframe.codec.stats.unsigned == 1 and pers.forced_roll_rad > math.radians(10)
+    assert not pers.pitch_held(link.now_s) and not pers.throttle_held(link.now_s)
 
 
 def test_stream_loss_over_the_pty_holds_3_s_then_loiters(pair) -> None:
@@ -157,6 +159,27 @@ def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "needs --clock lockstep" in lines[0]
+
+
+def test_autopilot_tc_scale_is_checked(keep, tmp_path) -> None:
+    """--autopilot-tc-scale: a positive factor for a run behind an autopilot, refused in
+    one line otherwise."""
+    from leader_brain.cli import build_parser
+    from leader_brain.commands.sitl import spec_from_args
+    from leader_brain.errors import UserError
+
+    def spec(*argv: str):
+        return spec_from_args(build_parser().parse_args(["sitl", *argv]))
+
+    assert spec("--autopilot", "px4", "--autopilot-tc-scale", "2").autopilot_tc_scale == 2.0
+    for bad in ("0", "-1", "nan", "50"):
+        with pytest.raises(UserError, match="--autopilot-tc-scale must be a number"):
+            spec("--autopilot", "px4", "--autopilot-tc-scale", bad)
+    with pytest.raises(UserError, match="needs --autopilot arduplane or px4"):
+        spec("--autopilot-tc-scale", "2")
+    with pytest.raises(RunConfigError, match="--autopilot-tc-scale must be a positive"):
+        RunConfig(**{**run_config(keep, tmp_path, "px4", None).__dict__,
+                     "autopilot_tc_scale": 0.0})
 
 
 @pytest.mark.slow

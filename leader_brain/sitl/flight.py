@@ -75,6 +75,8 @@ class FlightSpec:
     """the swarm key (created on first use); None: ``follower_firmware.keys`` default"""
     autopilot: str = "native"
     """``follower_firmware.autopilot.AUTOPILOTS``: what each vehicle's firmware flies through"""
+    autopilot_tc_scale: float = 1.0
+    """the personalities' attitude loops this many times slower than their defaults"""
     reply_timeout_s: float = 10.0
     """lockstep: wall seconds a process may take to answer before it counts as hung"""
     gcs_tcp_base: int = 0
@@ -220,6 +222,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             key_file=key_file, token=new_token(), autopilot=spec.autopilot,
             router_port=ports[10], gcs_ports=tuple(ports[11:17]),
             gcs_tcp_base=spec.gcs_tcp_base, gcs_udp_base=spec.gcs_udp_base,
+            autopilot_tc_scale=spec.autopilot_tc_scale,
             end_on=spec.end_on, kill_at=spec.kill_at,
         )
         run_json = log_dir / "run.json"
