@@ -9,6 +9,7 @@ and tracks.
 
 from __future__ import annotations
 
+import json
 import math
 import secrets
 import socket
@@ -81,7 +82,9 @@ class Outsider:
 
     def tick(self, launcher: Launcher) -> None:
         """One burst: read telemetry, then attack every port an outsider can reach."""
-        live = self._listen() and len(self.vehicles) == 6
+        # "live": the whole run is up (a process that ended at the flight's end frees its port)
+        live = (self._listen() and len(self.vehicles) == 6
+                and all(c.poll() is None for c in launcher.children))
         cfg = launcher.cfg
         internal = [cfg.radio_port, *cfg.vehicle_ports]
         mavlink_ports = [cfg.companion_port, cfg.leader_port, *cfg.vehicle_ports,
@@ -189,10 +192,14 @@ def test_every_attack_was_refused_and_counted(flights: tuple[Flight, Flight, Out
     assert s["radio"]["foreign_datagrams"] > 0
     for counters in s["vehicles"].values():
         assert counters["refused_unsigned"] > 0 and counters["bad_signature"] > 0
-        assert counters["mavlink1"] > 0 and counters["link_oversize"] > 0
+        assert counters["mavlink1"] > 0
         assert counters["sim_foreign_datagrams"] == 0  # connected: the kernel dropped them
         assert all(v >= 0 for v in counters.values() if isinstance(v, int))
     assert s["bad_packets"] > 0
+    # the outsider's oversize datagram reached the ground-station router, which dropped it
+    # unread (the vehicles sit behind it; their other ports are connected sockets)
+    router = json.loads((attacked.log_dir / "gcs_router.json").read_text())
+    assert router["aggregate_oversize"] > 0
     assert sum(v for k, v in s["leader"].items() if k.startswith("rejected_")) == 0
 
 

@@ -173,6 +173,8 @@ class RouterCounters:
     tcp_clients: int = 0
     tcp_dropped: int = 0
     """TCP clients dropped for not reading"""
+    aggregate_oversize: int = 0
+    """station datagrams too big to be MAVLink, dropped unread (the aggregate link counts them)"""
 
 
 class TcpClient:
@@ -360,6 +362,7 @@ class Router:
     def close(self) -> None:
         """Write the counters and close every socket."""
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        self.counters.aggregate_oversize = self.aggregate.oversize
         path = Path(self.cfg.log_dir) / "gcs_router.json"
         path.write_text(json.dumps(asdict(self.counters), indent=2) + "\n")
         for sock in [self.inner, *self.listeners, *self.udp, *(c.sock for c in self.clients)]:
