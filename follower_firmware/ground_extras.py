@@ -10,6 +10,11 @@
   :data:`FULL_V` to :data:`EMPTY_V` with the charge used, its current the throttle's
   (:data:`IDLE_A` plus :data:`FULL_THROTTLE_A` at full throttle). A station then shows volts
   and a percentage, not the MAVLink "unknown" (UINT16_MAX) that dronekit reads as 65.535 V.
+* EKF_STATUS_REPORT (ArduPilot's dialect, at ``STATUS_HZ``, in ArduPilot's EXTRA3 stream):
+  the estimate's flags as a healthy EKF reports them in flight (attitude, velocities, relative
+  and absolute position and their predictions; not constant-position mode), with small
+  variances. The state is the simulation's truth, so the flags are true. Dronekit's
+  ``ekf_ok`` and ``is_armable`` and MAVProxy's EKF indicator read them.
 """
 
 from __future__ import annotations
@@ -39,6 +44,22 @@ def local_position_ned(now_s: float, x_m: float, y_m: float, rel_alt_m: float,
     return mavlink.MAVLink_local_position_ned_message(
         time_boot_ms=_ms(now_s), x=y_m, y=x_m, z=-rel_alt_m, vx=v_north_mps, vy=v_east_mps,
         vz=-climb_mps)
+
+
+EKF_HEALTHY_FLAGS = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
+                     | mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS
+                     | mavlink.EKF_POS_VERT_ABS | mavlink.EKF_PRED_POS_HORIZ_REL
+                     | mavlink.EKF_PRED_POS_HORIZ_ABS)
+EKF_VARIANCE = 0.1
+"""each innovation test ratio reported: well inside ArduPilot's pass mark of 1"""
+
+
+def ekf_status_report() -> mavlink.MAVLink_message:
+    """EKF_STATUS_REPORT of an estimate that is the simulation's truth."""
+    return mavlink.MAVLink_ekf_status_report_message(
+        flags=EKF_HEALTHY_FLAGS, velocity_variance=EKF_VARIANCE,
+        pos_horiz_variance=EKF_VARIANCE, pos_vert_variance=EKF_VARIANCE,
+        compass_variance=EKF_VARIANCE, terrain_alt_variance=0.0, airspeed_variance=EKF_VARIANCE)
 
 
 def system_time(now_s: float) -> mavlink.MAVLink_message:

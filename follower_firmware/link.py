@@ -57,7 +57,7 @@ from operator import attrgetter, itemgetter
 from types import MappingProxyType
 from typing import Any, NamedTuple
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from follower_firmware.framing import MAGIC_V1, MAGIC_V2, SIGNATURE_LEN, frame_length
 from follower_firmware.signing import (

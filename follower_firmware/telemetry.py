@@ -70,7 +70,8 @@ FAST_IDS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_A
 """what :func:`fast_telemetry` builds, in order (default rate ``TELEM_HZ``)"""
 SLOW_IDS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
             mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME)
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+            mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT)
 """what :func:`slow_telemetry` builds, in order (default rate ``STATUS_HZ``)"""
 _FTP_PATH_OPS = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})
 """FTP opcodes that name a path (list, open, create, remove, rename, CRC...)"""
@@ -252,8 +253,8 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
                    air: AirData | None = None, throttle: float = 0.0
                    ) -> list[mavlink.MAVLink_message]:
     """SYS_STATUS (with the simulated battery at ``throttle``, or the airframe's), GPS_RAW_INT,
-    the protocol hop count as NAMED_VALUE_INT "HOP", HOME_POSITION, EXTENDED_SYS_STATE and
-    SYSTEM_TIME."""
+    the protocol hop count as NAMED_VALUE_INT "HOP", HOME_POSITION, EXTENDED_SYS_STATE,
+    SYSTEM_TIME and EKF_STATUS_REPORT."""
     good, bad = counters.packets_ok, counters.bad_packets
     volts_mv, amps_ca, left_pct = ground_extras.battery(
         now_s, air.throttle if air is not None else throttle)
@@ -283,6 +284,7 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
             vtol_state=mavlink.MAV_VTOL_STATE_UNDEFINED,
             landed_state=mavlink.MAV_LANDED_STATE_IN_AIR),
         ground_extras.system_time(now_s),
+        ground_extras.ekf_status_report(),
     ]
 
 

@@ -224,6 +224,7 @@ def test_dronekit_drives_one_vehicle_per_connection(run: Run) -> None:
         assert len(set(track)) > 5
         assert vehicle.location.local_frame.north is not None
         assert 10.0 < vehicle.battery.voltage < 13.0
+        assert vehicle.ekf_ok and vehicle.is_armable  # EKF_STATUS_REPORT, a 3D fix, booted
         assert vehicle.home_location is not None and cmds.count == 0  # home alone
     finally:
         vehicle.close()
