@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from fake_peers import Peer, swarm
 
-from follower_firmware.keys import read_key
+from follower_firmware.keys import link_key_path, read_key
 from leader_brain.learning.onnx_export import export_onnx
 from leader_brain.runtime.policy import load_npz_policy, shipped_policy_dir
 from swarm_sitl.processes.launcher import free_udp_ports
@@ -65,7 +65,8 @@ def _fly_from_the_core_install(swarm_bin: Path, tmp_path: Path) -> None:
     port = free_udp_ports(1)[0]
     base = ("fly", "--plan", str(plan), "--link", f"udpin:127.0.0.1:{port}", "--key-file",
             str(key_file), "--listen-s", "0.5")
-    with swarm([Peer(i, read_key(key_file)) for i in range(1, 7)], port):
+    # swarm key new issues the set: each UAV signs with the link key it shares with the leader
+    with swarm([Peer(i, read_key(link_key_path(key_file, i))) for i in range(1, 7)], port):
         proc = run(*base, "--policy", "default", "--dry-run", "--decisions", "1")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert sum(line.startswith("dry-run") for line in proc.stdout.splitlines()) == 6

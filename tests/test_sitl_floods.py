@@ -4,6 +4,7 @@ must not change a lockstep flight nor drown a vehicle (docs/security.md)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import socket
 import subprocess
@@ -13,6 +14,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from endpoints import free_endpoint_base
 from test_radio_process import Fleet, run_config
 
 from follower_firmware.gcs import READ_BURST_FRAMES, READ_FRAMES_PER_S
@@ -24,6 +26,7 @@ from follower_firmware.telemetry import NodeCounters
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.model.config import load_scenario
 from swarm_sitl.processes import wire
+from swarm_sitl.processes.gcs_router import udp_port
 from swarm_sitl.processes.launcher import Launcher
 from swarm_sitl.processes.radio import Radio
 from swarm_sitl.processes.vehicle import GCS_POLL_LIMIT, Vehicle
@@ -149,6 +152,39 @@ def test_a_junk_flood_of_the_radio_port_changes_no_lockstep_flight(tmp_path: Pat
     assert flooded.summary["lost"] == [] and flooded.summary["steps"] == calm.summary["steps"]
     assert np.array_equal(np.load(calm.tracks_path), np.load(flooded.tracks_path))
     assert flooded.summary["radio"]["foreign_datagrams"] > 1000  # the flood did arrive
+
+
+@pytest.mark.slow
+def test_a_junk_flood_of_the_ground_station_ports_changes_no_lockstep_flight(
+        tmp_path: Path) -> None:
+    """Junk on the ground-station router's two kinds of open port: the one the vehicles send
+    to (an outsider's datagrams are dropped and counted) and vehicle 3's own UDP endpoint
+    (open to any station; what is not a frame goes to the vehicle to be counted). Neither
+    may change the flight."""
+    sc = load_scenario("keep")
+    spec = FlightSpec(scenario=sc, seed=2, controller="slot", gcs_url=GCS, duration_s=20.0,
+                      log_dir=tmp_path / "calm", reply_timeout_s=4.0,
+                      gcs_udp_base=free_endpoint_base(1))
+    calm = fly(spec)
+    floods: list[subprocess.Popen[bytes]] = []
+
+    def flood(launcher: Launcher) -> None:
+        if not floods:
+            for port in (launcher.cfg.router_port, udp_port(launcher.cfg.gcs_udp_base, 3)):
+                floods.append(subprocess.Popen([sys.executable, "-c", FLOOD, str(port), "60"],
+                                               stdout=subprocess.PIPE))
+
+    try:
+        flooded = fly(dataclasses.replace(spec, log_dir=tmp_path / "flood"), on_tick=flood)
+    finally:
+        for proc in floods:
+            proc.kill()
+            proc.wait()
+    assert calm.summary is not None and flooded.summary is not None
+    assert flooded.summary["lost"] == [] and flooded.summary["steps"] == calm.summary["steps"]
+    assert np.array_equal(np.load(calm.tracks_path), np.load(flooded.tracks_path))
+    router = json.loads((flooded.log_dir / "gcs_router.json").read_text())
+    assert router["foreign"] > 1000 and router["from_endpoints"] > 1000  # the flood arrived
 
 
 def test_a_flood_costs_a_receive_per_datagram_and_no_wake_up() -> None:

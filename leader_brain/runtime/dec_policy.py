@@ -11,7 +11,6 @@ one place a dec policy file is read and checked.
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ from numpy.typing import NDArray
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.folded import NORM_CLIP, NORM_EPS
 from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
+from leader_brain.runtime.policy import read_weights
 from leader_brain.runtime.policy_meta import FORMAT_VERSION, PolicyFileError, check_format
 
 DEC_KIND = "dec"
@@ -100,14 +100,7 @@ def load_dec_policy(path: str | Path) -> DecPolicy:
     if meta.get("obs_dim") != LOCAL_OBS_DIM:
         raise PolicyFileError(f"{d}: observes {meta.get('obs_dim')} floats, this build's "
                               f"local observation has {LOCAL_OBS_DIM}")
-    try:
-        with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError as exc:
-        raise PolicyFileError(f"{d / WEIGHTS_FILE}: no weights file") from exc
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise PolicyFileError(f"{d / WEIGHTS_FILE}: not a readable .npz archive "
-                              f"({type(exc).__name__})") from exc
+    arrays = read_weights(d)
     missing = {"norm.mean", "norm.var", "actor.0.0.w"} - set(arrays)
     if missing:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")

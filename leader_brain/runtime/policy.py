@@ -180,19 +180,25 @@ def load_policy(path: str | Path, task: str = "keep") -> Policy:
     return load_npz_policy(path, task)
 
 
-def load_npz_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
-    """Load a policy folder (``weights.npz`` + ``policy.json``) run in numpy."""
-    d = resolve_policy_dir(path, task)
-    meta = read_meta(d)
+def read_weights(d: Path) -> dict[str, np.ndarray]:
+    """The arrays of a policy folder's ``weights.npz``; PolicyFileError naming what is wrong
+    with the file."""
     try:
         with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+            return {k: data[k] for k in data.files}
     except FileNotFoundError as exc:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: no weights file") from exc
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         # numpy reads a non-archive as a pickle it refuses: say what it means for the user
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: not a readable .npz archive (damaged? "
                               f"export the policy again; {type(exc).__name__})") from exc
+
+
+def load_npz_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:
+    """Load a policy folder (``weights.npz`` + ``policy.json``) run in numpy."""
+    d = resolve_policy_dir(path, task)
+    meta = read_meta(d)
+    arrays = read_weights(d)
     missing = {"norm.mean", "norm.var"} - set(arrays)
     if missing:
         raise PolicyFileError(f"{d / WEIGHTS_FILE}: missing arrays {sorted(missing)}")
