@@ -124,9 +124,10 @@ def test_telemetry_carries_the_airframes_altitude_pitch_and_climb() -> None:
 
     state = np.array([10.0, 20.0, 0.5, 0.1, 15.0, 0.0])
     air = AirData(690.5, 0.06, 0.01, 0.2, 1.5, 14.0, 7.0, 12.0, 0.3)
-    pos, att, hud = fast_telemetry(1.0, state, (0.0, 0.0), FirmwareParams(), Home(), air)
+    pos, att, hud, local = fast_telemetry(1.0, state, (0.0, 0.0), FirmwareParams(), Home(), air)
     assert pos.alt == 690500 and pos.relative_alt == 106500 and pos.vz == -150
     assert (pos.vx, pos.vy) == (700, 1200)
+    assert local.z == pytest.approx(-106.5) and local.vz == pytest.approx(-1.5)
     assert att.pitch == pytest.approx(0.06) and att.yawspeed == pytest.approx(0.2)
     assert hud.climb == pytest.approx(1.5) and hud.groundspeed == pytest.approx(14.0)
     assert hud.throttle == 30 and hud.airspeed == pytest.approx(15.0)

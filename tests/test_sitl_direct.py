@@ -30,8 +30,9 @@ def _env_outcome(seed: int) -> str:
 def test_followers_out_of_direct_range_get_nothing(tmp_path: Path) -> None:
     """Followers 2 and 4 start 40 m from the leader (d_com 30 m): without relays no
     setpoint reaches them, no follower relays anything, and the flight ends as the env's."""
+    # the env's rule for a split swarm (SITL's default flies on and heals)
     spec = FlightSpec(scenario=load_scenario("keep", DIRECT), seed=SEED, controller="slot",
-                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path)
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path, end_on="comm_failure")
     flight = fly(spec)
     assert flight.result.ok, flight.result.message
     vehicles = flight.summary["vehicles"]

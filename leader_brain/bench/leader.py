@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import shutil
 import socket
 import tempfile
 import time
@@ -32,15 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from follower_firmware.keys import new_key
-from follower_firmware.link import AIR_LINK, HOST_LINK, MavCodec, Signing, open_link
+from follower_firmware.keys import new_key, replay_path
+from follower_firmware.link import AIR_LINK, HOST_LINK, Link, MavCodec, Signing, open_link
 from follower_firmware.messages import VEHICLE_COMPID, state_message
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.onnx_export import export_onnx
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.leader_process import LeaderConfig, LeaderProcess
+from leader_brain.runtime.leader_process import ROLE, LeaderConfig, LeaderProcess
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.policy import Policy, load_npz_policy, load_policy
 from swarm_sitl.model.config import Scenario
@@ -95,8 +96,22 @@ def _collections() -> int:
     return sum(int(g["collections"]) for g in gc.get_stats())
 
 
-def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
-                    passes: int) -> dict[str, Any]:
+def _fresh_leader(cfg: LeaderConfig, flight: list[tuple[float, np.ndarray]], key: bytes,
+                  link: Link) -> tuple[LeaderProcess, list[bytes]]:
+    """A leader that has heard nothing, and the flight's datagrams signed now for it.
+
+    The bench replays one recorded flight to each leader it times: the leader's replay
+    protection would rightly refuse a second hearing (its replay state outlives it, and it
+    refuses frames signed before it started), so each gets its own start and its own
+    signing."""
+    if cfg.key_file is not None:
+        shutil.rmtree(replay_path(Path(cfg.key_file), ROLE).parent, ignore_errors=True)
+    datagrams = _datagrams(flight, key, 100.0)
+    return LeaderProcess(cfg, link), datagrams
+
+
+def _time_decisions(cfg: LeaderConfig, policy: Policy, flight: list[tuple[float, np.ndarray]],
+                    key: bytes, passes: int) -> dict[str, Any]:
     """Per-phase time of every decision over ``passes`` replays of the flight."""
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the leader's vehicle
     vehicle.bind(("127.0.0.1", 0))
@@ -106,7 +121,7 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, datagrams: list[bytes],
     collections = _collections()
     try:
         for _ in range(passes):
-            proc = LeaderProcess(cfg, link)
+            proc, datagrams = _fresh_leader(cfg, flight, key, link)
             mission = proc.brain.mission
             for data in datagrams:
                 vehicle.sendto(data, target)
@@ -162,8 +177,7 @@ def run_bench_leader(args: argparse.Namespace, scenario: Scenario) -> dict[str, 
                            ref_heading_rad=float(setup.ref_heading_rad[0]),
                            companion_url="udpin:127.0.0.1:0", controller="slot",
                            key_file=str(key_path))
-        datagrams = _datagrams(flight, key, 100.0)
-        probe = LeaderProcess(cfg, open_link("udpin:127.0.0.1:0"))
+        probe, datagrams = _fresh_leader(cfg, flight, key, open_link("udpin:127.0.0.1:0"))
         seen = []
         for data in datagrams:
             probe.take(data)
@@ -176,7 +190,7 @@ def run_bench_leader(args: argparse.Namespace, scenario: Scenario) -> dict[str, 
                                   "arch": numpy_policy.arch, "steps": len(flight),
                                   "inference_calls": args.inference_calls}
         for name, pol in (("numpy", numpy_policy), ("onnxruntime", onnx_policy)):
-            result[name] = _time_decisions(cfg, pol, datagrams, args.passes)
+            result[name] = _time_decisions(cfg, pol, flight, key, args.passes)
             result[name]["inference_alone"] = _time_inference(pol, recorded_obs,
                                                               args.inference_calls)
         gc.unfreeze()
