@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.folded import NORM_CLIP, NORM_EPS
 from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
-from leader_brain.runtime.policy import read_weights
-from leader_brain.runtime.policy_meta import FORMAT_VERSION, PolicyFileError, check_format
+from leader_brain.runtime.policy import read_meta, read_weights
+from leader_brain.runtime.policy_meta import FORMAT_VERSION, PolicyFileError
 
 DEC_KIND = "dec"
 WEIGHTS_FILE = "weights.npz"
@@ -88,13 +88,7 @@ class DecPolicy:
 def load_dec_policy(path: str | Path) -> DecPolicy:
     """Load and check a dec policy folder (or a run folder holding ``policy/``)."""
     d = _folder(Path(path))
-    try:
-        meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
-    except FileNotFoundError as exc:
-        raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
-    except json.JSONDecodeError as exc:
-        raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
-    check_format(meta, d)
+    meta = read_meta(d)  # a JSON object of this format version, or one line saying why not
     if meta.get("kind") != DEC_KIND:
         raise PolicyFileError(f"{d}: not a decentralized policy (kind {meta.get('kind')!r})")
     if meta.get("obs_dim") != LOCAL_OBS_DIM:
