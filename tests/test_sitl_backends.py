@@ -23,8 +23,9 @@ def test_kinematic_backend_is_the_envs_step_on_its_own_row() -> None:
     backend = make_backend("kinematic", sc, episode, 2)
     rng = noise_generator(episode)
     state = episode.setup.state.copy()
+    gust = episode.setup.noise.gust0
     for command in [(1.0, 0.2), (-0.5, -0.4), (0.0, 0.0)]:
-        eta = draw_noise(rng, episode.setup.noise, 6)
+        eta, gust = draw_noise(rng, episode.setup.noise, gust)
         act = np.zeros((1, 6, 2))
         act[0, 2] = command
         state = step(state, act, eta, backend.params)

@@ -9,7 +9,8 @@ from leader_brain.commands.eval import DEFAULT_EVAL_SEED, controller_act_fn
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import evaluate
 from leader_brain.runtime.controllers import crab_heading, make_controller
-from leader_brain.runtime.view import track_drift
+from leader_brain.runtime.view import DRIFT_TAU_S, track_drift
+from swarm_sitl.model import turbulence
 from swarm_sitl.model.config import load_scenario
 
 
@@ -19,10 +20,17 @@ def test_the_drift_estimate_settles_on_a_steady_wind() -> None:
     core = FormationCore(sc, 16)
     core.reset(seed=5)
     ctl = make_controller("slot", core.mission)
+    flown = []
+    axis = turbulence.mean_wind_axis(core.noise.mean_x_mps, core.noise.mean_y_mps)
     for _ in range(60):
+        # The wind the leader flies this step: the steady wind plus its turbulence, whose
+        # gusts last longer (L_u / V, about 17 s) than the estimate averages over.
+        gx, gy = (g[:, :1] for g in turbulence.uav_gusts(core.gust, axis, core.noise.rho))
+        flown.append(np.stack([gx[:, 0], gy[:, 0]], axis=-1) + [-3.0, 1.5])
         core.step(ctl(core.view()))
-    assert np.abs(core.drift - [-3.0, 1.5]).max() < 0.5
-    assert np.abs(core.drift.mean(axis=0) - [-3.0, 1.5]).max() < 0.15
+    recent = np.mean(flown[-round(DRIFT_TAU_S / sc.model.dt_s):], axis=0)
+    assert np.abs(core.drift - recent).max() < 0.5
+    assert np.abs(core.drift.mean(axis=0) - recent.mean(axis=0)).max() < 0.15
     core.reset(mask=np.arange(16) < 4)
     assert np.all(core.drift[:4] == 0.0) and np.all(core.drift[4:] != 0.0)
 

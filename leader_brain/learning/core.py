@@ -31,6 +31,7 @@ from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.model.outcome import Outcome
 from swarm_sitl.model.scenario import firmware_params, sample_episode
+from swarm_sitl.model.turbulence import GUST_DIM
 
 ACTION_DIM = NUM_UAVS * 2
 """normalized action per env: ``(a_v, alpha_phi)`` of each UAV as a fraction of its limit"""
@@ -71,7 +72,12 @@ class FormationCore:
         self.ref_heading = np.zeros(n)
         self.drift = np.zeros((n, 2))
         """the leader's drift estimate from its own track (``view.track_drift``)"""
-        self.noise = NoiseParams(*(np.zeros(n) for _ in range(5)))
+        self.noise = NoiseParams(*(np.zeros(n) for _ in range(5)), tau_s=np.ones(n),
+                                 step_s=np.full(n, self.params.dt_s), rho=np.zeros(n),
+                                 gust0=np.zeros((n, NUM_UAVS + 1, GUST_DIM)))
+        self.gust = np.zeros((n, NUM_UAVS + 1, GUST_DIM))
+        """the turbulence field's state, a row per UAV and the swarm's shared one
+        (``swarm_sitl.model.turbulence``)"""
         self.steps = np.zeros(n, dtype=np.int64)
         self.downlink = np.ones((n, NUM_UAVS), dtype=bool)
         self._dist = np.zeros(n)
@@ -116,6 +122,7 @@ class FormationCore:
         self.drift[idx] = 0.0
         for mine, new in zip(self.noise, setup.noise, strict=True):
             mine[idx] = new
+        self.gust[idx] = setup.noise.gust0
         self.steps[idx] = 0
         self.delivered[idx] = setup.state[:, 1:]
         self.age_s[idx] = 0.0
@@ -190,7 +197,7 @@ class FormationCore:
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every env by one decision step under physical actions ``(N, 6, 2)``."""
         sc = self.scenario
-        eta = draw_noise(self.rng, self.noise, NUM_UAVS, self.dtype)
+        eta, self.gust = draw_noise(self.rng, self.noise, self.gust, self.dtype)
         own_before = self.state[:, 0].copy()
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,

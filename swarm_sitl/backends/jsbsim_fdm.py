@@ -5,10 +5,13 @@ and airspeed, ``alt_rel_m`` above home, with the x8's cruise angle of attack as 
 (level flight), and the firmware's surface loops (``follower_firmware.surfaces``) fly it from
 the first step; the throttle is ramped from 0 to full authority over ``spinup_s`` so an
 untrimmed start does not kick. The scenario's mean wind enters the JSBSim atmosphere at the
-start; from then on, each decision step's wind is the env's drift noise ``(eta_x, eta_y)``
-(mean + sigma, drawn from the env's stream as the kinematic backend draws it): gusts, held
-for the step. The heading and roll noise ``(eta_psi, eta_phi)`` are not applied; the
-airframe's heading and bank follow from its aerodynamics.
+start; from then on, each decision step's wind is the env's ``(eta_x, eta_y)``: the steady
+wind plus the Dryden turbulence field (:mod:`swarm_sitl.model.turbulence`, drawn from the
+env's stream as the kinematic backend draws it), written into the atmosphere's wind
+(``atmosphere/wind-north-fps``, ``wind-east-fps``) and held for the step. JSBSim's own
+random turbulence (``atmosphere/turb-type``) stays off, so both backends fly the same air.
+The heading and roll noise ``(eta_psi, eta_phi)`` are not applied; the airframe's heading
+and bank follow from its aerodynamics.
 
 The planar state handed to the firmware and the judge is read from JSBSim: x, y from the
 FDM's geodetic position through the same flat-earth ``Home`` mapping the telemetry uses,
@@ -24,7 +27,6 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import jsbsim
 import numpy as np
@@ -34,10 +36,10 @@ from follower_firmware.surfaces import AirState, Reference, SurfaceGains, Surfac
 from follower_firmware.swarm import wrap_angle
 from follower_firmware.telemetry import AirData
 from swarm_sitl.backends import BackendError
-from swarm_sitl.backends.kinematic import own_noise
+from swarm_sitl.backends.kinematic import SwarmNoise
 from swarm_sitl.model.config import Scenario
-from swarm_sitl.model.dynamics import ModelParams, NoiseParams
-from swarm_sitl.model.scenario import SitlEpisode, noise_generator
+from swarm_sitl.model.dynamics import ModelParams
+from swarm_sitl.model.scenario import SitlEpisode
 
 AIRCRAFT_ROOT = Path(__file__).resolve().parent
 """JSBSim root: holds ``aircraft/<name>/<name>.xml``"""
@@ -150,21 +152,13 @@ def divergence(air: AirState, state: np.ndarray, alt_ref_m: float,
     return None
 
 
-class Gusts(NamedTuple):
-    """Where a SITL vehicle draws its gusts: the env's noise stream, its own row."""
-
-    rng: np.random.Generator
-    noise: NoiseParams
-    node: int
-
-
 class JsbsimBackend:
     """One UAV as a JSBSim FDM behind the firmware's surface loops, from ``start``
     ``(x, y, psi, phi, v, w)`` in a steady wind."""
 
     def __init__(self, sc: Scenario, start: np.ndarray, wind_xy_mps: tuple[float, float],
                  cfg: FdmConfig | None = None, gains: SurfaceGains | None = None,
-                 home: Home | None = None, gusts: Gusts | None = None) -> None:
+                 home: Home | None = None, gusts: SwarmNoise | None = None) -> None:
         self.cfg = cfg = cfg if cfg is not None else FdmConfig()
         self.home = home = home if home is not None else Home()
         gains = gains if gains is not None else SurfaceGains()
@@ -199,10 +193,9 @@ class JsbsimBackend:
             v_east_mps=f["velocities/v-east-fps"] * FT_M, throttle=f["fcs/motor-cmd-norm"])
 
     def draw(self) -> None:
-        """This decision step's gust: the env's drift noise ``(eta_x, eta_y)`` as wind."""
+        """This decision step's wind: the env's ``(eta_x, eta_y)``, steady plus turbulence."""
         if self.gusts is not None:
-            eta = own_noise(self.gusts.rng, self.gusts.noise, self.gusts.node,
-                            np.dtype(np.float64))
+            eta = self.gusts.draw(np.dtype(np.float64))
             set_wind(self.fdm, (float(eta[0, 0, 0]), float(eta[0, 0, 1])))
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
@@ -237,8 +230,8 @@ class JsbsimBackend:
 
 def create(sc: Scenario, episode: SitlEpisode, node: int) -> JsbsimBackend:
     """The jsbsim backend of UAV ``node``: its start state in the episode's mean wind, and
-    gusts drawn as the env draws its noise."""
+    the wind drawn as the env draws it."""
     noise = episode.setup.noise
     wind = (float(noise.mean_x_mps[0]), float(noise.mean_y_mps[0]))
     return JsbsimBackend(sc, episode.setup.state[0, node], wind,
-                         gusts=Gusts(noise_generator(episode), noise, node))
+                         gusts=SwarmNoise(episode, node))

@@ -12,19 +12,28 @@ from typing import Any
 
 import numpy as np
 
-from follower_firmware.swarm import NUM_UAVS
 from follower_firmware.telemetry import AirData
 from swarm_sitl.model.config import Scenario
-from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
+from swarm_sitl.model.dynamics import ModelParams, draw_noise, step
 from swarm_sitl.model.scenario import SitlEpisode, noise_generator
 
 
-def own_noise(rng: np.random.Generator, noise: NoiseParams, node: int,
-              dtype: np.dtype[Any]) -> np.ndarray:
-    """One decision step of the swarm's noise drawn as the env draws it; UAV ``node``'s
-    row ``(1, 1, 4)``."""
-    eta: np.ndarray = draw_noise(rng, noise, NUM_UAVS, dtype)[:, node:node + 1]
-    return eta
+class SwarmNoise:
+    """The swarm's noise as the env draws it, for one vehicle: every step draws all six
+    UAVs' rows and steps the whole swarm's turbulence field (so the stream stays the env's),
+    and keeps UAV ``node``'s row."""
+
+    def __init__(self, episode: SitlEpisode, node: int) -> None:
+        self.rng = noise_generator(episode)
+        self.noise = episode.setup.noise
+        self.gust = self.noise.gust0.copy()
+        self.node = node
+
+    def draw(self, dtype: np.dtype[Any]) -> np.ndarray:
+        """This decision step's noise rates of UAV ``node``, ``(1, 1, 4)``."""
+        eta, self.gust = draw_noise(self.rng, self.noise, self.gust, dtype)
+        mine: np.ndarray = eta[:, self.node:self.node + 1]
+        return mine
 
 
 class KinematicBackend:
@@ -32,9 +41,8 @@ class KinematicBackend:
 
     def __init__(self, sc: Scenario, episode: SitlEpisode, node: int) -> None:
         self.node = node
-        self.rng = noise_generator(episode)
+        self.noise = SwarmNoise(episode, node)
         setup = episode.setup
-        self.noise = setup.noise
         self.dtype = np.dtype(sc.model.dtype)
         self.params = ModelParams.from_config(sc.model)
         self.state = setup.state[:, node:node + 1].copy()  # (1, 1, 6)
@@ -53,7 +61,7 @@ class KinematicBackend:
 
     def draw(self) -> None:
         """Draw this decision step's noise (all six rows, as the env does; keep ours)."""
-        self._eta = own_noise(self.rng, self.noise, self.node, self.dtype)
+        self._eta = self.noise.draw(self.dtype)
 
     def advance(self, command: tuple[float, float], params: ModelParams) -> None:
         """Step the model under ``command`` (a_v, alpha_phi) with the current noise."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from follower_firmware.kinematics import FlightLimits
 from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.model import turbulence
 from swarm_sitl.model.config_domains import show
 from swarm_sitl.model.radio_model import LOSS_MODELS, RadioParams
 
@@ -78,19 +79,54 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Process noise eta ~ N(mu, sigma^2) per UAV, drawn once per decision step."""
+    """The air the UAVs fly in (a steady wind plus Dryden turbulence,
+    :mod:`swarm_sitl.model.turbulence`) and the heading and roll rate noise.
+
+    The turbulence is named by its level (``turbulence``: MIL-F-8785C's light, moderate or
+    severe at ``alt_m`` above ground) or by its intensity ``sigma_xy_mps``; its scale length
+    is the standard's at ``alt_m`` unless ``length_m`` gives one. ``sigma_xy_mps`` once was a
+    white displacement rate per decision step; it is now the Dryden horizontal intensity
+    sigma_u = sigma_v in m/s, read as such (at 100 m, light is 1.07 m/s, moderate 2.13).
+    """
 
     sigma_xy_mps: float = 1.0
+    """Dryden horizontal turbulence intensity, m/s (ignored when ``turbulence`` names a level)"""
     sigma_psi_radps: float = 0.02
     sigma_phi_radps: float = 0.02
     wind_x_mps: float = 0.0
-    """steady wind: the mean of eta_x"""
+    """steady wind, east"""
     wind_y_mps: float = 0.0
-    """steady wind: the mean of eta_y"""
+    """steady wind, north"""
+    turbulence: str = ""
+    """a MIL-F-8785C level (none, light, moderate, severe) at ``alt_m``, or empty"""
+    alt_m: float = 100.0
+    """height above ground the standard's intensity and scale length are taken at"""
+    length_m: float = 0.0
+    """the turbulence's horizontal scale length L_u; 0 means the standard's at ``alt_m``"""
 
     def __post_init__(self) -> None:
-        for name in ("sigma_xy_mps", "sigma_psi_radps", "sigma_phi_radps"):
+        for name in ("sigma_xy_mps", "sigma_psi_radps", "sigma_phi_radps", "length_m"):
             _require(getattr(self, name) >= 0, f"noise.{name}", "must be >= 0")
+        _require(self.turbulence in ("", *turbulence.LEVEL_W20_KT), "noise.turbulence",
+                 f"must be one of {', '.join(turbulence.LEVEL_W20_KT)} (or empty), "
+                 f"got {show(self.turbulence)}")
+        _require(0 <= self.alt_m <= turbulence.LOW_ALTITUDE_MAX_M, "noise.alt_m",
+                 f"must be in [0, {turbulence.LOW_ALTITUDE_MAX_M:.1f}] (the standard's low "
+                 f"altitude, 1000 ft), got {show(self.alt_m)}")
+
+    @property
+    def sigma_uv_mps(self) -> float:
+        """The turbulence's horizontal intensity: the level's, else ``sigma_xy_mps``."""
+        if self.turbulence:
+            return turbulence.level(self.turbulence, self.alt_m).sigma_uv_mps
+        return self.sigma_xy_mps
+
+    @property
+    def length_uv_m(self) -> float:
+        """The turbulence's horizontal scale length L_u."""
+        if self.length_m > 0:
+            return self.length_m
+        return turbulence.low_altitude(self.alt_m, 0.0).length_uv_m
 
 
 @dataclass(frozen=True)
@@ -238,7 +274,8 @@ class RandomizationConfig:
     target_xy_m: float = 100.0
     """target offset, uniform in +-target_xy_m per axis"""
     sigma_xy_min_mps: float = -1.0
-    """noise level range; negative means 'noise.sigma_xy_mps' (no noise randomization)"""
+    """turbulence intensity range (Dryden sigma_u = sigma_v, m/s), uniform per episode;
+    negative means the scenario's noise (no turbulence randomization)"""
     sigma_xy_max_mps: float = -1.0
     wind_max_mps: float = 0.0
     """a steady wind of uniform random direction and speed in [0, wind_max_mps] is added"""

@@ -3,7 +3,9 @@
 State arrays are shaped ``(..., 6)`` with the last axis ``(x_m, y_m, psi_rad, phi_rad,
 speed_mps, w_radps)``; the env uses ``(num_envs, 6 uavs, 6)``. Actions are ``(..., 2)``:
 ``(a_v_mps2, alpha_phi_radps2)``. Noise rates are ``(..., 4)``: ``(eta_x, eta_y, eta_psi,
-eta_phi)`` in m/s, m/s, rad/s, rad/s, held constant over one decision step.
+eta_phi)`` in m/s, m/s, rad/s, rad/s, held constant over one decision step: ``(eta_x, eta_y)``
+is the wind (steady plus Dryden turbulence, :mod:`swarm_sitl.model.turbulence`), so the
+ground velocity is the air velocity plus the wind.
 
 A decision step is ``substeps`` of the firmware's one substep
 (:func:`follower_firmware.kinematics.substep`: semi-implicit Euler, saturating speed, roll
@@ -19,7 +21,8 @@ from numpy.typing import DTypeLike
 
 from follower_firmware.kinematics import FlightLimits, KinState, substep
 from follower_firmware.swarm import wrap_angle
-from swarm_sitl.model.config import ModelConfig, NoiseConfig
+from swarm_sitl.model import turbulence
+from swarm_sitl.model.config import ModelConfig
 
 X, Y, PSI, PHI, V, W = range(6)
 STATE_DIM = 6
@@ -73,31 +76,43 @@ def step(state: np.ndarray, action: np.ndarray, eta: np.ndarray, p: ModelParams)
 
 
 class NoiseParams(NamedTuple):
-    """Per-environment noise distribution: arrays shaped ``(num_envs,)``."""
+    """Per-environment disturbance: arrays shaped ``(num_envs,)`` unless noted."""
 
     mean_x_mps: np.ndarray
+    """steady wind, east"""
     mean_y_mps: np.ndarray
+    """steady wind, north"""
     sigma_xy_mps: np.ndarray
+    """Dryden horizontal turbulence intensity sigma_u = sigma_v"""
     sigma_psi_radps: np.ndarray
     sigma_phi_radps: np.ndarray
-
-    @classmethod
-    def constant(cls, cfg: NoiseConfig, num_envs: int) -> NoiseParams:
-        """The same noise distribution in every environment."""
-        def full(v: float) -> np.ndarray:
-            return np.full(num_envs, float(v))
-
-        return cls(full(cfg.wind_x_mps), full(cfg.wind_y_mps), full(cfg.sigma_xy_mps),
-                   full(cfg.sigma_psi_radps), full(cfg.sigma_phi_radps))
+    tau_s: np.ndarray
+    """the turbulence's time constant L_u / V at the nominal airspeed"""
+    step_s: np.ndarray
+    """the decision step the field is drawn at"""
+    rho: np.ndarray
+    """the correlation of two UAVs' gusts (the share of the swarm's field in each)"""
+    gust0: np.ndarray
+    """``(num_envs, num_uavs + 1, 3)`` the field's state at the episode's start"""
 
 
 def draw_noise(
-    rng: np.random.Generator, noise: NoiseParams, num_uavs: int, dtype: DTypeLike = np.float64
-) -> np.ndarray:
-    """Draw one decision step of noise rates, shaped ``(num_envs, num_uavs, 4)``."""
-    n = noise.sigma_xy_mps.shape[0]
-    z = rng.standard_normal((n, num_uavs, NOISE_DIM))
-    mean = np.stack([noise.mean_x_mps, noise.mean_y_mps, np.zeros(n), np.zeros(n)], axis=-1)
-    sigma = np.stack([noise.sigma_xy_mps, noise.sigma_xy_mps, noise.sigma_psi_radps,
-                      noise.sigma_phi_radps], axis=-1)
-    return (mean[:, None, :] + sigma[:, None, :] * z).astype(dtype, copy=False)
+    rng: np.random.Generator, noise: NoiseParams, gust: np.ndarray,
+    dtype: DTypeLike = np.float64,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One decision step of noise rates ``(num_envs, num_uavs, 4)`` from the field's state
+    ``gust`` ``(num_envs, num_uavs + 1, 3)``, and the field's state one step on.
+
+    ``(eta_x, eta_y)`` is the steady wind plus the turbulence now; the heading and roll
+    rates are white noise. One ``(num_envs, num_uavs + 1, 5)`` standard-normal draw per
+    step: the field's three innovations, then heading and roll (the shared row's unused).
+    """
+    n, rows = gust.shape[0], gust.shape[1]
+    z = rng.standard_normal((n, rows, 5))
+    axis = turbulence.mean_wind_axis(noise.mean_x_mps, noise.mean_y_mps)
+    gx, gy = turbulence.uav_gusts(gust, axis, noise.rho)
+    eta = np.stack([noise.mean_x_mps[:, None] + gx, noise.mean_y_mps[:, None] + gy,
+                    noise.sigma_psi_radps[:, None] * z[:, :-1, 3],
+                    noise.sigma_phi_radps[:, None] * z[:, :-1, 4]], axis=-1)
+    f = turbulence.gust_filter(noise.sigma_xy_mps, noise.tau_s, noise.step_s)
+    return eta.astype(dtype, copy=False), turbulence.advance_gusts(gust, z[..., :3], f)

@@ -1,8 +1,10 @@
-"""Episode set-up drawn from a Scenario: start poses, target, obstacle and noise.
+"""Episode set-up drawn from a Scenario: start poses, target, obstacle and the air.
 
 RNG order contract (the env and the SITL vehicles both rely on it for parity):
-``rng = np.random.default_rng(seed)``; ``setup = sample_episode(rng, scenario, n)``; then,
-once per decision step before stepping, ``eta = draw_noise(rng, setup.noise, 6)``.
+``rng = np.random.default_rng(seed)``; ``setup = sample_episode(rng, scenario, n)`` (which
+draws the turbulence field's start last); then, with ``gust = setup.noise.gust0``, once per
+decision step before stepping, ``eta, gust = draw_noise(rng, setup.noise, gust)``. So the
+wind every backend flies is a function of the reset seed alone.
 A SITL flight's episode is derived once, by :func:`sitl_episode`, and every process receives
 it with the generator's state (:class:`SitlEpisode`).
 """
@@ -17,6 +19,7 @@ import numpy as np
 
 from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
+from swarm_sitl.model import turbulence
 from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.dynamics import PHI, PSI, STATE_DIM, NoiseParams, V, W, X, Y
 
@@ -44,6 +47,15 @@ def slot_offsets(heading_rad: np.ndarray, bearing_deg: tuple[float, ...],
     return offs
 
 
+def mean_separation_m(sc: Scenario) -> float:
+    """The mean distance between two UAVs of the formation in its slots."""
+    f = sc.formation
+    pos = np.concatenate([np.zeros((1, 2)), slot_offsets(
+        np.zeros(1), f.slot_bearing_deg, f.slot_length_m)[0]])
+    d = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
+    return float(d[np.triu_indices(len(pos), 1)].mean())
+
+
 def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> EpisodeSetup:
     """Draw ``num_envs`` episode set-ups (no draws at all when randomization is disabled)."""
     n, f, r = num_envs, sc.formation, sc.randomization
@@ -51,7 +63,7 @@ def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> Epi
     heading = np.full(n, math.radians(f.heading_deg))
     jitter = np.zeros((n, NUM_UAVS - 1, 2))
     target = np.tile([sc.target.x_m, sc.target.y_m, sc.target.radius_m], (n, 1)).astype(float)
-    sigma = np.full(n, sc.noise.sigma_xy_mps)
+    sigma = np.full(n, sc.noise.sigma_uv_mps)
     wind = np.tile([sc.noise.wind_x_mps, sc.noise.wind_y_mps], (n, 1)).astype(float)
     if r.enabled:
         leader += rng.uniform(-1, 1, (n, 2)) * r.start_xy_m
@@ -74,10 +86,18 @@ def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> Epi
     state[:, :, V] = f.speed_mps
     state[:, :, W] = 0.0
     obstacle = np.tile([sc.obstacle.x_m, sc.obstacle.y_m, sc.obstacle.radius_m], (n, 1))
+    gust0 = np.zeros((n, NUM_UAVS + 1, turbulence.GUST_DIM))
+    if (sigma > 0).any():
+        gust0 = turbulence.initial_gusts(rng.standard_normal(gust0.shape), sigma)
     noise = NoiseParams(
         mean_x_mps=wind[:, 0].copy(), mean_y_mps=wind[:, 1].copy(), sigma_xy_mps=sigma,
         sigma_psi_radps=np.full(n, sc.noise.sigma_psi_radps),
         sigma_phi_radps=np.full(n, sc.noise.sigma_phi_radps),
+        # Taylor's frozen field, flown through at the formation's cruise airspeed.
+        tau_s=np.full(n, sc.noise.length_uv_m / f.speed_mps),
+        step_s=np.full(n, sc.model.dt_s),
+        rho=np.full(n, turbulence.shared_fraction(mean_separation_m(sc), sc.noise.length_uv_m)),
+        gust0=gust0,
     )
     dtype = np.dtype(sc.model.dtype)
     return EpisodeSetup(state.astype(dtype), target, obstacle.astype(float), noise, heading)
@@ -91,7 +111,8 @@ class SitlEpisode(NamedTuple):
     """a batch of one"""
     noise_rng_state: Mapping[str, Any]
     """the generator's state after sampling: each vehicle draws the swarm's noise from here
-    (the env's RNG order contract, above) and keeps its own row"""
+    (the env's RNG order contract, above), steps the whole swarm's field and keeps its own
+    row"""
 
 
 def sitl_episode(sc: Scenario, seed: int) -> SitlEpisode:
