@@ -68,3 +68,30 @@ def test_the_in_process_jsbsim_evaluation_flies_the_envs_wind() -> None:
 
     sc = load_scenario("keep", ["noise.turbulence='light'", "noise.wind_y_mps=3"])
     np.testing.assert_array_equal(_env_winds(JsbsimCore, sc), _env_winds(FormationCore, sc))
+
+
+def test_eval_robustness_runs_the_grid_on_jsbsim_with_the_paired_verdict(tmp_path,
+                                                                         capsys) -> None:
+    pytest.importorskip("jsbsim")
+    import json
+
+    from leader_brain.cli import main
+
+    grid = tmp_path / "g.toml"
+    grid.write_text('task = "keep"\nepisodes = 2\nseed = 5\n\n[axes]\n'
+                    '"noise.turbulence" = ["moderate"]\n')
+    args = ["eval", "--robustness", str(grid), "--pilot", "slot", "--pilot", "none",
+            "--set", "max_steps=6", "--json"]
+    assert main([*args, "--backend", "jsbsim"]) == 0
+    fdm = json.loads(capsys.readouterr().out)
+    assert main(args) == 0
+    kin = json.loads(capsys.readouterr().out)
+    assert fdm["backend"] == "jsbsim" and kin["backend"] == "kinematic"
+    assert [p["point"] for p in fdm["points"]] == [p["point"] for p in kin["points"]]
+    for point in fdm["points"]:
+        assert point["slot"]["fdm_diverged"] == 0
+        assert len(point["none"]["success_per_episode"]) == 2
+    assert set(fdm["against_slot"]) == {"none"}
+    # The FDMs flew their own airframes: the formation error is not the kinematic model's.
+    assert (fdm["points"][1]["slot"]["formation_error_mean_m"]
+            != kin["points"][1]["slot"]["formation_error_mean_m"])

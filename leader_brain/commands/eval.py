@@ -123,6 +123,16 @@ def pilot_factory(spec: str, force: bool) -> Callable[[Scenario], ActFn]:
     return lambda sc: policy_act_fn(spec, sc, force)[0]
 
 
+def _core_of(backend: str) -> Callable[[Scenario, int], FormationCore]:
+    """The core that flies ``backend``: the kinematic one, or JSBSim's FDMs in workers."""
+    check_backend(backend)
+    if backend == "jsbsim":
+        from leader_brain.learning.jsbsim_core import JsbsimCore
+
+        return JsbsimCore
+    return FormationCore
+
+
 def run_robustness(args: argparse.Namespace) -> int:
     """Evaluate the pilots over the grid and print the table (or JSON)."""
     from leader_brain.learning import robustness
@@ -148,12 +158,14 @@ def run_robustness(args: argparse.Namespace) -> int:
         done.append(label)
         print(f"[{len(done)}/{len(grid.points)}] {label}", file=sys.stderr, flush=True)
 
-    rows = robustness.run_grid(grid, pilots, args.overrides, progress)
+    rows = robustness.run_grid(grid, pilots, args.overrides, progress,
+                               make_core=_core_of(args.backend))
     if args.plot is not None:
         plot_robustness(rows, specs, args.plot, f"success over {path.name}\n"
                         f"{grid.episodes} episodes per point, seed {grid.seed}")
     if args.json:
-        print(json.dumps({"grid": str(path), "task": grid.task, "episodes": grid.episodes,
+        print(json.dumps({"grid": str(path), "task": grid.task, "backend": args.backend,
+                          "episodes": grid.episodes,
                           "seed": grid.seed, "pilots": specs, "points": rows,
                           "against_slot": robustness.verdicts(rows, specs)}))
     else:
@@ -214,11 +226,7 @@ def run(args: argparse.Namespace) -> int:
         act, label = policy_act_fn(args.policy, scenario, args.force)
     else:
         act, label = controller_act_fn(args.controller or "slot", scenario)
-    make_core: Callable[[Scenario, int], FormationCore] = FormationCore
-    if args.backend == "jsbsim":
-        from leader_brain.learning.jsbsim_core import JsbsimCore
-
-        make_core = JsbsimCore
+    make_core = _core_of(args.backend)
     res: EvalResult = evaluate(act, scenario, args.episodes, args.seed,
                                record_tracks=args.plot is not None
                                or args.plot_states is not None, make_core=make_core)

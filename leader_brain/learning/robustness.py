@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import ActFn, evaluate
 from leader_brain.learning.mcnemar import (
     ALPHA,
@@ -177,17 +178,23 @@ Pilot = Callable[[Scenario], ActFn]
 
 
 def run_grid(grid: RobustnessGrid, pilots: dict[str, Pilot], base: Sequence[str] = (),
-             progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
-    """Evaluate every pilot at every point; one row per point with each pilot's figures and
-    its success in every episode (0/1, episode ``k`` the same for every pilot)."""
+             progress: Callable[[str], None] | None = None,
+             make_core: Callable[[Scenario, int], FormationCore] = FormationCore,
+             ) -> list[dict[str, Any]]:
+    """Evaluate every pilot at every point on the backend ``make_core`` builds (the
+    kinematic core, or ``JsbsimCore``'s FDMs in worker processes); one row per point with
+    each pilot's figures and its success in every episode (0/1, episode ``k`` the same for
+    every pilot: both backends draw the same episodes and air from the seed)."""
     rows = []
     for point in grid.points:
         sc = grid.scenario(point, base)
         row: dict[str, Any] = {"point": point.label, "overrides": list(point.overrides)}
         for name, make_act in pilots.items():
-            res = evaluate(make_act(sc), sc, grid.episodes, grid.seed)
+            res = evaluate(make_act(sc), sc, grid.episodes, grid.seed, make_core=make_core)
             stats = res.stats
             cell = {k: stats[k] for k in (*RATES, "formation_error_mean_m")}
+            if "fdm_diverged" in stats:  # where the airframe itself could not fly the point
+                cell["fdm_diverged"] = stats["fdm_diverged"]
             # per episode, aligned across pilots: what the paired test of verdicts() needs
             cell["success_per_episode"] = [int(o == Outcome.SUCCESS) for o in res.outcome]
             for k in RATES:
@@ -312,5 +319,7 @@ def format_grid(rows: list[dict[str, Any]], pilots: Sequence[str], episodes: int
                      f"{100 * c['collision_rate']:5.1f} {100 * c['comm_failure_rate']:5.1f} "
                      f"{100 * c['obstacle_hit_rate']:5.1f} {100 * c['timeout_rate']:5.1f} "
                      f"{c['formation_error_mean_m']:5.1f}")
+            if c.get("fdm_diverged"):  # episodes the airframe itself could not fly
+                line += f" ({c['fdm_diverged']} FDM diverged)"
         lines.append(line)
     return "\n".join(lines + format_verdicts(judged))
