@@ -13,6 +13,7 @@ ties broken by :data:`RANK` (followers nearest the leader first: 1, 3, 5 before 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
@@ -236,12 +237,20 @@ def adjacency_from_codes(codes: np.ndarray) -> np.ndarray:
     return adj
 
 
+@cache
 def build_tables(variant: str) -> GraphTables:
-    """Tabulate hop counts, components and delivery for every six-node graph."""
+    """Tabulate hop counts, components and delivery for every six-node graph.
+
+    Cached per variant (every env built in one process shares them), so the arrays are
+    read-only: a caller that wrote into one would corrupt every other env's graph.
+    """
     adj = adjacency_from_codes(np.arange(2 ** len(PAIRS)))
     link = deliver(adj, variant)
-    return GraphTables(hop_counts(adj).astype(np.int8), num_components(adj).astype(np.int8),
-                       link.uplink, link.transmissions.astype(np.int32))
+    tables = GraphTables(hop_counts(adj).astype(np.int8), num_components(adj).astype(np.int8),
+                         link.uplink, link.transmissions.astype(np.int32))
+    for table in tables:
+        table.flags.writeable = False
+    return tables
 
 
 def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
