@@ -79,7 +79,8 @@ DATA_STREAMS = {
     mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                                        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
     mavlink.MAV_DATA_STREAM_EXTRA3: (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-                                     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
+                                     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                                     mavlink.MAVLINK_MSG_ID_WIND),
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
     mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
 }

@@ -15,6 +15,11 @@
   and absolute position and their predictions; not constant-position mode), with small
   variances. The state is the simulation's truth, so the flags are true. Dronekit's
   ``ekf_ok`` and ``is_armable`` and MAVProxy's EKF indicator read them.
+* WIND (ArduPilot's dialect, at ``STATUS_HZ``, in ArduPlane's EXTRA3 stream) when the host
+  tells the firmware the wind (the SITL: the world's steady wind; an autopilot would send its
+  estimate): the direction it comes from, as ArduPilot's ``GCS_MAVLINK::send_wind``
+  (libraries/GCS_MAVLink/GCS_Common.cpp) computes it from a NED wind vector, and its speed.
+  Dronekit's ``vehicle.wind`` reads it.
 """
 
 from __future__ import annotations
@@ -78,3 +83,11 @@ def battery(now_s: float, throttle: float) -> tuple[int, int, int]:
 def home_relative(home: Home, alt_msl_m: float) -> float:
     """Height above home of an altitude above mean sea level."""
     return alt_msl_m - home.alt_m
+
+
+def wind(wind_xy_mps: tuple[float, float]) -> mavlink.MAVLink_message:
+    """WIND of a steady wind blowing towards (x east, y north) at that speed (m/s)."""
+    east, north = wind_xy_mps
+    # the direction it comes from, degrees from north, in (-180, 180]
+    return mavlink.MAVLink_wind_message(direction=math.degrees(math.atan2(-east, -north)),
+                                        speed=math.hypot(east, north), speed_z=0.0)

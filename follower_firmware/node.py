@@ -82,7 +82,7 @@ from follower_firmware.messages import (
     thrust_of,
     unpack_air,
 )
-from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
 from follower_firmware.protocol import UNREACHABLE, NodeProtocol
 from follower_firmware.setpoint import inner_loop
 from follower_firmware.swarm import LEADER, NUM_UAVS
@@ -127,14 +127,16 @@ class FirmwareNode:
 
     def __init__(self, sysid: int, params: FirmwareParams, home: Home,
                  signing: Signing | None = None, report_lead_s: float = 0.0,
-                 relay: bool = True) -> None:
-        """``relay`` false flies the ``direct`` comm variant: no relaying for others."""
+                 relay: bool = True, wind_xy_mps: tuple[float, float] | None = None) -> None:
+        """``relay`` false flies the ``direct`` comm variant: no relaying for others;
+        ``wind_xy_mps`` is the wind the host knows (x east, y north), reported as WIND."""
         if not 1 <= sysid <= NUM_UAVS:
             raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
         self.index = sysid - 1
         self.params = params
         self.home = home
+        self.wind_xy_mps = wind_xy_mps
         self.counters = NodeCounters()
         self._codec = MavCodec(sysid, VEHICLE_COMPID, signing=signing)
         # Telemetry is signed on a link id of its own, so a ground station's copy of it,
@@ -251,6 +253,12 @@ class FirmwareNode:
         self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, state, p)
         if self._sched[_HB].due(now_s, self._ground.rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
             self.send_gcs(telemetry.heartbeat(self.mode))
+            # The parameter list follows every heartbeat: MAVProxy 1.8.75 first asks for
+            # parameters 1 s after a vehicle's first frame (its 1 Hz check in
+            # modules/mavproxy_param.py, ParamState.fetch_check), but takes PARAM_VALUEs it
+            # did not ask for; so a station has them with the first heartbeat it hears.
+            for pid in PARAM_ORDER:
+                self.send_gcs(telemetry.param_value(p, pid))
         rates = self._ground.rates
         for ids in (telemetry.FAST_IDS, telemetry.SLOW_IDS):
             due = {mid for mid in ids
@@ -303,7 +311,8 @@ class FirmwareNode:
                                             self.home, air)
         return telemetry.slow_telemetry(now_s, state, self.counters, self.params, self.home,
                                         self.protocol.hop, air,
-                                        thrust_of(self._command[0], self.params))
+                                        thrust_of(self._command[0], self.params),
+                                        self.wind_xy_mps)
 
     def message_now(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
         """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""
@@ -317,7 +326,7 @@ class FirmwareNode:
         if ids is None or self._last_state is None:
             return None
         msgs = self._telemetry(ids, *self._last_state, self._last_air)
-        return msgs[ids.index(msgid)]
+        return next((m for m in msgs if m.get_msgId() == msgid), None)
 
     def _announce(self, mode: Mode) -> None:
         if mode == Mode.GUIDED:

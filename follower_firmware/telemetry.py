@@ -71,8 +71,9 @@ FAST_IDS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_A
 SLOW_IDS = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
             mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-            mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT)
-"""what :func:`slow_telemetry` builds, in order (default rate ``STATUS_HZ``)"""
+            mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mavlink.MAVLINK_MSG_ID_WIND)
+"""what :func:`slow_telemetry` builds, in order (default rate ``STATUS_HZ``; WIND only when
+the wind is known)"""
 _FTP_PATH_OPS = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})
 """FTP opcodes that name a path (list, open, create, remove, rename, CRC...)"""
 _FTP_NAK = 129
@@ -250,11 +251,12 @@ def fast_telemetry(now_s: float, state: np.ndarray, command: tuple[float, float]
 
 def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
                    params: FirmwareParams, home: Home, hop: int,
-                   air: AirData | None = None, throttle: float = 0.0
+                   air: AirData | None = None, throttle: float = 0.0,
+                   wind_xy_mps: tuple[float, float] | None = None
                    ) -> list[mavlink.MAVLink_message]:
     """SYS_STATUS (with the simulated battery at ``throttle``, or the airframe's), GPS_RAW_INT,
     the protocol hop count as NAMED_VALUE_INT "HOP", HOME_POSITION, EXTENDED_SYS_STATE,
-    SYSTEM_TIME and EKF_STATUS_REPORT."""
+    SYSTEM_TIME, EKF_STATUS_REPORT, and WIND if ``wind_xy_mps`` is known."""
     good, bad = counters.packets_ok, counters.bad_packets
     volts_mv, amps_ca, left_pct = ground_extras.battery(
         now_s, air.throttle if air is not None else throttle)
@@ -285,7 +287,7 @@ def slow_telemetry(now_s: float, state: np.ndarray, counters: NodeCounters,
             landed_state=mavlink.MAV_LANDED_STATE_IN_AIR),
         ground_extras.system_time(now_s),
         ground_extras.ekf_status_report(),
-    ]
+    ] + ([ground_extras.wind(wind_xy_mps)] if wind_xy_mps is not None else [])
 
 
 def home_position(home: Home, now_s: float) -> mavlink.MAVLink_message:

@@ -25,6 +25,7 @@ import dronekit
 import pytest
 from endpoints import free_endpoint_base
 from mavsdk import System
+from mavsdk.telemetry import FlightMode
 from pymavlink import mavutil
 
 from follower_firmware.keys import new_key
@@ -38,6 +39,10 @@ pytestmark = pytest.mark.slow
 FLIGHT_S = 90.0
 """simulation seconds (realtime, 1x): long enough for every client on a loaded machine"""
 MAVLOSS = Path(sys.executable).with_name("mavloss.py")
+WIND = ("noise.wind_x_mps=1.5", "noise.wind_y_mps=-2.0")
+"""the flight's steady wind: 2.5 m/s towards the east-south-east, i.e. from bearing -36.87
+degrees (north-west by north), which is what WIND's ``direction`` says (where it comes from)"""
+WIND_FROM_DEG, WIND_MPS = -36.87, 2.5
 
 
 class Recorder:
@@ -122,7 +127,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
     udp_base = free_endpoint_base(1)
     aggregate = Recorder(f"udpin:127.0.0.1:{port}", tmp / "aggregate.tlog")
     shared = Run(key, aggregate, tcp_base, udp_base)
-    spec = FlightSpec(scenario=load_scenario("keep"), seed=2, controller="slot",
+    spec = FlightSpec(scenario=load_scenario("keep", WIND), seed=2, controller="slot",
                       clock="realtime", speedup=1.0, duration_s=FLIGHT_S,
                       gcs_url=f"udpout:127.0.0.1:{port}", log_dir=tmp / "run",
                       key_file=tmp / "swarm.key", gcs_tcp_base=tcp_base, gcs_udp_base=udp_base)
@@ -153,18 +158,28 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
 def test_plain_udpin_station_reaches_every_vehicle_from_one_address(run: Run) -> None:
     agg = run.aggregate
     t0 = time.monotonic()
+    # AUTOPILOT_VERSION is sent only when asked: an answer from each proves each request
+    # reached its vehicle (the parameters also follow every heartbeat, asked or not)
     for sysid in range(1, 7):
         agg.conn.mav.param_request_list_send(sysid, 1)
+        agg.conn.mav.command_long_send(sysid, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                       0, 0, 0, 0, 0, 0)
     deadline = t0 + 20
     got: dict[int, set[str]] = {}
+    versions: set[int] = set()
     while time.monotonic() < deadline:
         got = {}
         for m in agg.seen("PARAM_VALUE", t0):
             got.setdefault(m.get_srcSystem(), set()).add(m.param_id)
-        if len(got) == 6 and all(len(p) == len(PARAM_ORDER) for p in got.values()):
+        versions = {m.get_srcSystem() for m in agg.seen("AUTOPILOT_VERSION", t0)}
+        if len(versions) == 6 and len(got) == 6 and all(
+                len(p) == len(PARAM_ORDER) for p in got.values()):
             break
         time.sleep(0.1)
-    print(f"\npymavlink udpin: parameters of all six in {time.monotonic() - t0:.2f} s")
+    print(f"\npymavlink udpin: parameters and AUTOPILOT_VERSION of all six in "
+          f"{time.monotonic() - t0:.2f} s")
+    assert versions == {1, 2, 3, 4, 5, 6}
     assert sorted(got) == [1, 2, 3, 4, 5, 6]
     assert all(p == set(PARAM_ORDER) for p in got.values())
 
@@ -213,7 +228,8 @@ def test_dronekit_drives_one_vehicle_per_connection(run: Run) -> None:
         print(f"\ndronekit: connected and ready in {ready - t0:.2f} s, mode "
               f"{vehicle.mode.name}, {len(vehicle.parameters)} parameters "
               f"{times['params'] - times['heartbeat']:.2f} s after the first heartbeat, "
-              f"local {vehicle.location.local_frame}, {vehicle.battery}, mission "
+              f"local {vehicle.location.local_frame}, {vehicle.battery}, {vehicle.wind}, "
+              f"mission "
               f"downloaded in {mission_s:.2f} s (home {vehicle.home_location}), "
               f"largest step between 0.25 s samples {max(steps):.1f} m")
         assert senders == {2}  # one vehicle per connection
@@ -226,6 +242,10 @@ def test_dronekit_drives_one_vehicle_per_connection(run: Run) -> None:
         assert 10.0 < vehicle.battery.voltage < 13.0
         assert vehicle.ekf_ok and vehicle.is_armable  # EKF_STATUS_REPORT, a 3D fix, booted
         assert vehicle.home_location is not None and cmds.count == 0  # home alone
+        wind = vehicle.wind  # the scenario's steady wind, as WIND reports it
+        assert wind is not None
+        assert wind.wind_speed == pytest.approx(WIND_MPS, abs=0.01)
+        assert wind.wind_direction == pytest.approx(WIND_FROM_DEG, abs=0.05)
     finally:
         vehicle.close()
 
@@ -256,6 +276,9 @@ def test_mavsdk_sees_its_vehicle_healthy_with_parameters_and_mission(run: Run) -
             break
         async for mode in drone.telemetry.flight_mode():
             lines.append(f"flight mode {mode}")
+            # what MAVSDK makes of ArduPlane's GUIDED: its plane table has a Guided mode, but
+            # its Telemetry API has no name for it (docs/ground-station.md, "Mode names")
+            assert mode == FlightMode.UNKNOWN
             break
         async for pos in drone.telemetry.position():
             lines.append(f"position {pos.latitude_deg:.6f} {pos.longitude_deg:.6f} "

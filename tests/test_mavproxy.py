@@ -113,14 +113,11 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     flight = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
     flight.start()
     try:
-        seen_s, _ = mp.expect(r"Detected vehicle \d+:1", 30.0)
+        mp.expect(r"Detected vehicle \d+:1", 30.0)
         mp.expect(r"Mode GUIDED", 5.0)
-        params_s, got = mp.expect(r"Received (\d+) parameters \(ftp\)", 10.0)
-        assert int(got.group(1)) == len(PARAM_ORDER)
-        print(f"parameters {params_s - seen_s:.1f} s after the first vehicle")
-        # the parameter file over FTP in one round trip; MAVProxy itself first asks 1 s after
-        # it sees a vehicle (its parameter check runs at 1 Hz per system)
-        assert params_s - seen_s < 2.0
+        for _ in range(6):
+            _, got = mp.expect(r"Received (\d+) parameters$", 10.0)
+            assert int(got.group(1)) == len(PARAM_ORDER)
         mp.send(f"signing key {key_path.read_text().strip()}")  # MAVProxy's writes are signed
         mp.expect(r"Setup signing key", 5.0)
         mp.send(f"wp load {tmp_path / 'wp.txt'}")
@@ -139,6 +136,14 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     detected = {int(m.group(1)) for line in lines
                 if (m := re.search(r"Detected vehicle (\d+):1", line))}
     assert detected == {1, 2, 3, 4, 5, 6}
+    # Each vehicle's parameters within 0.5 s (wall clock) of MAVProxy's detecting it: the
+    # k-th "Received" line is the k-th vehicle's (its list follows its heartbeat in order).
+    found = [stamp for stamp, line in mp.lines if re.search(r"Detected vehicle \d+:1", line)]
+    complete = [stamp for stamp, line in mp.lines
+                if re.search(r"Received \d+ parameters$", line)]
+    delays_s = [done - seen for seen, done in zip(found, complete, strict=True)]
+    print("parameters after detection (s):", " ".join(f"{d:.3f}" for d in delays_s))
+    assert max(delays_s) <= 0.5, delays_s
     packets, lost, loss_pct = int(link.group(1)), int(link.group(2)), float(link.group(3))
     assert packets > 500 and lost == 0 and loss_pct == 0.0
     assert not [line for line in lines if "FTP" in line and "timed out" in line]

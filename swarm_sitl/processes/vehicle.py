@@ -57,6 +57,7 @@ from follower_firmware.process import process_main
 from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.model.radio_model import report_lead_s
 from swarm_sitl.model.scenario import firmware_params
+from swarm_sitl.model.wind import steady_wind_xy_mps
 from swarm_sitl.processes import wire
 from swarm_sitl.processes.autopilot_link import AutopilotLink
 from swarm_sitl.processes.clock import RealtimeClock
@@ -100,7 +101,8 @@ class Vehicle:
                                self._signing(self.role, AIR_LINK),
                                report_lead_s(sc.comm.radio, m.dt_s, m.substeps)
                                if cfg.clock == "lockstep" else 0.0,
-                               relay=sc.comm.variant != "direct")
+                               relay=sc.comm.variant != "direct",
+                               wind_xy_mps=steady_wind_xy_mps(cfg.load_episode()))
         self.command: tuple[float, float] = (0.0, 0.0)
         self.flown: tuple[float, float] = (0.0, 0.0)
         """lockstep with radio delay: the command latched at the last substep boundary"""
