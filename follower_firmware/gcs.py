@@ -49,9 +49,9 @@ from follower_firmware.telemetry import (
 
 READ_FRAMES_PER_S = 200.0
 """answers to reads a node sends per second of simulation time at most (a parameter list is
-19 frames): reads are answered unsigned, so a flood of them must cost bounded work and
+24 frames): reads are answered unsigned, so a flood of them must cost bounded work and
 telemetry; a read beyond the budget is dropped and counted (``reads_throttled``)"""
-READ_BURST_FRAMES = 40.0
+READ_BURST_FRAMES = 2.0 * len(PARAM_ORDER)
 """...after a burst of this many (two parameter lists at once)"""
 REFUSAL_QUIET_S = 5.0
 """simulation seconds within which the same refusal is not said again"""
@@ -84,8 +84,21 @@ DATA_STREAMS = {
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
     mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
 }
-"""REQUEST_DATA_STREAM's stream id -> the streamed messages it sets, grouped as ArduPilot
-groups them (HEARTBEAT is in none: a ground station needs it to see the vehicle)"""
+"""REQUEST_DATA_STREAM's stream id -> the streamed messages it sets, grouped as ArduPlane
+groups them (``STREAM_*_msgs`` in ArduPlane/GCS_Mavlink.cpp: EXTENDED_STATUS has SYS_STATUS
+and GPS_RAW, POSITION the global and local position, EXTRA1 ATTITUDE, EXTRA2 VFR_HUD, EXTRA3
+SYSTEM_TIME, WIND and EKF_STATUS_REPORT; HEARTBEAT is in none: a ground station needs it to
+see the vehicle)"""
+SR_STREAMS = {"sr0_ext_stat_hz": mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
+              "sr0_position_hz": mavlink.MAV_DATA_STREAM_POSITION,
+              "sr0_extra1_hz": mavlink.MAV_DATA_STREAM_EXTRA1,
+              "sr0_extra2_hz": mavlink.MAV_DATA_STREAM_EXTRA2,
+              "sr0_extra3_hz": mavlink.MAV_DATA_STREAM_EXTRA3}
+"""stream-rate parameter (ArduPilot's SR0_EXT_STAT, SR0_POSITION, SR0_EXTRA1..3, whose
+table is libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp) -> the stream it sets"""
+SR_FIELD_OF = {msgid: name for name, stream in SR_STREAMS.items()
+               for msgid in DATA_STREAMS[stream]}
+"""streamed message id -> the stream-rate parameter that sets its rate"""
 NO_MISSION = "refused mission upload: this firmware flies the leader's setpoints and " \
              "stores no mission"
 SETPOINT_STEERED = "the leader's setpoints steer this vehicle in GUIDED; without them the " \

@@ -301,7 +301,10 @@ class FirmwareNode:
         """The period a streamed message has unless a ground station set another."""
         if msgid == _HB:
             return HEARTBEAT_PERIOD_S
-        hz = self.params.telem_hz if msgid in telemetry.FAST_IDS else self.params.status_hz
+        sr_field = gcs.SR_FIELD_OF.get(msgid)
+        hz = getattr(self.params, sr_field) if sr_field is not None else -1.0
+        if hz < 0:  # no stream-rate parameter set: the message's TELEM_HZ / STATUS_HZ
+            hz = self.params.telem_hz if msgid in telemetry.FAST_IDS else self.params.status_hz
         return 1.0 / hz if hz else 0.0
 
     def _telemetry(self, ids: tuple[int, ...], now_s: float, state: np.ndarray,

@@ -22,6 +22,9 @@ from dataclasses import dataclass
 
 from follower_firmware.kinematics import FlightLimits
 
+SR_FIELDS = ("sr0_ext_stat_hz", "sr0_position_hz", "sr0_extra1_hz", "sr0_extra2_hz",
+             "sr0_extra3_hz")
+"""the stream-rate parameters' fields (ArduPilot's SR0_* of the streams the firmware sends)"""
 NBR_TIMEOUT_STEPS = 1.5
 """decision steps after which a silent neighbour is forgotten (:meth:`FirmwareParams.for_swarm`)"""
 EARTH_RADIUS_M = 6378137.0
@@ -106,6 +109,14 @@ class FirmwareParams:
     step (SITL: the physics substep), so its last step does not overshoot"""
     alt_rel_m: float = 100.0
     """flight altitude above home (read-only: the model is planar)"""
+    # ArduPilot's stream-rate parameters for the ground-station link (SR0_*, Hz), each the
+    # rate of the messages of its stream group (follower_firmware.gcs.SR_STREAMS); -1 (not
+    # an ArduPilot value) leaves the group at TELEM_HZ / STATUS_HZ, 0 stops it.
+    sr0_ext_stat_hz: float = -1.0
+    sr0_position_hz: float = -1.0
+    sr0_extra1_hz: float = -1.0
+    sr0_extra2_hz: float = -1.0
+    sr0_extra3_hz: float = -1.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -126,11 +137,15 @@ class FirmwareParams:
         # Telemetry is built on the firmware's update, which runs every steer_floor_s (the
         # physics substep): a faster rate could be set but never sent.
         most_hz = 1.0 / self.steer_floor_s
-        for name in ("telem_hz", "status_hz"):
+        for name in ("telem_hz", "status_hz", *SR_FIELDS):
             if getattr(self, name) > most_hz * (1 + 1e-9):
                 raise ValueError(f"param {name} must be at most {most_hz:g} Hz (the firmware "
                                  f"runs every {self.steer_floor_s:g} s), got "
                                  f"{getattr(self, name):g}")
+        for name in SR_FIELDS:
+            if getattr(self, name) < 0 and getattr(self, name) != -1:
+                raise ValueError(f"param {name} must be -1 (TELEM_HZ / STATUS_HZ) or 0 to "
+                                 f"{most_hz:g} Hz, got {getattr(self, name):g}")
         if not 0 <= self.loiter_bank_rad < self.phi_max_rad:
             raise ValueError(f"param loiter_bank_rad must be in [0, phi_max_rad="
                              f"{self.phi_max_rad:.3f}), got {self.loiter_bank_rad}")
@@ -189,6 +204,11 @@ PARAM_IDS: dict[str, str] = {
     "sp_reject_factor": "SP_REJECT_K",
     "steer_floor_s": "STEER_FLOOR_S",
     "alt_rel_m": "ALT_REL_M",
+    "sr0_ext_stat_hz": "SR0_EXT_STAT",
+    "sr0_position_hz": "SR0_POSITION",
+    "sr0_extra1_hz": "SR0_EXTRA1",
+    "sr0_extra2_hz": "SR0_EXTRA2",
+    "sr0_extra3_hz": "SR0_EXTRA3",
 }
 """dataclass field -> MAVLink param id, in PARAM_VALUE index order"""
 FIELD_OF: dict[str, str] = {pid: name for name, pid in PARAM_IDS.items()}

@@ -497,3 +497,45 @@ def test_ardupilot_telemetry_local_position_time_battery_and_honest_rates(
         frames = gcs.parse(b"".join(node.update(k * 0.1, STATE).gcs))
         sent += frames if k >= 26 else []
     assert sum(m.get_type() == "ATTITUDE" for m in sent) == 20
+
+
+def test_stream_rate_parameters_change_the_measured_rate_and_refuse_what_they_cannot(
+        gcs: MavCodec) -> None:
+    """SR0_* set their stream group's rate as ArduPlane groups them; an SR0 value the
+    firmware could not keep is refused with the value in force; SET_MESSAGE_INTERVAL still
+    overrides one message."""
+    node = FirmwareNode(3, FirmwareParams(), Home())
+
+    def measure(start_s: float) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for k in range(100):  # 10 s at the firmware's 10 Hz update
+            for msg in gcs.parse(b"".join(node.update(start_s + k * 0.1, STATE).gcs)):
+                counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+        return counts
+
+    def set_param(pid: str, value: float, now_s: float) -> float:
+        got = _ask(node, gcs, mavlink.MAVLink_param_set_message(
+            3, 1, pid.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32), now_s)
+        return next(m.param_value for m in got if m.get_type() == "PARAM_VALUE")
+
+    before = measure(0.0)
+    assert before["GLOBAL_POSITION_INT"] == before["LOCAL_POSITION_NED"] == 40  # TELEM_HZ 4
+    assert before["ATTITUDE"] == 40 and before["SYSTEM_TIME"] == 10  # STATUS_HZ 1
+    assert set_param("SR0_POSITION", 2.0, 10.0) == 2.0
+    assert set_param("SR0_EXTRA3", 5.0, 10.0) == 5.0
+    after = measure(10.0)
+    assert after["GLOBAL_POSITION_INT"] == after["LOCAL_POSITION_NED"] == 20
+    assert after["ATTITUDE"] == 40 and after["VFR_HUD"] == 40  # EXTRA1, EXTRA2 unchanged
+    assert after["SYSTEM_TIME"] == after["EKF_STATUS_REPORT"] == 50
+    assert after["SYS_STATUS"] == 10  # EXT_STAT unchanged
+    # faster than the firmware's update, or not a rate: refused, the old value answered
+    assert set_param("SR0_POSITION", 50.0, 20.0) == 2.0
+    assert set_param("SR0_EXTRA1", -3.0, 20.0) == -1.0
+    assert set_param("SR0_EXTRA1", 0.0, 20.0) == 0.0  # 0 stops the stream
+    ack = _ask(node, gcs, mavlink.MAVLink_command_long_message(
+        3, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1e6, 0, 0, 0, 0, 0), 20.0)
+    assert ack[0].result == mavlink.MAV_RESULT_ACCEPTED
+    last = measure(20.0)
+    assert "ATTITUDE" not in last
+    assert last["GLOBAL_POSITION_INT"] == 10 and last["LOCAL_POSITION_NED"] == 20
