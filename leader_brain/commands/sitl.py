@@ -264,6 +264,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"summary: {flight.summary_path}")
     print(f"tlog:    {flight.tlog_path}")
     print(f"logs:    {flight.log_dir}")
+    for name, how in flight.result.helpers_lost.items():
+        print(f"swarm sitl: the {name} died during the flight ({how}): no ground station "
+              "saw the rest of it", file=sys.stderr)
     if not flight.result.ok and flight.result.failed is not None:
         print(f"swarm sitl: {flight.result.message}", file=sys.stderr)
     elif flight.reason is not None:

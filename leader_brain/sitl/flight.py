@@ -275,6 +275,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         end = RunEnd.INTERRUPTED if result.interrupted else RunEnd.RADIO_LOST
         summary = stub_summary(end.value, result.message.splitlines()[0])
     summary["pilot"] = pilot
+    if result.helpers_lost:  # the flight went on; the ground station lost its view
+        summary["helpers_lost"] = dict(result.helpers_lost)
     if result.failed == "radio" and summary["outcome"] == RunEnd.INTERRUPTED:
         # the launcher woke a stopped (hung) radio to write this: the run's end is the radio's
         summary["outcome"], summary["reason"] = RunEnd.RADIO_LOST.value, result.message

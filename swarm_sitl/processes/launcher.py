@@ -165,6 +165,9 @@ class LaunchResult:
     """the signal that stopped the run (SIGINT, SIGTERM), if one did"""
     port_taken: bool = False
     """a child could not bind a port chosen for it: nothing flew, retry on fresh ports"""
+    helpers_lost: dict[str, str] = field(default_factory=dict)
+    """helpers (the ground-station router) that died while the run went on, and how: the
+    flight is not ended by it, the ground station's view is"""
 
 
 class Stop(Exception):
@@ -211,6 +214,8 @@ class Launcher:
         """report rounds the radio's port refused"""
         self.summary_text: str | None = None
         """the summary the radio sent because it could not write it (a full disk)"""
+        self.helpers_lost: dict[str, str] = {}
+        """helpers that died during the run, and how (:attr:`LaunchResult.helpers_lost`)"""
 
     def run(self, on_tick: Callable[[Launcher], None] | None = None) -> LaunchResult:
         """Start everything, wait for the radio to finish, stop the rest. Ctrl-C stops all.
@@ -251,14 +256,18 @@ class Launcher:
         next_report = 0.0
         stopped_since: float | None = None
         while True:
+            self._poll_helpers()
             code = self.radio.poll()
             if code is not None:
                 self.summary_text = next((m.text for m, _ in chan.drain()
                                           if m.kind == wire.SUMMARY), None)
                 if code == 0:
                     self._settle()
-                    return LaunchResult(True, "run finished", pids=pids)
-                return self._death(self.radio, code, pids)
+                    return LaunchResult(True, "run finished", pids=pids,
+                                        helpers_lost=self.helpers_lost)
+                result = self._death(self.radio, code, pids)
+                result.helpers_lost = self.helpers_lost
+                return result
             taken = [c for c in [*self.airframes, *self.children] if c.poll() == PORT_TAKEN_EXIT]
             if taken:
                 return LaunchResult(False, f"{taken[0].name}: a port chosen for it was taken",
@@ -297,6 +306,18 @@ class Launcher:
             if on_tick is not None:
                 on_tick(self)
             time.sleep(POLL_S)
+
+    def _poll_helpers(self) -> None:
+        """Note a helper's death once, in its log and :attr:`helpers_lost`: the flight goes
+        on without it, but a user must not find the station's view gone without a word."""
+        for child in self.helpers:
+            code = child.poll()
+            if code is None or child.name in self.helpers_lost:
+                continue
+            how = describe_exit(code)
+            if code == PORT_TAKEN_EXIT:
+                how += " (a port it serves was taken: see its log)"
+            self.helpers_lost[child.name] = f"{how}, pid {child.pid}; log {child.log_path}"
 
     def _finishing(self) -> bool:
         """Has the radio finished the run? Vehicles exit 0 only after its FINISH.
