@@ -132,18 +132,22 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
         mp.close()
     flight.join(60)
     assert out and out[0].result.ok, out and out[0].result.message
-    print("\n".join(lines))
+    start = mp.lines[0][0] if mp.lines else 0.0
+    print("\n".join(f"{stamp - start:6.3f} s  {line}" for stamp, line in mp.lines))
     detected = {int(m.group(1)) for line in lines
                 if (m := re.search(r"Detected vehicle (\d+):1", line))}
     assert detected == {1, 2, 3, 4, 5, 6}
-    # Each vehicle's parameters within 0.5 s (wall clock) of MAVProxy's detecting it: the
-    # k-th "Received" line is the k-th vehicle's (its list follows its heartbeat in order).
-    found = [stamp for stamp, line in mp.lines if re.search(r"Detected vehicle \d+:1", line)]
-    complete = [stamp for stamp, line in mp.lines
-                if re.search(r"Received \d+ parameters$", line)]
-    delays_s = [done - seen for seen, done in zip(found, complete, strict=True)]
-    print("parameters after detection (s):", " ".join(f"{d:.3f}" for d in delays_s))
-    assert max(delays_s) <= 0.5, delays_s
+    # Each vehicle's parameters within 0.5 s (wall clock) of MAVProxy's detecting it. Which
+    # vehicle a "Received" line is for, MAVProxy says in the file it then saves them to:
+    # mav_N_1.parm, or mav.parm for system 1.
+    found = {int(m.group(1)): stamp for stamp, line in mp.lines
+             if (m := re.search(r"Detected vehicle (\d+):1", line))}
+    complete = {int(m.group(1) or 1): stamp for stamp, line in mp.lines
+                if (m := re.search(r"Saved \d+ parameters to .*mav(?:_(\d+)_1)?\.parm$", line))}
+    delays_s = {sysid: complete[sysid] - found[sysid] for sysid in sorted(found)}
+    print("parameters after detection (s):",
+          " ".join(f"{sysid}: {d:.3f}" for sysid, d in delays_s.items()))
+    assert max(delays_s.values()) <= 0.5, delays_s
     packets, lost, loss_pct = int(link.group(1)), int(link.group(2)), float(link.group(3))
     assert packets > 500 and lost == 0 and loss_pct == 0.0
     assert not [line for line in lines if "FTP" in line and "timed out" in line]
