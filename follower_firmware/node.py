@@ -33,8 +33,9 @@ setpoint flows.
 
 Ground station (:class:`follower_firmware.gcs.GroundStation` answers it, by the rules of
 :mod:`follower_firmware.gcs`): parameters (list, read, set; a refused set is answered with
-the value in force and its reason), mission download (count 0) and upload (refused at once
-with a MISSION_ACK), MAVLink FTP (a NAK, so parameters come by the PARAM protocol at once),
+the value in force and its reason; the whole list also follows every heartbeat), mission
+download (home alone) and upload (refused at once with a MISSION_ACK), MAVLink FTP (the
+parameter file),
 TIMESYNC, REQUEST_DATA_STREAM, and the commands REQUEST_MESSAGE (HEARTBEAT, the streamed
 telemetry, HOME_POSITION, AUTOPILOT_VERSION), GET_HOME_POSITION,
 REQUEST_AUTOPILOT_CAPABILITIES, SET/GET_MESSAGE_INTERVAL; DO_REPOSITION, DO_SET_MODE and
