@@ -113,14 +113,11 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     flight = threading.Thread(target=lambda: out.append(fly(spec)), daemon=True)
     flight.start()
     try:
-        seen_s, _ = mp.expect(r"Detected vehicle \d+:1", 30.0)
+        mp.expect(r"Detected vehicle \d+:1", 30.0)
         mp.expect(r"Mode GUIDED", 5.0)
-        params_s, got = mp.expect(r"Received (\d+) parameters \(ftp\)", 10.0)
-        assert int(got.group(1)) == len(PARAM_ORDER)
-        print(f"parameters {params_s - seen_s:.1f} s after the first vehicle")
-        # the parameter file over FTP in one round trip; MAVProxy itself first asks 1 s after
-        # it sees a vehicle (its parameter check runs at 1 Hz per system)
-        assert params_s - seen_s < 2.0
+        for _ in range(6):
+            _, got = mp.expect(r"Received (\d+) parameters$", 10.0)
+            assert int(got.group(1)) == len(PARAM_ORDER)
         mp.send(f"signing key {key_path.read_text().strip()}")  # MAVProxy's writes are signed
         mp.expect(r"Setup signing key", 5.0)
         mp.send(f"wp load {tmp_path / 'wp.txt'}")
@@ -135,10 +132,22 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
         mp.close()
     flight.join(60)
     assert out and out[0].result.ok, out and out[0].result.message
-    print("\n".join(lines))
+    start = mp.lines[0][0] if mp.lines else 0.0
+    print("\n".join(f"{stamp - start:6.3f} s  {line}" for stamp, line in mp.lines))
     detected = {int(m.group(1)) for line in lines
                 if (m := re.search(r"Detected vehicle (\d+):1", line))}
     assert detected == {1, 2, 3, 4, 5, 6}
+    # Each vehicle's parameters within 0.5 s (wall clock) of MAVProxy's detecting it. Which
+    # vehicle a "Received" line is for, MAVProxy says in the file it then saves them to:
+    # mav_N_1.parm, or mav.parm for system 1.
+    found = {int(m.group(1)): stamp for stamp, line in mp.lines
+             if (m := re.search(r"Detected vehicle (\d+):1", line))}
+    complete = {int(m.group(1) or 1): stamp for stamp, line in mp.lines
+                if (m := re.search(r"Saved \d+ parameters to .*mav(?:_(\d+)_1)?\.parm$", line))}
+    delays_s = {sysid: complete[sysid] - found[sysid] for sysid in sorted(found)}
+    print("parameters after detection (s):",
+          " ".join(f"{sysid}: {d:.3f}" for sysid, d in delays_s.items()))
+    assert max(delays_s.values()) <= 0.5, delays_s
     packets, lost, loss_pct = int(link.group(1)), int(link.group(2)), float(link.group(3))
     assert packets > 500 and lost == 0 and loss_pct == 0.0
     assert not [line for line in lines if "FTP" in line and "timed out" in line]
