@@ -22,6 +22,7 @@ frame): the MAVLink signing guide defines the timestamp as time since 2015.
 from __future__ import annotations
 
 import hashlib
+import math
 import struct
 import time
 from collections.abc import Mapping
@@ -99,9 +100,28 @@ class Signing:
             raise ValueError(f"link_id must be in 0..255, got {self.link_id}")
 
 
+_clock_offset_s = 0.0
+"""seconds added to this machine's clock for signing (a companion's GPS or TIMESYNC fix)"""
+
+
+def set_clock_offset(offset_s: float) -> None:
+    """Sign and check with the system clock plus ``offset_s`` from now on: a companion whose
+    clock is off sets it from its autopilot's GPS time or the leader's TIMESYNC
+    (``follower_firmware.companion.clock``) before it builds a codec."""
+    global _clock_offset_s
+    if not math.isfinite(offset_s):
+        raise ValueError(f"clock offset must be finite, got {offset_s}")
+    _clock_offset_s = float(offset_s)
+
+
+def wall_time_s() -> float:
+    """The UNIX time signing uses: the system clock plus the offset set for it."""
+    return time.time() + _clock_offset_s
+
+
 def stamp_now() -> int:
     """The MAVLink signing clock: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - SIGN_EPOCH_S) * STAMP_UNITS_PER_S)
+    return int((wall_time_s() - SIGN_EPOCH_S) * STAMP_UNITS_PER_S)
 
 
 class SigningKeys:

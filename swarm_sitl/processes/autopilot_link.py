@@ -24,10 +24,9 @@ import time
 import numpy as np
 
 from follower_firmware.autopilot import AdapterConfig, make_adapter
-from follower_firmware.autopilot.base import AUTOPILOT_COMPID, COMPANION_COMPID
 from follower_firmware.autopilot.estimate import TelemetryEstimate
-from follower_firmware.autopilot.stream import FrameStream
-from follower_firmware.link import Link, LinkTimeout, MavCodec, Signing, mavlink, open_link
+from follower_firmware.companion.autopilot_port import AutopilotPort
+from follower_firmware.link import Link, LinkTimeout, open_link
 from follower_firmware.params import FirmwareParams
 from follower_firmware.surfaces import SurfaceGains
 from follower_firmware.telemetry import AirData
@@ -40,12 +39,11 @@ from swarm_sitl.processes.run_config import RunConfig
 OPEN_TIMEOUT_S = 60.0
 """wall seconds to wait for the airframe process to open its port"""
 BAUD = 921600
-COMPANION_LINK_ID = 5
-"""the signing link id of the companion's frames to its autopilot"""
 
 
 class AutopilotLink:
-    """A :class:`~swarm_sitl.backends.VehicleBackend` that flies through an autopilot."""
+    """A :class:`~swarm_sitl.backends.VehicleBackend` that flies through an autopilot, by
+    the companion's own :class:`~follower_firmware.companion.autopilot_port.AutopilotPort`."""
 
     def __init__(self, cfg: RunConfig, node: int, fw_params: FirmwareParams,
                  signing_key: bytes | None) -> None:
@@ -57,19 +55,18 @@ class AutopilotLink:
         # the airframe's cruise throttle (PX4's FW_THR_TRIM as set for it) and the rate
         # the personality's loop samples setpoints at, as an integrator would set them
         trim = SurfaceGains().throttle_trim if cfg.backend == "jsbsim" else 0.5
-        self.adapter = make_adapter(cfg.autopilot, self.sysid, fw_params, AdapterConfig(
+        adapter = make_adapter(cfg.autopilot, self.sysid, fw_params, AdapterConfig(
             v_min_mps=lim.v_min_mps, v_max_mps=lim.v_max_mps, thrust_trim=trim,
             rate_loop_hz=LOOP_HZ))
-        self.estimate = TelemetryEstimate(cfg.load_episode().setup.state[0, node])
-        self.codec = MavCodec(self.sysid, COMPANION_COMPID, signing=None if signing_key is None
-                              else Signing(signing_key, COMPANION_LINK_ID))
-        self.stream = FrameStream()
+        self.ap = AutopilotPort(self._open(cfg), adapter,
+                                TelemetryEstimate(cfg.load_episode().setup.state[0, node]),
+                                signing_key)
+        self.adapter = adapter
+        self.estimate = self.ap.estimate
+        self.port = self.ap.link
+        self.codec = self.ap.codec
         self.now_s = 0.0
-        self.port = self._open(cfg)
-        if signing_key is not None:
-            self.port.send(self.codec.encode(mavlink.MAVLink_setup_signing_message(
-                target_system=self.sysid, target_component=AUTOPILOT_COMPID,
-                secret_key=list(signing_key), initial_timestamp=0)))
+        self.ap.setup_signing()
         self._exchange([], 0.0)
 
     def _open(self, cfg: RunConfig) -> Link:
@@ -105,14 +102,18 @@ class AutopilotLink:
         substep (the adapter's stream rate); nothing if the link is there already."""
         dt = self.params.dt_s / self.params.substeps
         while self.now_s < end_s - 1e-6:
-            msgs = self.adapter.step(self.now_s, command, self.estimate.state,
-                                     self.estimate.air_data)
-            self._exchange([self.codec.encode(m) for m in msgs], min(dt, end_s - self.now_s))
+            end_ms = int(round((self.now_s + min(dt, end_s - self.now_s)) * 1000))
+            self.ap.step(self.now_s, command, marker_ms=end_ms)
+            self._await(end_ms)
 
     def _exchange(self, frames: list[bytes], dt_s: float) -> None:
+        """Write ``frames`` and the marker ``dt_s`` ahead; read up to the autopilot's echo."""
         end_ms = int(round((self.now_s + dt_s) * 1000))
-        marker = mavlink.MAVLink_system_time_message(0, end_ms)
-        self.port.send(b"".join(frames) + self.codec.encode(marker))
+        self.port.send(b"".join(frames) + self.ap.marker(end_ms))
+        self._await(end_ms)
+
+    def _await(self, end_ms: int) -> None:
+        """Read the autopilot's answers until its SYSTEM_TIME of ``end_ms``."""
         deadline = time.monotonic() + self.reply_timeout_s
         while True:
             try:
@@ -121,20 +122,11 @@ class AutopilotLink:
                 raise BackendError(f"autopilot {self.sysid} did not answer at "
                                    f"t={end_ms / 1000:.1f} s within "
                                    f"{self.reply_timeout_s:.0f} s") from exc
-            done = False
-            for frame in self.stream.feed(data):
-                for msg in self.codec.parse(frame):
-                    if (msg.get_srcSystem(), msg.get_srcComponent()) != \
-                            (self.sysid, AUTOPILOT_COMPID):
-                        continue
-                    if msg.get_type() == "SYSTEM_TIME" and msg.time_boot_ms == end_ms:
-                        done = True
-                    self.adapter.receive(msg, end_ms / 1000)
-                    self.estimate.update(msg)
-            if done:
+            msgs = self.ap.feed(data, end_ms / 1000)
+            if any(m.get_type() == "SYSTEM_TIME" and m.time_boot_ms == end_ms for m in msgs):
                 self.now_s = end_ms / 1000
                 return
 
     def close(self) -> None:
         """Close the serial port (the airframe process then ends)."""
-        self.port.close()
+        self.ap.close()
