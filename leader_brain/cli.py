@@ -14,7 +14,8 @@ from collections.abc import Sequence
 
 from leader_brain.errors import UserError, missing_extra
 
-COMMANDS = ("eval", "bench", "train", "export", "fly", "plot", "sitl", "monitor", "demo", "key")
+COMMANDS = ("eval", "bench", "train", "export", "fly", "follower", "plot", "sitl", "monitor",
+            "demo", "key")
 """modules ``leader_brain.commands.<name>`` that register a subcommand"""
 
 

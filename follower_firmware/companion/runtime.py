@@ -218,9 +218,9 @@ class Companion:
                 for data in self._recv_radio():
                     got = self._timesync_answer(data, probe)
                     synced = got if got is not None else synced
-        want = {"gps": "GPS time from the autopilot", "timesync": "a TIMESYNC answer from "
+        want = {"gps": "GPS time from the autopilot", "timesync": "TIMESYNC answer from "
                 "the leader", "auto": "GPS time from the autopilot" + (
-                    "" if self.cfg.is_leader else " or a TIMESYNC answer from the leader")}
+                    "" if self.cfg.is_leader else " and no TIMESYNC answer from the leader")}
         raise clock.ClockError(f"no {want[source]} within {self.cfg.clock_timeout_s:g} s")
 
     def _clock_sources(self, gps: bool, sync: bool) -> list[object]:

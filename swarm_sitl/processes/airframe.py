@@ -28,6 +28,7 @@ import argparse
 import os
 import select
 import sys
+import time
 import tty
 from collections.abc import Iterable
 from pathlib import Path
@@ -85,6 +86,8 @@ class Airframe:
         self.fine = self.model.params._replace(dt_s=self.loop_dt_s, substeps=1)
         self.loop_steps = 0
         """loop steps flown since the end of the warm-up"""
+        self.gps_time = True
+        """whether its SYSTEM_TIME carries UNIX time (a GPS fix); False: one without"""
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
         path = pty_path_file(cfg.log_dir, self.sysid)
@@ -137,7 +140,10 @@ class Airframe:
             self.fly_to(msg.time_boot_ms / 1000)
             out = self.personality.telemetry(self.now_s, self.model.truth, self.throttle,
                                              self.model.air_data)
-            out.append(mavlink.MAVLink_system_time_message(0, msg.time_boot_ms))
+            # GPS time, as an autopilot with a fix sends it (ArduPilot's RTC from GPS): the
+            # host's clock is the SITL's UTC; without a fix, 0
+            unix_us = int(time.time() * 1e6) if self.gps_time else 0
+            out.append(mavlink.MAVLink_system_time_message(unix_us, msg.time_boot_ms))
             return [self.codec.encode(m) for m in out]
         target = getattr(msg, "target_system", 0)
         if target not in (0, self.sysid):
