@@ -290,3 +290,16 @@ def test_toml_config_and_flags(tmp_path) -> None:
     cfg = build(read_toml(cfg_file))
     assert (cfg.sysid, cfg.home.lat_deg, cfg.adapter.roll_tc_s) == (4, 47.0, 0.6)
     assert cfg.radio.broadcast == "10.0.0.255:14600"
+
+
+def test_the_companion_runtime_needs_no_torch_and_no_simulation() -> None:
+    """What a companion imports: the runtime only the firmware (numpy, pymavlink); the
+    ``swarm follower`` command no torch, gymnasium, onnx or jsbsim."""
+    probe = ("import sys; import {mod}; print(sorted({{m.split('.')[0] for m in sys.modules}} "
+             "& {{'torch', 'gymnasium', 'onnx', 'onnxruntime', 'jsbsim', 'swarm_sitl', "
+             "'leader_brain'}}))")
+    for mod, allowed in (("follower_firmware.companion.runtime", "[]"),
+                         ("leader_brain.commands.follower", "['leader_brain', 'swarm_sitl']")):
+        out = subprocess.run([sys.executable, "-c", probe.format(mod=mod)], capture_output=True,
+                             text=True, timeout=60, check=True)
+        assert out.stdout.strip() == allowed, (mod, out.stdout)

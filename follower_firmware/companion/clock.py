@@ -108,7 +108,7 @@ class TimesyncProbe:
         if not 0 <= rtt <= MAX_RTT_S:
             return None
         self.nonce_ns = 0  # one answer per request
-        return msg.tc1 / 1e9 - (system_s - rtt / 2)
+        return float(msg.tc1) / 1e9 - (system_s - rtt / 2)
 
 
 def timesync_reply(request: mavlink.MAVLink_message, wall_s: float

@@ -207,7 +207,8 @@ class Companion:
             if source == "auto" and self.cfg.is_leader and elapsed >= GPS_GRACE_S:
                 self._set_clock("the system clock (leader, no GPS time)", 0.0)
                 return
-            ready = select.select(self._clock_sources(want_gps, want_sync), [], [],
+            # The Link base declares no fileno(); these links (UDP, serial, TCP) have one.
+            ready = select.select(self._clock_sources(want_gps, want_sync), [], [],  # type: ignore[type-var]
                                   self.cfg.adapter.period_s / 2)[0]
             if self.port.link in ready:
                 gps = self._gps_time()
@@ -290,7 +291,8 @@ class Companion:
         sources += [s for s in (self.gcs, self.leader) if s is not None]
         next_s = self.now_s()
         while True:
-            ready = select.select(sources, [], [], max(0.0, next_s - self.now_s()))[0]
+            ready = select.select(sources, [], [],  # type: ignore[type-var]
+                                  max(0.0, next_s - self.now_s()))[0]
             now_s = self.now_s()
             for src in ready:
                 self._receive(src, now_s)
