@@ -187,6 +187,9 @@ def build(data: dict[str, Any]) -> CompanionConfig:
     if source not in SOURCES:
         raise CompanionConfigError(f"[clock] source must be one of {', '.join(SOURCES)}, got "
                                    f"{source!r}")
+    if source == "timesync" and sysid == 1:
+        raise CompanionConfigError("[clock] source 'timesync' is for followers: the leader's "
+                                   "companion answers TIMESYNC (use gps, system or auto)")
     timeout = clock.get("timeout_s", 30.0)
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) \
             or not (math.isfinite(timeout) and timeout > 0):

@@ -28,16 +28,13 @@ import numpy as np
 from follower_firmware.autopilot import make_adapter
 from follower_firmware.autopilot.base import COMPANION_COMPID
 from follower_firmware.autopilot.estimate import TelemetryEstimate
-from follower_firmware.companion import clock
 from follower_firmware.companion.autopilot_port import COMPANION_LINK_ID, AutopilotPort
 from follower_firmware.companion.config import CompanionConfig
 from follower_firmware.companion.radio import Radio, open_radio
+from follower_firmware.companion.sync import TIMESYNC_MSGID, ClockAgreement, msgid_of
 from follower_firmware.framing import FramedLink
 from follower_firmware.keys import (
-    has_link_keys,
-    link_key_path,
     persist_replay,
-    read_key,
     signing_for,
     vehicle_key,
 )
@@ -50,38 +47,25 @@ from follower_firmware.link import (
     SerialLink,
     Signing,
     TcpLink,
-    mavlink,
     open_link,
 )
 from follower_firmware.messages import (
     VEHICLE_COMPID,
-    AirPacket,
     pack_air,
     state_message,
     unpack_air,
 )
 from follower_firmware.node import FirmwareNode, NodeOutput
-from follower_firmware.signing import set_clock_offset, wall_time_s
-from follower_firmware.swarm import NUM_UAVS
 
-GPS_GRACE_S = 3.0
-"""``auto``: how long GPS time is waited for before a TIMESYNC answer (or, on the leader,
-its own clock) is taken instead"""
-TIMESYNC_PERIOD_S = 0.5
-TIMESYNC_LINK_ID = 6
-"""the signing link id of TIMESYNC frames on the radio"""
 AUTOPILOT_TIMEOUT_S = 30.0
 """seconds for the autopilot's first complete telemetry"""
-_TIMESYNC = mavlink.MAVLINK_MSG_ID_TIMESYNC
+AUTOPILOT_SILENT_S = 2.0
+"""in flight: the autopilot silent this long is said on stderr (once, and when it is back):
+the state reported to the leader is then the last one heard"""
 
 
 class CompanionError(RuntimeError):
     """The companion cannot start or go on (one line)."""
-
-
-def _msgid(frame: bytes) -> int | None:
-    return int.from_bytes(frame[7:10], "little") if len(frame) >= 10 and frame[0] == 0xFD \
-        else None
 
 
 def open_autopilot_link(url: str) -> Link:
@@ -109,13 +93,13 @@ class Companion:
         self.t0 = time.monotonic()
         self.fw: FirmwareNode | None = None
         self.host: MavCodec | None = None
-        self.clock_source = ""
-        self.clock_offset_s = 0.0
         self.command = (0.0, 0.0)
         self.send_errors = 0
         """datagrams a ground station or swarm fly that was not listening refused"""
-        self.timesync_answered = 0
-        self._sync = self._timesync_codec()
+        self.heard_s = 0.0
+        """when the autopilot was last heard (firmware seconds)"""
+        self.autopilot_silent = False
+        self.sync = ClockAgreement(cfg, self.port, self.radio, self.key, self.now_s)
 
     @staticmethod
     def _open(url: str) -> Link:
@@ -132,30 +116,11 @@ class Companion:
         """Seconds since start (the firmware's clock)."""
         return time.monotonic() - self.t0
 
-    def _timesync_codec(self) -> MavCodec | None:
-        """TIMESYNC on the radio, as component 191, signed with the link key; the leader's
-        companion signs each answer with the asker's link key (it holds them all)."""
-        self.sync_keys: dict[int, bytes] = {}
-        """sysid -> the link key its TIMESYNC requests are checked and answered with"""
-        if self.key is None or self.cfg.key_file is None:
-            return None
-        out = self.sync_keys
-        if self.cfg.is_leader:
-            path = self.cfg.key_file
-            for n in range(2, NUM_UAVS + 1):
-                if not has_link_keys(path):
-                    out[n] = self.key
-                elif link_key_path(path, n).exists():
-                    out[n] = read_key(link_key_path(path, n))
-        return MavCodec(self.sysid, COMPANION_COMPID,
-                        signing=Signing(self.key, TIMESYNC_LINK_ID, outgoing=out))
-
-    # ------------------------------------------------------------------ start-up
     def run(self) -> None:
         """Agree the clock, meet the autopilot, then fly until stopped."""
-        self.acquire_clock()
-        print(f"{self.label}: signing clock from {self.clock_source} (offset "
-              f"{self.clock_offset_s:+.3f} s)", flush=True)
+        self.sync.acquire()
+        print(f"{self.label}: signing clock from {self.sync.source} (offset "
+              f"{self.sync.offset_s:+.3f} s)", flush=True)
         signing = None if self.cfg.key_file is None else signing_for(
             self.cfg.key_file, self.role, AIR_LINK)
         self.fw = FirmwareNode(self.sysid, self.cfg.firmware, self.cfg.home, signing)
@@ -176,94 +141,6 @@ class Companion:
     def role(self) -> str:
         """The name of this process's saved signing state (that of the UAV's firmware)."""
         return f"vehicle{self.sysid}"
-
-    def acquire_clock(self) -> None:
-        """Set the signing clock (module doc of :mod:`.clock`); ClockError on timeout."""
-        source = self.cfg.clock_source
-        if source == "system":
-            self._set_clock("the system clock", 0.0)
-            return
-        probe = clock.TimesyncProbe()
-        want_gps = source in ("auto", "gps")
-        want_sync = source == "timesync" or (source == "auto" and not self.cfg.is_leader)
-        if source == "timesync" and self.cfg.is_leader:
-            raise CompanionError("the leader's companion answers TIMESYNC, it asks no one: "
-                                 "use --clock gps, system or auto")
-        synced: float | None = None
-        start = time.monotonic()
-        next_marker = next_request = start
-        while (elapsed := time.monotonic() - start) < self.cfg.clock_timeout_s:
-            now = time.monotonic()
-            if want_gps and now >= next_marker:  # a marker makes the SITL's autopilot answer
-                self.port.link.send(self.port.marker(int(round(self.now_s() * 1000))))
-                next_marker = now + self.cfg.adapter.period_s
-            if want_sync and now >= next_request and self._sync is not None:
-                frame = self._sync.encode(probe.request())
-                self.radio.send(pack_air(AirPacket(self.index, 0, 255, frame)))
-                next_request = now + TIMESYNC_PERIOD_S
-            if synced is not None and (not want_gps or elapsed >= GPS_GRACE_S):
-                self._set_clock("TIMESYNC with the leader", synced)
-                return
-            if source == "auto" and self.cfg.is_leader and elapsed >= GPS_GRACE_S:
-                self._set_clock("the system clock (leader, no GPS time)", 0.0)
-                return
-            # The Link base declares no fileno(); these links (UDP, serial, TCP) have one.
-            ready = select.select(self._clock_sources(want_gps, want_sync), [], [],  # type: ignore[type-var]
-                                  self.cfg.adapter.period_s / 2)[0]
-            if self.port.link in ready:
-                gps = self._gps_time()
-                if gps is not None:
-                    self._set_clock("GPS time", clock.offset_from_gps(*gps))
-                    return
-            if self.radio in ready:
-                for data in self._recv_radio():
-                    got = self._timesync_answer(data, probe)
-                    synced = got if got is not None else synced
-        want = {"gps": "GPS time from the autopilot", "timesync": "TIMESYNC answer from "
-                "the leader", "auto": "GPS time from the autopilot" + (
-                    "" if self.cfg.is_leader else " and no TIMESYNC answer from the leader")}
-        raise clock.ClockError(f"no {want[source]} within {self.cfg.clock_timeout_s:g} s")
-
-    def _clock_sources(self, gps: bool, sync: bool) -> list[object]:
-        return ([self.port.link] if gps else []) + ([self.radio] if sync else [])
-
-    def _set_clock(self, source: str, offset_s: float) -> None:
-        set_clock_offset(offset_s)
-        self.clock_source, self.clock_offset_s = source, offset_s
-
-    def _gps_time(self) -> tuple[float, float] | None:
-        """(GPS UNIX time, this clock then) from what the port has, None if none yet."""
-        try:
-            data = self.port.link.recv(0.0)
-        except LinkTimeout:
-            return None
-        system_s = time.time()
-        plain = MavCodec(self.sysid, COMPANION_COMPID)
-        for frame in self.port.stream.feed(data):
-            if not clock.trusted_on_port(frame, self.key):
-                continue
-            for msg in plain.parse(frame):
-                if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.sysid, 1):
-                    continue
-                gps = clock.gps_unix_s(msg)
-                if gps is not None:
-                    return gps, system_s
-        return None
-
-    def _timesync_answer(self, data: bytes, probe: clock.TimesyncProbe) -> float | None:
-        try:
-            pkt = unpack_air(data)
-        except ValueError:
-            return None
-        frame = pkt.payload
-        if pkt.next_hop != self.index or _msgid(frame) != _TIMESYNC or len(frame) < 7 \
-                or (frame[5], frame[6]) != (1, COMPANION_COMPID):
-            return None
-        if self.key is not None and not clock.signature_ok(frame, self.key):
-            return None
-        for msg in MavCodec(self.sysid, COMPANION_COMPID).parse(frame):
-            return probe.answer(msg, time.monotonic(), time.time())
-        return None
 
     def wait_for_autopilot(self) -> None:
         """Markers and the adapter's heartbeat until the estimate is complete."""
@@ -289,7 +166,7 @@ class Companion:
         period = self.cfg.adapter.period_s
         sources: list[object] = [self.port.link, self.radio]
         sources += [s for s in (self.gcs, self.leader) if s is not None]
-        next_s = self.now_s()
+        next_s = self.heard_s = self.now_s()
         while True:
             ready = select.select(sources, [], [],  # type: ignore[type-var]
                                   max(0.0, next_s - self.now_s()))[0]
@@ -301,6 +178,7 @@ class Companion:
             if now_s < next_s:
                 continue
             self.port.step(now_s, self.command)
+            self._watch_autopilot(now_s)
             est = self.port.estimate
             self._route(self.fw.update(now_s, est.state, est.air_data), now_s)
             if self.leader is not None and self.host is not None:
@@ -310,11 +188,21 @@ class Companion:
             if next_s <= now_s:  # late (a loaded machine): skip, never burst
                 next_s = now_s + period
 
+    def _watch_autopilot(self, now_s: float) -> None:
+        silent = now_s - self.heard_s > AUTOPILOT_SILENT_S
+        if silent != self.autopilot_silent:
+            self.autopilot_silent = silent
+            what = (f"silent for {AUTOPILOT_SILENT_S:g} s: reporting its last state" if silent
+                    else "heard again")
+            print(f"{self.label}: autopilot {what} (t={now_s:.1f} s)", file=sys.stderr,
+                  flush=True)
+
     def _receive(self, src: object, now_s: float) -> None:
         assert self.fw is not None
         if src is self.port.link:
             try:
-                self.port.feed(self.port.link.recv(0.0), now_s)
+                if self.port.feed(self.port.link.recv(0.0), now_s):
+                    self.heard_s = now_s
             except LinkTimeout:
                 pass  # woken for nothing (a datagram dropped for size)
             return
@@ -351,27 +239,10 @@ class Companion:
             return
         if pkt.src_node == self.index:
             return
-        if _msgid(pkt.payload) == _TIMESYNC:
-            self._timesync_request(pkt)
+        if msgid_of(pkt.payload) == TIMESYNC_MSGID:
+            self.sync.answer(pkt)
             return
         self.fw.receive_air(data, pkt.src_node, now_s)
-
-    def _timesync_request(self, pkt: AirPacket) -> None:
-        """The leader's companion answers a TIMESYNC request it can check (clock module)."""
-        frame = pkt.payload
-        asker = frame[5] if len(frame) > 6 else 0
-        if not self.cfg.is_leader or self._sync is None or not 2 <= asker <= NUM_UAVS \
-                or frame[6] != COMPANION_COMPID or pkt.src_node != asker - 1:
-            return
-        keys = self.sync_keys
-        if asker not in keys or not clock.signature_ok(frame, keys[asker]):
-            return
-        for msg in MavCodec(self.sysid, COMPANION_COMPID).parse(frame):
-            reply = clock.timesync_reply(msg, wall_time_s())
-            if reply is not None:
-                self.radio.send(pack_air(AirPacket(self.index, asker - 1, 0,
-                                                   self._sync.encode(reply, to=asker))))
-                self.timesync_answered += 1
 
     def _route(self, out: NodeOutput, now_s: float) -> None:
         assert self.fw is not None
@@ -405,7 +276,7 @@ class Companion:
                 f"{self.port.adapter.autopilot_mode}, setpoints {c.get('setpoints_applied', 0)}, "
                 f"bad packets {c['bad_packets'] + self.port.codec.stats.bad_packets}, "
                 f"radio strangers {self.radio.strangers}, timesync answered "
-                f"{self.timesync_answered}")
+                f"{self.sync.answered}")
 
     def close(self) -> None:
         """Save the signing replay state, close every link; the counters line on stdout."""
