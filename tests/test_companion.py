@@ -19,7 +19,7 @@ import pytest
 from follower_firmware.companion.config import CompanionConfigError, build, read_toml
 from follower_firmware.companion.radio import PacketStream, open_radio
 from follower_firmware.keys import load_or_create_set, signing_for
-from follower_firmware.link import AIR_LINK, MavCodec, mavlink
+from follower_firmware.link import AIR_LINK, LinkError, MavCodec, mavlink
 from follower_firmware.messages import (
     LEADER_COMPID,
     AirPacket,
@@ -241,6 +241,9 @@ def test_serial_radio_over_a_pty(keep, tmp_path) -> None:
         os.close(slave)
 
 
+RADIO = {"link": "udp:h:1", "peers": ["h:2"]}
+
+
 @pytest.mark.parametrize(("table", "says"), [
     ({"sysid": 0}, "sysid must be 1..6"),
     ({"sysid": 2, "autopilot": "inav"}, "autopilot must be one of arduplane, px4, got 'inav'"),
@@ -248,24 +251,29 @@ def test_serial_radio_over_a_pty(keep, tmp_path) -> None:
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "radio": {"link": "x"}},
      "radio link 'x'"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1",
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1.0}}, "the swarm's home is needed"),
+      "radio": {"link": "udp:h:1"}}, "a udp radio needs its peers or one broadcast address"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1",
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 91.0, "lon_deg": 0, "alt_m": 0},
+      "radio": {"link": "serial:/dev/x:57600", "peers": ["h:1"]}}, "are for a udp: radio"),
+    ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1",
+      "radio": {"link": "udp:h:1", "peers": ["h:1"]}, "home": {"lat_deg": 1.0}},
+     "the swarm's home is needed"),
+    ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1",
+      "radio": RADIO, "home": {"lat_deg": 91.0, "lon_deg": 0, "alt_m": 0},
       "unsigned": True}, "home lat_deg must be within"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1",
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0}},
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0}},
      "a key file is needed"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
       "firmware": {"fs_short_s": -1}}, "param fs_short_s must be > 0"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
       "adapter": {"roll_tc": 1}}, "[adapter]: unknown key 'roll_tc'"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
       "leader_link": "udpout:127.0.0.1:1"}, "is for the leader's companion, sysid 1"),
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
-      "radio": {"link": "udp:h:1"}, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
       "clock": {"source": "ntp"}}, "[clock] source must be one of auto, gps, timesync"),
 ])
 def test_bad_configuration_is_one_line_naming_it(table, says) -> None:
@@ -303,3 +311,25 @@ def test_the_companion_runtime_needs_no_torch_and_no_simulation() -> None:
         out = subprocess.run([sys.executable, "-c", probe.format(mod=mod)], capture_output=True,
                              text=True, timeout=60, check=True)
         assert out.stdout.strip() == allowed, (mod, out.stdout)
+
+
+def test_mesh_radio_hears_its_listed_peers_only() -> None:
+    """Unicast to every listed peer; a datagram from an address not listed is dropped
+    unread (a stranger on the mesh cannot even reach the firmware's parser)."""
+    a, b = free_udp_port(), free_udp_port()
+    radio = open_radio(f"udp:127.0.0.1:{a}", peers=(f"127.0.0.1:{b}",))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        peer.bind(("127.0.0.1", b))
+        peer.settimeout(2.0)
+        stranger.bind(("127.0.0.1", 0))
+        pkt = pack_air(AirPacket(2, None, 1, b"\xfd" + bytes(11)))
+        radio.send(pkt)
+        assert peer.recv(4096) == pkt
+        stranger.sendto(pkt, ("127.0.0.1", a))
+        assert radio.recv(2.0) == [] and radio.strangers == 1
+        peer.sendto(pkt, ("127.0.0.1", a))
+        assert radio.recv(2.0) == [pkt]
+    radio.close()
+    with pytest.raises(LinkError, match="exactly one of the two"):
+        open_radio(f"udp:127.0.0.1:{free_udp_port()}")

@@ -12,10 +12,11 @@ Signing: :meth:`AutopilotPort.setup_signing` sends ``SETUP_SIGNING`` with the UA
 with the signing clock; from then on the codec signs every frame and takes signed ones only.
 
 After each step's setpoints the port sends ``SYSTEM_TIME`` with ``time_unix_usec = 0`` (no
-time offered: ArduPilot's ``GCS_MAVLINK::handle_system_time`` and PX4's ``MavlinkReceiver``
-set no clock from it) and ``time_boot_ms`` = the companion's time. A real autopilot takes it
-as a peer's time report; the SITL's simulated autopilot flies to that time and echoes it
-(``swarm_sitl.processes.airframe``), which is how it keeps step with the companion.
+time offered) and ``time_boot_ms`` = the companion's time. ArduPilot hands the UNIX time to
+its RTC (``GCS_Common.cpp`` ``handle_system_time_message``), which refuses any time before
+2022 (``libraries/AP_RTC/AP_RTC.cpp`` ``set_utc_usec``), so 0 sets nothing; what PX4 does
+with it has not been checked. The SITL's simulated autopilot flies to that time and echoes
+it (``swarm_sitl.processes.airframe``), which is how it keeps step with the companion.
 """
 
 from __future__ import annotations

@@ -169,6 +169,13 @@ def build(data: dict[str, Any]) -> CompanionConfig:
         raise CompanionConfigError(f"[radio] broadcast must be HOST:PORT, got {broadcast!r}")
     radio_cfg = RadioConfig(_url(radio.get("link"), "radio link", ("udp", "serial")),
                             tuple(peers), broadcast)
+    if radio_cfg.link.startswith("udp:") and bool(peers) == (broadcast is not None):
+        raise CompanionConfigError(f"radio {radio_cfg.link}: a udp radio needs its peers or one "
+                                   "broadcast address (--radio-peer or --radio-broadcast), "
+                                   "not both")
+    if radio_cfg.link.startswith("serial:") and (peers or broadcast is not None):
+        raise CompanionConfigError(f"radio {radio_cfg.link}: peers and broadcast are for a udp: "
+                                   "radio")
     home_t = _sub(data, "home")
     if set(home_t) != set(_TABLES["home"]):
         raise CompanionConfigError("the swarm's home is needed (--home LAT,LON,ALT or a [home] "
