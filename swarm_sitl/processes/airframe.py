@@ -11,8 +11,10 @@ Lockstep on simulation time: every exchange the companion writes its messages, t
 ``SYSTEM_TIME`` with ``time_boot_ms`` = the time to fly to. The personality takes the
 messages at its current time, flies its loop at ``LOOP_HZ`` to that time (physics held
 through the run's warm-up, noise drawn at each decision step as the vehicle process does),
-and answers with its acks and telemetry, then ``SYSTEM_TIME`` of the new time. So the
-personality's hold times and failsafes run on simulation time. On JSBSim the personality
+and answers with its acks and telemetry, then ``SYSTEM_TIME`` of the new time (its
+``time_unix_usec`` the host clock, as an autopilot with a GPS fix sends its GPS-set
+clock). So the personality's hold times and failsafes run on simulation time. On JSBSim
+the personality
 flies the airframe's surfaces itself (its attitude controllers, TECS or rate loop and servo
 loops, ``swarm_sitl.autopilots.air``) and its telemetry reports the FDM's height, climb
 and pitch; on the planar model its loops end in the model's ``(a_v, alpha_phi)``.
