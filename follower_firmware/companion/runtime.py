@@ -273,7 +273,8 @@ class Companion:
             return f"{self.label}: stopped before flying"
         c = self.fw.counters.summary()
         return (f"{self.label}: mode {self.fw.mode.name}, autopilot mode "
-                f"{self.port.adapter.autopilot_mode}, setpoints {c.get('setpoints_applied', 0)}, "
+                f"{self.port.adapter.autopilot_mode}, setpoints {c['setpoints_applied']}, relayed "
+                f"{c['relayed_up']} up {c['relayed_down']} down, "
                 f"bad packets {c['bad_packets'] + self.port.codec.stats.bad_packets}, "
                 f"radio strangers {self.radio.strangers}, timesync answered "
                 f"{self.sync.answered}")
