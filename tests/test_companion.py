@@ -25,9 +25,11 @@ from follower_firmware.messages import (
     AirPacket,
     pack_air,
     setpoint_message,
+    state_from_message,
     unpack_air,
 )
 from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.swarm import wrap_angle
 from swarm_sitl.model.config import Scenario, scenario_to_dict
 from swarm_sitl.model.scenario import episode_to_dict, sitl_episode
 from swarm_sitl.processes.airframe import Airframe, pty_path_file
@@ -139,9 +141,12 @@ def test_follower_with_a_clock_5_min_fast_signs_on_gps_time(keep, tmp_path, key_
     offset = float(out.split("(offset ")[1].split(" s)")[0])
     assert offset == pytest.approx(-SKEW_S, abs=0.5)
     assert got, f"no ODOMETRY of sysid 3 passed the leader's checks ({heard} heard): {out}"
-    x, y = got[-1].y, got[-1].x  # ODOMETRY is NED: x north, y east
+    _, state, _ = state_from_message(got[-1])
     truth = af.model.truth
-    assert math.hypot(x - truth[0], y - truth[1]) < 5.0  # moved < 0.3 s at 15 m/s since
+    # it moved for at most a step or two since (15 m/s); heading, bank and speed agree
+    assert math.hypot(state[0] - truth[0], state[1] - truth[1]) < 5.0
+    assert abs(wrap_angle(state[2] - truth[2])) < 0.05
+    assert state[3:5] == pytest.approx(truth[3:5], abs=0.05)
     assert leader.stats.future_stamp == 0
 
     af2, pty2 = airframe(keep, tmp_path / "ap2", 3, gps_time=True)
