@@ -214,8 +214,10 @@ class Companion:
         assert link is not None
         try:
             data = link.recv(0.0)
-        except (LinkTimeout, ConnectionRefusedError):
-            self.send_errors += src is self.leader or src is self.gcs
+        except LinkTimeout:
+            return  # woken for nothing (a datagram dropped for size)
+        except ConnectionRefusedError:
+            self.send_errors += 1  # an earlier datagram to a peer not listening
             return
         if src is self.gcs:
             self.fw.receive_gcs(data, now_s)
