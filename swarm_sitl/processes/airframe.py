@@ -11,8 +11,10 @@ Lockstep on simulation time: every exchange the companion writes its messages, t
 ``SYSTEM_TIME`` with ``time_boot_ms`` = the time to fly to. The personality takes the
 messages at its current time, flies its loop at ``LOOP_HZ`` to that time (physics held
 through the run's warm-up, noise drawn at each decision step as the vehicle process does),
-and answers with its acks and telemetry, then ``SYSTEM_TIME`` of the new time. So the
-personality's hold times and failsafes run on simulation time. On JSBSim the personality
+and answers with its acks and telemetry, then ``SYSTEM_TIME`` of the new time (its
+``time_unix_usec`` the host clock, as an autopilot with a GPS fix sends its GPS-set
+clock). So the personality's hold times and failsafes run on simulation time. On JSBSim
+the personality
 flies the airframe's surfaces itself (its attitude controllers, TECS or rate loop and servo
 loops, ``swarm_sitl.autopilots.air``) and its telemetry reports the FDM's height, climb
 and pitch; on the planar model its loops end in the model's ``(a_v, alpha_phi)``.
@@ -28,6 +30,7 @@ import argparse
 import os
 import select
 import sys
+import time
 import tty
 from collections.abc import Iterable
 from pathlib import Path
@@ -85,6 +88,8 @@ class Airframe:
         self.fine = self.model.params._replace(dt_s=self.loop_dt_s, substeps=1)
         self.loop_steps = 0
         """loop steps flown since the end of the warm-up"""
+        self.gps_time = True
+        """whether its SYSTEM_TIME carries UNIX time (a GPS fix); False: one without"""
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
         path = pty_path_file(cfg.log_dir, self.sysid)
@@ -137,7 +142,10 @@ class Airframe:
             self.fly_to(msg.time_boot_ms / 1000)
             out = self.personality.telemetry(self.now_s, self.model.truth, self.throttle,
                                              self.model.air_data)
-            out.append(mavlink.MAVLink_system_time_message(0, msg.time_boot_ms))
+            # GPS time, as an autopilot with a fix sends it (ArduPilot's RTC from GPS): the
+            # host's clock is the SITL's UTC; without a fix, 0
+            unix_us = int(time.time() * 1e6) if self.gps_time else 0
+            out.append(mavlink.MAVLink_system_time_message(unix_us, msg.time_boot_ms))
             return [self.codec.encode(m) for m in out]
         target = getattr(msg, "target_system", 0)
         if target not in (0, self.sysid):
