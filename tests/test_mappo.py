@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.dec_policy_file import save_dec_policy, torch_act
 from leader_brain.learning.ma_eval import evaluate_dec
@@ -17,7 +18,6 @@ from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.learning.ppo import adapt_eps
 from leader_brain.learning.run_folder import TrainSpec, prepare_run_folder
 from leader_brain.learning.training import train
-from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.policy_meta import PolicyFileError
 from swarm_sitl.model.config import load_scenario
 

@@ -76,7 +76,7 @@ def test_own_action_flies_without_the_downlink() -> None:
 
 def test_one_vehicle_builds_its_own_row() -> None:
     """A vehicle computing only its own observation gets the row the batch computes."""
-    from leader_brain.runtime.local_observation import local_observations
+    from follower_firmware.local_observation import local_observations
 
     batch = MultiAgentBatch(load_scenario("keep", ["comm.variant=direct"]), 4)
     batch.reset(seed=9)

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from follower_firmware.dec_actor import DecPolicy, is_dec_policy, load_dec_policy
+from follower_firmware.local_observation import local_observations
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import evaluate
@@ -32,8 +34,6 @@ from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.learning.mcnemar import mcnemar_exact
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.dec_policy import DecPolicy, is_dec_policy, load_dec_policy
-from leader_brain.runtime.local_observation import local_observations
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.policy import NumpyPolicy, load_npz_policy
 from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict

@@ -17,6 +17,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.commands import (
     add_backend_arg,
@@ -32,7 +33,6 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.learning.evaluate import ActFn, EvalResult, evaluate, outcome_names
 from leader_brain.learning.ma_eval import evaluate_dec
 from leader_brain.runtime.controllers import CONTROLLERS, make_controller
-from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import PolicyFileError, resolve_policy_dir
 from leader_brain.runtime.policy_check import load_checked_policy

@@ -21,9 +21,9 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
-from leader_brain.runtime.dec_policy import is_dec_policy, load_dec_policy
 from leader_brain.runtime.policy import (
     META_FILE,
     NORM_CLIP,

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from follower_firmware.autopilot import AUTOPILOTS
+from follower_firmware.dec_actor import is_dec_policy
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
 from follower_firmware.swarm import NUM_UAVS
@@ -28,7 +29,6 @@ from leader_brain.commands import (
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
-from leader_brain.runtime.dec_policy import is_dec_policy
 from leader_brain.runtime.policy import PolicyFileError
 from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, EXTERNAL_WAIT_S, LEADERS, FlightSpec, fly

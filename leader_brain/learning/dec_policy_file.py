@@ -1,6 +1,6 @@
 """Writing a trained dec actor as a policy folder, and checking a folder against torch.
 
-The folder format and its numpy runtime are ``leader_brain.runtime.dec_policy``.
+The folder format and its numpy runtime are ``follower_firmware.dec_actor``.
 """
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from follower_firmware.dec_actor import DecPolicy, dec_meta
+from follower_firmware.local_observation import LOCAL_OBS_DIM
+from follower_firmware.policy_file import NORM_EPS
 from leader_brain.learning.ma_eval import DecActFn
 from leader_brain.learning.mappo import DecActor
 from leader_brain.learning.policy_file import write_policy_folder
-from leader_brain.runtime.dec_policy import DecPolicy, dec_meta
-from leader_brain.runtime.folded import NORM_EPS
-from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
 
 
 def torch_act(actor: DecActor) -> DecActFn:
@@ -30,7 +30,7 @@ def torch_act(actor: DecActor) -> DecActFn:
 
 
 def dec_arrays(actor: DecActor) -> dict[str, np.ndarray]:
-    """Every array the numpy runtime (``leader_brain.runtime.dec_policy``) needs."""
+    """Every array the numpy runtime (``follower_firmware.dec_actor``) needs."""
     out = {"norm.mean": actor.norm.mean.float().numpy().copy(),
            "norm.var": actor.norm.var.float().numpy().copy(),
            "log_std": actor.log_std.detach().numpy().copy()}

@@ -36,12 +36,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from follower_firmware.local_observation import LOCAL_OBS_DIM
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.multiagent import AGENT_ACT_DIM, STATE_DIM, MultiAgentBatch
 from leader_brain.learning.networks import RunningNorm, mlp
 from leader_brain.learning.ppo import RolloutStats, UpdateStats, adapt_eps, compute_gae
-from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
 from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 
 

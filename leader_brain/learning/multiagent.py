@@ -6,7 +6,7 @@ per decision; only what each agent is given differs, so the single-agent vector 
 batch and the PettingZoo env (``leader_brain.learning.envs.pettingzoo``) never run a second
 simulation.
 
-What each agent knows (``leader_brain.runtime.local_observation``) comes from the radio as
+What each agent knows (``follower_firmware.local_observation``) comes from the radio as
 the core models it:
 
 * the leader knows the followers as its uplink delivered them (``core.delivered``, with
@@ -32,9 +32,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
+from follower_firmware.local_observation import LOCAL_OBS_DIM, local_observations
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.core import FormationCore
-from leader_brain.runtime.local_observation import LOCAL_OBS_DIM, local_observations
 from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.view import LeaderView
 from swarm_sitl.model.config import Scenario

@@ -30,13 +30,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from follower_firmware.policy_file import NORM_CLIP, NORM_EPS
 from follower_firmware.swarm import NUM_FOLLOWERS
 from leader_brain.runtime.policy_meta import PolicyFileError
 
 F32 = NDArray[np.float32]
-NORM_CLIP = 10.0
-"""normalized observations are clipped to +-NORM_CLIP (here and in the torch actor)"""
-NORM_EPS = 1e-8
 GROUPS = 1 + NUM_FOLLOWERS
 """rows of a structured actor's hidden state: the leader, then the followers"""
 

@@ -24,6 +24,7 @@ from typing import TypeVar
 
 import numpy as np
 
+from follower_firmware.policy_file import OBS_CLIP
 from follower_firmware.swarm import NUM_FOLLOWERS, wrap_angle
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.view import LeaderView, slot_positions
@@ -31,7 +32,6 @@ from leader_brain.runtime.view import LeaderView, slot_positions
 LEADER_FEATURES = 9
 FOLLOWER_FEATURES = 10
 OBS_DIM = LEADER_FEATURES + NUM_FOLLOWERS * FOLLOWER_FEATURES
-OBS_CLIP = 10.0
 
 _TARGET_SCALE_M = 400.0
 _SLOT_SCALE_M = 20.0

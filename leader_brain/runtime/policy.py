@@ -9,17 +9,21 @@ the folder.
 
 from __future__ import annotations
 
-import json
-import zipfile
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from leader_brain.runtime.folded import (
+from follower_firmware.policy_file import (
+    META_FILE,
     NORM_CLIP,
     NORM_EPS,
+    WEIGHTS_FILE,
+    read_meta_file,
+    read_weights,
+)
+from leader_brain.runtime.folded import (
     FoldedActor,
     OneObservation,
     fold_actor,
@@ -41,8 +45,6 @@ __all__ = ["DEFAULT_COMM_VARIANT", "FORMAT_VERSION", "META_FILE", "NORM_CLIP", "
            "check_fits", "check_format", "check_layout", "check_limits", "load_npz_policy",
            "load_policy", "read_meta", "resolve_policy_dir", "shipped_policy_dir"]
 
-WEIGHTS_FILE = "weights.npz"
-META_FILE = "policy.json"
 SHIPPED_DIR = Path(__file__).resolve().parent / "policies"
 """the shipped policies, one folder per task: ``--policy default`` is the scenario task's"""
 
@@ -154,20 +156,7 @@ def read_meta(path: str | Path, task: str = "keep") -> dict[str, Any]:
     if str(path).endswith(ONNX_SUFFIX):
         from leader_brain.runtime.onnx_policy import read_onnx_meta
         return read_onnx_meta(Path(path))
-    d = resolve_policy_dir(path, task)
-    try:
-        meta: dict[str, Any] = json.loads((d / META_FILE).read_text())
-    except FileNotFoundError as exc:
-        raise PolicyFileError(f"{d}: not a policy folder (no {META_FILE})") from exc
-    except json.JSONDecodeError as exc:
-        raise PolicyFileError(f"{d / META_FILE}: not valid JSON ({exc})") from exc
-    except (OSError, UnicodeDecodeError) as exc:  # a directory, unreadable, not UTF-8
-        raise PolicyFileError(f"{d / META_FILE}: cannot be read ({type(exc).__name__})") from exc
-    if not isinstance(meta, dict):
-        raise PolicyFileError(f"{d / META_FILE}: must be a JSON object, got "
-                              f"{type(meta).__name__}")
-    check_format(meta, d)
-    return meta
+    return read_meta_file(resolve_policy_dir(path, task))
 
 
 def load_policy(path: str | Path, task: str = "keep") -> Policy:
@@ -178,20 +167,6 @@ def load_policy(path: str | Path, task: str = "keep") -> Policy:
         from leader_brain.runtime.onnx_policy import load_onnx_policy
         return load_onnx_policy(Path(path))
     return load_npz_policy(path, task)
-
-
-def read_weights(d: Path) -> dict[str, np.ndarray]:
-    """The arrays of a policy folder's ``weights.npz``; PolicyFileError naming what is wrong
-    with the file."""
-    try:
-        with np.load(d / WEIGHTS_FILE, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except FileNotFoundError as exc:
-        raise PolicyFileError(f"{d / WEIGHTS_FILE}: no weights file") from exc
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        # numpy reads a non-archive as a pickle it refuses: say what it means for the user
-        raise PolicyFileError(f"{d / WEIGHTS_FILE}: not a readable .npz archive (damaged? "
-                              f"export the policy again; {type(exc).__name__})") from exc
 
 
 def load_npz_policy(path: str | Path, task: str = "keep") -> NumpyPolicy:

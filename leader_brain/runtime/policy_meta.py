@@ -13,25 +13,15 @@ from typing import Any
 import numpy as np
 
 from follower_firmware.kinematics import FlightLimits
+from follower_firmware.policy_file import FORMAT_VERSION, PolicyFileError, check_format
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.observation import FOLLOWER_FEATURES, LEADER_FEATURES, OBS_DIM
 
-FORMAT_VERSION = 1
+__all__ = ["DEFAULT_COMM_VARIANT", "FORMAT_VERSION", "PolicyFileError", "check_fits",
+           "check_format", "check_layout", "check_limits"]
+
 DEFAULT_COMM_VARIANT = "protocol"
 """the comm variant of policy files that do not record one (written before it was recorded)"""
-
-
-class PolicyFileError(ValueError):
-    """A policy folder is missing, incomplete, or was written by an incompatible version."""
-
-
-def check_format(meta: dict[str, Any], where: str | Path) -> None:
-    """PolicyFileError unless this build reads the file's format version."""
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise PolicyFileError(
-            f"{where}: policy format {meta.get('format_version')!r}, this build reads "
-            f"{FORMAT_VERSION}; re-export it with this version"
-        )
 
 
 def check_layout(meta: dict[str, Any], where: str | Path) -> None:

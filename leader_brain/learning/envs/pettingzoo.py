@@ -6,7 +6,7 @@ the ``ParallelEnv``, :func:`env` its AEC form through PettingZoo's ``parallel_to
 take ``max_cycles`` (decisions per episode, at most the scenario's ``max_steps``), the
 convention PettingZoo's ``max_cycles_test`` checks (pettingzoo/test/max_cycles_test.py).
 
-Every agent observes ``LOCAL_OBS_DIM`` floats (``leader_brain.runtime.local_observation``) and
+Every agent observes ``LOCAL_OBS_DIM`` floats (``follower_firmware.local_observation``) and
 acts with its normalized ``(a_v, alpha_phi)`` in [-1, 1]; every agent gets the team reward;
 ``state()`` is the centralized critic's global state. All six agents finish together (a
 collision, a broken radio graph, the target or the time limit ends the episode for all).
@@ -22,9 +22,9 @@ import numpy as np
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from follower_firmware.local_observation import LOCAL_OBS_DIM
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.multiagent import AGENT_ACT_DIM, STATE_DIM, MultiAgentBatch
-from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
 from leader_brain.runtime.observation import OBS_CLIP
 from swarm_sitl.model.config import Scenario, load_scenario
 from swarm_sitl.model.outcome import OUTCOME_NAMES

@@ -3,39 +3,45 @@
 A dec policy folder holds ``weights.npz`` and ``policy.json`` like a centralized one, with
 ``"kind": "dec"``: one tanh MLP per actor (``actor.<k>.<i>.{w,b}``; one actor shared by the
 six UAVs, or six), the local observation's normalizer and the action scale. Each UAV runs
-its own actor on its own observation (``leader_brain.runtime.local_observation``), so a
-vehicle can fly its part alone (:meth:`DecPolicy.act_agent`). :func:`load_dec_policy` is the
-one place a dec policy file is read and checked.
+its own actor on its own observation (``follower_firmware.local_observation``), so a
+vehicle can fly its part alone (:meth:`DecPolicy.act_agent`): in SITL each follower's
+vehicle process runs its own (``follower_firmware.dec_pilot``) and the leader process the
+leader's. It lives with the firmware, which must not import the leader's runtime; the env,
+``swarm eval`` and the leader load the same class. :func:`load_dec_policy` is the one place
+a dec policy file is read and checked.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from follower_firmware.local_observation import LOCAL_OBS_DIM
+from follower_firmware.policy_file import (
+    FORMAT_VERSION,
+    META_FILE,
+    NORM_CLIP,
+    NORM_EPS,
+    WEIGHTS_FILE,
+    PolicyFileError,
+    read_meta_file,
+    read_weights,
+)
 from follower_firmware.swarm import NUM_UAVS
-from leader_brain.runtime.folded import NORM_CLIP, NORM_EPS
-from leader_brain.runtime.local_observation import LOCAL_OBS_DIM
-from leader_brain.runtime.policy import read_meta, read_weights
-from leader_brain.runtime.policy_meta import FORMAT_VERSION, PolicyFileError
 
 DEC_KIND = "dec"
-WEIGHTS_FILE = "weights.npz"
-META_FILE = "policy.json"
 
 
 def is_dec_policy(path: str | Path) -> bool:
     """Whether ``path`` (a policy or run folder) holds a decentralized policy."""
-    d = _folder(Path(path))
     try:
-        meta = json.loads((d / META_FILE).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        meta = read_meta_file(_folder(Path(path)))
+    except PolicyFileError:
         return False  # not readable as one: the centralized check says what is wrong with it
-    return isinstance(meta, dict) and meta.get("kind") == DEC_KIND
+    return meta.get("kind") == DEC_KIND
 
 
 def _folder(p: Path) -> Path:
@@ -88,7 +94,7 @@ class DecPolicy:
 def load_dec_policy(path: str | Path) -> DecPolicy:
     """Load and check a dec policy folder (or a run folder holding ``policy/``)."""
     d = _folder(Path(path))
-    meta = read_meta(d)  # a JSON object of this format version, or one line saying why not
+    meta = read_meta_file(d)  # a JSON object of this format version, or one line saying why not
     if meta.get("kind") != DEC_KIND:
         raise PolicyFileError(f"{d}: not a decentralized policy (kind {meta.get('kind')!r})")
     if meta.get("obs_dim") != LOCAL_OBS_DIM:
@@ -106,6 +112,6 @@ def dec_meta(info: dict[str, Any], shared_actor: bool,
     """``policy.json`` of a dec policy: ``info`` (algo, task, seed...) plus its layout."""
     return {"format_version": FORMAT_VERSION, **info, "kind": DEC_KIND,
             "shared_actor": shared_actor, "obs_dim": LOCAL_OBS_DIM, "act_dim": 2,
-            "num_agents": NUM_UAVS, "obs_layout": "leader_brain.runtime.local_observation",
+            "num_agents": NUM_UAVS, "obs_layout": "follower_firmware.local_observation",
             "action_layout": "per UAV (a_v, alpha_phi), normalized to [-1, 1]",
             "action_scale": [float(a) for a in action_scale], "activation": "tanh"}

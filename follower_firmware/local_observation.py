@@ -1,5 +1,9 @@
 """What one UAV of a decentralized formation (``ppo-exp-dec``, ``ippo``) observes: numpy only.
 
+It lives with the firmware because each follower builds its own row on board, from what its
+own radio delivered (``follower_firmware.dec_pilot``); the env and the leader build theirs
+with the same function.
+
 Each of the six agents acts on what it can know locally (docs/learning.md, "Decentralized
 rows"): its own true state, the other five UAVs' states as its radio delivered them (with the
 age of each), and the task geometry (target, obstacle, its slot in the formation). Everything
@@ -20,11 +24,14 @@ Layout (``LOCAL_OBS_DIM`` = 9 + 2 + 5 * 9 + 6):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Protocol
+
 import numpy as np
 
+from follower_firmware.kinematics import FlightLimits
+from follower_firmware.policy_file import OBS_CLIP
 from follower_firmware.swarm import NUM_UAVS, wrap_angle
-from leader_brain.runtime.mission import Mission
-from leader_brain.runtime.observation import OBS_CLIP
 
 OWN_FEATURES = 9
 SLOT_FEATURES = 2
@@ -35,6 +42,35 @@ _TARGET_SCALE_M = 400.0
 _POS_SCALE_M = 20.0
 _VEL_SCALE_MPS = 5.0
 _OBS_SCALE_M = 100.0
+
+
+
+class SlotTask(Protocol):
+    """What the builder reads of a task: the leader's ``Mission`` has it, and so has a
+    follower's :class:`LocalTask`."""
+
+    @property
+    def limits(self) -> FlightLimits: ...
+    @property
+    def cruise_speed_mps(self) -> float: ...
+    @property
+    def slot_frame(self) -> str: ...
+    @property
+    def slot_bearing_rad(self) -> tuple[float, ...]: ...
+    @property
+    def slot_length_m(self) -> tuple[float, ...]: ...
+
+
+@dataclass(frozen=True)
+class LocalTask:
+    """The task geometry a follower is told at start (no leader-side runtime needed)."""
+
+    limits: FlightLimits
+    cruise_speed_mps: float
+    slot_frame: str
+    slot_bearing_rad: tuple[float, ...]
+    slot_length_m: tuple[float, ...]
+
 
 _OTHERS = np.array([[j for j in range(NUM_UAVS) if j != i] for i in range(NUM_UAVS)])
 """``(6, 5)``: the other UAVs of each agent, in index order"""
@@ -48,7 +84,7 @@ def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
 
 def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
                        obstacle: np.ndarray, ref_heading_rad: np.ndarray,
-                       mission: Mission, agents: np.ndarray | None = None) -> np.ndarray:
+                       mission: SlotTask, agents: np.ndarray | None = None) -> np.ndarray:
     """The observations ``(N, A, LOCAL_OBS_DIM)`` float32 of ``agents`` (all six by default).
 
     ``known[n, i, j]`` is UAV j's state ``(x, y, psi, phi, v, w)`` as agent i knows it (its
