@@ -42,6 +42,12 @@ SET_MODE are denied with the reason (setpoints and the failsafe timeline set the
 other command is UNSUPPORTED. Every answer goes to the ground-station link with its own
 sequence counter (the air link has another).
 
+With a decentralized policy the leader process sends each follower its table of the swarm
+(a TUNNEL, ``follower_firmware.dec_pilot``) instead of a setpoint: it is routed down the tree
+exactly as a setpoint is, and at its target it is queued in :attr:`FirmwareNode.table_inbox`
+for the host, whose own actor decides and hands the firmware its setpoint
+(:meth:`FirmwareNode.apply_setpoint`).
+
 Setpoints carry the leader's decision time (``time_boot_ms``): one older than the setpoint
 held is dropped (``stale_setpoints``: the radio reordered them), the held one heard again is
 ignored (``duplicate_setpoints``), so a duplicated or late setpoint never replaces a newer
@@ -91,6 +97,8 @@ from follower_firmware.telemetry import NodeCounters
 HEARTBEAT_PERIOD_S = gcs.HEARTBEAT_PERIOD_S
 _HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _SLACK_S = 1e-6  # a host's float clock may land just short of a due time
+_DOWNLINK = ("SET_ATTITUDE_TARGET", "TUNNEL")
+"""what the leader process sends down the tree: setpoints, and a dec policy's tables"""
 
 
 class NodeOutput(NamedTuple):
@@ -149,6 +157,8 @@ class FirmwareNode:
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s, relay=relay)
         self.failsafe = Failsafe()
         self.uplink_inbox: list[bytes] = []
+        self.table_inbox: list[mavlink.MAVLink_message] = []
+        """the leader's tables for this UAV (a dec policy, ``follower_firmware.dec_pilot``)"""
         self._air_out: list[AirPacket] = []
         self._gcs_out: list[bytes] = []
         self._setpoint: Setpoint | None = None
@@ -208,7 +218,7 @@ class FirmwareNode:
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 self._uplink_in(msg, sender_node, pkt.next_hop is None, now_s)
-            elif kind == "SET_ATTITUDE_TARGET":
+            elif kind in _DOWNLINK:
                 self._downlink_in(msg, sender_node, now_s)
             else:
                 self.counters.dropped_unexpected += 1
@@ -221,7 +231,7 @@ class FirmwareNode:
     def receive_companion(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from the onboard companion (the leader process on sysid 1)."""
         for msg in self._codec.parse(data, relay=True):
-            if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system != self.sysid:
+            if msg.get_type() in _DOWNLINK and msg.target_system != self.sysid:
                 self._downlink_in(msg, None, now_s)
             elif not self._unchecked(msg):
                 self._ground.receive(msg, now_s)
@@ -384,7 +394,11 @@ class FirmwareNode:
         if not self.from_leader(msg):
             return
         if msg.target_system == self.sysid:
-            if not self._unchecked(msg):  # ours: signed with our own link key, or refused
+            if self._unchecked(msg):  # ours: signed with our own link key, or refused
+                return
+            if msg.get_type() == "TUNNEL":
+                self.table_inbox.append(msg)  # the host's own actor reads it
+            else:
                 self.apply_setpoint(msg, now_s)
             return
         target = msg.target_system - 1

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from follower_firmware.autopilot import AUTOPILOTS
-from follower_firmware.dec_actor import is_dec_policy
+from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
 from follower_firmware.keys import KeyFileError
 from follower_firmware.link import open_link
 from follower_firmware.swarm import NUM_UAVS
@@ -29,9 +29,10 @@ from leader_brain.commands import (
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
-from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy import PolicyFileError, check_limits
 from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, EXTERNAL_WAIT_S, LEADERS, FlightSpec, fly
+from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.config_domains import show
 from swarm_sitl.processes.gcs_router import tcp_port, udp_port
 from swarm_sitl.processes.run_config import CLOCKS, END_ON, HOST
@@ -208,12 +209,11 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     policy = None
     if args.policy is not None:
         policy = str(policy_for_scenario(args.policy, scenario, args.force))
-        if is_dec_policy(policy):
-            raise UserError(f"--policy {args.policy}: a decentralized policy (six actors) does "
-                            "not fly in SITL yet: the followers' firmware runs no actor; "
-                            "evaluate it with swarm eval")
         try:  # the leader process loads it again; a damaged file should fail here, not there
-            load_checked_policy(policy, mission_from_scenario(scenario))
+            if is_dec_policy(policy):
+                _check_dec(args, scenario, policy)
+            else:
+                load_checked_policy(policy, mission_from_scenario(scenario))
         except PolicyFileError as exc:
             raise UserError(f"--policy {args.policy}: {exc}") from exc
     _check_endpoints(args.gcs_tcp, args.gcs_udp)  # last: the ports must be free at launch
@@ -228,6 +228,20 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
         end_on=args.end_on, kill_at=tuple(parse_kill(k) for k in args.kills),
     )
+
+
+def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> None:
+    """A dec policy flies each actor on its own host: the native vehicles, the ideal radio
+    the env trains it on, and limits the firmware accepts (one line each otherwise)."""
+    if args.autopilot != "native":
+        raise UserError(f"--policy {args.policy}: a decentralized policy runs each follower's "
+                        f"actor in its vehicle process: --autopilot native only, got "
+                        f"{args.autopilot!r}")
+    radio = scenario.comm.radio
+    if radio.lossy or radio.delayed:
+        raise UserError(f"--policy {args.policy}: a decentralized policy flies the ideal "
+                        "radio only (comm.loss_prob and comm.latency_s 0), as it was trained")
+    check_limits(load_dec_policy(policy).meta, scenario.model.limits)
 
 
 def _announce(words: list[str]) -> None:

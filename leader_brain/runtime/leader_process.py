@@ -7,7 +7,10 @@ numpy policy (or a scripted controller), and sends one SET_ATTITUDE_TARGET per U
 the leader's vehicle into the downlink. A follower that is no longer heard keeps getting
 setpoints from its last known state (as the env does); a follower never heard gets none.
 The state keeping and the decision are :class:`leader_brain.runtime.brain.LeaderBrain`'s;
-this module is the process around it (link, clocks, hello, counters).
+this module is the process around it (link, clocks, hello, counters). With a
+decentralized policy the brain is :class:`leader_brain.runtime.dec_leader.DecLeaderBrain`:
+the leader's own actor, and the leader's table of the swarm to each follower instead of its
+setpoint (each follower's actor runs in its own vehicle).
 A follower silent for :data:`FOLLOWER_LOST_S` is reported lost (a line in the leader's log,
 ``lost_followers`` in its counters), and found again when it is heard again.
 
@@ -35,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
+from follower_firmware.dec_pilot import timing_us, write_times
 from follower_firmware.keys import persist_replay, signing_for
 from follower_firmware.link import (
     COMPANION_LINK,
@@ -51,10 +56,11 @@ from follower_firmware.process import process_main
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.brain import Act, Decision, LeaderBrain
 from leader_brain.runtime.controllers import make_controller
+from leader_brain.runtime.dec_leader import DecLeaderBrain, TimedPolicy
 from leader_brain.runtime.heal import Healer
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.pilot import make_policy_pilot
-from leader_brain.runtime.policy import PolicyFileError
+from leader_brain.runtime.policy import PolicyFileError, check_limits
 from leader_brain.runtime.policy_check import load_checked_policy
 
 HELLO_PERIOD_S = 0.2
@@ -87,6 +93,8 @@ class LeaderConfig:
     """local UDP port of a udpout companion link (the vehicle accepts only this one)"""
     counters_path: str | None = None
     """where to write :meth:`LeaderProcess.counters` at exit"""
+    times_path: str | None = None
+    """where to write each decision's CPU times at exit (:meth:`LeaderProcess.times`)"""
 
     def __post_init__(self) -> None:
         if (self.policy is None) == (self.controller is None):
@@ -107,15 +115,31 @@ class LeaderConfig:
         return cls(**data)
 
 
-def make_act(cfg: LeaderConfig, mission: Mission) -> Act:
-    """The decision function: view -> physical actions ``(N, 6, 2)``."""
+def make_act(cfg: LeaderConfig, mission: Mission,
+             timed: list[TimedPolicy] | None = None) -> Act:
+    """The decision function: view -> physical actions ``(N, 6, 2)``; a policy's forward
+    passes are timed by the :class:`TimedPolicy` appended to ``timed``."""
     if cfg.controller is not None:
         name = cfg.controller
         return Healer(lambda m: make_controller(name, m), mission)
     assert cfg.policy is not None  # __post_init__: exactly one of policy and controller
-    policy = load_checked_policy(cfg.policy, mission, mission.task)
+    policy = TimedPolicy(load_checked_policy(cfg.policy, mission, mission.task))
+    if timed is not None:
+        timed.append(policy)
     # the formation heals around a follower it no longer hears (leader_brain.runtime.heal)
     return Healer(lambda m: make_policy_pilot(policy, m), mission)
+
+
+def make_brain(cfg: LeaderConfig, mission: Mission,
+               timed: list[TimedPolicy]) -> LeaderBrain:
+    """The leader's brain: a dec policy's leader actor (``dec_leader``), else a central
+    decision on the view (:func:`make_act`)."""
+    if cfg.policy is not None and is_dec_policy(cfg.policy):
+        policy = load_dec_policy(cfg.policy)
+        check_limits(policy.meta, mission.limits)
+        return DecLeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad, policy)
+    return LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
+                       make_act(cfg, mission, timed))
 
 
 class LeaderProcess:
@@ -130,8 +154,11 @@ class LeaderProcess:
                  stop_after: int | None = None) -> None:
         self.cfg = cfg
         mission = Mission.from_json(json.dumps(cfg.mission))
-        self.brain = LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
-                                 make_act(cfg, mission))
+        self.timed: list[TimedPolicy] = []
+        self.brain = make_brain(cfg, mission, self.timed)
+        self.decide_s: list[tuple[int, float]] = []
+        """each decision's time (ms) and this thread's CPU seconds for it (observation,
+        forward pass, setpoints)"""
         self.link = link
         self.sink = sink
         self.stop_after = stop_after
@@ -224,7 +251,11 @@ class LeaderProcess:
         With transit logging, each frame is recorded with the time just before the send.
         """
         self.watch_followers()
+        t0 = time.thread_time()
         decision = self.brain.decide()
+        if decision:
+            self.decide_s.append((int(round(self.brain.stamp_s[0] * 1000)),
+                                  time.thread_time() - t0))
         if self.sink is not None:
             if decision:
                 self.sink(float(self.brain.stamp_s[0]), decision)
@@ -336,7 +367,24 @@ class LeaderProcess:
                 "link_oversize": oversize, "extra_markers": self.extra_markers,
                 "link_errors": self.link_errors, "peer_changes": self.peer_changes,
                 "decisions": self.brain.decisions, "bad_packets": bad,
-                "lost_followers": sorted(self.lost_ever)}
+                "lost_followers": sorted(self.lost_ever), **self.timings()}
+
+    def times(self) -> list[tuple[int, float, float]]:
+        """Per decision: its time (ms), CPU seconds of the decision and of the forward pass
+        alone (none for a scripted controller)."""
+        infer = (self.brain.inference_s() if isinstance(self.brain, DecLeaderBrain)
+                 else [t for p in self.timed for t in p.infer_s])
+        return [(ms, d, infer[k] if k < len(infer) else 0.0)
+                for k, (ms, d) in enumerate(self.decide_s)]
+
+    def timings(self) -> dict[str, int]:
+        """CPU microseconds of the decisions and of the forward passes alone (mean, max,
+        total)."""
+        rows = self.times()
+        out = timing_us("decide", [r[1] for r in rows])
+        if self.timed or isinstance(self.brain, DecLeaderBrain):  # a controller has none
+            out.update(timing_us("infer", [r[2] for r in rows]))
+        return out
 
     def close(self) -> None:
         """Write the counters and the transit log, save the replay state, close the link."""
@@ -351,6 +399,8 @@ class LeaderProcess:
             persist_replay(self.key_path, ROLE, self.codec.replay_state())
         if self.cfg.transit_log is not None:
             Path(self.cfg.transit_log).write_text(json.dumps(self.sent))
+        if self.cfg.times_path is not None:
+            write_times(Path(self.cfg.times_path), self.times())
         self.link.close()
 
 

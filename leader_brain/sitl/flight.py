@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from follower_firmware.dec_actor import is_dec_policy
 from follower_firmware.keys import default_key_path, load_or_create_set
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
@@ -197,6 +198,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
     for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
                   log_dir / "leader_counters.json", *log_dir.glob("autopilot*.pty"),
+                  *log_dir.glob("times_*.json"),
                   *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
     duration = spec.duration_s if spec.duration_s is not None else sc.max_steps * sc.model.dt_s
@@ -224,6 +226,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             gcs_tcp_base=spec.gcs_tcp_base, gcs_udp_base=spec.gcs_udp_base,
             autopilot_tc_scale=spec.autopilot_tc_scale,
             end_on=spec.end_on, kill_at=spec.kill_at,
+            dec_policy=policy if policy is not None and is_dec_policy(policy) else None,
         )
         run_json = log_dir / "run.json"
         cfg.write(run_json)
@@ -238,6 +241,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             speedup=spec.speedup, policy=policy, controller=controller,
             transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
             key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
+            times_path=str(log_dir / "times_leader.json"),
         )
         leader_json = log_dir / "leader.json"
         leader.write(leader_json)

@@ -107,6 +107,9 @@ class RunConfig:
     """:data:`END_ON`"""
     kill_at: tuple[tuple[int, float], ...] = ()
     """fault drill: (sysid, flight time s) of each vehicle that SIGKILLs itself then"""
+    dec_policy: str | None = None
+    """a decentralized policy's folder: every follower's vehicle runs its own actor of it
+    (``swarm_sitl.processes.dec_host``); None: the followers fly the leader's setpoints"""
 
     def __post_init__(self) -> None:
         if self.end_on not in END_ON:
@@ -137,6 +140,9 @@ class RunConfig:
         if self.autopilot != "native" and self.clock != "lockstep":
             raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
                                  "autopilot's serial port is exchanged on simulation time)")
+        if self.dec_policy is not None and self.autopilot != "native":
+            raise RunConfigError(f"a decentralized policy flies --autopilot native only, got "
+                                 f"{self.autopilot!r}")
         if self.router_port and len(self.gcs_ports) != NUM_UAVS:
             raise RunConfigError(f"a ground-station router needs {NUM_UAVS} vehicle ground-"
                                  f"station ports, got {len(self.gcs_ports)}")

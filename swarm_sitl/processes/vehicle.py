@@ -36,6 +36,7 @@ import zlib
 from collections.abc import Iterable
 from pathlib import Path
 
+from follower_firmware.dec_pilot import write_times
 from follower_firmware.failsafe import Mode
 from follower_firmware.keys import persist_replay, signing_for, vehicle_key
 from follower_firmware.link import (
@@ -60,6 +61,7 @@ from swarm_sitl.model.scenario import firmware_params
 from swarm_sitl.processes import wire
 from swarm_sitl.processes.autopilot_link import AutopilotLink
 from swarm_sitl.processes.clock import RealtimeClock
+from swarm_sitl.processes.dec_host import make_pilot
 from swarm_sitl.processes.faults import Watchdog
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
@@ -101,6 +103,8 @@ class Vehicle:
                                report_lead_s(sc.comm.radio, m.dt_s, m.substeps)
                                if cfg.clock == "lockstep" else 0.0,
                                relay=sc.comm.variant != "direct")
+        self.pilot = make_pilot(cfg, node, sc, self._signing(self.role, AIR_LINK))
+        """with a dec policy: this follower's own actor (``swarm_sitl.processes.dec_host``)"""
         self.command: tuple[float, float] = (0.0, 0.0)
         self.flown: tuple[float, float] = (0.0, 0.0)
         """lockstep with radio delay: the command latched at the last substep boundary"""
@@ -276,6 +280,18 @@ class Vehicle:
             if self.cfg.transit_log:
                 self._note_arrival(data)
             self.fw.receive_air(data, sender, now_s)
+            if self.pilot is not None:
+                self.pilot.hear_air(data, sender)
+                for table in self.fw.table_inbox:
+                    self.pilot.take_table(table, now_s)
+                self.fw.table_inbox.clear()
+
+    def own_decision(self, now_s: float) -> list[bytes]:
+        """A dec policy: this follower's actor decides at ``now_s`` on what its radio
+        delivered, and the firmware flies the setpoint from then; the air packets to send."""
+        assert self.pilot is not None
+        self.fw.apply_setpoint(self.pilot.decide(now_s, self.model.truth), now_s)
+        return self.update(now_s)
 
     def _note_arrival(self, data: bytes) -> None:
         try:
@@ -293,7 +309,8 @@ class Vehicle:
         host_bad = self.chan.stats.total + oversize + self.codec.stats.bad_packets
         entered = {f"{mode.name.lower()}_at_ms": ms for mode, ms in self.mode_entered_ms.items()
                    if mode != Mode.GUIDED}
-        return {**fw, **entered, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
+        own = self.pilot.counters() if self.pilot is not None else {}
+        return {**fw, **entered, **own, "mode": self.fw.mode.name, "gcs_errors": self.gcs_errors,
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
@@ -308,6 +325,9 @@ class Vehicle:
         if self.key_path is not None:
             persist_replay(self.key_path, self.role, self.fw.replay_state())
             persist_replay(self.key_path, self.role + "-host", self.codec.replay_state())
+        if self.pilot is not None:
+            write_times(Path(self.cfg.log_dir) / f"times_vehicle{self.sysid}.json",
+                        self.pilot.times)
         if self.arrivals:
             path = Path(self.cfg.log_dir) / f"transit_vehicle{self.sysid}.json"
             path.write_text(json.dumps(self.arrivals))
@@ -372,6 +392,8 @@ class Vehicle:
         msg: wire.Message | None = first
         answered: tuple[int, bytes] | None = None
         """the latest request's seq and its reply"""
+        early: list[bytes] = []
+        """what this UAV's own decision sent (a dec policy), in the step's reply"""
         while True:
             if msg is None:
                 msg = self._recv_radio(IDLE_LIMIT_S)
@@ -393,6 +415,8 @@ class Vehicle:
                     # warm-up too; its airframe holds the physics by itself
                     self.autopilot.fly_to(self.command, msg.now_s)
                 elif msg.tick > self.cfg.warmup_ticks:
+                    if self.pilot is not None:  # decide at t_k, after its traffic, then fly
+                        early = self.own_decision(msg.now_s - self.cfg.dt_s)
                     self.model.draw()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
@@ -406,7 +430,8 @@ class Vehicle:
             else:
                 msg = None
                 continue
-            air = self.update(msg.now_s)
+            air = early + self.update(msg.now_s)
+            early = []
             if msg.kind == wire.SUB or abs(msg.now_s - self.physics_s) < 1e-9:
                 # What arrives between boundaries is flown from the next one (causal, and
                 # the env's rule); a boundary's own update decides the next substep.
@@ -485,6 +510,8 @@ class Vehicle:
             flight_tick = tick - warm_ticks
             if flight_tick > 0:
                 if (flight_tick - 1) % p.substeps == 0:
+                    if self.pilot is not None:
+                        self._transmit(self.own_decision((tick - 1) * fine.dt_s))
                     self.model.draw()
                 self.model.advance(self.command, fine)
             now_s = tick * fine.dt_s
