@@ -237,6 +237,9 @@ def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> Non
         raise UserError(f"--policy {args.policy}: a decentralized policy runs each follower's "
                         f"actor in its vehicle process: --autopilot native only, got "
                         f"{args.autopilot!r}")
+    if args.leader not in (None, "process"):
+        raise UserError(f"--policy {args.policy}: a decentralized policy's leader actor runs "
+                        f"in the leader process: --leader process only, got {args.leader!r}")
     radio = scenario.comm.radio
     if radio.lossy or radio.delayed:
         raise UserError(f"--policy {args.policy}: a decentralized policy flies the ideal "

@@ -1,0 +1,131 @@
+"""A decentralized policy in SITL: each follower's actor in its own vehicle process, on what
+its own radio delivered, the leader's in the leader process; flown in lockstep against the
+env's multi-agent batch on the same seeds."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from follower_firmware.dec_pilot import AGE_UNHEARD, DecPilot, table_entries, table_message
+from follower_firmware.link import MavCodec
+from follower_firmware.messages import (
+    LEADER_COMPID,
+    VEHICLE_COMPID,
+    AirPacket,
+    pack_air,
+    state_message,
+)
+from leader_brain.learning.dec_policy_file import save_dec_policy
+from leader_brain.learning.mappo import DecActor
+from leader_brain.sitl.parity import fly_vs_env
+from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.scenario import firmware_params
+from swarm_sitl.processes.dec_host import local_task
+
+SEEDS = (3, 4)
+"""a few seeds in CI; ``tools/sitl_parity.py`` flies ten"""
+
+
+def dec_policy_dir(root: Path, seed: int = 0) -> Path:
+    """A dec policy (one shared actor) with seeded random weights."""
+    torch.manual_seed(seed)
+    actor = DecActor(True, (16, 16), -1.0)
+    return save_dec_policy(root / "dec", actor, (1.5, 0.5),
+                           {"algo": "ppo-exp-dec", "task": "keep", "comm_variant": "protocol"})
+
+
+@pytest.fixture(scope="module")
+def dec_flights(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+    root = tmp_path_factory.mktemp("dec")
+    policy = dec_policy_dir(root)
+    return [fly_vs_env(policy, load_scenario("keep"), s, root / f"seed{s}") for s in SEEDS]
+
+
+def test_dec_policy_flies_each_actor_where_it_would_fly(dec_flights: list[dict]) -> None:
+    """Every follower decided on board every step, on the leader's table its radio
+    delivered; the leader process decided for the leader alone and set no follower's."""
+    for r in dec_flights:
+        s = r["summary"]
+        steps = r["sitl_steps"]
+        assert s["leader"]["decisions"] == steps
+        for node in ("1", "2", "3", "4", "5"):
+            v = s["vehicles"][node]
+            assert v["dec_decisions"] == steps, node
+            assert v["dec_tables"] == steps and v["dec_bad_tables"] == 0, node
+            assert v["setpoints_applied"] == steps  # its own actor's, one per step
+        assert "dec_decisions" not in s["vehicles"]["0"]
+        assert r["hosts"] == 6
+
+
+def test_dec_policy_in_sitl_matches_the_env(dec_flights: list[dict]) -> None:
+    """Same outcome and steps as the env's multi-agent batch on each seed; positions within
+    1 mm (float32 on the wire is the only difference)."""
+    for r in dec_flights:
+        assert r["sitl_outcome"] == r["env_outcome"], r["seed"]
+        assert r["sitl_steps"] == r["env_steps"] >= 5, r["seed"]
+        assert r["max_position_gap_m"] < 1e-3, r["seed"]
+
+
+def _pilot(tmp_path: Path, index: int) -> DecPilot:
+    from follower_firmware.dec_actor import load_dec_policy
+
+    sc = load_scenario("keep")
+    start = np.zeros((6, 6))
+    start[:, 0] = np.arange(6) * 10.0
+    start[:, 4] = 15.0
+    return DecPilot(index, load_dec_policy(dec_policy_dir(tmp_path)), local_task(sc),
+                    firmware_params(sc), (np.array([300.0, 0, 40]), np.zeros(3), 0.0),
+                    start, 1.0)
+
+
+def test_pilot_takes_first_hand_states_only(tmp_path: Path) -> None:
+    """A neighbour's own uplink is taken, whoever it is addressed to; the same state relayed
+    by another UAV is not first hand."""
+    pilot = _pilot(tmp_path, 2)
+    state = np.array([5.0, 6.0, 0.1, 0.0, 15.0, 0.0])
+    frame = MavCodec(5, VEHICLE_COMPID).encode(state_message(state, 2.0, 100.0))
+    pilot.hear_air(pack_air(AirPacket(0, 0, 1, frame)), sender=0)  # relayed by node 0
+    assert pilot.stamp_s[4] == 1.0
+    pilot.hear_air(pack_air(AirPacket(4, 0, 1, frame)), sender=4)  # to its parent, overheard
+    assert pilot.stamp_s[4] == 2.0
+    np.testing.assert_allclose(pilot.known[4], state, atol=1e-5)
+
+
+def test_table_entries_fresher_than_held_replace_them(tmp_path: Path) -> None:
+    pilot = _pilot(tmp_path, 3)
+    states = np.arange(36, dtype=float).reshape(6, 6)
+    ages = np.array([0, 0, 2, 0, AGE_UNHEARD, 0])  # entry 2 is from t = 2.0 s: older than held
+    pilot.stamp_s[2] = 2.5
+    msg = table_message(4, states, ages)
+    codec = MavCodec(1, LEADER_COMPID)
+    got = codec.parse(codec.encode(msg))[0]
+    assert [j for j, _, _ in table_entries(got, 3)] == [0, 1, 2, 4, 5]
+    assert table_entries(got, 2) is None  # for another UAV
+    pilot.take_table(got, 3.0)
+    assert pilot.tables == 1
+    np.testing.assert_array_equal(pilot.known[0], states[0])
+    assert pilot.stamp_s[0] == 3.0 and pilot.stamp_s[2] == 2.5
+    assert pilot.stamp_s[4] == 1.0  # unheard by the leader: the start state is kept
+
+
+def test_followers_runtime_imports_no_torch() -> None:
+    code = ("import sys, swarm_sitl.processes.vehicle, follower_firmware.dec_pilot, "
+            "follower_firmware.dec_actor; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'leader_brain'));"
+            "print(bad); sys.exit(1 if bad else 0)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_per_host_times_are_written(dec_flights: list[dict]) -> None:
+    """All decisions summed over six hosts cost more than the slowest host's per step."""
+    r = dec_flights[0]
+    assert r["all_decisions_ms"] > r["latency_ms"] > 0
+    assert r["all_decisions_ms"] > r["inference_ms"] > 0
