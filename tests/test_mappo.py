@@ -159,7 +159,8 @@ def _dec_run(tmp_path: Path) -> Path:
 def test_export_eval_and_sitl_of_a_dec_policy(tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     """swarm export copies a dec policy and checks it against torch; swarm eval flies it
-    on each UAV's own observation; swarm sitl refuses it in one line."""
+    on each UAV's own observation; swarm sitl flies it with each follower's actor in its
+    vehicle, and refuses in one line what it cannot fly it with."""
     import json
 
     from leader_brain.cli import main
@@ -175,5 +176,15 @@ def test_export_eval_and_sitl_of_a_dec_policy(tmp_path: Path,
     assert main(["eval", "--policy", str(dest), "--episodes", "4", "--json"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["episodes"] == 4 and "unreached_share" in stats
-    assert main(["sitl", "--policy", str(dest), "--seed", "0"]) == 2
-    assert "does not fly in SITL" in capsys.readouterr().err
+    assert main(["sitl", "--policy", str(dest), "--seed", "0", "--duration", "2",
+                 "--log-dir", str(tmp_path / "flight"), "--gcs", "udpout:127.0.0.1:9"]) == 0
+    capsys.readouterr()
+    summary = json.loads((tmp_path / "flight" / "summary.json").read_text())
+    assert summary["leader"]["decisions"] > 0
+    assert all(summary["vehicles"][k]["dec_decisions"] == summary["leader"]["decisions"]
+               for k in ("1", "2", "3", "4", "5"))
+    for bad, why in ((["--autopilot", "arduplane"], "--autopilot native only"),
+                     (["--set", "comm.loss_prob=0.1"], "ideal radio only")):
+        assert main(["sitl", "--policy", str(dest), "--seed", "0", *bad]) == 2
+        err = capsys.readouterr().err
+        assert why in err and len(err.strip().splitlines()) == 1, err
