@@ -181,21 +181,10 @@ class DecPilot:
         return msg
 
     def counters(self) -> dict[str, int]:
-        """What the summary reports of the pilot: what it heard, and its timings (us)."""
+        """What the summary reports of the pilot (its times go to :func:`write_times`: the
+        summary of a lockstep flight is the same on every run of a seed)."""
         return {"dec_decisions": len(self.times), "dec_states_heard": self.heard_states,
-                "dec_tables": self.tables, "dec_bad_tables": self.bad_tables,
-                **timing_us("dec_decide", [t[1] for t in self.times]),
-                **timing_us("dec_infer", [t[2] for t in self.times])}
-
-
-def timing_us(name: str, seconds: list[float]) -> dict[str, int]:
-    """``{name}_mean_us``, ``{name}_max_us`` and ``{name}_total_us`` of CPU times, whole
-    microseconds (the radio takes counters as whole numbers)."""
-    if not seconds:
-        return {}
-    a = np.asarray(seconds) * 1e6
-    return {f"{name}_mean_us": int(round(a.mean())), f"{name}_max_us": int(round(a.max())),
-            f"{name}_total_us": int(round(a.sum()))}
+                "dec_tables": self.tables, "dec_bad_tables": self.bad_tables}
 
 
 def write_times(path: Path, times: list[tuple[int, float, float]]) -> None:

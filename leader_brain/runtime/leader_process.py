@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
-from follower_firmware.dec_pilot import timing_us, write_times
+from follower_firmware.dec_pilot import write_times
 from follower_firmware.keys import persist_replay, signing_for
 from follower_firmware.link import (
     COMPANION_LINK,
@@ -367,7 +367,7 @@ class LeaderProcess:
                 "link_oversize": oversize, "extra_markers": self.extra_markers,
                 "link_errors": self.link_errors, "peer_changes": self.peer_changes,
                 "decisions": self.brain.decisions, "bad_packets": bad,
-                "lost_followers": sorted(self.lost_ever), **self.timings()}
+                "lost_followers": sorted(self.lost_ever)}
 
     def times(self) -> list[tuple[int, float, float]]:
         """Per decision: its time (ms), CPU seconds of the decision and of the forward pass
@@ -376,15 +376,6 @@ class LeaderProcess:
                  else [t for p in self.timed for t in p.infer_s])
         return [(ms, d, infer[k] if k < len(infer) else 0.0)
                 for k, (ms, d) in enumerate(self.decide_s)]
-
-    def timings(self) -> dict[str, int]:
-        """CPU microseconds of the decisions and of the forward passes alone (mean, max,
-        total)."""
-        rows = self.times()
-        out = timing_us("decide", [r[1] for r in rows])
-        if self.timed or isinstance(self.brain, DecLeaderBrain):  # a controller has none
-            out.update(timing_us("infer", [r[2] for r in rows]))
-        return out
 
     def close(self) -> None:
         """Write the counters and the transit log, save the replay state, close the link."""
