@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from follower_firmware.dec_pilot import AGE_UNHEARD, DecPilot, table_entries, table_message
-from follower_firmware.link import MavCodec
+from follower_firmware.link import AIR_LINK, MavCodec, Signing
 from follower_firmware.messages import (
     LEADER_COMPID,
     VEHICLE_COMPID,
@@ -95,6 +95,28 @@ def test_pilot_takes_first_hand_states_only(tmp_path: Path) -> None:
     pilot.hear_air(pack_air(AirPacket(4, 0, 1, frame)), sender=4)  # to its parent, overheard
     assert pilot.stamp_s[4] == 2.0
     np.testing.assert_allclose(pilot.known[4], state, atol=1e-5)
+
+
+def _pilot_signed(tmp_path: Path, signing: Signing) -> DecPilot:
+    pilot = _pilot(tmp_path, 2)
+    return DecPilot(2, pilot.actor, pilot.task, pilot.params,
+                    (pilot.target[0], pilot.obstacle[0], 0.0), pilot.known, 1.0, signing)
+
+
+def test_pilot_takes_a_signed_state_only_where_it_can_check_it(tmp_path: Path) -> None:
+    """One swarm key: a neighbour's signed uplink is taken. A key per link: this follower
+    holds its own key only, so another follower's state cannot be checked and is left out."""
+    swarm, own, other = (bytes([n]) * 32 for n in (1, 3, 5))
+    state = np.array([5.0, 6.0, 0.1, 0.0, 15.0, 0.0])
+    for key, mine, taken in ((swarm, Signing(swarm, AIR_LINK), True),
+                             (other, Signing(own, AIR_LINK, peers={(1, LEADER_COMPID): own},
+                                             ground=swarm), False)):
+        frame = MavCodec(5, VEHICLE_COMPID, signing=Signing(key, AIR_LINK)).encode(
+            state_message(state, 2.0, 100.0))
+        pilot = _pilot_signed(tmp_path, mine)
+        pilot.hear_air(pack_air(AirPacket(4, 0, 1, frame)), sender=4)
+        assert bool(pilot.stamp_s[4] == 2.0) == taken
+        assert pilot.heard_states == int(taken)
 
 
 def test_table_entries_fresher_than_held_replace_them(tmp_path: Path) -> None:
