@@ -135,7 +135,7 @@ class DecPilot:
                     or msg.get_srcSystem() != sender + 1):
                 continue  # not first hand, or not checkable with our keys
             try:
-                sysid, state, stamp_s = state_from_message(msg)
+                _, state, stamp_s = state_from_message(msg)
             except ValueError:
                 continue
             if stamp_s > self.stamp_s[sender]:

@@ -39,6 +39,8 @@ class DecLeaderBrain(LeaderBrain):
 
     def __init__(self, mission: Mission, target: Iterable[float], obstacle: Iterable[float],
                  ref_heading_rad: float, policy: DecPolicy) -> None:
+        # the state keeping is the centralized brain's; its view-based act is never asked,
+        # as decide() is this class's own
         super().__init__(mission, target, obstacle, ref_heading_rad, self._no_view)
         self.policy = policy
         self.scale = np.asarray(policy.meta["action_scale"], dtype=float)
@@ -49,6 +51,7 @@ class DecLeaderBrain(LeaderBrain):
 
     @staticmethod
     def _no_view(view: LeaderView) -> np.ndarray:
+        """The centralized decision function's place: a dec leader has none."""
         raise TypeError("a dec leader decides on its local observation, not on a view")
 
     def known(self) -> tuple[np.ndarray, np.ndarray]:
