@@ -40,6 +40,12 @@ period ahead, the middle of the time the target is held. ArduPlane's roll contro
 (plus what the rate loop's lag ``rate_tc_s`` needs for the acceleration), so the rate
 demanded where the aircraft is on the reference is the reference's own rate, and any
 drift off it is closed over ``roll_tc_s``.
+``roll_tc_s`` and ``rate_tc_s`` are not taken on trust: they are the prior of the roll
+response the adapter identifies from the reports (``follower_firmware.autopilot.identify``:
+over each hold the roll rate answers the roll error the target left, ``roll_cmd - phi``,
+with ``1 / TCONST`` through the rate loop's lag), and the lead uses the estimate's time
+constant ``1 / gain`` and lag in their place, so an autopilot tuned slower or faster than
+assumed is still asked for the reference's rate.
 Speed: TECS flies the airspeed target at the height GUIDED was entered at
 (``guided_WP_loc``'s altitude), closing an airspeed error over ``TECS_TIME_CONST``; the
 firmware's acceleration reaches the aircraft only through that target. So the target leads
@@ -57,6 +63,7 @@ import math
 import numpy as np
 
 from follower_firmware.autopilot.base import AUTOPILOT_COMPID, Adapter, AdapterConfig, Due
+from follower_firmware.autopilot.identify import RollResponse
 from follower_firmware.link import mavlink
 from follower_firmware.params import FirmwareParams
 
@@ -80,6 +87,11 @@ class ArduPlaneAdapter(Adapter):
         self._stream = Due()
         self._speed_due = Due()
         self._speed_sent: float | None = None
+        a0 = math.exp(-cfg.period_s / cfg.rate_tc_s)
+        self.response = RollResponse(a0, (1 - a0) / cfg.roll_tc_s)
+        """the roll response identified online (module doc)"""
+        self._sent: tuple[float, float, float, float] | None = None
+        """(time, phi, w, roll_cmd) of the last target sent: the hold to learn from"""
 
     def mode_code(self) -> int:
         """GUIDED's custom_mode."""
@@ -92,6 +104,7 @@ class ArduPlaneAdapter(Adapter):
             return self._mode_request_msg(now_s)
         out: list[mavlink.MAVLink_message] = []
         if self._stream(now_s, self.cfg.period_s):
+            self._learn(now_s, state)
             out.append(self.attitude_target(now_s, command, state))
         speed = self.speed_target(command, state)
         if self._speed_sent is None or abs(speed - self._speed_sent) >= self.cfg.speed_step_mps \
@@ -101,10 +114,30 @@ class ArduPlaneAdapter(Adapter):
             out.append(self.change_speed(speed))
         return out
 
+    def _learn(self, now_s: float, state: np.ndarray) -> None:
+        """Fold the hold that just ended into the roll response, if it was a nominal one."""
+        if self._sent is None:
+            return
+        t0, phi0, w0, roll_cmd = self._sent
+        if abs(now_s - t0 - self.cfg.period_s) > 0.1 * self.cfg.period_s:
+            return
+        phi1 = float(state[3])
+        self.response.update(w0, roll_cmd - 0.5 * (phi0 + phi1), float(state[5]))
+
+    @property
+    def roll_tc_s(self) -> float:
+        """The roll time constant (s) the lead uses: the identified ``1 / gain``."""
+        return 1.0 / self.response.gain
+
+    @property
+    def rate_tc_s(self) -> float:
+        """The rate loop's lag (s) the lead uses: the identified one."""
+        return self.response.lag_s(self.cfg.period_s)
+
     def roll_command(self, command: tuple[float, float], state: np.ndarray) -> float:
         """The roll angle (rad) to ask for (the module doc's ``roll_cmd``)."""
         phi_m, w_m = self.reference_ahead(command, self.cfg.period_s / 2)
-        roll = phi_m + self.cfg.roll_tc_s * (w_m + command[1] * self.cfg.rate_tc_s)
+        roll = phi_m + self.roll_tc_s * (w_m + command[1] * self.rate_tc_s)
         return min(max(roll, -self.params.phi_max_rad), self.params.phi_max_rad)
 
     def speed_target(self, command: tuple[float, float], state: np.ndarray) -> float:
@@ -115,8 +148,10 @@ class ArduPlaneAdapter(Adapter):
 
     def attitude_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
                         ) -> mavlink.MAVLink_set_attitude_target_message:
-        """The SET_ATTITUDE_TARGET of the module doc."""
-        half = self.roll_command(command, state) / 2
+        """The SET_ATTITUDE_TARGET of the module doc (remembered as the hold to learn from)."""
+        roll_cmd = self.roll_command(command, state)
+        self._sent = (now_s, float(state[3]), float(state[5]), roll_cmd)
+        half = roll_cmd / 2
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK,

@@ -54,6 +54,14 @@ loop (a first-order loop of ``rate_tc_s`` sampled at ``rate_loop_hz``) closes ``
 held, so ``G = T / c`` makes the roll rate change by ``alpha_phi T`` over the hold ``T``.
 ``T`` is the interval at which the setpoints really go out (the last one measured, at least
 ``period_s``), not the nominal period.
+That loop is not taken on trust either: ``rate_tc_s`` is the prior of the roll response the
+adapter identifies from the reports (``follower_firmware.autopilot.identify``: over each
+nominal hold the roll rate answers the body roll rate sent, ``w' = a w + b p``). Per loop
+step that is a first-order loop closing ``r = 1 - a^(1/n)`` of the error toward ``K p``
+(``K = b / (1 - a)``, 1 when the rate controller's feed-forward matches the airframe), so
+for a hold of ``m`` steps, ``c = 1 - (1 - r)^m``, the rate that lands on ``wanted`` is
+``(wanted - (1 - c) w) / (K c)``; with the prior (``r = 1 / (rate_loop_hz rate_tc_s)``,
+``K = 1``) that is the formula above.
 
 It asks for offboard (``MAV_CMD_DO_SET_MODE``, main mode 6) once it has streamed for
 ``stream_before_switch_s`` (1.2 s), again each ``mode_retry_s`` while the autopilot reports
@@ -67,6 +75,7 @@ import math
 import numpy as np
 
 from follower_firmware.autopilot.base import AUTOPILOT_COMPID, Adapter, AdapterConfig, Due
+from follower_firmware.autopilot.identify import RollResponse
 from follower_firmware.link import mavlink
 from follower_firmware.messages import thrust_of
 from follower_firmware.params import FirmwareParams
@@ -128,6 +137,12 @@ class Px4Adapter(Adapter):
         """the height the companion holds (module doc); None until one was reported"""
         self._i_height = 0.0
         self._i_speed = 0.0
+        self._steps = max(1, round(cfg.period_s * cfg.rate_loop_hz))
+        closed = cfg.period_s / held_gain_s(cfg.period_s, cfg.rate_tc_s, cfg.rate_loop_hz)
+        self.response = RollResponse(1.0 - closed, closed)
+        """the rate loop's response identified online (module doc)"""
+        self._sent: tuple[float, float] | None = None
+        """(w, body roll rate) of the last setpoint: the hold to learn from"""
 
     def mode_code(self) -> int:
         """Offboard's custom_mode."""
@@ -140,8 +155,14 @@ class Px4Adapter(Adapter):
             if self._stream_since_s is None:
                 self._stream_since_s = now_s
             if self._last_sent_s is not None:
-                self.hold_s = min(max(now_s - self._last_sent_s, self.cfg.period_s),
-                                  MAX_HOLD_S)
+                held_s = now_s - self._last_sent_s
+                self.hold_s = min(max(held_s, self.cfg.period_s), MAX_HOLD_S)
+                if self._sent is not None and \
+                        abs(held_s - self.cfg.period_s) <= 0.1 * self.cfg.period_s:
+                    w0, rate = self._sent
+                    # only a rate error teaches the one-hold response: a held rate
+                    # (u = w) shows the integrator's steady state instead
+                    self.response.update(w0, rate, float(state[5]), excitation=rate - w0)
             self._last_sent_s = now_s
             out.append(self.rates_target(now_s, command, state))
         streamed_s = 0.0 if self._stream_since_s is None else now_s - self._stream_since_s
@@ -152,25 +173,33 @@ class Px4Adapter(Adapter):
     def rates_target(self, now_s: float, command: tuple[float, float], state: np.ndarray
                      ) -> mavlink.MAVLink_set_attitude_target_message:
         """The SET_ATTITUDE_TARGET of the module doc."""
-        gain = held_gain_s(self.hold_s, self.cfg.rate_tc_s, self.cfg.rate_loop_hz)
         pitch, theta_dot = self.height_loop()
         q_radps, r_radps = coordinated_turn_rates(float(state[4]), float(state[3]), pitch,
                                                   theta_dot)
+        roll_rate = self.roll_rate(command, state)
+        self._sent = (float(state[5]), roll_rate)
         return mavlink.MAVLink_set_attitude_target_message(
             time_boot_ms=int(round(now_s * 1000)) & 0xFFFFFFFF, target_system=self.sysid,
             target_component=AUTOPILOT_COMPID, type_mask=TYPE_MASK, q=[1.0, 0.0, 0.0, 0.0],
-            body_roll_rate=self.roll_rate(command, state, gain),
+            body_roll_rate=roll_rate,
             body_pitch_rate=q_radps, body_yaw_rate=r_radps,
             thrust=self.speed_loop(command, state))
 
-    def roll_rate(self, command: tuple[float, float], state: np.ndarray, gain_s: float
-                  ) -> float:
+    def closed_fraction(self) -> float:
+        """``c``: the part of the rate error the identified loop closes in one hold of
+        ``hold_s`` (module doc)."""
+        per_step = 1.0 - self.response.a ** (1.0 / self._steps)
+        steps = max(1, round(self.hold_s * self.cfg.rate_loop_hz))
+        return float(1.0 - (1.0 - per_step) ** steps)
+
+    def roll_rate(self, command: tuple[float, float], state: np.ndarray) -> float:
         """The body roll rate of the module doc, within ±w_max."""
         phi, w = float(state[3]), float(state[5])
         phi_ref = self.ref[0] if self.ref is not None else phi
         w_end = self.reference_ahead(command, self.hold_s)[1]
         wanted = w_end + (phi_ref - phi) / self.cfg.roll_tc_s
-        rate = w + (wanted - w) * gain_s / self.hold_s
+        closed = self.closed_fraction()
+        rate = (wanted - (1.0 - closed) * w) / (self.response.gain * closed)
         return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
 
     def height_loop(self) -> tuple[float, float]:

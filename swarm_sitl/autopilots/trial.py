@@ -118,6 +118,9 @@ class Trace:
     """height above the start (m)"""
     bank_deg: np.ndarray
     speed_mps: np.ndarray
+    roll_rate_degps: np.ndarray
+    alpha_radps2: np.ndarray
+    """the firmware's roll acceleration commanded at the start of each exchange"""
     diverged: str | None = None
     """why the FDM gave up before the end (its BackendError), or None"""
 
@@ -155,7 +158,7 @@ def fly_trial(autopilot: str, rules: str, command: Command, duration_s: float,
     estimate = TelemetryEstimate(start)
     h0 = backend.air_state.alt_m
     per_exchange = round(EXCHANGE_S * LOOP_HZ)
-    rows: list[tuple[float, float, float, float]] = []
+    rows: list[tuple[float, float, float, float, float, float]] = []
     demand_dt = 1.0 / LOOP_HZ
     throttle = 0.0
     diverged: str | None = None
@@ -183,6 +186,29 @@ def fly_trial(autopilot: str, rules: str, command: Command, duration_s: float,
                 estimate.update(got)
         truth = backend.truth
         rows.append((end, backend.air_state.alt_m - h0, math.degrees(float(truth[3])),
-                     float(truth[4])))
+                     float(truth[4]), math.degrees(float(truth[5])), cmd[1]))
     arr = np.array(rows)
-    return Trace(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], diverged)
+    return Trace(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5], diverged)
+
+
+def bank_prediction_error_deg(trace: Trace, params: FirmwareParams,
+                              horizon_s: float = 0.5) -> float:
+    """RMS (deg) of how far the bank flown ends from the kinematic model's prediction,
+    ``horizon_s`` (the leader's decision step) after each exchange: the model started from
+    the bank and roll rate flown then and driven by the firmware's commands, as the leader
+    predicts a follower; infinite if the FDM gave up."""
+    if trace.diverged is not None:
+        return math.inf
+    n = round(horizon_s / EXCHANGE_S)
+    phi_all, w_all = np.radians(trace.bank_deg), np.radians(trace.roll_rate_degps)
+    errors = []
+    for k in range(len(phi_all) - n):
+        phi, w = float(phi_all[k]), float(w_all[k])
+        for j in range(1, n + 1):  # the command of the exchange that ends at row k + j
+            w_new = min(max(w + float(trace.alpha_radps2[k + j]) * EXCHANGE_S,
+                            -params.w_max_radps), params.w_max_radps)
+            phi = min(max(phi + 0.5 * (w + w_new) * EXCHANGE_S, -params.phi_max_rad),
+                      params.phi_max_rad)
+            w = w_new
+        errors.append(phi - float(phi_all[k + n]))
+    return math.degrees(math.sqrt(float(np.mean(np.square(errors)))))
