@@ -48,7 +48,10 @@ A_MIN, A_MAX = 0.01, 0.97
 """a lag between about 0.02 s and 3 s at a 0.1 s hold"""
 MIN_INPUT = 0.02
 """dead zone: |u| (rad or rad/s) or |w[k+1] - w[k]| (rad/s) below this teaches nothing"""
-MAX_TRACE = 10.0
+PRIOR_HOLDS = 5.0
+TYPICAL_INPUT = 0.1
+"""rad or rad/s: the size of a roll error or rate in a formation manoeuvre"""
+MAX_TRACE = 2.0 / (PRIOR_HOLDS * TYPICAL_INPUT ** 2)
 """the covariance's trace is kept below this, so a long quiet spell cannot wind it up"""
 
 
@@ -61,8 +64,8 @@ class RollResponse:
                              f"b > 0, got a={a0}, b={b0}")
         self.theta = np.array([a0, b0])
         self.gain0 = b0 / (1 - a0)
-        # prior spread: a within about 0.3, b within its own size
-        self.cov = np.diag([0.3 ** 2, b0 ** 2])
+        # the prior counts as much as PRIOR_HOLDS holds of a typical input
+        self.cov = np.eye(2) / (PRIOR_HOLDS * TYPICAL_INPUT ** 2)
         self.updates = 0
         """holds the estimate learned from"""
 
