@@ -8,6 +8,7 @@ from pathlib import Path
 from leader_brain.learning.core import FormationCore
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.sitl.flight import FlightSpec, fly
+from leader_brain.sitl.parity import fly_vs_env
 from swarm_sitl.model.config import load_scenario
 from swarm_sitl.model.outcome import OUTCOME_NAMES
 
@@ -41,3 +42,22 @@ def test_followers_out_of_direct_range_get_nothing(tmp_path: Path) -> None:
     for k in ("1", "2", "3", "4", "5"):
         assert vehicles[k]["relayed_up"] == 0 and vehicles[k]["relayed_down"] == 0
     assert flight.summary["outcome"] == _env_outcome(SEED)
+
+
+PRO_POLICY = Path(__file__).parent / "data" / "pro-policy"
+"""a small PPO-Exp-pro policy: ``swarm train --algo ppo-exp --set comm.variant=direct
+--steps 30000 --seed 1``"""
+PRO_SEEDS = (0, 1)
+"""a few seeds in CI; ``tools/sitl_parity.py`` flies ten"""
+
+
+def test_pro_policy_in_sitl_ends_as_the_env(tmp_path: Path) -> None:
+    """A policy trained without relays flies lockstep SITL to the env's outcome at the env's
+    step: the leader starts from the flight plan's formation, as the env's leader view does
+    at reset, so followers out of its direct range are where the env's leader believes them
+    before it hears them."""
+    sc = load_scenario("keep", DIRECT)
+    for seed in PRO_SEEDS:
+        r = fly_vs_env(PRO_POLICY, sc, seed, tmp_path / f"seed{seed}")
+        assert r["sitl_outcome"] == r["env_outcome"], seed
+        assert r["sitl_steps"] == r["env_steps"] >= 5, seed

@@ -4,7 +4,7 @@
 that cannot be flights (counted by kind in :attr:`LeaderBrain.rejected`), builds the env's
 :class:`~leader_brain.runtime.view.LeaderView` from what it holds (followers predicted to
 when the setpoints take effect), asks the decision function, and turns its actions into
-one SET_ATTITUDE_TARGET per UAV heard. :mod:`leader_brain.runtime.leader_process` runs it
+one SET_ATTITUDE_TARGET per UAV heard (or in the flight plan). :mod:`leader_brain.runtime.leader_process` runs it
 on a link.
 """
 
@@ -56,7 +56,8 @@ class LeaderBrain:
     """The last delivered state of every UAV and the decision on it. No I/O."""
 
     def __init__(self, mission: Mission, target: Iterable[float], obstacle: Iterable[float],
-                 ref_heading_rad: float, act: Act) -> None:
+                 ref_heading_rad: float, act: Act,
+                 planned: np.ndarray | None = None) -> None:
         self.mission = mission
         self.act = act
         self.target = np.asarray(tuple(target), dtype=float)[None, :]
@@ -75,6 +76,14 @@ class LeaderBrain:
         """the drift estimate from the own track (``view.track_drift``), as the env keeps it"""
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         """state samples refused, by kind (see :meth:`on_state`)"""
+        self.planned = None if planned is None else np.asarray(planned, dtype=float)
+        """each follower's starting state ``(5, 6)`` in the flight plan, or None: what the
+        leader knows of a follower before hearing it, as the env's leader at reset"""
+        if self.planned is not None and self.planned.shape != (NUM_UAVS - 1, 6):
+            raise ValueError(f"planned start states must be 5 rows of 6, got shape "
+                             f"{self.planned.shape}")
+        self.start_s = np.nan
+        """the first decision's time: the flight's start, when the plan's states hold"""
 
     def _rejects(self, sysid: int, values: list[float], time_s: float) -> str | None:
         """Why a state sample (as floats) must not be used (a ``rejected`` key), or None."""
@@ -140,29 +149,49 @@ class LeaderBrain:
         instant (``align_to_leader``), as the env does.
         """
         now_s = self.stamp_s[0]
+        if np.isnan(self.start_s):
+            self.start_s = now_s
         heard = ~np.isnan(self.stamp_s[1:])
-        stamp = np.where(heard, self.stamp_s[1:], now_s)
-        age = np.where(heard, now_s - stamp, UNHEARD_AGE_S)
+        # A follower not heard yet but in the flight plan is where the plan starts it, as of
+        # the flight's start (the env's leader at reset: the starting states, age 0).
+        known = self.commanded()
+        stamp = np.where(heard, self.stamp_s[1:], self.start_s)
+        age = np.where(known, now_s - stamp, UNHEARD_AGE_S)
         followers = np.where(heard[:, None], self.states[1:], self.states[0])
+        if self.planned is not None:
+            followers = np.where(known[:, None] & ~heard[:, None], self.planned, followers)
         delay = self.mission.command_delay_s
         # Only over the time it has been commanding: before its first setpoint it does not
         # know how they flew (in SITL their physics waits out the warm-up).
         first = self.sent_s[0, np.isfinite(self.sent_s[0])].min(initial=now_s)
-        guess = predict(followers[None], np.maximum(stamp, first)[None],
+        # (the plan's states hold from the start itself, as the env's from its reset)
+        since = np.where(heard, np.maximum(stamp, first), stamp)
+        guess = predict(followers[None], since[None],
                         np.array([now_s + delay]), self.sent, self.sent_s, self.limits,
                         delay)[0]
-        followers = np.where(heard[:, None], guess, followers)
+        followers = np.where(known[:, None], guess, followers)
         followers = align_to_leader(followers, self.states[0], delay)
         heading = (self.states[0, 2] if self.mission.slot_frame == "leader"
                    else self.ref_heading_rad)
         return LeaderView(self.states[None, 0].copy(), followers[None], age[None],
                           np.array([heading]), self.target, self.obstacle, self.drift.copy())
 
+    def commanded(self) -> np.ndarray:
+        """Whether the leader knows each follower ``(5,)``: heard, or in the flight plan."""
+        heard: np.ndarray = ~np.isnan(self.stamp_s[1:])
+        return heard | (self.planned is not None)
+
     def decide(self) -> Decision:
-        """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far."""
+        """(sysid, SET_ATTITUDE_TARGET) for the leader and every follower heard so far (or
+        in the flight plan)."""
         if np.isnan(self.stamp_s[0]):
             return []
         view = self.view()
+        # A pilot that acts on who has really been heard (the healer) is told: a state from
+        # the plan is not a hearing.
+        hear = getattr(self.act, "hear", None)
+        if hear is not None:
+            hear(~np.isnan(self.stamp_s[1:]))
         return self.setpoints(self.act(view), view)
 
     def setpoints(self, actions: np.ndarray, view: LeaderView) -> Decision:
@@ -181,7 +210,7 @@ class LeaderBrain:
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))
         # as Python floats at once: numpy's per-element access costs more than the messages
-        heard = (~np.isnan(self.stamp_s)).tolist()
+        heard = [True, *self.commanded().tolist()]
         w_now, v_end = believed[:, 5].tolist(), targets[:, 0].tolist()
         return [(i + 1, setpoint_message(i + 1, a_v, alpha, w_now[i], self.params, time_ms,
                                          v_end_mps=v_end[i]))

@@ -97,6 +97,8 @@ class Healer:
         self.orphans: set[int] = set()
         self.rejoined = 0
         """orphans heard again"""
+        self.heard: np.ndarray | None = None
+        """which followers the leader has heard at all (:meth:`hear`); None: all it shows"""
 
     @property
     def policy(self) -> object:
@@ -112,6 +114,11 @@ class Healer:
         self.unheard.clear()
         self.gone.clear()
 
+    def hear(self, heard: np.ndarray) -> None:
+        """Which followers ``(5,)`` the leader has heard before the next decision: one it
+        shows only from its flight plan was never heard, so it is never missed or fetched."""
+        self.heard = np.asarray(heard, dtype=bool)
+
     def __call__(self, view: LeaderView) -> np.ndarray:
         """Physical actions ``(1, 6, 2)``: the wrapped pilot's, on a healed view."""
         self.t_s += self.mission.dt_s
@@ -119,6 +126,8 @@ class Healer:
             return self.inner(view)  # a batch of env episodes: the env ends on a split
         age = view.age_s[0]
         for i in range(_FOLLOWERS):
+            if self.heard is not None and not self.heard[i]:
+                continue
             if age[i] <= self.mission.dt_s + 1e-9:
                 if i in self.unheard and i in self.orphans:
                     self.rejoined += 1

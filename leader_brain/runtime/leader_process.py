@@ -5,7 +5,9 @@ uplink, keeps each follower's last delivered state and its age, builds the env's
 observation with :func:`leader_brain.runtime.observation.build_observation` (unchanged), runs the
 numpy policy (or a scripted controller), and sends one SET_ATTITUDE_TARGET per UAV through
 the leader's vehicle into the downlink. A follower that is no longer heard keeps getting
-setpoints from its last known state (as the env does); a follower never heard gets none.
+setpoints from its last known state (as the env does); a follower never heard gets them
+from its starting state in the flight plan if the leader was given one (the env's leader
+view at reset), else none.
 The state keeping and the decision are :class:`leader_brain.runtime.brain.LeaderBrain`'s;
 this module is the process around it (link, clocks, hello, counters). With a
 decentralized policy the brain is :class:`leader_brain.runtime.dec_leader.DecLeaderBrain`:
@@ -95,6 +97,9 @@ class LeaderConfig:
     """where to write :meth:`LeaderProcess.counters` at exit"""
     times_path: str | None = None
     """where to write each decision's CPU times at exit (:meth:`LeaderProcess.times`)"""
+    planned: tuple[tuple[float, ...], ...] | None = None
+    """the followers' starting states ``(5, 6)`` in the flight plan (the mission plan a real
+    leader takes off with): its view of a follower until it hears it; None: none known"""
 
     def __post_init__(self) -> None:
         if (self.policy is None) == (self.controller is None):
@@ -112,6 +117,8 @@ class LeaderConfig:
         data = json.loads(Path(path).read_text())
         data["target"] = tuple(data["target"])
         data["obstacle"] = tuple(data["obstacle"])
+        if data.get("planned") is not None:
+            data["planned"] = tuple(tuple(row) for row in data["planned"])
         return cls(**data)
 
 
@@ -139,7 +146,8 @@ def make_brain(cfg: LeaderConfig, mission: Mission,
         check_limits(policy.meta, mission.limits)
         return DecLeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad, policy)
     return LeaderBrain(mission, cfg.target, cfg.obstacle, cfg.ref_heading_rad,
-                       make_act(cfg, mission, timed))
+                       make_act(cfg, mission, timed),
+                       None if cfg.planned is None else np.asarray(cfg.planned))
 
 
 class LeaderProcess:

@@ -242,6 +242,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             transit_log=str(log_dir / "transit_leader.json") if spec.transit_log else None,
             key_file=key_file, counters_path=str(log_dir / "leader_counters.json"),
             times_path=str(log_dir / "times_leader.json"),
+            planned=tuple(tuple(float(v) for v in row) for row in setup.state[0, 1:]),
         )
         leader_json = log_dir / "leader.json"
         leader.write(leader_json)
