@@ -4,8 +4,8 @@
 that cannot be flights (counted by kind in :attr:`LeaderBrain.rejected`), builds the env's
 :class:`~leader_brain.runtime.view.LeaderView` from what it holds (followers predicted to
 when the setpoints take effect), asks the decision function, and turns its actions into
-one SET_ATTITUDE_TARGET per UAV heard (or in the flight plan). :mod:`leader_brain.runtime.leader_process` runs it
-on a link.
+one SET_ATTITUDE_TARGET per UAV heard (or in the flight plan).
+:mod:`leader_brain.runtime.leader_process` runs it on a link.
 """
 
 from __future__ import annotations
