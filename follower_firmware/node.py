@@ -33,14 +33,21 @@ setpoint flows.
 
 Ground station (:class:`follower_firmware.gcs.GroundStation` answers it, by the rules of
 :mod:`follower_firmware.gcs`): parameters (list, read, set; a refused set is answered with
-the value in force and its reason), mission download (count 0) and upload (refused at once
-with a MISSION_ACK), MAVLink FTP (a NAK, so parameters come by the PARAM protocol at once),
+the value in force and its reason; the whole list also follows every heartbeat), mission
+download (home alone) and upload (refused at once with a MISSION_ACK), MAVLink FTP (the
+parameter file),
 TIMESYNC, REQUEST_DATA_STREAM, and the commands REQUEST_MESSAGE (HEARTBEAT, the streamed
 telemetry, HOME_POSITION, AUTOPILOT_VERSION), GET_HOME_POSITION,
 REQUEST_AUTOPILOT_CAPABILITIES, SET/GET_MESSAGE_INTERVAL; DO_REPOSITION, DO_SET_MODE and
 SET_MODE are denied with the reason (setpoints and the failsafe timeline set the mode), any
 other command is UNSUPPORTED. Every answer goes to the ground-station link with its own
 sequence counter (the air link has another).
+
+With a decentralized policy the leader process sends each follower its table of the swarm
+(a TUNNEL, ``follower_firmware.dec_pilot``) instead of a setpoint: it is routed down the tree
+exactly as a setpoint is, and at its target it is queued in :attr:`FirmwareNode.table_inbox`
+for the host, whose own actor decides and hands the firmware its setpoint
+(:meth:`FirmwareNode.apply_setpoint`).
 
 Setpoints carry the leader's decision time (``time_boot_ms``): one older than the setpoint
 held is dropped (``stale_setpoints``: the radio reordered them), the held one heard again is
@@ -82,7 +89,7 @@ from follower_firmware.messages import (
     thrust_of,
     unpack_air,
 )
-from follower_firmware.params import FirmwareParams, Home
+from follower_firmware.params import PARAM_ORDER, FirmwareParams, Home
 from follower_firmware.protocol import UNREACHABLE, NodeProtocol
 from follower_firmware.setpoint import inner_loop
 from follower_firmware.swarm import LEADER, NUM_UAVS
@@ -91,6 +98,8 @@ from follower_firmware.telemetry import NodeCounters
 HEARTBEAT_PERIOD_S = gcs.HEARTBEAT_PERIOD_S
 _HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 _SLACK_S = 1e-6  # a host's float clock may land just short of a due time
+_DOWNLINK = ("SET_ATTITUDE_TARGET", "TUNNEL")
+"""what the leader process sends down the tree: setpoints, and a dec policy's tables"""
 
 
 class NodeOutput(NamedTuple):
@@ -127,14 +136,16 @@ class FirmwareNode:
 
     def __init__(self, sysid: int, params: FirmwareParams, home: Home,
                  signing: Signing | None = None, report_lead_s: float = 0.0,
-                 relay: bool = True) -> None:
-        """``relay`` false flies the ``direct`` comm variant: no relaying for others."""
+                 relay: bool = True, wind_xy_mps: tuple[float, float] | None = None) -> None:
+        """``relay`` false flies the ``direct`` comm variant: no relaying for others;
+        ``wind_xy_mps`` is the wind the host knows (x east, y north), reported as WIND."""
         if not 1 <= sysid <= NUM_UAVS:
             raise ValueError(f"sysid must be 1..{NUM_UAVS} (node index + 1), got {sysid}")
         self.sysid = sysid
         self.index = sysid - 1
         self.params = params
         self.home = home
+        self.wind_xy_mps = wind_xy_mps
         self.counters = NodeCounters()
         self._codec = MavCodec(sysid, VEHICLE_COMPID, signing=signing)
         # Telemetry is signed on a link id of its own, so a ground station's copy of it,
@@ -149,6 +160,8 @@ class FirmwareNode:
         self.protocol = NodeProtocol(self.index, params.nbr_timeout_s, relay=relay)
         self.failsafe = Failsafe()
         self.uplink_inbox: list[bytes] = []
+        self.table_inbox: list[mavlink.MAVLink_message] = []
+        """the leader's tables for this UAV (a dec policy, ``follower_firmware.dec_pilot``)"""
         self._air_out: list[AirPacket] = []
         self._gcs_out: list[bytes] = []
         self._setpoint: Setpoint | None = None
@@ -208,7 +221,7 @@ class FirmwareNode:
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 self._uplink_in(msg, sender_node, pkt.next_hop is None, now_s)
-            elif kind == "SET_ATTITUDE_TARGET":
+            elif kind in _DOWNLINK:
                 self._downlink_in(msg, sender_node, now_s)
             else:
                 self.counters.dropped_unexpected += 1
@@ -221,7 +234,7 @@ class FirmwareNode:
     def receive_companion(self, data: bytes, now_s: float) -> None:
         """Handle one datagram from the onboard companion (the leader process on sysid 1)."""
         for msg in self._codec.parse(data, relay=True):
-            if msg.get_type() == "SET_ATTITUDE_TARGET" and msg.target_system != self.sysid:
+            if msg.get_type() in _DOWNLINK and msg.target_system != self.sysid:
                 self._downlink_in(msg, None, now_s)
             elif not self._unchecked(msg):
                 self._ground.receive(msg, now_s)
@@ -251,6 +264,12 @@ class FirmwareNode:
         self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, state, p)
         if self._sched[_HB].due(now_s, self._ground.rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
             self.send_gcs(telemetry.heartbeat(self.mode))
+            # The parameter list follows every heartbeat: MAVProxy 1.8.75 first asks for
+            # parameters 1 s after a vehicle's first frame (its 1 Hz check in
+            # modules/mavproxy_param.py, ParamState.fetch_check), but takes PARAM_VALUEs it
+            # did not ask for; so a station has them with the first heartbeat it hears.
+            for pid in PARAM_ORDER:
+                self.send_gcs(telemetry.param_value(p, pid))
         rates = self._ground.rates
         for ids in (telemetry.FAST_IDS, telemetry.SLOW_IDS):
             due = {mid for mid in ids
@@ -293,7 +312,10 @@ class FirmwareNode:
         """The period a streamed message has unless a ground station set another."""
         if msgid == _HB:
             return HEARTBEAT_PERIOD_S
-        hz = self.params.telem_hz if msgid in telemetry.FAST_IDS else self.params.status_hz
+        sr_field = gcs.SR_FIELD_OF.get(msgid)
+        hz = getattr(self.params, sr_field) if sr_field is not None else -1.0
+        if hz < 0:  # no stream-rate parameter set: the message's TELEM_HZ / STATUS_HZ
+            hz = self.params.telem_hz if msgid in telemetry.FAST_IDS else self.params.status_hz
         return 1.0 / hz if hz else 0.0
 
     def _telemetry(self, ids: tuple[int, ...], now_s: float, state: np.ndarray,
@@ -303,7 +325,8 @@ class FirmwareNode:
                                             self.home, air)
         return telemetry.slow_telemetry(now_s, state, self.counters, self.params, self.home,
                                         self.protocol.hop, air,
-                                        thrust_of(self._command[0], self.params))
+                                        thrust_of(self._command[0], self.params),
+                                        self.wind_xy_mps)
 
     def message_now(self, msgid: int, now_s: float) -> mavlink.MAVLink_message | None:
         """The message ``msgid`` as of now, for REQUEST_MESSAGE; None if not one we send."""
@@ -317,7 +340,7 @@ class FirmwareNode:
         if ids is None or self._last_state is None:
             return None
         msgs = self._telemetry(ids, *self._last_state, self._last_air)
-        return msgs[ids.index(msgid)]
+        return next((m for m in msgs if m.get_msgId() == msgid), None)
 
     def _announce(self, mode: Mode) -> None:
         if mode == Mode.GUIDED:
@@ -384,7 +407,11 @@ class FirmwareNode:
         if not self.from_leader(msg):
             return
         if msg.target_system == self.sysid:
-            if not self._unchecked(msg):  # ours: signed with our own link key, or refused
+            if self._unchecked(msg):  # ours: signed with our own link key, or refused
+                return
+            if msg.get_type() == "TUNNEL":
+                self.table_inbox.append(msg)  # the host's own actor reads it
+            else:
                 self.apply_setpoint(msg, now_s)
             return
         target = msg.target_system - 1
