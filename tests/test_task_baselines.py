@@ -80,14 +80,15 @@ def _min_separation_m(tracks: np.ndarray) -> np.ndarray:
     return out
 
 
-def test_the_merge_no_longer_collides_where_the_wing_passed_the_follower_behind_close() -> None:
-    # Episodes 1327 and 1407 of ``swarm eval --task change --seed 777001 --episodes 2000``:
-    # under the old plan (one lateral exponent, 1.5, for every follower) follower 1 passed
-    # follower 5 with about 8 m planned between them and tracking noise closed the rest
-    # (2.1 m and 2.5 m, collisions at 25.5 s); episodes 51 and 1015 lost follower 4, which
-    # fell back ahead of the column, out of radio range (comm failures at 30 s).
+def test_the_merge_flies_where_the_old_plan_failed() -> None:
+    # Under the old plan (one lateral exponent, 1.5, for every follower) a wing passed the
+    # follower behind it with about 8 m planned between them and tracking errors closed the
+    # rest (collisions), or a follower fell back ahead of the column, out of radio range
+    # (comm failures). Which episodes of ``swarm eval --task change --seed 777001 --episodes
+    # 2000`` those are depends on the air drawn, so they are found, not listed; in the
+    # turbulence (gusts shared across the formation) the old plan's failures are comm
+    # failures, its collisions came with the former per-step displacement noise.
     sc = load_scenario("change")
-    formerly = np.array([51, 1015, 1327, 1407])
     runs = {}
     for name, ctl_args in (("old", {"lateral_exponent": (1.5,) * 5,
                                     "along_exponent": (1.0,) * 5}), ("new", {})):
@@ -95,9 +96,11 @@ def test_the_merge_no_longer_collides_where_the_wing_passed_the_follower_behind_
         runs[name] = evaluate(lambda view, _core, c=ctl: c(view), sc, 2000, 777_001,
                               record_tracks=True)
     old, new = runs["old"], runs["new"]
-    assert outcome_names(old.outcome[formerly]) == ["comm_failure", "comm_failure",
-                                                    "collision", "collision"]
-    assert outcome_names(new.outcome[formerly]) == ["success"] * 4
+    old_names = outcome_names(old.outcome)
+    formerly = np.array([i for i, name in enumerate(old_names)
+                         if name in ("collision", "comm_failure")])
+    assert len(formerly) > 0
+    assert outcome_names(new.outcome[formerly]) == ["success"] * len(formerly)
     assert _min_separation_m(new.tracks[:, formerly]).min() > 5.0
     assert new.stats["collision_rate"] == 0.0 and new.stats["comm_failure_rate"] == 0.0
 
