@@ -7,6 +7,9 @@ import argparse
 
 import numpy as np
 
+import pytest
+
+import leader_brain.bench.env as bench_env
 from leader_brain.bench.env import format_bench_env, ideal_radio, run_bench_env
 from leader_brain.learning.core import FormationCore
 from swarm_sitl.model.config import load_scenario
@@ -48,3 +51,18 @@ def test_bench_env_reports_ceiling_radio_and_scaling() -> None:
     assert "dynamics-only ceiling" in text and "this radio / ideal radio" in text
     plain = run_bench_env(args, load_scenario("keep"))
     assert "radio_ratio" not in plain
+
+
+def test_bench_env_scaling_prints_ours_and_the_ceiling_per_env_count(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench_env, "SCALING_ENVS", (1, 4))
+    monkeypatch.setattr(bench_env, "SCALING_STEPS", (2, 2))
+    args = argparse.Namespace(num_envs=4, steps=2, peer_steps=1, task="keep", scaling=True)
+    r = run_bench_env(args, load_scenario("keep"))
+    assert list(r["scaling"]) == ["1", "4"]
+    for point in r["scaling"].values():
+        ours, top = point["env_steps_per_s"], point["ceiling_env_steps_per_s"]
+        assert 0 < ours and 0 < top and point["ceiling_ratio"] == pytest.approx(ours / top)
+    lines = format_bench_env(r).splitlines()
+    assert any("ceiling" in line and "share" in line for line in lines)
+    assert sum(line.split()[0] in ("1", "4") and line.endswith("%") for line in lines) == 2

@@ -9,7 +9,8 @@ batch an env that has no native vector version. In the same run:
   if rewards, graph, protocol, radio and observation cost nothing; the full env's share of it;
 * with a lossy or slow radio in the scenario, the **ideal radio** at the same env count (the
   same scenario with no loss and no delay), and the radio env's share of it;
-* with ``--scaling``, the native env's steps/s at 1, 4, 16, ... 16384 envs.
+* with ``--scaling``, the native env's steps/s and the ceiling's at 1, 4, 16, ... 16384 envs
+  (each point's two taking turns step by step), and their ratio.
 
 The full env, the ceiling and the ideal radio take turns step by step (each step timed
 alone), so the machine's load falls on all alike: their ratios hold on a busy machine where
@@ -80,11 +81,15 @@ def _interleaved(steppers: list[Stepper], steps: int) -> list[float]:
     return spent
 
 
-def _native_sps(scenario: Scenario, num_envs: int, steps: int,
-                rng: np.random.Generator) -> float:
+def _scaling_point(scenario: Scenario, num_envs: int, steps: int,
+                   rng: np.random.Generator) -> dict[str, float]:
+    """The native env's and the ceiling's env-steps/s at ``num_envs``, taking turns."""
     env = FormationVectorEnv(num_envs=num_envs, scenario=scenario)
-    (spent,) = _interleaved([_env_stepper(env, steps, rng)], steps)
-    return num_envs * steps / spent
+    ours, ceiling = _interleaved([_env_stepper(env, steps, rng),
+                                  _dynamics_stepper(scenario, num_envs, steps, rng)], steps)
+    return {"env_steps_per_s": num_envs * steps / ours,
+            "ceiling_env_steps_per_s": num_envs * steps / ceiling,
+            "ceiling_ratio": ceiling / ours}
 
 
 def ideal_radio(scenario: Scenario) -> Scenario:
@@ -129,8 +134,8 @@ def run_bench_env(args: argparse.Namespace, scenario: Scenario) -> dict[str, Any
         out.update(ideal_radio_env_steps_per_s=ideal_sps, radio_ratio=native_sps / ideal_sps)
     if getattr(args, "scaling", False):
         lo, hi = SCALING_STEPS
-        out["scaling"] = {str(n): _native_sps(scenario, n, min(max(SCALING_WORK // n, lo), hi),
-                                              rng)
+        out["scaling"] = {str(n): _scaling_point(scenario, n,
+                                                 min(max(SCALING_WORK // n, lo), hi), rng)
                           for n in SCALING_ENVS}
     return out
 
@@ -152,6 +157,10 @@ def format_bench_env(r: dict[str, Any]) -> str:
         lines += [f"  ideal radio, same envs    : {r['ideal_radio_env_steps_per_s']:>12,.0f}",
                   f"  this radio / ideal radio  : {100 * r['radio_ratio']:>12.0f} %"]
     if "scaling" in r:
-        lines.append("  scaling (envs: env steps/s): " + ", ".join(
-            f"{n}: {sps:,.0f}" for n, sps in r["scaling"].items()))
+        lines.append(f"  {'scaling: envs':>14} {'env steps/s':>12} {'UAV-steps/s':>12}"
+                     f" {'ceiling':>12} {'ceiling UAV':>12} {'share':>6}")
+        for n, p in r["scaling"].items():
+            ours, top = p["env_steps_per_s"], p["ceiling_env_steps_per_s"]
+            lines.append(f"  {n:>14} {ours:>12,.0f} {ours * NUM_UAVS:>12,.0f} {top:>12,.0f}"
+                         f" {top * NUM_UAVS:>12,.0f} {100 * p['ceiling_ratio']:>5.0f}%")
     return "\n".join(lines)

@@ -28,7 +28,7 @@ def _env_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--peer-steps", type=int, default=10,
                    help="SyncVectorEnv steps (default 10; it is much slower)")
     p.add_argument("--scaling", action="store_true",
-                   help="also time the native env at 1, 4, 16, ... 16384 envs")
+                   help="also time the native env and the ceiling at 1, 4, 16, ... 16384 envs")
     add_scenario_args(p)
 
 
