@@ -28,7 +28,14 @@ from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predi
 from swarm_sitl.model import outcome as rules
 from swarm_sitl.model import radio_model
 from swarm_sitl.model.config import Scenario
-from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
+from swarm_sitl.model.dynamics import (
+    ModelParams,
+    NoiseFilter,
+    NoiseParams,
+    draw_noise,
+    noise_filter,
+    step,
+)
 from swarm_sitl.model.outcome import Outcome
 from swarm_sitl.model.scenario import firmware_params, sample_episode
 from swarm_sitl.model.turbulence import GUST_DIM
@@ -75,6 +82,8 @@ class FormationCore:
         self.noise = NoiseParams(*(np.zeros(n) for _ in range(5)), tau_s=np.ones(n),
                                  step_s=np.full(n, self.params.dt_s), rho=np.zeros(n),
                                  gust0=np.zeros((n, NUM_UAVS + 1, GUST_DIM)))
+        self._noise_filter = _own_copy(noise_filter(self.noise))
+        """the noise's per-episode constants (``dynamics.noise_filter``), kept per env"""
         self.gust = np.zeros((n, NUM_UAVS + 1, GUST_DIM))
         """the turbulence field's state, a row per UAV and the swarm's shared one
         (``swarm_sitl.model.turbulence``)"""
@@ -121,6 +130,9 @@ class FormationCore:
         self.ref_heading[idx] = setup.ref_heading_rad
         self.drift[idx] = 0.0
         for mine, new in zip(self.noise, setup.noise, strict=True):
+            mine[idx] = new
+        fresh = noise_filter(setup.noise)
+        for mine, new in zip(_arrays(self._noise_filter), _arrays(fresh), strict=True):
             mine[idx] = new
         self.gust[idx] = setup.noise.gust0
         self.steps[idx] = 0
@@ -197,7 +209,8 @@ class FormationCore:
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every env by one decision step under physical actions ``(N, 6, 2)``."""
         sc = self.scenario
-        eta, self.gust = draw_noise(self.rng, self.noise, self.gust, self.dtype)
+        eta, self.gust = draw_noise(self.rng, self.noise, self.gust, self.dtype,
+                                     self._noise_filter)
         own_before = self.state[:, 0].copy()
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
@@ -322,6 +335,17 @@ class FormationCore:
         self.delivered = np.where(newer[..., None], state, self.delivered)
         self._stamp_s = np.where(newer, stamp, self._stamp_s)
         self.age_s = now[:, None] - self._stamp_s
+
+
+def _arrays(f: NoiseFilter) -> tuple[np.ndarray, ...]:
+    """The arrays of a noise filter, each ``(N, ...)``."""
+    return (f.axis_rad, *f.gust)
+
+
+def _own_copy(f: NoiseFilter) -> NoiseFilter:
+    """A noise filter whose arrays are its own (the filters share some, and are written to
+    row by row at resets)."""
+    return NoiseFilter(f.axis_rad.copy(), type(f.gust)(*(a.copy() for a in f.gust)))
 
 
 def _splice(old: np.ndarray, idx: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -96,9 +96,26 @@ class NoiseParams(NamedTuple):
     """``(num_envs, num_uavs + 1, 3)`` the field's state at the episode's start"""
 
 
+class NoiseFilter(NamedTuple):
+    """What :func:`draw_noise` derives from :class:`NoiseParams` alone: constant over an
+    episode, so a caller stepping many may compute it once per episode
+    (:func:`noise_filter`) instead of at every step."""
+
+    axis_rad: np.ndarray
+    """``(num_envs,)`` the turbulence's longitudinal axis (``turbulence.mean_wind_axis``)"""
+    gust: turbulence.GustFilter
+    """the field's discrete filters over one step (``turbulence.gust_filter``)"""
+
+
+def noise_filter(noise: NoiseParams) -> NoiseFilter:
+    """The per-episode constants of :func:`draw_noise` for ``noise``."""
+    return NoiseFilter(turbulence.mean_wind_axis(noise.mean_x_mps, noise.mean_y_mps),
+                       turbulence.gust_filter(noise.sigma_xy_mps, noise.tau_s, noise.step_s))
+
+
 def draw_noise(
     rng: np.random.Generator, noise: NoiseParams, gust: np.ndarray,
-    dtype: DTypeLike = np.float64,
+    dtype: DTypeLike = np.float64, filt: NoiseFilter | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One decision step of noise rates ``(num_envs, num_uavs, 4)`` from the field's state
     ``gust`` ``(num_envs, num_uavs + 1, 3)``, and the field's state one step on.
@@ -106,13 +123,13 @@ def draw_noise(
     ``(eta_x, eta_y)`` is the steady wind plus the turbulence now; the heading and roll
     rates are white noise. One ``(num_envs, num_uavs + 1, 5)`` standard-normal draw per
     step: the field's three innovations, then heading and roll (the shared row's unused).
+    ``filt`` is :func:`noise_filter` of ``noise`` if the caller keeps it (the same numbers).
     """
     n, rows = gust.shape[0], gust.shape[1]
+    f = noise_filter(noise) if filt is None else filt
     z = rng.standard_normal((n, rows, 5))
-    axis = turbulence.mean_wind_axis(noise.mean_x_mps, noise.mean_y_mps)
-    gx, gy = turbulence.uav_gusts(gust, axis, noise.rho)
+    gx, gy = turbulence.uav_gusts(gust, f.axis_rad, noise.rho)
     eta = np.stack([noise.mean_x_mps[:, None] + gx, noise.mean_y_mps[:, None] + gy,
                     noise.sigma_psi_radps[:, None] * z[:, :-1, 3],
                     noise.sigma_phi_radps[:, None] * z[:, :-1, 4]], axis=-1)
-    f = turbulence.gust_filter(noise.sigma_xy_mps, noise.tau_s, noise.step_s)
-    return eta.astype(dtype, copy=False), turbulence.advance_gusts(gust, z[..., :3], f)
+    return eta.astype(dtype, copy=False), turbulence.advance_gusts(gust, z[..., :3], f.gust)
