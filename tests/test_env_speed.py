@@ -1,20 +1,69 @@
 """The env's fast paths give the bits of the slow ones: the view kept through an autoreset,
-and swarm bench env's ceiling, radio and scaling figures come from one run."""
+the noise's per-episode constants kept per env, and swarm bench env's ceiling, radio and
+scaling figures come from one run."""
 
 from __future__ import annotations
 
 import argparse
 
 import numpy as np
-
 import pytest
 
 import leader_brain.bench.env as bench_env
 from leader_brain.bench.env import format_bench_env, ideal_radio, run_bench_env
+from leader_brain.learning import core as core_module
 from leader_brain.learning.core import FormationCore
+from leader_brain.learning.envs import FormationVectorEnv
+from swarm_sitl.model import dynamics
 from swarm_sitl.model.config import load_scenario
 
 RADIO = ("comm.loss_prob=0.1", "comm.latency_s=0.1", "comm.jitter_s=0.02")
+
+
+WINDS = ("noise.wind_x_mps=3", "noise.wind_y_mps=-2", "randomization.wind_max_mps=4",
+         "randomization.sigma_xy_min_mps=0.2", "randomization.sigma_xy_max_mps=2")
+"""a wind and a turbulence drawn per episode: each new episode has constants of its own"""
+ROLLOUT_CASES = {
+    "ideal": (),
+    "windy": WINDS,
+    "lossy_slow": (*RADIO, *WINDS),
+    "gilbert_elliott": ("comm.loss_model=gilbert_elliott", "comm.ge_good_loss_prob=0.05",
+                        "comm.latency_s=0.05"),
+    "float32_lossy": ("model.dtype=float32", *RADIO),
+}
+
+
+def _rollout(overrides: tuple[str, ...], steps: int = 60) -> list[np.ndarray]:
+    """Every array a seeded rollout of 24 envs returns, with the core's state and field."""
+    env = FormationVectorEnv(num_envs=24, scenario=load_scenario("keep", overrides))
+    obs, _ = env.reset(seed=7)
+    out = [obs]
+    rng = np.random.default_rng(3)
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(rng.uniform(-0.6, 0.6, (24, 12)))
+        out += [obs, reward, term, trunc, info["reward_exp"], info["outcome"],
+                info["formation_error_m"], env.core.state.copy(), env.core.gust.copy()]
+        if "final_obs" in info:
+            out.append(info["final_obs"])
+    return out
+
+
+@pytest.mark.parametrize("case", list(ROLLOUT_CASES))
+def test_kept_noise_constants_fly_the_bits_of_drawing_them_every_step(
+        case: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    fast = _rollout(ROLLOUT_CASES[case])
+
+    def reference(rng: np.random.Generator, noise: dynamics.NoiseParams, gust: np.ndarray,
+                  dtype: np.dtype, filt: dynamics.NoiseFilter | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        # the constants derived from the episode's noise parameters at every step, as before
+        return dynamics.draw_noise(rng, noise, gust, dtype)
+
+    monkeypatch.setattr(core_module, "draw_noise", reference)
+    slow = _rollout(ROLLOUT_CASES[case])
+    assert len(fast) == len(slow) > 60 * 9  # episodes ended and restarted along the way
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_view_after_a_partial_reset_equals_a_full_recomputation() -> None:
