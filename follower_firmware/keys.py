@@ -29,6 +29,7 @@ it ahead of what is accepted, since a minute of traffic stored late is a minute 
 from __future__ import annotations
 
 import errno
+import fcntl
 import hashlib
 import json
 import os
@@ -245,6 +246,34 @@ def save_replay(path: Path, sent: int, streams: StreamStamps) -> None:
     write_private(path, json.dumps(body).encode())
 
 
+def claim_replay(path: Path) -> int:
+    """Hold ``path``'s lock (``<role>.lock`` beside it) for as long as this process runs; the
+    lock's file descriptor.
+
+    Two live processes with one role on one key set (two ``swarm sitl`` runs on the default
+    key set, say) would each refuse the other's frames as replays and overwrite the other's
+    state. The second is refused here, in one line. The lock is a POSIX record lock: the
+    kernel drops it when the process ends however it ends, and a process may claim its own
+    role again (a restart in one process)."""
+    lock_path = path.with_suffix(".lock")
+    try:
+        lock_path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    except OSError as exc:
+        raise KeyFileError(f"cannot open the replay lock {lock_path}: {exc.strerror}") from exc
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        if exc.errno not in (errno.EACCES, errno.EAGAIN):
+            raise KeyFileError(f"cannot lock {lock_path}: {exc.strerror}") from exc
+        raise KeyFileError(
+            f"the replay state {path} is in use by another running process: two runs on one "
+            "key set refuse each other's frames as replays; give this run its own key set "
+            "(--key-file or $SWARM_KEY_FILE)") from exc
+    return fd
+
+
 class ReplayStore:
     """A process's replay state on disk while it runs (``Signing.store``): before a codec
     accepts a timestamp beyond what the file holds, the file is rewritten, durably, with
@@ -255,11 +284,19 @@ class ReplayStore:
 
     reserve_s = RESERVE_S
 
-    def __init__(self, path: Path, sent: int) -> None:
+    def __init__(self, path: Path, sent: int, lock_fd: int | None = None) -> None:
         self.path = path
         self.sent = sent
+        self.lock_fd = lock_fd
+        """the :func:`claim_replay` lock this store's process holds, if any"""
         self.failures = 0
         self.writes = 0
+
+    def release(self) -> None:
+        """Give up the role's lock before this process ends (a run that ended in-process)."""
+        if self.lock_fd is not None:
+            os.close(self.lock_fd)
+            self.lock_fd = None
 
     def reserve(self, streams: Mapping[tuple[int, int, int], int]) -> None:
         """Write ``streams`` as the accepted timestamps (see the class doc)."""
@@ -323,7 +360,8 @@ def _holder(role: str) -> int | None:
 
 def signing_for(key_path: Path, role: str, link_id: int) -> Signing:
     """Signing for process ``role`` with the keys it may hold, its saved replay state, and
-    a :class:`ReplayStore` that keeps that state on disk while it runs.
+    a :class:`ReplayStore` that keeps that state on disk while it runs. Another live process
+    holding ``role`` on this key set is refused (:func:`claim_replay`).
 
     One swarm key (no ``.links`` folder): that key for everything. A key set: the leader
     holds every link key, signs what it sends to UAV n with n's and checks frames from n
@@ -332,8 +370,9 @@ def signing_for(key_path: Path, role: str, link_id: int) -> Signing:
     unchecked.
     """
     path = replay_path(key_path, role)
+    lock_fd = claim_replay(path)
     sent, streams = load_replay(path)
-    store = ReplayStore(path, sent)
+    store = ReplayStore(path, sent, lock_fd)
     if not has_link_keys(key_path):
         return Signing(read_key(key_path), link_id, sent, streams, store=store)
     holder = _holder(role)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from follower_firmware import signing
-from follower_firmware.keys import load_or_create_key, persist_replay, signing_for
+from follower_firmware.keys import ReplayStore, load_or_create_key, persist_replay, signing_for
 from follower_firmware.link import (
     AIR_LINK,
     COMPANION_LINK,
@@ -71,10 +71,12 @@ def test_setpoints_flown_before_a_kill_9_are_refused_after_it(tmp_path: Path) ->
     key_path = tmp_path / "swarm.key"
     key = load_or_create_key(key_path)
     # an earlier run that ended cleanly left its (old) state behind
-    early = FirmwareNode(3, FirmwareParams(), Home(), signing_for(key_path, "vehicle3",
-                                                                  AIR_LINK))
+    early_signing = signing_for(key_path, "vehicle3", AIR_LINK)
+    early = FirmwareNode(3, FirmwareParams(), Home(), early_signing)
     early.receive_gcs(_setpoints(_leader(key), 1, 100)[0], 0.0)
     persist_replay(key_path, "vehicle3", early.replay_state())
+    assert isinstance(early_signing.store, ReplayStore)
+    early_signing.store.release()
     # the run that is killed: stamped a few seconds ahead, so that only the state the dead
     # process wrote (not the next start's floor) can refuse the replay
     recorded = _setpoints(_leader(key, ahead_s=FUTURE_LIMIT_S / 2), 112, 50_000)
