@@ -57,6 +57,7 @@ class GroupedClip:
         per_tensor = torch.stack(torch._foreach_norm(grads))
         norms = torch.stack([torch.linalg.vector_norm(per_tensor[a:b]) for a, b in self.bounds])
         coef = (self.max_norm / (norms + CLIP_EPS)).clamp(max=1.0)
-        scale = [coef[i] for i, (a, b) in enumerate(self.bounds) for _ in range(b - a)]
-        torch._foreach_mul_(grads, scale)
+        # One multiply per group by its 0-d factor (no list of per-tensor factors to build).
+        for i, (a, b) in enumerate(self.bounds):
+            torch._foreach_mul_(grads[a:b], coef[i])
         return norms

@@ -107,6 +107,21 @@ class Minibatch(NamedTuple):
     value_exp_old: torch.Tensor
 
 
+class Losses(NamedTuple):
+    """One minibatch's losses; the first six are the statistics (:data:`STAT_NAMES`)."""
+
+    policy_loss: torch.Tensor
+    value_loss: torch.Tensor
+    value_exp_loss: torch.Tensor
+    entropy: torch.Tensor
+    approx_kl: torch.Tensor
+    clip_frac: torch.Tensor
+    actor: torch.Tensor
+    """what the actor descends: the policy loss less the entropy bonus"""
+    total: torch.Tensor
+    """the actor's loss plus both value losses: what one backward pass differentiates"""
+
+
 class RolloutStats(NamedTuple):
     """What one rollout measured (unscaled rewards, finished episodes only)."""
 
@@ -252,18 +267,26 @@ class PPO:
     # ---- update ----------------------------------------------------------------------
     def _minibatches(self) -> list[Minibatch]:
         """One epoch's shuffled minibatches; ``obs`` holds the *normalized* observations (the
-        normaliser is fixed during an update, so the rollout is normalized once)."""
+        normaliser is fixed during an update, so the rollout is normalized once).
+
+        The epoch's shuffle is three gathers (observations, actions, and the per-sample
+        scalars as rows) and each minibatch is a run of them (contiguous views, no copy):
+        eight gathers per minibatch cost more in dispatch than the rows they move.
+        """
         cfg, buf = self.cfg, self.buf
-        flat = Minibatch(
-            self.actor.norm(buf.obs.reshape(-1, OBS_DIM)), buf.actions.reshape(-1, ACT_DIM),
-            buf.logp.reshape(-1),
-            self.adv.reshape(-1), self.ret.reshape(-1), buf.values.reshape(-1),
-            self.ret_exp.reshape(-1), buf.values_exp.reshape(-1),
-        )
+        scalars = torch.stack([buf.logp, self.adv, self.ret, buf.values, self.ret_exp,
+                               buf.values_exp]).reshape(6, -1)
         perm = torch.randperm(cfg.rollout_size, generator=self.gen)
         n_mb = cfg.rollout_size // cfg.minibatch_size
-        return [Minibatch(*(x[idx] for x in flat))
-                for idx in perm[: n_mb * cfg.minibatch_size].reshape(n_mb, -1)]
+        idx = perm[: n_mb * cfg.minibatch_size]
+        obs = self.actor.norm(buf.obs.reshape(-1, OBS_DIM))[idx]
+        actions = buf.actions.reshape(-1, ACT_DIM)[idx]
+        scalars = scalars[:, idx]
+        out = []
+        for k in range(n_mb):
+            rows = slice(k * cfg.minibatch_size, (k + 1) * cfg.minibatch_size)
+            out.append(Minibatch(obs[rows], actions[rows], *scalars[:, rows]))
+        return out
 
     def _value_loss(self, pred: torch.Tensor, old: torch.Tensor, ret: torch.Tensor) -> torch.Tensor:
         loss = (pred - ret).square()
@@ -278,6 +301,31 @@ class PPO:
                              strict=True):
             group["lr"] = lr * frac
 
+    def losses(self, mb: Minibatch) -> Losses:
+        """The minibatch's losses: the policy's on the actor, one value loss per critic."""
+        cfg = self.cfg
+        z = mb.obs
+        logp = gaussian_log_prob(self.actor.head(z), self.actor.log_std, mb.actions)
+        log_ratio = logp - mb.logp_old
+        ratio = log_ratio.exp()
+        adv = (mb.adv - mb.adv.mean()) / (mb.adv.std() + 1e-8)
+        kl = ((ratio - 1) - log_ratio).mean()
+        if cfg.algo == "ppo-kl":
+            pg_loss = -(ratio * adv).mean() + self.kl_beta * kl
+        else:
+            clipped = ratio.clamp(1 - self.eps, 1 + self.eps)
+            pg_loss = -torch.minimum(ratio * adv, clipped * adv).mean()
+        entropy = gaussian_entropy(self.actor.log_std)
+        v_loss = self._value_loss(self.critic(z), mb.value_old, mb.ret)
+        ve_loss = torch.zeros(())
+        if self.critic_exp is not None:
+            ve_loss = self._value_loss(self.critic_exp(z), mb.value_exp_old, mb.ret_exp)
+        with torch.no_grad():
+            clip_frac = ((ratio - 1).abs() > self.eps).float().mean()
+        actor_loss = pg_loss - cfg.entropy_coef * entropy
+        return Losses(pg_loss, v_loss, ve_loss, entropy, kl.detach(), clip_frac,
+                      actor_loss, actor_loss + v_loss + ve_loss)
+
     def update(self) -> UpdateStats:
         """PPO epochs over the collected rollout; then adapt epsilon or the KL penalty."""
         cfg = self.cfg
@@ -289,35 +337,19 @@ class PPO:
         # The statistics stay on the tensor side until the update ends: one read, not six
         # per minibatch (each .item() is a synchronisation and a Python round trip).
         stats = torch.zeros(cfg.epochs * n_mb, len(STAT_NAMES))
-        zero = torch.zeros(())
         i = 0
         for _ in range(cfg.epochs):
             for mb in self._minibatches():
-                z = mb.obs
-                logp = gaussian_log_prob(self.actor.head(z), self.actor.log_std, mb.actions)
-                log_ratio = logp - mb.logp_old
-                ratio = log_ratio.exp()
-                adv = (mb.adv - mb.adv.mean()) / (mb.adv.std() + 1e-8)
-                kl = ((ratio - 1) - log_ratio).mean()
-                if cfg.algo == "ppo-kl":
-                    pg_loss = -(ratio * adv).mean() + self.kl_beta * kl
-                else:
-                    clipped = ratio.clamp(1 - self.eps, 1 + self.eps)
-                    pg_loss = -torch.minimum(ratio * adv, clipped * adv).mean()
-                entropy = gaussian_entropy(self.actor.log_std)
-                v_loss = self._value_loss(self.critic(z), mb.value_old, mb.ret)
-                ve_loss = zero
-                if self.critic_exp is not None:
-                    ve_loss = self._value_loss(self.critic_exp(z), mb.value_exp_old, mb.ret_exp)
+                parts = self.losses(mb)
                 # One backward over the sum: the networks share no parameter, so each gets
-                # exactly its own loss's gradient (leader_brain.learning.optim).
-                self.opt.zero_grad(set_to_none=False)
-                (pg_loss - cfg.entropy_coef * entropy + v_loss + ve_loss).backward()
+                # exactly its own loss's gradient (leader_brain.learning.optim; the test
+                # tests/test_ppo_update.py compares it with one backward per loss).
+                self.opt.zero_grad(set_to_none=True)
+                parts.total.backward()
                 self.clip()
                 self.opt.step()
                 with torch.no_grad():
-                    clip_frac = ((ratio - 1).abs() > self.eps).float().mean()
-                    stats[i] = torch.stack([pg_loss, v_loss, ve_loss, entropy, kl, clip_frac])
+                    stats[i] = torch.stack(parts[:len(STAT_NAMES)])
                 i += 1
         means = stats[:i].double().mean(0).numpy() if i else np.zeros(len(STAT_NAMES))
         if cfg.algo == "ppo-kl":
