@@ -39,6 +39,7 @@ from leader_brain.learning.run_folder import (
     variant_scenarios,
 )
 from leader_brain.learning.sb3_adapter import train_sb3
+from leader_brain.learning.threads import torch_threads, training_threads
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.pilot import combine_residual, residual_scales
@@ -72,11 +73,14 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 
 def train(spec: TrainSpec, resume: bool, on_update: OnUpdate | None = None) -> int:
-    """Run (or continue) training; returns the exit code (0 done, 130/143 on a signal)."""
-    torch.set_num_threads(1)
-    if spec.algo in PPO_ALGOS:
-        return _train_ppo(spec, resume, on_update)
-    return train_sb3(spec, resume)
+    """Run (or continue) training; returns the exit code (0 done, 130/143 on a signal).
+
+    Torch runs on :func:`training_threads` threads (``OMP_NUM_THREADS``, else every CPU).
+    """
+    with torch_threads(training_threads()):
+        if spec.algo in PPO_ALGOS:
+            return _train_ppo(spec, resume, on_update)
+        return train_sb3(spec, resume)
 
 
 def validate(actor: GaussianActor, spec: TrainSpec) -> tuple[float, float]:
