@@ -3,6 +3,7 @@ its own loss, its own clip and its own Adam would have."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from leader_brain.learning.optim import GroupedClip, make_adam
@@ -61,3 +62,45 @@ def test_written_out_log_prob_and_entropy_match_torch_normal() -> None:
     torch.testing.assert_close(gaussian_log_prob(mean, log_std, action),
                                dist.log_prob(action).sum(-1))
     torch.testing.assert_close(gaussian_entropy(log_std), dist.entropy().sum(-1)[0])
+
+
+def _agent(algo: str):
+    from leader_brain.learning.config import PPOConfig
+    from leader_brain.learning.envs import FormationVectorEnv
+    from leader_brain.learning.ppo import PPO
+
+    cfg = PPOConfig(algo=algo, num_envs=8, n_steps=16, minibatch_size=64, epochs=1,
+                    entropy_coef=0.01, value_clip=0.2)
+    agent = PPO(cfg, FormationVectorEnv(num_envs=cfg.num_envs, task="keep"), seed=2)
+    agent.collect()
+    return agent
+
+
+def _grads(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.grad.clone() if p.grad is not None else torch.zeros_like(p)
+            for p in net.parameters()]
+
+
+@pytest.mark.parametrize("algo", ["ppo-exp", "ppo-kl"])
+def test_one_backward_over_the_summed_loss_gives_each_network_its_own_loss_gradient(
+        algo: str) -> None:
+    agent = _agent(algo)
+    mb = agent._minibatches()[0]
+    owners = {"actor": agent.actor, "value_loss": agent.critic}
+    if agent.critic_exp is not None:
+        owners["value_exp_loss"] = agent.critic_exp
+    agent.opt.zero_grad(set_to_none=True)
+    agent.losses(mb).total.backward()
+    together = {name: _grads(net) for name, net in owners.items()}
+    # Before: one optimizer per network, each differentiating its own loss alone. That is
+    # what the sum gives only if no loss reaches another network's parameters.
+    for name, net in owners.items():
+        agent.opt.zero_grad(set_to_none=True)
+        getattr(agent.losses(mb), name).backward()
+        for other_name, other in owners.items():
+            if other is not net:
+                assert all(p.grad is None or not p.grad.any() for p in other.parameters()), (
+                    f"{name} reaches the {other_name} network")
+        for t, a in zip(together[name], _grads(net), strict=True):
+            torch.testing.assert_close(t, a, rtol=1e-6, atol=1e-9)
+            assert a.any()  # every parameter learns from its own loss
