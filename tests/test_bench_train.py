@@ -65,3 +65,22 @@ def test_profile_splits_rollout_and_update_by_part() -> None:
         assert sum(parts.values()) == pytest.approx(1.0, abs=0.02)
     assert prof["profile_rollout_parts"]["env step"] > 0.1
     assert prof["profile_update_parts"]["backward"] > 0.05
+
+
+def test_the_two_worker_run_trains_on_two_threads_and_reports_both() -> None:
+    from leader_brain.bench.train_workers import format_worker_scaling, worker_scaling
+
+    seen: list[int] = []
+
+    def run() -> dict:
+        seen.append(torch.get_num_threads())
+        return {"t95": 20.0, "steps": 4000, "train_s": 20.0}
+
+    before = torch.get_num_threads()
+    r = worker_scaling(run, {"t95": None, "steps": 3000, "train_s": 30.0})
+    assert seen == [2] and torch.get_num_threads() == before
+    assert r["ours_time_to_95_s_by_workers"] == {"1": None, "2": 20.0}
+    assert r["workers_time_to_95_speedup"] is None  # one side missed the cap: no ratio
+    assert r["workers_steps_per_s_speedup"] == pytest.approx(2.0)
+    line = format_worker_scaling({**r, "cap_s": 120.0})[0]
+    assert "1 worker > 120 s (not reached)" in line and "2 workers 20.0 s" in line

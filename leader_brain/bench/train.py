@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from leader_brain.bench.update_speed import update_speed
+from leader_brain.bench.train_workers import format_worker_scaling, worker_scaling
+from leader_brain.bench.update_speed import format_update_speed, update_speed
 from leader_brain.learning.config import PPOConfig
 from leader_brain.learning.core import FormationCore, scale_actions
 from leader_brain.learning.evaluate import evaluate
@@ -262,7 +263,7 @@ def time_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
         "cap_s": cap_s, "eval_episodes": episodes, "eval_seed": EVAL_SEED,
         "check_every_updates": CHECK_EVERY,
         "ours_time_to_95_s": ours["t95"], "ours_best_success": ours["best"],
-        "ours_steps": ours["steps"],
+        "ours_steps": ours["steps"], "ours_train_s": ours["train_s"],
         "sb3_recipe_time_to_95_s": recipe["t95"], "sb3_recipe_best_success": recipe["best"],
         "sb3_recipe_steps": recipe["steps"],
         "recipe_time_to_quality_ratio": r_ratio,
@@ -377,12 +378,8 @@ def format_bench_train(r: dict[str, Any]) -> str:
         f"  ours (PPO-Exp defaults)     {secs(r['ours_time_to_95_s'], cap)}",
         f"  SB3 PPO with our recipe     {secs(r['sb3_recipe_time_to_95_s'], cap)}   ratio {recipe}",
         f"  SB3 PPO defaults            {secs(r['sb3_time_to_95_s'], cap)}   ratio {defaults}",
-        *([f"update per sample, same recipe and networks: ours PPO-Exp "
-           f"{1e6 * r['ours_exp_update_s_per_sample']:.1f} us, PPO-Clip "
-           f"{1e6 * r['ours_clip_update_s_per_sample']:.1f} us, SB3 "
-           f"{1e6 * r['sb3_update_s_per_sample']:.1f} us; ratio "
-           f"{r['update_per_sample_ratio']:.2f} (PPO-Clip {r['update_per_sample_ratio_clip']:.2f})"]
-          if "update_per_sample_ratio" in r else []),
+        *format_update_speed(r),
+        *format_worker_scaling(r),
         f"profile of our PPO-Exp ({r['profile_updates']} updates): update "
         f"{100 * r['profile_update_share']:.0f} % of training time",
     ]
@@ -400,6 +397,10 @@ def run_bench_train(args: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {"full": bool(args.full)}
     out.update(like_for_like(steps, args.seed))
     out.update(time_to_quality(cap_s, args.eval_episodes, args.seed))
+    out.update(worker_scaling(
+        lambda: _ours_to_quality(PPOConfig(), cap_s, args.eval_episodes, args.seed),
+        {"t95": out["ours_time_to_95_s"], "steps": out["ours_steps"],
+         "train_s": out["ours_train_s"]}))
     out.update(update_speed(PPOConfig(), UPDATE_REPEATS, args.seed))
     out.update(profile_updates(PROFILE_UPDATES, args.seed))
     return out

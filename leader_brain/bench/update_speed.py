@@ -81,3 +81,15 @@ def update_speed(cfg: PPOConfig, repeats: int, seed: int) -> dict[str, Any]:
         "update_per_sample_ratio_clip": per["clip"] / per["sb3"],
         "update_per_sample_wall_ratio": per_wall["exp"] / per_wall["sb3"],
     }
+
+
+def format_update_speed(r: dict[str, Any]) -> list[str]:
+    """The printout's line for :func:`update_speed` (none if it did not run)."""
+    if "update_per_sample_ratio" not in r:
+        return []
+    return [f"update per sample (CPU time, one thread), same recipe and networks: ours PPO-Exp "
+            f"{1e6 * r['ours_exp_update_s_per_sample']:.1f} us, PPO-Clip "
+            f"{1e6 * r['ours_clip_update_s_per_sample']:.1f} us, SB3 "
+            f"{1e6 * r['sb3_update_s_per_sample']:.1f} us; ratio "
+            f"{r['update_per_sample_ratio']:.2f} (PPO-Clip {r['update_per_sample_ratio_clip']:.2f}"
+            f"; wall {r['update_per_sample_wall_ratio']:.2f})"]
