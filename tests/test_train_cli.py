@@ -117,6 +117,29 @@ def test_killed_and_resumed_run_matches_uninterrupted(tmp_path: Path) -> None:
             assert ra[k] == rb[k], k
 
 
+def test_resume_keeps_the_thread_count_the_run_started_with(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    run = _spec(tmp_path / "r", 3 * 256)
+    prepare_run_folder(run, force=False)
+    seen: list[int] = []
+
+    def die(agent, row) -> None:
+        seen.append(torch.get_num_threads())
+        if agent.updates == 3:  # after the checkpoint at update 2: update 3 is lost
+            raise _Killed
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    with pytest.raises(_Killed):
+        train(run, resume=False, on_update=die)
+    # Resumed where the user asks for two threads: the run's sums keep their one-thread order.
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    assert train(run, resume=True, on_update=lambda agent, row: seen.append(
+        torch.get_num_threads())) == 0
+    assert seen == [1, 1, 1, 1]
+
+
 def test_sigint_checkpoints_and_exits_cleanly(tmp_path: Path) -> None:
     out = tmp_path / "r"
     cmd = [sys.executable, "-m", "leader_brain.cli", "train", "--out", str(out), "--steps",

@@ -75,7 +75,8 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 def train(spec: TrainSpec, resume: bool, on_update: OnUpdate | None = None) -> int:
     """Run (or continue) training; returns the exit code (0 done, 130/143 on a signal).
 
-    Torch runs on :func:`training_threads` threads (``OMP_NUM_THREADS``, else every CPU).
+    Torch runs on :func:`training_threads` threads (``OMP_NUM_THREADS``, else every CPU); a
+    resumed PPO run keeps the count it was checkpointed with, so it repeats the run exactly.
     """
     with torch_threads(training_threads()):
         if spec.algo in PPO_ALGOS:
@@ -150,13 +151,17 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int
                             f"({type(exc).__name__}: {exc})") from exc
         wall_offset = state["wall_s"]
         best = state.get("best")
+        # The run's own thread count: another would round the update's sums otherwise (a
+        # checkpoint without it is from when training always ran on one thread).
+        torch.set_num_threads(state.get("torch_threads", 1))
     log = MetricsLog(spec.out, agent.updates if resume else None)
     bar = _progress(spec, agent.env_steps)
     t_start = time.perf_counter() - wall_offset
 
     def checkpoint() -> None:
         atomic_torch_save({"agent": agent.state_dict(), "best": best,
-                           "wall_s": time.perf_counter() - t_start}, ckpt_path)
+                           "wall_s": time.perf_counter() - t_start,
+                           "torch_threads": torch.get_num_threads()}, ckpt_path)
 
     def keep_if_best(row: dict[str, Any]) -> None:
         # The deployed policy is the best on validation seeds, not merely the last.
