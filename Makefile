@@ -37,16 +37,18 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# The shipped policies were trained on one torch thread; swarm train would otherwise take every
+# CPU, and another thread count sums in another order (another policy from the same seed).
 policy: $(STAMP)
-	$(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force --val-every 10
+	OMP_NUM_THREADS=1 $(BIN)/swarm train --algo ppo-exp --task keep --preset default-policy --seed 1 --out runs/default-policy --force --val-every 10
 	$(BIN)/swarm export runs/default-policy --to leader_brain/runtime/policies/keep
 
 policy-change: $(STAMP)
-	$(BIN)/swarm train --preset change-policy --seed 1 --out runs/change-policy --force
+	OMP_NUM_THREADS=1 $(BIN)/swarm train --preset change-policy --seed 1 --out runs/change-policy --force
 	$(BIN)/swarm export runs/change-policy --to leader_brain/runtime/policies/change
 
 policy-obstacle: $(STAMP)
-	$(BIN)/swarm train --preset obstacle-policy --seed 1 --out runs/obstacle-policy --force
+	OMP_NUM_THREADS=1 $(BIN)/swarm train --preset obstacle-policy --seed 1 --out runs/obstacle-policy --force
 	$(BIN)/swarm export runs/obstacle-policy --to leader_brain/runtime/policies/obstacle
 
 clean-venv:
