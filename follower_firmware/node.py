@@ -192,6 +192,17 @@ class FirmwareNode:
         """Current flight mode."""
         return self.failsafe.mode
 
+    def phase_uplink(self, now_s: float) -> None:
+        """Report at the multiples of the uplink period on the firmware's clock from now on.
+
+        A host whose clock is shared by the swarm (``swarm follower``: the agreed clock)
+        calls it once before flying, so every follower's state is sampled at the same
+        instants and the leader decides on one fresh round, as the SITL's firmware, which
+        all start at time 0, does by itself."""
+        period = self.params.uplink_period_s
+        if period > 0:
+            self._sched["uplink"].next_s = math.ceil(now_s / period) * period
+
     def replay_state(self) -> tuple[int, dict[tuple[int, int, int], int]]:
         """The signing replay state to persist across restarts (see ``MavCodec``)."""
         sent, streams = self._codec.replay_state()

@@ -9,9 +9,16 @@ Start-up, each step with its own timeout and error:
 2. ``SETUP_SIGNING`` to the autopilot, then its telemetry until the estimate has attitude,
    the GPS position (placed from the shared home) and airspeed.
 
-Then, every ``AdapterConfig.period_s`` (0.1 s) of the monotonic clock: the adapter's
-setpoints for the firmware's command go to the autopilot, and the firmware's periodic work
-runs on the autopilot's reported state; whatever arrives in between (radio packets, the
+The firmware's clock is the swarm's: the agreed signing clock (UNIX seconds), advanced by the
+monotonic clock from the moment of agreement. Every companion's firmware then stamps its
+states (``ODOMETRY``) on one clock, which is what ``swarm fly`` ages and predicts them by; a
+companion's own start time means nothing to the others. (Each MAVLink ``time_boot_ms`` is
+that clock in ms modulo 2^32, as every firmware message already wraps it.) Until then it
+is the process's uptime, which the ``SYSTEM_TIME`` markers to the autopilot keep using.
+
+Then, every ``AdapterConfig.period_s`` (0.1 s), at its multiples on that clock: the
+firmware's periodic work runs on the autopilot's reported state, and the adapter's setpoints
+for the command it gives now go to the autopilot; whatever arrives in between (radio packets, the
 ground station, on the leader's companion ``swarm fly``'s setpoints) is handled at once, and
 what it makes the firmware send goes out at once. The leader's companion hands ``swarm fly``
 the uplink and its own ODOMETRY every step, and answers TIMESYNC requests on the radio.
@@ -19,6 +26,7 @@ the uplink and its own ODOMETRY every step, and answers TIMESYNC requests on the
 
 from __future__ import annotations
 
+import math
 import select
 import sys
 import time
@@ -56,6 +64,7 @@ from follower_firmware.messages import (
     unpack_air,
 )
 from follower_firmware.node import FirmwareNode, NodeOutput
+from follower_firmware.signing import wall_time_s
 
 AUTOPILOT_TIMEOUT_S = 30.0
 """seconds for the autopilot's first complete telemetry"""
@@ -99,7 +108,11 @@ class Companion:
         self.heard_s = 0.0
         """when the autopilot was last heard (firmware seconds)"""
         self.autopilot_silent = False
-        self.sync = ClockAgreement(cfg, self.port, self.radio, self.key, self.now_s)
+        self.late_max_s = 0.0
+        """the latest a step ran after its time (a loaded machine shows here)"""
+        self.swarm_offset_s = 0.0
+        """firmware clock minus uptime: the agreed clock's reading at uptime 0 (module doc)"""
+        self.sync = ClockAgreement(cfg, self.port, self.radio, self.key, self.uptime_s)
 
     @staticmethod
     def _open(url: str) -> Link:
@@ -112,13 +125,22 @@ class Companion:
         """Who speaks in this process's error lines."""
         return f"swarm follower {self.sysid}"
 
-    def now_s(self) -> float:
-        """Seconds since start (the firmware's clock)."""
+    def uptime_s(self) -> float:
+        """Seconds since start (the autopilot's markers, this process's log lines)."""
         return time.monotonic() - self.t0
+
+    def now_s(self) -> float:
+        """The firmware's clock: the swarm's agreed clock once set, else the uptime."""
+        return time.monotonic() - self.t0 + self.swarm_offset_s
+
+    def _marker_ms(self) -> int:
+        return int(round(self.uptime_s() * 1000))
 
     def run(self) -> None:
         """Agree the clock, meet the autopilot, then fly until stopped."""
         self.sync.acquire()
+        # one clock for every companion's firmware (module doc), set before anything flies
+        self.swarm_offset_s = wall_time_s() - self.uptime_s()
         print(f"{self.label}: signing clock from {self.sync.source} (offset "
               f"{self.sync.offset_s:+.3f} s)", flush=True)
         signing = None if self.cfg.key_file is None else signing_for(
@@ -152,7 +174,7 @@ class Companion:
                     f"the autopilot on {self.cfg.autopilot_link} sent no complete telemetry "
                     f"(ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD from system {self.sysid}, "
                     f"signed) within {AUTOPILOT_TIMEOUT_S:g} s")
-            self.port.link.send(self.port.marker(int(round(self.now_s() * 1000))))
+            self.port.link.send(self.port.marker(self._marker_ms()))
             try:
                 self.port.feed(self.port.link.recv(min(left, self.cfg.adapter.period_s)),
                                self.now_s())
@@ -166,7 +188,11 @@ class Companion:
         period = self.cfg.adapter.period_s
         sources: list[object] = [self.port.link, self.radio]
         sources += [s for s in (self.gcs, self.leader) if s is not None]
-        next_s = self.heard_s = self.now_s()
+        self.heard_s = self.now_s()
+        # Steps at the multiples of the period on the swarm's clock, uplink at those of the
+        # decision step: every companion samples its state at the same instants.
+        next_s = math.ceil(self.heard_s / period) * period
+        self.fw.phase_uplink(next_s)
         while True:
             ready = select.select(sources, [], [],  # type: ignore[type-var]
                                   max(0.0, next_s - self.now_s()))[0]
@@ -177,16 +203,23 @@ class Companion:
                 self._route(self.fw.flush(now_s), now_s)
             if now_s < next_s:
                 continue
-            self.port.step(now_s, self.command)
-            self._watch_autopilot(now_s)
-            est = self.port.estimate
-            self._route(self.fw.update(now_s, est.state, est.air_data), now_s)
-            if self.leader is not None and self.host is not None:
-                self._to_leader(self.host.encode(state_message(
-                    est.state, now_s, self.cfg.firmware.alt_rel_m)))
+            self.late_max_s = max(self.late_max_s, now_s - next_s)
+            self._step(now_s)
             next_s += period
-            if next_s <= now_s:  # late (a loaded machine): skip, never burst
-                next_s = now_s + period
+            if next_s <= now_s:  # late (a loaded machine): skip, never burst, keep the phase
+                next_s += math.ceil((now_s - next_s) / period + 1e-9) * period
+
+    def _step(self, now_s: float) -> None:
+        """The firmware's work on the autopilot's latest state, then the adapter flies the
+        command it gives now (no step late); the leader's companion reports to swarm fly."""
+        assert self.fw is not None
+        self._watch_autopilot(now_s)
+        est = self.port.estimate
+        self._route(self.fw.update(now_s, est.state, est.air_data), now_s)
+        self.port.step(now_s, self.command, marker_ms=self._marker_ms())
+        if self.leader is not None and self.host is not None:
+            self._to_leader(self.host.encode(state_message(
+                est.state, now_s, self.cfg.firmware.alt_rel_m)))
 
     def _watch_autopilot(self, now_s: float) -> None:
         silent = now_s - self.heard_s > AUTOPILOT_SILENT_S
@@ -194,7 +227,7 @@ class Companion:
             self.autopilot_silent = silent
             what = (f"silent for {AUTOPILOT_SILENT_S:g} s: reporting its last state" if silent
                     else "heard again")
-            print(f"{self.label}: autopilot {what} (t={now_s:.1f} s)", file=sys.stderr,
+            print(f"{self.label}: autopilot {what} (t={self.uptime_s():.1f} s)", file=sys.stderr,
                   flush=True)
 
     def _receive(self, src: object, now_s: float) -> None:
@@ -279,7 +312,7 @@ class Companion:
                 f"{c['relayed_up']} up {c['relayed_down']} down, "
                 f"bad packets {c['bad_packets'] + self.port.codec.stats.bad_packets}, "
                 f"radio strangers {self.radio.strangers}, timesync answered "
-                f"{self.sync.answered}")
+                f"{self.sync.answered}, steps late by up to {self.late_max_s * 1000:.0f} ms")
 
     def close(self) -> None:
         """Save the signing replay state, close every link; the counters line on stdout."""

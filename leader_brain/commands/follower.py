@@ -125,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
     except (CompanionError, ClockError, LinkError) as exc:
         print(f"swarm follower: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # a port that fails under it (a USB-serial adapter unplugged)
+        print(f"swarm follower: error: a link failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 0
     finally:

@@ -51,9 +51,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "firmware; a radio process delivers air packets by true range; the leader process "
         "flies the policy (default: the shipped one, else the slot controller). Writes a "
         ".tlog and a JSON summary into the log directory.")
-    p.add_argument("--clock", default="lockstep", choices=CLOCKS,
+    p.add_argument("--clock", default=None, choices=CLOCKS,
                    help="lockstep: deterministic, as fast as possible; realtime: wall clock "
-                   "times --speedup (default: lockstep)")
+                   "times --speedup (default: lockstep; behind --autopilot arduplane|px4 "
+                   "realtime, which flies swarm follower processes, while lockstep flies "
+                   "the same firmware inside the SITL's vehicle processes)")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="realtime clock: simulation seconds per wall second (default: 1)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -197,9 +199,10 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
     except OSError as exc:  # LinkError for a malformed URL, gaierror for an unknown host
         raise UserError(f"--gcs {args.gcs}: {exc}") from exc
     check_backend(args.backend)
-    if args.autopilot != "native" and args.clock != "lockstep":
-        raise UserError(f"--autopilot {args.autopilot} needs --clock lockstep (the autopilot "
-                        "link is exchanged on simulation time)")
+    if args.clock is None:
+        args.clock = "lockstep" if args.autopilot == "native" else "realtime"
+    if args.autopilot != "native" and args.clock == "realtime":
+        _check_companions(args)
     tc_scale = args.autopilot_tc_scale
     if not (math.isfinite(tc_scale) and 0.1 <= tc_scale <= 10):
         raise UserError(f"--autopilot-tc-scale must be a number in [0.1, 10], got {tc_scale}")
@@ -228,6 +231,25 @@ def spec_from_args(args: argparse.Namespace) -> FlightSpec:
         leader=args.leader or ("process" if args.autopilot == "native" else "fly"),
         end_on=args.end_on, kill_at=tuple(parse_kill(k) for k in args.kills),
     )
+
+
+def _check_companions(args: argparse.Namespace) -> None:
+    """Behind an autopilot in realtime the UAVs are ``swarm follower`` processes and the
+    leader ``swarm fly``, on the wall clock, signed (one line otherwise)."""
+    if args.speedup != 1.0:
+        raise UserError(f"--speedup {args.speedup:g}: swarm follower processes (--autopilot "
+                        f"{args.autopilot} in realtime) run on the wall clock; use --speedup 1 "
+                        "or --clock lockstep")
+    if args.unsigned:
+        raise UserError(f"--unsigned: swarm follower processes (--autopilot {args.autopilot} "
+                        "in realtime) fly signed; drop it or use --clock lockstep")
+    if args.leader == "process":
+        raise UserError(f"--leader process: behind swarm follower processes (--autopilot "
+                        f"{args.autopilot} in realtime) the leader is swarm fly; use --leader "
+                        "fly or external, or --clock lockstep")
+    if args.kills:
+        raise UserError(f"--kill: fault drills fly with --clock lockstep behind --autopilot "
+                        f"{args.autopilot}")
 
 
 def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> None:

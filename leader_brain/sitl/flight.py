@@ -27,6 +27,7 @@ from follower_firmware.keys import default_key_path, load_or_create_set
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
+from leader_brain.sitl.companions import companion_argvs, fly_companion_argv
 from swarm_sitl.model.config import Scenario, scenario_to_dict, scenario_to_toml
 from swarm_sitl.model.scenario import SitlEpisode, episode_to_dict, sitl_episode
 from swarm_sitl.processes.faults import RunEnd
@@ -198,6 +199,7 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
     summary_path = Path(spec.summary_path) if spec.summary_path else log_dir / "summary.json"
     for stale in [summary_path, log_dir / "tracks.npy", log_dir / "run.tlog",
                   log_dir / "leader_counters.json", *log_dir.glob("autopilot*.pty"),
+                  *log_dir.glob("autopilot*.tty"),
                   *log_dir.glob("times_*.json"),
                   *log_dir.glob("transit_*.json")]:
         stale.unlink(missing_ok=True)
@@ -213,7 +215,9 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         # Ports free a moment ago may be taken before a child binds them (another run
         # starting at once): that child exits PORT_TAKEN_EXIT before anything flew, and the
         # run starts again on fresh ports.
-        ports = free_udp_ports(17)
+        ports = free_udp_ports(29)
+        # behind an autopilot in realtime the UAVs are swarm follower processes (companions)
+        companions = spec.autopilot != "native" and spec.clock == "realtime"
         cfg = RunConfig(
             scenario=scenario_to_dict(sc), episode=episode_to_dict(episode), seed=spec.seed,
             clock=spec.clock, speedup=spec.speedup, duration_s=duration,
@@ -222,7 +226,10 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             gcs_url=spec.gcs_url, log_dir=str(log_dir), summary_path=str(summary_path),
             transit_log=spec.transit_log, backend=spec.backend,
             key_file=key_file, token=new_token(), autopilot=spec.autopilot,
-            router_port=ports[10], gcs_ports=tuple(ports[11:17]),
+            router_port=0 if companions else ports[10],
+            gcs_ports=() if companions else tuple(ports[11:17]),
+            companions=companions, modem_ports=tuple(ports[17:23]) if companions else (),
+            companion_radio_ports=tuple(ports[23:29]) if companions else (),
             gcs_tcp_base=spec.gcs_tcp_base, gcs_udp_base=spec.gcs_udp_base,
             autopilot_tc_scale=spec.autopilot_tc_scale,
             end_on=spec.end_on, kill_at=spec.kill_at,
@@ -248,13 +255,18 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         leader.write(leader_json)
         argv: list[str] | None = [sys.executable, "-m", "leader_brain.runtime.leader_process",
                                   "--config", str(leader_json)]
-        if spec.leader != "process":
+        if companions:
+            if spec.leader == "process":
+                raise ValueError("swarm follower processes fly with swarm fly as the leader "
+                                 "(--leader fly or external), not the leader process")
+            argv = fly_companion_argv(leader, leader_json, cfg)
+        elif spec.leader != "process":
             argv = fly_argv(leader, leader_json)
         if spec.leader == "external":
             if announce is not None:
                 announce(["swarm", *argv[3:]])  # what follows ``python -m leader_brain.cli``
             argv = None
-        launcher = Launcher(cfg, run_json, argv)
+        launcher = Launcher(cfg, run_json, argv, companion_argvs(cfg) if companions else ())
         try:
             result = launcher.run(on_tick)
         except OSError as exc:

@@ -38,6 +38,7 @@ from typing import BinaryIO
 
 from follower_firmware.process import PORT_TAKEN_EXIT
 from swarm_sitl.processes import wire
+from swarm_sitl.processes.air_node import tty_link_path
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
 POLL_S = 0.02
@@ -53,6 +54,8 @@ LOG_TAIL_LINES = 8
 STOPPED_LIMIT_S = 2.0
 """wall seconds the radio may sit stopped (SIGSTOP, a debugger) before the run ends"""
 STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+PORT_WAIT_S = 60.0
+"""companion runs: wall seconds for an airframe to open its autopilot's port"""
 _PR_SET_PDEATHSIG = 1
 
 
@@ -182,15 +185,17 @@ class Launcher:
     """Starts the radio, the six vehicles and the leader; supervises them to the end."""
 
     def __init__(self, cfg: RunConfig, config_path: Path,
-                 leader_argv: Sequence[str] | None) -> None:
+                 leader_argv: Sequence[str] | None,
+                 companion_argvs: Sequence[Sequence[str]] = ()) -> None:
         self.cfg = cfg
         log_dir = Path(cfg.log_dir)
         py = sys.executable
         conf = str(config_path)
-        self.radio = Child("radio", [py, "-m", "swarm_sitl.processes.radio", "--config", conf],
-                           log_dir / "radio.log")
+        radio_module = "air_radio" if cfg.companions else "radio"
+        self.radio = Child("radio", [py, "-m", f"swarm_sitl.processes.{radio_module}",
+                                     "--config", conf], log_dir / "radio.log")
         self.children = [self.radio]
-        self.airframes = [] if cfg.autopilot == "native" else [Child(
+        self.airframes = [] if cfg.autopilot == "native" or cfg.companions else [Child(
             f"autopilot {node + 1}",
             [py, "-m", "swarm_sitl.processes.airframe", "--config", conf, "--node", str(node)],
             log_dir / f"autopilot{node + 1}.log") for node in range(len(cfg.vehicle_ports))]
@@ -201,11 +206,20 @@ class Launcher:
             log_dir / "gcs_router.log")] if cfg.router_port else []
         """the ground-station router (``swarm_sitl.processes.gcs_router``), started first and
         stopped with the rest; its death loses the station's view, not the flight"""
+        # A companion run's vehicles are its airframes (``air_node``): the firmware is the
+        # ``swarm follower`` processes, started once each airframe's port exists.
+        vehicle_module, vehicle_log = ("air_node", "autopilot") if cfg.companions \
+            else ("vehicle", "vehicle")
         for node in range(len(cfg.vehicle_ports)):
             self.children.append(Child(
                 f"vehicle {node + 1}",
-                [py, "-m", "swarm_sitl.processes.vehicle", "--config", conf, "--node", str(node)],
-                log_dir / f"vehicle{node + 1}.log"))
+                [py, "-m", f"swarm_sitl.processes.{vehicle_module}", "--config", conf,
+                 "--node", str(node)],
+                log_dir / f"{vehicle_log}{node + 1}.log"))
+        self.companions = [Child(f"follower {node + 1}", list(argv),
+                                 log_dir / f"follower{node + 1}.log")
+                           for node, argv in enumerate(companion_argvs)]
+        """companion runs: ``swarm follower`` per UAV, on its airframe's port"""
         if leader_argv is not None:  # None: a leader the user starts (swarm sitl --leader external)
             self.children.append(Child("leader", list(leader_argv), log_dir / "leader.log"))
         self.reported: dict[str, bytes] = {}
@@ -237,7 +251,8 @@ class Launcher:
                 if held is not None:
                     signal.pthread_sigmask(signal.SIG_SETMASK, held)
                     held = None
-                result = self._supervise(on_tick, chan)
+                failed = self._start_companions(env)
+                result = failed if failed is not None else self._supervise(on_tick, chan)
             except (KeyboardInterrupt, Stop) as exc:
                 signame = str(exc) if isinstance(exc, Stop) else "SIGINT"
                 result = self._interrupt(signame)
@@ -250,9 +265,29 @@ class Launcher:
             self.stop_all()
         return result
 
+    def _start_companions(self, env: dict[str, str]) -> LaunchResult | None:
+        """Start each ``swarm follower`` once its airframe's port exists (its argv names
+        it); the result if a port never appeared, else None."""
+        for node, child in enumerate(self.companions):
+            path = tty_link_path(self.cfg.log_dir, node + 1)
+            deadline = time.monotonic() + PORT_WAIT_S
+            while not path.exists():
+                airframe = self.children[1 + node]
+                code = airframe.poll()
+                if code is not None or time.monotonic() > deadline:
+                    how = "never opened" if code is None else f"exited ({describe_exit(code)})"
+                    return LaunchResult(False, f"{airframe.name}: its autopilot's port {how} "
+                                        f"within {PORT_WAIT_S:.0f} s; see {airframe.log_path}",
+                                        failed=airframe.name,
+                                        port_taken=code == PORT_TAKEN_EXIT)
+                time.sleep(POLL_S)
+            child.start(env)
+        return None
+
     def _supervise(self, on_tick: Callable[[Launcher], None] | None,
                    chan: wire.Channel) -> LaunchResult:
-        pids = {c.name: c.pid for c in [*self.helpers, *self.airframes, *self.children]}
+        pids = {c.name: c.pid for c in [*self.helpers, *self.airframes, *self.children,
+                                        *self.companions]}
         next_report = 0.0
         stopped_since: float | None = None
         while True:
@@ -284,7 +319,7 @@ class Launcher:
                 self.reported[child.name] = wire.lost_msg(  # node index; leader is last
                     wire.LAUNCHER, node, f"{describe_exit(code)}, pid {child.pid}")
                 next_report = 0.0
-            for node, child in enumerate(self.airframes):
+            for node, child in [*enumerate(self.airframes), *enumerate(self.companions)]:
                 code = child.poll()
                 if code is None or code == 0 or child.name in self.reported \
                         or self._finishing():
@@ -359,6 +394,9 @@ class Launcher:
     def _settle(self) -> None:
         """After the radio's FINISH the vehicles exit by themselves; give them a moment."""
         deadline = time.monotonic() + SETTLE_S
+        for child in self.companions:  # first: their airframes wait for them to let go
+            if child.poll() is None and child.proc is not None:
+                child.proc.terminate()
         vehicles = [c for c in self.children if c.name.startswith("vehicle")]
         while time.monotonic() < deadline and any(c.poll() is None for c in vehicles):
             time.sleep(POLL_S)
@@ -376,7 +414,7 @@ class Launcher:
 
         SIGCONT follows the SIGTERM, so a stopped (hung) child handles it and flushes too.
         """
-        every = [*self.helpers, *self.airframes, *self.children]
+        every = [*self.helpers, *self.airframes, *self.children, *self.companions]
         running = [c.proc for c in every if c.proc is not None and c.poll() is None]
         for proc in running:
             proc.terminate()

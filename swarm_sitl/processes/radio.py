@@ -165,16 +165,16 @@ class Radio:
         elif msg.kind == wire.LOST:
             self.note_lost(msg.subject, msg.text)
 
-    def wait_ready(self) -> None:
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> None:
         """Wait for a HELLO from every vehicle (they repeat it until answered)."""
         ready: set[int] = set()
-        deadline = time.monotonic() + READY_TIMEOUT_S
+        deadline = time.monotonic() + timeout_s
         while not set(self.alive) <= ready:
             left = deadline - time.monotonic()
             if left <= 0:
                 missing = sorted(set(self.alive) - ready)
                 raise RadioError(f"vehicle(s) {missing} never came up within "
-                                 f"{READY_TIMEOUT_S:.0f} s")
+                                 f"{timeout_s:.0f} s")
             if select.select([self.chan], [], [], left)[0]:
                 msg = self._recv()
                 if msg is not None and msg.kind == wire.HELLO:
@@ -364,12 +364,15 @@ class Radio:
             wake = clock.wall_until(warmup_s + tick * dt)
             if late:
                 wake = min(wake, max(0.0, late.next_due_s() - time.monotonic()))
-            ready, _, _ = select.select([self.chan], [], [], wake)
+            ready, _, _ = select.select([self.chan, *self.air_sources], [], [], wake)
             for node, datagram in late.pop_until(time.monotonic()):
-                self.chan.send(datagram, self.addr[node])
+                self._send_air(node, datagram)
+            for src in ready:
+                if src is not self.chan:
+                    self._air_in(src, clock.now_s(), late)
             # everything waiting at once: junk is dropped at O(1) each, and a flood of it
             # never keeps the flight from being judged below
-            for msg in self._recv_all() if ready else []:
+            for msg in self._recv_all() if self.chan in ready else []:
                 if msg.kind in (wire.AIR, wire.TRUTH) and msg.node in self.lost:
                     continue  # a lost vehicle is out of the run, even if it comes back
                 if msg.kind == wire.AIR:
@@ -416,7 +419,21 @@ class Radio:
             if delay > 0:
                 late.put(time.monotonic() + delay / self.cfg.speedup, (node, out))
             else:
-                self.chan.send(out, self.addr[node])
+                self._send_air(node, out)
+
+    @property
+    def air_sources(self) -> list[object]:
+        """Realtime: sockets besides the side channel that packets arrive on (none here; a
+        companion run's radio serves the followers' radios itself)."""
+        return []
+
+    def _air_in(self, src: object, now_s: float, late: Schedule[tuple[int, bytes]]) -> None:
+        """Realtime: a datagram on one of :attr:`air_sources` (none here)."""
+        raise RadioError(f"no air source {src!r} in this radio")
+
+    def _send_air(self, node: int, datagram: bytes) -> None:
+        """Realtime: hand vehicle ``node`` an AIR message (over the side channel here)."""
+        self.chan.send(datagram, self.addr[node])
 
     # ---------------------------------------------------------------- end of run
     def finish(self) -> None:
@@ -466,15 +483,16 @@ class Radio:
         return summary
 
 
-def main(argv: Iterable[str] | None = None) -> int:
-    """Entry point: ``python -m swarm_sitl.processes.radio --config run.json``."""
+def main(argv: Iterable[str] | None = None, kind: type[Radio] = Radio) -> int:
+    """Entry point: ``python -m swarm_sitl.processes.radio --config run.json``; ``kind``:
+    the radio class (a companion run's, ``swarm_sitl.processes.air_radio``)."""
     parser = argparse.ArgumentParser(description="SITL radio medium and lockstep clock")
     parser.add_argument("--config", required=True)
     args = parser.parse_args(list(argv) if argv is not None else None)
     cfg = RunConfig.read(args.config)
     guard_stderr()
     try:
-        radio = Radio(cfg)
+        radio = kind(cfg)
     except OSError as exc:
         if exc.errno != errno.EADDRINUSE:
             raise

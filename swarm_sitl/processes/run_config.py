@@ -110,6 +110,13 @@ class RunConfig:
     dec_policy: str | None = None
     """a decentralized policy's folder: every follower's vehicle runs its own actor of it
     (``swarm_sitl.processes.dec_host``); None: the followers fly the leader's setpoints"""
+    companions: bool = False
+    """with an autopilot in realtime: every UAV's firmware is a ``swarm follower`` process on
+    its airframe's pty (``swarm_sitl.processes.air_node``), the deployable companion"""
+    modem_ports: tuple[int, ...] = ()
+    """companion runs: each airframe's radio modem on HOST, the peer of its follower's radio"""
+    companion_radio_ports: tuple[int, ...] = ()
+    """companion runs: each ``swarm follower``'s own radio port on HOST (``--radio``)"""
 
     def __post_init__(self) -> None:
         if self.end_on not in END_ON:
@@ -137,9 +144,11 @@ class RunConfig:
         if self.autopilot not in AUTOPILOTS:
             raise RunConfigError(f"--autopilot must be one of {AUTOPILOTS}, got "
                                  f"{self.autopilot!r}")
-        if self.autopilot != "native" and self.clock != "lockstep":
-            raise RunConfigError(f"--autopilot {self.autopilot} needs --clock lockstep (the "
-                                 "autopilot's serial port is exchanged on simulation time)")
+        if self.autopilot != "native" and self.clock != "lockstep" and not self.companions:
+            raise RunConfigError(f"--autopilot {self.autopilot} in realtime flies swarm "
+                                 "follower processes (companions), or needs --clock lockstep")
+        if self.companions:
+            self._check_companions()
         if self.dec_policy is not None and self.autopilot != "native":
             raise RunConfigError(f"a decentralized policy flies --autopilot native only, got "
                                  f"{self.autopilot!r}")
@@ -155,6 +164,21 @@ class RunConfig:
             ok = False
         if not ok:
             raise RunConfigError(f"token must be {TOKEN_BYTES} bytes in hex (new_token())")
+
+    def _check_companions(self) -> None:
+        """A companion run's own settings (``companions``)."""
+        if self.autopilot == "native" or self.clock != "realtime":
+            raise RunConfigError("swarm follower processes fly behind an autopilot "
+                                 "(--autopilot arduplane|px4) in realtime only")
+        if self.speedup != 1.0:
+            raise RunConfigError(f"swarm follower runs on the wall clock: --speedup must be 1 "
+                                 f"with --autopilot {self.autopilot}, got {self.speedup:g}")
+        if self.key_file is None:
+            raise RunConfigError("swarm follower processes fly signed (its key per link): "
+                                 "drop --unsigned")
+        if len(self.modem_ports) != NUM_UAVS or len(self.companion_radio_ports) != NUM_UAVS:
+            raise RunConfigError(f"a companion run needs {NUM_UAVS} modem and {NUM_UAVS} "
+                                 "companion radio ports")
 
     @property
     def token_bytes(self) -> bytes:
@@ -195,6 +219,8 @@ class RunConfig:
         data = json.loads(Path(path).read_text())
         data["vehicle_ports"] = tuple(data["vehicle_ports"])
         data["gcs_ports"] = tuple(data.get("gcs_ports", ()))
+        for name in ("modem_ports", "companion_radio_ports"):
+            data[name] = tuple(data.get(name, ()))
         data["kill_at"] = tuple((int(n), float(t)) for n, t in data.get("kill_at", ()))
         return cls(**data)
 

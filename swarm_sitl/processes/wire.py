@@ -20,6 +20,10 @@ little-endian. Layout, after a one-byte kind:
 * ``COUNTERS`` vehicle -> radio: node u8, then a JSON object of firmware counters.
 * ``HELLO``  vehicle -> radio: node u8. Sent until the radio's first message arrives.
 * ``START``  radio -> vehicle (realtime): epoch f64, the ``time.monotonic()`` of sim time 0.
+* ``FIX``    radio -> airframe (companion runs): no body. Every companion is on its port:
+  the GPS fix, from which the airframes report their position.
+* ``GO``     radio -> airframe (companion runs): epoch f64, as START: the leader's first
+  setpoint is in the air, the airframes fly from the flight's time 0 on.
 * ``LOST``   launcher or vehicle -> radio: reporter u8, subject u8, then the reason (UTF-8):
   the process ``subject`` (a node index, or :data:`LEADER_PROCESS`) died or hung. The
   launcher reports as :data:`LAUNCHER`; the leader's vehicle reports a silent leader process.
@@ -59,6 +63,7 @@ import numpy as np
 STEP, ROUND, FINISH, AIR, START, SUB = b"S", b"R", b"F", b"A", b"G", b"s"
 REPLY, TRUTH, COUNTERS, HELLO, LOST = b"r", b"t", b"c", b"h", b"l"
 SUMMARY = b"j"
+FIX, GO = b"x", b"o"
 LEADER_PROCESS = 6
 """a LOST subject: the leader process (subjects 0..5 are the vehicles' node indices)"""
 LAUNCHER = 255
@@ -195,6 +200,16 @@ def start_msg(epoch_s: float) -> bytes:
     return START + _EPOCH.pack(epoch_s)
 
 
+def fix_msg() -> bytes:
+    """Companion runs: every companion is on its autopilot's port (the GPS fix)."""
+    return FIX
+
+
+def go_msg(epoch_s: float) -> bytes:
+    """Companion runs: the flight's simulation time 0 is ``time.monotonic() == epoch_s``."""
+    return GO + _EPOCH.pack(epoch_s)
+
+
 def lost_msg(reporter: int, subject: int, reason: str) -> bytes:
     """``reporter`` saw process ``subject`` die or hang, for ``reason`` (one line)."""
     return LOST + _LOST.pack(reporter, subject) + reason.encode()[:MAX_REASON_BYTES]
@@ -221,13 +236,13 @@ def decode(buf: bytes) -> Message:
             seq, tick, now_s, decide = _ROUND.unpack_from(body)
             return Message(kind, tick, now_s, decide=bool(decide),
                            packets=_unpack_packets(body, _ROUND.size), seq=seq)
-        if kind == FINISH:
+        if kind in (FINISH, FIX):
             return Message(kind)
         if kind == SUMMARY:
             return Message(kind, text=body.decode())
         if kind == HELLO:
             return Message(kind, node=body[0])
-        if kind == START:
+        if kind in (START, GO):
             (epoch_s,) = _EPOCH.unpack(body)
             return Message(kind, now_s=epoch_s)
         if kind == AIR:
