@@ -16,22 +16,41 @@ the arguments ``docs/deployment.md`` gives for an aircraft:
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from follower_firmware.autopilot import AdapterConfig
 from follower_firmware.params import Home
 from follower_firmware.surfaces import SurfaceGains
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from swarm_sitl.autopilots.base import LOOP_HZ
+from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.scenario import firmware_params
 from swarm_sitl.processes.air_node import tty_link_path
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
 BAUD = 921600
+PATH_DELAY_S = 0.25
+"""seconds from the leader's decision (the state it decided on) to its setpoints' effect on
+the followers through the deployed processes, on this 2-core machine under load: the age of
+a setpoint as it goes on the air was 220-270 ms (median, load 20-27), then the hop to its
+follower and that follower's next step. ``swarm fly`` predicts the followers that far past
+each decision, as it does for a radio's delay (``Mission.command_delay_s``); with 0 the
+formation oscillates and breaks within 15 s on seed 0, with 0.25 s it flies as in lockstep"""
 START_WAIT_S = 60.0
 """``swarm fly``'s --silent-s and --heard-s in a companion run: twelve processes start on
 the machine at once, and the air opens only once all six followers are on their ports"""
+
+
+def companion_mission(sc: Scenario) -> dict[str, Any]:
+    """The plan's mission for ``swarm fly`` in a companion run: the scenario's, with the
+    deployed path's own delay added to the radio's (:data:`PATH_DELAY_S`)."""
+    mission: dict[str, Any] = json.loads(mission_from_scenario(sc).to_json())
+    mission["command_delay_s"] = float(mission["command_delay_s"]) + PATH_DELAY_S
+    return mission
 
 
 def adapter_config(cfg: RunConfig) -> AdapterConfig:

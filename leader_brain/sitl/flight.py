@@ -27,7 +27,11 @@ from follower_firmware.keys import default_key_path, load_or_create_set
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.runtime.leader_process import LeaderConfig
 from leader_brain.runtime.policy import META_FILE, shipped_policy_dir
-from leader_brain.sitl.companions import companion_argvs, fly_companion_argv
+from leader_brain.sitl.companions import (
+    companion_argvs,
+    companion_mission,
+    fly_companion_argv,
+)
 from swarm_sitl.model.config import Scenario, scenario_to_dict, scenario_to_toml
 from swarm_sitl.model.scenario import SitlEpisode, episode_to_dict, sitl_episode
 from swarm_sitl.processes.faults import RunEnd
@@ -239,7 +243,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         cfg.write(run_json)
         setup = episode.setup
         leader = LeaderConfig(
-            mission=json.loads(mission_from_scenario(sc).to_json()),
+            mission=companion_mission(sc) if companions
+            else json.loads(mission_from_scenario(sc).to_json()),
             target=tuple(float(v) for v in setup.target[0]),
             obstacle=tuple(float(v) for v in setup.obstacle[0]),
             ref_heading_rad=float(setup.ref_heading_rad[0]),

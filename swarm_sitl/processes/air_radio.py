@@ -138,7 +138,7 @@ class CompanionRadio(Radio):
                                  "of the fix (is swarm fly running? see leader.log)")
             wake = left if not late else min(left, max(0.0, late.next_due_s()
                                                        - time.monotonic()))
-            ready = select.select([self.chan, *self.modems], [], [], wake)[0]
+            ready = select.select([self.chan, *self.modems], [], [], wake)[0]  # type: ignore[type-var]
             for node, datagram in late.pop_until(time.monotonic()):
                 self._send_air(node, datagram)
             for src in ready:

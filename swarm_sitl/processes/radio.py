@@ -364,7 +364,7 @@ class Radio:
             wake = clock.wall_until(warmup_s + tick * dt)
             if late:
                 wake = min(wake, max(0.0, late.next_due_s() - time.monotonic()))
-            ready, _, _ = select.select([self.chan, *self.air_sources], [], [], wake)
+            ready, _, _ = select.select([self.chan, *self.air_sources], [], [], wake)  # type: ignore[type-var]
             for node, datagram in late.pop_until(time.monotonic()):
                 self._send_air(node, datagram)
             for src in ready:
