@@ -138,14 +138,20 @@ def test_swarm_sitl_flies_the_leader_through_swarm_fly_behind_an_autopilot() -> 
     process with the native firmware; --leader overrides either."""
     from leader_brain.cli import build_parser
     from leader_brain.commands.sitl import spec_from_args
+    from leader_brain.errors import UserError
 
     def leader(*argv: str) -> str:
         return spec_from_args(build_parser().parse_args(["sitl", *argv])).leader
 
     assert leader("--autopilot", "px4") == leader("--autopilot", "arduplane") == "fly"
     assert leader() == "process"
-    assert leader("--autopilot", "px4", "--leader", "process") == "process"
+    assert leader("--autopilot", "px4", "--clock", "lockstep", "--leader", "process") == \
+        "process"
     assert leader("--leader", "fly") == "fly"
+    # behind an autopilot in realtime (the default there) the UAVs are swarm follower
+    # processes, whose leader is swarm fly
+    with pytest.raises(UserError, match="--leader process: behind swarm follower"):
+        leader("--autopilot", "px4", "--leader", "process")
 
 
 def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
@@ -153,12 +159,14 @@ def test_autopilot_needs_the_lockstep_clock(keep, tmp_path) -> None:
         run_config(keep, tmp_path, "px4", None, clock="realtime")
     with pytest.raises(RunConfigError, match="--autopilot must be one of"):
         run_config(keep, tmp_path, "inav", None)
+    # in realtime the swarm follower processes fly (tests/test_sitl_companions.py), on the
+    # wall clock: a speed-up is refused in one line
     proc = subprocess.run([sys.executable, "-m", "leader_brain.cli", "sitl", "--autopilot",
-                           "px4", "--clock", "realtime"], capture_output=True, text=True,
-                          timeout=120)
+                           "px4", "--clock", "realtime", "--speedup", "3"],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "needs --clock lockstep" in lines[0]
+    assert len(lines) == 1 and "or --clock lockstep" in lines[0]
 
 
 def test_autopilot_tc_scale_is_checked(keep, tmp_path) -> None:

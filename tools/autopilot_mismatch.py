@@ -1,7 +1,7 @@
 """The mismatch table: the shipped policy behind ArduPlane and PX4 tuned otherwise.
 
 Lockstep SITL flights of the keep task on JSBSim behind each autopilot personality, one at a
-time (``swarm sitl --autopilot A --backend jsbsim --autopilot-tc-scale X --end-on
+time (``swarm sitl --clock lockstep --autopilot A --backend jsbsim --autopilot-tc-scale X --end-on
 comm_failure --seed S``: the env's end on a split swarm), for every autopilot, scale and
 seed; prints one JSON line per flight, then the table (success, collisions, mean formation
 error, each seed's outcome, the failure reasons) in Markdown:
