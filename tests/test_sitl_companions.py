@@ -36,6 +36,15 @@ def companion_config(sc: Scenario, log_dir: Path, **change: object) -> RunConfig
     return RunConfig(**settings)  # type: ignore[arg-type]
 
 
+def _flags(words: list[str]) -> dict[str, str]:
+    """``--name value`` and ``--name=value`` pairs of a command line."""
+    out, rest = {}, iter(words)
+    for word in rest:
+        name, eq, value = word.partition("=")
+        out[name] = value if eq else next(rest, "")
+    return out
+
+
 def _cmdline(pid: int) -> list[str]:
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")[:-1]
@@ -69,13 +78,14 @@ def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_pat
     for sysid in range(1, 7):
         line = seen[f"follower {sysid}"]
         assert line[1:4] == ["-m", "leader_brain.cli", "follower"], line
-        flags = dict(zip(line[4::2], line[5::2], strict=False))
+        flags = _flags(line[4:])
         assert flags["--sysid"] == str(sysid) and flags["--autopilot"] == "arduplane"
         assert flags["--autopilot-link"] == \
             f"serial:{tmp_path / 'run' / f'autopilot{sysid}.tty'}:921600"
         assert flags["--radio"].startswith("udp:127.0.0.1:")
         assert flags["--radio-peer"].startswith("127.0.0.1:")
         assert ("--leader-link" in flags) == (sysid == 1)
+        assert flags["--home"].count(",") == 2 and "--key-file" in flags
         log = (tmp_path / "run" / f"follower{sysid}.log").read_text()
         assert f"swarm follower {sysid}: signing clock from GPS time" in log
         assert "reporting; radio udp:127.0.0.1:" in log and "flying" in log

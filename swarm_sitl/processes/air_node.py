@@ -62,7 +62,7 @@ def tty_link_path(log_dir: str | Path, sysid: int) -> Path:
 
 
 class AirNode:
-    """Airframe + personality on the wall clock, its pty, and its radio modem."""
+    """Airframe + personality on the wall clock, and its pty (module doc)."""
 
     def __init__(self, cfg: RunConfig, node: int) -> None:
         self.cfg = cfg

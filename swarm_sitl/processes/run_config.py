@@ -114,7 +114,8 @@ class RunConfig:
     """with an autopilot in realtime: every UAV's firmware is a ``swarm follower`` process on
     its airframe's pty (``swarm_sitl.processes.air_node``), the deployable companion"""
     modem_ports: tuple[int, ...] = ()
-    """companion runs: each airframe's radio modem on HOST, the peer of its follower's radio"""
+    """companion runs: each follower's radio modem on HOST, the one peer of its ``--radio``,
+    served by the radio medium (``swarm_sitl.processes.air_radio``)"""
     companion_radio_ports: tuple[int, ...] = ()
     """companion runs: each ``swarm follower``'s own radio port on HOST (``--radio``)"""
 
