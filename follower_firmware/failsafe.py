@@ -9,7 +9,7 @@ mode    custom_mode  entered, and what ArduPlane's mode of that number does that
 ======  ===========  ===================================================================
 GUIDED  15           at boot, and on every fresh valid setpoint (rejoin): flies the
                      leader's SET_ATTITUDE_TARGET, as ArduPlane's GUIDED flies an external
-                     attitude target
+                     attitude target; before the first one, wings level at the speed held
 FBWB    6            no valid setpoint for ``fs_short_s`` (1.5 s): wings level, cruise
                      airspeed, altitude held (ArduPlane's FBWB with centred sticks; its
                      short failsafe goes there with ``FS_SHORT_ACTN`` = 4)
@@ -18,8 +18,19 @@ CIRCLE  1            no valid setpoint for ``fs_long_s`` (5 s): constant bank
                      (ArduPlane's CIRCLE, not its LOITER, which circles a GPS point)
 ======  ===========  ===================================================================
 
-The silence clock starts at the first :meth:`Failsafe.update` (boot) when no setpoint has
-arrived yet. Every change of mode is reported by :meth:`Failsafe.update` so the node can send
+The silence clock starts at the first valid setpoint, not at boot: a follower that has never
+heard its leader stays in GUIDED, wings level at the speed it was handed over at (the inner
+loop's rule before any setpoint), and enters no failsafe. That is the rule of both
+autopilots for a link that never existed: ArduPlane's ``Plane::check_long_failsafe``
+(``ArduPlane/system.cpp``) takes the GCS failsafe only while ``failsafe.last_heartbeat_ms``
+(in recent releases the ground station's last-seen time) is non-zero, i.e. after a first
+contact, and PX4's offboard-loss fallback
+(``src/modules/commander/failsafe/failsafe.cpp``, ``checkModeFallback``) acts only in a mode
+that needs the offboard signal, which a vehicle never streamed to never enters. It is also
+what the env flies for a follower no setpoint has reached (``level_command``). A follower
+that lost a leader it had keeps the timeline above.
+
+Every change of mode is reported by :meth:`Failsafe.update` so the node can send
 ``STATUSTEXT``; entering either failsafe mode counts as one failsafe event.
 """
 
@@ -44,7 +55,7 @@ class Failsafe:
     def __init__(self) -> None:
         self.mode = Mode.GUIDED
         self.last_valid_s: float | None = None
-        """simulation time of the last valid setpoint (or of boot, before the first one)"""
+        """simulation time of the last valid setpoint; None before the first one"""
         self.events = 0
 
     def on_setpoint(self, now_s: float) -> Mode | None:
@@ -58,7 +69,7 @@ class Failsafe:
     def update(self, now_s: float, params: FirmwareParams) -> Mode | None:
         """Advance to ``now_s``; returns the new mode if it changed."""
         if self.last_valid_s is None:
-            self.last_valid_s = now_s
+            return None  # never heard: no link to lose yet (module doc)
         silent_s = now_s - self.last_valid_s
         if silent_s >= params.fs_long_s:
             wanted = Mode.CIRCLE

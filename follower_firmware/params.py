@@ -73,9 +73,10 @@ class FirmwareParams:
     """Every tunable of the firmware; times are simulation seconds."""
 
     fs_short_s: float = 1.5
-    """no valid setpoint this long: FBWB (wings level, cruise speed)"""
+    """no valid setpoint this long after the last one: FBWB (wings level, cruise speed); a
+    follower that has never had one enters no failsafe (``follower_firmware.failsafe``)"""
     fs_long_s: float = 5.0
-    """no valid setpoint this long: CIRCLE (constant bank)"""
+    """no valid setpoint this long after the last one: CIRCLE (constant bank)"""
     d_com_m: float = 30.0
     """radio range the swarm is configured for (read-only: the radio medium enforces it)"""
     telem_hz: float = 4.0

@@ -15,7 +15,9 @@ Command = (a_v_mps2, alpha_phi_radps2), both clipped to their limits.
   leader's prediction fly the same).
 * GUIDED, a setpoint with only roll rate and thrust: keep its a_v and track its roll rate,
   ``alpha = k_rate_hz * (roll_rate - w)``.
-* GUIDED before any setpoint: a_v = 0, track roll rate 0.
+* GUIDED before any setpoint (a follower that has never heard its leader, which enters no
+  failsafe: ``follower_firmware.failsafe``): :func:`level_command`, wings level at the speed
+  held, for as long as it lasts, as the env flies a follower no setpoint has reached.
 * FBWB: bank target 0, CIRCLE: bank target ``loiter_bank_rad``; roll-rate
   target ``k_bank_hz * (bank - phi)`` (within ±w_max), speed held at cruise by
   ``a_v = k_speed_hz * (v_cruise - v)``.
@@ -138,14 +140,12 @@ def inner_loop(mode: Mode, setpoint: Setpoint | None, setpoint_s: float, now_s: 
     phi, v, w = float(state[3]), float(state[4]), float(state[5])
     p = params
     if mode == Mode.GUIDED:
-        if setpoint is None:
-            return 0.0, _track_rate(0.0, w, p)
+        left = setpoint_s + p.uplink_period_s - now_s
+        if setpoint is None or (setpoint.alpha_phi_radps2 is not None and left <= _EPS_S):
+            a_v, alpha = level_command(np.asarray(phi), np.asarray(w), p.k_bank_hz,
+                                       p.k_rate_hz, p.w_max_radps, p.alpha_phi_max_radps2)
+            return float(a_v), float(alpha)
         if setpoint.alpha_phi_radps2 is not None:
-            left = setpoint_s + p.uplink_period_s - now_s
-            if left <= _EPS_S:
-                a_v, alpha = level_command(np.asarray(phi), np.asarray(w), p.k_bank_hz,
-                                           p.k_rate_hz, p.w_max_radps, p.alpha_phi_max_radps2)
-                return float(a_v), float(alpha)
             v_end = v if setpoint.v_end_mps is None else setpoint.v_end_mps
             a_v, alpha = steer(np.asarray(v), np.asarray(w),
                                np.array([v_end, setpoint.roll_rate_radps]), np.asarray(left),

@@ -93,7 +93,8 @@ def test_param_list_read_and_set_takes_effect(gcs: MavCodec) -> None:
     again = _ask(node, gcs, mavlink.MAVLink_param_set_message(
         3, 1, b"FS_LONG_S", 0.1, mavlink.MAV_PARAM_TYPE_REAL32), now_s=1.0)
     assert _types(again) == ["PARAM_VALUE"]
-    # The new short timeout governs the failsafe.
+    # The new short timeout governs the failsafe of a follower that lost its leader.
+    node.receive_companion(encode_setpoint(3, 0.0, 0.0, STATE[5], node.params), 0.0)
     node.update(0.0, STATE)
     node.update(0.8, STATE)
     assert node.mode == Mode.FBWB
@@ -210,6 +211,30 @@ def test_failsafe_timeline_level_loiter_and_rejoin(gcs: MavCodec) -> None:
     texts = [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
     assert texts and "GUIDED" in texts[0]
     assert node.counters.failsafe_events == 1  # one excursion out of GUIDED
+
+
+def test_a_follower_that_never_heard_its_leader_stays_guided_wings_level(
+        gcs: MavCodec) -> None:
+    """No setpoint yet is no link lost (ArduPlane takes no GCS failsafe before a first
+    contact): GUIDED for as long as it lasts, wings level at the speed held, as the env flies
+    it; the first setpoint starts the timeline."""
+    p = FirmwareParams()
+    node = FirmwareNode(4, p, Home())
+    level = (0.0, p.k_rate_hz * (-p.k_bank_hz * STATE[3] - STATE[5]))  # FBWB's roll law
+    texts = []
+    for k in range(121):  # 12 s, past fs_long_s
+        out = node.update(k * 0.1, STATE)
+        assert node.mode == Mode.GUIDED and out.command == pytest.approx(level), k
+        texts += [m.text for m in gcs.parse(b"".join(out.gcs)) if m.get_type() == "STATUSTEXT"]
+    assert texts == [] and node.counters.failsafe_events == 0
+    node.receive_companion(encode_setpoint(4, 0.5, 0.1, STATE[5], p), 12.05)
+    modes = {}
+    for k in range(121, 181):
+        node.update(k * 0.1, STATE)
+        modes[k] = node.mode
+    assert modes[134] == Mode.GUIDED and modes[136] == Mode.FBWB  # 1.5 s after 12.05 s
+    assert modes[170] == Mode.FBWB and modes[171] == Mode.CIRCLE
+    assert node.counters.failsafe_events == 1
 
 
 def test_setpoint_encode_apply_round_trip_flies_the_sent_action() -> None:

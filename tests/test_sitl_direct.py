@@ -15,8 +15,7 @@ from swarm_sitl.model.config import load_scenario
 from swarm_sitl.model.outcome import OUTCOME_NAMES
 
 SEED = 0
-"""a flight that ends (12 steps) before the firmware's failsafe loiter of a follower that
-never had a setpoint sets in, which the env does not fly (docs/sitl.md)"""
+"""a short flight (12 steps)"""
 DIRECT = ["comm.variant=direct"]
 
 
@@ -58,15 +57,18 @@ def test_followers_out_of_direct_range_get_nothing(tmp_path: Path) -> None:
 PRO_POLICY = Path(__file__).parent / "data" / "pro-policy"
 """a small PPO-Exp-pro policy: ``swarm train --algo ppo-exp --set comm.variant=direct
 --steps 30000 --seed 1``"""
-PRO_SEEDS = (0, 1)
-"""a few seeds in CI; ``tools/sitl_parity.py`` flies ten"""
+PRO_SEEDS = (0, 7)
+"""a few seeds in CI (``tools/sitl_parity.py`` flies ten); on seed 7 a follower out of the
+leader's range from the start hears nothing for longer than ``fs_long_s``: it must fly wings
+level at the speed held all along, as the env flies it, not its failsafe loiter"""
 
 
 def test_pro_policy_in_sitl_ends_as_the_env(tmp_path: Path) -> None:
     """A policy trained without relays flies lockstep SITL to the env's outcome at the env's
     step: the leader starts from the flight plan's formation, as the env's leader view does
     at reset, so followers out of its direct range are where the env's leader believes them
-    before it hears them."""
+    before it hears them, and a follower no setpoint has reached yet flies wings level at the
+    speed held, however long that lasts, as in the env."""
     sc = load_scenario("keep", DIRECT)
     for seed in PRO_SEEDS:
         r = fly_vs_env(PRO_POLICY, sc, seed, tmp_path / f"seed{seed}")

@@ -58,7 +58,7 @@ def test_a_dry_run_on_the_printed_link_shows_every_setpoint_it_would_send(tmp_pa
     assert {line.split("sysid ")[1].split(":")[0] for line in shown} == {str(k)
                                                                        for k in range(1, 7)}
     assert len(shown) == 4 * 6
-    # nothing was sent, so every vehicle flew its failsafe timeline from the start
+    # nothing was sent: no vehicle ever had a setpoint (so none had a leader to lose)
     assert all(v["setpoints_applied"] == 0 for v in summary["vehicles"].values())
 
 

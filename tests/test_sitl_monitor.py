@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from follower_firmware.messages import setpoint_message
 from follower_firmware.node import FirmwareNode
 from follower_firmware.params import FirmwareParams, Home
 from leader_brain.bridge import mission_from_scenario
@@ -17,6 +18,8 @@ from swarm_sitl.processes.launcher import free_udp_ports
 
 def _telemetry_sender(port: int, stop: threading.Event) -> None:
     nodes = [FirmwareNode(i + 1, FirmwareParams(), Home()) for i in range(6)]
+    for node in nodes:  # one setpoint, then a silent leader: the failsafe timeline
+        node.apply_setpoint(setpoint_message(node.sysid, 0.0, 0.0, 0.0, node.params), 0.0)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     t = 0.0
     while not stop.is_set():
@@ -42,7 +45,7 @@ def test_live_monitor_shows_every_vehicle(capsys) -> None:
     rows = [line.split() for line in capsys.readouterr().out.splitlines()
             if line.strip()[:1].isdigit()]
     assert [int(r[0]) for r in rows] == [1, 2, 3, 4, 5, 6]
-    # nobody sends these nodes setpoints: each shows its failsafe mode from HEARTBEAT
+    # their leader fell silent after one setpoint: each shows its failsafe mode from HEARTBEAT
     assert all(r[2] in ("FBWB", "CIRCLE") for r in rows)
     xs = [float(r[3]) for r in rows]
     assert np.allclose(xs, [200.0 + 20 * i for i in range(6)], atol=0.5)
