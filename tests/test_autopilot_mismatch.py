@@ -73,13 +73,15 @@ def test_arduplane_twice_as_slow_flies_the_bank_the_leader_predicts(
     assert bank_prediction_error_deg(trace, PARAMS) < 0.7
 
 
-@pytest.mark.xfail(strict=True, reason="PX4's rate controller twice as slow: its integrator "
-                   "carries the response past one setpoint hold, which the one-hold model "
-                   "does not capture (0.9 deg)")
 def test_px4_twice_as_slow_flies_the_bank_the_leader_predicts() -> None:
-    """PX4's rate-controller gains halved: the bank flown should stay within 0.7 deg (rms)
-    of the leader's prediction, as it does behind ArduPlane."""
+    """PX4's rate-controller gains halved: the roll rate sent sits at FW_R_RMAX through a
+    quick reversal while the slow loop catches up, and chasing the bank lag that left
+    carried the bank 0.86 deg (rms) off the leader's prediction; with the reference's bank
+    given back where the rate is cut (anti-windup) it stays within 0.7 deg, as behind
+    ArduPlane, and a matched PX4 within 0.25."""
     pytest.importorskip("jsbsim")
     trace = fly_trial("px4", "new", bank_command(TURNS, PARAMS), 30.0, tc_scale=2.0)
     assert trace.diverged is None
     assert bank_prediction_error_deg(trace, PARAMS) < 0.7
+    matched = fly_trial("px4", "new", bank_command(TURNS, PARAMS), 30.0)
+    assert bank_prediction_error_deg(matched, PARAMS) < 0.25

@@ -63,6 +63,19 @@ for a hold of ``m`` steps, ``c = 1 - (1 - r)^m``, the rate that lands on ``wante
 ``(wanted - (1 - c) w) / (K c)``; with the prior (``r = 1 / (rate_loop_hz rate_tc_s)``,
 ``K = 1``) that is the formula above.
 
+**Anti-windup of the roll reference.** The body roll rate sent is kept within the swarm's
+``w_max``, as PX4 keeps its own within ``FW_R_RMAX`` (set at least as high: the roll
+controller's limit, ``FixedwingAttitudeControl::parameters_update``). A rate controller
+slower than assumed (``FW_RR_FF``, ``FW_RR_P``, ``FW_RR_I`` lower than tuned) reaches that
+rate late in a quick reversal, and the bank falls behind the reference for as long as the
+rate sent sits at the limit; chasing that lag when the reversal eases off kept the rate at
+the limit and carried the bank past the one the leader planned. So where the rate that
+lands on ``wanted`` is beyond the limit, the reference's bank is moved back to what the
+saturated hold can reach, ``phi + (w_reach - w_end) roll_tc_s`` with
+``w_reach = K c w_max + (1 - c) w``, and never away from the bank flown (back-calculation,
+as a PI controller's integrator is unwound at saturation). The leader plans every step
+from the bank reported, so nothing it needs is given up.
+
 It asks for offboard (``MAV_CMD_DO_SET_MODE``, main mode 6) once it has streamed for
 ``stream_before_switch_s`` (1.2 s), again each ``mode_retry_s`` while the autopilot reports
 another mode (after a loss action PX4 does not return to offboard by itself).
@@ -193,14 +206,25 @@ class Px4Adapter(Adapter):
         return float(1.0 - (1.0 - per_step) ** steps)
 
     def roll_rate(self, command: tuple[float, float], state: np.ndarray) -> float:
-        """The body roll rate of the module doc, within ±w_max."""
+        """The body roll rate of the module doc, within ±w_max; where that limit cuts it,
+        the roll reference's bank is given back (the module doc's anti-windup)."""
         phi, w = float(state[3]), float(state[5])
         phi_ref = self.ref[0] if self.ref is not None else phi
         w_end = self.reference_ahead(command, self.hold_s)[1]
         wanted = w_end + (phi_ref - phi) / self.cfg.roll_tc_s
         closed = self.closed_fraction()
-        rate = (wanted - (1.0 - closed) * w) / (self.response.gain * closed)
-        return min(max(rate, -self.params.w_max_radps), self.params.w_max_radps)
+        per_rate = self.response.gain * closed
+        rate = (wanted - (1.0 - closed) * w) / per_rate
+        lim = self.params.w_max_radps
+        sent = min(max(rate, -lim), lim)
+        if sent != rate and self.ref is not None:
+            # the most this hold can reach, and the bank lag that leaves: the reference
+            # keeps no more than that, and only ever moves toward the bank flown
+            reach = sent * per_rate + (1.0 - closed) * w
+            kept = phi + (reach - w_end) * self.cfg.roll_tc_s
+            if (phi_ref - phi) * (kept - phi_ref) <= 0:
+                self.ref = (kept, self.ref[1])
+        return sent
 
     def height_loop(self) -> tuple[float, float]:
         """(pitch, Euler pitch rate) in rad, rad/s of the module doc's height loop, for one
