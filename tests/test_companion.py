@@ -280,6 +280,13 @@ RADIO = {"link": "udp:h:1", "peers": ["h:2"]}
     ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
       "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
       "clock": {"source": "ntp"}}, "[clock] source must be one of auto, gps, timesync"),
+    ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "gcs_link": "udpout:127.0.0.1:14550", "gcs_peer": "127.0.0.1:14550"},
+     "only a udpin gcs_link takes a peer"),
+    ({"sysid": 2, "autopilot": "px4", "autopilot_link": "tcp:a:1", "unsigned": True,
+      "radio": RADIO, "home": {"lat_deg": 1, "lon_deg": 0, "alt_m": 0},
+      "gcs_link": "udpin:127.0.0.1:14550", "gcs_peer": "14550"}, "expected HOST:PORT"),
 ])
 def test_bad_configuration_is_one_line_naming_it(table, says) -> None:
     with pytest.raises(CompanionConfigError) as err:

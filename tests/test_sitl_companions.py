@@ -4,6 +4,7 @@ medium between the followers' mesh radios; nothing of the SITL between them."""
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from follower_firmware.keys import load_or_create_set
+from follower_firmware.link import mavlink
 from leader_brain.commands import scenario_from_args
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.model.config import Scenario, scenario_to_dict
@@ -55,13 +57,30 @@ def _cmdline(pid: int) -> list[str]:
 def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_path) -> None:
     """The followers are ``swarm follower`` processes (their command lines, read from /proc
     while they fly), on the airframes' ptys, with UDP mesh radios on 127.0.0.1; the leader
-    is ``swarm fly``; no SITL vehicle process runs; and the swarm reaches the target."""
+    is ``swarm fly``; no SITL vehicle process runs; the swarm reaches the target; and a
+    ground station on the run's aggregate link hears every follower's position."""
     key = tmp_path / "keys" / "swarm.key"
     key.parent.mkdir()
     load_or_create_set(key)  # a private key set: another run's replay state is not ours
     seen: dict[str, list[str]] = {}
+    station = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    station.bind(("127.0.0.1", 0))
+    station.setblocking(False)
+    parser = mavlink.MAVLink(None)
+    positions: dict[int, int] = {}
+
+    def listen() -> None:
+        while True:
+            try:
+                data = station.recv(65536)
+            except BlockingIOError:
+                return
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() == "GLOBAL_POSITION_INT":
+                    positions[msg.get_srcSystem()] = positions.get(msg.get_srcSystem(), 0) + 1
 
     def record(launcher: Launcher) -> None:
+        listen()
         for child in [*launcher.children, *launcher.companions]:
             if child.name not in seen and child.proc is not None:
                 line = _cmdline(child.pid)
@@ -70,8 +89,13 @@ def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_pat
 
     spec = FlightSpec(scenario=scenario_from_args("keep", SHORT), seed=0, clock="realtime",
                       autopilot="arduplane", leader="fly", key_file=key, duration_s=40.0,
-                      log_dir=tmp_path / "run", gcs_url="udpout:127.0.0.1:9")
-    flight = fly(spec, on_tick=record)
+                      log_dir=tmp_path / "run",
+                      gcs_url=f"udpout:127.0.0.1:{station.getsockname()[1]}")
+    try:
+        flight = fly(spec, on_tick=record)
+        listen()
+    finally:
+        station.close()
     assert flight.summary is not None, flight.result.message
     assert flight.summary["reached_target"], (flight.summary["outcome"], flight.reason)
     assert flight.exit_code == 0, flight.reason
@@ -85,6 +109,7 @@ def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_pat
         assert flags["--radio"].startswith("udp:127.0.0.1:")
         assert flags["--radio-peer"].startswith("127.0.0.1:")
         assert ("--leader-link" in flags) == (sysid == 1)
+        assert flags["--gcs"].startswith("udpin:127.0.0.1:") and "--gcs-peer" in flags
         assert flags["--home"].count(",") == 2 and "--key-file" in flags
         log = (tmp_path / "run" / f"follower{sysid}.log").read_text()
         assert f"swarm follower {sysid}: signing clock from GPS time" in log
@@ -93,6 +118,8 @@ def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_pat
     modules = {line[2] for name, line in seen.items() if not name.startswith("follower")
                and name != "leader"}
     assert modules == {"swarm_sitl.processes.air_radio", "swarm_sitl.processes.air_node"}
+    assert sorted(positions) == [1, 2, 3, 4, 5, 6], positions
+    assert min(positions.values()) >= 5, positions  # a stream, not one stray report
     assert flight.summary["leader"]["decisions"] > 0
 
 

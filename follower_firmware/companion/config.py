@@ -8,6 +8,7 @@ A TOML file (every key optional where a flag gives it; flags win)::
     key_file = "/home/pi/.config/swarm-sitl/swarm.key"  # the ground key; uav3's link key
                                                # in swarm.key.links/uav3.key
     gcs_link = "udpout:10.0.0.100:14550"       # optional: the ground station
+    # gcs_peer = "10.0.0.100:14550"            # with a udpin gcs_link: the only station
     leader_link = "udpout:127.0.0.1:14777"     # sysid 1 only: where swarm fly listens
 
     [radio]
@@ -47,7 +48,7 @@ from follower_firmware.swarm import NUM_UAVS
 AUTOPILOTS = ("arduplane", "px4")
 AUTOPILOT_SCHEMES = ("serial", "udp", "tcp")
 _TOP = ("sysid", "autopilot", "autopilot_link", "key_file", "unsigned", "gcs_link",
-        "leader_link", "radio", "home", "clock", "firmware", "adapter")
+        "gcs_peer", "leader_link", "radio", "home", "clock", "firmware", "adapter")
 _TABLES = {"radio": ("link", "peers", "broadcast"), "home": ("lat_deg", "lon_deg", "alt_m"),
            "clock": ("source", "timeout_s")}
 
@@ -77,6 +78,9 @@ class CompanionConfig:
     key_file: Path | None
     """the ground key of the key set; None only with ``unsigned``"""
     gcs_link: str | None = None
+    gcs_peer: tuple[str, int] | None = None
+    """a udpin ``gcs_link``'s only peer; without it a udpin station link answers whoever
+    sent last, as MAVProxy's udpin does"""
     leader_link: str | None = None
     clock_source: str = "auto"
     clock_timeout_s: float = 30.0
@@ -146,6 +150,20 @@ def _url(value: Any, what: str, schemes: tuple[str, ...]) -> str:
     return value
 
 
+def _gcs_peer(value: Any, gcs: Any) -> tuple[str, int] | None:
+    """``gcs_peer`` as (host, port): only beside a udpin ``gcs_link`` (one line otherwise)."""
+    if value is None:
+        return None
+    if not isinstance(gcs, str) or gcs.partition(":")[0] not in ("udpin", "udp"):
+        raise CompanionConfigError(f"gcs_peer {value!r}: only a udpin gcs_link takes a peer, "
+                                   f"gcs_link is {gcs!r}")
+    host, sep, port = str(value).rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise CompanionConfigError(f"gcs_peer {value!r}: expected HOST:PORT, "
+                                   "e.g. 10.0.0.100:14550")
+    return host, int(port)
+
+
 def build(data: dict[str, Any]) -> CompanionConfig:
     """The configuration a merged table (TOML with the flags laid over it) describes."""
     _unknown(data, _TOP, "config")
@@ -208,10 +226,11 @@ def build(data: dict[str, Any]) -> CompanionConfig:
                                    f"companion, sysid 1, and needed there; sysid is {sysid}")
     gcs = data.get("gcs_link")
     schemes = ("udpin", "udpout", "udp", "serial", "tcp")
+    gcs_peer = _gcs_peer(data.get("gcs_peer"), gcs)
     return CompanionConfig(
         sysid=sysid, autopilot=autopilot, autopilot_link=link, radio=radio_cfg, home=home,
         key_file=None if key is None else Path(key),
-        gcs_link=None if gcs is None else _url(gcs, "gcs_link", schemes),
+        gcs_link=None if gcs is None else _url(gcs, "gcs_link", schemes), gcs_peer=gcs_peer,
         leader_link=None if leader is None else _url(leader, "leader_link", schemes),
         clock_source=source, clock_timeout_s=float(timeout),
         firmware=_fields(FirmwareParams, _sub(data, "firmware"), "firmware"),

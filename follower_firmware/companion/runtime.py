@@ -97,7 +97,7 @@ class Companion:
         self.port = AutopilotPort(open_autopilot_link(cfg.autopilot_link), adapter,
                                   TelemetryEstimate(np.zeros(6), cfg.home), self.key)
         self.radio: Radio = open_radio(cfg.radio.link, cfg.radio.peers, cfg.radio.broadcast)
-        self.gcs = None if cfg.gcs_link is None else self._open(cfg.gcs_link)
+        self.gcs = None if cfg.gcs_link is None else self._open(cfg.gcs_link, cfg.gcs_peer)
         self.leader = None if cfg.leader_link is None else self._open(cfg.leader_link)
         self.t0 = time.monotonic()
         self.fw: FirmwareNode | None = None
@@ -115,8 +115,8 @@ class Companion:
         self.sync = ClockAgreement(cfg, self.port, self.radio, self.key, self.uptime_s)
 
     @staticmethod
-    def _open(url: str) -> Link:
-        link = open_link(url)
+    def _open(url: str, peer: tuple[str, int] | None = None) -> Link:
+        link = open_link(url, peer=peer)
         # Serial and TCP are byte streams: the firmware parses whole frames only.
         return FramedLink(link) if isinstance(link, SerialLink | TcpLink) else link
 

@@ -63,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the ground key of the set; this UAV's link key in FILE.links/")
     p.add_argument("--unsigned", action="store_true", help="no signing (a bench test only)")
     p.add_argument("--gcs", metavar="URL", help="the ground station's link (optional)")
+    p.add_argument("--gcs-peer", metavar="HOST:PORT",
+                   help="with --gcs udpin:...: the only ground station it answers (without "
+                   "it, whoever sent last)")
     p.add_argument("--leader-link", metavar="URL",
                    help="sysid 1 only: the link to swarm fly, e.g. udpout:127.0.0.1:14777")
     p.add_argument("--clock", choices=SOURCES,
@@ -77,6 +80,7 @@ def merged_table(args: argparse.Namespace) -> dict[str, Any]:
     data: dict[str, Any] = read_toml(args.config) if args.config is not None else {}
     top = {"sysid": args.sysid, "autopilot": args.autopilot,
            "autopilot_link": args.autopilot_link, "gcs_link": args.gcs,
+           "gcs_peer": args.gcs_peer,
            "leader_link": args.leader_link,
            "key_file": None if args.key_file is None else str(args.key_file.expanduser())}
     data.update({k: v for k, v in top.items() if v is not None})

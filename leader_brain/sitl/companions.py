@@ -8,7 +8,10 @@ the arguments ``docs/deployment.md`` gives for an aircraft:
   ...`` (on the leader's UAV with ``--leader-link udpout:127.0.0.1:L``), plus a
   ``--config followerN.toml`` holding the scenario's ``[firmware]`` limits and range and the
   ``[adapter]`` tuning for the airframe, as a user writes them for an aircraft. PORT is the
-  airframe's pty (``swarm_sitl.processes.air_node``), M its radio modem.
+  airframe's pty (``swarm_sitl.processes.air_node``), M its radio modem. Its ground-station
+  link, ``--gcs udpin:127.0.0.1:G --gcs-peer 127.0.0.1:ROUTER``, reaches the run's
+  ground-station router, so MAVProxy, QGroundControl, dronekit and MAVSDK see the companions
+  as they see the lockstep vehicles.
 * the leader: ``swarm fly --plan leader.json --link udpin:127.0.0.1:L`` with its start-up
   checks, on the wall clock.
 """
@@ -85,6 +88,9 @@ def follower_argv(cfg: RunConfig, node: int, toml: Path) -> list[str]:
             "--radio-peer", f"{HOST}:{cfg.modem_ports[node]}",
             f"--home={home.lat_deg},{home.lon_deg},{home.alt_m}",
             "--key-file", cfg.key_file]
+    if cfg.router_port:  # the run's ground-station router knows UAV N by its port
+        argv += ["--gcs", f"udpin:{HOST}:{cfg.gcs_ports[node]}",
+                 "--gcs-peer", f"{HOST}:{cfg.router_port}"]
     if sysid == 1:
         argv += ["--leader-link", f"udpout:{HOST}:{cfg.companion_port}"]
     return argv
