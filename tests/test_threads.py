@@ -1,4 +1,4 @@
-"""Training's torch threads: the user's OMP_NUM_THREADS, else every usable CPU; a bad value
+"""Training's torch threads: the user's OMP_NUM_THREADS, else half the usable CPUs; a bad value
 is a one-line error naming it; the caller's count comes back after a run."""
 
 from __future__ import annotations
@@ -7,13 +7,18 @@ import pytest
 import torch
 
 from leader_brain.errors import UserError
-from leader_brain.learning.threads import torch_threads, training_threads, usable_cpus
+from leader_brain.learning.threads import (
+    default_threads,
+    torch_threads,
+    training_threads,
+    usable_cpus,
+)
 
 
-def test_omp_num_threads_wins_and_unset_takes_every_usable_cpu() -> None:
+def test_omp_num_threads_wins_and_unset_takes_half_the_usable_cpus() -> None:
     assert training_threads({"OMP_NUM_THREADS": "3"}) == 3
-    assert training_threads({}) == usable_cpus() >= 1
-    assert training_threads({"OMP_NUM_THREADS": " "}) == usable_cpus()
+    assert training_threads({}) == default_threads() == max(1, usable_cpus() // 2)
+    assert training_threads({"OMP_NUM_THREADS": " "}) == default_threads()
 
 
 @pytest.mark.parametrize("raw", ["0", "-2", "two"])

@@ -3,8 +3,8 @@ training workers.
 
 A worker here is a torch thread of the one training process: the learner's update (most of
 a run's time) splits its matrix products over the workers, while the rollout's env stays
-numpy on one thread. That is what ``swarm train`` does with a second core (it takes
-``OMP_NUM_THREADS`` or every usable CPU). A second *process* would have to collect the next
+numpy on one thread. That is what ``swarm train`` can do with a second core
+(``OMP_NUM_THREADS=2``; unset, it takes half the usable CPUs). A second *process* would have to collect the next
 rollout while the learner updates on the last one, with a policy one update old: another
 algorithm, for at most the rollout's share of the time.
 

@@ -75,7 +75,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 def train(spec: TrainSpec, resume: bool, on_update: OnUpdate | None = None) -> int:
     """Run (or continue) training; returns the exit code (0 done, 130/143 on a signal).
 
-    Torch runs on :func:`training_threads` threads (``OMP_NUM_THREADS``, else every CPU); a
+    Torch runs on :func:`training_threads` threads (``OMP_NUM_THREADS``, else half the CPUs); a
     resumed PPO run keeps the count it was checkpointed with, so it repeats the run exactly.
     """
     with torch_threads(training_threads()):
