@@ -169,7 +169,10 @@ class FirmwareNode:
         self._command = (0.0, 0.0)
         self._last_tx_s = -math.inf
         self._last_state: tuple[float, np.ndarray] | None = None
-        """(time_s, state) of the latest update, for an uplink sent between updates"""
+        """(time_s, state) of the latest update, for telemetry between updates"""
+        self._last_report: tuple[float, np.ndarray] | None = None
+        """(time_s, state as measured) of the latest update, for an uplink sent between
+        updates"""
         self._last_air: telemetry.AirData | None = None
         self._sched: dict[int | str, _Schedule] = {
             k: _Schedule() for k in (*gcs.STREAMED, "uplink")}
@@ -210,10 +213,10 @@ class FirmwareNode:
             return
         joined = self.protocol.hop >= UNREACHABLE
         self.protocol.hear(sender_node, pkt.hop, now_s)
-        if joined and self.protocol.parent is not None and self._last_state is not None:
+        if joined and self.protocol.parent is not None and self._last_report is not None:
             # Just found a path: report at once instead of a period later, so a tree of
             # depth d forms within one period rather than d.
-            self._send_own_state(*self._last_state)
+            self._send_own_state(*self._last_report)
         if pkt.next_hop is not None and pkt.next_hop != self.index:
             self.counters.overheard += 1
             return
@@ -249,13 +252,17 @@ class FirmwareNode:
 
     # ---------------------------------------------------------------- outputs
     def update(self, now_s: float, state: np.ndarray,
-               air: telemetry.AirData | None = None) -> NodeOutput:
+               air: telemetry.AirData | None = None,
+               reported: np.ndarray | None = None) -> NodeOutput:
         """Advance to ``now_s`` with the vehicle's true ``state`` (6,) and, from an airframe
-        simulation, its ``air`` data for telemetry; see the module doc."""
+        simulation, its ``air`` data for telemetry; ``reported`` is the state its uplink
+        reports, as its sensors measure it (the true state by default); see the module doc."""
         if not now_s >= 0:
             raise ValueError(f"simulation time must be >= 0, got {now_s}")
         p = self.params
         self._last_state = (now_s, np.array(state, dtype=float))
+        self._last_report = (self._last_state if reported is None
+                             else (now_s, np.array(reported, dtype=float)))
         self._last_air = air
         self.protocol.expire(now_s)
         changed = self.failsafe.update(now_s, p)
@@ -279,7 +286,7 @@ class FirmwareNode:
                     if msg.get_msgId() in due:
                         self.send_gcs(msg)
         if self._sched["uplink"].due(now_s, p.uplink_period_s):
-            self._send_own_state(now_s, state)
+            self._send_own_state(*self._last_report)
         return self.flush(now_s)
 
     def flush(self, now_s: float) -> NodeOutput:

@@ -4,7 +4,8 @@ It composes the pure pieces (``swarm_sitl.model.dynamics``, ``follower_firmware.
 ``swarm_sitl.model.outcome``, ``leader_brain.learning.rewards``) over ``num_envs`` episodes and
 holds only state. Commands reach a follower only if the downlink reaches it at the decision
 instant; an unreached follower levels its wings (``follower_firmware.setpoint``). The leader
-sees each follower as last delivered by the uplink, advanced by its age
+sees each follower as last delivered by the uplink (as its sensors measured it:
+``[sensor]``, ``swarm_sitl.model.sensor``), advanced by its age
 (``leader_brain.runtime.view.predict``, as the leader process does). With a lossy or slow
 radio (``[comm]``), every state and setpoint goes through the SITL radio's model hop by hop
 (``leader_brain.learning.delivery``), on a generator of its own, and each follower steers to
@@ -26,7 +27,7 @@ from leader_brain.learning import rewards
 from leader_brain.learning.delivery import Paths, RadioDelivery, parent_table
 from leader_brain.runtime.view import LeaderView, Limits, align_to_leader, predict, track_drift
 from swarm_sitl.model import outcome as rules
-from swarm_sitl.model import radio_model
+from swarm_sitl.model import radio_model, sensor
 from swarm_sitl.model.config import Scenario
 from swarm_sitl.model.dynamics import ModelParams, NoiseParams, draw_noise, step
 from swarm_sitl.model.outcome import Outcome
@@ -63,6 +64,8 @@ class FormationCore:
         self._bearing = np.asarray(self.mission.slot_bearing_rad)
         self._length = np.asarray(self.mission.slot_length_m)
         self.rng = np.random.default_rng()
+        self.sensor_rng = sensor.generator(None)
+        """the followers' measurement errors (``swarm_sitl.model.sensor``), a stream of its own"""
         n = num_envs
         self.state = np.zeros((n, NUM_UAVS, 6), dtype=self.dtype)
         self.delivered = np.zeros((n, NUM_UAVS - 1, 6), dtype=self.dtype)
@@ -84,7 +87,9 @@ class FormationCore:
         self._form_err = np.zeros(n)
         self._tables = protocol.build_tables(scenario.comm.variant)
         self.radio = scenario.comm.radio
-        self._ideal = not (self.radio.lossy or self.radio.delayed)
+        # With sensor noise a setpoint's targets (from the leader's measured view) are not
+        # the action it was computed from, so the followers steer to them as the firmware does.
+        self._ideal = not (self.radio.lossy or self.radio.delayed or scenario.sensor.enabled)
         self.radio_rng = np.random.default_rng()
         self._parents = parent_table(self._tables)
         self._air = RadioDelivery(self.radio, n, self.params.dt_s, self.params.substeps)
@@ -111,6 +116,7 @@ class FormationCore:
             self.rng = np.random.default_rng(seed)
             # The radio's own stream (as the SITL radio's), so loss never shifts the noise.
             self.radio_rng = np.random.default_rng([seed, 0x5AD10])
+            self.sensor_rng = sensor.generator(seed)
         idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         if idx.size == 0:
             return
@@ -216,7 +222,8 @@ class FormationCore:
         self._code = code
         reach = self._tables.delivered[code]
         if self._ideal:
-            self.delivered = np.where(reach[:, 1:, None], self.state[:, 1:], self.delivered)
+            self.delivered = np.where(reach[:, 1:, None], self._measured(self.state[:, 1:]),
+                                      self.delivered)
             self.age_s = np.where(reach[:, 1:], 0.0, self.age_s + self.params.dt_s)
             self.downlink = reach
         else:
@@ -265,6 +272,14 @@ class FormationCore:
         return np.where((left > 0)[..., None], go,
                         fallback_command(silent, state[..., 3], state[..., 4], state[..., 5],
                                          self._fw))
+
+    def _measured(self, followers: np.ndarray) -> np.ndarray:
+        """The followers' states ``(N, 5, 6)`` as this step's reports carry them: drawn once
+        per step, and only with sensor noise (``swarm_sitl.model.sensor``'s contract)."""
+        cfg = self.scenario.sensor
+        if not cfg.enabled:
+            return followers
+        return sensor.measured(followers, sensor.errors(self.sensor_rng, self.num_envs), cfg)
 
     def _paths(self, code: np.ndarray) -> Paths:
         return Paths(self._parents[code], self._tables.delivered[code][:, 1:],
@@ -315,8 +330,8 @@ class FormationCore:
         now = self.steps * self.params.dt_s
         sent = now - self._lead_steps * self.params.dt_s / self.params.substeps
         bad = self._air.links_at(self.radio_rng, now)
-        self._air.send_states(self.radio_rng, self._paths(code), bad, reported[:, 1:], sent,
-                              self.steps)
+        self._air.send_states(self.radio_rng, self._paths(code), bad,
+                              self._measured(reported[:, 1:]), sent, self.steps)
         found, state, stamp = self._air.newest_states(now)
         newer = found & (stamp > self._stamp_s)
         self.delivered = np.where(newer[..., None], state, self.delivered)

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from swarm_sitl.model.config_domains import domain_error, show
+from swarm_sitl.model.config_domains import ConfigError, domain_error, show
 from swarm_sitl.model.config_sections import (
     COMM_VARIANTS,
     DTYPES,
@@ -24,7 +24,6 @@ from swarm_sitl.model.config_sections import (
     SLOT_FRAMES,
     TASKS,
     CommConfig,
-    ConfigError,
     FormationConfig,
     ModelConfig,
     NoiseConfig,
@@ -34,6 +33,7 @@ from swarm_sitl.model.config_sections import (
     Scenario,
     TargetConfig,
 )
+from swarm_sitl.model.sensor import SensorConfig
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -41,7 +41,8 @@ if TYPE_CHECKING:
 __all__ = [
     "COMM_VARIANTS", "CONFIG_DIR", "DTYPES", "REWARD_MODES", "SLOT_FRAMES", "TASKS",
     "CommConfig", "ConfigError", "FormationConfig", "ModelConfig", "NoiseConfig",
-    "ObstacleConfig", "RandomizationConfig", "RewardConfig", "Scenario", "TargetConfig",
+    "ObstacleConfig", "RandomizationConfig", "RewardConfig", "Scenario", "SensorConfig",
+    "TargetConfig",
     "apply_overrides", "load_scenario", "parse_override", "scenario_from_dict",
     "scenario_path", "scenario_to_dict", "scenario_to_toml", "toml_value",
 ]

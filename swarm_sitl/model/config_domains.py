@@ -9,6 +9,11 @@ number beyond a million.
 
 from __future__ import annotations
 
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of its allowed range."""
+
+
 ANY_MAGNITUDE = 1e6
 """the bound on any scenario number's magnitude without a domain of its own"""
 MAX_SHOWN_CHARS = 80
@@ -29,6 +34,9 @@ DOMAINS: dict[str, tuple[float, float]] = {
     "noise.sigma_phi_radps": (0.0, 2.0),
     "noise.wind_x_mps": (-50.0, 50.0),
     "noise.wind_y_mps": (-50.0, 50.0),
+    "sensor.pos_sigma_m": (0.0, 100.0),
+    "sensor.heading_sigma_rad": (0.0, 3.2),
+    "sensor.speed_sigma_mps": (0.0, 20.0),
     "comm.d_com_m": (0.1, 10_000.0),
     "comm.d_cra_m": (0.01, 1_000.0),
     "comm.ge_good_mean_s": (0.01, 10_000.0),

@@ -14,18 +14,15 @@ from dataclasses import dataclass, field
 from follower_firmware.kinematics import FlightLimits
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.model import turbulence
-from swarm_sitl.model.config_domains import show
+from swarm_sitl.model.config_domains import ConfigError, show
 from swarm_sitl.model.radio_model import LOSS_MODELS, RadioParams
+from swarm_sitl.model.sensor import SensorConfig
 
 TASKS = ("keep", "change", "obstacle")
 REWARD_MODES = ("default", "paper")
 COMM_VARIANTS = ("protocol", "flooding", "direct")
 SLOT_FRAMES = ("world", "leader")
 DTYPES = ("float64", "float32")
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown or out of its allowed range."""
 
 
 def _require(cond: bool, name: str, message: str) -> None:
@@ -334,6 +331,7 @@ class Scenario:
     max_steps: int = 200
     model: ModelConfig = field(default_factory=ModelConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
     target: TargetConfig = field(default_factory=TargetConfig)
     obstacle: ObstacleConfig = field(default_factory=ObstacleConfig)

@@ -9,7 +9,8 @@ clock; ``swarm_sitl.processes.wire``), one ground-station link (``--gcs``, MAVLi
 leader's vehicle (node 0, sysid 1) the companion link to the leader process (MAVLink,
 udpin). The vehicle hands the companion its own ODOMETRY and every uplink state delivered
 to it; the companion answers with SET_ATTITUDE_TARGET frames that the firmware applies or
-sends down the tree.
+sends down the tree. A follower reports its state up as its sensors measure it (``[sensor]``,
+``swarm_sitl.model.sensor``: the env's errors for the run's seed); it flies the true one.
 
 Lockstep companion exchange (``decide`` rounds): the vehicle sends the pending frames and
 then SYSTEM_TIME (``time_boot_ms`` = simulation ms) as the end marker; the leader process
@@ -58,6 +59,7 @@ from follower_firmware.process import process_main
 from swarm_sitl.backends import BackendError, VehicleBackend, make_backend
 from swarm_sitl.model.radio_model import report_lead_s
 from swarm_sitl.model.scenario import firmware_params
+from swarm_sitl.model.sensor import FollowerSensor
 from swarm_sitl.model.wind import steady_wind_xy_mps
 from swarm_sitl.processes import wire
 from swarm_sitl.processes.autopilot_link import AutopilotLink
@@ -106,6 +108,10 @@ class Vehicle:
                                relay=sc.comm.variant != "direct",
                                wind_xy_mps=steady_wind_xy_mps(cfg.load_episode()))
         self.pilot = make_pilot(cfg, node, sc, self._signing(self.role, AIR_LINK))
+        self.sensor = (FollowerSensor(sc.sensor, cfg.seed, node)
+                       if node != 0 and sc.sensor.enabled else None)
+        """a follower's sensors: the errors of the states it reports up (``[sensor]``);
+        none without sensor noise, so a report is the true state"""
         """with a dec policy: this follower's own actor (``swarm_sitl.processes.dec_host``)"""
         self.command: tuple[float, float] = (0.0, 0.0)
         self.flown: tuple[float, float] = (0.0, 0.0)
@@ -239,9 +245,17 @@ class Vehicle:
 
     def update(self, now_s: float) -> list[bytes]:
         """The firmware's periodic work on the vehicle's state now; the air packets to send."""
-        air = self.handle(self.fw.update(now_s, self.model.truth, self.model.air_data), now_s)
+        truth = self.model.truth
+        reported = None if self.sensor is None else self.sensor.measure(truth)
+        air = self.handle(self.fw.update(now_s, truth, self.model.air_data, reported), now_s)
         self._note_mode(now_s)
         return air
+
+    def sense(self) -> None:
+        """A follower draws this decision step's sensor errors (as the env does, once per
+        step after the warm-up, ``swarm_sitl.model.sensor``)."""
+        if self.sensor is not None:
+            self.sensor.draw()
 
     def drill(self, now_s: float) -> None:
         """Fault drill (``RunConfig.kill_at``): die as a crash would, at the set time."""
@@ -416,10 +430,13 @@ class Vehicle:
                     # the autopilot's clock, mode handshake and stream run through the
                     # warm-up too; its airframe holds the physics by itself
                     self.autopilot.fly_to(self.command, msg.now_s)
+                    if msg.tick > self.cfg.warmup_ticks:
+                        self.sense()
                 elif msg.tick > self.cfg.warmup_ticks:
                     if self.pilot is not None:  # decide at t_k, after its traffic, then fly
                         early = self.own_decision(msg.now_s - self.cfg.dt_s)
                     self.model.draw()
+                    self.sense()
                     self.model.advance(self.command, self.model.params)
                 self.poll_gcs(msg.now_s)
                 self.flush_tlog()  # a SIGKILL loses at most one step of telemetry
@@ -452,6 +469,7 @@ class Vehicle:
         elif msg.tick > self.cfg.warmup_ticks:
             if msg.decide:
                 self.model.draw()
+                self.sense()
             self.model.advance(self.flown, p._replace(dt_s=p.dt_s / p.substeps, substeps=1))
         self.physics_s = msg.now_s
         self.poll_gcs(msg.now_s)
@@ -515,6 +533,7 @@ class Vehicle:
                     if self.pilot is not None:
                         self._transmit(self.own_decision((tick - 1) * fine.dt_s))
                     self.model.draw()
+                    self.sense()
                 self.model.advance(self.command, fine)
             now_s = tick * fine.dt_s
             self._transmit(self.update(now_s))
