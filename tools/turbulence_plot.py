@@ -20,7 +20,7 @@ from swarm_sitl.model.config import load_scenario
 from swarm_sitl.model.scenario import sitl_episode
 
 FT_M = 0.3048
-DEFAULT_AIR = ("noise.turbulence='moderate'", "noise.wind_x_mps=-3")
+DEFAULT_AIR = ("disturbance.turbulence='moderate'", "disturbance.wind_x_mps=-3")
 
 
 def draw(overrides: list[str], seed: int, node: int, steps: int) -> dict[str, np.ndarray]:

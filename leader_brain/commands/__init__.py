@@ -30,7 +30,7 @@ def add_scenario_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="keep", choices=TASKS, help="scenario (default: keep)")
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-        help="override a scenario field, e.g. --set noise.sigma_xy_mps=1.5 (repeatable)",
+        help="override a scenario field, e.g. --set disturbance.sigma_uv_mps=1.5 (repeatable)",
     )
 
 

@@ -83,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-        help="override a scenario field, e.g. --set noise.sigma_xy_mps=1.5 (repeatable)")
+        help="override a scenario field, e.g. --set disturbance.sigma_uv_mps=1.5 (repeatable)")
     p.add_argument(
         "--variant", dest="variants", action="append", default=None,
         metavar="'SECTION.FIELD=VALUE; ...'",

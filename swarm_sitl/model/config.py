@@ -16,6 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from swarm_sitl.model import config_aliases as aliases
 from swarm_sitl.model.config_domains import ConfigError, domain_error, show
 from swarm_sitl.model.config_sections import (
     COMM_VARIANTS,
@@ -24,9 +25,9 @@ from swarm_sitl.model.config_sections import (
     SLOT_FRAMES,
     TASKS,
     CommConfig,
+    DisturbanceConfig,
     FormationConfig,
     ModelConfig,
-    NoiseConfig,
     ObstacleConfig,
     RandomizationConfig,
     RewardConfig,
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "COMM_VARIANTS", "CONFIG_DIR", "DTYPES", "REWARD_MODES", "SLOT_FRAMES", "TASKS",
-    "CommConfig", "ConfigError", "FormationConfig", "ModelConfig", "NoiseConfig",
+    "CommConfig", "ConfigError", "DisturbanceConfig", "FormationConfig", "ModelConfig",
     "ObstacleConfig", "RandomizationConfig", "RewardConfig", "Scenario", "SensorConfig",
     "TargetConfig",
     "apply_overrides", "load_scenario", "parse_override", "scenario_from_dict",
@@ -62,22 +63,25 @@ def _config_dir() -> Path:
 CONFIG_DIR = _config_dir()
 
 
-def _build(cls: type[_D], data: Mapping[str, Any], prefix: str) -> _D:
-    """Build a (nested) frozen dataclass from a mapping, rejecting unknown keys."""
+def _build(cls: type[_D], data: Mapping[str, Any], prefix: str,
+           shown: Mapping[str, str]) -> _D:
+    """Build a (nested) frozen dataclass from a mapping, rejecting unknown keys; errors name
+    a field as ``shown`` says it was written (an old name, ``config_aliases``)."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         name = f"{prefix}{key}"
+        label = shown.get(name, name)
         if key not in fields:
-            raise ConfigError(f"{show(name)}: unknown key; allowed: "
+            raise ConfigError(f"{show(label)}: unknown key; allowed: "
                               f"{', '.join(sorted(fields))}")
         sub = _dataclass_type(fields[key])
         if sub is not None:
             if not isinstance(value, Mapping):
-                raise ConfigError(f"{name}: must be a table of fields")
-            kwargs[key] = _build(sub, value, f"{name}.")
+                raise ConfigError(f"{label}: must be a table of fields")
+            kwargs[key] = _build(sub, value, f"{name}.", shown)
         else:
-            kwargs[key] = _coerce(value, fields[key], name)
+            kwargs[key] = _coerce(value, fields[key], name, label)
     return cls(**kwargs)
 
 
@@ -89,8 +93,9 @@ def _dataclass_type(f: dataclasses.Field[Any]) -> type[DataclassInstance] | None
     return None
 
 
-def _coerce(value: object, f: dataclasses.Field[Any],
+def _coerce(value: object, f: dataclasses.Field[Any], key: str,
             name: str) -> bool | int | float | str | tuple[float, ...]:
+    """``value`` as field ``key``'s type, within its domain; errors say ``name``."""
     default = f.default
     shown = show(value)
     if isinstance(default, bool):
@@ -100,14 +105,14 @@ def _coerce(value: object, f: dataclasses.Field[Any],
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{name}: must be an integer, got {shown}")
-        _in_domain(name, value)
+        _in_domain(key, name, value)
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{name}: must be a number, got {shown}")
         if not math.isfinite(value):
             raise ConfigError(f"{name}: must be finite, got {shown}")
-        _in_domain(name, value)
+        _in_domain(key, name, value)
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
@@ -121,15 +126,15 @@ def _coerce(value: object, f: dataclasses.Field[Any],
         if not all(math.isfinite(v) for v in value):
             raise ConfigError(f"{name}: every value must be finite, got {shown}")
         for v in value:
-            _in_domain(name, v)
+            _in_domain(key, name, v)
         return tuple(float(v) for v in value)
     raise ConfigError(f"{name}: unsupported field type")
 
 
-def _in_domain(name: str, value: float) -> None:
-    why = domain_error(name, value)
+def _in_domain(key: str, name: str, value: float) -> None:
+    why = domain_error(key, value)
     if why is not None:
-        raise ConfigError(why)
+        raise ConfigError(name + why[len(key):])
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -152,6 +157,7 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
     out = _deep_copy(data)
     for text in overrides:
         path, value = parse_override(text)
+        aliases.drop_spellings(out, path)
         node = out
         for part in path[:-1]:
             child = node.setdefault(part, {})
@@ -174,8 +180,9 @@ def scenario_path(task: str) -> Path:
 
 
 def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
-    """Build and validate a Scenario from a raw mapping."""
-    return _build(Scenario, data, "")
+    """Build and validate a Scenario from a raw mapping (old names read as the new ones)."""
+    canon, shown = aliases.canonical(data)
+    return _build(Scenario, canon, "", shown)
 
 
 def load_scenario(
@@ -198,7 +205,11 @@ def load_scenario(
         raise ConfigError(f"{src}: says task = {show(data['task'])}, but task {task!r} was "
                           "asked for")
     data.setdefault("task", task)
-    return scenario_from_dict(apply_overrides(data, overrides))
+    scenario = scenario_from_dict(apply_overrides(data, overrides))
+    # after the build: a scenario that is refused gets its one-line error alone
+    aliases.warn_old_names(data, str(src))
+    aliases.warn_old_names(apply_overrides({}, overrides), "the overrides (--set)")
+    return scenario
 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:

@@ -75,19 +75,20 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
-class NoiseConfig:
-    """The air the UAVs fly in (a steady wind plus Dryden turbulence,
-    :mod:`swarm_sitl.model.turbulence`) and the heading and roll rate noise.
+class DisturbanceConfig:
+    """The ``[disturbance]`` section: the air the UAVs fly in (a steady wind plus Dryden
+    turbulence, :mod:`swarm_sitl.model.turbulence`) and the heading and roll rate noise.
 
     The turbulence is named by its level (``turbulence``: MIL-F-8785C's light, moderate or
-    severe at ``alt_m`` above ground) or by its intensity ``sigma_xy_mps``; its scale length
-    is the standard's at ``alt_m`` unless ``length_m`` gives one. ``sigma_xy_mps`` once was a
-    white displacement rate per decision step; it is now the Dryden horizontal intensity
-    sigma_u = sigma_v in m/s, read as such (at 100 m, light is 1.07 m/s, moderate 2.13).
+    severe at ``alt_m`` above ground) or by its intensity ``sigma_uv_mps``; its scale length
+    is the standard's at ``alt_m`` unless ``length_m`` gives one (at 100 m, light is
+    1.07 m/s, moderate 2.13). The section was ``[noise]`` and the intensity ``sigma_xy_mps``;
+    both old names are still read, one for one (``swarm_sitl.model.config_aliases``).
     """
 
-    sigma_xy_mps: float = 1.0
-    """Dryden horizontal turbulence intensity, m/s (ignored when ``turbulence`` names a level)"""
+    sigma_uv_mps: float = 1.0
+    """Dryden horizontal turbulence intensity sigma_u = sigma_v, m/s (ignored when
+    ``turbulence`` names a level)"""
     sigma_psi_radps: float = 0.02
     sigma_phi_radps: float = 0.02
     wind_x_mps: float = 0.0
@@ -102,21 +103,26 @@ class NoiseConfig:
     """the turbulence's horizontal scale length L_u; 0 means the standard's at ``alt_m``"""
 
     def __post_init__(self) -> None:
-        for name in ("sigma_xy_mps", "sigma_psi_radps", "sigma_phi_radps", "length_m"):
-            _require(getattr(self, name) >= 0, f"noise.{name}", "must be >= 0")
-        _require(self.turbulence in ("", *turbulence.LEVEL_W20_KT), "noise.turbulence",
+        for name in ("sigma_uv_mps", "sigma_psi_radps", "sigma_phi_radps", "length_m"):
+            _require(getattr(self, name) >= 0, f"disturbance.{name}", "must be >= 0")
+        _require(self.turbulence in ("", *turbulence.LEVEL_W20_KT), "disturbance.turbulence",
                  f"must be one of {', '.join(turbulence.LEVEL_W20_KT)} (or empty), "
                  f"got {show(self.turbulence)}")
-        _require(0 <= self.alt_m <= turbulence.LOW_ALTITUDE_MAX_M, "noise.alt_m",
+        _require(0 <= self.alt_m <= turbulence.LOW_ALTITUDE_MAX_M, "disturbance.alt_m",
                  f"must be in [0, {turbulence.LOW_ALTITUDE_MAX_M:.1f}] (the standard's low "
                  f"altitude, 1000 ft), got {show(self.alt_m)}")
 
     @property
-    def sigma_uv_mps(self) -> float:
-        """The turbulence's horizontal intensity: the level's, else ``sigma_xy_mps``."""
+    def turbulence_sigma_mps(self) -> float:
+        """The turbulence's horizontal intensity flown: the level's, else ``sigma_uv_mps``."""
         if self.turbulence:
             return turbulence.level(self.turbulence, self.alt_m).sigma_uv_mps
-        return self.sigma_xy_mps
+        return self.sigma_uv_mps
+
+    @property
+    def sigma_xy_mps(self) -> float:
+        """``sigma_uv_mps`` under its old name (code written against it reads on)."""
+        return self.sigma_uv_mps
 
     @property
     def length_uv_m(self) -> float:
@@ -330,7 +336,7 @@ class Scenario:
     task: str = "keep"
     max_steps: int = 200
     model: ModelConfig = field(default_factory=ModelConfig)
-    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
     target: TargetConfig = field(default_factory=TargetConfig)
@@ -348,6 +354,12 @@ class Scenario:
                  f"{m.v_max_mps}], got {self.formation.speed_mps}")
         if self.reward.mode == "default":
             self._check_reward_order()
+
+    @property
+    def noise(self) -> DisturbanceConfig:
+        """The ``[disturbance]`` section under its old name (code written against it reads
+        on)."""
+        return self.disturbance
 
     def max_start_distance_m(self) -> float:
         """Largest leader-to-target distance the randomization can produce."""

@@ -63,8 +63,9 @@ def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> Epi
     heading = np.full(n, math.radians(f.heading_deg))
     jitter = np.zeros((n, NUM_UAVS - 1, 2))
     target = np.tile([sc.target.x_m, sc.target.y_m, sc.target.radius_m], (n, 1)).astype(float)
-    sigma = np.full(n, sc.noise.sigma_uv_mps)
-    wind = np.tile([sc.noise.wind_x_mps, sc.noise.wind_y_mps], (n, 1)).astype(float)
+    air = sc.disturbance
+    sigma = np.full(n, air.turbulence_sigma_mps)
+    wind = np.tile([air.wind_x_mps, air.wind_y_mps], (n, 1)).astype(float)
     if r.enabled:
         leader += rng.uniform(-1, 1, (n, 2)) * r.start_xy_m
         heading += rng.uniform(-1, 1, n) * math.radians(r.start_heading_deg)
@@ -91,12 +92,12 @@ def sample_episode(rng: np.random.Generator, sc: Scenario, num_envs: int) -> Epi
         gust0 = turbulence.initial_gusts(rng.standard_normal(gust0.shape), sigma)
     noise = NoiseParams(
         mean_x_mps=wind[:, 0].copy(), mean_y_mps=wind[:, 1].copy(), sigma_xy_mps=sigma,
-        sigma_psi_radps=np.full(n, sc.noise.sigma_psi_radps),
-        sigma_phi_radps=np.full(n, sc.noise.sigma_phi_radps),
+        sigma_psi_radps=np.full(n, air.sigma_psi_radps),
+        sigma_phi_radps=np.full(n, air.sigma_phi_radps),
         # Taylor's frozen field, flown through at the formation's cruise airspeed.
-        tau_s=np.full(n, sc.noise.length_uv_m / f.speed_mps),
+        tau_s=np.full(n, air.length_uv_m / f.speed_mps),
         step_s=np.full(n, sc.model.dt_s),
-        rho=np.full(n, turbulence.shared_fraction(mean_separation_m(sc), sc.noise.length_uv_m)),
+        rho=np.full(n, turbulence.shared_fraction(mean_separation_m(sc), air.length_uv_m)),
         gust0=gust0,
     )
     dtype = np.dtype(sc.model.dtype)

@@ -4,7 +4,7 @@
 ``gymnasium.make_vec(id, num_envs=1024, vectorization_mode="vector_entry_point")`` the
 native batched one, with Gymnasium's default ``autoreset_mode`` (NEXT_STEP; pass
 ``autoreset_mode=AutoresetMode.SAME_STEP`` for the trainers' mode). Extra keyword arguments
-(``overrides=["noise.sigma_xy_mps=1.5"]``, ``scenario=...``, ``render_mode="rgb_array"``) are
+(``overrides=["disturbance.sigma_uv_mps=1.5"]``, ``scenario=...``, ``render_mode="rgb_array"``) are
 passed to both.
 """
 
