@@ -4,9 +4,9 @@ training workers.
 A worker here is a torch thread of the one training process: the learner's update (most of
 a run's time) splits its matrix products over the workers, while the rollout's env stays
 numpy on one thread. That is what ``swarm train`` can do with a second core
-(``OMP_NUM_THREADS=2``; unset, it takes half the usable CPUs). A second *process* would have to collect the next
-rollout while the learner updates on the last one, with a policy one update old: another
-algorithm, for at most the rollout's share of the time.
+(``OMP_NUM_THREADS=2``; unset, it takes half the usable CPUs). A second *process* would have
+to collect the next rollout while the learner updates on the last one, with a policy one
+update old: another algorithm, for at most the rollout's share of the time.
 
 The 1-worker figure is the time-to-quality run's own (the bench runs it on one thread); the
 2-worker run repeats it with the same seed, cap and checks on two threads.
