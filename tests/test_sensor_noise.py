@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from env_rollout import env_rollout
 
 from leader_brain.learning.core import FormationCore
-from leader_brain.runtime.controllers import make_controller
 from leader_brain.sitl.flight import FlightSpec, fly
 from swarm_sitl.model import sensor
 from swarm_sitl.model.config import TASKS, ConfigError, load_scenario
-from swarm_sitl.model.outcome import OUTCOME_NAMES
 
 NOISY = ("sensor.pos_sigma_m=0.8", "sensor.heading_sigma_rad=0.02",
          "sensor.speed_sigma_mps=0.3")
@@ -100,27 +99,12 @@ def test_a_sitl_follower_measures_its_state_with_the_envs_errors(node: int) -> N
         assert np.array_equal(mine.measure(true[k, 0, node]), seen[k, 0, node - 1])
 
 
-def _env_rollout(overrides: tuple[str, ...], seed: int) -> tuple[np.ndarray, str]:
-    """The env flying slot on what its leader sees: tracks (steps + 1, 6, 6) and outcome."""
-    sc = load_scenario("keep", list(overrides))
-    core = FormationCore(sc, 1)
-    core.reset(seed=seed)
-    ctl = make_controller("slot", core.mission)
-    tracks = [core.state[0].copy()]
-    for _ in range(sc.max_steps):
-        res = core.step(ctl(core.view()))
-        tracks.append(core.state[0].copy())
-        if res.terminated[0] or res.truncated[0]:
-            break
-    return np.stack(tracks), OUTCOME_NAMES[int(res.outcome[0])]
-
-
 def test_a_lockstep_sitl_flight_with_sensor_noise_is_the_envs(tmp_path: Path) -> None:
     """The followers' reports in SITL carry the env's errors: slot, steering on them, flies
     the env's flight (it flies another without the errors)."""
     seed = 3
-    env, outcome = _env_rollout(NOISY, seed)
-    quiet, _ = _env_rollout((), seed)
+    env, outcome = env_rollout(seed, NOISY)
+    quiet, _ = env_rollout(seed)
     n = min(len(env), len(quiet))
     assert np.abs(env[:n, :, :2] - quiet[:n, :, :2]).max() > 0.05  # the errors steer
     spec = FlightSpec(scenario=load_scenario("keep", list(NOISY)), seed=seed,

@@ -11,15 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from env_rollout import env_rollout
 from pymavlink import mavutil
 
 from leader_brain.cli import main
-from leader_brain.learning.core import FormationCore
-from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.policy import shipped_policy_dir
 from leader_brain.sitl.flight import Flight, FlightSpec, fly
 from swarm_sitl.model.config import load_scenario
-from swarm_sitl.model.outcome import OUTCOME_NAMES
 from swarm_sitl.processes.summary import SUMMARY_KEYS
 
 SEED = 3
@@ -37,21 +35,6 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> list:
         assert flight.result.ok, flight.result.message
         out.append(flight)
     return out
-
-
-def env_rollout(seed: int, overrides: tuple[str, ...] = ()) -> tuple[np.ndarray, str]:
-    """The env core flying the same controller: tracks (steps + 1, 6, 6) and outcome."""
-    sc = load_scenario("keep", list(overrides))
-    core = FormationCore(sc, 1)
-    core.reset(seed=seed)
-    ctl = make_controller("slot", core.mission)
-    tracks = [core.state[0].copy()]
-    for _ in range(sc.max_steps):
-        res = core.step(ctl(core.view()))
-        tracks.append(core.state[0].copy())
-        if res.terminated[0] or res.truncated[0]:
-            break
-    return np.stack(tracks), OUTCOME_NAMES[int(res.outcome[0])]
 
 
 def test_same_seed_gives_the_same_flight(flights: list) -> None:
