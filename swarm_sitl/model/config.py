@@ -182,7 +182,14 @@ def scenario_path(task: str) -> Path:
 def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     """Build and validate a Scenario from a raw mapping (old names read as the new ones)."""
     canon, shown = aliases.canonical(data)
-    return _build(Scenario, canon, "", shown)
+    try:
+        return _build(Scenario, canon, "", shown)
+    except ConfigError as exc:
+        # A section's own checks name its fields by their new names: say the one written.
+        field, sep, rest = str(exc).partition(": ")
+        if sep and field in shown:
+            raise ConfigError(f"{shown[field]}: {rest}") from exc
+        raise
 
 
 def load_scenario(
