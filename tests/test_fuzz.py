@@ -92,7 +92,8 @@ def test_a_mutated_frame_is_counted_as_bad_not_raised() -> None:
     assert parse.bad_packets > 100 and parse.frames_ok > 0  # refusals counted, some intact
 
 
-@pytest.mark.parametrize("path", fuzz.PATHS)
+@pytest.mark.slow  # 5-13 s a path, mostly the instrumented start-up; the mutations above
+@pytest.mark.parametrize("path", fuzz.PATHS)  # and the planted crash below stay local
 def test_a_short_atheris_run_finds_nothing(path: str, tmp_path: Path) -> None:
     pytest.importorskip("atheris")
     work = tmp_path / "corpus"

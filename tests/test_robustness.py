@@ -217,7 +217,8 @@ def test_the_family_is_the_pilots_points() -> None:
 
 def test_minimum_detectable_effect() -> None:
     alpha = 0.05 / 39
-    mdes = [minimum_detectable_effect(n, 0.05, alpha) for n in (100, 300, 1000, 3000)]
+    # three sizes show the trend; n = 3000 took 10 s (the power sums an n x n table per step)
+    mdes = [minimum_detectable_effect(n, 0.05, alpha) for n in (100, 300, 1000)]
     assert all(a > b for a, b in zip(mdes, mdes[1:], strict=False))
     # more disagreement between the pilots, more noise: a larger effect to find
     assert (minimum_detectable_effect(300, 0.0, alpha) < minimum_detectable_effect(300, 0.1, alpha)

@@ -54,6 +54,7 @@ def _cmdline(pid: int) -> list[str]:
         return []
 
 
+@pytest.mark.slow  # a realtime flight: its wall time is the flight's (25 s)
 def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_path) -> None:
     """The followers are ``swarm follower`` processes (their command lines, read from /proc
     while they fly), on the airframes' ptys, with UDP mesh radios on 127.0.0.1; the leader
