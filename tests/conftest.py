@@ -5,11 +5,15 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from follower_firmware.keys import KEY_ENV
 from swarm_sitl.model.config import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from leader_brain.sitl.flight import Flight
 
 pytest_plugins = ("pytester",)  # tests/test_slow_marker.py runs this conftest in a small suite
 
@@ -72,6 +76,20 @@ def swarm_key_file(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(KEY_ENV, str(path))
         yield path
+
+
+@pytest.fixture(scope="session")
+def keep_flight_seed3(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+    """The seeded lockstep keep flight of the slot controller (seed 3, the ground station
+    pointed at a dead port), flown once for every test that compares a flight with it:
+    test_sitl_lockstep's second flight of the seed, test_attacks' attacked one."""
+    from leader_brain.sitl.flight import FlightSpec, fly  # a flight's imports, only if flown
+
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=3, controller="slot",
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path_factory.mktemp("seed3"))
+    flight = fly(spec)
+    assert flight.result.ok, flight.result.message
+    return flight
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter,

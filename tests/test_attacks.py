@@ -146,24 +146,26 @@ class Outsider:
         self.raw.close()
 
 
-def _fly(log_dir: Path, outsider: Outsider | None, gcs_port: int) -> Flight:
+def _fly(log_dir: Path, outsider: Outsider, gcs_port: int) -> Flight:
     spec = FlightSpec(scenario=load_scenario("keep"), seed=SEED, controller="slot",
                       gcs_url=f"udpout:127.0.0.1:{gcs_port}", log_dir=log_dir)
-    flight = fly(spec, on_tick=outsider.tick if outsider is not None else None)
+    flight = fly(spec, on_tick=outsider.tick)
     assert flight.result.ok, flight.result.message
     return flight
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory: pytest.TempPathFactory) -> tuple[Flight, Flight, Outsider]:
+def flights(tmp_path_factory: pytest.TempPathFactory, keep_flight_seed3: Flight
+            ) -> tuple[Flight, Flight, Outsider]:
+    """The unattacked flight of the seed (the session's, conftest.py: no one on its ground
+    station port either), the attacked one, and the outsider that attacked it."""
     gcs_port = free_udp_ports(1)[0]
-    clean = _fly(tmp_path_factory.mktemp("clean"), None, gcs_port)
     outsider = Outsider(gcs_port)
     try:
         attacked = _fly(tmp_path_factory.mktemp("attacked"), outsider, gcs_port)
     finally:
         outsider.close()
-    return clean, attacked, outsider
+    return keep_flight_seed3, attacked, outsider
 
 
 def test_the_attacked_flight_is_the_unattacked_one(flights: tuple[Flight, Flight, Outsider]

@@ -25,16 +25,14 @@ WALL_KEYS = ("wall_time_s", "realtime_factor")
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory: pytest.TempPathFactory) -> list:
-    """The same seeded lockstep flight, twice, with the GCS pointed at a dead port."""
-    out = []
-    for run in ("a", "b"):
-        spec = FlightSpec(scenario=load_scenario("keep"), seed=SEED, controller="slot",
-                          gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path_factory.mktemp(run))
-        flight = fly(spec)
-        assert flight.result.ok, flight.result.message
-        out.append(flight)
-    return out
+def flights(tmp_path_factory: pytest.TempPathFactory, keep_flight_seed3: Flight) -> list:
+    """The same seeded lockstep flight, twice, with the GCS pointed at a dead port: the
+    session's (conftest.py, which other tests compare with too) and one flown here."""
+    spec = FlightSpec(scenario=load_scenario("keep"), seed=SEED, controller="slot",
+                      gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path_factory.mktemp("b"))
+    flight = fly(spec)
+    assert flight.result.ok, flight.result.message
+    return [keep_flight_seed3, flight]
 
 
 def test_same_seed_gives_the_same_flight(flights: list) -> None:
