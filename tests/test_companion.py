@@ -11,7 +11,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -52,20 +52,39 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def airframe(sc: Scenario, log_dir: Path, sysid: int, gps_time: bool) -> tuple[Airframe, str]:
-    """The ArduPlane personality on the kinematic airframe, serving its pty in a thread."""
-    log_dir.mkdir()
-    cfg = RunConfig(
-        scenario=scenario_to_dict(sc), seed=0, episode=episode_to_dict(sitl_episode(sc, 0)),
-        clock="lockstep", speedup=1.0, duration_s=30.0, radio_port=1, vehicle_ports=(2,) * 6,
-        companion_port=3, leader_port=4, gcs_url="udpout:127.0.0.1:9", log_dir=str(log_dir),
-        summary_path=str(log_dir / "summary.json"), autopilot="arduplane", token=new_token())
-    af = Airframe(cfg, sysid - 1)
-    af.gps_time = gps_time
-    # its EKF origin 250 m from home: only the GPS mapping puts it where it is
-    af.personality.origin_offset_m = (250.0, -80.0)
-    threading.Thread(target=af.serve, daemon=True).start()
-    return af, pty_path_file(log_dir, sysid).read_text().strip()
+AirframeFactory = Callable[[Scenario, Path, int, bool], tuple[Airframe, str]]
+
+
+@pytest.fixture
+def airframe() -> Iterator[AirframeFactory]:
+    """Makes the ArduPlane personality on the kinematic airframe, serving its pty in a
+    thread; at teardown each port is released and its thread must end (a companion that
+    died without a word would otherwise leave it waiting, to raise in a later test)."""
+    made: list[tuple[Airframe, threading.Thread]] = []
+
+    def make(sc: Scenario, log_dir: Path, sysid: int, gps_time: bool) -> tuple[Airframe, str]:
+        log_dir.mkdir()
+        cfg = RunConfig(
+            scenario=scenario_to_dict(sc), seed=0, episode=episode_to_dict(sitl_episode(sc, 0)),
+            clock="lockstep", speedup=1.0, duration_s=30.0, radio_port=1,
+            vehicle_ports=(2,) * 6, companion_port=3, leader_port=4,
+            gcs_url="udpout:127.0.0.1:9", log_dir=str(log_dir),
+            summary_path=str(log_dir / "summary.json"), autopilot="arduplane",
+            token=new_token())
+        af = Airframe(cfg, sysid - 1)
+        af.gps_time = gps_time
+        # its EKF origin 250 m from home: only the GPS mapping puts it where it is
+        af.personality.origin_offset_m = (250.0, -80.0)
+        thread = threading.Thread(target=af.serve, daemon=True)
+        thread.start()
+        made.append((af, thread))
+        return af, pty_path_file(log_dir, sysid).read_text().strip()
+
+    yield make
+    for af, thread in made:
+        af.release_port()
+        thread.join(timeout=10)
+        assert not thread.is_alive(), f"airframe {af.sysid} still serving its port"
 
 
 def follower(sysid: int, pty: str, radio_port: int, peer_port: int, key: Path | None,
@@ -124,7 +143,7 @@ def odometry_heard(sock: socket.socket, codec: MavCodec, sysid: int, wait_s: flo
 
 
 def test_follower_with_a_clock_5_min_fast_signs_on_gps_time(keep, tmp_path, key_set,
-                                                             leader_radio) -> None:
+                                                             leader_radio, airframe) -> None:
     """GPS time from the autopilot puts the companion's signing clock right: the leader
     (its key, its clock) accepts its ODOMETRY, which places it by GPS from the shared home
     (the autopilot's EKF origin is elsewhere). The same companion trusting its own clock
@@ -163,7 +182,7 @@ def test_follower_with_a_clock_5_min_fast_signs_on_gps_time(keep, tmp_path, key_
 
 
 def test_follower_without_gps_time_syncs_its_clock_with_the_leaders_companion(
-        keep, tmp_path, key_set) -> None:
+        keep, tmp_path, key_set, airframe) -> None:
     """No GPS time: TIMESYNC with the leader's companion (system 1) sets the follower's
     clock; its uplink then reaches swarm fly's side through the leader's firmware and passes
     the leader's signature checks, and a setpoint from swarm fly reaches its autopilot."""
@@ -208,7 +227,8 @@ def test_follower_without_gps_time_syncs_its_clock_with_the_leaders_companion(
     assert rolled > math.radians(5), (out1, out3)
 
 
-def test_timesync_fails_in_one_line_without_a_leader(keep, tmp_path, key_set) -> None:
+def test_timesync_fails_in_one_line_without_a_leader(keep, tmp_path, key_set, airframe
+                                                     ) -> None:
     _, pty = airframe(keep, tmp_path / "ap", 4, gps_time=False)
     proc = follower(4, pty, free_udp_port(), free_udp_port(), key_set, 0.0, "--clock",
                     "timesync", "--clock-timeout-s", "2")

@@ -197,9 +197,7 @@ class AirNode:
         except OSError:  # EIO: the companion closed its end; the aircraft flies on
             self.port_open = False
             return
-        if af._slave >= 0:
-            os.close(af._slave)  # the companion has it open now
-            af._slave = -1
+        af.release_port()  # the companion has it open now
         self.spoken = True
         replies: list[bytes] = []
         for frame in af.stream.feed(data):

@@ -30,6 +30,7 @@ import argparse
 import os
 import select
 import sys
+import threading
 import time
 import tty
 from collections.abc import Iterable
@@ -91,6 +92,8 @@ class Airframe:
         self.gps_time = True
         """whether its SYSTEM_TIME carries UNIX time (a GPS fix); False: one without"""
         self.master, self._slave = os.openpty()
+        self._slave_lock = threading.Lock()
+        """serve() and release_port() may both close the slave end: only one of them does"""
         tty.setraw(self._slave)
         path = pty_path_file(cfg.log_dir, self.sysid)
         tmp = path.with_suffix(".tmp")
@@ -162,13 +165,19 @@ class Airframe:
                 data = os.read(self.master, 4096)
             except OSError:  # EIO: the companion closed the port, the run is over
                 return
-            if self._slave >= 0:
-                os.close(self._slave)  # the companion has it open now; its close ends us
-                self._slave = -1
+            self.release_port()  # the companion has it open now; its close ends us
             for frame in self.stream.feed(data):
                 for msg in self.codec.parse(frame):
                     for reply in self.handle(msg):
                         os.write(self.master, reply)
+
+    def release_port(self) -> None:
+        """Close this side's copy of the companion's end of the port, so that serve() ends
+        once no companion holds it (also one that opened it and died without a word)."""
+        with self._slave_lock:
+            fd, self._slave = self._slave, -1
+        if fd >= 0:
+            os.close(fd)
 
     def report(self) -> str:
         """One line for the log: mode changes and what was refused."""
