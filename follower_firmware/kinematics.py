@@ -83,6 +83,18 @@ def advance_rates(speed_mps: np.ndarray | float, w_radps: np.ndarray | float,
     return speed, w
 
 
+def advance_rates_scalar(speed_mps: float, w_radps: float, a_v_mps2: float,
+                         alpha_phi_radps2: float, h_s: float,
+                         lim: FlightLimits) -> tuple[float, float]:
+    """:func:`advance_rates` for one UAV on Python floats, bit for bit the same: the same
+    arithmetic, and ``min(max(x, lo), hi)`` with ``x`` first keeps a NaN as
+    ``np.minimum(np.maximum())`` does. The surface loops run it at the airframe's rate, where
+    numpy's cost per call on a scalar is most of the reference model's time."""
+    speed = min(max(speed_mps + a_v_mps2 * h_s, lim.v_min_mps), lim.v_max_mps)
+    w = min(max(w_radps + alpha_phi_radps2 * h_s, -lim.w_max_radps), lim.w_max_radps)
+    return speed, w
+
+
 def substep(s: KinState, a_v_mps2: np.ndarray, alpha_phi_radps2: np.ndarray,
             h_s: np.ndarray | float, lim: FlightLimits, eta_psi_radps: np.ndarray | None = None,
             eta_phi_radps: np.ndarray | None = None) -> KinState:

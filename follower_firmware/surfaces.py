@@ -4,7 +4,8 @@ The firmware's command ``(a_v_mps2, alpha_phi_radps2)`` (``follower_firmware.set
 what the kinematic model integrates. On an airframe the same command drives a reference
 model, the kinematic model's speed and roll-rate states (:class:`Reference`: speed and roll
 rate integrate the command by the model's own
-:func:`follower_firmware.kinematics.advance_rates`, saturating at the swarm's
+:func:`follower_firmware.kinematics.advance_rates` (its scalar twin,
+:func:`~follower_firmware.kinematics.advance_rates_scalar`), saturating at the swarm's
 :class:`~follower_firmware.kinematics.FlightLimits`, and roll rate stops at the bank limit),
 and four loops make the airframe follow it, each a pure function of its inputs and
 its integrator:
@@ -29,7 +30,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from follower_firmware.kinematics import FlightLimits, advance_rates
+from follower_firmware.kinematics import FlightLimits, advance_rates_scalar
 from follower_firmware.swarm import G_MPS2
 
 
@@ -132,7 +133,8 @@ def advance_reference(ref: Reference, command: tuple[float, float], phi_rad: flo
     (the model's integrated roll is clipped to it, so there the test is its roll before
     the clip).
     """
-    speed, w = advance_rates(ref.speed_mps, ref.w_radps, command[0], command[1], dt_s, lim)
+    speed, w = advance_rates_scalar(ref.speed_mps, ref.w_radps, command[0], command[1],
+                                    dt_s, lim)
     if abs(phi_rad) >= lim.phi_max_rad and w * phi_rad > 0:
         return Reference(float(speed), 0.0)
     return Reference(float(speed), float(w))

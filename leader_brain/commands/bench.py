@@ -1,4 +1,4 @@
-"""``swarm bench {env,train,sitl,leader}``: each prints our figure beside its peer's, same run.
+"""``swarm bench {env,train,sitl,leader,fdm}``: each prints our figure beside its peer's, same run.
 
 The flags live here; the benchmark modules (``leader_brain.bench``) import torch and
 gymnasium, so each is imported only when its benchmark runs.
@@ -67,12 +67,22 @@ def _leader_args(p: argparse.ArgumentParser) -> None:
     add_scenario_args(p)
 
 
+def _fdm_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=int, default=100,
+                   help="decision steps of one UAV per round and side (default 100)")
+    p.add_argument("--rounds", type=int, default=4,
+                   help="rounds, each side once per round, alternating (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the commands and winds")
+    add_scenario_args(p)
+
+
 BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str, str, str | None]] = {
     "env": (_env_args, "leader_brain.bench.env", "run_bench_env", "format_bench_env"),
     "train": (_train_args, "leader_brain.bench.train", "run_bench_train", "format_bench_train"),
     "sitl": (_sitl_args, "leader_brain.bench.sitl", "run_bench_sitl", "format_bench_sitl"),
     "leader": (_leader_args, "leader_brain.bench.leader", "run_bench_leader",
                "format_bench_leader"),
+    "fdm": (_fdm_args, "leader_brain.bench.fdm", "run_bench_fdm", "format_bench_fdm"),
 }
 """bench name -> (its flags, module, run function, optional formatter)"""
 

@@ -115,14 +115,52 @@ def set_wind(fdm: jsbsim.FGFDMExec, wind_xy_mps: tuple[float, float]) -> None:
     fdm["atmosphere/wind-north-fps"] = wind_xy_mps[1] / FT_M
 
 
+AIR_PROPERTIES = ("attitude/phi-rad", "attitude/theta-rad", "velocities/phidot-rad_sec",
+                  "velocities/q-rad_sec", "velocities/r-rad_sec", "aero/beta-rad",
+                  "velocities/vt-fps", "position/h-sl-ft", "velocities/h-dot-fps")
+"""the properties behind :class:`AirState`'s fields, in its order (the last three in feet)"""
+SURFACE_PROPERTIES = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
+                      "fcs/motor-cmd-norm")
+"""what the loops set at every FDM step: aileron, elevator, rudder, throttle"""
+
+
+class FdmIO:
+    """The properties the loops read and write at every FDM step, looked up once.
+
+    ``fdm["name"]`` walks JSBSim's property tree by name on every call, 13 times per FDM
+    step at 120 Hz (``swarm bench fdm`` times the step both ways). The nodes read and write
+    the same doubles: ``tests/test_jsbsim_step.py`` flies both ways and compares bit for bit.
+    """
+
+    def __init__(self, fdm: jsbsim.FGFDMExec) -> None:
+        manager = fdm.get_property_manager()
+
+        def node(name: str) -> jsbsim.FGPropertyNode:
+            found = manager.get_node(name, False)
+            if found is None:
+                raise BackendError(f"JSBSim has no property {name!r}")
+            return found
+
+        self._get = tuple(node(n).get_double_value for n in AIR_PROPERTIES)
+        self._set = tuple(node(n).set_double_value for n in SURFACE_PROPERTIES)
+
+    def air(self) -> AirState:
+        """What the surface loops measure, now."""
+        phi, theta, phidot, q, r, beta, vt_fps, h_ft, hdot_fps = (get() for get in self._get)
+        return AirState(phi, theta, phidot, q, r, beta, vt_fps * FT_M, h_ft * FT_M,
+                        hdot_fps * FT_M)
+
+    def set_surfaces(self, aileron: float, elevator: float, rudder: float,
+                     throttle: float) -> None:
+        """The surface commands for the next ``run()``, normalised as the loops give them."""
+        for put, value in zip(self._set, (aileron, elevator, rudder, throttle), strict=True):
+            put(value)
+
+
 def air_state(fdm: jsbsim.FGFDMExec) -> AirState:
-    """What the surface loops measure, read from the FDM."""
-    return AirState(
-        phi_rad=fdm["attitude/phi-rad"], theta_rad=fdm["attitude/theta-rad"],
-        phidot_radps=fdm["velocities/phidot-rad_sec"], q_radps=fdm["velocities/q-rad_sec"],
-        r_radps=fdm["velocities/r-rad_sec"], beta_rad=fdm["aero/beta-rad"],
-        airspeed_mps=fdm["velocities/vt-fps"] * FT_M, alt_m=fdm["position/h-sl-ft"] * FT_M,
-        climb_mps=fdm["velocities/h-dot-fps"] * FT_M)
+    """What the surface loops measure, read from the FDM (a one-off read: a backend that
+    reads every step keeps an :class:`FdmIO`)."""
+    return FdmIO(fdm).air()
 
 
 def planar_state(fdm: jsbsim.FGFDMExec, home: Home) -> np.ndarray:
@@ -170,6 +208,7 @@ class JsbsimBackend:
         place(self.fdm, home, start, self.alt_ref_m, cfg.cruise_alpha_rad, wind_xy_mps)
         self.loops = SurfaceLoops(gains, p.limits, Reference(float(start[4]), float(start[5])),
                                   self.alt_ref_m)
+        self.io = FdmIO(self.fdm)
         self.time_s = 0.0
         self.gusts = gusts
         self._truth = planar_state(self.fdm, home)
@@ -205,25 +244,22 @@ class JsbsimBackend:
     @property
     def air_state(self) -> AirState:
         """What an autopilot's loops measure, now."""
-        return air_state(self.fdm)
+        return self.io.air()
 
     def advance_with(self, surfaces_of: Callable[[AirState, float], Surfaces],
                      dt_s: float) -> None:
         """Fly ``dt_s`` of FDM time on the surfaces ``surfaces_of(air, step_s)`` sets at
         each FDM step (an autopilot's own loops in place of the firmware's);
         BackendError on divergence."""
+        io, run = self.io, self.fdm.run
         for _ in range(max(1, round(dt_s * self.cfg.rate_hz))):
-            air = air_state(self.fdm)
-            s = surfaces_of(air, self.dt_s)
+            s = surfaces_of(io.air(), self.dt_s)
             authority = min(1.0, self.time_s / self.cfg.spinup_s)
-            self.fdm["fcs/aileron-cmd-norm"] = s.aileron
-            self.fdm["fcs/elevator-cmd-norm"] = s.elevator
-            self.fdm["fcs/rudder-cmd-norm"] = s.rudder
-            self.fdm["fcs/motor-cmd-norm"] = min(s.throttle, authority)
-            self.fdm.run()
+            io.set_surfaces(s.aileron, s.elevator, s.rudder, min(s.throttle, authority))
+            run()
             self.time_s += self.dt_s
         self._truth = planar_state(self.fdm, self.home)
-        why = divergence(air_state(self.fdm), self._truth, self.alt_ref_m, self.cfg)
+        why = divergence(io.air(), self._truth, self.alt_ref_m, self.cfg)
         if why is not None:
             raise BackendError(f"JSBSim FDM diverged at t={self.time_s:.2f} s: {why}")
 
