@@ -146,15 +146,18 @@ class FdmIO:
 
     def air(self) -> AirState:
         """What the surface loops measure, now."""
-        phi, theta, phidot, q, r, beta, vt_fps, h_ft, hdot_fps = (get() for get in self._get)
-        return AirState(phi, theta, phidot, q, r, beta, vt_fps * FT_M, h_ft * FT_M,
-                        hdot_fps * FT_M)
+        g = self._get  # spelled out: a generator here costs as much as the reads
+        return AirState(g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6]() * FT_M,
+                        g[7]() * FT_M, g[8]() * FT_M)
 
     def set_surfaces(self, aileron: float, elevator: float, rudder: float,
                      throttle: float) -> None:
         """The surface commands for the next ``run()``, normalised as the loops give them."""
-        for put, value in zip(self._set, (aileron, elevator, rudder, throttle), strict=True):
-            put(value)
+        put = self._set
+        put[0](aileron)
+        put[1](elevator)
+        put[2](rudder)
+        put[3](throttle)
 
 
 def air_state(fdm: jsbsim.FGFDMExec) -> AirState:
