@@ -85,6 +85,13 @@ class PPOConfig:
     """rewards (both streams) are multiplied by this for learning; logs stay unscaled"""
     lr_anneal: bool = False
     """decay both learning rates linearly to 0 over the run's --steps (steadies the end)"""
+    curriculum_start: float = 1.0
+    """disturbance curriculum: the training air's turbulence and white heading/roll noise
+    at the first rollout, as a fraction of the scenario's (1 = none; the steady wind is
+    kept); validation always flies the full scenario"""
+    curriculum_steps: int = 0
+    """env steps over which that fraction rises linearly from curriculum_start to 1 (0 with
+    curriculum_start 1: no curriculum)"""
     residual: str = ""
     """'' (the policy flies alone) or a controller name: the policy's action is added to that
     controller's, scaled by residual_scale (leader_brain.runtime.pilot)"""
@@ -128,11 +135,27 @@ class PPOConfig:
         need(0 < self.residual_scale <= 1, "residual_scale", "must be in (0, 1]")
         need(not (self.algo in MA_ALGOS and self.residual), "residual",
              f"{self.algo} trains the UAVs' own actions; residual must be ''")
+        need(0 <= self.curriculum_start <= 1, "curriculum_start",
+             f"must be in [0, 1], got {self.curriculum_start}")
+        need(self.curriculum_steps >= 0, "curriculum_steps",
+             f"must be >= 0, got {self.curriculum_steps}")
+        need(self.curriculum_start == 1 or self.curriculum_steps > 0, "curriculum_steps",
+             "must be > 0 when curriculum_start < 1 (the steps to reach the full disturbance)")
+        need(self.curriculum_start == 1 or self.algo not in MA_ALGOS, "curriculum_start",
+             f"the disturbance curriculum is not supported by {self.algo}; leave it at 1")
 
     @property
     def rollout_size(self) -> int:
         """Transitions per rollout."""
         return self.num_envs * self.n_steps
+
+    def disturbance_fraction(self, update: int) -> float:
+        """The curriculum's disturbance fraction for the rollout of update ``update`` (0 is
+        the first): a function of the update index alone, so a resumed run repeats it."""
+        if self.curriculum_start == 1:
+            return 1.0
+        done = min(update * self.rollout_size / self.curriculum_steps, 1.0)
+        return self.curriculum_start + (1.0 - self.curriculum_start) * done
 
 
 @dataclass(frozen=True)

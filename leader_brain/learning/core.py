@@ -112,6 +112,9 @@ class FormationCore:
         residual's controller, then the observation) and the prediction is the step's cost"""
         lead = radio_model.report_lead_s(self.radio, self.params.dt_s, self.params.substeps)
         self._lead_steps = int(round(lead * self.params.substeps / self.params.dt_s))
+        self.disturbance_scale = 1.0
+        """the share of the turbulence and the white heading/roll noise flown (a training
+        curriculum's calmer air, ``PPOConfig.curriculum_start``); the steady wind is kept"""
         self.local_actions = False
         """every UAV decides for itself (``multiagent.MultiAgentBatch``): its own action is
         flown whether or not the leader's downlink reached it"""
@@ -217,6 +220,8 @@ class FormationCore:
         sc = self.scenario
         eta, self.gust = draw_noise(self.rng, self.noise, self.gust, self.dtype,
                                      self._noise_filter)
+        if self.disturbance_scale != 1.0:
+            eta = self._calmed(eta)
         own_before = self.state[:, 0].copy()
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
@@ -267,6 +272,19 @@ class FormationCore:
         return StepResult(r.total, r.exploration, terminated, truncated, outcome,
                           form_err.mean(axis=-1), self._tables.transmissions[code])
 
+
+    def _calmed(self, eta: np.ndarray) -> np.ndarray:
+        """``eta`` with its turbulence and white noise scaled by ``disturbance_scale``.
+
+        The field is linear in its intensity, so this is the air of a scenario with every
+        intensity scaled; the generator draws the same numbers at any scale (the episodes'
+        random streams do not move with the curriculum).
+        """
+        s = self.disturbance_scale
+        wind = np.stack([self.noise.mean_x_mps, self.noise.mean_y_mps], axis=-1)[:, None]
+        out = eta * s
+        out[..., :2] += (1.0 - s) * wind.astype(eta.dtype)
+        return out
 
     def _level(self, state: np.ndarray | None = None) -> np.ndarray:
         """What a UAV without a fresh setpoint flies (``follower_firmware.setpoint``)."""

@@ -207,8 +207,10 @@ class PPO:
     # ---- rollout ---------------------------------------------------------------------
     @torch.no_grad()
     def collect(self) -> RolloutStats:
-        """Run ``n_steps`` env steps with the stochastic policy into the storage."""
+        """Run ``n_steps`` env steps with the stochastic policy into the storage (in the air
+        of the disturbance curriculum at this update, :meth:`PPOConfig.disturbance_fraction`)."""
         cfg, buf = self.cfg, self.buf
+        self.env.set_disturbance_scale(cfg.disturbance_fraction(self.updates))
         returns: list[float] = []
         outcomes: list[int] = []
         form_err: list[float] = []

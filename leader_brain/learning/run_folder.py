@@ -48,7 +48,7 @@ METRIC_FIELDS = (
     "update", "env_steps", "wall_s", "steps_per_s", "episodes", "return_mean", "success",
     "collision", "comm_failure", "obstacle", "timeout", "formation_error_m", "policy_loss",
     "value_loss", "value_exp_loss", "entropy", "approx_kl", "clip_frac", "eps", "kl_beta",
-    "adv_exp_mean", "val_success", "val_return",
+    "adv_exp_mean", "val_success", "val_return", "disturbance",
 )
 
 

@@ -80,6 +80,11 @@ class MixtureVectorEnv(gym.vector.VectorEnv):
             obs.append(part.reset(seed=part_seed, options=part_options)[0])
         return np.concatenate(obs), {}
 
+    def set_disturbance_scale(self, scale: float) -> None:
+        """Every share flies ``scale`` of its turbulence and white noise (the vector env's)."""
+        for part in self.parts:
+            part.set_disturbance_scale(scale)
+
     def _slices(self) -> list[tuple[FormationVectorEnv, int, int]]:
         return [(part, int(lo), int(hi))
                 for part, lo, hi in zip(self.parts, self._edges[:-1], self._edges[1:],

@@ -94,6 +94,13 @@ class FormationVectorEnv(gym.vector.VectorEnv):
         """sub-envs whose episode ended at the last step and that are not reset yet
         (NEXT_STEP restarts them at this step; DISABLED refuses to step them)"""
 
+    def set_disturbance_scale(self, scale: float) -> None:
+        """Fly ``scale`` (in [0, 1]) of the scenario's turbulence and white noise from the
+        next step on (``FormationCore.disturbance_scale``; a training curriculum's knob)."""
+        if not 0.0 <= scale <= 1.0:
+            raise ValueError(f"disturbance scale must be in [0, 1], got {scale}")
+        self.core.disturbance_scale = float(scale)
+
     def _obs(self) -> np.ndarray:
         return build_observation(self.core.view(), self.core.mission)
 
