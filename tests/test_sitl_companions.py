@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from follower_firmware.keys import load_or_create_set
 from follower_firmware.link import mavlink
@@ -122,6 +123,14 @@ def test_the_autopilot_mode_flies_swarm_follower_processes_to_the_target(tmp_pat
     assert sorted(positions) == [1, 2, 3, 4, 5, 6], positions
     assert min(positions.values()) >= 5, positions  # a stream, not one stray report
     assert flight.summary["leader"]["decisions"] > 0
+    # run.tlog: what the followers sent the ground station (the router kept their logs)
+    assert flight.tlog_path.stat().st_size > 0
+    log = mavutil.mavlink_connection(str(flight.tlog_path))
+    heartbeats: dict[int, int] = {}
+    while (msg := log.recv_match(type="HEARTBEAT")) is not None:
+        heartbeats[msg.get_srcSystem()] = heartbeats.get(msg.get_srcSystem(), 0) + 1
+    log.close()
+    assert sorted(heartbeats) == [1, 2, 3, 4, 5, 6], heartbeats
 
 
 def test_a_companion_run_is_realtime_signed_and_on_the_wall_clock(keep, tmp_path) -> None:

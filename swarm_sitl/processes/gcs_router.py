@@ -26,6 +26,10 @@ and counted). The router hands the frames on, unchanged:
 A client that stops reading on TCP is dropped once its backlog passes
 :data:`TCP_BACKLOG_BYTES`, so it cannot hold up the others. On exit the router writes its
 counters to ``gcs_router.json`` in the run directory.
+
+In a companion run (:attr:`RunConfig.companions`), where no vehicle process logs, the router
+also keeps each vehicle's ``vehicleN.tlog`` of what it sent, on the wall clock
+(``swarm_sitl.processes.gcs_tlog``); in every other run the vehicle processes write them.
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ from follower_firmware.framing import MAGIC_V1, MAGIC_V2, frame_length
 from follower_firmware.link import LinkError, mavlink, open_link
 from follower_firmware.process import process_main
 from follower_firmware.transport import UdpLink
+from swarm_sitl.processes.gcs_tlog import VehicleTlogs
 from swarm_sitl.processes.run_config import HOST, RunConfig
 
 TCP_STRIDE = 10
@@ -218,6 +223,8 @@ class Router:
         self.count = len(cfg.gcs_ports)
         self.node_of = {(HOST, port): node for node, port in enumerate(cfg.gcs_ports)}
         self.counters = RouterCounters()
+        self.tlogs = VehicleTlogs(cfg.log_dir, self.count) if cfg.companions else None
+        """companion runs only: the vehicles' tlogs (elsewhere the vehicle processes')"""
         self.inner = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.inner.bind((HOST, cfg.router_port))
         link = open_link(cfg.gcs_url)
@@ -258,6 +265,8 @@ class Router:
                     self._drop(client)
             for src in ready:
                 self._serve(src)
+            if self.tlogs is not None:
+                self.tlogs.tick()
 
     def _serve(self, src: HasFileno) -> None:
         if src is self.inner:
@@ -292,6 +301,8 @@ class Router:
                 self.counters.foreign += 1
                 continue
             self.counters.from_vehicles += 1
+            if self.tlogs is not None:
+                self.tlogs.record(node, data)
             if len(batch) + len(data) > AGGREGATE_DATAGRAM_BYTES:
                 self._to_aggregate(bytes(batch))
                 batch.clear()
@@ -360,8 +371,10 @@ class Router:
         client.sock.close()
 
     def close(self) -> None:
-        """Write the counters and close every socket."""
+        """Close the tlogs, write the counters and close every socket."""
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if self.tlogs is not None:
+            self.tlogs.close()
         self.counters.aggregate_oversize = self.aggregate.oversize
         path = Path(self.cfg.log_dir) / "gcs_router.json"
         path.write_text(json.dumps(asdict(self.counters), indent=2) + "\n")
