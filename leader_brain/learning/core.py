@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from follower_firmware import protocol
+from follower_firmware.params import FirmwareParams
 from follower_firmware.setpoint import fallback_command, level_command, steer
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
@@ -279,12 +280,7 @@ class FormationCore:
                silent: np.ndarray) -> np.ndarray:
         """Each UAV's accelerations ``(N, 6, 2)`` toward its setpoint's targets, or the
         firmware's fallback ``silent`` ``(N, 6)`` seconds after its last setpoint."""
-        p = self.params
-        go = steer(state[..., 4], state[..., 5], target, left, p.dt_s / p.substeps,
-                   p.limits.a_v_max_mps2, p.limits.alpha_phi_max_radps2)
-        return np.where((left > 0)[..., None], go,
-                        fallback_command(silent, state[..., 3], state[..., 4], state[..., 5],
-                                         self._fw))
+        return steer_commands(state, target, left, silent, self.params, self._fw)
 
     def _measured(self, followers: np.ndarray) -> np.ndarray:
         """The followers' states ``(N, 5, 6)`` as this step's reports carry them: drawn once
@@ -318,15 +314,9 @@ class FormationCore:
         ``(N, S, 6)`` after its last setpoint (``RadioDelivery.commands``); returns the
         states at the end and at the report instant, ``report_lead_s`` before the end.
 
-        The kinematic model steers and integrates substep by substep (as a lockstep SITL
-        vehicle's firmware does at every physics substep); another backend flies the mean of
-        the substeps' commands taken from the step's start state and reports at its end.
+        The firmware steers from the vehicle's state at every substep, as a lockstep SITL
+        vehicle's does; another backend overrides this to steer from its own states.
         """
-        if type(self).advance is not FormationCore.advance:
-            held = [self._steer(self.state, target[:, j], left[:, j], silent[:, j])
-                    for j in range(target.shape[1])]
-            end = self.advance(np.mean(held, axis=0), eta)
-            return end, end
         s = self.params.substeps
         fine = self.params._replace(dt_s=self.params.dt_s / s, substeps=1)
         state = reported = self.state
@@ -350,6 +340,17 @@ class FormationCore:
         self.delivered = np.where(newer[..., None], state, self.delivered)
         self._stamp_s = np.where(newer, stamp, self._stamp_s)
         self.age_s = now[:, None] - self._stamp_s
+
+
+def steer_commands(state: np.ndarray, target: np.ndarray, left: np.ndarray,
+                   silent: np.ndarray, p: ModelParams, fw: FirmwareParams) -> np.ndarray:
+    """The firmware's accelerations ``(..., 2)`` from the states ``(..., 6)``: toward the
+    setpoints' targets ``(..., 2)`` with the time ``left``, or the fallback ``silent``
+    seconds after the last setpoint (:meth:`FormationCore._steer`, and the JSBSim workers')."""
+    go = steer(state[..., 4], state[..., 5], target, left, p.dt_s / p.substeps,
+               p.limits.a_v_max_mps2, p.limits.alpha_phi_max_radps2)
+    return np.where((left > 0)[..., None], go,
+                    fallback_command(silent, state[..., 3], state[..., 4], state[..., 5], fw))
 
 
 def _arrays(f: NoiseFilter) -> tuple[np.ndarray, ...]:

@@ -4,7 +4,9 @@
 replaced: every UAV of every episode is a ``swarm_sitl.backends.jsbsim_fdm.JsbsimBackend``
 (the x8 behind the firmware's surface loops), started airborne at the episode's state in its
 mean wind; the drift noise the core draws, ``(eta_x, eta_y)``, blows as that step's wind,
-as in SITL (heading and roll noise are not applied). The
+as in SITL (heading and roll noise are not applied). With a lossy or slow radio (or sensor
+noise) each FDM flies the step substep by substep, its firmware steering from the FDM's
+state to the setpoint arrived by then, as a lockstep SITL vehicle's does. The
 FDMs live in worker processes, episodes dealt round-robin, so evaluation uses every core;
 an FDM that diverges freezes its UAV where it was and is counted in ``fdm_diverged``, and
 the FDMs of an episode that has ended wait for its reset (nobody reads them).
@@ -18,19 +20,26 @@ from typing import Any
 
 import numpy as np
 
-from leader_brain.learning.core import FormationCore, StepResult
+from leader_brain.learning.core import FormationCore, StepResult, steer_commands
 from swarm_sitl.backends import BackendError
 from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict
+from swarm_sitl.model.dynamics import ModelParams
+from swarm_sitl.model.scenario import firmware_params
 
 REPLY_TIMEOUT_S = 600.0
 """wall seconds a worker may take for one decision step of its episodes"""
 
 
 def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
-    """Serve ``start`` and ``step`` requests for a set of episodes until ``stop``."""
+    """Serve ``start``, ``step`` and ``substeps`` requests for a set of episodes until
+    ``stop``; each reply is the episodes' states, their states at the report instant
+    (``substeps`` only) and the diverged episodes."""
     from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend, set_wind
 
     sc = scenario_from_dict(scenario)
+    params = ModelParams.from_config(sc.model)
+    fine = params._replace(dt_s=params.dt_s / params.substeps, substeps=1)
+    fw = firmware_params(sc)
     fdms: dict[int, list[JsbsimBackend]] = {}
     truth: dict[int, np.ndarray] = {}
     diverged: set[int] = set()
@@ -38,13 +47,13 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
         kind, payload = conn.recv()
         if kind == "stop":
             return
+        reported: dict[int, np.ndarray] = {}
         if kind == "start":
             for env, state, wind in payload:
                 fdms[env] = [JsbsimBackend(sc, row, wind) for row in state]
                 truth[env] = np.stack([b.truth for b in fdms[env]])
                 diverged.discard(env)
         elif kind == "step":
-            params = next(iter(fdms.values()))[0].params
             for env, action, wind in payload:
                 if env in diverged:
                     continue
@@ -56,7 +65,30 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
                     diverged.add(env)
                     continue
                 truth[env] = np.stack([b.truth for b in fdms[env]])
-        conn.send((truth, sorted(diverged)))
+        elif kind == "substeps":
+            for env, target, left, silent, wind, report_at in payload:
+                if env in diverged:
+                    continue
+                uavs = fdms[env]
+                for b, gust in zip(uavs, wind, strict=True):
+                    set_wind(b.fdm, (float(gust[0]), float(gust[1])))
+                now = truth[env]
+                try:
+                    for j in range(target.shape[0]):
+                        if j == report_at:
+                            reported[env] = now
+                        # the firmware steers from the FDM's own state, on what has arrived
+                        command = steer_commands(now, target[j], left[j], silent[j], params, fw)
+                        for b, c in zip(uavs, command, strict=True):
+                            b.advance((float(c[0]), float(c[1])), fine)
+                        now = np.stack([b.truth for b in uavs])
+                except BackendError:
+                    diverged.add(env)
+                    reported.pop(env, None)
+                    continue
+                truth[env] = now
+                reported.setdefault(env, now)
+        conn.send((truth, reported, sorted(diverged)))
 
 
 class JsbsimCore(FormationCore):
@@ -64,6 +96,14 @@ class JsbsimCore(FormationCore):
 
     def __init__(self, scenario: Scenario, num_envs: int, workers: int | None = None) -> None:
         super().__init__(scenario, num_envs)
+        from swarm_sitl.backends.jsbsim_fdm import FdmConfig
+
+        per_substep = self.params.dt_s / self.params.substeps * FdmConfig().rate_hz
+        if not self._ideal and abs(per_substep - round(per_substep)) > 1e-9:
+            # the FDM flies whole steps: a fraction would change the step's flight time
+            raise ValueError(f"a model substep of {self.params.dt_s / self.params.substeps} s "
+                             f"is not a whole number of FDM steps at "
+                             f"{FdmConfig().rate_hz} Hz")
         n_workers = max(1, min(workers or mp.cpu_count(), num_envs))
         self._conns: list[Connection] = []
         self._procs: list[mp.process.BaseProcess] = []
@@ -78,19 +118,27 @@ class JsbsimCore(FormationCore):
         self.diverged = np.zeros(num_envs, dtype=bool)
         self.ended = np.zeros(num_envs, dtype=bool)
         """episodes over (terminated or truncated) until their reset: their FDMs wait"""
+        self._reported = self.state.copy()
+        """the states at the last step's report instant"""
 
     def _ask(self, kind: str, per_env: list[tuple[Any, ...]]) -> None:
-        """Deal per-env requests to the workers and take their states back."""
+        """Deal per-env requests to the workers and take their states back (and, where
+        they fly substeps, those at the report instant; else the states)."""
         w = len(self._conns)
+        mine: dict[int, np.ndarray] = {}
         for i, conn in enumerate(self._conns):
             conn.send((kind, [item for item in per_env if item[0] % w == i]))
         for conn in self._conns:
             if not conn.poll(REPLY_TIMEOUT_S):
                 raise RuntimeError(f"a JSBSim worker did not answer within {REPLY_TIMEOUT_S} s")
-            truth, diverged = conn.recv()
+            truth, reported, diverged = conn.recv()
             for env, state in truth.items():
                 self.state[env] = state
             self.diverged[diverged] = True
+            mine.update(reported)
+        self._reported = self.state.copy()
+        for env, state in mine.items():
+            self._reported[env] = state
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> None:
         """New episodes as the kinematic core draws them, then their FDMs started there."""
@@ -112,6 +160,16 @@ class JsbsimCore(FormationCore):
         """Fly the FDMs of running episodes one decision step, the drift noise as gusts."""
         self._ask("step", [(e, action[e], eta[e, :, :2]) for e in np.flatnonzero(~self.ended)])
         return self.state.copy()
+
+    def advance_substeps(self, target: np.ndarray, left: np.ndarray, silent: np.ndarray,
+                         eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fly the FDMs of running episodes one decision step substep by substep, each
+        firmware steering from its FDM's state to what has arrived by then (as a lockstep
+        SITL vehicle's); the states at the end and at the report instant."""
+        at = self.params.substeps - self._lead_steps
+        self._ask("substeps", [(e, target[e], left[e], silent[e], eta[e, :, :2], at)
+                               for e in np.flatnonzero(~self.ended)])
+        return self.state.copy(), self._reported.copy()
 
     def backend_stats(self) -> dict[str, Any]:
         """The backend and how many episodes had an FDM diverge."""
