@@ -61,6 +61,7 @@ def main() -> int:
                 "jsbsim": partial(JsbsimCore, workers=args.workers)}
     per_episode: dict[str, dict[str, list[int]]] = {b: {p: [] for p in pilots} for b in backends}
     wall: dict[str, float] = dict.fromkeys(backends, 0.0)
+    diverged = dict.fromkeys(pilots, 0)
     for batch in args.batch:
         seed, episodes = (int(x) for x in batch.split(":"))
         g = dataclasses.replace(grid, episodes=episodes, seed=seed, points=tuple(point))
@@ -70,6 +71,7 @@ def main() -> int:
             wall[backend] += time.monotonic() - t0
             for p in pilots:
                 per_episode[backend][p] += row[p]["success_per_episode"]
+                diverged[p] += row[p].get("fdm_diverged", 0)
             print(f"seed {seed} x {episodes} on {backend}: "
                   + ", ".join(f"{p} {sum(row[p]['success_per_episode'])}" for p in pilots),
                   file=sys.stderr, flush=True)
@@ -87,7 +89,8 @@ def main() -> int:
                   "only_kinematic": only_kin, "only_jsbsim": only_fdm,
                   "mcnemar_p": round(mcnemar_exact(only_kin, only_fdm), 4),
                   "jsbsim_minus_kinematic_pct": round(100 * (sum(fdm) - sum(kin)) / n, 1),
-                  "ci95_pct": [round(100 * lo, 1), round(100 * hi, 1)]}
+                  "ci95_pct": [round(100 * lo, 1), round(100 * hi, 1)],
+                  "fdm_diverged": diverged[p]}
     print(json.dumps(out))
     return 0
 
