@@ -17,6 +17,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from leader_brain.learning import robustness
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.jsbsim_core import JsbsimCore
 from leader_brain.learning.mcnemar import mcnemar_exact
+from swarm_sitl.model.config import Scenario
 
 
 def newcombe_paired(both: int, only_a: int, only_b: int, neither: int) -> tuple[float, float]:
@@ -57,8 +59,8 @@ def main() -> int:
     if not point:
         sys.exit(f"no point {args.point!r} in {path}")
     pilots = {spec: pilot_factory(spec, False) for spec in args.pilot}
-    backends = {"kinematic": FormationCore,
-                "jsbsim": partial(JsbsimCore, workers=args.workers)}
+    backends: dict[str, Callable[[Scenario, int], FormationCore]] = {
+        "kinematic": FormationCore, "jsbsim": partial(JsbsimCore, workers=args.workers)}
     per_episode: dict[str, dict[str, list[int]]] = {b: {p: [] for p in pilots} for b in backends}
     wall: dict[str, float] = dict.fromkeys(backends, 0.0)
     diverged = dict.fromkeys(pilots, 0)
