@@ -188,9 +188,15 @@ def test_every_attack_was_refused_and_counted(flights: tuple[Flight, Flight, Out
                                               ) -> None:
     _, attacked, outsider = flights
     s = attacked.summary
-    # every bind failed while the run was up (the last tick may see it shutting down)
-    assert len(outsider.hijacks_refused) > 5
-    assert set(outsider.hijacks_refused[:-1]) == {3}
+    # Every bind failed while the run was up. A process that is ending closes its port
+    # before it exits, so the last few live ticks may see ports free, and they stay free; a
+    # port an outsider could take mid-run shows up as a free port before the end.
+    refused = outsider.hijacks_refused
+    taken = next((k for k, n in enumerate(refused) if n < 3), len(refused))
+    assert taken > 5, refused
+    assert len(refused) - taken <= 3, refused
+    assert all(a >= b for a, b in zip(refused[taken:], refused[taken + 1:], strict=False)), \
+        refused
     assert s["radio"]["foreign_datagrams"] > 0
     for counters in s["vehicles"].values():
         assert counters["refused_unsigned"] > 0 and counters["bad_signature"] > 0
