@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -12,11 +10,7 @@ import pytest
 from leader_brain.cli import main
 from leader_brain.learning.envs import FormationVectorEnv
 from leader_brain.learning.envs.mixture import MixtureVectorEnv
-from leader_brain.learning.mappo import MultiAgentPPO
 from leader_brain.learning.ppo import PPO, PPOConfig
-from leader_brain.learning.run_folder import TrainSpec, prepare_run_folder
-from leader_brain.learning.training import train
-from leader_brain.runtime.policy import load_policy
 from swarm_sitl.model.config import load_scenario
 
 SMALL = {"num_envs": 8, "n_steps": 32, "epochs": 2, "minibatch_size": 128}  # 256 per rollout
@@ -78,44 +72,6 @@ def test_mixture_scales_every_share() -> None:
                                rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="disturbance scale must be in"):
         mix.set_disturbance_scale(1.5)
-
-
-class _Killed(Exception):
-    pass
-
-
-def _spec(out: Path, steps: int) -> TrainSpec:
-    cfg = PPOConfig(algo="ppo-exp", **SMALL, curriculum_start=0.0, curriculum_steps=1024)
-    return TrainSpec(algo="ppo-exp", task="keep", steps=steps, seed=5, out=out,
-                     scenario=load_scenario("keep"), ppo=cfg, checkpoint_every=2,
-                     progress=False)
-
-
-def test_killed_and_resumed_curriculum_run_matches_uninterrupted(tmp_path: Path) -> None:
-    steps = 6 * 256
-    full = _spec(tmp_path / "full", steps)
-    prepare_run_folder(full, force=False)
-    assert train(full, resume=False) == 0
-
-    cut = _spec(tmp_path / "cut", steps)
-    prepare_run_folder(cut, force=False)
-
-    def die(agent: PPO | MultiAgentPPO, row: dict[str, Any]) -> None:
-        if agent.updates == 3:  # after the checkpoint at update 2 (air 0.5)
-            raise _Killed
-
-    with pytest.raises(_Killed):
-        train(cut, resume=False, on_update=die)
-    assert train(cut, resume=True) == 0
-    a, b = load_policy(full.out), load_policy(cut.out)
-    for key in a._arrays:
-        np.testing.assert_array_equal(a._arrays[key], b._arrays[key], err_msg=key)
-    rows = [list(csv.DictReader(open(r.out / "metrics.csv"))) for r in (full, cut)]
-    assert [float(r["disturbance"]) for r in rows[1]] == pytest.approx(
-        [0.0, 0.25, 0.5, 0.75, 1.0, 1.0])
-    for ra, rb in zip(*rows, strict=True):
-        for k in ("disturbance", "return_mean", "episodes", "policy_loss"):
-            assert ra[k] == rb[k], k
 
 
 @pytest.mark.parametrize(

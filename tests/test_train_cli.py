@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -82,24 +83,32 @@ class _Killed(Exception):
     pass
 
 
-def _spec(out: Path, steps: int) -> TrainSpec:
-    cfg = PPOConfig(algo="ppo-exp", num_envs=8, n_steps=32, epochs=2, minibatch_size=128)
+def _spec(out: Path, steps: int, **ppo: Any) -> TrainSpec:
+    cfg = PPOConfig(algo="ppo-exp", num_envs=8, n_steps=32, epochs=2, minibatch_size=128,
+                    **ppo)
     return TrainSpec(algo="ppo-exp", task="keep", steps=steps, seed=5, out=out,
                      scenario=load_scenario("keep"), ppo=cfg, checkpoint_every=2,
                      progress=False)
 
 
-def test_killed_and_resumed_run_matches_uninterrupted(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("ppo", "kill_after", "air"),
+    [({}, 5, [1.0] * 6),  # after the checkpoint at update 4: update 5 is lost
+     # the disturbance curriculum: killed in calm air (0.5 at the checkpoint of update 2)
+     ({"curriculum_start": 0.0, "curriculum_steps": 1024}, 3, [0.0, 0.25, 0.5, 0.75, 1.0, 1.0])],
+    ids=["defaults", "curriculum"])
+def test_killed_and_resumed_run_matches_uninterrupted(
+        tmp_path: Path, ppo: dict[str, Any], kill_after: int, air: list[float]) -> None:
     steps = 6 * 256
-    full = _spec(tmp_path / "full", steps)
+    full = _spec(tmp_path / "full", steps, **ppo)
     prepare_run_folder(full, force=False)
     assert train(full, resume=False) == 0
 
-    cut = _spec(tmp_path / "cut", steps)
+    cut = _spec(tmp_path / "cut", steps, **ppo)
     prepare_run_folder(cut, force=False)
 
     def die(agent, row) -> None:
-        if agent.updates == 5:  # after the checkpoint at update 4: update 5 is lost
+        if agent.updates == kill_after:
             raise _Killed
 
     with pytest.raises(_Killed):
@@ -112,8 +121,9 @@ def test_killed_and_resumed_run_matches_uninterrupted(tmp_path: Path) -> None:
         np.testing.assert_array_equal(a._arrays[key], b._arrays[key], err_msg=key)
     rows = [list(csv.DictReader(open(r.out / "metrics.csv"))) for r in (full, cut)]
     assert [r["update"] for r in rows[1]] == [str(i) for i in range(1, 7)]
+    assert [float(r["disturbance"]) for r in rows[1]] == pytest.approx(air)
     for ra, rb in zip(*rows, strict=True):
-        for k in ("return_mean", "eps", "policy_loss", "approx_kl"):
+        for k in ("return_mean", "eps", "policy_loss", "approx_kl", "disturbance"):
             assert ra[k] == rb[k], k
 
 
