@@ -64,6 +64,8 @@ def main() -> int:
     per_episode: dict[str, dict[str, list[int]]] = {b: {p: [] for p in pilots} for b in backends}
     wall: dict[str, float] = dict.fromkeys(backends, 0.0)
     diverged = dict.fromkeys(pilots, 0)
+    outcomes = ("collision", "comm_failure", "obstacle_hit", "timeout")
+    failures = {b: {p: dict.fromkeys(outcomes, 0) for p in pilots} for b in backends}
     for batch in args.batch:
         seed, episodes = (int(x) for x in batch.split(":"))
         g = dataclasses.replace(grid, episodes=episodes, seed=seed, points=tuple(point))
@@ -74,6 +76,8 @@ def main() -> int:
             for p in pilots:
                 per_episode[backend][p] += row[p]["success_per_episode"]
                 diverged[p] += row[p].get("fdm_diverged", 0)
+                for o in outcomes:
+                    failures[backend][p][o] += round(row[p][f"{o}_rate"] * episodes)
             print(f"seed {seed} x {episodes} on {backend}: "
                   + ", ".join(f"{p} {sum(row[p]['success_per_episode'])}" for p in pilots),
                   file=sys.stderr, flush=True)
@@ -92,7 +96,8 @@ def main() -> int:
                   "mcnemar_p": round(mcnemar_exact(only_kin, only_fdm), 4),
                   "jsbsim_minus_kinematic_pct": round(100 * (sum(fdm) - sum(kin)) / n, 1),
                   "ci95_pct": [round(100 * lo, 1), round(100 * hi, 1)],
-                  "fdm_diverged": diverged[p]}
+                  "fdm_diverged": diverged[p],
+                  "failures": {b: failures[b][p] for b in backends}}
     print(json.dumps(out))
     return 0
 
