@@ -116,7 +116,7 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
         mp.expect(r"Detected vehicle \d+:1", 30.0)
         mp.expect(r"Mode GUIDED", 5.0)
         for _ in range(6):
-            _, got = mp.expect(r"Received (\d+) parameters$", 10.0)
+            _, got = mp.expect(r"Received (\d+) parameters", 10.0)
             assert int(got.group(1)) == len(PARAM_ORDER)
         mp.send(f"signing key {key_path.read_text().strip()}")  # MAVProxy's writes are signed
         mp.expect(r"Setup signing key", 5.0)
@@ -143,7 +143,8 @@ def test_mavproxy_on_a_realtime_flight_no_loss_guided_fast_params_mission_refuse
     found = {int(m.group(1)): stamp for stamp, line in mp.lines
              if (m := re.search(r"Detected vehicle (\d+):1", line))}
     complete = {int(m.group(1) or 1): stamp for stamp, line in mp.lines
-                if (m := re.search(r"Saved \d+ parameters to .*mav(?:_(\d+)_1)?\.parm$", line))}
+                # MAVProxy's prompt may follow on the same line ("...mav.parmGUIDED>")
+                if (m := re.search(r"Saved \d+ parameters to .*mav(?:_(\d+)_1)?\.parm", line))}
     delays_s = {sysid: complete[sysid] - found[sysid] for sysid in sorted(found)}
     print("parameters after detection (s):",
           " ".join(f"{sysid}: {d:.3f}" for sysid, d in delays_s.items()))
