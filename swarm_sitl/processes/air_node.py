@@ -25,10 +25,10 @@ closed the port (the launcher stops the followers first).
 from __future__ import annotations
 
 import argparse
-import errno
 import math
 import os
 import select
+import signal
 import sys
 import time
 from collections.abc import Iterable
@@ -36,8 +36,7 @@ from pathlib import Path
 
 from follower_firmware.autopilot.base import COMPANION_COMPID
 from follower_firmware.link import mavlink
-from follower_firmware.process import PORT_TAKEN_EXIT
-from follower_firmware.swarm import NUM_UAVS
+from follower_firmware.process import process_main
 from swarm_sitl.autopilots.base import LOOP_HZ
 from swarm_sitl.backends import BackendError
 from swarm_sitl.processes import wire
@@ -220,37 +219,29 @@ class AirNode:
                 "bad_packets": self.af.codec.stats.bad_packets,
                 "late_max_ms": int(self.late_max_s * 1000), **self.counts}
 
+    @property
+    def label(self) -> str:
+        """Who speaks in an error line."""
+        return f"autopilot {self.sysid}"
+
     def close(self) -> None:
-        """Close the port and the side channel."""
+        """Log the autopilot's report and counters; close the port and the side channel."""
+        print(self.af.report(), flush=True)
+        print(f"{self.label}: {self.counters()}", flush=True)
         os.close(self.af.master)
-        if self.af._slave >= 0:
-            os.close(self.af._slave)
+        self.af.release_port()
         self.chan.close()
 
 
 def main(argv: Iterable[str] | None = None) -> int:
     """Entry point: ``python -m swarm_sitl.processes.air_node --config run.json --node N``."""
-    parser = argparse.ArgumentParser(description="one SITL airframe of a companion run")
-    parser.add_argument("--config", required=True)
-    parser.add_argument("--node", type=int, required=True, choices=range(NUM_UAVS))
-    args = parser.parse_args(list(argv) if argv is not None else None)
-    try:
-        node = AirNode(RunConfig.read(args.config), args.node)
-    except OSError as exc:
-        if exc.errno != errno.EADDRINUSE:
-            raise
-        print(f"autopilot {args.node + 1}: its port was taken: {exc}", file=sys.stderr)
-        return PORT_TAKEN_EXIT
-    try:
-        node.run()
-    except BackendError as exc:
-        print(f"autopilot {node.sysid}: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        print(node.af.report(), flush=True)
-        print(f"autopilot {node.sysid}: {node.counters()}", flush=True)
-        node.close()
-    return 0
+
+    def build(args: argparse.Namespace) -> AirNode:
+        return AirNode(RunConfig.read(args.config), args.node)
+
+    # The launcher stops us with SIGTERM: exit 128 + 15, as a vehicle process does.
+    return process_main("one SITL airframe of a companion run", argv, build,
+                        errors=(BackendError,), node=True, stopped_code=128 + signal.SIGTERM)
 
 
 if __name__ == "__main__":
