@@ -13,6 +13,7 @@ whatever garbage came between them, for the codec to count).
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 from follower_firmware.transport import MAX_FRAME_BYTES, Link
 
@@ -35,6 +36,18 @@ def frame_length(data: bytes | bytearray, start: int = 0) -> int | None:
     if magic == MAGIC_V1 and avail >= 2:
         return _V1_MIN + data[start + 1]
     return None
+
+
+def leading_frames(data: bytes | bytearray) -> Iterator[tuple[int, int]]:
+    """(start, length) of each whole frame of ``data`` in turn from its first byte, up to the
+    first byte that starts no whole frame (garbage or a torn frame): a datagram's frames."""
+    i, n = 0, len(data)
+    while i < n:
+        total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
+        if total is None or i + total > n:
+            return
+        yield i, total
+        i += total
 
 
 def split_stream(data: bytes) -> tuple[bytes, bytes]:

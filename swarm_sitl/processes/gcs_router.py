@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
 
-from follower_firmware.framing import MAGIC_V1, MAGIC_V2, frame_length
+from follower_firmware.framing import MAGIC_V1, MAGIC_V2, frame_length, leading_frames
 from follower_firmware.link import LinkError, mavlink, open_link
 from follower_firmware.process import process_main
 from follower_firmware.transport import UdpLink
@@ -115,11 +115,9 @@ def targets_of(data: bytes, count: int) -> set[int]:
     for a frame with no target (or target 0) and for bytes that are not a frame."""
     out: set[int] = set()
     every = set(range(count))
-    i, n = 0, len(data)
-    while i < n:
-        total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
-        if total is None or i + total > n:
-            return every  # garbage or a torn frame: every vehicle counts it
+    end = 0
+    for i, total in leading_frames(data):
+        end = i + total
         if data[i] == MAGIC_V2:
             msgid, payload, size = int.from_bytes(data[i + 7:i + 10], "little"), i + 10, \
                 data[i + 1]
@@ -132,7 +130,8 @@ def targets_of(data: bytes, count: int) -> set[int]:
             return every
         if 1 <= target <= count:
             out.add(target - 1)
-        i += total
+    if end < len(data):
+        return every  # garbage or a torn frame: every vehicle counts it
     return out
 
 

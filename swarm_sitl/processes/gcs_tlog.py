@@ -17,26 +17,14 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
-from follower_firmware.framing import MAGIC_V1, MAGIC_V2, frame_length
+from follower_firmware.framing import leading_frames
 from follower_firmware.link import TlogWriter
 
 FLUSH_S = 1.0
 """wall seconds between flushes (a SIGKILL of the router loses at most this much)"""
-
-
-def frames_of(data: bytes) -> Iterator[bytes]:
-    """The whole MAVLink frames a datagram starts with, one after another; what follows a
-    byte that starts no frame, or a torn frame, is not a frame and not logged."""
-    i, n = 0, len(data)
-    while i < n:
-        total = frame_length(data, i) if data[i] in (MAGIC_V1, MAGIC_V2) else None
-        if total is None or i + total > n:
-            return
-        yield data[i:i + total]
-        i += total
 
 
 class VehicleTlogs:
@@ -57,8 +45,9 @@ class VehicleTlogs:
     def record(self, node: int, data: bytes) -> None:
         """Log the frames of one datagram vehicle ``node`` (index, sysid - 1) sent."""
         now_s = self.clock()
-        for frame in frames_of(data):
-            self.writers[node].write(frame, now_s)
+        # whole frames only: what follows a byte that starts no frame is not logged
+        for i, total in leading_frames(data):
+            self.writers[node].write(data[i:i + total], now_s)
 
     def tick(self) -> None:
         """Flush when :data:`FLUSH_S` has passed since the last flush."""
