@@ -98,12 +98,12 @@ class JsbsimCore(FormationCore):
         super().__init__(scenario, num_envs)
         from swarm_sitl.backends.jsbsim_fdm import FdmConfig
 
-        per_substep = self.params.dt_s / self.params.substeps * FdmConfig().rate_hz
+        rate_hz = FdmConfig().rate_hz
+        per_substep = self.params.dt_s / self.params.substeps * rate_hz
         if not self._ideal and abs(per_substep - round(per_substep)) > 1e-9:
             # the FDM flies whole steps: a fraction would change the step's flight time
             raise ValueError(f"a model substep of {self.params.dt_s / self.params.substeps} s "
-                             f"is not a whole number of FDM steps at "
-                             f"{FdmConfig().rate_hz} Hz")
+                             f"is not a whole number of FDM steps at {rate_hz} Hz")
         n_workers = max(1, min(workers or mp.cpu_count(), num_envs))
         self._conns: list[Connection] = []
         self._procs: list[mp.process.BaseProcess] = []
