@@ -87,7 +87,7 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str, str, st
 """bench name -> (its flags, module, run function, optional formatter)"""
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``bench`` subcommand and its benchmarks."""
     p = sub.add_parser("bench", help="benchmarks against their peers, in the same run")
     benches = p.add_subparsers(dest="bench", required=True, metavar="BENCH")

@@ -27,7 +27,7 @@ SUMMARY_FIELDS = ("outcome", "reached_target", "steps", "sim_time_s", "wall_time
                   "transmissions", "packets_dropped", "bad_packets", "failsafe_events")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``demo`` subcommand."""
     p = subparsers.add_parser(
         "demo", help="fly the six UAVs in SITL with the shipped policy and a live view",

@@ -16,6 +16,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from follower_firmware.dec_actor import is_dec_policy, load_dec_policy
 from leader_brain.bridge import mission_from_scenario
@@ -42,7 +43,7 @@ DEFAULT_EVAL_SEED = 20_000
 """evaluation seeds live far from the small training seeds"""
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``eval`` subcommand."""
     p = sub.add_parser("eval", help="evaluate a controller or policy over many episodes",
                        description=__doc__)
@@ -90,7 +91,7 @@ def controller_act_fn(name: str, scenario: Scenario) -> tuple[ActFn, str]:
     return (lambda view, core: ctl(view)), f"controller {name}"
 
 
-def format_table(stats: dict, label: str) -> str:
+def format_table(stats: dict[str, Any], label: str) -> str:
     """A readable table of evaluation statistics."""
     rows = [
         ("episodes", f"{stats['episodes']}"),
@@ -231,6 +232,7 @@ def run(args: argparse.Namespace) -> int:
                                record_tracks=args.plot is not None
                                or args.plot_states is not None, make_core=make_core)
     if args.plot is not None:
+        assert res.tracks is not None  # record_tracks was set for --plot
         plot_tracks(res.tracks[..., :2], res.lengths, res.target, res.obstacle,
                     outcome_names(res.outcome), args.plot, f"{label}, task {args.task}")
     if args.plot_states is not None:

@@ -41,7 +41,7 @@ from swarm_sitl.model.config import TASKS, load_scenario
 FORMATS = ("npz", "onnx")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``export`` subcommand."""
     p = sub.add_parser("export", help="a run's policy as a deployable npz folder or .onnx file",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

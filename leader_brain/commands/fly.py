@@ -23,6 +23,7 @@ import gc
 import json
 import signal
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from types import FrameType
 
@@ -57,7 +58,7 @@ from leader_brain.runtime.policy import (
 from leader_brain.runtime.policy_check import load_checked_policy
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``fly`` subcommand."""
     p = sub.add_parser("fly", help="fly the swarm's leader on a real link (serial/UDP/TCP)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -123,8 +124,8 @@ def _write_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _f3(v: object) -> tuple[float, float, float]:
-    a, b, c = (float(x) for x in v)  # type: ignore[attr-defined]
+def _f3(v: Iterable[float]) -> tuple[float, float, float]:
+    a, b, c = (float(x) for x in v)
     return a, b, c
 
 

@@ -38,7 +38,7 @@ from follower_firmware.link import LinkError
 from leader_brain.errors import UserError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``follower`` subcommand."""
     p = sub.add_parser("follower", help="the follower firmware on a companion computer "
                        "(autopilot link + radio)", description=__doc__,

@@ -26,7 +26,7 @@ from follower_firmware.keys import (
 from leader_brain.errors import UserError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``key`` subcommand."""
     p = sub.add_parser("key", help="the swarm's signing keys: new, show-id, rotate",
                        description=__doc__)

@@ -18,7 +18,7 @@ DEFAULT_LINK = "udpin:127.0.0.1:14550"
 REFRESH_S = 0.5
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``monitor`` subcommand."""
     p = subparsers.add_parser(
         "monitor", help="terminal ground-station view of the six vehicles (live or .tlog)",

@@ -18,7 +18,7 @@ import numpy as np
 from leader_brain.errors import UserError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``plot`` subcommand."""
     p = sub.add_parser("plot", help="plot training runs", description=__doc__)
     kinds = p.add_subparsers(dest="kind", required=True, metavar="KIND")

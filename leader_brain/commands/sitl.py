@@ -43,7 +43,7 @@ DEFAULT_UDP_BASE = 14560
 """vehicle sysid N on UDP 14560 + N (14561 ... 14566)"""
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``sitl`` subcommand."""
     p = subparsers.add_parser(
         "sitl", help="software-in-the-loop flight: 6 MAVLink UAV processes + radio + leader",

@@ -14,6 +14,7 @@ import dataclasses
 import shlex
 import sys
 from pathlib import Path
+from typing import Any, TypeVar
 
 from leader_brain.commands import check_seed, scenario_from_args
 from leader_brain.errors import UserError
@@ -27,6 +28,9 @@ from leader_brain.learning.config import (
 )
 from leader_brain.learning.presets import PRESETS
 from swarm_sitl.model.config import TASKS
+
+# the config dataclasses the flags fill in
+_Config = TypeVar("_Config", PPOConfig, SB3Config)
 
 
 def _flag(name: str) -> str:
@@ -59,7 +63,7 @@ def _parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``train`` subcommand."""
     p = sub.add_parser("train", help="train a policy (PPO family or SB3 TD3/DDPG)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -103,7 +107,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _config_from_args(args: argparse.Namespace, cls: type, prefix: str, base: dict) -> object:
+def _config_from_args(args: argparse.Namespace, cls: type[_Config], prefix: str,
+                      base: dict[str, Any]) -> _Config:
     values = dict(base)
     for f in dataclasses.fields(cls):
         v = getattr(args, f"{prefix}{f.name}", None)

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from follower_firmware.dec_actor import is_dec_policy
 from follower_firmware.keys import default_key_path, load_or_create_set
@@ -107,7 +108,7 @@ class Flight:
 
     result: LaunchResult
     log_dir: Path
-    summary: dict | None
+    summary: dict[str, Any] | None
     summary_path: Path
     tlog_path: Path
     tracks_path: Path
@@ -241,11 +242,13 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         run_json = log_dir / "run.json"
         cfg.write(run_json)
         setup = episode.setup
+        tx, ty, tz = (float(v) for v in setup.target[0])
+        ox, oy, orad = (float(v) for v in setup.obstacle[0])
         leader = LeaderConfig(
             mission=companion_mission(sc) if companions
             else json.loads(mission_from_scenario(sc).to_json()),
-            target=tuple(float(v) for v in setup.target[0]),
-            obstacle=tuple(float(v) for v in setup.obstacle[0]),
+            target=(tx, ty, tz),
+            obstacle=(ox, oy, orad),
             ref_heading_rad=float(setup.ref_heading_rad[0]),
             companion_url=f"udpout:{HOST}:{cfg.companion_port}",
             companion_bind_port=cfg.leader_port, clock=spec.clock,
@@ -257,8 +260,8 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
         )
         leader_json = log_dir / "leader.json"
         leader.write(leader_json)
-        argv: list[str] | None = [sys.executable, "-m", "leader_brain.runtime.leader_process",
-                                  "--config", str(leader_json)]
+        argv: list[str] = [sys.executable, "-m", "leader_brain.runtime.leader_process",
+                           "--config", str(leader_json)]
         if companions:
             if spec.leader == "process":
                 raise ValueError("swarm follower processes fly with swarm fly as the leader "
@@ -266,11 +269,13 @@ def fly(spec: FlightSpec, on_tick: Callable[[Launcher], None] | None = None,
             argv = fly_companion_argv(leader, leader_json, cfg)
         elif spec.leader != "process":
             argv = fly_argv(leader, leader_json)
+        leader_argv: list[str] | None = argv
         if spec.leader == "external":
             if announce is not None:
                 announce(["swarm", *argv[3:]])  # what follows ``python -m leader_brain.cli``
-            argv = None
-        launcher = Launcher(cfg, run_json, argv, companion_argvs(cfg) if companions else ())
+            leader_argv = None  # the user starts the leader
+        launcher = Launcher(cfg, run_json, leader_argv,
+                            companion_argvs(cfg) if companions else ())
         try:
             result = launcher.run(on_tick)
         except OSError as exc:

@@ -113,9 +113,10 @@ class SwarmPicture:
             ref = self.ref_heading_rad
         else:
             ref = math.radians(lead.heading_deg) if not math.isnan(lead.heading_deg) else 0.0
-        return formation_errors(pos[None], np.array([ref]),
-                               np.asarray(self.mission.slot_bearing_rad),
-                               np.asarray(self.mission.slot_length_m))[0]
+        err: np.ndarray = formation_errors(pos[None], np.array([ref]),
+                                           np.asarray(self.mission.slot_bearing_rad),
+                                           np.asarray(self.mission.slot_length_m))[0]
+        return err
 
     def render(self) -> str:
         """The table as text."""

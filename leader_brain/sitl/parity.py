@@ -95,6 +95,8 @@ def fly_vs_env(policy_dir: str | Path, sc: Scenario, seed: int, log_dir: Path,
     flight = fly(spec)
     if not flight.result.ok:
         raise RuntimeError(f"seed {seed}: the SITL flight failed: {flight.result.message}")
+    if flight.summary is None:
+        raise RuntimeError(f"seed {seed}: the SITL flight left no summary")
     sitl = np.load(flight.tracks_path)
     n = min(len(sitl), len(env_tracks))
     gap = float(np.abs(sitl[:n, :, :2] - env_tracks[:n, :, :2]).max())
