@@ -47,7 +47,10 @@ Stepper = Callable[[int], object]
 
 def _env_stepper(env: gym.vector.VectorEnv, steps: int, rng: np.random.Generator) -> Stepper:
     env.reset(seed=0)
-    actions = rng.uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+    shape = env.action_space.shape
+    if shape is None:
+        raise ValueError(f"{type(env).__name__} has an action space without a shape")
+    actions = rng.uniform(-1, 1, (steps, *shape)).astype(np.float32)
     env.step(actions[0])  # warm-up outside the timed loop
     return lambda i: env.step(actions[i])
 

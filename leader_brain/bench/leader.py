@@ -34,7 +34,15 @@ from typing import Any
 import numpy as np
 
 from follower_firmware.keys import new_key, replay_path
-from follower_firmware.link import AIR_LINK, HOST_LINK, Link, MavCodec, Signing, open_link
+from follower_firmware.link import (
+    AIR_LINK,
+    HOST_LINK,
+    Link,
+    MavCodec,
+    Signing,
+    UdpLink,
+    open_link,
+)
 from follower_firmware.messages import VEHICLE_COMPID, state_message
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.bridge import mission_from_scenario
@@ -116,6 +124,7 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, flight: list[tuple[float,
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the leader's vehicle
     vehicle.bind(("127.0.0.1", 0))
     link = open_link("udpin:127.0.0.1:0", peer=("127.0.0.1", vehicle.getsockname()[1]))
+    assert isinstance(link, UdpLink)  # a udpin URL
     target = ("127.0.0.1", link.local_address[1])
     times: dict[str, list[float]] = {p: [] for p in PHASES}
     collections = _collections()
@@ -144,7 +153,7 @@ def _time_decisions(cfg: LeaderConfig, policy: Policy, flight: list[tuple[float,
         vehicle.close()
     collections = _collections() - collections
     arr = {p: np.asarray(v) for p, v in times.items()}
-    total = sum(arr.values())
+    total = sum(arr.values(), start=np.zeros(len(arr[PHASES[0]])))
     return {**{p: _percentiles(a) for p, a in arr.items()}, "total": _percentiles(total),
             "decisions": len(total), "gc_collections": collections}
 

@@ -31,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,7 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f"--rt-speedup must be in (0, 20], got {args.rt_speedup}")
 
 
-def env_realtime_factor(seed: int, controller: str) -> dict:
+def env_realtime_factor(seed: int, controller: str) -> dict[str, Any]:
     """The in-process env core flying the same episode: simulation s per wall s."""
     sc = load_scenario("keep")
     core = FormationCore(sc, 1)
@@ -87,7 +88,7 @@ while True:
 """
 
 
-def loopback_floor(pings: int = 300, gap_s: float = 0.003) -> dict:
+def loopback_floor(pings: int = 300, gap_s: float = 0.003) -> dict[str, Any]:
     """One-way UDP time between two Python processes: half the ping round trip, in ms."""
     echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -128,7 +129,7 @@ def transit_times(log_dir: Path) -> dict[str, list[float]]:
     return out
 
 
-def _stats(values_ms: list[float]) -> dict:
+def _stats(values_ms: list[float]) -> dict[str, Any]:
     if not values_ms:
         return {"count": 0, "median_ms": None, "p99_ms": None, "max_ms": None}
     arr = np.asarray(values_ms)
@@ -137,7 +138,7 @@ def _stats(values_ms: list[float]) -> dict:
 
 
 def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str, tmp: Path,
-                     signed: bool) -> list[dict]:
+                     signed: bool) -> list[dict[str, Any]]:
     """Lockstep flights of seeds 0..seeds-1 on ``backend``: outcome, steps, speed."""
     tag = f"{backend}-{'signed' if signed else 'unsigned'}"
     out = []
@@ -157,7 +158,7 @@ def lockstep_flights(sc: Scenario, seeds: int, controller: str, backend: str, tm
 
 
 def realtime_transit(sc: Scenario, args: argparse.Namespace, tmp: Path,
-                     signed: bool) -> dict:
+                     signed: bool) -> dict[str, Any]:
     """The realtime flight's setpoint transit times, one hop and relayed."""
     tag = "signed" if signed else "unsigned"
     rt_dir = tmp / f"realtime-{tag}"
@@ -171,7 +172,7 @@ def realtime_transit(sc: Scenario, args: argparse.Namespace, tmp: Path,
     return {"one_hop": _stats(transit["one_hop"]), "relayed": _stats(transit["relayed"])}
 
 
-def run_bench_sitl(args: argparse.Namespace) -> dict:
+def run_bench_sitl(args: argparse.Namespace) -> dict[str, Any]:
     """Fly the benchmark flights and return every figure (see the module docstring).
 
     The kinematic flights are flown twice, signed (the default) and unsigned, to show
@@ -219,7 +220,7 @@ def run_bench_sitl(args: argparse.Namespace) -> dict:
     return result
 
 
-def format_bench_sitl(result: dict) -> str:
+def format_bench_sitl(result: dict[str, Any]) -> str:
     """The figures as a short human-readable table."""
     ls, env, rt = result["lockstep"], result["env_in_process"], result["realtime_transit"]
     plain = result["unsigned"]

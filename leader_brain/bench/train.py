@@ -70,7 +70,7 @@ def _success(act_obs: Callable[[np.ndarray], np.ndarray], episodes: int) -> floa
     def act(view: LeaderView, core: FormationCore) -> np.ndarray:
         return scale_actions(act_obs(build_observation(view, core.mission)), core)
 
-    return evaluate(act, load_scenario("keep"), episodes, EVAL_SEED).stats["success_rate"]
+    return float(evaluate(act, load_scenario("keep"), episodes, EVAL_SEED).stats["success_rate"])
 
 
 def _actor_act(actor: GaussianActor) -> Callable[[np.ndarray], np.ndarray]:
@@ -229,8 +229,8 @@ def _sb3_recipe_to_quality(cfg: PPOConfig, cap_s: float, episodes: int, seed: in
 
 
 def _sb3_defaults_to_quality(cap_s: float, episodes: int, seed: int) -> dict[str, Any]:
-    state = {"train_s": 0.0, "best": 0.0, "t95": None, "mark": time.perf_counter(),
-             "next": 0}
+    state: dict[str, Any] = {"train_s": 0.0, "best": 0.0, "t95": None,
+                             "mark": time.perf_counter(), "next": 0}
 
     def check(model: Any) -> bool:
         # Called after each SB3 rollout; evaluation time is excluded from train_s.
