@@ -49,6 +49,19 @@ def test_train_smoke_every_algo(tmp_path: Path, algo: str) -> None:
     assert main(["eval", "--policy", str(out), "--episodes", "4", "--json"]) == 0
 
 
+
+def test_train_sb3_without_an_sb3_table_flies_the_defaults(tmp_path: Path) -> None:
+    # TrainSpec.sb3 defaults to None and train_sb3 then takes SB3Config(); its logger
+    # callback once read spec.sb3.log_every and died on the first step.
+    spec = TrainSpec(algo="td3", task="keep", steps=16, seed=1, out=tmp_path / "td3",
+                     scenario=load_scenario("keep"), progress=False)
+    prepare_run_folder(spec, force=False)
+    assert train(spec, resume=False) == 0
+    with open(spec.out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 1 and int(rows[0]["env_steps"]) >= 16
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -83,7 +83,8 @@ class FormationCore:
         self.ref_heading = np.zeros(n)
         self.drift = np.zeros((n, 2))
         """the leader's drift estimate from its own track (``view.track_drift``)"""
-        self.noise = NoiseParams(*(np.zeros(n) for _ in range(5)), tau_s=np.ones(n),
+        self.noise = NoiseParams(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
+                                 np.zeros(n), tau_s=np.ones(n),
                                  step_s=np.full(n, self.params.dt_s), rho=np.zeros(n),
                                  gust0=np.zeros((n, NUM_UAVS + 1, GUST_DIM)))
         self._noise_filter = _own_copy(noise_filter(self.noise))
@@ -166,9 +167,9 @@ class FormationCore:
             # episodes' last observations) and just after: the envs that did not start over
             # keep theirs, so only the new episodes' rows are computed (the prediction is
             # per sample, so the rows are the bits a full recomputation gives).
-            fresh = self._view_rows(idx)
+            rows = self._view_rows(idx)
             self._view = LeaderView(*(_splice(old, idx, new)
-                                      for old, new in zip(prev, fresh, strict=True)))
+                                      for old, new in zip(prev, rows, strict=True)))
 
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """The physics of one decision step: the kinematic model (subclasses fly others)."""
@@ -397,4 +398,5 @@ def scale_actions(action: np.ndarray, core: FormationCore) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError("action contains NaN or infinite values; the env only clips finite "
                          "out-of-range actions to [-1, 1]")
-    return np.clip(a, -1.0, 1.0).reshape(-1, NUM_UAVS, 2) * core.params.action_max
+    physical: np.ndarray = np.clip(a, -1.0, 1.0).reshape(-1, NUM_UAVS, 2) * core.params.action_max
+    return physical

@@ -35,7 +35,7 @@ def dec_arrays(actor: DecActor) -> dict[str, np.ndarray]:
            "norm.var": actor.norm.var.float().numpy().copy(),
            "log_std": actor.log_std.detach().numpy().copy()}
     for k, body in enumerate(actor.bodies):
-        for i, lin in enumerate(m for m in body if isinstance(m, torch.nn.Linear)):
+        for i, lin in enumerate(m for m in body.children() if isinstance(m, torch.nn.Linear)):
             out[f"actor.{k}.{i}.w"] = lin.weight.detach().numpy().copy()
             out[f"actor.{k}.{i}.b"] = lin.bias.detach().numpy().copy()
     return out
@@ -59,7 +59,7 @@ def dec_actor_from_arrays(policy: DecPolicy) -> DecActor:
         var = policy.std.astype(np.float64) ** 2 - NORM_EPS
         actor.norm.var.copy_(torch.as_tensor(var))
         for body, layers in zip(actor.bodies, policy.layers, strict=True):
-            linears = [m for m in body if isinstance(m, torch.nn.Linear)]
+            linears = [m for m in body.children() if isinstance(m, torch.nn.Linear)]
             for lin, (w, b) in zip(linears, layers, strict=True):
                 lin.weight.copy_(torch.from_numpy(w.T.copy()))
                 lin.bias.copy_(torch.from_numpy(b.copy()))

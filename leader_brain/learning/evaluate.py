@@ -27,13 +27,15 @@ DELTA_X_STEPS = 10
 
 def column_offset_m(pos_m: np.ndarray) -> np.ndarray:
     """Mean over the followers of ``|x_0 - x_i|`` ``(N,)`` (the change task's column error)."""
-    return np.abs(pos_m[:, 1:, 0] - pos_m[:, :1, 0]).mean(axis=-1)
+    offset: np.ndarray = np.abs(pos_m[:, 1:, 0] - pos_m[:, :1, 0]).mean(axis=-1)
+    return offset
 
 
 def obstacle_clearance_m(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     """Smallest distance ``(N,)`` of any UAV to the obstacle's edge (negative inside)."""
     dx, dy = pos_m[..., 0] - obstacle[:, None, 0], pos_m[..., 1] - obstacle[:, None, 1]
-    return (np.sqrt(dx * dx + dy * dy) - obstacle[:, None, 2]).min(axis=-1)
+    clearance: np.ndarray = (np.sqrt(dx * dx + dy * dy) - obstacle[:, None, 2]).min(axis=-1)
+    return clearance
 
 
 class EvalResult(NamedTuple):
@@ -106,7 +108,10 @@ def _run(act: ActFn, core: FormationCore, scenario: Scenario, seed: int,
                                    core.state))
         if done.all():
             break
-    rate = lambda k: float(np.mean(outcome == k))  # noqa: E731
+
+    def rate(k: int) -> float:
+        return float(np.mean(outcome == k))
+
     kept = np.minimum(length, DELTA_X_STEPS)
     delta_x = offsets.sum(axis=1) / np.maximum(kept, 1)
     has_obstacle = bool(np.any(core.obstacle[:, 2] > 0))

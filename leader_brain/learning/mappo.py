@@ -48,6 +48,11 @@ from swarm_sitl.model.outcome import OUTCOME_NAMES, Outcome
 class ValueNorm(nn.Module):
     """Running mean and variance of value targets, as debiased exponential moments."""
 
+    # the registered buffers, declared for the type checker (Module.__getattr__ is untyped)
+    m1: torch.Tensor
+    m2: torch.Tensor
+    weight: torch.Tensor
+
     def __init__(self, beta: float = 0.99999) -> None:
         super().__init__()
         self.beta = beta
@@ -89,11 +94,11 @@ class DecActor(nn.Module):
         self.shared = shared
         self.norm = RunningNorm(LOCAL_OBS_DIM)
         count = 1 if shared else NUM_UAVS
-        self.bodies = nn.ModuleList(mlp([LOCAL_OBS_DIM, *hidden, AGENT_ACT_DIM])
-                                    for _ in range(count))
-        for body in self.bodies:
+        bodies = [mlp([LOCAL_OBS_DIM, *hidden, AGENT_ACT_DIM]) for _ in range(count)]
+        for body in bodies:
             last = [m for m in body if isinstance(m, nn.Linear)][-1]
             nn.init.orthogonal_(last.weight, gain=0.01)
+        self.bodies = nn.ModuleList(bodies)
         self.log_std = nn.Parameter(torch.full((count, AGENT_ACT_DIM), float(log_std_init)))
 
     def mean(self, obs: torch.Tensor) -> torch.Tensor:
@@ -314,7 +319,8 @@ class MultiAgentPPO:
         self.actor.norm.update(buf["obs"].reshape(-1, LOCAL_OBS_DIM).numpy())
         self.critics.state_norm.update(buf["state"].reshape(-1, STATE_DIM).numpy())
         self.updates += 1
-        return UpdateStats(*means.tolist(), eps=self.eps, kl_beta=self.kl_beta)
+        pl, vl, vel, ent, kl, cf = (float(v) for v in means)
+        return UpdateStats(pl, vl, vel, ent, kl, cf, eps=self.eps, kl_beta=self.kl_beta)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue bit-for-bit: weights, optimizers, RNGs, env."""

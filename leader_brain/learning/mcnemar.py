@@ -34,7 +34,8 @@ def binom_cdf_half(k: int, n: int) -> float:
     if k >= n:
         return 1.0
     # int / int rounds once and correctly however large 2**n is
-    return sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    tail: float = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return tail
 
 
 def mcnemar_exact(b: int, c: int) -> float:

@@ -30,6 +30,11 @@ ACT_DIM = 2 * (NUM_FOLLOWERS + 1)
 class RunningNorm(nn.Module):
     """Running mean/variance of observations (parallel Welford); saved with the weights."""
 
+    # the registered buffers, declared for the type checker (Module.__getattr__ is untyped)
+    mean: torch.Tensor
+    var: torch.Tensor
+    count: torch.Tensor
+
     def __init__(self, dim: int) -> None:
         super().__init__()
         self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
@@ -108,7 +113,8 @@ class GaussianActor(nn.Module):
         """Mean normalized action ``(N, 12)`` for observations already normalized by
         :attr:`norm` (a PPO update normalizes its rollout once, not per minibatch)."""
         if self.arch == "mlp":
-            return self.body(z)
+            out: torch.Tensor = self.body(z)
+            return out
         lead = self.leader(z)
         fol = self.follower(follower_inputs(z)).reshape(z.shape[0], 2 * NUM_FOLLOWERS)
         return torch.cat([lead, fol], dim=-1)
@@ -133,7 +139,8 @@ class Critic(nn.Module):
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         """Value ``(N,)`` of normalized observations."""
-        return self.body(z).squeeze(-1)
+        value: torch.Tensor = self.body(z).squeeze(-1)
+        return value
 
 
 def actor_arrays(actor: GaussianActor) -> dict[str, np.ndarray]:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
@@ -51,7 +52,7 @@ class _Graph:
         self.inits: list[onnx.TensorProto] = []
         self._n = 0
 
-    def const(self, name: str, value: np.ndarray) -> str:
+    def const(self, name: str, value: npt.ArrayLike) -> str:
         self.inits.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
         return name
 

@@ -13,12 +13,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
 
 TITLE_CHARS_PER_IN = 11
 """characters of a 12 pt title that fit in an inch of figure, with a margin"""
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     """Lay out, write as PNG (creating the folder) and release a figure."""
     fig.tight_layout()
     path = Path(path)
@@ -43,9 +45,11 @@ def plot_tracks(tracks_m: np.ndarray, lengths: np.ndarray, target: np.ndarray,
             xy = tracks_m[:steps, e, i]
             ax.plot(xy[:, 0], xy[:, 1], lw=1.6 if i == 0 else 1.0, label=label)
             ax.plot(xy[-1, 0], xy[-1, 1], "o", ms=3, color=ax.lines[-1].get_color())
-        ax.add_patch(plt.Circle(target[e, :2], target[e, 2], fill=False, ls="--", color="k"))
+        ax.add_patch(Circle((target[e, 0], target[e, 1]), target[e, 2], fill=False, ls="--",
+                            color="k"))
         if obstacle[e, 2] > 0:
-            ax.add_patch(plt.Circle(obstacle[e, :2], obstacle[e, 2], color="0.6", alpha=0.6))
+            ax.add_patch(Circle((obstacle[e, 0], obstacle[e, 1]), obstacle[e, 2], color="0.6",
+                                alpha=0.6))
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x / m (east)")
         ax.set_ylabel("y / m (north)")

@@ -64,7 +64,8 @@ def write_policy_folder(path: str | Path, arrays: dict[str, np.ndarray],
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".policy-", dir=out.parent))
-    np.savez(tmp / WEIGHTS_FILE, **arrays)
+    # allow_pickle spelled out (savez's default) so the stubs know no array takes its name
+    np.savez(tmp / WEIGHTS_FILE, allow_pickle=True, **arrays)
     (tmp / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
     if out.exists():
         old = out.with_name(out.name + ".old")

@@ -362,7 +362,8 @@ class PPO:
                 self.kl_beta /= 2.0
         self.actor.norm.update(self.buf.obs.reshape(-1, OBS_DIM).numpy())
         self.updates += 1
-        return UpdateStats(*means.tolist(), eps=self.eps, kl_beta=self.kl_beta)
+        pl, vl, vel, ent, kl, cf = (float(v) for v in means)
+        return UpdateStats(pl, vl, vel, ent, kl, cf, eps=self.eps, kl_beta=self.kl_beta)
 
     # ---- checkpointing ---------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -29,18 +29,21 @@ class Rewards(NamedTuple):
 def exploration_terms(pos_m: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``R_e,i = -max(|x_i - x_tar|, |y_i - y_tar|)`` for all six ``(N, 6)``."""
     d = np.abs(pos_m - target[:, None, :2])
-    return -np.max(d, axis=-1)
+    terms: np.ndarray = -np.max(d, axis=-1)
+    return terms
 
 
 def obstacle_exploration_terms(pos_m: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
     """``R_e,i^obs = min(|x_i - x_obs|, |y_i - y_obs|)`` ``(N, 6)`` (Eq. 46)."""
     d = np.abs(pos_m - obstacle[:, None, :2])
-    return np.min(d, axis=-1)
+    terms: np.ndarray = np.min(d, axis=-1)
+    return terms
 
 
 def column_terms(pos_m: np.ndarray) -> np.ndarray:
     """Change task ``R_f,i = -|x_0 - x_i|`` per follower ``(N, 5)`` (Eq. 41, corrected)."""
-    return -np.abs(pos_m[:, :1, 0] - pos_m[:, 1:, 0])
+    terms: np.ndarray = -np.abs(pos_m[:, :1, 0] - pos_m[:, 1:, 0])
+    return terms
 
 
 def paper_reward(task: str, pos_m: np.ndarray, form_err: np.ndarray, target: np.ndarray,

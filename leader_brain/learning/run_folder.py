@@ -94,7 +94,7 @@ def config_from_table(cls: type[ConfigT], table: dict[str, Any], section: str) -
     unknown = set(table) - names
     if unknown:
         raise UserError(f"[{section}]: unknown keys {sorted(unknown)}; allowed: {sorted(names)}")
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+    kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:

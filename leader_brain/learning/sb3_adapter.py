@@ -24,8 +24,8 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from leader_brain.errors import UserError
 from leader_brain.learning.config import SB3Config
-from leader_brain.learning.envs import FormationVectorEnv
 from leader_brain.learning.envs.conventions import require_same_step
+from leader_brain.learning.envs.mixture import TrainEnv
 from leader_brain.learning.policy_file import save_policy_arrays
 from leader_brain.learning.run_folder import (
     MetricsLog,
@@ -43,7 +43,7 @@ SB3_CLASSES: dict[str, type[TD3] | type[DDPG]] = {"td3": TD3, "ddpg": DDPG}
 class SB3VecEnv(VecEnv):
     """Our batched env behind SB3's VecEnv interface (no Python loop over sub-envs)."""
 
-    def __init__(self, env: FormationVectorEnv, reward_scale: float = 1.0) -> None:
+    def __init__(self, env: TrainEnv, reward_scale: float = 1.0) -> None:
         require_same_step(env, "SB3VecEnv")
         self.env = env
         self.reward_scale = reward_scale
@@ -75,6 +75,8 @@ class SB3VecEnv(VecEnv):
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """Step every episode; ended ones carry SB3's terminal keys."""
+        if self._actions is None:
+            raise RuntimeError("SB3VecEnv.step_wait before step_async")
         obs, reward, term, trunc, info = self.env.step(self._actions)
         done = np.logical_or(term, trunc)
         self.ep_returns += reward
@@ -128,7 +130,10 @@ class SB3VecEnv(VecEnv):
 
 def make_model(algo: str, cfg: SB3Config, venv: VecEnv, seed: int) -> TD3 | DDPG:
     """A fresh SB3 TD3/DDPG model on ``venv``."""
-    act_dim = venv.action_space.shape[0]
+    shape = venv.action_space.shape
+    if shape is None:
+        raise ValueError(f"{algo}: the env's action space has no shape")
+    act_dim = shape[0]
     noise = NormalActionNoise(np.zeros(act_dim), cfg.action_noise_std * np.ones(act_dim))
     return SB3_CLASSES[algo](
         "MlpPolicy", venv, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
@@ -155,9 +160,11 @@ class _Logger(BaseCallback):
 
     def __init__(self, spec: TrainSpec, venv: SB3VecEnv, log: MetricsLog, stop: StopFlag,
                  save: Callable[[int], None],
-                 updates: int, t_start: float) -> None:
+                 updates: int, t_start: float, log_every: int) -> None:
         super().__init__()
         self.spec, self.venv, self.log, self.stop, self.save = spec, venv, log, stop, save
+        self.log_every = log_every
+        """env steps between rows (the run's SB3 config, defaults when ``spec.sb3`` is None)"""
         self.updates, self.t_start = updates, t_start
         self.next_log = 0
         self.last_row_steps = 0
@@ -168,7 +175,7 @@ class _Logger(BaseCallback):
         if steps >= self.next_log:
             if self.next_log > 0:
                 self._row(steps, self.venv.drain())
-            self.next_log = steps + self.spec.sb3.log_every
+            self.next_log = steps + self.log_every
         return self.stop.signum is None
 
     def flush(self) -> None:
@@ -185,7 +192,7 @@ class _Logger(BaseCallback):
         codes = np.asarray([c for _, c in eps], dtype=int)
         row: dict[str, float] = {
             "update": self.updates, "env_steps": steps, "wall_s": now - self.t_start,
-            "steps_per_s": self.spec.sb3.log_every / max(now - self.t_last, 1e-9),
+            "steps_per_s": self.log_every / max(now - self.t_last, 1e-9),
             "episodes": n, "return_mean": float(np.mean([r for r, _ in eps])) if n else math.nan,
         }
         for i, name in enumerate(OUTCOME_NAMES):
@@ -230,7 +237,7 @@ def train_sb3(spec: TrainSpec, resume: bool) -> int:
     code = 0
     try:
         with stop_on_signals() as stop:
-            cb = _Logger(spec, venv, log, stop, save, updates, time.perf_counter())
+            cb = _Logger(spec, venv, log, stop, save, updates, time.perf_counter(), cfg.log_every)
             remaining = spec.steps - model.num_timesteps
             if remaining > 0:
                 model.learn(remaining, callback=cb, reset_num_timesteps=not resume,

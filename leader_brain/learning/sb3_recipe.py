@@ -21,12 +21,14 @@ gradient-norm clip (ours: one Adam per side, each clipped on its own).
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO as SB3PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from leader_brain.learning.config import PPOConfig
@@ -43,8 +45,10 @@ def _policy_class(cfg: PPOConfig) -> type[ActorCriticPolicy]:
             # Replaces SB3's extractor, heads and initialisation by our actor and critic.
             self.actor = GaussianActor(cfg.arch, cfg.hidden, cfg.log_std_init)
             self.critic = Critic(cfg.hidden)
-            self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),
-                                                  **self.optimizer_kwargs)
+            # typed as the base Optimizer, whose constructor takes no lr; SB3's is Adam's
+            make_opt = cast(Callable[..., torch.optim.Optimizer], self.optimizer_class)
+            self.optimizer = make_opt(self.parameters(), lr=lr_schedule(1),
+                                      **self.optimizer_kwargs)
 
         def forward(self, obs: torch.Tensor, deterministic: bool = False
                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -77,11 +81,14 @@ class _NormUpdate(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         # SB3 updates after this hook; the statistics change only once that update is done.
+        if not isinstance(self.model, OnPolicyAlgorithm):
+            raise TypeError("_NormUpdate needs an on-policy SB3 model (a rollout buffer)")
         self.pending = np.array(self.model.rollout_buffer.observations, dtype=np.float64)
 
     def _on_rollout_start(self) -> None:
         if self.pending is not None:
-            self.model.policy.actor.norm.update(self.pending.reshape(-1, self.pending.shape[-1]))
+            actor = cast(GaussianActor, self.model.policy.actor)  # a RecipePolicy's
+            actor.norm.update(self.pending.reshape(-1, self.pending.shape[-1]))
             self.pending = None
 
     def _on_step(self) -> bool:

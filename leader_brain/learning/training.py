@@ -66,10 +66,11 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise UserError(f"{path}: no checkpoint to resume from")
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
+        ckpt: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for damaged files
         raise UserError(f"{path}: corrupt checkpoint ({type(exc).__name__}); "
                         "delete it and retrain, or restore a copy") from exc
+    return ckpt
 
 
 def train(spec: TrainSpec, resume: bool, on_update: OnUpdate | None = None) -> int:

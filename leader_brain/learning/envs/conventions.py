@@ -17,7 +17,7 @@ What Gymnasium's own code expects, read in Gymnasium 1.4's sources:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
@@ -43,9 +43,9 @@ def normalize_seed(seed: SeedArg, num_envs: int) -> int | list[int | None] | Non
     if seed is None:
         return None
     if _is_seed_int(seed):
-        if int(seed) < 0:  # type: ignore[call-overload]
+        if int(seed) < 0:
             raise ValueError(f"seed: must be >= 0, got {seed}")
-        return int(seed)  # type: ignore[call-overload]
+        return int(seed)
     if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
         raise TypeError(f"seed: expected None, an int or a list of {num_envs} ints, got {seed!r}")
     seeds = list(seed)
@@ -59,7 +59,7 @@ def normalize_seed(seed: SeedArg, num_envs: int) -> int | list[int | None] | Non
     return [None if s is None else int(s) for s in seeds]
 
 
-def _is_seed_int(value: object) -> bool:
+def _is_seed_int(value: object) -> TypeGuard[int | np.integer[Any]]:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 

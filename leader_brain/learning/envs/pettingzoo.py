@@ -23,9 +23,9 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from follower_firmware.local_observation import LOCAL_OBS_DIM
+from follower_firmware.policy_file import OBS_CLIP
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.multiagent import AGENT_ACT_DIM, STATE_DIM, MultiAgentBatch
-from leader_brain.runtime.observation import OBS_CLIP
 from swarm_sitl.model.config import Scenario, load_scenario
 from swarm_sitl.model.outcome import OUTCOME_NAMES
 

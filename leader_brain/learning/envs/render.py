@@ -71,7 +71,9 @@ def slot_positions(uav_state: np.ndarray, ref_heading_rad: float, mission: Missi
     measures them: from the leader along ``ref_heading + bearing``."""
     ang = ref_heading_rad + np.asarray(mission.slot_bearing_rad)
     length = np.asarray(mission.slot_length_m)
-    return uav_state[0, :2] + length[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    slots: np.ndarray = (uav_state[0, :2]
+                         + length[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1))
+    return slots
 
 
 def draw_formation(uav_state: np.ndarray, target: np.ndarray, obstacle: np.ndarray,

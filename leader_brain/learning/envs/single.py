@@ -44,7 +44,8 @@ class FormationEnv(gym.Env):
         self._started = False
 
     def _obs(self) -> np.ndarray:
-        return build_observation(self.core.view(), self.core.mission)[0]
+        obs: np.ndarray = build_observation(self.core.view(), self.core.mission)[0]
+        return obs
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from follower_firmware.policy_file import OBS_CLIP
 from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
 from leader_brain.learning.envs.conventions import (
     SeedArg,
@@ -42,7 +43,7 @@ from leader_brain.learning.envs.conventions import (
 )
 from leader_brain.learning.envs.render import RENDER_FPS, check_render_mode, render_core
 from leader_brain.runtime.controllers import make_controller
-from leader_brain.runtime.observation import OBS_CLIP, OBS_DIM, build_observation
+from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.pilot import combine_residual, residual_scales
 from swarm_sitl.model.config import Scenario, load_scenario
 
@@ -201,8 +202,9 @@ class FormationVectorEnv(gym.vector.VectorEnv):
 
     def _final_info(self, done: np.ndarray, stepped: dict[str, Any]) -> dict[str, Any]:
         """SAME_STEP: the finished sub-envs' last observation and step info (before reset)."""
-        final_obs = np.zeros((self.num_envs,) + self.single_observation_space.shape,
-                             dtype=np.float32)
+        shape = self.single_observation_space.shape
+        assert shape is not None  # a Box
+        final_obs = np.zeros((self.num_envs, *shape), dtype=np.float32)
         view = self.core.view()
         final_obs[done] = build_observation(type(view)(*(x[done] for x in view)),
                                             self.core.mission)
