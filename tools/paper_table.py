@@ -8,7 +8,8 @@ with the exact McNemar test, and prints a markdown table (``--json`` writes ever
 
 A row is evaluated on the scenario it trained on (``config.toml``); ``--set`` adds overrides
 to every row's scenario (e.g. an in-range formation). Decentralized rows (``policy.json``
-``"kind": "dec"``) run their six actors on each UAV's own observation.
+``"kind": "dec"``) run their six actors on each UAV's own observation; a residual policy
+(``policy.json`` ``residual``) flies on its controller, whose compute counts in T.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from leader_brain.learning.mcnemar import mcnemar_exact
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
+from leader_brain.runtime.pilot import combine_residual, make_policy_pilot, residual_scales
 from leader_brain.runtime.policy import NumpyPolicy, load_npz_policy
 from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict
 from swarm_sitl.model.config import apply_overrides as apply_to_dict
@@ -88,11 +90,11 @@ def eval_pilot(pilot: NumpyPolicy | DecPolicy | str, sc: Scenario, episodes: int
             missed.append((~core.downlink[:, 1:]).sum(axis=1))
             return ctrl(view)
     else:
-        pol = pilot
+        fly = make_policy_pilot(pilot, mission_from_scenario(sc))
 
         def act(view: Any, core: FormationCore) -> np.ndarray:
             missed.append((~core.downlink[:, 1:]).sum(axis=1))
-            return pol.act_physical(build_observation(view, core.mission))
+            return fly(view)
     res = evaluate(act, sc, episodes, seed)
     # the leader's downlink at each decision of each episode's own steps
     live = np.arange(len(missed))[:, None] < res.lengths[None, :]
@@ -136,14 +138,22 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
         else:
             core = FormationCore(sc, 1)
             core.reset(seed=seed + e)
+            fly = make_policy_pilot(pilot, core.mission)
+            lim = core.mission.limits
+            limits = np.array([lim.a_v_max_mps2, lim.alpha_phi_max_radps2])
             for _ in range(sc.max_steps):
                 t0 = time.thread_time()
-                obs = build_observation(core.view(), core.mission)
+                view = core.view()
+                obs = build_observation(view, core.mission)
                 t1 = time.thread_time()
                 a = pilot.act_physical(obs)
                 t2 = time.thread_time()
-                tot += t2 - t0
-                lat += t2 - t0
+                if fly.baseline is not None:  # a residual's decision includes its controller
+                    a = combine_residual(fly.baseline(view), a, residual_scales(
+                        fly.residual_scale, fly.residual_leader), limits)
+                t3 = time.thread_time()
+                tot += t3 - t0
+                lat += t3 - t0
                 inf += t2 - t1
                 steps += 1
                 r = core.step(a)
