@@ -216,8 +216,13 @@ class SurfaceLoops:
 
     def step(self, command: tuple[float, float], air: AirState, dt_s: float) -> Surfaces:
         """Advance the reference under ``command`` and return the surface commands."""
-        g = self.gains
         self.ref = advance_reference(self.ref, command, air.phi_rad, dt_s, self.limits)
+        return self.surfaces(command, air, dt_s)
+
+    def surfaces(self, command: tuple[float, float], air: AirState, dt_s: float) -> Surfaces:
+        """The surface commands that make the airframe follow the reference as it is now;
+        the loops' integrators advance by ``dt_s``."""
+        g = self.gains
         rate = roll_rate_target(self.ref, air.phi_rad, self.limits, g)
         ail, i_roll = aileron(rate, air, self.integ.roll, dt_s, g)
         thr, i_speed = throttle(self.ref.speed_mps, command[0], air, self.integ.speed, dt_s, g)

@@ -20,17 +20,7 @@ from typing import Any
 import numpy as np
 
 from follower_firmware.kinematics import advance_rates
-from follower_firmware.surfaces import (
-    AirState,
-    Integrators,
-    Reference,
-    Surfaces,
-    aileron,
-    elevator,
-    roll_rate_target,
-    rudder,
-    throttle,
-)
+from follower_firmware.surfaces import AirState, Reference, Surfaces
 from swarm_sitl.backends import BackendError
 from swarm_sitl.backends.jsbsim_fdm import (
     FT_M,
@@ -54,18 +44,12 @@ def _air_by_name(fdm: Any) -> AirState:
 def _numpy_loops_step(b: JsbsimBackend, command: tuple[float, float], air: AirState,
                       dt_s: float) -> Surfaces:
     """``SurfaceLoops.step`` with the reference model on numpy's ``advance_rates``."""
-    loops, g, lim = b.loops, b.loops.gains, b.loops.limits
+    loops, lim = b.loops, b.loops.limits
     speed, w = advance_rates(loops.ref.speed_mps, loops.ref.w_radps, command[0], command[1],
                              dt_s, lim)
     stopped = abs(air.phi_rad) >= lim.phi_max_rad and w * air.phi_rad > 0
     loops.ref = Reference(float(speed), 0.0 if stopped else float(w))
-    rate = roll_rate_target(loops.ref, air.phi_rad, lim, g)
-    ail, i_roll = aileron(rate, air, loops.integ.roll, dt_s, g)
-    thr, i_speed = throttle(loops.ref.speed_mps, command[0], air, loops.integ.speed, dt_s, g)
-    elev, i_alt, i_pitch = elevator(loops.alt_ref_m, air, loops.integ.alt, loops.integ.pitch,
-                                    dt_s, g)
-    loops.integ = Integrators(i_roll, i_speed, i_alt, i_pitch)
-    return Surfaces(ail, elev, rudder(loops.r_offset_radps, air, g), thr)
+    return loops.surfaces(command, air, dt_s)
 
 
 def by_name_advance(b: JsbsimBackend, command: tuple[float, float], dt_s: float) -> None:
