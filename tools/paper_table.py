@@ -36,7 +36,7 @@ from leader_brain.learning.mcnemar import mcnemar_exact
 from leader_brain.learning.multiagent import MultiAgentBatch
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
-from leader_brain.runtime.pilot import combine_residual, make_policy_pilot, residual_scales
+from leader_brain.runtime.pilot import make_policy_pilot
 from leader_brain.runtime.policy import NumpyPolicy, load_npz_policy
 from swarm_sitl.model.config import Scenario, scenario_from_dict, scenario_to_dict
 from swarm_sitl.model.config import apply_overrides as apply_to_dict
@@ -139,8 +139,6 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
             core = FormationCore(sc, 1)
             core.reset(seed=seed + e)
             fly = make_policy_pilot(pilot, core.mission)
-            lim = core.mission.limits
-            limits = np.array([lim.a_v_max_mps2, lim.alpha_phi_max_radps2])
             for _ in range(sc.max_steps):
                 t0 = time.thread_time()
                 view = core.view()
@@ -148,9 +146,7 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
                 t1 = time.thread_time()
                 a = pilot.act_physical(obs)
                 t2 = time.thread_time()
-                if fly.baseline is not None:  # a residual's decision includes its controller
-                    a = combine_residual(fly.baseline(view), a, residual_scales(
-                        fly.residual_scale, fly.residual_leader), limits)
+                a = fly.on_baseline(view, a)  # a residual's decision includes its controller
                 t3 = time.thread_time()
                 tot += t3 - t0
                 lat += t3 - t0

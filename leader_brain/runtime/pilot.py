@@ -53,6 +53,11 @@ class PolicyPilot:
     def __call__(self, view: LeaderView) -> np.ndarray:
         """Physical actions ``(N, 6, 2)``."""
         action = self.policy.act_physical(build_observation(view, self.mission))
+        return self.on_baseline(view, action)
+
+    def on_baseline(self, view: LeaderView, action: np.ndarray) -> np.ndarray:
+        """The policy's physical ``action`` ``(N, 6, 2)`` on the view's baseline command
+        (unchanged without a baseline)."""
         if self.baseline is None:
             return action
         lim = self.mission.limits
