@@ -130,6 +130,8 @@ class RolloutStats(NamedTuple):
     outcome_rates: dict[str, float]
     formation_error_m: float
     adv_exp_mean: float
+    disturbance: float = 1.0
+    """the share of the scenario's turbulence and white noise flown (the curriculum's)"""
 
 
 class UpdateStats(NamedTuple):
@@ -210,7 +212,8 @@ class PPO:
         """Run ``n_steps`` env steps with the stochastic policy into the storage (in the air
         of the disturbance curriculum at this update, :meth:`PPOConfig.disturbance_fraction`)."""
         cfg, buf = self.cfg, self.buf
-        self.env.set_disturbance_scale(cfg.disturbance_fraction(self.updates))
+        air = cfg.disturbance_fraction(self.updates)
+        self.env.set_disturbance_scale(air)
         returns: list[float] = []
         outcomes: list[int] = []
         form_err: list[float] = []
@@ -263,7 +266,7 @@ class PPO:
             episodes=n_ep, return_mean=float(np.mean(returns)) if n_ep else math.nan,
             outcome_rates=rates,
             formation_error_m=float(np.mean(form_err)) if n_ep else math.nan,
-            adv_exp_mean=float(self.adv_exp.mean()),
+            adv_exp_mean=float(self.adv_exp.mean()), disturbance=air,
         )
 
     # ---- update ----------------------------------------------------------------------

@@ -180,7 +180,6 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int
         with stop_on_signals() as stop:
             while agent.env_steps < spec.steps:
                 t0 = time.perf_counter()
-                air = spec.ppo.disturbance_fraction(agent.updates)
                 rs = agent.collect()
                 if spec.ppo.lr_anneal:
                     agent.set_lr_fraction(max(1.0 - agent.env_steps / spec.steps, 0.0))
@@ -191,7 +190,7 @@ def _train_ppo(spec: TrainSpec, resume: bool, on_update: OnUpdate | None) -> int
                        "episodes": rs.episodes, "return_mean": rs.return_mean,
                        **rs.outcome_rates, "formation_error_m": rs.formation_error_m,
                        **us._asdict(), "adv_exp_mean": rs.adv_exp_mean,
-                       "disturbance": air}
+                       "disturbance": rs.disturbance}
                 last = agent.env_steps >= spec.steps
                 if spec.val_every and (agent.updates % spec.val_every == 0 or last):
                     keep_if_best(row)
