@@ -8,6 +8,10 @@ end as a truncated frame. A stream has no datagrams: a frame may arrive in piece
 several reads. :class:`FramedLink` keeps the bytes of a frame that has not fully arrived and
 hands on everything before it, so each :meth:`FramedLink.recv` returns whole frames (and
 whatever garbage came between them, for the codec to count).
+
+:class:`FrameStream` cuts a stream into its frames alone, each optionally behind a fixed-size
+envelope that starts with known bytes (the companions' air packets on a serial radio): bytes
+that start none are dropped, each run counted once.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 
-from follower_firmware.transport import MAX_FRAME_BYTES, Link
+from follower_firmware.transport import MAX_DATAGRAM_BYTES, MAX_FRAME_BYTES, Link
 
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
@@ -102,3 +106,48 @@ class FramedLink(Link):
     def close(self) -> None:
         """Close the inner link."""
         self._inner.close()
+
+
+class FrameStream:
+    """Whole units out of stream reads: a frame, behind ``envelope`` bytes starting with
+    ``head`` when those are given (see the module doc)."""
+
+    def __init__(self, head: bytes = b"", envelope: int = 0) -> None:
+        if len(head) > envelope:
+            raise ValueError(f"the head ({len(head)} bytes) must fit in the envelope "
+                             f"({envelope} bytes)")
+        self._head = head
+        self._envelope = envelope
+        self._buf = bytearray()
+        self.skipped = 0
+        """runs of bytes dropped for starting no unit (or an over-long backlog)"""
+
+    def _may_start(self, at: int) -> bool:
+        """Whether a unit may start at ``at``: its head and its frame's magic byte match
+        where the bytes have arrived (a partial unit at the end may still become one)."""
+        buf, head, env = self._buf, self._head, self._envelope
+        got = buf[at:at + len(head)]
+        if got != head[:len(got)]:
+            return False
+        return at + env >= len(buf) or buf[at + env] in (MAGIC_V1, MAGIC_V2)
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """Append ``data``; every unit now complete, in order."""
+        buf, env = self._buf, self._envelope
+        buf += data
+        out: list[bytes] = []
+        while buf:
+            if not self._may_start(0):
+                cut = next((i for i in range(1, len(buf)) if self._may_start(i)), len(buf))
+                del buf[:cut]
+                self.skipped += 1
+                continue
+            total = frame_length(buf, env) if len(buf) > env else None
+            if total is None or env + total > len(buf):
+                break
+            out.append(bytes(buf[:env + total]))
+            del buf[:env + total]
+        if len(buf) > env + MAX_DATAGRAM_BYTES:  # a tail this long can never finish one unit
+            buf.clear()
+            self.skipped += 1
+        return out

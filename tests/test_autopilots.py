@@ -12,7 +12,7 @@ from follower_firmware.autopilot import AdapterConfig, make_adapter
 from follower_firmware.autopilot.arduplane import GUIDED, ArduPlaneAdapter
 from follower_firmware.autopilot.estimate import TelemetryEstimate
 from follower_firmware.autopilot.px4 import OFFBOARD_CODE, Px4Adapter
-from follower_firmware.autopilot.stream import FrameStream
+from follower_firmware.framing import FrameStream
 from follower_firmware.link import MavCodec, mavlink
 from follower_firmware.messages import thrust_of
 from follower_firmware.params import FirmwareParams

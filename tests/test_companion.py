@@ -244,7 +244,7 @@ def test_serial_radio_packets_are_cut_from_a_stream() -> None:
     data = b"\x00SA" + frames[0] + b"junk" + frames[1] + frames[2]
     stream = PacketStream()
     got = [p for i in range(0, len(data), 7) for p in stream.feed(data[i:i + 7])]
-    assert got == frames
+    assert got == frames and stream.skipped == 2
 
 
 def test_serial_radio_over_a_pty(keep, tmp_path) -> None:

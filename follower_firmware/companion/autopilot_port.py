@@ -5,7 +5,7 @@ vehicle process in autopilot mode write the adapter's messages through it, as
 ``(sysid, 191)``, and fold what the autopilot answers into the adapter and the estimate.
 The port itself is a :class:`~follower_firmware.transport.Link` (``serial:``, ``tcp:``, or a
 UDP link with a fixed peer); byte streams are cut into frames by
-:class:`~follower_firmware.autopilot.stream.FrameStream`.
+:class:`~follower_firmware.framing.FrameStream`.
 
 Signing: :meth:`AutopilotPort.setup_signing` sends ``SETUP_SIGNING`` with the UAV's link key
 (the wired port is the secure link MAVLink's signing guide asks for that message), stamped
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from follower_firmware.autopilot.base import AUTOPILOT_COMPID, COMPANION_COMPID, Adapter
 from follower_firmware.autopilot.estimate import TelemetryEstimate
-from follower_firmware.autopilot.stream import FrameStream
+from follower_firmware.framing import FrameStream
 from follower_firmware.link import Link, MavCodec, Signing, mavlink
 from follower_firmware.signing import stamp_now
 

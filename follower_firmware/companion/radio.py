@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import socket
 
-from follower_firmware.framing import frame_length
+from follower_firmware.framing import FrameStream
 from follower_firmware.link import LinkError, open_link
 from follower_firmware.messages import AIR_MAGIC, AIR_VERSION
 from follower_firmware.transport import MAX_DATAGRAM_BYTES, Link, LinkTimeout
@@ -128,36 +128,11 @@ class MeshRadio(Radio):
         self._sock.close()
 
 
-class PacketStream:
+class PacketStream(FrameStream):
     """Air packets out of a byte stream (a serial radio): see the module doc."""
 
     def __init__(self) -> None:
-        self._buf = bytearray()
-        self.skipped = 0
-        """bytes dropped for starting no packet"""
-
-    def feed(self, data: bytes) -> list[bytes]:
-        """Append ``data``; every packet now complete, in order."""
-        buf = self._buf
-        buf += data
-        out: list[bytes] = []
-        while len(buf) >= _ENVELOPE + 3:
-            if buf[:3] != _HEAD:
-                at = buf.find(_HEAD, 1)
-                cut = at if at > 0 else len(buf) - 2
-                self.skipped += cut
-                del buf[:cut]
-                continue
-            total = frame_length(buf, _ENVELOPE) if buf[_ENVELOPE] in (0xFD, 0xFE) else None
-            if total is None:
-                self.skipped += 1
-                del buf[:1]
-                continue
-            if len(buf) < _ENVELOPE + total:
-                break
-            out.append(bytes(buf[:_ENVELOPE + total]))
-            del buf[:_ENVELOPE + total]
-        return out
+        super().__init__(head=_HEAD, envelope=_ENVELOPE)
 
 
 class SerialRadio(Radio):

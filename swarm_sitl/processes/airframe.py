@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
 from follower_firmware.autopilot.base import COMPANION_COMPID
-from follower_firmware.autopilot.stream import FrameStream
+from follower_firmware.framing import FrameStream
 from follower_firmware.link import MavCodec, Signing, mavlink
 from follower_firmware.swarm import NUM_UAVS
 from swarm_sitl.autopilots import make_personality
