@@ -115,3 +115,15 @@ def substep(s: KinState, a_v_mps2: np.ndarray, alpha_phi_radps2: np.ndarray,
         psi = psi + eta_psi_radps * h_s
     vh = v * h_s
     return KinState(s.x_m + np.cos(psi) * vh, s.y_m + np.sin(psi) * vh, psi, phi, v, w)
+
+
+def air_velocity(state: np.ndarray) -> np.ndarray:
+    """Velocity ``(..., 2)`` through the air of states ``(..., 6)``: airspeed along the
+    heading."""
+    # written into one array rather than np.stack-ed: the same products, ~2 us less a call
+    # on the leader's one state
+    vel = np.empty((*state.shape[:-1], 2))
+    np.cos(state[..., 2], out=vel[..., 0])
+    np.sin(state[..., 2], out=vel[..., 1])
+    vel *= state[..., 4:5]
+    return vel

@@ -70,6 +70,9 @@ class LocalTask:
     slot_frame: str
     slot_bearing_rad: tuple[float, ...]
     slot_length_m: tuple[float, ...]
+    dt_s: float
+    """the decision step (a residual's slot command is deadbeat over one,
+    ``follower_firmware.slot_tracking``)"""
 
 
 _OTHERS = np.array([[j for j in range(NUM_UAVS) if j != i] for i in range(NUM_UAVS)])
@@ -80,6 +83,18 @@ def _to_frame(dx: np.ndarray, dy: np.ndarray, c: np.ndarray,
               s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World vectors into a heading frame (forward, left), given cos/sin of the heading."""
     return c * dx + s * dy, c * dy - s * dx
+
+
+def slot_points(lead: np.ndarray, ref_heading_rad: np.ndarray, followers: np.ndarray,
+                mission: SlotTask) -> tuple[np.ndarray, np.ndarray]:
+    """World positions ``(x, y)``, each ``(N, F)``, of the slots of ``followers`` ``(F,)``
+    (indices 1..5), each hung on the leader's state ``lead`` ``(N, F, 6)`` as that follower
+    knows it: in the leader's heading frame, or in the frame of ``ref_heading_rad`` ``(N,)``
+    when the mission's slots are not in the leader's."""
+    ref = lead[..., 2] if mission.slot_frame == "leader" else ref_heading_rad[:, None]
+    ang = ref + np.asarray(mission.slot_bearing_rad)[followers - 1][None, :]
+    length = np.asarray(mission.slot_length_m)[followers - 1][None, :]
+    return lead[..., 0] + np.cos(ang) * length, lead[..., 1] + np.sin(ang) * length
 
 
 def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
@@ -117,11 +132,7 @@ def local_observations(known: np.ndarray, age_s: np.ndarray, target: np.ndarray,
     # A follower's slot hangs off the leader as that follower knows the leader.
     fol = np.flatnonzero(idx > 0)
     if fol.size:
-        lead = known[:, idx[fol], 0]  # (N, F, 6)
-        ref = lead[..., 2] if mission.slot_frame == "leader" else ref_heading_rad[:, None]
-        ang = ref + np.asarray(mission.slot_bearing_rad)[idx[fol] - 1][None, :]
-        length = np.asarray(mission.slot_length_m)[idx[fol] - 1][None, :]
-        sx, sy = lead[..., 0] + np.cos(ang) * length, lead[..., 1] + np.sin(ang) * length
+        sx, sy = slot_points(known[:, idx[fol], 0], ref_heading_rad, idx[fol], mission)
         ef, el = _to_frame(sx - x[:, fol], sy - y[:, fol], c[:, fol], s[:, fol])
         out[:, fol, OWN_FEATURES] = ef / _POS_SCALE_M
         out[:, fol, OWN_FEATURES + 1] = el / _POS_SCALE_M

@@ -2,8 +2,9 @@
 
 Each is ``make_controller(name, mission)`` -> a callable ``view -> (N, 6, 2)`` physical
 actions ``(a_v_mps2, alpha_phi_radps2)``, run on the leader with only what it knows. They
-share two inner loops: a heading loop (desired turn rate -> coordinated roll -> roll rate ->
-roll acceleration, deadbeat on the roll rate over one decision step) and a speed loop.
+share two inner loops, a heading loop and a speed loop; those and a follower's slot tracking
+are the firmware's (``follower_firmware.slot_tracking``), where a follower of a decentralized
+residual policy computes its own slot command with them.
 """
 
 from __future__ import annotations
@@ -13,9 +14,12 @@ from typing import Protocol
 
 import numpy as np
 
+from follower_firmware import slot_tracking as st
+from follower_firmware.kinematics import air_velocity
+from follower_firmware.slot_tracking import follow_slot, speed_to_accel, turn_to_roll_accel
 from follower_firmware.swarm import NUM_UAVS, wrap_angle
 from leader_brain.runtime.mission import Mission
-from leader_brain.runtime.view import LeaderView, air_velocity, slot_positions
+from leader_brain.runtime.view import LeaderView, slot_positions
 
 CONTROLLERS = ("none", "greedy", "slot")
 
@@ -35,27 +39,6 @@ class _Stateless:
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Nothing to forget."""
-
-
-def turn_to_roll_accel(state: np.ndarray, turn_rate_radps: np.ndarray, m: Mission,
-                       roll_gain: float, phi_limit_rad: float) -> np.ndarray:
-    """Roll acceleration that tracks a desired turn rate (positive = counter-clockwise)."""
-    lim = m.limits
-    psi_rate_to_phi = state[..., 4] / lim.g_mps2
-    phi_des = np.clip(np.arctan(-turn_rate_radps * psi_rate_to_phi), -phi_limit_rad,
-                      phi_limit_rad)
-    w_des = np.clip(roll_gain * (phi_des - state[..., 3]), -lim.w_max_radps, lim.w_max_radps)
-    accel: np.ndarray = np.clip((w_des - state[..., 5]) / m.dt_s, -lim.alpha_phi_max_radps2,
-                                lim.alpha_phi_max_radps2)
-    return accel
-
-
-def speed_to_accel(state: np.ndarray, speed_mps: np.ndarray, m: Mission,
-                   gain: float) -> np.ndarray:
-    """Acceleration that tracks a desired speed."""
-    accel: np.ndarray = np.clip(gain * (speed_mps - state[..., 4]), -m.limits.a_v_max_mps2,
-                                m.limits.a_v_max_mps2)
-    return accel
 
 
 def _bearing(from_xy: np.ndarray, to_xy: np.ndarray) -> np.ndarray:
@@ -131,14 +114,14 @@ class SlotController(_Stateless):
     """
 
     mission: Mission
-    slot_gain_per_s: float = 0.35
-    max_correction_mps: float = 6.0
-    heading_gain_per_s: float = 0.8
+    slot_gain_per_s: float = st.SLOT_GAIN_PER_S
+    max_correction_mps: float = st.MAX_CORRECTION_MPS
+    heading_gain_per_s: float = st.HEADING_GAIN_PER_S
     leader_heading_gain_per_s: float = 0.3
     leader_turn_limit_radps: float = 0.06
     leader_slow_error_m: float = 6.0
-    roll_gain_per_s: float = 1.5
-    speed_gain_per_s: float = 1.0
+    roll_gain_per_s: float = st.ROLL_GAIN_PER_S
+    speed_gain_per_s: float = st.SPEED_GAIN_PER_S
 
     def __call__(self, view: LeaderView) -> np.ndarray:
         """Actions for the leader and the five followers: hold the slots, fly at the target."""
@@ -152,15 +135,9 @@ class SlotController(_Stateless):
         leader; the leader heads for the point ``aim_m`` ``(N, 2)``."""
         m = self.mission
         own, fol = view.own, view.followers
-        lead_vel = air_velocity(own)[:, None]
-        corr = self.slot_gain_per_s * (slots_m - fol[..., :2])
-        norm = np.linalg.norm(corr, axis=-1, keepdims=True)
-        corr *= np.minimum(1.0, self.max_correction_mps / np.maximum(norm, 1e-9))
-        v_des = lead_vel + slot_vel_mps + corr
-        speed_des = np.clip(np.linalg.norm(v_des, axis=-1), m.limits.v_min_mps + 0.5,
-                            m.limits.v_max_mps - 0.5)
-        err_psi = wrap_angle(np.arctan2(v_des[..., 1], v_des[..., 0]) - fol[..., 2])
-        fol_turn = self.heading_gain_per_s * err_psi
+        speed_des, fol_turn = follow_slot(air_velocity(own)[:, None], fol, slots_m,
+                                          slot_vel_mps, m.limits, self.slot_gain_per_s,
+                                          self.max_correction_mps, self.heading_gain_per_s)
 
         slot_err = np.linalg.norm(slots_m - fol[..., :2], axis=-1).max(axis=-1)
         limit = self.leader_turn_limit_radps * np.clip(

@@ -38,9 +38,10 @@ import numpy as np
 
 from follower_firmware.kinematics import KinState, substep
 from follower_firmware.setpoint import fallback_command
+from follower_firmware.slot_tracking import speed_to_accel, turn_to_roll_accel
 from follower_firmware.swarm import NUM_UAVS, wrap_angle
 from leader_brain.runtime.brain import Act, firmware_params_of
-from leader_brain.runtime.controllers import crab_heading, speed_to_accel, turn_to_roll_accel
+from leader_brain.runtime.controllers import crab_heading
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.view import LeaderView, slot_positions
 

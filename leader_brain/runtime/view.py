@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from follower_firmware.kinematics import FlightLimits, KinState, substep
+from follower_firmware.kinematics import FlightLimits, KinState, air_velocity, substep
 from follower_firmware.params import FirmwareParams
 from follower_firmware.setpoint import end_targets, level_command, steer
 from leader_brain.runtime.mission import Mission
@@ -74,18 +74,6 @@ def track_drift(drift_mps: np.ndarray, before: np.ndarray, after: np.ndarray,
     gain = (1.0 - np.exp(-dt / DRIFT_TAU_S))[..., None]
     out: np.ndarray = drift_mps + gain * (seen - drift_mps)
     return out
-
-
-def air_velocity(state: np.ndarray) -> np.ndarray:
-    """Velocity ``(..., 2)`` through the air of states ``(..., 6)``: airspeed along the
-    heading."""
-    # written into one array rather than np.stack-ed: the same products, ~2 us less a call
-    # on the leader's one state
-    vel = np.empty((*state.shape[:-1], 2))
-    np.cos(state[..., 2], out=vel[..., 0])
-    np.sin(state[..., 2], out=vel[..., 1])
-    vel *= state[..., 4:5]
-    return vel
 
 
 class Limits(NamedTuple):

@@ -29,7 +29,7 @@ def local_task(sc: Scenario) -> LocalTask:
     return LocalTask(limits=sc.model.limits, cruise_speed_mps=sc.formation.speed_mps,
                      slot_frame=sc.formation.slot_frame,
                      slot_bearing_rad=tuple(math.radians(b) for b in bearing),
-                     slot_length_m=tuple(length))
+                     slot_length_m=tuple(length), dt_s=sc.model.dt_s)
 
 
 def make_pilot(cfg: RunConfig, node: int, sc: Scenario,
