@@ -9,6 +9,11 @@ vehicle process runs its own (``follower_firmware.dec_pilot``) and the leader pr
 leader's. It lives with the firmware, which must not import the leader's runtime; the env,
 ``swarm eval`` and the leader load the same class. :func:`load_dec_policy` is the one place
 a dec policy file is read and checked.
+
+A residual dec policy (``policy.json`` ``residual`` ``"slot"``, with ``residual_scale`` and
+``residual_leader`` as a centralized one records them; a file without ``residual`` flies
+alone) corrects each UAV's own slot command: :meth:`DecPolicy.on_baseline` puts one agent's
+action on it, wherever the agent flies.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from follower_firmware.policy_file import (
     read_meta_file,
     read_weights,
 )
+from follower_firmware.residual import DEC_BASELINES, on_baseline, residual_scales
 from follower_firmware.swarm import NUM_UAVS
 
 DEC_KIND = "dec"
@@ -64,6 +70,29 @@ class DecPolicy:
         self.mean = np.asarray(arrays["norm.mean"], np.float32)
         self.std = np.sqrt(np.asarray(arrays["norm.var"], np.float32) + np.float32(NORM_EPS))
         self.action_scale = np.asarray(meta["action_scale"], dtype=np.float64)
+        self.residual = str(meta.get("residual") or "")
+        """'' (the actors fly alone) or the baseline they correct (:data:`DEC_BASELINES`)"""
+        self.residual_scale = float(meta.get("residual_scale", 1.0))
+        self.residual_leader = bool(meta.get("residual_leader", True))
+        self._scales = residual_scales(self.residual_scale, self.residual_leader)
+
+    def residual_settings(self) -> dict[str, Any]:
+        """``residual``, ``residual_scale`` and ``residual_leader`` as keywords (of
+        ``MultiAgentBatch`` and ``evaluate_dec``)."""
+        return {"residual": self.residual, "residual_scale": self.residual_scale,
+                "residual_leader": self.residual_leader}
+
+    def on_baseline(self, agent: int, action: np.ndarray,
+                    base: np.ndarray | None = None) -> NDArray[np.float64]:
+        """UAV ``agent``'s normalized actions ``(N, 2)`` as physical ones, on its slot
+        command ``base`` ``(N, 2)`` (physical) with a residual policy; ``base`` is needed
+        exactly then."""
+        if bool(self.residual) != (base is not None):
+            raise ValueError(f"policy residual {self.residual!r}: a baseline command is "
+                             f"{'needed' if self.residual else 'not used'}")
+        out: NDArray[np.float64] = on_baseline(action, self.action_scale, base,
+                                               self._scales[agent])
+        return out
 
     def act_agent(self, agent: int, obs: np.ndarray) -> NDArray[np.float32]:
         """UAV ``agent``'s normalized actions ``(N, 2)`` for its observations ``(N, D)``."""
@@ -100,6 +129,16 @@ def load_dec_policy(path: str | Path) -> DecPolicy:
     if meta.get("obs_dim") != LOCAL_OBS_DIM:
         raise PolicyFileError(f"{d}: observes {meta.get('obs_dim')} floats, this build's "
                               f"local observation has {LOCAL_OBS_DIM}")
+    residual = meta.get("residual") or ""
+    if residual not in ("", *DEC_BASELINES):
+        raise PolicyFileError(f"{d}: residual {residual!r}: a decentralized policy corrects "
+                              f"the UAVs' own slot commands, one of {DEC_BASELINES}")
+    scale = meta.get("residual_scale", 1.0)
+    if not (isinstance(scale, int | float) and 0 < scale <= 1):
+        raise PolicyFileError(f"{d}: residual_scale must be a number in (0, 1], got {scale!r}")
+    if not isinstance(meta.get("residual_leader", True), bool):
+        raise PolicyFileError(f"{d}: residual_leader must be true or false, got "
+                              f"{meta['residual_leader']!r}")
     arrays = read_weights(d)
     missing = {"norm.mean", "norm.var", "actor.0.0.w"} - set(arrays)
     if missing:
@@ -109,7 +148,8 @@ def load_dec_policy(path: str | Path) -> DecPolicy:
 
 def dec_meta(info: dict[str, Any], shared_actor: bool,
              action_scale: tuple[float, float]) -> dict[str, Any]:
-    """``policy.json`` of a dec policy: ``info`` (algo, task, seed...) plus its layout."""
+    """``policy.json`` of a dec policy: ``info`` (algo, task, seed, and with a residual its
+    ``residual``, ``residual_scale``, ``residual_leader``...) plus its layout."""
     return {"format_version": FORMAT_VERSION, **info, "kind": DEC_KIND,
             "shared_actor": shared_actor, "obs_dim": LOCAL_OBS_DIM, "act_dim": 2,
             "num_agents": NUM_UAVS, "obs_layout": "follower_firmware.local_observation",

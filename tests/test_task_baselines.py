@@ -141,7 +141,7 @@ def test_a_zero_residual_flies_exactly_the_baseline_and_autoreset_restarts_its_p
 
 
 def test_a_followers_only_residual_leaves_the_leader_to_its_controller() -> None:
-    from leader_brain.runtime.pilot import combine_residual, residual_scales
+    from follower_firmware.residual import combine_residual, residual_scales
 
     base = np.zeros((2, 6, 2))
     residual = np.full((2, 6, 2), 0.5)

@@ -81,7 +81,7 @@ def eval_pilot(pilot: NumpyPolicy | DecPolicy | str, sc: Scenario, episodes: int
                seed: int) -> dict[str, Any]:
     """One pilot's statistics and per-episode outcomes on ``episodes`` from ``seed``."""
     if isinstance(pilot, DecPolicy):
-        return evaluate_dec(pilot.act, sc, episodes, seed)
+        return evaluate_dec(pilot.act, sc, episodes, seed, **pilot.residual_settings())
     missed: list[np.ndarray] = []
     if isinstance(pilot, str):
         ctrl = make_controller(pilot, mission_from_scenario(sc))
@@ -108,12 +108,13 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
     """T per 200-step episode on one env, in ms of this thread's CPU time (a loaded machine
     preempts wall time): every decision's compute summed (``all_decisions``), the deployed
     per-step latency summed (the slowest of six hosts for a dec policy), and the forward
-    passes alone (``inference``)."""
+    passes alone (``inference``). A residual's decision includes its baseline: each UAV's
+    own slot command for a dec policy, the controller for a centralized one."""
     tot = lat = inf = 0.0
     steps = 0
     for e in range(episodes):
         if isinstance(pilot, DecPolicy):
-            batch = MultiAgentBatch(sc, 1, autoreset=False)
+            batch = MultiAgentBatch(sc, 1, autoreset=False, **pilot.residual_settings())
             batch.reset(seed=seed + e)
             c = batch.core
             for _ in range(sc.max_steps):
@@ -125,14 +126,17 @@ def timing(pilot: NumpyPolicy | DecPolicy, sc: Scenario, episodes: int,
                                            c.obstacle, c.ref_heading, c.mission,
                                            agents=np.array([i]))[:, 0]
                     t1 = time.thread_time()
-                    acts[:, i] = pilot.act_agent(i, o)
+                    a = pilot.act_agent(i, o)
                     t2 = time.thread_time()
-                    per.append(t2 - t0)
+                    base = batch.agent_baseline(i) if pilot.residual else None
+                    acts[:, i] = pilot.on_baseline(i, a, base)
+                    t3 = time.thread_time()
+                    per.append(t3 - t0)
                     inf += t2 - t1
                 tot += sum(per)
                 lat += max(per)
                 steps += 1
-                res = batch.step(acts)
+                res = batch.step_physical(acts)
                 if res.terminated[0] or res.truncated[0]:
                     break
         else:

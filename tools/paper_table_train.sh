@@ -3,8 +3,9 @@
 # (nice, torch on one thread), logging each run's wall time and the load; a run folder that
 # already holds its final policy is kept. Usage:
 #   tools/paper_table_train.sh OUT_DIR STEPS "SEEDS" ["ROWS"]
-# TRAIN_ARGS is added to every run's arguments (e.g. TRAIN_ARGS="--residual slot" with the
-# centralized rows only: the decentralized ones refuse a residual).
+# TRAIN_ARGS is added to every run's arguments (e.g. TRAIN_ARGS="--residual slot": the
+# centralized rows then correct the leader's slot controller, the decentralized ones each
+# UAV's own slot command).
 set -euo pipefail
 out=${1:-runs/table}; steps=${2:-49152}; seeds=${3:-"1 2 3"}
 rows=${4:-"ppo-exp ppo-exp-dec ippo ppo-clip ppo-exp-pro"}

@@ -193,7 +193,8 @@ def _run_dec(args: argparse.Namespace, scenario: Scenario) -> int:
     path = policy_for_scenario(args.policy, scenario, args.force)
     try:
         policy = load_dec_policy(path)
-        stats = evaluate_dec(policy.act, scenario, args.episodes, args.seed)
+        stats = evaluate_dec(policy.act, scenario, args.episodes, args.seed,
+                             **policy.residual_settings())
     except ValueError as exc:
         raise UserError(f"--policy {args.policy}: {exc}") from exc
     summary = {k: v for k, v in stats.items() if k not in ("outcome", "returns")}

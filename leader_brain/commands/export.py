@@ -89,7 +89,8 @@ def _export_dec(args: argparse.Namespace, src: Path, fmt: str) -> int:
     shutil.copytree(src, dest)
     result: dict[str, Any] = {"source": str(src), "to": str(dest), "format": fmt,
                               "kind": "dec", "task": policy.meta.get("task"),
-                              "comm_variant": policy.meta.get("comm_variant")}
+                              "comm_variant": policy.meta.get("comm_variant"),
+                              **policy.residual_settings()}
     if not args.no_check:
         try:
             from leader_brain.learning.dec_policy_file import dec_parity
@@ -107,6 +108,11 @@ def _export_dec(args: argparse.Namespace, src: Path, fmt: str) -> int:
     print(f"exported {src} -> {dest} (npz, decentralized: six actors; task {result['task']}, "
           f"comm {result['comm_variant']}); max |action difference| from the torch actor: "
           f"{result.get('parity_torch', 'not checked')}")
+    if policy.residual:
+        print(f"residual policy: each UAV's actor corrects its own {policy.residual} command "
+              f"(numpy, outside the file): clip({policy.residual} + {policy.residual_scale} "
+              f"* actor, +-limits)" + ("" if policy.residual_leader else
+                                       "; the leader flies its command unchanged"))
     return 0
 
 

@@ -266,7 +266,12 @@ def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> Non
     if radio.lossy or radio.delayed:
         raise UserError(f"--policy {args.policy}: a decentralized policy flies the ideal "
                         "radio only (comm.loss_prob and comm.latency_s 0), as it was trained")
-    check_limits(load_dec_policy(policy).meta, scenario.model.limits)
+    dec = load_dec_policy(policy)
+    if dec.residual:
+        raise UserError(f"--policy {args.policy}: a decentralized residual policy (residual "
+                        f"{dec.residual!r}) does not fly in SITL yet; evaluate it with swarm "
+                        "eval")
+    check_limits(dec.meta, scenario.model.limits)
 
 
 def _announce(words: list[str]) -> None:

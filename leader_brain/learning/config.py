@@ -1,7 +1,8 @@
 """The learning algorithms' hyperparameters as frozen dataclasses, without torch.
 
 The CLI builds ``swarm train --help`` from these (their field docs become the help text), so
-this module imports only the standard library and the runtime's controller names.
+this module imports only the standard library and the controller names (the runtime's, and
+the firmware's for the decentralized rows).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import ast
 import inspect
 from dataclasses import dataclass
 
+from follower_firmware.residual import DEC_BASELINES
 from leader_brain.runtime.controllers import CONTROLLERS
 
 MA_ALGOS = ("ppo-exp-dec", "ippo")
@@ -94,7 +96,8 @@ class PPOConfig:
     curriculum_start 1: no curriculum)"""
     residual: str = ""
     """'' (the policy flies alone) or a controller name: the policy's action is added to that
-    controller's, scaled by residual_scale (leader_brain.runtime.pilot)"""
+    controller's, scaled by residual_scale (leader_brain.runtime.pilot); ppo-exp-dec and ippo
+    take 'slot' only, each UAV's own slot command (leader_brain.runtime.dec_baseline)"""
     residual_scale: float = 0.3
     """with residual: the policy's share of the action limits"""
     residual_leader: bool = True
@@ -133,8 +136,10 @@ class PPOConfig:
         need(self.residual in ("", *CONTROLLERS), "residual",
              f"must be '' or one of {CONTROLLERS}, got {self.residual!r}")
         need(0 < self.residual_scale <= 1, "residual_scale", "must be in (0, 1]")
-        need(not (self.algo in MA_ALGOS and self.residual), "residual",
-             f"{self.algo} trains the UAVs' own actions; residual must be ''")
+        need(self.algo not in MA_ALGOS or self.residual in ("", *DEC_BASELINES), "residual",
+             f"{self.algo} corrects each UAV's own slot command, which it computes from its "
+             f"own table; residual must be '' or one of {DEC_BASELINES}, got "
+             f"{self.residual!r}")
         need(0 <= self.curriculum_start <= 1, "curriculum_start",
              f"must be in [0, 1], got {self.curriculum_start}")
         need(self.curriculum_steps >= 0, "curriculum_steps",

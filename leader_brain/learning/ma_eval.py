@@ -25,10 +25,14 @@ DecActFn = Callable[[np.ndarray], np.ndarray]
 """observations ``(N, 6, LOCAL_OBS_DIM)`` -> normalized actions ``(N, 6, 2)``"""
 
 
-def evaluate_dec(act: DecActFn, scenario: Scenario, episodes: int,
-                 seed: int) -> dict[str, Any]:
-    """``episodes`` episodes from ``seed``; stats plus ``outcome`` and ``returns`` per episode."""
-    batch = MultiAgentBatch(scenario, episodes, autoreset=False)
+def evaluate_dec(act: DecActFn, scenario: Scenario, episodes: int, seed: int,
+                 residual: str = "", residual_scale: float = 0.3,
+                 residual_leader: bool = True) -> dict[str, Any]:
+    """``episodes`` episodes from ``seed``; stats plus ``outcome`` and ``returns`` per episode.
+    With ``residual`` the actions correct each UAV's slot command (``MultiAgentBatch``; a
+    policy file's settings are ``DecPolicy.residual_settings()``)."""
+    batch = MultiAgentBatch(scenario, episodes, autoreset=False, residual=residual,
+                            residual_scale=residual_scale, residual_leader=residual_leader)
     obs, _ = batch.reset(seed=seed)
     n = episodes
     done = np.zeros(n, dtype=bool)
@@ -39,9 +43,10 @@ def evaluate_dec(act: DecActFn, scenario: Scenario, episodes: int,
     decide_s = 0.0
     for _ in range(scenario.max_steps):
         t0 = time.perf_counter()
-        action = act(obs)
+        # a residual's decision includes its slot commands, as a centralized one its controller
+        action = batch.physical(act(obs))
         decide_s += time.perf_counter() - t0
-        res = batch.step(action)
+        res = batch.step_physical(action)
         live = ~done
         ret += np.where(live, res.reward, 0.0)
         form += np.where(live, res.info["formation_error_m"], 0.0)

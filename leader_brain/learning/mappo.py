@@ -146,6 +146,12 @@ class MultiAgentPPO:
     def __init__(self, cfg: PPOConfig, env: MultiAgentBatch, seed: int) -> None:
         if env.num_envs != cfg.num_envs:
             raise ValueError(f"env has {env.num_envs} envs, config {cfg.num_envs}")
+        flies = (env.residual, env.residual_scale, env.residual_leader)
+        if env.residual != cfg.residual or (cfg.residual and flies != (
+                cfg.residual, cfg.residual_scale, cfg.residual_leader)):
+            raise ValueError(f"the batch flies residual {flies}, the config trains "
+                             f"{(cfg.residual, cfg.residual_scale, cfg.residual_leader)}: build "
+                             "the MultiAgentBatch with the config's residual settings")
         self.cfg = cfg
         self.env = env
         torch.manual_seed(seed)

@@ -23,6 +23,11 @@ takes the environment's state rather than one agent's observation (marlbenchmark
 ``onpolicy/algorithms/r_mappo/algorithm/r_actor_critic.py``: ``R_Critic`` on ``cent_obs``).
 
 The team reward is the core's reward, the same for every agent (a cooperative task).
+
+With ``residual="slot"`` each agent's action corrects a slot command it computes itself from
+the table its observation was built from (``leader_brain.runtime.dec_baseline``): the flown
+action is ``clip(base + residual_scale * policy, +-max)`` (``follower_firmware.residual``),
+the leader's row on the baseline alone unless ``residual_leader``.
 """
 
 from __future__ import annotations
@@ -33,8 +38,10 @@ import numpy as np
 
 from follower_firmware import protocol
 from follower_firmware.local_observation import LOCAL_OBS_DIM, local_observations
+from follower_firmware.residual import DEC_BASELINES, on_baseline, residual_scales
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.dec_baseline import DecSlotBaseline, table_view
 from leader_brain.runtime.observation import OBS_DIM, build_observation
 from leader_brain.runtime.view import LeaderView
 from swarm_sitl.model.config import Scenario
@@ -66,13 +73,26 @@ class MultiAgentBatch:
     """``num_envs`` formation episodes in which every UAV acts on its own observation."""
 
     def __init__(self, scenario: Scenario, num_envs: int, autoreset: bool = True,
-                 max_steps: int | None = None) -> None:
+                 max_steps: int | None = None, residual: str = "",
+                 residual_scale: float = 0.3, residual_leader: bool = True) -> None:
         radio = scenario.comm.radio
         if radio.lossy or radio.delayed:
             raise ValueError("the decentralized rows fly the ideal radio only (comm.loss_prob "
                              "and comm.latency_s 0); the scenario's radio loses or delays "
                              "packets")
+        if residual not in ("", *DEC_BASELINES):
+            raise ValueError(f"residual {residual!r}: a decentralized policy corrects each "
+                             f"UAV's own slot command; use residual '' or one of "
+                             f"{DEC_BASELINES}")
+        if not 0 < residual_scale <= 1:
+            raise ValueError(f"residual_scale must be in (0, 1], got {residual_scale}")
         self.core = FormationCore(scenario, num_envs)
+        self.residual = residual
+        self.residual_scale = residual_scale
+        self.residual_leader = residual_leader
+        self.baseline = DecSlotBaseline(self.core.mission) if residual else None
+        """with ``residual``: the per-UAV slot commands the actions correct"""
+        self._scales = residual_scales(residual_scale, residual_leader)
         self.core.local_actions = True
         self.scenario = scenario
         self.num_envs = num_envs
@@ -90,6 +110,8 @@ class MultiAgentBatch:
         """Start every episode; returns ``(obs, state)``."""
         self.core.reset(seed=seed)
         self._restart(np.ones(self.num_envs, dtype=bool))
+        if self.baseline is not None:
+            self.baseline.reset()
         return self.observations(), self.global_state()
 
     def _restart(self, mask: np.ndarray) -> None:
@@ -132,20 +154,54 @@ class MultiAgentBatch:
         sel = slice(None) if mask is None else mask
         c = self.core
         s = c.state[sel]
-        heading = s[:, 0, 2] if c.mission.slot_frame == "leader" else c.ref_heading[sel]
-        view = LeaderView(s[:, 0], s[:, 1:], np.zeros(s[:, 1:, 0].shape), heading,
-                          c.target[sel], c.obstacle[sel], c.drift[sel])
+        view = table_view(s, np.zeros(s[..., 0].shape), c.ref_heading[sel], c.target[sel],
+                          c.obstacle[sel], c.drift[sel], c.mission)
         return build_observation(view, c.mission)
 
-    def step(self, action: np.ndarray) -> MAStep:
-        """Fly normalized actions ``(N, 6, 2)`` (clipped to [-1, 1]; NaN raises)."""
+    def _baseline(self) -> DecSlotBaseline:
+        if self.baseline is None:
+            raise ValueError("this batch flies no residual: it has no baseline")
+        return self.baseline
+
+    def _leader_view(self) -> LeaderView:
+        c = self.core
+        return table_view(self.known[:, 0], self.known_age_s[:, 0], c.ref_heading, c.target,
+                          c.obstacle, c.drift, c.mission)
+
+    def baseline_actions(self) -> np.ndarray:
+        """With a residual, every agent's slot command ``(N, 6, 2)`` from its table now (the
+        one its observation was built from)."""
+        return self._baseline()(self._leader_view(), self.known, self.core.ref_heading)
+
+    def agent_baseline(self, agent: int) -> np.ndarray:
+        """With a residual, agent ``agent``'s slot command ``(N, 2)`` alone, as its own vehicle
+        computes it (for timing one UAV's decision; fly the actions with
+        :meth:`step_physical`)."""
+        baseline = self._baseline()
+        if agent == 0:
+            return baseline.leader(self._leader_view())
+        return baseline.followers(self.known, self.core.ref_heading, np.array([agent]))[:, 0]
+
+    def physical(self, action: np.ndarray) -> np.ndarray:
+        """The physical actions ``(N, 6, 2)`` of normalized ones (clipped to [-1, 1]; NaN
+        raises): on the agents' slot commands now with a residual."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.num_envs, NUM_UAVS, AGENT_ACT_DIM):
             raise ValueError(f"actions must have shape ({self.num_envs}, {NUM_UAVS}, "
                              f"{AGENT_ACT_DIM}), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("actions contain NaN or infinite values")
-        res = self.core.step(np.clip(a, -1.0, 1.0) * self.core.params.action_max)
+        base = None if self.baseline is None else self.baseline_actions()
+        return on_baseline(a, self.core.params.action_max, base, self._scales)
+
+    def step(self, action: np.ndarray) -> MAStep:
+        """Fly normalized actions ``(N, 6, 2)`` (:meth:`physical`)."""
+        return self.step_physical(self.physical(action))
+
+    def step_physical(self, action: np.ndarray) -> MAStep:
+        """Fly physical actions ``(N, 6, 2)`` as the UAVs decided them (:meth:`physical`'s,
+        or each UAV's own decision, timed alone)."""
+        res = self.core.step(action)
         self._hear()
         truncated = res.truncated | (~res.terminated & (self.core.steps >= self.max_steps))
         outcome = np.where(truncated, Outcome.TIMEOUT, res.outcome)
@@ -162,6 +218,8 @@ class MultiAgentBatch:
                         episode_transmissions=self._ep_tx.copy())
             self.core.reset(mask=done)
             self._restart(done)
+            if self.baseline is not None:
+                self.baseline.reset(done)
         return MAStep(self.observations(), self.global_state(), res.reward.astype(np.float64),
                       res.reward_exp.astype(np.float64), res.terminated, truncated, info)
 

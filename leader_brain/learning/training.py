@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from follower_firmware.residual import combine_residual, residual_scales
 from leader_brain.bridge import mission_from_scenario
 from leader_brain.errors import UserError
 from leader_brain.learning.config import MA_ALGOS, PPO_ALGOS
@@ -42,7 +43,6 @@ from leader_brain.learning.sb3_adapter import train_sb3
 from leader_brain.learning.threads import torch_threads, training_threads
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import build_observation
-from leader_brain.runtime.pilot import combine_residual, residual_scales
 from leader_brain.runtime.view import LeaderView
 
 CHECKPOINT = Path("checkpoints") / "latest.pt"
@@ -115,8 +115,11 @@ def _make_agent(spec: TrainSpec) -> PPO | MultiAgentPPO:
         return PPO(spec.ppo, make_vector_env(spec, spec.ppo.num_envs), spec.seed)
     if spec.variants:
         raise UserError(f"--variant is not supported by {spec.algo}; train one scenario")
+    cfg = spec.ppo
     try:
-        batch = MultiAgentBatch(spec.scenario, spec.ppo.num_envs)
+        batch = MultiAgentBatch(spec.scenario, cfg.num_envs, residual=cfg.residual,
+                                residual_scale=cfg.residual_scale,
+                                residual_leader=cfg.residual_leader)
     except ValueError as exc:
         raise UserError(f"{spec.algo}: {exc}") from exc
     return MultiAgentPPO(spec.ppo, batch, spec.seed)
@@ -124,8 +127,10 @@ def _make_agent(spec: TrainSpec) -> PPO | MultiAgentPPO:
 
 def _validate(agent: PPO | MultiAgentPPO, spec: TrainSpec) -> tuple[float, float]:
     if isinstance(agent, MultiAgentPPO):
+        cfg = spec.ppo
         stats = evaluate_dec(torch_act(agent.actor), spec.scenario, spec.val_episodes,
-                             VAL_SEED)
+                             VAL_SEED, residual=cfg.residual, residual_scale=cfg.residual_scale,
+                             residual_leader=cfg.residual_leader)
         return stats["success_rate"], stats["return_mean"]
     return validate(agent.actor, spec)
 

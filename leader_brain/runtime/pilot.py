@@ -16,28 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from follower_firmware.swarm import NUM_UAVS
+from follower_firmware.residual import combine_residual, residual_scales
 from leader_brain.runtime.controllers import CONTROLLERS, Controller, make_controller
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.observation import build_observation
 from leader_brain.runtime.policy import Policy, PolicyFileError
 from leader_brain.runtime.view import LeaderView
-
-
-def residual_scales(scale: float, leader: bool) -> np.ndarray:
-    """Per-UAV residual scales ``(6, 1)``: ``scale`` each, 0 for the leader unless ``leader``."""
-    out = np.full((NUM_UAVS, 1), scale)
-    if not leader:
-        out[0] = 0.0
-    return out
-
-
-def combine_residual(base: np.ndarray, residual: np.ndarray, scale: float | np.ndarray,
-                     action_max: np.ndarray) -> np.ndarray:
-    """``clip(base + scale * residual, +-action_max)`` over ``(N, 6, 2)`` physical actions
-    (``scale`` a number or per-UAV, :func:`residual_scales`)."""
-    out: np.ndarray = np.clip(base + scale * residual, -action_max, action_max)
-    return out
 
 
 @dataclass(eq=False)

@@ -33,6 +33,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from follower_firmware.policy_file import OBS_CLIP
+from follower_firmware.residual import combine_residual, residual_scales
 from leader_brain.learning.core import ACTION_DIM, FormationCore, scale_actions
 from leader_brain.learning.envs.conventions import (
     SeedArg,
@@ -44,7 +45,6 @@ from leader_brain.learning.envs.conventions import (
 from leader_brain.learning.envs.render import RENDER_FPS, check_render_mode, render_core
 from leader_brain.runtime.controllers import make_controller
 from leader_brain.runtime.observation import OBS_DIM, build_observation
-from leader_brain.runtime.pilot import combine_residual, residual_scales
 from swarm_sitl.model.config import Scenario, load_scenario
 
 
