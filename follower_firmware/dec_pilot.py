@@ -15,10 +15,12 @@ its own firmware:
 
 At each decision instant the held states and their ages (now minus the stamp) make this
 UAV's row of the local observation (``follower_firmware.local_observation``); its actor
-(``follower_firmware.dec_actor``) gives ``(a_v, alpha_phi)``, sent to the firmware as a
-SET_ATTITUDE_TARGET with its end-of-period targets from the UAV's own state, so the inner loop
-flies exactly that action (``follower_firmware.setpoint``). The CPU time of each decision
-and of its forward pass alone is kept (:attr:`DecPilot.times`) for ``swarm sitl``'s summary.
+(``follower_firmware.dec_actor``) gives ``(a_v, alpha_phi)``, with a residual policy a
+correction on the slot command this UAV computes from the same table
+(``follower_firmware.slot_tracking``), sent to the firmware as a SET_ATTITUDE_TARGET with its
+end-of-period targets from the UAV's own state, so the inner loop flies exactly that action
+(``follower_firmware.setpoint``). The CPU time of each decision and of its forward pass alone
+is kept (:attr:`DecPilot.times`) for ``swarm sitl``'s summary.
 
 Signing: overheard states are checked on a codec of the pilot's own (its replay window apart
 from the firmware's); a state whose signer's key this UAV does not hold (keys per link) cannot
@@ -48,6 +50,7 @@ from follower_firmware.messages import (
 )
 from follower_firmware.params import FirmwareParams
 from follower_firmware.setpoint import end_targets
+from follower_firmware.slot_tracking import local_slot_actions
 from follower_firmware.swarm import NUM_UAVS
 
 TABLE_PAYLOAD_TYPE = 0x8D01
@@ -112,7 +115,6 @@ class DecPilot:
         self.ref_heading = np.array([float(goal[2])])
         self.known = np.array(start, dtype=float).reshape(NUM_UAVS, 6)
         self.stamp_s = np.full(NUM_UAVS, float(start_s))
-        self.scale = np.asarray(actor.meta["action_scale"], dtype=float)
         self._codec = MavCodec(index + 1, VEHICLE_COMPID, signing=None if signing is None
                                else dataclasses.replace(signing, store=None))
         self.heard_states = 0
@@ -170,8 +172,12 @@ class DecPilot:
         obs = local_observations(known, age, self.target, self.obstacle, self.ref_heading,
                                  self.task, agents=np.array([i]))
         t1 = time.thread_time()
-        action = self.actor.act_agent(i, obs[:, 0])[0].astype(float) * self.scale
+        normalized = self.actor.act_agent(i, obs[:, 0])
         t2 = time.thread_time()
+        me = np.array([i])
+        base = (local_slot_actions(known, self.ref_heading, self.task, me)[:, 0]
+                if self.actor.residual else None)
+        action = self.actor.on_baseline(i, normalized, base)[0]
         lim = self.task.limits
         v_end = end_targets(own[4], own[5], action, self.params.uplink_period_s,
                             lim.v_min_mps, lim.v_max_mps, lim.w_max_radps)[0]

@@ -1,9 +1,11 @@
 """A decentralized policy in SITL: each follower's actor in its own vehicle process, on what
 its own radio delivered, the leader's in the leader process; flown in lockstep against the
-env's multi-agent batch on the same seeds."""
+env's multi-agent batch on the same seeds, alone and as a residual on each UAV's own slot
+command."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +32,8 @@ from swarm_sitl.processes.dec_host import local_task
 
 SEEDS = (3, 4)
 """a few seeds in CI; ``tools/sitl_parity.py`` flies ten"""
+DEC_RESIDUAL = Path(__file__).parent / "data" / "dec-residual-policy"
+"""``swarm train --algo ppo-exp-dec --residual slot --steps 8192 --seed 1``"""
 
 
 def dec_policy_dir(root: Path, seed: int = 0) -> Path:
@@ -40,10 +44,13 @@ def dec_policy_dir(root: Path, seed: int = 0) -> Path:
                            {"algo": "ppo-exp-dec", "task": "keep", "comm_variant": "protocol"})
 
 
-@pytest.fixture(scope="module")
-def dec_flights(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+@pytest.fixture(scope="module", params=["alone", "residual"])
+def dec_flights(request: pytest.FixtureRequest,
+                tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+    """Flights of a random actor flying alone, and of a trained residual one on its slot
+    commands (each follower's computed in its vehicle, the leader's in the leader process)."""
     root = tmp_path_factory.mktemp("dec")
-    policy = dec_policy_dir(root)
+    policy = dec_policy_dir(root) if request.param == "alone" else DEC_RESIDUAL
     return [fly_vs_env(policy, load_scenario("keep"), s, root / f"seed{s}") for s in SEEDS]
 
 
@@ -151,3 +158,30 @@ def test_per_host_times_are_written(dec_flights: list[dict]) -> None:
     r = dec_flights[0]
     assert r["all_decisions_ms"] > r["latency_ms"] > 0
     assert r["all_decisions_ms"] > r["inference_ms"] > 0
+
+
+def test_a_dec_residual_policy_flies_on_its_slot_commands_in_sitl_too(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The residual policy's env rollout is not the same actor's alone (so the SITL flights
+    that match it fly the slot commands), and swarm sitl refuses it in one line where a UAV
+    cannot compute its slot command (the change task's merge plan is the leader's)."""
+    from follower_firmware.dec_actor import load_dec_policy
+    from leader_brain.cli import main
+    from leader_brain.sitl.parity import env_rollout
+
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    meta = load_dec_policy(DEC_RESIDUAL).meta
+    (alone / "policy.json").write_text(json.dumps(
+        {k: v for k, v in meta.items() if not k.startswith("residual")}))
+    (alone / "weights.npz").write_bytes((DEC_RESIDUAL / "weights.npz").read_bytes())
+    sc = load_scenario("keep")
+    with_slot, outcome = env_rollout(DEC_RESIDUAL, sc, SEEDS[0])
+    without, _ = env_rollout(alone, sc, SEEDS[0])
+    assert outcome == "success"
+    n = min(len(with_slot), len(without))
+    assert np.abs(with_slot[:n, :, :2] - without[:n, :, :2]).max() > 1.0
+    assert main(["sitl", "--policy", str(DEC_RESIDUAL), "--task", "change", "--force",
+                 "--seed", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "column merge moves every slot" in err and len(err.strip().splitlines()) == 1, err

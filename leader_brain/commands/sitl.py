@@ -29,6 +29,7 @@ from leader_brain.commands import (
 )
 from leader_brain.errors import UserError
 from leader_brain.runtime.controllers import CONTROLLERS
+from leader_brain.runtime.dec_baseline import DecSlotBaseline
 from leader_brain.runtime.policy import PolicyFileError, check_limits
 from leader_brain.runtime.policy_check import load_checked_policy
 from leader_brain.sitl.flight import DEFAULT_GCS, EXTERNAL_WAIT_S, LEADERS, FlightSpec, fly
@@ -254,7 +255,8 @@ def _check_companions(args: argparse.Namespace) -> None:
 
 def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> None:
     """A dec policy flies each actor on its own host: the native vehicles, the ideal radio
-    the env trains it on, and limits the firmware accepts (one line each otherwise)."""
+    the env trains it on, limits the firmware accepts and, for a residual, a task whose slot
+    commands each UAV can compute (one line each otherwise)."""
     if args.autopilot != "native":
         raise UserError(f"--policy {args.policy}: a decentralized policy runs each follower's "
                         f"actor in its vehicle process: --autopilot native only, got "
@@ -267,11 +269,12 @@ def _check_dec(args: argparse.Namespace, scenario: Scenario, policy: str) -> Non
         raise UserError(f"--policy {args.policy}: a decentralized policy flies the ideal "
                         "radio only (comm.loss_prob and comm.latency_s 0), as it was trained")
     dec = load_dec_policy(policy)
-    if dec.residual:
-        raise UserError(f"--policy {args.policy}: a decentralized residual policy (residual "
-                        f"{dec.residual!r}) does not fly in SITL yet; evaluate it with swarm "
-                        "eval")
     check_limits(dec.meta, scenario.model.limits)
+    if dec.residual:
+        try:
+            DecSlotBaseline(mission_from_scenario(scenario))
+        except ValueError as exc:
+            raise UserError(f"--policy {args.policy}: {exc}") from exc
 
 
 def _announce(words: list[str]) -> None:

@@ -3,7 +3,10 @@
 With a dec policy (``ppo-exp-dec``, ``ippo``) the leader process decides for the leader only:
 :class:`DecLeaderBrain` builds the leader's row of the local observation
 (``follower_firmware.local_observation``) from the states its uplink delivered, with their
-ages, runs the leader's actor, and sends its own vehicle that setpoint. Instead of a
+ages, runs the leader's actor, and sends its own vehicle that setpoint; a residual policy's
+leader action corrects the task's slot controller's leader row on that same table and the
+drift the leader tracks from its own states (``leader_brain.runtime.dec_baseline``). Instead
+of a
 setpoint, each follower heard gets the leader's table of the swarm (a TUNNEL,
 ``follower_firmware.dec_pilot.table_message``), down the same tree: the env's downlink of a
 dec policy (``leader_brain.learning.multiagent``). Each follower's own actor runs in its
@@ -29,6 +32,7 @@ from follower_firmware.messages import setpoint_message
 from follower_firmware.setpoint import end_targets
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.brain import Decision, LeaderBrain
+from leader_brain.runtime.dec_baseline import DecSlotBaseline, table_view
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.policy import Policy
 from leader_brain.runtime.view import LeaderView
@@ -43,7 +47,8 @@ class DecLeaderBrain(LeaderBrain):
         # as decide() is this class's own
         super().__init__(mission, target, obstacle, ref_heading_rad, self._no_view)
         self.policy = policy
-        self.scale = np.asarray(policy.meta["action_scale"], dtype=float)
+        self.baseline = DecSlotBaseline(mission) if policy.residual else None
+        """with a residual policy: the leader's slot command, the one its action corrects"""
         self.infer_s: list[float] = []
         """CPU seconds of each forward pass of the leader's actor"""
         self.first_s = np.nan
@@ -84,8 +89,12 @@ class DecLeaderBrain(LeaderBrain):
                                  np.array([self.ref_heading_rad]), self.mission,
                                  agents=np.array([0]))
         t0 = time.thread_time()
-        action = self.policy.act_agent(0, obs[:, 0])[0].astype(float) * self.scale
+        normalized = self.policy.act_agent(0, obs[:, 0])
         self.infer_s.append(time.thread_time() - t0)
+        base = None if self.baseline is None else self.baseline.leader(table_view(
+            full[:, 0], ages[:, 0], np.array([self.ref_heading_rad]), self.target,
+            self.obstacle, self.drift, self.mission))
+        action = self.policy.on_baseline(0, normalized, base)[0]
         own = self.states[0]
         lim = self.mission.limits
         v_end = end_targets(own[4], own[5], action, self.mission.dt_s, lim.v_min_mps,

@@ -41,7 +41,7 @@ def env_rollout(policy_dir: str | Path, sc: Scenario, seed: int) -> tuple[np.nda
     and the outcome's name."""
     if is_dec_policy(policy_dir):
         dec = load_dec_policy(policy_dir)
-        batch = MultiAgentBatch(sc, 1, autoreset=False)
+        batch = MultiAgentBatch(sc, 1, autoreset=False, **dec.residual_settings())
         obs, _ = batch.reset(seed=seed)
         core = batch.core
         tracks = [core.state[0].copy()]
