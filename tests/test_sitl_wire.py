@@ -33,3 +33,35 @@ def test_round_trips() -> None:
 def test_malformed_datagrams_raise_wire_error(data: bytes) -> None:
     with pytest.raises(wire.WireError):
         wire.decode(data)
+
+
+def test_a_datagram_before_the_connect_is_dropped_counted_and_none_after(monkeypatch) -> None:
+    """A vehicle's socket is connected to the radio, so the kernel drops anyone else's
+    datagrams; what reached its port in the moment between the bind and the connect is read
+    and dropped at the connect, and counted apart."""
+    import select
+    import socket
+
+    from swarm_sitl.processes.launcher import free_udp_ports
+
+    own, radio = free_udp_ports(2)
+    outsider = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    real_connect = socket.socket.connect
+
+    def connect_late(sock: socket.socket, addr: tuple[str, int]) -> None:
+        outsider.sendto(b"\x00" * 40, sock.getsockname())  # in the window
+        select.select([sock], [], [], 1.0)
+        real_connect(sock, addr)
+
+    monkeypatch.setattr(socket.socket, "connect", connect_late)
+    chan = wire.Channel(b"k" * wire.TOKEN_BYTES, ("127.0.0.1", own), 1 << 16,
+                        peer=("127.0.0.1", radio))
+    monkeypatch.undo()
+    try:
+        assert chan.stats.before_connect == 1 and chan.stats.foreign == 0
+        outsider.sendto(b"\x00" * 40, ("127.0.0.1", own))
+        assert not select.select([chan], [], [], 0.2)[0]  # connected: the kernel dropped it
+        assert chan.stats.total == 1
+    finally:
+        chan.close()
+        outsider.close()

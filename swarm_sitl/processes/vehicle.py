@@ -330,6 +330,7 @@ class Vehicle:
                 "companion_errors": self.companion_errors,
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
+                "sim_before_connect_datagrams": self.chan.stats.before_connect,
                 "sim_repeated_requests": self.repeats, "tlog_dropped": self.tlog.dropped,
                 "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 

@@ -285,6 +285,9 @@ class WireStats:
     malformed: int = 0
     socket_errors: int = 0
     """receive errors (e.g. ICMP port unreachable after a peer exited)"""
+    before_connect: int = 0
+    """datagrams queued between the bind and the connect to the peer, from anyone (dropped
+    unread: the peer sends nothing before it hears from this socket)"""
 
     @property
     def total(self) -> int:
@@ -295,7 +298,8 @@ class WireStats:
 class Channel:
     """One process's internal UDP socket on ``bind``; only the run's datagrams get through.
 
-    ``peer``: connect to it (a vehicle to the radio), so nothing else is even delivered.
+    ``peer``: connect to it (a vehicle to the radio), so nothing else is even delivered;
+    what reached the port between its bind and the connect is dropped then (counted).
     """
 
     def __init__(self, token: bytes, bind: tuple[str, int], rcvbuf_bytes: int,
@@ -310,9 +314,23 @@ class Channel:
             self.sock.bind(bind)
             if peer is not None:
                 self.sock.connect(peer)
+                # the kernel keeps what arrived before the connect: anyone's datagrams
+                self.stats.before_connect = self._discard_queued()
         except OSError:
             self.sock.close()
             raise
+
+    def _discard_queued(self) -> int:
+        """Read and drop every datagram waiting now; how many there were."""
+        count = 0
+        while True:
+            try:
+                self.sock.recv(TOKEN_BYTES + MAX_DATAGRAM, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return count
+            except ConnectionRefusedError:
+                continue  # an ICMP error queued for the socket: nothing to read
+            count += 1
 
     def fileno(self) -> int:
         """The socket's descriptor, for selectors."""
