@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from leader_brain.bridge import mission_from_scenario
+from leader_brain.learning.core import FormationCore
 from leader_brain.learning.policy_file import save_policy_arrays
 from leader_brain.runtime.brain import UNHEARD_AGE_S, LeaderBrain
 from leader_brain.runtime.controllers import make_controller
@@ -119,3 +120,32 @@ def test_a_future_state_held_before_the_leaders_own_is_dropped_when_it_comes() -
     brain.on_state(4, STATE_L, 1e6)
     brain.on_state(1, STATE_L, 10.0)
     assert np.isnan(brain.stamp_s[3]) and brain.rejected["future"] == 1
+
+
+def test_a_warm_up_report_that_misses_the_first_decision_is_as_old_as_the_flight() -> None:
+    """In lockstep SITL the physics holds the initial states through the warm-up, and on
+    some seeds a follower's last warm-up report misses the first decision (its route is
+    still settling: seed 0 of ``keep`` loses sysids 2 and 4's reports at t = 1 s). Its state
+    from t = 0.5 s is its initial one, which the env's leader knows at reset with age 0: the
+    first view and observation are the env's (they were 0.5 s old, which a residual policy
+    that corrects the leader turned into a different first leader command)."""
+    sc = load_scenario("keep")
+    core = FormationCore(sc, 1)
+    core.reset(seed=0)
+    start = core.state[0]
+    mission = core.mission
+    brain = LeaderBrain(mission, core.target[0], core.obstacle[0], float(core.ref_heading[0]),
+                        make_controller("slot", mission), start[1:])
+    for t in (0.0, 0.5):
+        for sysid in range(1, 7):
+            brain.on_state(sysid, start[sysid - 1], t)
+    for sysid in (1, 3, 5, 6):  # the flight's first decision is at t = 1 s
+        brain.on_state(sysid, start[sysid - 1], 1.0)
+    view, env = brain.view(), core.view()
+    assert np.array_equal(view.age_s, env.age_s)  # all 0
+    for mine, theirs in zip(view, env, strict=True):
+        assert np.allclose(mine, theirs, rtol=0.0, atol=1e-9)
+    assert np.array_equal(build_observation(view, mission), build_observation(env, mission))
+    brain.decide()
+    brain.on_state(1, start[0], 1.5)  # a step later, nothing heard: as old as the step
+    assert np.allclose(brain.view().age_s, mission.dt_s)

@@ -155,7 +155,12 @@ class LeaderBrain:
         # A follower not heard yet but in the flight plan is where the plan starts it, as of
         # the flight's start (the env's leader at reset: the starting states, age 0).
         known = self.commanded()
-        stamp = np.where(heard, self.stamp_s[1:], self.start_s)
+        # A sample from before the flight's start is as old as the flight: until then every
+        # UAV holds its initial state (the SITL's warm-up), which the env's leader knows at
+        # reset, age 0 (as ``dec_leader.DecLeaderBrain.known``). Counted from its own stamp,
+        # a follower whose last warm-up report missed the first decision (its route was
+        # still settling) was shown older than one never heard, known from the plan alone.
+        stamp = np.where(heard, np.maximum(self.stamp_s[1:], self.start_s), self.start_s)
         age = np.where(known, now_s - stamp, UNHEARD_AGE_S)
         followers = np.where(heard[:, None], self.states[1:], self.states[0])
         if self.planned is not None:
