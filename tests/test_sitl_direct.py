@@ -7,11 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
+from leader_brain.bridge import mission_from_scenario
 from leader_brain.learning.core import FormationCore
+from leader_brain.runtime.brain import Act, LeaderBrain
 from leader_brain.runtime.controllers import make_controller
+from leader_brain.runtime.pilot import make_policy_pilot
+from leader_brain.runtime.policy import load_npz_policy
 from leader_brain.sitl.flight import FlightSpec, fly
 from leader_brain.sitl.parity import fly_vs_env
-from swarm_sitl.model.config import load_scenario
+from swarm_sitl.model.config import Scenario, load_scenario
 from swarm_sitl.model.outcome import OUTCOME_NAMES
 
 SEED = 0
@@ -74,3 +78,54 @@ def test_pro_policy_in_sitl_ends_as_the_env(tmp_path: Path) -> None:
         r = fly_vs_env(PRO_POLICY, sc, seed, tmp_path / f"seed{seed}")
         assert r["sitl_outcome"] == r["env_outcome"], seed
         assert r["sitl_steps"] == r["env_steps"] >= 5, seed
+
+
+def _mirrored_views_differ(sc: Scenario, seed: int, pilot: Act) -> tuple[int, float]:
+    """The env flies ``pilot`` on ``seed`` while a :class:`LeaderBrain` is handed what its
+    leader process would be (its own state every step, each follower's as the env delivers
+    it, the flight plan's formation for the rest; stamped 1 s on, as after the SITL's
+    warm-up); returns the first step whose views differ by more than 1e-9 and by how much,
+    or ``(-1, 0.0)``."""
+    core = FormationCore(sc, 1)
+    core.reset(seed=seed)
+    held: list[np.ndarray] = []
+    brain = LeaderBrain(core.mission, core.target[0], core.obstacle[0],
+                        float(core.ref_heading[0]), lambda _: held[-1], core.state[0, 1:])
+    for k in range(sc.max_steps):
+        t = 1.0 + k * sc.model.dt_s
+        brain.on_state(1, core.state[0, 0], t)
+        fresh = core.downlink[0, 1:] if k == 0 else core.age_s[0] == 0.0
+        for i in np.flatnonzero(fresh):
+            brain.on_state(i + 2, core.delivered[0, i], t)
+        env = core.view()
+        gap = max(float(np.abs(np.asarray(a, float) - np.asarray(b, float)).max())
+                  for a, b in zip(env, brain.view(), strict=True))
+        if gap > 1e-9:
+            return k, gap
+        held.append(pilot(env))
+        brain.decide()
+        res = core.step(held[-1])
+        if res.terminated[0] or res.truncated[0]:
+            return -1, 0.0
+    return -1, 0.0
+
+
+def test_the_leader_process_predicts_followers_never_heard_as_the_env() -> None:
+    """A follower never heard (out of direct range from the start) is predicted from the
+    flight plan's state, older each step, ``MAX_PREDICTION_S`` at most under the setpoints
+    the leader remembers: the leader process remembers as many decisions as the env's
+    leader (``view.kept_decisions``). It used to keep 22, so from step 7 (3.5 s) on its
+    prediction flew the setpoints of the first two decisions where the env's, already
+    overwritten, flew wings level: 0.26 m apart on seed 0, and the pro policy's decisions
+    departed from the env's there. A follower heard, then silent for longer than that, is
+    flown from its own stamp, not from the oldest setpoint remembered (which the brain did
+    once its ring had wrapped: the slot controller's seed 3, 0.81 m at step 24). The
+    mirrored brain's views are the env's to 1e-9."""
+    sc = load_scenario("keep", DIRECT)
+    mission = mission_from_scenario(sc)
+    pro = make_policy_pilot(load_npz_policy(PRO_POLICY), mission)
+    for seed in PRO_SEEDS:
+        assert _mirrored_views_differ(sc, seed, pro) == (-1, 0.0), seed
+    slot = make_controller("slot", mission)
+    for seed in (0, 3):
+        assert _mirrored_views_differ(sc, seed, slot) == (-1, 0.0), seed

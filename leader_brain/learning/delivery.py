@@ -26,7 +26,7 @@ import numpy as np
 
 from follower_firmware import protocol
 from follower_firmware.swarm import LEADER, NUM_UAVS
-from leader_brain.runtime.view import MAX_PREDICTION_S
+from leader_brain.runtime.view import kept_decisions
 from swarm_sitl.model import radio_model
 from swarm_sitl.model.radio_model import LinkStates, RadioParams
 
@@ -68,7 +68,7 @@ class RadioDelivery:
         self.substeps = substeps
         # long enough for the slowest delay over five hops, and for the leader's prediction
         self.slots = max(1 + math.ceil(NUM_FOLLOWERS * radio.max_delay_s / dt_s + _EPS_S),
-                         2 + math.ceil(MAX_PREDICTION_S / dt_s))
+                         kept_decisions(dt_s))
         n, m = num_envs, self.slots
         self.links = LinkStates(radio, (n, NUM_UAVS, NUM_UAVS))
         self.up_state = np.zeros((n, m, NUM_FOLLOWERS, 6))

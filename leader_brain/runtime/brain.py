@@ -21,10 +21,10 @@ from follower_firmware.params import FirmwareParams
 from follower_firmware.swarm import NUM_UAVS
 from leader_brain.runtime.mission import Mission
 from leader_brain.runtime.view import (
-    MAX_PREDICTION_S,
     LeaderView,
     Limits,
     align_to_leader,
+    kept_decisions,
     predict,
     track_drift,
 )
@@ -37,8 +37,6 @@ FUTURE_SLACK_STEPS = 2
 REJECT_KINDS = ("unknown_sysid", "non_finite", "out_of_envelope", "future")
 UNHEARD_AGE_S = 1e3
 """age reported for a follower never heard (the observation clips it)"""
-SENT_KEPT = 2 + int(math.ceil(MAX_PREDICTION_S / 0.1))
-"""decisions remembered for the prediction (enough for its horizon at any dt >= 0.1 s)"""
 Act = Callable[[LeaderView], np.ndarray]
 Decision = list[tuple[int, mavlink.MAVLink_message]]
 """(sysid, SET_ATTITUDE_TARGET) per UAV commanded in one decision"""
@@ -68,9 +66,11 @@ class LeaderBrain:
         """sample time of each UAV's last delivered state; NaN = never heard"""
         self.params = firmware_params_of(mission)
         self.decisions = 0
-        self.sent = np.zeros((1, SENT_KEPT, NUM_UAVS - 1, 2))
-        self.sent_s = np.full((1, SENT_KEPT), -np.inf)
-        """the followers' setpoints of the last decisions and their times, for the prediction"""
+        self.kept = kept_decisions(mission.dt_s)
+        self.sent = np.zeros((1, self.kept, NUM_UAVS - 1, 2))
+        self.sent_s = np.full((1, self.kept), -np.inf)
+        """the followers' setpoints of the last ``kept`` decisions and their times, for the
+        prediction: as many as the env's leader remembers (``view.kept_decisions``)"""
         self.limits = Limits.of(mission)
         self.drift = np.zeros((1, 2))
         """the drift estimate from the own track (``view.track_drift``), as the env keeps it"""
@@ -166,12 +166,10 @@ class LeaderBrain:
         if self.planned is not None:
             followers = np.where(known[:, None] & ~heard[:, None], self.planned, followers)
         delay = self.mission.command_delay_s
-        # Only over the time it has been commanding: before its first setpoint it does not
-        # know how they flew (in SITL their physics waits out the warm-up).
-        first = self.sent_s[0, np.isfinite(self.sent_s[0])].min(initial=now_s)
-        # (the plan's states hold from the start itself, as the env's from its reset)
-        since = np.where(heard, np.maximum(stamp, first), stamp)
-        guess = predict(followers[None], since[None],
+        # From its stamp, never before the start (the first setpoint): until then the states
+        # hold, as the env's from its reset. (Not from the oldest setpoint remembered, which
+        # moves on once the ring of setpoints wraps.)
+        guess = predict(followers[None], stamp[None],
                         np.array([now_s + delay]), self.sent, self.sent_s, self.limits,
                         delay)[0]
         followers = np.where(known[:, None], guess, followers)
@@ -210,7 +208,7 @@ class LeaderBrain:
         actions = np.asarray(actions, dtype=float).reshape(NUM_UAVS, 2)
         believed = np.concatenate([self.states[:1], view.followers[0]], axis=0)
         targets = self.limits.targets(believed, actions)
-        slot = self.decisions % SENT_KEPT
+        slot = self.decisions % self.kept
         self.sent[0, slot], self.sent_s[0, slot] = targets[1:], self.stamp_s[0]
         self.decisions += 1
         time_ms = int(round(self.stamp_s[0] * 1000))

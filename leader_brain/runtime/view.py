@@ -6,6 +6,7 @@ telemetry. Both feed the same :func:`leader_brain.runtime.observation.build_obse
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -50,6 +51,19 @@ def slot_positions(view: LeaderView, bearing_rad: np.ndarray, length_m: np.ndarr
 
 MAX_PREDICTION_S = 2.0
 """older states are advanced no further: beyond this the guess is worse than the sample"""
+
+
+def kept_decisions(dt_s: float) -> int:
+    """How many of its last decisions' setpoints the leader remembers for :func:`predict`,
+    in the env (on an ideal radio, its ring of setpoints, ``learning.delivery``) and in the
+    leader process alike: the prediction's horizon and two more.
+
+    A sample older than that is still flown ``MAX_PREDICTION_S`` from its own stamp, under
+    the remembered setpoints only (before them: wings level), so the two leaders must
+    remember the same ones: the leader process that kept more (22 at any step) predicted a
+    follower never heard (known from the flight plan) differently from its 4th second on.
+    """
+    return 2 + math.ceil(MAX_PREDICTION_S / dt_s)
 _EPS_S = 1e-9
 
 
