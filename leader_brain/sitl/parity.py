@@ -5,7 +5,9 @@ all six) or a decentralized one (each follower's actor in its own vehicle proces
 leader's in the leader process) with the env's end-on rule, and rolls the env out on the
 same episode: the core for a centralized policy, the multi-agent batch for a dec one. Same
 outcome and step count are the parity claim; the largest position gap shows how close the
-tracks stay (float32 on the MAVLink wire is the one difference by design).
+tracks stay (float32 on the MAVLink wire is the one difference by design, with the firmware's
+steering to a setpoint's end targets where a limit stops a follower within a step:
+docs/sitl.md, "What the leader process knows").
 
 :func:`deployed_times` reads the decision times every host wrote (``times_*.json``: per
 decision its time, the CPU seconds of the whole decision and of the forward pass alone) and
