@@ -5,7 +5,8 @@
 Prints: the trim table (level flight held by the loops at each airspeed: throttle, angle of
 attack, elevator), the stall speed (a slow deceleration at constant altitude until the
 angle of attack passes the lift peak or the altitude can no longer be held), the roll-rate
-response to a 20 deg/s step, the steady 35 deg turn, and the acceleration at full throttle.
+response to a 20 deg/s step, the steady 35 deg turn, the acceleration at full throttle, and
+the deceleration at idle throttle (level: drag alone slows it, the altitude is held).
 """
 
 from __future__ import annotations
@@ -106,8 +107,22 @@ def acceleration() -> None:
               f"{tr['airspeed_mps'][-1] - v0:.2f} m/s^2 (throttle {tr['throttle'].mean():.2f})")
 
 
+def deceleration() -> None:
+    """The scenario's hardest slow-down, a_v = -1.5 m/s^2, from level flight at 15, 18 and
+    21 m/s: the throttle goes to idle at once, and dV/dt over 4 s is what drag alone gives."""
+    for speed in (15.0, 18.0, 21.0):
+        b = fly_to(speed) if speed != 15.0 else solo(15.0)
+        record(b, 5.0)  # settled (and past the start's throttle ramp)
+        v0 = b.truth[4]
+        tr = record(b, 4.0, command=(-1.5, 0.0))
+        print(f"deceleration at a_v -1.5 from {v0:.1f} m/s: "
+              f"{(v0 - tr['airspeed_mps'][-1]) / 4.0:.2f} m/s^2 over 4 s (throttle "
+              f"{tr['throttle'].mean():.2f}, alt error at the end {alt_error_m(b):+.1f} m)")
+
+
 if __name__ == "__main__":
     trim_table()
     stall_speed()
     roll_rate()
     acceleration()
+    deceleration()
