@@ -264,22 +264,28 @@ class FirmwareNode:
     # ---------------------------------------------------------------- outputs
     def update(self, now_s: float, state: np.ndarray,
                air: telemetry.AirData | None = None,
-               reported: np.ndarray | None = None) -> NodeOutput:
+               reported: np.ndarray | None = None,
+               held: np.ndarray | None = None) -> NodeOutput:
         """Advance to ``now_s`` with the vehicle's true ``state`` (6,) and, from an airframe
-        simulation, its ``air`` data for telemetry; ``reported`` is the state its uplink
-        reports, as its sensors measure it (the true state by default); see the module doc."""
+        simulation, its ``air`` data for telemetry; ``held`` is the state the inner loop
+        steers from and the uplink reports (the true state by default; on an airframe its
+        surface loops' reference speed in place of the measured airspeed, which the
+        telemetry keeps); ``reported`` is the state its uplink reports, as its sensors
+        measure it (``held`` by default); see the module doc."""
         if not now_s >= 0:
             raise ValueError(f"simulation time must be >= 0, got {now_s}")
         p = self.params
         self._last_state = (now_s, np.array(state, dtype=float))
-        self._last_report = (self._last_state if reported is None
+        own = self._last_state if held is None else (now_s, np.array(held, dtype=float))
+        self._last_report = (own if reported is None
                              else (now_s, np.array(reported, dtype=float)))
         self._last_air = air
         self.protocol.expire(now_s)
         changed = self.failsafe.update(now_s, p)
         if changed is not None:
             self._announce(changed)
-        self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, state, p)
+        self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s,
+                                   state if held is None else own[1], p)
         if self._sched[_HB].due(now_s, self._ground.rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
             self.send_gcs(telemetry.heartbeat(self.mode))
             # The parameter list follows every heartbeat: MAVProxy 1.8.75 first asks for

@@ -1,6 +1,6 @@
 """How the JSBSim core is fed delayed setpoints: substep by substep, each firmware steering
-from its FDM's state to the setpoint arrived by then, as the kinematic model and a lockstep
-SITL vehicle do (not one command for the whole step)."""
+from its FDM's state (its reference speed as its speed) to the setpoint arrived by then, as
+the kinematic model and a lockstep SITL vehicle do (not one command for the whole step)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ def test_a_delayed_setpoint_is_flown_from_the_substep_it_arrives_in(tmp_path: Pa
     def spy(self: Any, command: tuple[float, float], params: Any) -> None:
         # the workers are forked after this patch: each call is one line of the log
         with log.open("a") as f:
-            f.write(json.dumps([self.truth.tolist(), list(command), params.dt_s]) + "\n")
+            f.write(json.dumps([self.truth.tolist(), list(command), params.dt_s,
+                                self.loops.ref.speed_mps]) + "\n")
         original(self, command, params)
 
     monkeypatch.setattr(jsbsim_fdm.JsbsimBackend, "advance", spy)
@@ -55,8 +56,9 @@ def test_a_delayed_setpoint_is_flown_from_the_substep_it_arrives_in(tmp_path: Pa
     rows = [json.loads(line) for line in log.read_text().splitlines()]
     # one call per UAV and substep, each a substep long (the old feed: one call a step)
     assert len(rows) == STEPS * ENVS * s * 6
-    np.testing.assert_allclose([dt for _, _, dt in rows], core.params.dt_s / s)
+    np.testing.assert_allclose([r[2] for r in rows], core.params.dt_s / s)
     truth = np.array([r[0] for r in rows]).reshape(STEPS, ENVS, s, 6, 6)
+    ref = np.array([r[3] for r in rows]).reshape(STEPS, ENVS, s, 6)
     flown = np.array([r[1] for r in rows]).reshape(STEPS, ENVS, s, 6, 2)
     at = s - core._lead_steps
     assert 0 < at < s
@@ -64,12 +66,18 @@ def test_a_delayed_setpoint_is_flown_from_the_substep_it_arrives_in(tmp_path: Pa
     for t, (target, left, silent, reported) in enumerate(core.fed):
         for e in range(ENVS):
             for j in range(s):
-                # each substep's command: the firmware's, from the FDM's state then
-                want = core._steer(truth[t, e, j][None], target[e, j][None],
+                # each substep's command: the firmware's, from the FDM's state then, with
+                # its reference speed as its speed (what its loops hold it to)
+                held = truth[t, e, j].copy()
+                held[:, 4] = ref[t, e, j]
+                want = core._steer(held[None], target[e, j][None],
                                    left[e, j][None], silent[e, j][None])[0]
                 np.testing.assert_allclose(flown[t, e, j], want, rtol=1e-12, atol=1e-12)
             arrivals += int(np.any(target[e, 1:] != target[e, :-1]))
-            # the followers report from the report instant, not the step's end
-            np.testing.assert_array_equal(reported[e], truth[t, e, at])
+            # the followers report from the report instant, not the step's end, with their
+            # firmware's reference speed as their speed (not the measured airspeed)
+            want = truth[t, e, at].copy()
+            want[:, 4] = ref[t, e, at]
+            np.testing.assert_array_equal(reported[e], want)
     # the test means something: some setpoint arrived mid-step
     assert arrivals > 0

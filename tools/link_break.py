@@ -81,10 +81,11 @@ class Recorder(FormationCore):
 class JsbsimRecorder(Recorder):
     """Every UAV a JSBSim FDM in this process, flown as ``JsbsimCore``'s workers fly it."""
 
-    view_speed = "airspeed"
-    """what the leader is told a UAV's speed is: the FDM's true airspeed (as JsbsimCore and
-    SITL report it), or ``reference``, the firmware's reference speed (a counterfactual:
-    the airspeed without the gusts' swings, what the kinematic model would report)"""
+    view_speed = "reference"
+    """what the leader is told a UAV's speed is: ``reference``, the firmware's reference
+    speed (as JsbsimCore and SITL report it since the speed-report change: the airspeed
+    without the gusts' swings, what the kinematic model reports), or ``airspeed``, the
+    FDM's measured airspeed (what they reported before it)"""
 
     def __init__(self, scenario: Scenario, num_envs: int) -> None:
         super().__init__(scenario, num_envs)
@@ -141,9 +142,16 @@ class JsbsimRecorder(Recorder):
                 self.diverged[e] = True
                 continue
             self.state[e] = np.stack([b.truth for b in self.fdms[e]])
-            if self.view_speed == "reference":
-                self.state[e, :, 4] = [b.loops.ref.speed_mps for b in self.fdms[e]]
         return self.state.copy()
+
+    def _seen(self) -> np.ndarray:
+        """The states the leader is shown: with the reference speed (as ``JsbsimCore``),
+        or with ``view_speed = "airspeed"`` the states themselves."""
+        if self.view_speed == "airspeed" or not self.fdms:
+            return self.state
+        seen = self.state.copy()
+        seen[..., 4] = [[b.loops.ref.speed_mps for b in uavs] for uavs in self.fdms]
+        return seen
 
     def backend_stats(self) -> dict[str, Any]:
         """The backend and its diverged episodes."""
@@ -253,8 +261,9 @@ def main() -> int:
     ap.add_argument("--task", default="keep")
     ap.add_argument("--pilot", default="default")
     ap.add_argument("--batch", action="append", required=True, metavar="SEED:EPISODES")
-    ap.add_argument("--view-speed", choices=("airspeed", "reference"), default="airspeed",
-                    help="JSBSim: the speed the leader sees (reference: a counterfactual)")
+    ap.add_argument("--view-speed", choices=("airspeed", "reference"), default="reference",
+                    help="JSBSim: the speed the leader sees (reference: as JsbsimCore reports "
+                         "it; airspeed: the measured airspeed, as it reported before)")
     ap.add_argument("--npz", type=Path, default=None, help="save every step's records here")
     args = ap.parse_args()
     path = Path(args.grid) if args.grid else robustness.default_grid_path(args.task)

@@ -136,6 +136,7 @@ class FormationCore:
             return
         setup = sample_episode(self.rng, self.scenario, idx.size)
         self.state[idx] = setup.state
+        self._started(idx)
         self.target[idx] = setup.target
         self.obstacle[idx] = setup.obstacle
         self.ref_heading[idx] = setup.ref_heading_rad
@@ -171,9 +172,20 @@ class FormationCore:
             self._view = LeaderView(*(_splice(old, idx, new)
                                       for old, new in zip(prev, rows, strict=True)))
 
+    def _started(self, idx: np.ndarray) -> None:
+        """The envs ``idx`` have just been given their start states (nothing to do here; a
+        backend that reports other than its state notes what it reports at the start)."""
+
     def advance(self, action: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """The physics of one decision step: the kinematic model (subclasses fly others)."""
         return step(self.state, action, eta, self.params)
+
+    def _seen(self) -> np.ndarray:
+        """The UAVs' states ``(N, 6, 6)`` as they report them now, to the leader's view (the
+        followers up the radio, the leader its own): here the state itself, whose speed is
+        the commanded one. The JSBSim core reports the firmware's reference speed instead
+        of the measured airspeed (``JsbsimCore._seen``); the world's rules judge the state."""
+        return self.state
 
     def backend_stats(self) -> dict[str, Any]:
         """What the physics reports beside the episode statistics."""
@@ -192,7 +204,7 @@ class FormationCore:
         """What the leader knows now in the envs ``idx``."""
         now = self.steps[idx] * self.params.dt_s
         delay = self.mission.command_delay_s
-        own = self.state[idx, 0]
+        own = self._seen()[idx, 0]
         followers = predict(self.delivered[idx], now[:, None] - self.age_s[idx], now + delay,
                             self._air.target[idx][:, :, 1:], self._air.cmd_stamp[idx][:, :, 0],
                             self._limits, delay)
@@ -230,7 +242,7 @@ class FormationCore:
                              self.steps)
             flown = self.downlink[..., None] | self.local_actions
             self.state = self.advance(np.where(flown, action, self._level()), eta)
-            reported = self.state
+            reported = self._seen()
         else:
             self.state, reported = self._fly_radio(action, eta)
         self.steps += 1
@@ -242,7 +254,7 @@ class FormationCore:
         self._code = code
         reach = self._tables.delivered[code]
         if self._ideal:
-            self.delivered = np.where(reach[:, 1:, None], self._measured(self.state[:, 1:]),
+            self.delivered = np.where(reach[:, 1:, None], self._measured(reported[:, 1:]),
                                       self.delivered)
             self.age_s = np.where(reach[:, 1:], 0.0, self.age_s + self.params.dt_s)
             self.downlink = reach
@@ -331,7 +343,8 @@ class FormationCore:
         """The physics of one step, each UAV steering to the targets ``(N, S, 6, 2)`` with the
         time left ``(N, S, 6)`` of each substep, or flying the firmware's fallback ``silent``
         ``(N, S, 6)`` after its last setpoint (``RadioDelivery.commands``); returns the
-        states at the end and at the report instant, ``report_lead_s`` before the end.
+        states at the end and, as reported (:meth:`_seen`), at the report instant,
+        ``report_lead_s`` before the end.
 
         The firmware steers from the vehicle's state at every substep, as a lockstep SITL
         vehicle's does; another backend overrides this to steer from its own states.

@@ -4,9 +4,13 @@
 replaced: every UAV of every episode is a ``swarm_sitl.backends.jsbsim_fdm.JsbsimBackend``
 (the x8 behind the firmware's surface loops), started airborne at the episode's state in its
 mean wind; the drift noise the core draws, ``(eta_x, eta_y)``, blows as that step's wind,
-as in SITL (heading and roll noise are not applied). With a lossy or slow radio (or sensor
+as in SITL (heading and roll noise are not applied). The leader sees each UAV as its firmware
+reports it, with the surface loops' reference speed as its speed rather than the FDM's
+measured airspeed (``JsbsimBackend.reported``, as a SITL vehicle on JSBSim reports); the
+world's rules judge the FDMs' states. With a lossy or slow radio (or sensor
 noise) each FDM flies the step substep by substep, its firmware steering from the FDM's
-state to the setpoint arrived by then, as a lockstep SITL vehicle's does. The
+state (its reference speed as its speed) to the setpoint arrived by then, as a lockstep
+SITL vehicle's does. The
 FDMs live in worker processes, episodes dealt round-robin, so evaluation uses every core;
 an FDM that diverges freezes its UAV where it was and is counted in ``fdm_diverged``, and
 the FDMs of an episode that has ended wait for its reset (nobody reads them).
@@ -32,8 +36,9 @@ REPLY_TIMEOUT_S = 600.0
 
 def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
     """Serve ``start``, ``step`` and ``substeps`` requests for a set of episodes until
-    ``stop``; each reply is the episodes' states, their states at the report instant
-    (``substeps`` only) and the diverged episodes."""
+    ``stop``; each reply is the episodes' states, their UAVs' reference speeds now, their
+    states as reported at the report instant (``substeps`` only) and the diverged
+    episodes."""
     from swarm_sitl.backends.jsbsim_fdm import JsbsimBackend, set_wind
 
     sc = scenario_from_dict(scenario)
@@ -42,7 +47,12 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
     fw = firmware_params(sc)
     fdms: dict[int, list[JsbsimBackend]] = {}
     truth: dict[int, np.ndarray] = {}
+    speed: dict[int, np.ndarray] = {}
     diverged: set[int] = set()
+
+    def refs(uavs: list[JsbsimBackend]) -> np.ndarray:
+        return np.array([b.loops.ref.speed_mps for b in uavs])
+
     while True:
         kind, payload = conn.recv()
         if kind == "stop":
@@ -52,6 +62,7 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
             for env, state, wind in payload:
                 fdms[env] = [JsbsimBackend(sc, row, wind) for row in state]
                 truth[env] = np.stack([b.truth for b in fdms[env]])
+                speed[env] = refs(fdms[env])
                 diverged.discard(env)
         elif kind == "step":
             for env, action, wind in payload:
@@ -65,6 +76,7 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
                     diverged.add(env)
                     continue
                 truth[env] = np.stack([b.truth for b in fdms[env]])
+                speed[env] = refs(fdms[env])
         elif kind == "substeps":
             for env, target, left, silent, wind, report_at in payload:
                 if env in diverged:
@@ -72,23 +84,26 @@ def _worker(conn: Connection, scenario: dict[str, Any]) -> None:
                 uavs = fdms[env]
                 for b, gust in zip(uavs, wind, strict=True):
                     set_wind(b.fdm, (float(gust[0]), float(gust[1])))
-                now = truth[env]
                 try:
                     for j in range(target.shape[0]):
+                        # the FDMs' states as their firmware holds them: the reference speed
+                        held = np.stack([b.reported for b in uavs])
                         if j == report_at:
-                            reported[env] = now
-                        # the firmware steers from the FDM's own state, on what has arrived
-                        command = steer_commands(now, target[j], left[j], silent[j], params, fw)
+                            reported[env] = held
+                        # the firmware steers from its own state, on what has arrived
+                        command = steer_commands(held, target[j], left[j], silent[j], params,
+                                                 fw)
                         for b, c in zip(uavs, command, strict=True):
                             b.advance((float(c[0]), float(c[1])), fine)
-                        now = np.stack([b.truth for b in uavs])
+                    now = np.stack([b.truth for b in uavs])
                 except BackendError:
                     diverged.add(env)
                     reported.pop(env, None)
                     continue
                 truth[env] = now
-                reported.setdefault(env, now)
-        conn.send((truth, reported, sorted(diverged)))
+                speed[env] = refs(uavs)
+                reported.setdefault(env, np.stack([b.reported for b in uavs]))
+        conn.send((truth, speed, reported, sorted(diverged)))
 
 
 class JsbsimCore(FormationCore):
@@ -118,8 +133,11 @@ class JsbsimCore(FormationCore):
         self.diverged = np.zeros(num_envs, dtype=bool)
         self.ended = np.zeros(num_envs, dtype=bool)
         """episodes over (terminated or truncated) until their reset: their FDMs wait"""
+        self.speed_ref = self.state[..., 4].copy()
+        """``(N, 6)`` each UAV's firmware reference speed now (``SurfaceLoops.ref``): the
+        speed it reports, where the state holds its measured airspeed"""
         self._reported = self.state.copy()
-        """the states at the last step's report instant"""
+        """the states as reported at the last step's report instant"""
 
     def _ask(self, kind: str, per_env: list[tuple[Any, ...]]) -> None:
         """Deal per-env requests to the workers and take their states back (and, where
@@ -131,12 +149,14 @@ class JsbsimCore(FormationCore):
         for conn in self._conns:
             if not conn.poll(REPLY_TIMEOUT_S):
                 raise RuntimeError(f"a JSBSim worker did not answer within {REPLY_TIMEOUT_S} s")
-            truth, reported, diverged = conn.recv()
+            truth, speed, reported, diverged = conn.recv()
             for env, state in truth.items():
                 self.state[env] = state
+            for env, ref in speed.items():
+                self.speed_ref[env] = ref
             self.diverged[diverged] = True
             mine.update(reported)
-        self._reported = self.state.copy()
+        self._reported = self._seen()
         for env, state in mine.items():
             self._reported[env] = state
 
@@ -149,6 +169,21 @@ class JsbsimCore(FormationCore):
         self._ask("start", [(int(e), self.state[e].copy(),
                              (float(self.noise.mean_x_mps[e]), float(self.noise.mean_y_mps[e])))
                             for e in idx])
+
+    def _started(self, idx: np.ndarray) -> None:
+        """A started UAV's reference speed is its start speed (``JsbsimBackend`` starts its
+        loops' reference there): what it reports until its FDM has flown."""
+        self.speed_ref[idx] = self.state[idx, :, 4]
+
+    def _seen(self) -> np.ndarray:
+        """The states as the firmware reports them: each FDM's state with its firmware
+        reference speed (the commanded a_v integrated, the speed its loops hold it to) in
+        place of its measured airspeed, which swings with every gust. The kinematic model's
+        speed is that reference, so the leader's view means the same on both; the world's
+        rules judge the FDMs' states."""
+        seen = self.state.copy()
+        seen[..., 4] = self.speed_ref
+        return seen
 
     def step(self, action: np.ndarray) -> StepResult:
         """One decision step; an episode that ends here stops flying until its reset."""
@@ -165,7 +200,7 @@ class JsbsimCore(FormationCore):
                          eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fly the FDMs of running episodes one decision step substep by substep, each
         firmware steering from its FDM's state to what has arrived by then (as a lockstep
-        SITL vehicle's); the states at the end and at the report instant."""
+        SITL vehicle's); the states at the end and, as reported, at the report instant."""
         at = self.params.substeps - self._lead_steps
         self._ask("substeps", [(e, target[e], left[e], silent[e], eta[e, :, :2], at)
                                for e in np.flatnonzero(~self.ended)])

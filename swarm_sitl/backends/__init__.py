@@ -40,6 +40,13 @@ class VehicleBackend(Protocol):
         ...
 
     @property
+    def reported(self) -> np.ndarray:
+        """The planar state ``(6,)`` as the firmware reports it to the leader: the truth on
+        the kinematic model (whose speed is the commanded one); on JSBSim the truth with the
+        surface loops' reference speed as its speed (``jsbsim_fdm.JsbsimBackend.reported``)."""
+        ...
+
+    @property
     def air_data(self) -> AirData | None:
         """Altitude, pitch, climb... as the airframe computes them; None for a planar model."""
         ...

@@ -15,9 +15,11 @@ and bank follow from its aerodynamics.
 
 The planar state handed to the firmware and the judge is read from JSBSim: x, y from the
 FDM's geodetic position through the same flat-earth ``Home`` mapping the telemetry uses,
-heading (counter-clockwise from east), bank, true airspeed and roll-angle rate. After each
-step the state is checked; NaN, an attitude, airspeed or altitude out of
-:class:`FdmLimits`, raises :class:`~swarm_sitl.backends.BackendError` with the reason.
+heading (counter-clockwise from east), bank, true airspeed and roll-angle rate. What the
+firmware reports to the leader (:attr:`JsbsimBackend.reported`) is that state with the
+surface loops' reference speed in place of the airspeed. After each step the state is
+checked; NaN, an attitude, airspeed or altitude out of :class:`FdmLimits`, raises
+:class:`~swarm_sitl.backends.BackendError` with the reason.
 """
 
 from __future__ import annotations
@@ -220,6 +222,19 @@ class JsbsimBackend:
     def truth(self) -> np.ndarray:
         """The planar state ``(6,)`` read from the FDM after the last step."""
         return self._truth
+
+    @property
+    def reported(self) -> np.ndarray:
+        """The planar state ``(6,)`` as the firmware reports it (up the radio, and the
+        leader's to its leader process): :attr:`truth` with, as its speed, the reference
+        speed the surface loops hold the airframe to (``loops.ref.speed_mps``, the commanded
+        a_v integrated), not the measured airspeed, which carries every gust's swing. In the
+        kinematic model the state's speed is that reference, so the leader's view means the
+        same on both backends. The measured airspeed stays in :attr:`truth`, which the
+        ground station's telemetry (VFR_HUD, ATTITUDE...) and the world's rules get."""
+        out = self._truth.copy()
+        out[4] = self.loops.ref.speed_mps
+        return out
 
     @property
     def air_data(self) -> AirData:

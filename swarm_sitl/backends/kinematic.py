@@ -55,6 +55,11 @@ class KinematicBackend:
         return state
 
     @property
+    def reported(self) -> np.ndarray:
+        """The state as reported: the state itself (its speed is the commanded one)."""
+        return self.truth
+
+    @property
     def air_data(self) -> AirData | None:
         """None: the planar model has no air data (telemetry derives it from the state)."""
         return None

@@ -85,6 +85,12 @@ class AutopilotLink:
         return self.estimate.state
 
     @property
+    def reported(self) -> np.ndarray:
+        """The state the companion reports to the leader: the autopilot's estimate as it is
+        (ArduPlane's and PX4's own loops hold no reference of the swarm firmware's)."""
+        return self.estimate.state
+
+    @property
     def air_data(self) -> AirData | None:
         """Height, climb, pitch, ground velocity and throttle as the autopilot reports them
         (None until it has): what the companion forwards to the ground station."""

@@ -11,6 +11,12 @@ udpin). The vehicle hands the companion its own ODOMETRY and every uplink state 
 to it; the companion answers with SET_ATTITUDE_TARGET frames that the firmware applies or
 sends down the tree. A follower reports its state up as its sensors measure it (``[sensor]``,
 ``swarm_sitl.model.sensor``: the env's errors for the run's seed); it flies the true one.
+What it reports is the backend's ``reported`` state: the true state on the kinematic model;
+on JSBSim the true state with the surface loops' reference speed as its speed, not the
+measured airspeed (``jsbsim_fdm.JsbsimBackend.reported``), which only the ground station's
+telemetry (VFR_HUD) shows. The firmware steers to its setpoints' speed targets from that
+same reference speed, and the leader's vehicle hands its leader process its own state the
+same way.
 
 Lockstep companion exchange (``decide`` rounds): the vehicle sends the pending frames and
 then SYSTEM_TIME (``time_boot_ms`` = simulation ms) as the end marker; the leader process
@@ -245,9 +251,13 @@ class Vehicle:
 
     def update(self, now_s: float) -> list[bytes]:
         """The firmware's periodic work on the vehicle's state now; the air packets to send."""
-        truth = self.model.truth
-        reported = None if self.sensor is None else self.sensor.measure(truth)
-        air = self.handle(self.fw.update(now_s, truth, self.model.air_data, reported), now_s)
+        # The firmware shows the ground station the true state (on JSBSim the measured
+        # airspeed); it steers from, and reports, the backend's reported state (on JSBSim
+        # the loops' reference speed), the report through the sensors' errors if any.
+        truth, held = self.model.truth, self.model.reported
+        reported = None if self.sensor is None else self.sensor.measure(held)
+        air = self.handle(self.fw.update(now_s, truth, self.model.air_data, reported, held),
+                          now_s)
         self._note_mode(now_s)
         return air
 
@@ -287,7 +297,7 @@ class Vehicle:
 
     def own_state_frame(self, now_s: float) -> bytes:
         """Our ODOMETRY for the companion."""
-        return self.codec.encode(state_message(self.model.truth, now_s,
+        return self.codec.encode(state_message(self.model.reported, now_s,
                                                self.fw.params.alt_rel_m))
 
     def hear(self, packets: Iterable[tuple[int, bytes]], now_s: float) -> None:
@@ -306,7 +316,7 @@ class Vehicle:
         """A dec policy: this follower's actor decides at ``now_s`` on what its radio
         delivered, and the firmware flies the setpoint from then; the air packets to send."""
         assert self.pilot is not None
-        self.fw.apply_setpoint(self.pilot.decide(now_s, self.model.truth), now_s)
+        self.fw.apply_setpoint(self.pilot.decide(now_s, self.model.reported), now_s)
         return self.update(now_s)
 
     def _note_arrival(self, data: bytes) -> None:
