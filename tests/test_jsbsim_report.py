@@ -102,6 +102,7 @@ def test_the_vehicle_reports_the_reference_and_shows_the_ground_station_the_airs
 def test_the_in_process_evaluation_shows_the_leader_the_reference_speeds() -> None:
     from leader_brain.learning.core import FormationCore
     from leader_brain.learning.jsbsim_core import JsbsimCore
+    from leader_brain.runtime.view import track_drift
 
     sc = load_scenario("keep", GUSTY)
     core = JsbsimCore(sc, 2, workers=1)
@@ -116,9 +117,15 @@ def test_the_in_process_evaluation_shows_the_leader_the_reference_speeds() -> No
         np.testing.assert_array_equal(core.view().own[:, 4], start[:, 0])
         action = np.zeros((2, 6, 2))
         action[..., 0] = -0.4
-        for _ in range(6):
+        for _ in range(5):
             core.step(action)
+        before, drift = core.view().own.copy(), core.drift.copy()
+        core.step(action)
         seen = core.view()
+        # the leader's drift estimate comes from its own track as it sees it, as the leader
+        # process's does (from its vehicle's reports)
+        np.testing.assert_array_equal(core.drift, track_drift(drift, before, seen.own,
+                                                              core.params.dt_s))
         # the leader's own speed and the followers' reports: the reference speeds
         np.testing.assert_array_equal(seen.own[:, 4], core.speed_ref[:, 0])
         np.testing.assert_array_equal(core.delivered[..., 4], core.speed_ref[:, 1:])

@@ -236,7 +236,7 @@ class FormationCore:
                                      self._noise_filter)
         if self.disturbance_scale != 1.0:
             eta = self._calmed(eta)
-        own_before = self.state[:, 0].copy()
+        own_before = self._seen()[:, 0].copy()
         if self._ideal:
             self._air.record(action, self._targets(action), self.steps * self.params.dt_s,
                              self.steps)
@@ -246,7 +246,8 @@ class FormationCore:
         else:
             self.state, reported = self._fly_radio(action, eta)
         self.steps += 1
-        self.drift = track_drift(self.drift, own_before, self.state[:, 0], self.params.dt_s)
+        # from the leader's own states as it sees them (as the leader process does)
+        self.drift = track_drift(self.drift, own_before, self._seen()[:, 0], self.params.dt_s)
 
         pos = self.state[..., :2]
         pair_dist = protocol.pair_distances(self.state[..., 0], self.state[..., 1])
