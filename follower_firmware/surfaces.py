@@ -105,7 +105,13 @@ class Surfaces(NamedTuple):
 
 
 class Reference(NamedTuple):
-    """The kinematic model's speed and roll-rate states, driven by the firmware's command."""
+    """The kinematic model's speed and roll-rate states, driven by the firmware's command.
+
+    Its speed is what a UAV on an airframe reports as its ``v`` and steers its setpoints'
+    speed targets from (``swarm_sitl.backends.jsbsim_fdm.JsbsimBackend.reported``): the
+    speed the throttle loop holds the airspeed to, as the kinematic model's state speed is;
+    the measured airspeed, which swings with the gusts, goes to the ground station only.
+    """
 
     speed_mps: float
     w_radps: float
