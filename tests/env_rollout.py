@@ -16,9 +16,15 @@ def env_rollout(seed: int, overrides: tuple[str, ...] = ()) -> tuple[np.ndarray,
     sc = load_scenario("keep", list(overrides))
     core = FormationCore(sc, 1)
     core.reset(seed=seed)
+    return slot_rollout(core, sc.max_steps)
+
+
+def slot_rollout(core: FormationCore, max_steps: int) -> tuple[np.ndarray, str]:
+    """The slot controller flying a reset one-env ``core`` (either backend) to its episode's
+    end: tracks (steps + 1, 6, 6) and the outcome's name."""
     ctl = make_controller("slot", core.mission)
     tracks = [core.state[0].copy()]
-    for _ in range(sc.max_steps):
+    for _ in range(max_steps):
         res = core.step(ctl(core.view()))
         tracks.append(core.state[0].copy())
         if res.terminated[0] or res.truncated[0]:

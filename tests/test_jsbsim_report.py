@@ -143,29 +143,23 @@ def test_the_in_process_evaluation_and_a_lockstep_sitl_flight_fly_the_same_track
         tmp_path: Path) -> None:
     """Both report the reference speed, steer from it and take the leader's drift from it:
     in gusts they fly the same flight (to float32 on the wire and the FDMs' start)."""
+    from env_rollout import slot_rollout
+
     from leader_brain.learning.jsbsim_core import JsbsimCore
-    from leader_brain.runtime.controllers import make_controller
     from leader_brain.sitl.flight import FlightSpec, fly
-    from swarm_sitl.model.outcome import OUTCOME_NAMES
 
     sc = load_scenario("keep", ["disturbance.turbulence='moderate'"])
     core = JsbsimCore(sc, 1, workers=1)
     try:
         core.reset(seed=1)
-        ctl = make_controller("slot", core.mission)
-        tracks = [core.state[0].copy()]
-        for _ in range(sc.max_steps):
-            res = core.step(ctl(core.view()))
-            tracks.append(core.state[0].copy())
-            if res.terminated[0] or res.truncated[0]:
-                break
+        tracks, outcome = slot_rollout(core, sc.max_steps)
     finally:
         core.close()
     flight = fly(FlightSpec(scenario=sc, seed=1, controller="slot",
                             gcs_url="udpout:127.0.0.1:9", log_dir=tmp_path, backend="jsbsim"))
     assert flight.result.ok, flight.result.message
     assert flight.summary is not None
-    assert flight.summary["outcome"] == OUTCOME_NAMES[int(res.outcome[0])] == "success"
+    assert flight.summary["outcome"] == outcome == "success"
     sitl = np.load(flight.tracks_path)
     assert sitl.shape == (len(tracks), 6, 6)
-    np.testing.assert_allclose(sitl[..., :2], np.stack(tracks)[..., :2], atol=1e-3)
+    np.testing.assert_allclose(sitl[..., :2], tracks[..., :2], atol=1e-3)

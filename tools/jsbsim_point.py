@@ -19,14 +19,13 @@ import sys
 import time
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 
 from leader_brain.commands.eval import pilot_factory
 from leader_brain.learning import robustness
 from leader_brain.learning.core import FormationCore
 from leader_brain.learning.jsbsim_core import JsbsimCore
 from leader_brain.learning.mcnemar import mcnemar_exact
-from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.config import ConfigError, Scenario
 
 
 def newcombe_paired(both: int, only_a: int, only_b: int, neither: int) -> tuple[float, float]:
@@ -53,11 +52,11 @@ def main() -> int:
     ap.add_argument("--batch", action="append", required=True, metavar="SEED:EPISODES")
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
-    path = Path(args.grid) if args.grid else robustness.default_grid_path(args.task)
-    grid = robustness.load_grid(path)
-    point = [p for p in grid.points if p.label == args.point]
-    if not point:
-        sys.exit(f"no point {args.point!r} in {path}")
+    try:
+        grid, found = robustness.grid_point(args.task, args.point, args.grid)
+    except ConfigError as exc:
+        sys.exit(str(exc))
+    point = [found]
     pilots = {spec: pilot_factory(spec, False) for spec in args.pilot}
     backends: dict[str, Callable[[Scenario, int], FormationCore]] = {
         "kinematic": FormationCore, "jsbsim": partial(JsbsimCore, workers=args.workers)}

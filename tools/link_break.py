@@ -33,7 +33,7 @@ from leader_brain.learning import robustness
 from leader_brain.learning.core import FormationCore, StepResult
 from leader_brain.learning.evaluate import evaluate
 from swarm_sitl.backends import BackendError
-from swarm_sitl.model.config import Scenario
+from swarm_sitl.model.config import ConfigError, Scenario
 from swarm_sitl.model.outcome import Outcome
 
 FIELDS = ("x", "y", "psi", "phi", "airspeed", "w", "ground_speed", "wind_x", "wind_y",
@@ -266,12 +266,11 @@ def main() -> int:
                          "it; airspeed: the measured airspeed, as it reported before)")
     ap.add_argument("--npz", type=Path, default=None, help="save every step's records here")
     args = ap.parse_args()
-    path = Path(args.grid) if args.grid else robustness.default_grid_path(args.task)
-    grid = robustness.load_grid(path)
-    point = [p for p in grid.points if p.label == args.point]
-    if not point:
-        sys.exit(f"no point {args.point!r} in {path}")
-    sc = grid.scenario(point[0])
+    try:
+        grid, point = robustness.grid_point(args.task, args.point, args.grid)
+    except ConfigError as exc:
+        sys.exit(str(exc))
+    sc = grid.scenario(point)
     JsbsimRecorder.view_speed = args.view_speed
     act = pilot_factory(args.pilot, False)(sc)
     result: dict[str, Any] = {"point": args.point, "pilot": args.pilot, "batches": args.batch}

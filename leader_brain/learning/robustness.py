@@ -141,6 +141,18 @@ def _combination_points(path: Path, combos: Any) -> list[GridPoint]:
     return out
 
 
+def grid_point(task: str, label: str, grid_path: Path | None = None
+               ) -> tuple[RobustnessGrid, GridPoint]:
+    """The grid (the task's, or ``grid_path``'s) and its point ``label``, as ``swarm eval
+    --robustness`` prints it; ConfigError (one line) naming the file when it has none."""
+    path = Path(grid_path) if grid_path else default_grid_path(task)
+    grid = load_grid(path)
+    for point in grid.points:
+        if point.label == label:
+            return grid, point
+    raise ConfigError(f"{path}: no point {label!r}")
+
+
 def load_grid(path: Path, base: Sequence[str] = ()) -> RobustnessGrid:
     """Read and validate a grid file; ConfigError (one line) on any mistake."""
     path = Path(path)
