@@ -284,8 +284,7 @@ class FirmwareNode:
         changed = self.failsafe.update(now_s, p)
         if changed is not None:
             self._announce(changed)
-        self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s,
-                                   state if held is None else own[1], p)
+        self._command = inner_loop(self.mode, self._setpoint, self._setpoint_s, now_s, own[1], p)
         if self._sched[_HB].due(now_s, self._ground.rates.period_s(_HB, HEARTBEAT_PERIOD_S)):
             self.send_gcs(telemetry.heartbeat(self.mode))
             # The parameter list follows every heartbeat: MAVProxy 1.8.75 first asks for

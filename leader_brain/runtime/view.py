@@ -64,6 +64,8 @@ def kept_decisions(dt_s: float) -> int:
     follower never heard (known from the flight plan) differently from its 4th second on.
     """
     return 2 + math.ceil(MAX_PREDICTION_S / dt_s)
+
+
 _EPS_S = 1e-9
 
 
