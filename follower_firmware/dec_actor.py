@@ -35,7 +35,12 @@ from follower_firmware.policy_file import (
     read_meta_file,
     read_weights,
 )
-from follower_firmware.residual import DEC_BASELINES, on_baseline, residual_scales
+from follower_firmware.residual import (
+    DEC_BASELINES,
+    ResidualSettings,
+    on_baseline,
+    residual_scales,
+)
 from follower_firmware.swarm import NUM_UAVS
 
 DEC_KIND = "dec"
@@ -76,7 +81,7 @@ class DecPolicy:
         self.residual_leader = bool(meta.get("residual_leader", True))
         self._scales = residual_scales(self.residual_scale, self.residual_leader)
 
-    def residual_settings(self) -> dict[str, Any]:
+    def residual_settings(self) -> ResidualSettings:
         """``residual``, ``residual_scale`` and ``residual_leader`` as keywords (of
         ``MultiAgentBatch`` and ``evaluate_dec``)."""
         return {"residual": self.residual, "residual_scale": self.residual_scale,

@@ -9,6 +9,8 @@ A residual policy's physical action is ``clip(base + residual_scale * policy, +-
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
 
 from follower_firmware.swarm import NUM_UAVS
@@ -16,6 +18,15 @@ from follower_firmware.swarm import NUM_UAVS
 DEC_BASELINES = ("slot",)
 """the baselines a decentralized policy may correct: each UAV's own slot command
 (``follower_firmware.slot_tracking``, ``leader_brain.runtime.dec_baseline``)"""
+
+
+class ResidualSettings(TypedDict):
+    """A residual policy's settings, as keywords of the envs and evaluations that fly it
+    (a training config's and a policy file's: ``PPOConfig``, ``DecPolicy``)."""
+
+    residual: str
+    residual_scale: float
+    residual_leader: bool
 
 
 def residual_scales(scale: float, leader: bool) -> np.ndarray:

@@ -11,7 +11,7 @@ import ast
 import inspect
 from dataclasses import dataclass
 
-from follower_firmware.residual import DEC_BASELINES
+from follower_firmware.residual import DEC_BASELINES, ResidualSettings
 from leader_brain.runtime.controllers import CONTROLLERS
 
 MA_ALGOS = ("ppo-exp-dec", "ippo")
@@ -153,6 +153,13 @@ class PPOConfig:
     def rollout_size(self) -> int:
         """Transitions per rollout."""
         return self.num_envs * self.n_steps
+
+    def residual_settings(self) -> ResidualSettings:
+        """``residual``, ``residual_scale`` and ``residual_leader`` as keywords (of the envs,
+        ``evaluate_dec`` and the policy file), as ``DecPolicy.residual_settings`` reads them
+        back from one."""
+        return {"residual": self.residual, "residual_scale": self.residual_scale,
+                "residual_leader": self.residual_leader}
 
     def disturbance_fraction(self, update: int) -> float:
         """The curriculum's disturbance fraction for the rollout of update ``update`` (0 is

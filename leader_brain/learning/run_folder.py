@@ -214,8 +214,7 @@ class MetricsLog:
 
 def policy_info(spec: TrainSpec) -> dict[str, Any]:
     """Metadata recorded in the policy file."""
-    residual = {"residual": spec.ppo.residual, "residual_scale": spec.ppo.residual_scale,
-                "residual_leader": spec.ppo.residual_leader} if (
+    residual: dict[str, Any] = dict(spec.ppo.residual_settings()) if (
         spec.algo in PPO_ALGOS and spec.ppo.residual) else {}
     return {"algo": spec.algo, "task": spec.task, "comm_variant": spec.scenario.comm.variant,
             **residual, "seed": spec.seed,

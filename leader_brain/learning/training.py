@@ -115,11 +115,9 @@ def _make_agent(spec: TrainSpec) -> PPO | MultiAgentPPO:
         return PPO(spec.ppo, make_vector_env(spec, spec.ppo.num_envs), spec.seed)
     if spec.variants:
         raise UserError(f"--variant is not supported by {spec.algo}; train one scenario")
-    cfg = spec.ppo
     try:
-        batch = MultiAgentBatch(spec.scenario, cfg.num_envs, residual=cfg.residual,
-                                residual_scale=cfg.residual_scale,
-                                residual_leader=cfg.residual_leader)
+        batch = MultiAgentBatch(spec.scenario, spec.ppo.num_envs,
+                                **spec.ppo.residual_settings())
     except ValueError as exc:
         raise UserError(f"{spec.algo}: {exc}") from exc
     return MultiAgentPPO(spec.ppo, batch, spec.seed)
@@ -127,10 +125,8 @@ def _make_agent(spec: TrainSpec) -> PPO | MultiAgentPPO:
 
 def _validate(agent: PPO | MultiAgentPPO, spec: TrainSpec) -> tuple[float, float]:
     if isinstance(agent, MultiAgentPPO):
-        cfg = spec.ppo
         stats = evaluate_dec(torch_act(agent.actor), spec.scenario, spec.val_episodes,
-                             VAL_SEED, residual=cfg.residual, residual_scale=cfg.residual_scale,
-                             residual_leader=cfg.residual_leader)
+                             VAL_SEED, **spec.ppo.residual_settings())
         return stats["success_rate"], stats["return_mean"]
     return validate(agent.actor, spec)
 
