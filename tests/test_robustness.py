@@ -25,6 +25,8 @@ from leader_brain.learning.robustness import (
     default_grid_path,
     format_grid,
     load_grid,
+    newcombe_paired,
+    target_verdict,
     verdicts,
     wilson_interval,
 )
@@ -50,6 +52,27 @@ def test_wilson_interval_against_published_values() -> None:
     assert (round(lo, 4), round(hi, 4)) == (0.2553, 0.3662)
     assert wilson_interval(0, 100)[0] == 0.0 and wilson_interval(100, 100)[1] == 1.0
     assert wilson_interval(100, 100)[0] == pytest.approx(0.963, abs=5e-4)
+
+
+def test_newcombe_paired_interval_on_a_worked_example_and_its_edges() -> None:
+    # Altman et al. (2000), Statistics with Confidence, Table 6.2: 14 both, 5 only the first,
+    # 0 only the second, 22 neither; method 10 as biostatUZH's confIntPairedProportion
+    # computes it (phi's numerator 14 * 22 taken down by n / 2): 0.0115 to 0.2265.
+    lo, hi = newcombe_paired(14, 0, 5, 22)
+    assert (round(lo, 4), round(hi, 4)) == (0.0115, 0.2265)
+    assert newcombe_paired(14, 5, 0, 22) == pytest.approx((-hi, -lo))
+    # Every episode concordant: either way by the Wilson margin of the shared rate.
+    margin = 1.0 - wilson_interval(80, 80)[0]
+    assert newcombe_paired(80, 0, 0, 0) == pytest.approx((-margin, margin))
+    with pytest.raises(ValueError):
+        newcombe_paired(0, 0, 0, 0)
+
+
+@pytest.mark.parametrize(("diff", "lo", "hi", "expected"), [
+    (-0.3, -4.4, 3.7, "shown"), (-0.7, -5.1, 3.7, "consistent"),
+    (-6.3, -10.9, -1.8, "cannot tell"), (-10.3, -15.2, -5.5, "contradicted")])
+def test_target_verdict_reads_the_interval_against_the_margin(diff, lo, hi, expected) -> None:
+    assert target_verdict(diff, lo, hi, 5.0) == expected
 
 
 def test_grid_points_nominal_axes_corners_and_combinations(tmp_path) -> None:

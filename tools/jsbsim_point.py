@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -26,21 +25,6 @@ from leader_brain.learning.core import FormationCore
 from leader_brain.learning.jsbsim_core import JsbsimCore
 from leader_brain.learning.mcnemar import mcnemar_exact
 from swarm_sitl.model.config import ConfigError, Scenario
-
-
-def newcombe_paired(both: int, only_a: int, only_b: int, neither: int) -> tuple[float, float]:
-    """95 % interval of rate(b) - rate(a) over paired episodes: Newcombe's hybrid score
-    interval (his method 10, no continuity correction)."""
-    n = both + only_a + only_b + neither
-    pa, pb = (both + only_a) / n, (both + only_b) / n
-    la, ua = robustness.wilson_interval(both + only_a, n)
-    lb, ub = robustness.wilson_interval(both + only_b, n)
-    den = math.sqrt((both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither))
-    phi = (both * neither - only_a * only_b) / den if den > 0 else 0.0
-    d = pb - pa
-    lo = d - math.sqrt((pb - lb) ** 2 - 2 * phi * (pb - lb) * (ua - pa) + (ua - pa) ** 2)
-    hi = d + math.sqrt((ub - pb) ** 2 - 2 * phi * (ub - pb) * (pa - la) + (pa - la) ** 2)
-    return lo, hi
 
 
 def main() -> int:
@@ -87,7 +71,8 @@ def main() -> int:
         n = len(kin)
         both = sum(k and f for k, f in zip(kin, fdm, strict=True))
         only_kin, only_fdm = sum(kin) - both, sum(fdm) - both
-        lo, hi = newcombe_paired(both, only_kin, only_fdm, n - both - only_kin - only_fdm)
+        neither = n - both - only_kin - only_fdm
+        lo, hi = robustness.newcombe_paired(both, only_kin, only_fdm, neither)
         out[p] = {"episodes": n, "kinematic": sum(kin), "jsbsim": sum(fdm),
                   "kinematic_pct": round(100 * sum(kin) / n, 1),
                   "jsbsim_pct": round(100 * sum(fdm) / n, 1),

@@ -66,6 +66,39 @@ def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, flo
     return lo, hi
 
 
+def newcombe_paired(both: int, only_a: int, only_b: int, neither: int) -> tuple[float, float]:
+    """95 % interval of rate(b) - rate(a) over paired episodes: Newcombe's (1998) method 10,
+    the two Wilson intervals combined with the pairs' correlation phi, whose numerator
+    ``both * neither - only_a * only_b`` is taken down by ``n / 2`` when larger (0 between 0
+    and ``n / 2``) as his method prescribes."""
+    n = both + only_a + only_b + neither
+    if n <= 0:
+        raise ValueError("need at least one paired episode")
+    pa, pb = (both + only_a) / n, (both + only_b) / n
+    la, ua = wilson_interval(both + only_a, n)
+    lb, ub = wilson_interval(both + only_b, n)
+    den = math.sqrt((both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither))
+    cross = both * neither - only_a * only_b
+    cross = cross - n / 2 if cross > n / 2 else min(cross, 0)
+    phi = cross / den if den > 0 else 0.0
+    d = pb - pa
+    lo = d - math.sqrt((pb - lb) ** 2 - 2 * phi * (pb - lb) * (ua - pa) + (ua - pa) ** 2)
+    hi = d + math.sqrt((ub - pb) ** 2 - 2 * phi * (ub - pb) * (pa - la) + (pa - la) ** 2)
+    return lo, hi
+
+
+def target_verdict(diff: float, lo: float, hi: float, margin: float) -> str:
+    """A paired difference ``diff`` (b - a) with its 95 % interval ``[lo, hi]`` judged
+    against "b within ``margin`` of a": *shown* when even the interval's lower end is,
+    *contradicted* when even its upper end is not, otherwise *consistent* or *cannot tell*
+    by the observed difference (any units, the same for all four)."""
+    if lo >= -margin:
+        return "shown"
+    if hi < -margin:
+        return "contradicted"
+    return "consistent" if diff >= -margin else "cannot tell"
+
+
 @dataclass(frozen=True)
 class GridPoint:
     """One scenario variation: a label and its ``--set`` overrides."""
