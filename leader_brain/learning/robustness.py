@@ -79,8 +79,8 @@ def newcombe_paired(both: int, only_a: int, only_b: int, neither: int) -> tuple[
     lb, ub = wilson_interval(both + only_b, n)
     den = math.sqrt((both + only_a) * (only_b + neither) * (both + only_b) * (only_a + neither))
     cross = both * neither - only_a * only_b
-    cross = cross - n / 2 if cross > n / 2 else min(cross, 0)
-    phi = cross / den if den > 0 else 0.0
+    taken_down = cross - n / 2 if cross > n / 2 else float(min(cross, 0))
+    phi = taken_down / den if den > 0 else 0.0
     d = pb - pa
     lo = d - math.sqrt((pb - lb) ** 2 - 2 * phi * (pb - lb) * (ua - pa) + (ua - pa) ** 2)
     hi = d + math.sqrt((ub - pb) ** 2 - 2 * phi * (ub - pb) * (pa - la) + (pa - la) ** 2)
