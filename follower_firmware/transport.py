@@ -33,12 +33,33 @@ class LinkTimeout(TimeoutError):
 
 
 
+def discard_queued(sock: socket.socket, bufsize: int) -> int:
+    """Read and drop every datagram waiting on ``sock`` now; how many there were.
+
+    A UDP socket connected to its peer after its bind still holds what anyone sent it in
+    between (the kernel filters by peer only from the connect on), so a socket that is to
+    hear its peer alone drops those first.
+    """
+    count = 0
+    while True:
+        try:
+            sock.recv(bufsize, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return count
+        except ConnectionRefusedError:
+            continue  # an ICMP error queued for the socket: nothing to read
+        count += 1
+
+
 class Link(ABC):
     """A bidirectional byte-datagram transport. Socket errors propagate unchanged."""
 
     url: str
     oversize: int = 0
     """datagrams dropped unread for being longer than MAX_DATAGRAM_BYTES"""
+    before_connect: int = 0
+    """datagrams from anyone that reached a fixed-peer link between its bind and its
+    connect, dropped unread"""
 
     @abstractmethod
     def send(self, data: bytes) -> None:
@@ -97,6 +118,7 @@ class UdpLink(Link):
                 self._sock.bind((local, bind_port))
             if self._peer is not None:
                 self._sock.connect(self._peer)
+                self.before_connect = discard_queued(self._sock, MAX_DATAGRAM_BYTES + 1)
         except OSError:
             self._sock.close()
             raise

@@ -35,16 +35,33 @@ def test_malformed_datagrams_raise_wire_error(data: bytes) -> None:
         wire.decode(data)
 
 
-def test_a_datagram_before_the_connect_is_dropped_counted_and_none_after(monkeypatch) -> None:
-    """A vehicle's socket is connected to the radio, so the kernel drops anyone else's
-    datagrams; what reached its port in the moment between the bind and the connect is read
-    and dropped at the connect, and counted apart."""
+def _channel(own: int, peer: int) -> tuple[object, int]:
+    chan = wire.Channel(b"k" * wire.TOKEN_BYTES, ("127.0.0.1", own), 1 << 16,
+                        peer=("127.0.0.1", peer))
+    return chan, chan.stats.before_connect
+
+
+def _companion_link(own: int, peer: int) -> tuple[object, int]:
+    from follower_firmware.link import open_link
+
+    link = open_link(f"udpin:127.0.0.1:{own}", peer=("127.0.0.1", peer))
+    return link, link.before_connect
+
+
+@pytest.mark.parametrize("make", [_channel, _companion_link], ids=["wire", "companion link"])
+def test_a_datagram_before_the_connect_is_dropped_counted_and_none_after(monkeypatch, make
+                                                                         ) -> None:
+    """A vehicle's socket to the radio, and the leader's vehicle's MAVLink link to the leader
+    process, are connected to their peer, so the kernel drops anyone else's datagrams; what
+    reached the port in the moment between the bind and the connect is read and dropped at
+    the connect, and counted apart (else an outsider's frames queued there would reach the
+    firmware as the leader's)."""
     import select
     import socket
 
     from swarm_sitl.processes.launcher import free_udp_ports
 
-    own, radio = free_udp_ports(2)
+    own, peer = free_udp_ports(2)
     outsider = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     real_connect = socket.socket.connect
 
@@ -54,14 +71,12 @@ def test_a_datagram_before_the_connect_is_dropped_counted_and_none_after(monkeyp
         real_connect(sock, addr)
 
     monkeypatch.setattr(socket.socket, "connect", connect_late)
-    chan = wire.Channel(b"k" * wire.TOKEN_BYTES, ("127.0.0.1", own), 1 << 16,
-                        peer=("127.0.0.1", radio))
+    sock, dropped = make(own, peer)
     monkeypatch.undo()
     try:
-        assert chan.stats.before_connect == 1 and chan.stats.foreign == 0
+        assert dropped == 1
         outsider.sendto(b"\x00" * 40, ("127.0.0.1", own))
-        assert not select.select([chan], [], [], 0.2)[0]  # connected: the kernel dropped it
-        assert chan.stats.total == 1
+        assert not select.select([sock], [], [], 0.2)[0]  # connected: the kernel dropped it
     finally:
-        chan.close()
+        sock.close()  # type: ignore[attr-defined]
         outsider.close()

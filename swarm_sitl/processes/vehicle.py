@@ -341,6 +341,8 @@ class Vehicle:
                 "sim_bad_datagrams": self.chan.stats.total,
                 "sim_foreign_datagrams": self.chan.stats.foreign,
                 "sim_before_connect_datagrams": self.chan.stats.before_connect,
+                "companion_before_connect": (self.companion.before_connect
+                                             if self.companion else 0),
                 "sim_repeated_requests": self.repeats, "tlog_dropped": self.tlog.dropped,
                 "link_oversize": oversize, "bad_packets": fw["bad_packets"] + host_bad}
 

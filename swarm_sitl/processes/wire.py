@@ -60,6 +60,8 @@ from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
+from follower_firmware.transport import discard_queued
+
 STEP, ROUND, FINISH, AIR, START, SUB = b"S", b"R", b"F", b"A", b"G", b"s"
 REPLY, TRUTH, COUNTERS, HELLO, LOST = b"r", b"t", b"c", b"h", b"l"
 SUMMARY = b"j"
@@ -315,22 +317,10 @@ class Channel:
             if peer is not None:
                 self.sock.connect(peer)
                 # the kernel keeps what arrived before the connect: anyone's datagrams
-                self.stats.before_connect = self._discard_queued()
+                self.stats.before_connect = discard_queued(self.sock, TOKEN_BYTES + MAX_DATAGRAM)
         except OSError:
             self.sock.close()
             raise
-
-    def _discard_queued(self) -> int:
-        """Read and drop every datagram waiting now; how many there were."""
-        count = 0
-        while True:
-            try:
-                self.sock.recv(TOKEN_BYTES + MAX_DATAGRAM, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return count
-            except ConnectionRefusedError:
-                continue  # an ICMP error queued for the socket: nothing to read
-            count += 1
 
     def fileno(self) -> int:
         """The socket's descriptor, for selectors."""
