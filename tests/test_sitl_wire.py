@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -35,17 +37,22 @@ def test_malformed_datagrams_raise_wire_error(data: bytes) -> None:
         wire.decode(data)
 
 
-def _channel(own: int, peer: int) -> tuple[object, int]:
+Counted = Callable[[], dict[str, int]]
+
+
+def _channel(own: int, peer: int) -> tuple[object, Counted]:
     chan = wire.Channel(b"k" * wire.TOKEN_BYTES, ("127.0.0.1", own), 1 << 16,
                         peer=("127.0.0.1", peer))
-    return chan, chan.stats.before_connect
+    return chan, lambda: {"before_connect": chan.stats.before_connect,
+                          "foreign": chan.stats.foreign, "dropped": chan.stats.total}
 
 
-def _companion_link(own: int, peer: int) -> tuple[object, int]:
+def _companion_link(own: int, peer: int) -> tuple[object, Counted]:
     from follower_firmware.link import open_link
 
     link = open_link(f"udpin:127.0.0.1:{own}", peer=("127.0.0.1", peer))
-    return link, link.before_connect
+    return link, lambda: {"before_connect": link.before_connect, "foreign": 0,
+                          "dropped": link.before_connect + link.oversize}
 
 
 @pytest.mark.parametrize("make", [_channel, _companion_link], ids=["wire", "companion link"])
@@ -71,12 +78,13 @@ def test_a_datagram_before_the_connect_is_dropped_counted_and_none_after(monkeyp
         real_connect(sock, addr)
 
     monkeypatch.setattr(socket.socket, "connect", connect_late)
-    sock, dropped = make(own, peer)
+    sock, counted = make(own, peer)
     monkeypatch.undo()
     try:
-        assert dropped == 1
+        assert counted()["before_connect"] == 1 and counted()["foreign"] == 0
         outsider.sendto(b"\x00" * 40, ("127.0.0.1", own))
         assert not select.select([sock], [], [], 0.2)[0]  # connected: the kernel dropped it
+        assert counted()["dropped"] == 1
     finally:
         sock.close()  # type: ignore[attr-defined]
         outsider.close()
