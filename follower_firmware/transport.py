@@ -33,7 +33,7 @@ class LinkTimeout(TimeoutError):
 
 
 
-def discard_queued(sock: socket.socket, bufsize: int) -> int:
+def discard_queued(sock: socket.socket) -> int:
     """Read and drop every datagram waiting on ``sock`` now; how many there were.
 
     A UDP socket connected to its peer after its bind still holds what anyone sent it in
@@ -43,7 +43,7 @@ def discard_queued(sock: socket.socket, bufsize: int) -> int:
     count = 0
     while True:
         try:
-            sock.recv(bufsize, socket.MSG_DONTWAIT)
+            sock.recv(1, socket.MSG_DONTWAIT)  # a datagram read is consumed whole
         except BlockingIOError:
             return count
         except ConnectionRefusedError:
@@ -118,7 +118,7 @@ class UdpLink(Link):
                 self._sock.bind((local, bind_port))
             if self._peer is not None:
                 self._sock.connect(self._peer)
-                self.before_connect = discard_queued(self._sock, MAX_DATAGRAM_BYTES + 1)
+                self.before_connect = discard_queued(self._sock)
         except OSError:
             self._sock.close()
             raise

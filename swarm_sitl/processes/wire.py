@@ -316,8 +316,7 @@ class Channel:
             self.sock.bind(bind)
             if peer is not None:
                 self.sock.connect(peer)
-                # the kernel keeps what arrived before the connect: anyone's datagrams
-                self.stats.before_connect = discard_queued(self.sock, TOKEN_BYTES + MAX_DATAGRAM)
+                self.stats.before_connect = discard_queued(self.sock)
         except OSError:
             self.sock.close()
             raise
