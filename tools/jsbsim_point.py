@@ -37,10 +37,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
     try:
-        grid, found = robustness.grid_point(args.task, args.point, args.grid)
+        grid, point = robustness.grid_point(args.task, args.point, args.grid)
     except ConfigError as exc:
         sys.exit(str(exc))
-    point = [found]
     pilots = {spec: pilot_factory(spec, False) for spec in args.pilot}
     backends: dict[str, Callable[[Scenario, int], FormationCore]] = {
         "kinematic": FormationCore, "jsbsim": partial(JsbsimCore, workers=args.workers)}
@@ -51,7 +50,7 @@ def main() -> int:
     failures = {b: {p: dict.fromkeys(outcomes, 0) for p in pilots} for b in backends}
     for batch in args.batch:
         seed, episodes = (int(x) for x in batch.split(":"))
-        g = dataclasses.replace(grid, episodes=episodes, seed=seed, points=tuple(point))
+        g = dataclasses.replace(grid, episodes=episodes, seed=seed, points=(point,))
         for backend, make_core in backends.items():
             t0 = time.monotonic()
             row = robustness.run_grid(g, pilots, make_core=make_core)[0]
